@@ -1,0 +1,27 @@
+# Two entry points for a fresh machine with Python 3.11:
+#   make launch   set up .venv and run a full multi-process JISA session (default scenario)
+#   make test     set up .venv with the dev tools and run the test suite
+PYTHON ?= python3.11
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+
+.PHONY: setup setup-dev launch test lint
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+setup: $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+
+setup-dev: $(BIN)/python
+	$(BIN)/pip install --quiet -e '.[dev]'
+
+launch: setup
+	$(BIN)/jisa launch
+
+test: setup-dev
+	$(BIN)/python -m pytest -q
+
+lint: setup-dev
+	$(BIN)/ruff check .
