@@ -1,12 +1,221 @@
-"""Command-line entry points (placeholder module; filled in by its package's work)."""
+"""`jisa puzzle solve` and `jisa bench puzzle`: thin shells over the puzzle library.
+
+An IMAGE is a file path or ``skimage:NAME`` for a photograph shipped with
+scikit-image (those are brought to 672x504 unless ``--resize none``).
+Heavy imports stay inside the functions so that ``jisa --help`` stays fast.
+"""
 
 from __future__ import annotations
 
+import json
+import statistics
+import sys
+import warnings
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, help="Jigsaw-puzzle agent: solve puzzles autonomously.")
+
+SKIMAGE_PREFIX = "skimage:"
 
 
-def bench() -> None:
-    """Not yet built."""
-    raise typer.Exit(code=2)
+@app.callback()
+def _group() -> None:
+    """Jigsaw-puzzle agent: solve puzzles autonomously."""
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=code)
+
+
+def _parse_resize(value: str | None) -> tuple[int, int] | str | None:
+    """None -> default behaviour; 'none' -> keep native size; 'WxH' -> that size."""
+    if value is None:
+        return "default"
+    if value.lower() == "none":
+        return None
+    try:
+        w_text, h_text = value.lower().split("x")
+        w, h = int(w_text), int(h_text)
+    except ValueError:
+        raise _fail(f"--resize must look like 672x504 or 'none', got {value!r}") from None
+    if w < 1 or h < 1:
+        raise _fail(f"--resize must be positive, got {value!r}")
+    return w, h
+
+
+def _load(source: str, resize: tuple[int, int] | str | None) -> Any:
+    from agents.puzzle.images import BENCHMARK_SIZE, fit_to, skimage_photograph
+    from agents.puzzle.io import load_image
+
+    image: Any
+    if source.startswith(SKIMAGE_PREFIX):
+        image = skimage_photograph(source[len(SKIMAGE_PREFIX) :])
+        size = BENCHMARK_SIZE if resize == "default" else resize
+    else:
+        image = load_image(source)
+        size = None if resize == "default" else resize
+    if isinstance(size, tuple):
+        image = fit_to(image, size[0], size[1])
+    return image
+
+
+def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None) -> Any:
+    """Load and solve one puzzle, with input errors and warnings turned into messages."""
+    from agents.puzzle.errors import PuzzleInputError
+    from agents.puzzle.runs import run_puzzle
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            image = _load(source, resize)
+            result = run_puzzle(image, piece_size, seed)
+        for w in caught:
+            if issubclass(w.category, UserWarning):
+                typer.echo(f"warning: {source}: {w.message}", err=True)
+    except PuzzleInputError as exc:
+        raise _fail(str(exc)) from None
+    return result
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    try:
+        path.write_text(json.dumps(data, indent=1) + "\n")
+    except OSError as exc:
+        raise _fail(f"cannot write {path}: {exc.strerror}") from None
+
+
+PieceSize = Annotated[int, typer.Option("--piece-size", "-p", help="Side of a square piece, px.")]
+
+
+@app.command()
+def solve(
+    image: Annotated[str, typer.Argument(help="Image file, or skimage:NAME.")],
+    piece_size: PieceSize = 28,
+    seed: Annotated[int, typer.Option(help="Seed of the shuffle and rotations.")] = 0,
+    out: Annotated[Path | None, typer.Option(help="Write the solved image here.")] = None,
+    json_path: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
+    resize: Annotated[
+        str | None, typer.Option(help="WxH, or 'none' (default: 672x504 for skimage:)")
+    ] = None,
+) -> None:
+    """Solve one puzzle autonomously and print its accuracy."""
+    size = _parse_resize(resize)
+    record, puzzle, solution = _run(image, piece_size, seed, size)
+    record = {"image": image, "seed": seed, "mode": "autonomous", **record}
+    if out is not None:
+        from agents.puzzle.errors import PuzzleInputError
+        from agents.puzzle.io import save_image
+        from agents.puzzle.render import render_grid
+
+        try:
+            save_image(out, render_grid(puzzle.pieces, solution.grid, solution.turns))
+        except PuzzleInputError as exc:
+            raise _fail(str(exc)) from None
+    if json_path is not None:
+        _write_json(json_path, record)
+    typer.echo(
+        f"{image}: {record['pieces']} pieces ({record['rows']}x{record['cols']}), "
+        f"direct {record['direct']:.1%}, neighbor {record['neighbor']:.1%}, "
+        f"perfect {record['perfect']}, {record['seconds']:.2f} s"
+    )
+
+
+def bench(
+    images: Annotated[
+        list[str] | None, typer.Argument(help="Image files and/or skimage:NAME.")
+    ] = None,
+    piece_size: PieceSize = 28,
+    seeds: Annotated[int, typer.Option(help="Seeds per image (0..K-1).")] = 1,
+    mode: Annotated[list[str] | None, typer.Option(help="Solver mode (repeatable).")] = None,
+    skimage: Annotated[bool, typer.Option(help="Add all scikit-image photographs.")] = False,
+    json_path: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
+    resize: Annotated[
+        str | None, typer.Option(help="WxH, or 'none' (default: 672x504 for skimage:)")
+    ] = None,
+) -> None:
+    """Solve many puzzles; print a table per image and the mean; optionally write JSON."""
+    import resource
+
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from agents.puzzle.images import SKIMAGE_PHOTOGRAPHS
+    from agents.puzzle.runs import MODES
+
+    sources = list(images or [])
+    if skimage:
+        sources += [SKIMAGE_PREFIX + n for n in SKIMAGE_PHOTOGRAPHS]
+    if not sources:
+        raise _fail("give at least one IMAGE or --skimage")
+    if seeds < 1:
+        raise _fail(f"--seeds must be at least 1, got {seeds}")
+    modes = mode or ["autonomous"]
+    for m in modes:
+        if m not in MODES:
+            raise _fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
+    size = _parse_resize(resize)
+    results: list[dict[str, Any]] = []
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task("solving", total=len(sources) * seeds * len(modes))
+        for source in sources:
+            for m in modes:
+                for seed in range(seeds):
+                    progress.update(task, description=f"{source} seed {seed}")
+                    record, _, _ = _run(source, piece_size, seed, size)
+                    results.append({"image": source, "seed": seed, "mode": m, **record})
+                    progress.advance(task)
+    summary: dict[str, Any] = {}
+    table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
+    for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "seconds"):
+        left = col in ("mode", "image")
+        table.add_column(col, justify="left" if left else "right", no_wrap=left)
+    for m in modes:
+        mine = [r for r in results if r["mode"] == m]
+        for source in sources:
+            rs = [r for r in mine if r["image"] == source]
+            table.add_row(
+                m,
+                source,
+                str(rs[0]["pieces"]),
+                f"{statistics.fmean(r['direct'] for r in rs):.1%}",
+                f"{statistics.fmean(r['neighbor'] for r in rs):.1%}",
+                f"{sum(r['perfect'] for r in rs)}/{len(rs)}",
+                f"{statistics.median(r['seconds'] for r in rs):.2f}",
+            )
+        summary[m] = {
+            "direct": statistics.fmean(r["direct"] for r in mine),
+            "neighbor": statistics.fmean(r["neighbor"] for r in mine),
+            "perfect": sum(bool(r["perfect"]) for r in mine),
+            "runs": len(mine),
+            "seconds": statistics.median(r["seconds"] for r in mine),
+        }
+        s = summary[m]
+        table.add_row(
+            m,
+            "[bold]mean[/bold]",
+            "",
+            f"{s['direct']:.1%}",
+            f"{s['neighbor']:.1%}",
+            f"{s['perfect']}/{s['runs']}",
+            f"{s['seconds']:.2f}",
+            end_section=True,
+        )
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    Console(width=max(100, Console().width)).print(table)
+    typer.echo(f"peak resident memory of this process: {peak_mib:.0f} MiB")
+    if json_path is not None:
+        _write_json(
+            json_path,
+            {
+                "results": results,
+                "summary": summary,
+                "peak_rss_mib": peak_mib,
+                "argv": sys.argv[1:],
+            },
+        )

@@ -1,0 +1,66 @@
+"""The benchmark photographs shipped inside scikit-image, brought to the benchmark size.
+
+The standard benchmark (Cho et al. 2010) uses 672x504 photographs cut into 432
+pieces of 28 px. The scikit-image photographs have other sizes and aspect
+ratios: each is centre-cropped to the aspect ratio of the target and resized
+with area interpolation, so nothing is stretched.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.puzzle.errors import PuzzleInputError
+
+#: Colour photographs available in the scikit-image wheel without a download.
+SKIMAGE_PHOTOGRAPHS: tuple[str, ...] = (
+    "astronaut",
+    "chelsea",
+    "coffee",
+    "rocket",
+    "stereo_motorcycle",
+    "hubble_deep_field",
+    "retina",
+    "immunohistochemistry",
+)
+
+#: Benchmark size, (width, height).
+BENCHMARK_SIZE = (672, 504)
+
+
+def skimage_photograph(name: str) -> NDArray[np.uint8]:
+    """The named scikit-image photograph at its native size (first view of stereo pairs)."""
+    if name not in SKIMAGE_PHOTOGRAPHS:
+        known = ", ".join(SKIMAGE_PHOTOGRAPHS)
+        raise PuzzleInputError(f"unknown scikit-image photograph {name!r} (known: {known})")
+    try:
+        import skimage.data
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise PuzzleInputError(
+            "scikit-image is not installed (pip install 'jisa[images]')"
+        ) from exc
+    image = getattr(skimage.data, name)()
+    if isinstance(image, tuple):
+        image = image[0]
+    return np.asarray(image, dtype=np.uint8)
+
+
+def fit_to(image: NDArray[Any], width: int, height: int) -> NDArray[Any]:
+    """Centre-crop ``image`` to the aspect ratio ``width:height`` and resize it to that size."""
+    import cv2
+
+    h, w = image.shape[:2]
+    if w * height > h * width:
+        new_w = h * width // height
+        x0 = (w - new_w) // 2
+        image = image[:, x0 : x0 + new_w]
+    else:
+        new_h = w * height // width
+        y0 = (h - new_h) // 2
+        image = image[y0 : y0 + new_h]
+    return np.asarray(
+        cv2.resize(np.ascontiguousarray(image), (width, height), interpolation=cv2.INTER_AREA)
+    )

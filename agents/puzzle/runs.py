@@ -1,0 +1,47 @@
+"""One solved puzzle as a JSON-ready record (used by the CLI and the benchmark)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.puzzle.metrics import accuracy, to_placement
+from agents.puzzle.pieces import Puzzle, make_puzzle
+from agents.puzzle.solver import Solution, SolverOptions, solve
+
+MODES: tuple[str, ...] = ("autonomous",)
+
+
+def run_puzzle(
+    image: NDArray[np.generic],
+    piece_size: int,
+    seed: int,
+    options: SolverOptions | None = None,
+) -> tuple[dict[str, Any], Puzzle, Solution]:
+    """Cut, shuffle (from ``seed``), solve and score; ``seconds`` times the solver only
+    (compatibility, reconstruction, trimming, filling), not the cutting."""
+    puzzle = make_puzzle(image, piece_size, seed)
+    start = time.perf_counter()
+    solution = solve(puzzle.pieces, puzzle.rows, puzzle.cols, options or SolverOptions())
+    seconds = time.perf_counter() - start
+    piece, turns = to_placement(solution.grid, solution.turns, puzzle.origin, puzzle.turns)
+    acc = accuracy(piece, turns)
+    record: dict[str, Any] = {
+        "direct": acc.direct,
+        "neighbor": acc.neighbor,
+        "perfect": acc.perfect,
+        "pieces": puzzle.n_pieces,
+        "rows": puzzle.rows,
+        "cols": puzzle.cols,
+        "piece_size": piece_size,
+        "seconds": seconds,
+        "clusters_after_tbr": solution.clusters_left,
+        "placement": [
+            [[int(p), int(q)] for p, q in zip(prow, qrow, strict=True)]
+            for prow, qrow in zip(piece.tolist(), turns.tolist(), strict=True)
+        ],
+    }
+    return record, puzzle, solution

@@ -1,0 +1,138 @@
+"""Trimming and filling (paper, "Trimming and Filling").
+
+Trimming: a frame of the true size, in landscape and in portrait, is moved over
+the assembled cluster; the placement holding the most pieces wins (ties: the
+first in (orientation, row, column) order). The frame content is turned so the
+result has the true ``rows x cols`` shape; pieces outside the frame are trimmed.
+
+Filling: holes are filled one at a time, always a hole with the most placed
+neighbours first; it gets the trimmed piece and rotation whose sides fit the
+neighbours best (lowest mean MGC).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.puzzle.compatibility import Compatibility
+from agents.puzzle.tbr import STEP
+
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class TrimFrame:
+    """A frame over a cluster layout: top-left ``(y, x)`` in layout coordinates,
+    ``height x width`` cells, and the quarter turns that bring it to ``rows x cols``."""
+
+    y: int
+    x: int
+    height: int
+    width: int
+    turns: int
+    pieces_inside: int
+
+
+def _occupancy(layout: IntArray) -> NDArray[np.int64]:
+    h = int(layout[:, 1].max()) + 1
+    w = int(layout[:, 2].max()) + 1
+    occ = np.zeros((h, w), dtype=np.int64)
+    occ[layout[:, 1], layout[:, 2]] = 1
+    return occ
+
+
+def trim_frame(layout: IntArray, rows: int, cols: int) -> TrimFrame:
+    """The frame placement (landscape, then portrait) holding the most pieces of ``layout``."""
+    occ = _occupancy(layout)
+    h, w = occ.shape
+    # Pad so the frame can also hang over the edges of a small cluster.
+    best: TrimFrame | None = None
+    shapes = [(rows, cols, 0)] if rows == cols else [(rows, cols, 0), (cols, rows, 1)]
+    for fh, fw, turns in shapes:
+        pad = np.zeros((h + 2 * fh, w + 2 * fw), dtype=np.int64)
+        pad[fh : fh + h, fw : fw + w] = occ
+        s = np.zeros((pad.shape[0] + 1, pad.shape[1] + 1), dtype=np.int64)
+        s[1:, 1:] = pad.cumsum(0).cumsum(1)
+        counts = s[fh:, fw:] - s[:-fh, fw:] - s[fh:, :-fw] + s[:-fh, :-fw]
+        idx = int(np.argmax(counts))  # first maximum in row-major order
+        cy, cx = divmod(idx, counts.shape[1])
+        cand = TrimFrame(cy - fh, cx - fw, fh, fw, turns, int(counts[cy, cx]))
+        if best is None or cand.pieces_inside > best.pieces_inside:
+            best = cand
+    assert best is not None
+    return best
+
+
+def apply_frame(
+    layout: IntArray, frame: TrimFrame, rows: int, cols: int
+) -> tuple[IntArray, IntArray, list[int]]:
+    """Cut ``layout`` to ``frame``: returns ``(grid, turns, trimmed)``.
+
+    ``grid`` is ``rows x cols`` piece ids (-1 = hole), ``turns`` their quarter turns,
+    ``trimmed`` the pieces left outside, in ascending order.
+    """
+    grid = -np.ones((frame.height, frame.width), dtype=np.int64)
+    turns = np.zeros((frame.height, frame.width), dtype=np.int64)
+    trimmed: list[int] = []
+    for piece, y, x, t in layout.tolist():
+        fy, fx = y - frame.y, x - frame.x
+        if 0 <= fy < frame.height and 0 <= fx < frame.width:
+            grid[fy, fx] = piece
+            turns[fy, fx] = t
+        else:
+            trimmed.append(piece)
+    if frame.turns:
+        # Turning the whole frame a quarter turn counter-clockwise turns every piece too.
+        grid = np.rot90(grid, frame.turns)
+        turns = np.where(grid >= 0, (np.rot90(turns, frame.turns) + frame.turns) % 4, 0)
+    assert grid.shape == (rows, cols)
+    return np.ascontiguousarray(grid), np.ascontiguousarray(turns), sorted(trimmed)
+
+
+def _hole_scores(
+    compat: Compatibility, grid: IntArray, turns: IntArray, y: int, x: int, pool: IntArray
+) -> tuple[NDArray[np.float64], int]:
+    """Mean MGC of every (pool piece, rotation) in hole (y, x); ``(len(pool), 4)``."""
+    rows, cols = grid.shape
+    total = np.zeros((len(pool), 4), dtype=np.float64)
+    neighbours = 0
+    rot = np.arange(4)
+    for d, (dy, dx) in enumerate(STEP):
+        ny, nx = y + dy, x + dx
+        if not (0 <= ny < rows and 0 <= nx < cols) or grid[ny, nx] < 0:
+            continue
+        q, tq = int(grid[ny, nx]), int(turns[ny, nx])
+        f = 4 * q + ((d + 2) - tq) % 4  # neighbour's side facing the hole
+        e = 4 * pool[:, None] + (d - rot[None, :]) % 4  # candidate's side facing the neighbour
+        total += compat.mgc[e, f]
+        neighbours += 1
+    return total / max(neighbours, 1), neighbours
+
+
+def neighbour_counts(grid: IntArray) -> NDArray[np.int64]:
+    """Number of placed 4-neighbours of every cell."""
+    occ = np.pad((grid >= 0).astype(np.int64), 1)
+    return occ[:-2, 1:-1] + occ[2:, 1:-1] + occ[1:-1, :-2] + occ[1:-1, 2:]
+
+
+def fill(
+    compat: Compatibility, grid: IntArray, turns: IntArray, pool: list[int]
+) -> tuple[IntArray, IntArray]:
+    """Fill every hole of ``grid`` with pieces of ``pool`` (most-neighbours-first)."""
+    grid, turns = grid.copy(), turns.copy()
+    remaining = np.array(sorted(pool), dtype=np.int64)
+    holes = int((grid < 0).sum())
+    if len(remaining) < holes:
+        raise ValueError(f"{holes} holes but only {len(remaining)} pieces to fill them")
+    while (grid < 0).any():
+        counts = np.where(grid < 0, neighbour_counts(grid), -1)
+        y, x = divmod(int(np.argmax(counts)), grid.shape[1])
+        scores, _ = _hole_scores(compat, grid, turns, y, x, remaining)
+        k, r = divmod(int(np.argmin(scores)), 4)
+        grid[y, x] = remaining[k]
+        turns[y, x] = r
+        remaining = np.delete(remaining, k)
+    return grid, turns

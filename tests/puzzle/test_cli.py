@@ -1,0 +1,104 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+from typer.testing import CliRunner
+
+from agents.puzzle.cli import app
+from agents.puzzle.metrics import accuracy
+
+runner = CliRunner()
+
+
+@pytest.fixture()
+def photo_png(tmp_path: Path, photo: NDArray[np.uint8]) -> Path:
+    path = tmp_path / "photo.png"
+    cv2.imwrite(str(path), cv2.cvtColor(photo, cv2.COLOR_RGB2BGR))
+    return path
+
+
+def test_solve_writes_json_that_can_be_rescored(photo_png: Path, tmp_path: Path) -> None:
+    out_json, out_png = tmp_path / "r.json", tmp_path / "solved.png"
+    result = runner.invoke(
+        app,
+        ["solve", str(photo_png), "--seed", "3", "--json", str(out_json), "--out", str(out_png)],
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(out_json.read_text())
+    for key in ("direct", "neighbor", "perfect", "pieces", "rows", "cols", "seconds", "placement"):
+        assert key in data
+    assert (data["rows"], data["cols"], data["pieces"]) == (6, 8, 48)
+    cells = np.array(data["placement"], dtype=np.int64)
+    assert cells.shape == (6, 8, 2)
+    acc = accuracy(cells[:, :, 0], cells[:, :, 1])
+    assert (acc.direct, acc.neighbor, acc.perfect) == (data["direct"], data["neighbor"], True)
+    solved = cv2.imread(str(out_png))
+    assert solved.shape == (168, 224, 3)
+
+
+def test_a_cropped_image_warns_on_stderr(tmp_path: Path, photo: NDArray[np.uint8]) -> None:
+    path = tmp_path / "odd.png"
+    cv2.imwrite(str(path), photo[:100, :130])
+    result = runner.invoke(app, ["solve", str(path), "--piece-size", "20"])
+    assert result.exit_code == 0
+    assert "cropped to 120x100" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("make", "args", "message"),
+    [
+        ("missing", [], "no such file"),
+        ("text", [], "not an image"),
+        ("photo", ["--piece-size", "1"], "at least 2 px"),
+        ("tiny", [], "at least 2x2 pieces"),
+        ("photo", ["--resize", "big"], "--resize"),
+    ],
+)
+def test_bad_input_gives_a_message_and_non_zero_exit(
+    tmp_path: Path, photo_png: Path, make: str, args: list[str], message: str
+) -> None:
+    paths = {
+        "missing": tmp_path / "nope.png",
+        "text": tmp_path / "notes.png",
+        "photo": photo_png,
+        "tiny": tmp_path / "tiny.png",
+    }
+    paths["text"].write_text("not a picture")
+    cv2.imwrite(str(paths["tiny"]), np.zeros((30, 80, 3), dtype=np.uint8))
+    result = runner.invoke(app, ["solve", str(paths[make]), *args])
+    assert result.exit_code == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_bench_prints_a_table_and_writes_the_summary(photo_png: Path, tmp_path: Path) -> None:
+    from coordinator.cli import app as main_app
+
+    out = tmp_path / "bench.json"
+    result = runner.invoke(
+        main_app, ["bench", "puzzle", str(photo_png), "--seeds", "2", "--json", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "mean" in result.stdout
+    data = json.loads(out.read_text())
+    assert [(r["image"], r["seed"], r["mode"]) for r in data["results"]] == [
+        (str(photo_png), 0, "autonomous"),
+        (str(photo_png), 1, "autonomous"),
+    ]
+    summary = data["summary"]["autonomous"]
+    assert summary["perfect"] == 2 and summary["direct"] == 1.0
+    for key in ("neighbor", "seconds"):
+        assert key in summary
+
+
+def test_bench_rejects_an_unknown_mode(photo_png: Path) -> None:
+    from coordinator.cli import app as main_app
+
+    result = runner.invoke(main_app, ["bench", "puzzle", str(photo_png), "--mode", "jisa"])
+    assert result.exit_code == 2
+    assert "unknown mode" in result.stderr

@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.puzzle.compatibility import Compatibility
+from agents.puzzle.pieces import cut
+from agents.puzzle.trimming import apply_frame, fill, neighbour_counts, trim_frame
+
+
+def test_the_frame_holding_most_pieces_wins_in_portrait_too() -> None:
+    # Target is 2 rows x 3 cols; the assembly is a 3x2 portrait block plus a stray piece.
+    layout = np.array(
+        [[0, 0, 0, 0], [1, 0, 1, 0], [2, 1, 0, 0], [3, 1, 1, 0], [4, 2, 0, 0], [5, 2, 1, 0],
+         [6, 5, 4, 2]], dtype=np.int64,
+    )  # fmt: skip
+    frame = trim_frame(layout, 2, 3)
+    assert (frame.y, frame.x, frame.height, frame.width) == (0, 0, 3, 2)
+    assert frame.turns == 1 and frame.pieces_inside == 6
+    grid, turns, trimmed = apply_frame(layout, frame, 2, 3)
+    assert trimmed == [6]
+    # A counter-clockwise quarter turn of the portrait block.
+    np.testing.assert_array_equal(grid, [[1, 3, 5], [0, 2, 4]])
+    np.testing.assert_array_equal(turns, np.ones((2, 3)))
+
+
+def test_neighbour_counts() -> None:
+    grid = np.array([[0, -1, 1], [-1, -1, 2]], dtype=np.int64)
+    np.testing.assert_array_equal(neighbour_counts(grid), [[0, 2, 1], [1, 1, 1]])
+
+
+def test_filling_puts_removed_pieces_back(photo: NDArray[np.uint8]) -> None:
+    pieces, rows, cols = cut(photo, 28)
+    compat = Compatibility.from_pieces(pieces)
+    grid = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    turns = np.zeros_like(grid)
+    holes = [(0, 0), (2, 3), (2, 4), (5, 7)]
+    pool = []
+    for y, x in holes:
+        pool.append(int(grid[y, x]))
+        grid[y, x] = -1
+    filled, filled_turns = fill(compat, grid, turns, pool)
+    np.testing.assert_array_equal(filled, np.arange(rows * cols).reshape(rows, cols))
+    assert not filled_turns.any()
