@@ -128,13 +128,15 @@ class Compatibility:
 
     ``mgc[e, f]`` is the raw symmetric score; ``second[e]`` the second-smallest
     score of edge side ``e``; the normalised score of the pairing is
-    ``mgc[e, f] / max(second[e], second[f])``, i.e. the smaller of the two
-    directed normalised scores ``C'(e, f)`` and ``C'(f, e)``.
+    ``(mgc[e, f] + delta) / (max(second[e], second[f]) + delta)``, i.e. the smaller
+    of the two directed normalised scores ``C'(e, f)`` and ``C'(f, e)``, with a
+    tiny ``delta`` so that ties at 0 count as ambiguous (ratio 1).
     """
 
     mgc: FloatArray
     second: FloatArray
     best: IntArray
+    delta: np.float32
 
     @property
     def n_pieces(self) -> int:
@@ -154,19 +156,25 @@ class Compatibility:
             order = np.argsort(vals, axis=1, kind="stable")
             second[start : start + step] = np.take_along_axis(vals, order, axis=1)[:, 1]
             best[start : start + step] = np.take_along_axis(two, order, axis=1)[:, 0]
-        # Guard the normalisation against perfectly flat edges (score 0).
-        floor = np.float32(max(1e-6, float(np.median(second)) * 1e-6))
-        return cls(mgc, np.maximum(second, floor), best)
+        # Perfectly flat edges (saturated or constant pieces) score exactly 0 against each
+        # other, so their second-smallest score is 0 too. They are ambiguous, not certain:
+        # ``delta`` (far below any real score) makes 0 / 0 a ratio of 1.
+        delta = np.float32(max(1e-6, float(np.median(second)) * 1e-3))
+        return cls(mgc, second, best, delta)
 
     def normalised(self, e: IntArray, f: IntArray) -> FloatArray:
         """Normalised score of the pairings ``(e[k], f[k])``."""
+        d = self.delta
         return np.asarray(
-            self.mgc[e, f] / np.maximum(self.second[e], self.second[f]), dtype=np.float32
+            (self.mgc[e, f] + d) / (np.maximum(self.second[e], self.second[f]) + d),
+            dtype=np.float32,
         )
 
     def best_buddies(self, e: IntArray, f: IntArray) -> NDArray[np.bool_]:
-        """Whether each pairing is a best-buddy pair (each side the other's best match)."""
-        return np.asarray((self.best[e] == f) & (self.best[f] == e))
+        """Whether each pairing is a best-buddy pair: each side the other's *unique* best match
+        (a tie with the second-best, as between identical flat pieces, is no best buddy)."""
+        mutual = (self.best[e] == f) & (self.best[f] == e)
+        return np.asarray(mutual & (self.normalised(e, f) < 1.0))
 
     def nearest(self, k: int, start: int = 0) -> tuple[IntArray, IntArray]:
         """For every edge side ``e`` its ``start``-th to ``start+k-1``-th best partners.

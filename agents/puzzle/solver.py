@@ -9,8 +9,8 @@ from numpy.typing import NDArray
 
 from agents.puzzle.compatibility import Compatibility
 from agents.puzzle.pieces import FloatArray
-from agents.puzzle.tbr import TreeReconstruction
-from agents.puzzle.trimming import TrimFrame, apply_frame, fill, trim_frame
+from agents.puzzle.tbr import EdgeStatus, TreeReconstruction
+from agents.puzzle.trimming import TrimFrame, apply_frame, fill, solution_cost, trim_frames
 
 IntArray = NDArray[np.int64]
 
@@ -21,6 +21,10 @@ class SolverOptions:
 
     frame_constraint: bool = True
     best_buddies_first: bool = True
+    relax_frame: bool = True
+    #: Trim frames tried (most pieces inside first); each is filled and the completed
+    #: grid with the lowest solution_cost wins. 1 = the paper's single trim frame.
+    trim_candidates: int = 8
 
 
 @dataclass(frozen=True)
@@ -42,21 +46,39 @@ def reconstruct(
         compat,
         frame=(rows, cols) if options.frame_constraint else None,
         best_buddies_first=options.best_buddies_first,
+        relax_frame=options.relax_frame,
     )
     tbr.run()
     return tbr
 
 
-def finish(tbr: TreeReconstruction, rows: int, cols: int) -> Solution:
-    """Trim the largest cluster to the frame and fill the holes with everything else."""
+def complete(
+    tbr: TreeReconstruction, rows: int, cols: int, frame: TrimFrame
+) -> tuple[IntArray, IntArray]:
+    """Trim the largest cluster to ``frame`` and fill the holes with all other pieces."""
     ids = tbr.cluster_ids()
     main = tbr.layout(ids[0])
-    frame = trim_frame(main, rows, cols)
     grid, turns, trimmed = apply_frame(main, frame, rows, cols)
     pool = trimmed + [int(p) for c in ids[1:] for p in tbr.layout(c)[:, 0]]
-    grid, turns = fill(tbr.compatibility, grid, turns, pool)
-    merges = sum(1 for s in range(len(tbr.edges)) if tbr.status(s) == 1)
-    return Solution(grid, turns, frame, merges, len(ids))
+    return fill(tbr.compatibility, grid, turns, pool)
+
+
+def finish(tbr: TreeReconstruction, rows: int, cols: int, trim_candidates: int = 1) -> Solution:
+    """Trim and fill; with several candidate frames keep the lowest-cost completion."""
+    ids = tbr.cluster_ids()
+    frames = trim_frames(tbr.layout(ids[0]), rows, cols, trim_candidates)
+    best: tuple[float, int] | None = None
+    results = []
+    for k, frame in enumerate(frames):
+        grid, turns = complete(tbr, rows, cols, frame)
+        results.append((grid, turns))
+        cost = solution_cost(tbr.compatibility, grid, turns)
+        if best is None or cost < best[0]:
+            best = (cost, k)
+    assert best is not None
+    grid, turns = results[best[1]]
+    merges = sum(1 for e in tbr.edges if tbr.status(e.id) == EdgeStatus.USED)
+    return Solution(grid, turns, frames[best[1]], merges, len(ids))
 
 
 def solve(
@@ -64,4 +86,4 @@ def solve(
 ) -> Solution:
     compat = Compatibility.from_pieces(pieces)
     tbr = reconstruct(compat, rows, cols, options)
-    return finish(tbr, rows, cols)
+    return finish(tbr, rows, cols, options.trim_candidates)

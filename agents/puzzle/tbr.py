@@ -28,7 +28,8 @@ Everything is deterministic: the candidate order is a total order on
 Improvements over the paper, each optional (see docs): ``frame`` rejects merges
 whose bounding box cannot fit the known image size in either orientation;
 ``best_buddies_first`` takes edges whose two sides are each other's best match
-before all others (Paikin & Tal 2015).
+before all others (Paikin & Tal 2015). With ``relax_frame`` the frame constraint
+is dropped once no candidate edge can merge within it (undo history is cleared then).
 """
 
 from __future__ import annotations
@@ -148,12 +149,15 @@ class TreeReconstruction:
         *,
         frame: tuple[int, int] | None = None,
         best_buddies_first: bool = True,
+        relax_frame: bool = True,
         first_batch: int = FIRST_BATCH,
         max_partners: int = MAX_PARTNERS,
     ) -> None:
         self.compatibility = compatibility
         self.n_pieces = compatibility.n_pieces
         self.frame = frame
+        self.frame_active = frame is not None
+        self.relax_frame = relax_frame
         self.best_buddies_first = best_buddies_first
         n = self.n_pieces
         self._clusters: dict[int, _Cluster] = {}
@@ -219,7 +223,18 @@ class TreeReconstruction:
                 _, _, edge_id = heapq.heappop(self._heap)
                 if self._status[edge_id] == EdgeStatus.PENDING:
                     return self._edges[edge_id]
-            if self.is_complete() or not self._add_batch():
+            if self.is_complete():
+                return None
+            if self.frame_active and self.relax_frame:
+                # Constrained MST is stuck: the remaining clusters cannot merge within the
+                # frame (usually one misplaced piece widened a cluster). Finish without the
+                # frame and leave the overhang to trimming, as the paper does.
+                self.frame_active = False
+                again, self.e_unused = self.e_unused, []
+                self._requeue(again)
+                self._history.clear()
+                continue
+            if not self._add_batch():
                 return None
 
     # ------------------------------------------------------------------ queries
@@ -284,7 +299,7 @@ class TreeReconstruction:
         return turns, ty - ry, tx - rx
 
     def _fits_frame(self, bbox: tuple[int, int, int, int]) -> bool:
-        if self.frame is None:
+        if self.frame is None or not self.frame_active:
             return True
         h, w = bbox[2] - bbox[0] + 1, bbox[3] - bbox[1] + 1
         rows, cols = self.frame

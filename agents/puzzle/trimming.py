@@ -44,26 +44,48 @@ def _occupancy(layout: IntArray) -> NDArray[np.int64]:
     return occ
 
 
-def trim_frame(layout: IntArray, rows: int, cols: int) -> TrimFrame:
-    """The frame placement (landscape, then portrait) holding the most pieces of ``layout``."""
+def trim_frames(layout: IntArray, rows: int, cols: int, k: int = 1) -> list[TrimFrame]:
+    """The ``k`` frame placements (landscape and portrait) holding the most pieces of ``layout``.
+
+    Ranked by pieces inside, then orientation (landscape first), row, column.
+    """
     occ = _occupancy(layout)
     h, w = occ.shape
-    # Pad so the frame can also hang over the edges of a small cluster.
-    best: TrimFrame | None = None
+    found: list[TrimFrame] = []
     shapes = [(rows, cols, 0)] if rows == cols else [(rows, cols, 0), (cols, rows, 1)]
     for fh, fw, turns in shapes:
+        # Pad so the frame can also hang over the edges of a small cluster.
         pad = np.zeros((h + 2 * fh, w + 2 * fw), dtype=np.int64)
         pad[fh : fh + h, fw : fw + w] = occ
         s = np.zeros((pad.shape[0] + 1, pad.shape[1] + 1), dtype=np.int64)
         s[1:, 1:] = pad.cumsum(0).cumsum(1)
-        counts = s[fh:, fw:] - s[:-fh, fw:] - s[fh:, :-fw] + s[:-fh, :-fw]
-        idx = int(np.argmax(counts))  # first maximum in row-major order
-        cy, cx = divmod(idx, counts.shape[1])
-        cand = TrimFrame(cy - fh, cx - fw, fh, fw, turns, int(counts[cy, cx]))
-        if best is None or cand.pieces_inside > best.pieces_inside:
-            best = cand
-    assert best is not None
-    return best
+        counts = (s[fh:, fw:] - s[:-fh, fw:] - s[fh:, :-fw] + s[:-fh, :-fw]).ravel()
+        top = np.argsort(-counts, kind="stable")[:k]
+        for idx in top.tolist():
+            cy, cx = divmod(idx, s.shape[1] - fw)
+            found.append(TrimFrame(cy - fh, cx - fw, fh, fw, turns, int(counts[idx])))
+    found.sort(key=lambda f: (-f.pieces_inside, f.turns, f.y, f.x))
+    return found[:k]
+
+
+def trim_frame(layout: IntArray, rows: int, cols: int) -> TrimFrame:
+    """The frame placement holding the most pieces of ``layout`` (the paper's trim frame)."""
+    return trim_frames(layout, rows, cols, 1)[0]
+
+
+def solution_cost(compat: Compatibility, grid: IntArray, turns: IntArray) -> float:
+    """Sum of ``log(1 + normalised MGC)`` over all adjacent pairs of a grid (lower is better).
+
+    The logarithm keeps a few very bad pairs (normalised scores reach 1e3 where the
+    second-best score of an edge is tiny) from outweighing everything else.
+    """
+    left = 4 * grid[:, :-1] + (3 - turns[:, :-1]) % 4
+    right = 4 * grid[:, 1:] + (1 - turns[:, 1:]) % 4
+    top = 4 * grid[:-1] + (2 - turns[:-1]) % 4
+    bottom = 4 * grid[1:] + (0 - turns[1:]) % 4
+    e = np.concatenate([left.ravel(), top.ravel()])
+    f = np.concatenate([right.ravel(), bottom.ravel()])
+    return float(np.sum(np.log1p(compat.normalised(e, f).astype(np.float64))))
 
 
 def apply_frame(
