@@ -1,0 +1,99 @@
+"""GMapping parameters, with GMapping's defaults (Grisetti, Stachniss, Burgard 2007).
+
+Names follow GMapping's own (snake_case of ``linearUpdate``, ``resampleThreshold``,
+...), so a value read off a GMapping configuration carries over unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """Every tunable of the Rao-Blackwellized particle filter.
+
+    Units: metres, radians. ``sigma`` and ``lsigma`` are GMapping's: the score of a
+    beam is ``exp(-d**2 / sigma)`` and its log-likelihood ``-d**2 / lsigma`` with
+    ``d`` the distance (m) from the beam end to the nearest hit in the kernel.
+    """
+
+    particles: int = 30
+    # Scan matching (GMapping: sigma, kernelSize, lstep, astep, iterations, lsigma, ogain).
+    sigma: float = 0.05
+    kernel_size: int = 1
+    lstep: float = 0.05
+    astep: float = 0.05
+    iterations: int = 5
+    lsigma: float = 0.075
+    ogain: float = 3.0
+    lskip: int = 0
+    minimum_score: float = 0.0
+    # Motion model (GMapping: srr, srt, str, stt).
+    srr: float = 0.1
+    srt: float = 0.2
+    str: float = 0.1
+    stt: float = 0.2
+    # When to run the full update, and when to resample.
+    linear_update: float = 1.0
+    angular_update: float = 0.5
+    resample_threshold: float = 0.5
+    # Laser: beams longer than max_range are ignored, beams longer than max_urange
+    # (usable range) clear free space up to max_urange but mark no hit.
+    max_range: float = 80.0
+    max_urange: float = 80.0
+    # Map: resolution ``delta`` and the initial extent (it grows as needed).
+    delta: float = 0.05
+    xmin: float = -10.0
+    ymin: float = -10.0
+    xmax: float = 10.0
+    ymax: float = 10.0
+    # Log-odds occupancy update (ours: GMapping counts hits/visits instead).
+    l_occ: float = 0.85
+    l_free: float = -0.4
+    l_min: float = -4.0
+    l_max: float = 4.0
+    # A cell with log-odds above this counts as occupied for matching and maps.
+    occ_threshold: float = 0.0
+    # Map deltas: a full keyframe every ``keyframe_every`` deltas.
+    keyframe_every: int = 10
+
+    def __post_init__(self) -> None:
+        def positive(name: str) -> None:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+        for name in (
+            "particles", "sigma", "lstep", "astep", "lsigma", "ogain", "linear_update",
+            "angular_update", "max_range", "max_urange", "delta", "l_occ", "l_max",
+            "keyframe_every",
+        ):
+            positive(name)
+        for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not 0.0 <= self.resample_threshold <= 1.0:
+            raise ValueError("resample_threshold must be in [0, 1]")
+        if self.l_free >= 0 or self.l_min >= 0:
+            raise ValueError("l_free and l_min must be negative")
+        if self.xmin >= self.xmax or self.ymin >= self.ymax:
+            raise ValueError("map extent must have xmin < xmax and ymin < ymax")
+
+    def replace(self, **changes: Any) -> SlamConfig:
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+# The paper's laser range sets (Table "Experimentation sets"): read as GMapping's
+# (maxUrange, maxRange) pairs.
+LASER_RANGE_SETS: dict[str, tuple[float, float]] = {
+    "A": (5.5, 6.1),
+    "B": (7.5, 8.1),
+    "C": (9.5, 10.1),
+}

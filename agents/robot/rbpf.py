@@ -1,0 +1,288 @@
+"""The Rao-Blackwellized particle filter (GMapping style) as a reducer.
+
+Theory of operation
+-------------------
+``RBPF.step(event)`` consumes one input event and returns the output events it
+causes; that is the whole interface (DESIGN.md rule 1). The filter never reads a
+clock (time is the event's ``stamp_ns``), draws randomness only from its own
+``numpy.random.Generator`` seeded from ``seed``, and does no I/O: the same seed
+and the same events give the same outputs and the same maps, bit for bit.
+
+Inputs:
+- ``LaserScan``: ranges + beam angles + the odometry pose at that scan. Every scan
+  propagates the particles with the motion model (paper: pose propagation). Once
+  the robot has travelled ``linear_update`` or turned ``angular_update`` since the
+  last full update, the full update runs: scan matching of every particle in its
+  own map, importance weighting with the scan likelihood, N_eff, low-variance
+  resampling when ``N_eff < resample_threshold * N``, and the map update.
+- ``Odometry``: an odometry pose between scans (propagation only).
+- ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
+  pose is drawn from ``N(mu, Sigma)``, then scan-matched against the last full
+  scan and importance-weighted (the paper's SC handler).
+
+Outputs: one ``PoseEstimate`` per scan / correction (best particle, weighted
+mean and covariance of the particle cloud, ``n_eff``) and, after every map
+update, one ``MapDelta`` of the best particle's occupancy map (the cells that
+changed since the previous delta; a full keyframe every ``keyframe_every``
+deltas, whenever the grid grows, and whenever the best particle changes).
+
+Weights follow GMapping: each particle accumulates the log-likelihood of its
+scans; normalised weights are ``exp((l_i - max l) / (ogain * N))``; resampling
+resets them. ``n_eff = 1 / sum(w_i**2)`` on the normalised weights.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot.config import SlamConfig
+from agents.robot.events import (
+    LaserScan,
+    MapDelta,
+    Odometry,
+    Output,
+    PoseCorrection,
+    PoseEstimate,
+    as_pose,
+)
+from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
+from agents.robot.motion_model import draw_from_motion, relative_motion, wrap_angle
+from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
+
+FloatArray = NDArray[np.float64]
+
+
+def n_eff(weights: FloatArray) -> float:
+    """Effective sample size ``1 / sum(w_i^2)`` of normalised weights (paper eq. N_eff)."""
+    w = np.asarray(weights, dtype=np.float64)
+    total = w.sum()
+    if not (total > 0 and np.all(w >= 0)):
+        raise ValueError("weights must be non-negative with a positive sum")
+    w = w / total
+    return float(1.0 / np.sum(w * w))
+
+
+
+@dataclass
+class _Memory:
+    last_odom: FloatArray | None = None
+    moved_linear: float = 0.0
+    moved_angular: float = 0.0
+    last_beams: Beams | None = None
+    last_map: NDArray[np.int8] | None = None
+    last_geometry: GridGeometry | None = None
+    last_best: int = -1
+    deltas: int = 0
+    scans: int = 0
+    updates: int = 0
+    resamples: int = 0
+    maps_copied: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class RBPF:
+    """GMapping-style RBPF; see the module docstring for the event contract."""
+
+    def __init__(self, config: SlamConfig | None = None, seed: int = 0,
+                 initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+        self.config = config or SlamConfig()
+        cfg = self.config
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        start = as_pose(initial_pose, "initial_pose")
+        n = cfg.particles
+        self.poses = np.repeat(start[None, :], n, axis=0)
+        self.log_weights = np.zeros(n)  # reset on resampling (GMapping ``weight``)
+        self.weight_sums = np.zeros(n)  # kept through resampling (GMapping ``weightSum``)
+        self.n_eff = float(n)
+        geometry = GridGeometry.covering(start[0] + cfg.xmin, start[1] + cfg.ymin,
+                                         start[0] + cfg.xmax, start[1] + cfg.ymax, cfg.delta)
+        self.maps = ParticleMaps(n, geometry, cfg.kernel_size, cfg.occ_threshold)
+        self.memory = _Memory()
+
+    # ----------------------------------------------------------------- queries
+    @property
+    def best(self) -> int:
+        return int(np.argmax(self.weight_sums))
+
+    @property
+    def scans(self) -> int:
+        return self.memory.scans
+
+    @property
+    def updates(self) -> int:
+        return self.memory.updates
+
+    def weights(self) -> FloatArray:
+        gain = 1.0 / (self.config.ogain * len(self.log_weights))
+        w = np.exp(gain * (self.log_weights - self.log_weights.max()))
+        return np.asarray(w / w.sum(), dtype=np.float64)
+
+    def best_occupancy(self) -> NDArray[np.int8]:
+        return self.maps.occupancy(self.best, self.config.occ_threshold)
+
+    def digest(self) -> str:
+        """Cheap stable digest of the state: best pose, weights, best particle's map."""
+        h = hashlib.blake2b(digest_size=16)
+        h.update(self.poses[self.best].tobytes())
+        h.update(self.log_weights.tobytes())
+        h.update(self.maps.logodds(self.best).tobytes())
+        return h.hexdigest()
+
+    def estimate(self, stamp_ns: int, updated: bool, resampled: bool,
+                 corrected: bool = False) -> PoseEstimate:
+        w = self.weights()
+        p = self.poses
+        mean_th = float(np.arctan2((w * np.sin(p[:, 2])).sum(), (w * np.cos(p[:, 2])).sum()))
+        mean = np.array([(w * p[:, 0]).sum(), (w * p[:, 1]).sum(), mean_th])
+        d = p - mean
+        d[:, 2] = wrap_angle(d[:, 2])
+        cov = (d * w[:, None]).T @ d
+        return PoseEstimate(stamp_ns, p[self.best].copy(), mean, cov, self.n_eff, updated,
+                            resampled, corrected)
+
+    # ------------------------------------------------------------------ reducer
+    def step(self, event: LaserScan | Odometry | PoseCorrection) -> list[Output]:
+        if isinstance(event, LaserScan):
+            return self._scan(event)
+        if isinstance(event, Odometry):
+            self._propagate(event.pose)
+            return []
+        if isinstance(event, PoseCorrection):
+            return self._correct(event)
+        raise TypeError(f"RBPF cannot consume {type(event).__name__}")
+
+    def _propagate(self, odom: FloatArray) -> None:
+        m, cfg = self.memory, self.config
+        if m.last_odom is not None:
+            d = relative_motion(m.last_odom, odom)
+            if np.any(d != 0):
+                self.poses = draw_from_motion(self.poses, m.last_odom, odom, cfg.srr, cfg.srt,
+                                              cfg.str, cfg.stt, self.rng)
+            m.moved_linear += float(np.hypot(d[0], d[1]))
+            m.moved_angular += abs(float(d[2]))
+        m.last_odom = odom
+
+    def _scan(self, scan: LaserScan) -> list[Output]:
+        m, cfg = self.memory, self.config
+        first = m.scans == 0
+        self._propagate(scan.odom)
+        m.scans += 1
+        due = m.moved_linear >= cfg.linear_update or m.moved_angular >= cfg.angular_update
+        if not first and not due:
+            return [self.estimate(scan.stamp_ns, False, False)]
+        m.moved_linear = m.moved_angular = 0.0
+        beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
+        resampled = False
+        if not first and len(beams.hit_xy) > 0:
+            m.updates += 1
+            field_ = self._field(self.poses, beams)
+            matched, score = optimize(field_, self.poses, beams, cfg)
+            accept = score > cfg.minimum_score
+            self.poses[accept] = matched[accept]
+            _, ll = likelihood(field_, self.poses, beams)
+            self.log_weights += ll
+            self.weight_sums += ll
+            resampled = self._weigh_and_resample()
+        m.last_beams = beams
+        self._register(scan)
+        return [self.estimate(scan.stamp_ns, True, resampled), self._map_delta(scan.stamp_ns)]
+
+    def _correct(self, event: PoseCorrection) -> list[Output]:
+        m, cfg = self.memory, self.config
+        n = cfg.particles
+        # Cholesky of a PSD matrix that may be singular: eigen-decomposition instead.
+        vals, vecs = np.linalg.eigh(event.sigma)
+        root = vecs * np.sqrt(np.clip(vals, 0.0, None))
+        self.poses = event.mu[None, :] + self.rng.standard_normal((n, 3)) @ root.T
+        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+        resampled = False
+        if m.last_beams is not None and len(m.last_beams.hit_xy) > 0:
+            field_ = self._field(self.poses, m.last_beams)
+            matched, score = optimize(field_, self.poses, m.last_beams, cfg)
+            accept = score > cfg.minimum_score
+            self.poses[accept] = matched[accept]
+            _, ll = likelihood(field_, self.poses, m.last_beams)
+            # The old weights judged poses the supervisor has just overruled.
+            self.log_weights = ll.copy()
+            self.weight_sums = ll.copy()
+            resampled = self._weigh_and_resample()
+        return [self.estimate(event.stamp_ns, False, resampled, corrected=True)]
+
+    # ----------------------------------------------------------------- helpers
+    def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
+        return KernelField.of(self.maps, self.config)
+
+    def _weigh_and_resample(self) -> bool:
+        cfg, m = self.config, self.memory
+        w = self.weights()
+        n = len(w)
+        self.n_eff = n_eff(w)
+        if self.n_eff >= cfg.resample_threshold * n:
+            return False
+        # Low-variance (systematic) resampling.
+        positions = (self.rng.uniform(0.0, 1.0 / n) + np.arange(n) / n)
+        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1).astype(np.int64)
+        self.poses = self.poses[idx]
+        self.weight_sums = self.weight_sums[idx]
+        self.log_weights = np.zeros(n)
+        m.maps_copied += self.maps.resample(idx)
+        m.resamples += 1
+        return True
+
+    def _register(self, scan: LaserScan) -> None:
+        cfg = self.config
+        r = scan.ranges
+        use = (r > 0) & (r <= cfg.max_range) & np.isfinite(r)
+        r, a = r[use], scan.angles[use]
+        hit = r < cfg.max_urange
+        r = np.minimum(r, cfg.max_urange)
+        p = self.poses
+        ang = p[:, 2:3] + a[None, :]
+        ex = p[:, 0:1] + r[None, :] * np.cos(ang)
+        ey = p[:, 1:2] + r[None, :] * np.sin(ang)
+        xmin = min(float(ex.min(initial=np.inf)), float(p[:, 0].min()))
+        ymin = min(float(ey.min(initial=np.inf)), float(p[:, 1].min()))
+        xmax = max(float(ex.max(initial=-np.inf)), float(p[:, 0].max()))
+        ymax = max(float(ey.max(initial=-np.inf)), float(p[:, 1].max()))
+        self.maps.ensure_contains(xmin, ymin, xmax, ymax)
+        g = self.maps.geometry
+        start = g.to_cells(p[:, :2])
+        end = g.to_cells(np.stack([ex, ey], axis=-1))
+        is_hit = np.broadcast_to(hit[None, :], ex.shape)
+        self.maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max)
+
+    def _map_delta(self, stamp_ns: int) -> MapDelta:
+        m, cfg = self.memory, self.config
+        best = self.best
+        occ = self.maps.occupancy(best, cfg.occ_threshold)
+        g = self.maps.geometry
+        keyframe = (m.last_map is None or m.last_geometry != g
+                    or m.deltas % cfg.keyframe_every == 0)
+        if keyframe:
+            delta = MapDelta(stamp_ns, m.deltas, True, g, np.zeros(0, dtype=np.int64),
+                             occ.reshape(-1).copy())
+        else:
+            assert m.last_map is not None
+            index = np.flatnonzero(occ.reshape(-1) != m.last_map.reshape(-1)).astype(np.int64)
+            delta = MapDelta(stamp_ns, m.deltas, False, g, index, occ.reshape(-1)[index].copy())
+        m.last_map, m.last_geometry, m.last_best = occ, g, best
+        m.deltas += 1
+        return delta
+
+
+__all__ = [
+    "RBPF",
+    "LaserScan",
+    "MapDelta",
+    "Odometry",
+    "Output",
+    "PoseCorrection",
+    "PoseEstimate",
+    "n_eff",
+    "occupancy_from_logodds",
+]

@@ -1,0 +1,156 @@
+"""GMapping-style scan matching and scan likelihood, batched over particles.
+
+Score (GMapping ``ScanMatcher::score``): a beam that ends within ``kernel_size``
+cells of an occupied cell, while the point a little before its end (``sqrt(2)``
+cells back along the beam) is not occupied, scores ``exp(-d**2 / sigma)`` with
+``d`` the distance between the two cells' centres; the scan's score is the sum.
+Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
+``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
+
+Fast evaluation: instead of searching the kernel for every beam of every
+candidate pose, each particle map carries a *kernel field* (``ParticleMaps.field``,
+kept up to date incrementally by the map update): per cell, the offset of the
+nearest occupied cell within the kernel. A candidate pose then costs two gathers
+per beam (the field at the end point and at the free point). The free-cell test
+is made once per beam instead of once per kernel cell, and ``d`` is measured to
+the centre of the occupied cell rather than to the mean of its hits
+(simplifications of GMapping, which stores hit sums per cell).
+
+Optimisation (``ScanMatcher::optimize``): hill climbing over the six moves
++-lstep in x, y and +-astep in theta; when no move improves the score the steps
+are halved, up to ``iterations`` times. All particles climb in lock step; a
+particle that has converged drops out of the batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot.config import SlamConfig
+from agents.robot.grid import GridGeometry, ParticleMaps
+
+FloatArray = NDArray[np.float64]
+NULL_LIKELIHOOD = -0.5
+FREE_CELL_RATIO = float(np.sqrt(2.0))
+
+_MOVES = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
+)
+
+
+@dataclass(frozen=True)
+class Beams:
+    """The beams of one scan used for matching, in the sensor frame."""
+
+    hit_xy: FloatArray  # (B, 2) end points of beams shorter than the usable range
+    free_xy: FloatArray  # (B, 2) the matching "free" points, sqrt(2) cells before the end
+
+    @staticmethod
+    def from_scan(ranges: FloatArray, angles: FloatArray, cfg: SlamConfig) -> Beams:
+        keep = (ranges > 0) & (ranges < cfg.max_urange) & np.isfinite(ranges)
+        if cfg.lskip > 0:
+            skip = np.zeros_like(keep)
+            skip[:: cfg.lskip + 1] = True
+            keep &= skip
+        r, a = ranges[keep], angles[keep]
+        direction = np.stack([np.cos(a), np.sin(a)], axis=1)
+        free_r = np.maximum(r - cfg.delta * FREE_CELL_RATIO, 0.0)
+        return Beams(direction * r[:, None], direction * free_r[:, None])
+
+
+@dataclass(frozen=True)
+class KernelField:
+    """Read-only view of the particles' kernel fields, scoring beams against them."""
+
+    maps: ParticleMaps
+    sigma: float
+    lsigma: float
+
+    @staticmethod
+    def of(maps: ParticleMaps, cfg: SlamConfig) -> KernelField:
+        return KernelField(maps, cfg.sigma, cfg.lsigma)
+
+    def evaluate(self, particles: NDArray[np.int64], poses: FloatArray, beams: Beams,
+                 with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
+        """Score (and optionally log-likelihood) of poses (P, C, 3) for each particle.
+
+        ``d`` is the distance from the beam's (continuous) end point to the centre of
+        the nearest occupied cell of the kernel, which gives the hill climbing a
+        slope inside a cell.
+        """
+        g: GridGeometry = self.maps.geometry
+        c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
+        # Pose and beams in cell units, so that floor() gives the cell directly.
+        tx = ((poses[..., 0] - g.x0) / g.delta)[..., None]
+        ty = ((poses[..., 1] - g.y0) / g.delta)[..., None]
+        slot = self.maps.slot_of[particles].reshape((-1,) + (1,) * (poses.ndim - 1))
+        field = self.maps.field.reshape(-1)
+
+        def lookup(pts: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.uint8]]:
+            px, py = pts[:, 0] / g.delta, pts[:, 1] / g.delta
+            u = c * px - s * py + tx
+            v = s * px + c * py + ty
+            cu, cv = np.floor(u), np.floor(v)
+            col, row = cu.astype(np.int64), cv.astype(np.int64)
+            inside = (col >= 0) & (col < g.cols) & (row >= 0) & (row < g.rows)
+            idx = (slot * g.rows + np.clip(row, 0, g.rows - 1)) * g.cols + np.clip(
+                col, 0, g.cols - 1)
+            code = np.where(inside, field[idx], 0).astype(np.uint8)
+            return u - cu, v - cv, code
+
+        fu, fv, code = lookup(beams.hit_xy)
+        _, _, free_code = lookup(beams.free_xy)
+        code[free_code == self.maps.occupied_code] = 0
+        off = self.maps.offset_lut[code]
+        d2 = ((fu - 0.5 - off[..., 1]) ** 2 + (fv - 0.5 - off[..., 0]) ** 2) * (g.delta * g.delta)
+        found = code > 0
+        score = np.where(found, np.exp(-d2 / self.sigma), 0.0).sum(axis=-1)
+        if not with_likelihood:
+            return score, None
+        ll = np.where(found, -d2 / self.lsigma, NULL_LIKELIHOOD / self.lsigma).sum(axis=-1)
+        return score, ll
+
+
+def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig) -> tuple[
+        FloatArray, FloatArray]:
+    """Hill-climb every particle's pose (N, 3); returns (best poses, best scores)."""
+    n = poses.shape[0]
+    everyone = np.arange(n, dtype=np.int64)
+    current = poses.copy()
+    current_score, _ = field.evaluate(everyone, current[:, None, :], beams)
+    current_score = current_score[:, 0]
+    best_score = np.full(n, -np.inf)
+    ldelta = np.full(n, cfg.lstep)
+    adelta = np.full(n, cfg.astep)
+    refinement = np.zeros(n, dtype=np.int64)
+    active = np.ones(n, dtype=bool)
+    while active.any():
+        a = np.flatnonzero(active)
+        stalled = best_score[a] >= current_score[a]
+        refinement[a[stalled]] += 1
+        ldelta[a[stalled]] *= 0.5
+        adelta[a[stalled]] *= 0.5
+        best_score[a] = current_score[a]
+        step = np.stack([ldelta[a], ldelta[a], adelta[a]], axis=1)
+        candidates = current[a][:, None, :] + _MOVES[None, :, :] * step[:, None, :]
+        scores, _ = field.evaluate(a, candidates, beams)
+        pick = np.argmax(scores, axis=1)
+        top = scores[np.arange(len(a)), pick]
+        better = top > current_score[a]
+        current[a[better]] = candidates[np.flatnonzero(better), pick[better]]
+        current_score[a[better]] = top[better]
+        active[a] = (current_score[a] > best_score[a]) | (refinement[a] < cfg.iterations)
+    current[:, 2] = (current[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return current, current_score
+
+
+def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[FloatArray,
+                                                                           FloatArray]:
+    """(score, log-likelihood) of each particle's pose (N, 3) in its own map."""
+    everyone = np.arange(poses.shape[0], dtype=np.int64)
+    score, ll = field.evaluate(everyone, poses[:, None, :], beams, with_likelihood=True)
+    assert ll is not None
+    return score[:, 0], ll[:, 0]

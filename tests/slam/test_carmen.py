@@ -1,0 +1,112 @@
+"""The CARMEN log player: line kinds, beam geometry, malformed lines, odometry."""
+
+from __future__ import annotations
+
+import gzip
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.robot.events import LaserScan, Odometry
+from agents.sim.carmen import (
+    CarmenFormatError,
+    beam_angles,
+    build_log,
+    format_flaser,
+    parse_lines,
+    read_carmen,
+    synthesise_odometry,
+)
+
+
+def _robotlaser(n: int, pose: tuple[float, float, float], stamp: float) -> str:
+    ranges = " ".join(["2.5"] * n)
+    p = " ".join(str(v) for v in pose)
+    return (f"ROBOTLASER1 0 -1.5708 3.14159 {math.pi / (n - 1)} 80 0.01 0 {n} {ranges} 0 "
+            f"{p} {p} 0 0 0.5 0.2 0 {stamp} host {stamp}")
+
+
+def test_reads_all_three_line_kinds(tmp_path: Path) -> None:
+    lines = [
+        "# comment",
+        "PARAM robot_width 0.41 nohost 0",
+        "ODOM 0.0 0.0 0.0 0 0 0 1.0 host 1.0",
+        format_flaser(np.full(180, 3.0), np.array([0.0, 0, 0]), np.array([0.1, 0, 0]), 1.5),
+        "ODOM 0.5 0.0 0.1 0 0 0 2.0 host 2.0",
+        _robotlaser(361, (1.0, 0.0, 0.2), 2.5),
+        "NEFF 29.5",
+    ]
+    path = tmp_path / "tiny.log.gz"
+    with gzip.open(path, "wt") as f:
+        f.write("\n".join(lines) + "\n")
+    log = read_carmen(path)
+    assert not log.corrected and log.ground_truth is None
+    assert [s.ranges.shape[0] for s in log.scans] == [180, 361]
+    assert len(log.odometry) == 2
+    kinds = [type(e).__name__ for e in log.events()]
+    assert kinds == ["Odometry", "LaserScan", "Odometry", "LaserScan"]
+    first = log.scans[0]
+    assert isinstance(first, LaserScan) and np.allclose(first.odom, [0.1, 0, 0])
+    assert first.stamp_ns == 1_500_000_000
+    assert np.isclose(log.scans[1].angles[-1], math.pi / 2, atol=1e-4)
+    assert isinstance(log.odometry[1], Odometry) and np.allclose(log.odometry[1].pose,
+                                                                 [0.5, 0, 0.1])
+    # Same content, plain text.
+    plain = tmp_path / "tiny.log"
+    plain.write_text("\n".join(lines) + "\n")
+    assert len(read_carmen(plain).scans) == 2
+
+
+def test_beam_geometry_over_180_degrees() -> None:
+    for n, res in ((180, 1.0), (181, 1.0), (360, 0.5), (361, 0.5)):
+        a = np.degrees(beam_angles(n))
+        assert a[0] == pytest.approx(-90.0)
+        assert np.allclose(np.diff(a), res)
+    assert np.degrees(beam_angles(361))[-1] == pytest.approx(90.0)
+
+
+@pytest.mark.parametrize("bad, reason", [
+    ("FLASER 3 1.0 2.0 0 0 0 0 0 0 1.0 host 1.0", "needs"),
+    ("FLASER 3 1.0 2.0 x 0 0 0 0 0 0 1.0 host 1.0", "not a number"),
+    ("ODOM 0 0 0 0 0 1.0 host 1.0", "ODOM needs 10"),
+    ("FLASER three 1 2 3", "not an integer"),
+])
+def test_rejects_malformed_line_with_its_number(bad: str, reason: str) -> None:
+    good = format_flaser(np.full(180, 3.0), np.zeros(3), np.zeros(3), 1.0)
+    with pytest.raises(CarmenFormatError) as err:
+        parse_lines(["PARAM a b", good, bad, good], source="x.log")
+    assert err.value.line_number == 3
+    assert "line 3" in str(err.value) and reason in str(err.value)
+
+
+def test_corrected_log_gets_seeded_synthetic_odometry() -> None:
+    truth = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.5], [2.5, 1.0, 1.0]])
+    lines = [format_flaser(np.full(180, 3.0), p, p, float(k)) for k, p in enumerate(truth)]
+    lasers, odoms = parse_lines(lines)
+    log = build_log(lasers, odoms, noise_seed=3)
+    assert log.corrected and log.ground_truth is not None
+    assert np.allclose(log.ground_truth, truth, atol=1e-6)
+    odom = log.odometry_at_scans
+    assert np.allclose(odom[0], truth[0])
+    assert not np.allclose(odom[1:], truth[1:], atol=1e-4)
+    assert np.array_equal(odom, build_log(lasers, odoms, noise_seed=3).odometry_at_scans)
+    assert not np.array_equal(odom, build_log(lasers, odoms, noise_seed=4).odometry_at_scans)
+
+
+def test_synthetic_odometry_noise_matches_the_default_model() -> None:
+    # 1 m straight steps: sigma = 0.05 * 1 + 0.01 = 0.06 m on dx and dy.
+    truth = np.zeros((20001, 3))
+    truth[:, 0] = np.arange(20001)
+    odom = synthesise_odometry(truth, noise_seed=0)
+    from agents.robot.motion_model import relative_motion
+    steps = relative_motion(odom[:-1], odom[1:])
+    assert np.std(steps[:, 0]) == pytest.approx(0.06, rel=0.05)
+    assert np.std(steps[:, 1]) == pytest.approx(0.06, rel=0.05)
+    assert np.std(steps[:, 2]) == pytest.approx(math.radians(0.2), rel=0.05)
+
+
+def test_shared_log_parses(freiburg_log: Path) -> None:
+    log = read_carmen(freiburg_log)
+    assert log.corrected and log.beams == 360 and len(log.scans) == 292

@@ -1,0 +1,119 @@
+"""Motion model, N_eff, ray casting and grid bookkeeping on hand-made cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.robot.config import SlamConfig
+from agents.robot.grid import FREE, OCCUPIED, UNKNOWN, GridGeometry, ParticleMaps, trace_rays
+from agents.robot.motion_model import compose, draw_from_motion, relative_motion
+from agents.robot.rbpf import n_eff
+
+
+def _spread(step: tuple[float, float, float]) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    poses = np.zeros((4000, 3))
+    out = draw_from_motion(poses, np.zeros(3), np.array(step), 0.1, 0.2, 0.1, 0.2, rng)
+    return np.asarray(out.std(axis=0))
+
+
+def test_motion_model_spread_grows_with_motion() -> None:
+    small, large = _spread((0.1, 0.0, 0.0)), _spread((1.0, 0.0, 0.0))
+    assert np.all(large > 5 * small)
+    turn_small, turn_large = _spread((0.0, 0.0, 0.1)), _spread((0.0, 0.0, 1.0))
+    assert turn_large[2] > 5 * turn_small[2]
+
+
+def test_motion_model_zero_motion_has_no_spread_and_mean_follows_odometry() -> None:
+    assert np.all(_spread((0.0, 0.0, 0.0)) == 0)
+    rng = np.random.default_rng(2)
+    start = np.array([1.0, 2.0, np.pi / 2])
+    out = draw_from_motion(np.repeat(start[None], 4000, 0), np.zeros(3), np.array([1.0, 0, 0]),
+                           0.1, 0.2, 0.1, 0.2, rng)
+    assert np.allclose(out[:, :2].mean(axis=0), [1.0, 3.0], atol=0.02)
+
+
+def test_compose_and_relative_motion_are_inverse() -> None:
+    a = np.array([1.0, -2.0, 0.7])
+    b = np.array([-0.5, 3.0, -2.9])
+    assert np.allclose(compose(a, relative_motion(a, b)), b)
+
+
+def test_n_eff_uniform_is_n_and_single_is_one() -> None:
+    assert n_eff(np.full(30, 1 / 30)) == pytest.approx(30.0)
+    w = np.zeros(30)
+    w[7] = 1.0
+    assert n_eff(w) == pytest.approx(1.0)
+    assert 1.0 < n_eff(np.array([0.7, 0.2, 0.1])) < 3.0
+    with pytest.raises(ValueError):
+        n_eff(np.zeros(3))
+
+
+def test_trace_rays_hand_made_cells() -> None:
+    start = np.array([[0, 0], [0, 0], [2, 2], [0, 0]])
+    end = np.array([[4, 0], [0, -3], [5, 5], [4, 2]])
+    cols, rows, ray = trace_rays(start, end)
+    cells = {k: list(zip(cols[ray == k].tolist(), rows[ray == k].tolist(), strict=True))
+             for k in range(4)}
+    assert cells[0] == [(0, 0), (1, 0), (2, 0), (3, 0)]
+    assert cells[1] == [(0, 0), (0, -1), (0, -2)]
+    assert cells[2] == [(2, 2), (3, 3), (4, 4)]
+    # slope 1/2: rows floor(t/2 + 1/2) = 0, 1, 1, 2 (half rounds up)
+    assert cells[3] == [(0, 0), (1, 1), (2, 1), (3, 2)]
+
+
+def test_integrate_marks_free_and_hit_cells_exactly() -> None:
+    g = GridGeometry(0.0, 0.0, 1.0, 5, 6)
+    maps = ParticleMaps(1, g)
+    start = np.array([[0, 2]])
+    end = np.array([[[5, 2], [0, 4]]])
+    hit = np.array([[True, False]])  # second beam is a max-range beam: clears only
+    maps.integrate(start, end, hit, 0.85, -0.4, -4.0, 4.0)
+    occ = maps.occupancy(0)
+    expected = np.full((5, 6), UNKNOWN, dtype=np.int8)
+    expected[2, 0:5] = FREE
+    expected[2, 5] = OCCUPIED
+    expected[3, 0] = FREE
+    expected[4, 0] = FREE
+    assert np.array_equal(occ, expected)
+    # Log-odds: once per scan, even though both beams start in cell (0, 2).
+    assert maps.logodds(0)[2, 0] == pytest.approx(-0.4)
+    assert maps.logodds(0)[2, 5] == pytest.approx(0.85)
+    # The kernel field knows the occupied cell and its neighbours.
+    assert maps.field[0, 2, 5] == maps.occupied_code
+    assert maps.field[0, 1, 4] > 0 and maps.field[0, 0, 3] == 0
+
+
+def test_resample_copies_only_duplicates() -> None:
+    g = GridGeometry(0.0, 0.0, 1.0, 2, 2)
+    maps = ParticleMaps(4, g)
+    for i in range(4):
+        maps.data[maps.slot_of[i]] = i
+    copied = maps.resample(np.array([1, 1, 1, 3]))
+    assert copied == 2
+    assert [int(maps.data[maps.slot_of[i]][0, 0]) for i in range(4)] == [1, 1, 1, 3]
+    assert len(set(maps.slot_of.tolist())) == 4
+
+
+def test_grid_grows_and_keeps_contents() -> None:
+    maps = ParticleMaps(2, GridGeometry.covering(-1, -1, 1, 1, 0.5))
+    maps.data[:, 0, 0] = 7
+    x0, y0 = maps.geometry.x0, maps.geometry.y0
+    assert maps.ensure_contains(-3.0, -1.0, 1.0, 4.0, margin=0.0)
+    dc, dr = maps.geometry.offset_of(GridGeometry(x0, y0, 0.5, 1, 1))
+    assert np.all(maps.data[:, dr, dc] == 7)
+    assert maps.geometry.contains(-3.0, -1.0, 1.0, 4.0)
+
+
+def test_config_defaults_are_gmapping_and_validated() -> None:
+    c = SlamConfig()
+    assert (c.particles, c.linear_update, c.angular_update, c.resample_threshold) == (
+        30, 1.0, 0.5, 0.5)
+    assert (c.sigma, c.kernel_size, c.lstep, c.astep, c.iterations, c.lsigma, c.ogain) == (
+        0.05, 1, 0.05, 0.05, 5, 0.075, 3.0)
+    assert (c.srr, c.srt, c.str, c.stt, c.delta) == (0.1, 0.2, 0.1, 0.2, 0.05)
+    with pytest.raises(ValueError):
+        SlamConfig(particles=0)
+    with pytest.raises(ValueError):
+        SlamConfig(resample_threshold=1.5)
