@@ -22,9 +22,12 @@ class SolverOptions:
     frame_constraint: bool = True
     best_buddies_first: bool = True
     relax_frame: bool = True
+    merge_support: bool = False
     #: Trim frames tried (most pieces inside first); each is filled and the completed
     #: grid with the lowest solution_cost wins. 1 = the paper's single trim frame.
     trim_candidates: int = 8
+    #: Only frames holding as many pieces as the best one compete (cost breaks ties).
+    trim_ties_only: bool = True
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,7 @@ def reconstruct(
         frame=(rows, cols) if options.frame_constraint else None,
         best_buddies_first=options.best_buddies_first,
         relax_frame=options.relax_frame,
+        merge_support=options.merge_support,
     )
     tbr.run()
     return tbr
@@ -63,10 +67,18 @@ def complete(
     return fill(tbr.compatibility, grid, turns, pool)
 
 
-def finish(tbr: TreeReconstruction, rows: int, cols: int, trim_candidates: int = 1) -> Solution:
+def finish(
+    tbr: TreeReconstruction,
+    rows: int,
+    cols: int,
+    trim_candidates: int = 1,
+    trim_ties_only: bool = True,
+) -> Solution:
     """Trim and fill; with several candidate frames keep the lowest-cost completion."""
     ids = tbr.cluster_ids()
     frames = trim_frames(tbr.layout(ids[0]), rows, cols, trim_candidates)
+    if trim_ties_only:
+        frames = [f for f in frames if f.pieces_inside == frames[0].pieces_inside]
     best: tuple[float, int] | None = None
     results = []
     for k, frame in enumerate(frames):
@@ -86,4 +98,4 @@ def solve(
 ) -> Solution:
     compat = Compatibility.from_pieces(pieces)
     tbr = reconstruct(compat, rows, cols, options)
-    return finish(tbr, rows, cols, options.trim_candidates)
+    return finish(tbr, rows, cols, options.trim_candidates, options.trim_ties_only)

@@ -150,6 +150,7 @@ class TreeReconstruction:
         frame: tuple[int, int] | None = None,
         best_buddies_first: bool = True,
         relax_frame: bool = True,
+        merge_support: bool = True,
         first_batch: int = FIRST_BATCH,
         max_partners: int = MAX_PARTNERS,
     ) -> None:
@@ -158,6 +159,7 @@ class TreeReconstruction:
         self.frame = frame
         self.frame_active = frame is not None
         self.relax_frame = relax_frame
+        self.support_active = merge_support
         self.best_buddies_first = best_buddies_first
         n = self.n_pieces
         self._clusters: dict[int, _Cluster] = {}
@@ -217,18 +219,19 @@ class TreeReconstruction:
             added = True
         return added
 
-    def _pop(self) -> Edge | None:
+    def _pop(self) -> tuple[Edge, int, float] | None:
+        """The next pending edge with the tier and score it was queued with."""
         while True:
             while self._heap:
-                _, _, edge_id = heapq.heappop(self._heap)
+                tier, priority, edge_id = heapq.heappop(self._heap)
                 if self._status[edge_id] == EdgeStatus.PENDING:
-                    return self._edges[edge_id]
+                    return self._edges[edge_id], tier, priority
             if self.is_complete():
                 return None
             if self.frame_active and self.relax_frame:
                 # Constrained MST is stuck: the remaining clusters cannot merge within the
-                # frame (usually one misplaced piece widened a cluster). Finish without the
-                # frame and leave the overhang to trimming, as the paper does.
+                # frame (usually one misplaced piece widened a cluster). Finish without
+                # the frame and leave the overhang to trimming, as the paper does.
                 self.frame_active = False
                 again, self.e_unused = self.e_unused, []
                 self._requeue(again)
@@ -312,7 +315,9 @@ class TreeReconstruction:
         xs = [c[1] + dx for c in corners]
         return min(ys), min(xs), max(ys), max(xs)
 
-    def _try(self, edge: Edge) -> MergeProposal | None:
+    def _try(self, edge: Edge, priority: float) -> MergeProposal | float | None:
+        """The merge through ``edge``; None if impossible; a float (a later priority)
+        if the merge's support is worse than the priority it was taken at."""
         ca, cb = self._cluster_of[edge.piece_a], self._cluster_of[edge.piece_b]
         if ca == cb:
             return None
@@ -329,13 +334,44 @@ class TreeReconstruction:
         merged = (min(mb[0], kb[0]), min(mb[1], kb[1]), max(mb[2], kb[2]), max(mb[3], kb[3]))
         if not self._fits_frame(merged):
             return None
-        cells = self._clusters[kept].cells
-        for y, x, _ in self._clusters[moved].pieces.values():
+        kc = self._clusters[kept]
+        cells = kc.cells
+        new_e: list[int] = []
+        new_f: list[int] = []
+        for q, (y, x, t) in self._clusters[moved].pieces.items():
             ry, rx = turn_coords(y, x, turns)
-            if (ry + dy, rx + dx) in cells:
+            ny, nx = ry + dy, rx + dx
+            if (ny, nx) in cells:
                 return None
+            if self.support_active:
+                tq = (t + turns) % 4
+                for d, (sy, sx) in enumerate(STEP):
+                    other = cells.get((ny + sy, nx + sx))
+                    if other is not None:
+                        new_e.append(4 * q + (d - tq) % 4)
+                        new_f.append(4 * other + (d + 2 - kc.pieces[other][2]) % 4)
+        if len(new_e) > 1:
+            support = self._support(edge, new_e, new_f)
+            if support > max(priority, 1.0) * (1.0 + 1e-6):
+                return support
         self._serial += 1
         return MergeProposal(edge, ca, cb, moved, turns, dy, dx, self._serial)
+
+    def _support(self, edge: Edge, new_e: list[int], new_f: list[int]) -> float:
+        """Merge support: median normalised score of the *other* pairs the merge makes adjacent.
+
+        A wrong merge of two clusters usually makes other pairs adjacent that fit far
+        worse than the edge (normalised scores of 10 to 1000); a right one makes pairs
+        that fit about as well as the edge. The merge is then queued again at this
+        score instead of the edge's, so that better-supported merges go first.
+        """
+        own = {4 * edge.piece_a + edge.side_a, 4 * edge.piece_b + edge.side_b}
+        keep = [k for k in range(len(new_e)) if new_e[k] not in own and new_f[k] not in own]
+        if not keep:
+            return 0.0
+        e = np.array([new_e[k] for k in keep], dtype=np.int64)
+        f = np.array([new_f[k] for k in keep], dtype=np.int64)
+        return float(np.median(self.compatibility.normalised(e, f)))
 
     def propose(self) -> MergeProposal | None:
         """Take candidate edges in order until one can merge two clusters; propose that merge.
@@ -346,10 +382,15 @@ class TreeReconstruction:
         if self._pending is not None:
             raise ProposalError("a merge is already proposed: commit or reject it first")
         while True:
-            edge = self._pop()
-            if edge is None:
+            popped = self._pop()
+            if popped is None:
                 return None
-            proposal = self._try(edge)
+            edge, tier, priority = popped
+            proposal = self._try(edge, priority)
+            if isinstance(proposal, float):
+                # Deferred: same tier, queued again at its support score.
+                heapq.heappush(self._heap, (tier, proposal, edge.id))
+                continue
             if proposal is None:
                 self._status[edge.id] = EdgeStatus.UNUSED
                 self.e_unused.append(edge.id)
