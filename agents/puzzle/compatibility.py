@@ -143,7 +143,11 @@ class Compatibility:
         return int(self.mgc.shape[0] // 4)
 
     @classmethod
-    def from_pieces(cls, pieces: FloatArray, block_bytes: int = BLOCK_BYTES) -> Compatibility:
+    def from_pieces(
+        cls, pieces: FloatArray, block_bytes: int = BLOCK_BYTES, *, ambiguous_ties: bool = True
+    ) -> Compatibility:
+        """Score all pairs. ``ambiguous_ties=False`` is the paper's plain division (for
+        comparison): exact 0 / 0 ties then rank as the most certain matches."""
         mgc = mgc_matrix(pieces, block_bytes)
         n_edges = mgc.shape[0]
         second = np.empty(n_edges, dtype=np.float32)
@@ -160,6 +164,8 @@ class Compatibility:
         # other, so their second-smallest score is 0 too. They are ambiguous, not certain:
         # ``delta`` (far below any real score) makes 0 / 0 a ratio of 1.
         delta = np.float32(max(1e-6, float(np.median(second)) * 1e-3))
+        if not ambiguous_ties:
+            return cls(mgc, np.maximum(second, delta * 1e-3), best, np.float32(0.0))
         return cls(mgc, second, best, delta)
 
     def normalised(self, e: IntArray, f: IntArray) -> FloatArray:
@@ -174,6 +180,8 @@ class Compatibility:
         """Whether each pairing is a best-buddy pair: each side the other's *unique* best match
         (a tie with the second-best, as between identical flat pieces, is no best buddy)."""
         mutual = (self.best[e] == f) & (self.best[f] == e)
+        if self.delta == 0:
+            return np.asarray(mutual)
         return np.asarray(mutual & (self.normalised(e, f) < 1.0))
 
     def nearest(self, k: int, start: int = 0) -> tuple[IntArray, IntArray]:

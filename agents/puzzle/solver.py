@@ -19,6 +19,8 @@ IntArray = NDArray[np.int64]
 class SolverOptions:
     """Switches for the improvements over the paper (all on by default)."""
 
+    #: Exact 0 / 0 ties of the normalised MGC (flat pieces) count as ambiguous.
+    ambiguous_ties: bool = True
     frame_constraint: bool = True
     best_buddies_first: bool = True
     relax_frame: bool = True
@@ -96,6 +98,6 @@ def finish(
 def solve(
     pieces: FloatArray, rows: int, cols: int, options: SolverOptions = SolverOptions()
 ) -> Solution:
-    compat = Compatibility.from_pieces(pieces)
+    compat = Compatibility.from_pieces(pieces, ambiguous_ties=options.ambiguous_ties)
     tbr = reconstruct(compat, rows, cols, options)
     return finish(tbr, rows, cols, options.trim_candidates, options.trim_ties_only)

@@ -525,6 +525,12 @@ class TreeReconstruction:
             self._bbox[p] = (0, 0, 0, 0)
             self._cluster_of[p] = p
         touched = set(doomed)
+        # The supervisor judged these placements wrong: the edges that made them leave E.
+        for edge in self._edges:
+            if self._status[edge.id] == EdgeStatus.USED and (
+                edge.piece_a in touched or edge.piece_b in touched
+            ):
+                self._status[edge.id] = EdgeStatus.DELETED
         again = [
             e
             for e in self.e_unused

@@ -70,3 +70,30 @@ def test_true_neighbours_score_best_on_a_textured_photograph(photo: NDArray[np.u
     i, j = 0, 1
     score = compat.normalised(np.array([4 * i + RIGHT]), np.array([4 * j + LEFT]))[0]
     assert score < 1.0
+
+
+def test_identical_flat_pieces_are_ambiguous_not_certain() -> None:
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 256, size=(84, 112, 3)).astype(np.uint8)
+    image[:28, :56] = 200  # two identical flat pieces side by side
+    pieces, _, _ = cut(image, 28)
+    compat = Compatibility.from_pieces(pieces)
+    e, f = np.array([4 * 0 + RIGHT]), np.array([4 * 1 + LEFT])
+    assert compat.mgc[e[0], f[0]] == 0.0
+    assert compat.normalised(e, f)[0] == 1.0  # 0 / 0 counts as a tie, not a certainty
+    assert not compat.best_buddies(e, f)[0]
+    plain = Compatibility.from_pieces(pieces, ambiguous_ties=False)
+    assert plain.normalised(e, f)[0] == 0.0  # the paper's plain division ranks it first
+
+
+def test_nearest_lists_the_best_partners_in_order(photo: NDArray[np.uint8]) -> None:
+    pieces, _, _ = cut(photo, 28)
+    compat = Compatibility.from_pieces(pieces)
+    e, f = compat.nearest(3)
+    assert len(e) == 3 * compat.mgc.shape[0]
+    first = f.reshape(-1, 3)[:, 0]
+    np.testing.assert_array_equal(first, compat.best)
+    rows = compat.mgc[e, f].reshape(-1, 3)
+    assert np.all(np.diff(rows, axis=1) >= 0)
+    _, f2 = compat.nearest(2, start=3)
+    assert not np.intersect1d(f.reshape(-1, 3)[7], f2.reshape(-1, 2)[7]).size

@@ -127,3 +127,40 @@ def test_the_state_is_deterministic(puzzle: Puzzle) -> None:
     first = trace()
     assert first == trace()
     assert len(set(first)) == len(first)  # every step changes the state
+
+
+def test_a_merge_that_would_leave_the_frame_is_refused(compat: Compatibility) -> None:
+    # A 2x3 frame: no cluster may outgrow 2x3 (or 3x2) cells.
+    tbr = TreeReconstruction(compat, frame=(2, 3), relax_frame=False)
+    tbr.run()
+    for lay in tbr.layouts():
+        h, w = lay[:, 1].max() + 1, lay[:, 2].max() + 1
+        assert (h <= 2 and w <= 3) or (h <= 3 and w <= 2)
+    assert not tbr.is_complete()
+
+
+def test_the_frame_is_relaxed_when_no_merge_fits(compat: Compatibility) -> None:
+    tbr = TreeReconstruction(compat, frame=(2, 3))
+    tbr.run()
+    assert tbr.is_complete() and not tbr.frame_active
+
+
+def test_deleting_a_piece_deletes_the_edges_that_placed_it(compat: Compatibility) -> None:
+    tbr = TreeReconstruction(compat, frame=(6, 8))
+    tbr.run()
+    placed_by = [
+        e.id
+        for e in tbr.edges
+        if tbr.status(e.id) == EdgeStatus.USED and 11 in (e.piece_a, e.piece_b)
+    ]
+    assert placed_by
+    tbr.delete_pieces([11])
+    assert all(tbr.status(i) == EdgeStatus.DELETED for i in placed_by)
+
+
+def test_merge_support_defers_but_still_completes(compat: Compatibility) -> None:
+    tbr = TreeReconstruction(compat, frame=(6, 8), merge_support=True)
+    tbr.run()
+    assert tbr.is_complete()
+    with pytest.raises(ProposalError):
+        tbr.delete_pieces([compat.n_pieces])

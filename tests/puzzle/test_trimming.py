@@ -1,11 +1,19 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
 
 from agents.puzzle.compatibility import Compatibility
 from agents.puzzle.pieces import cut
-from agents.puzzle.trimming import apply_frame, fill, neighbour_counts, trim_frame
+from agents.puzzle.trimming import (
+    apply_frame,
+    fill,
+    neighbour_counts,
+    solution_cost,
+    trim_frame,
+    trim_frames,
+)
 
 
 def test_the_frame_holding_most_pieces_wins_in_portrait_too() -> None:
@@ -42,3 +50,22 @@ def test_filling_puts_removed_pieces_back(photo: NDArray[np.uint8]) -> None:
     filled, filled_turns = fill(compat, grid, turns, pool)
     np.testing.assert_array_equal(filled, np.arange(rows * cols).reshape(rows, cols))
     assert not filled_turns.any()
+
+
+def test_trim_frames_are_ranked_by_pieces_inside() -> None:
+    layout = np.array([[k, k // 4, k % 4, 0] for k in range(10)], dtype=np.int64)  # 3 rows, ragged
+    frames = trim_frames(layout, 2, 4, k=5)
+    counts = [f.pieces_inside for f in frames]
+    assert counts == sorted(counts, reverse=True)
+    assert frames[0] == trim_frame(layout, 2, 4)
+    assert (frames[0].y, frames[0].x, frames[0].pieces_inside) == (0, 0, 8)
+
+
+def test_solution_cost_prefers_the_true_solution(photo: NDArray[np.uint8]) -> None:
+    pieces, rows, cols = cut(photo, 28)
+    compat = Compatibility.from_pieces(pieces)
+    grid = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    turns = np.zeros_like(grid)
+    true_cost = solution_cost(compat, grid, turns)
+    assert true_cost < solution_cost(compat, np.roll(grid, 1, axis=1), turns)
+    assert true_cost == pytest.approx(solution_cost(compat, np.rot90(grid, 2), turns + 2))
