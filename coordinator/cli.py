@@ -6,6 +6,11 @@ that `jisa --help` stays fast.
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
 
 from agents.puzzle import cli as puzzle_cli
@@ -21,14 +26,224 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(help="Benchmarks: print a table and write JSON.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
-app.add_typer(puzzle_cli.app, name="puzzle")
-app.add_typer(slam_cli.app, name="slam")
+app.add_typer(puzzle_cli.app, name="puzzle", help="Jigsaw-puzzle solver (autonomous).")
+app.add_typer(slam_cli.app, name="slam", help="Grid SLAM (RBPF) on logs and simulated worlds.")
 bench_app.command("puzzle")(puzzle_cli.bench)
 bench_app.command("slam")(slam_cli.bench)
 
+Connect = Annotated[
+    list[str] | None,
+    typer.Option("--connect", help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 "
+                 "(repeatable)."),
+]
+Listen = Annotated[
+    list[str] | None,
+    typer.Option("--listen", help="Zenoh endpoint to listen on (default tcp/127.0.0.1:0, "
+                 "an OS-chosen loopback port)."),
+]
+Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer (default) or client "
+                                   "(to reach a router).")]
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    return typer.Exit(code)
+
+
+def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
+    from agents.runtime.bus import BusConfig
+
+    if mode not in ("peer", "client"):
+        raise _fail(f"--mode must be peer or client, not {mode!r}")
+    if mode == "client" and not connect:
+        raise _fail("--mode client needs --connect ENDPOINT (a router)")
+    return BusConfig(mode=mode, listen=tuple(listen or ("tcp/127.0.0.1:0",)),  # type: ignore[arg-type]
+                     connect=tuple(connect or ()))
+
+
+@app.command()
+def launch(
+    scenario: Annotated[str, typer.Option(help="Scenario name (see --list).")] = "",
+    out: Annotated[Path | None, typer.Option(help="Output directory (default "
+                                             "runs/<session-id>).")] = None,
+    seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
+    session_id: Annotated[str | None, typer.Option(help="Session id (default derived from "
+                                                   "scenario, seed and time).")] = None,
+    router: Annotated[str | None, typer.Option(help="Connect every process to this Zenoh "
+                                               "router instead of loopback peers.")] = None,
+    sim_seconds: Annotated[float | None, typer.Option(help="Override the scenario's "
+                                                      "simulated duration.")] = None,
+    rate: Annotated[float | None, typer.Option(help="Simulated seconds per wall second "
+                                               "(0 = as fast as possible).")] = None,
+    list_scenarios: Annotated[bool, typer.Option("--list", help="List scenarios and exit.")
+                              ] = False,
+) -> None:
+    """Run a full multi-process session: recorder, coordinator and agents as separate
+    processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
+    from agents.runtime.envelope_names import validate_session_id
+    from coordinator.launcher import Launcher, default_session_id
+    from coordinator.scenarios import DEFAULT_SCENARIO, SCENARIOS, get_scenario
+
+    if list_scenarios:
+        for name in sorted(SCENARIOS):
+            sc = SCENARIOS[name]()
+            typer.echo(f"{name:12s} {sc.description}")
+        return
+    name = scenario or DEFAULT_SCENARIO
+    try:
+        sc = get_scenario(name).with_overrides(sim_seconds, rate)
+    except KeyError as exc:
+        raise _fail(str(exc.args[0])) from None
+    if seed < 0:
+        raise _fail("--seed must be >= 0")
+    sid = session_id or default_session_id(name, seed)
+    try:
+        validate_session_id(sid)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    out_dir = out or Path("runs") / sid
+    result = Launcher(sc, seed, out_dir, sid, router=router).run()
+    s = result.summary
+    typer.echo(json.dumps({k: s[k] for k in ("session", "ok", "reason", "events_recorded",
+                                               "sim_seconds", "wall_seconds", "mcap")}, indent=2))
+    if not result.ok:
+        raise _fail(f"session failed: {result.reason}", code=1)
+
+
+@app.command()
+def agent(
+    kind: Annotated[str, typer.Argument(help="Agent kind (load, asker, echo, ...).")],
+    id: Annotated[str, typer.Option("--id", help="Agent id, unique in the session.")],
+    session: Annotated[str, typer.Option(help="Session id.")],
+    seed: Annotated[int, typer.Option(help="The agent's seed.")] = 0,
+    config: Annotated[str, typer.Option(help="Agent configuration as JSON.")] = "{}",
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+    heartbeat_s: Annotated[float, typer.Option(help="Heartbeat period (wall seconds).")] = 1.0,
+) -> None:
+    """Run one agent against a bus (local peers or a remote router)."""
+    from agents.runtime.catalog import UnknownAgentKind, make_reducer
+    from agents.runtime.envelope_names import validate_agent_id, validate_session_id
+    from agents.runtime.shell import ShellConfig, run_agent
+
+    try:
+        validate_agent_id(id)
+        validate_session_id(session)
+        cfg = json.loads(config)
+        if not isinstance(cfg, dict):
+            raise ValueError("--config must be a JSON object")
+        reducer = make_reducer(kind)
+    except (ValueError, UnknownAgentKind) as exc:
+        raise _fail(str(exc)) from None
+    run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
+                                   bus=_bus(mode, connect, listen), heartbeat_s=heartbeat_s))
+
+
+@app.command()
+def record(
+    session: Annotated[str, typer.Option(help="Session id: records jisa/<session>/**.")],
+    out: Annotated[Path, typer.Option(help="MCAP file to write.")],
+    metadata: Annotated[Path | None, typer.Option(help="JSON file for the session "
+                                                  "metadata record.")] = None,
+    stats: Annotated[Path | None, typer.Option(help="Write recorder statistics (JSON) "
+                                               "here.")] = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+) -> None:
+    """Record every event of a session to MCAP until SIGTERM/SIGINT."""
+    from recorder.node import Recorder, run_recorder
+
+    meta = json.loads(metadata.read_text()) if metadata else {}
+    st = run_recorder(Recorder(session, out, _bus(mode, connect, listen), metadata=meta,
+                               stats_path=stats))
+    typer.echo(json.dumps(st.to_json()), err=True)
+
+
+@app.command()
+def recover(
+    broken: Annotated[Path, typer.Argument(help="An MCAP file whose writer died.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The complete, indexed file to "
+                                      "write.")],
+) -> None:
+    """Turn an unfinished MCAP file into a complete, indexed one."""
+    from recorder.recover import recover as do_recover
+
+    if not broken.is_file():
+        raise _fail(f"{broken} is not a file")
+    try:
+        report = do_recover(broken, out)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    state = "was already complete" if report.was_complete else f"ended early ({report.stopped_at})"
+    typer.echo(f"saved {report.messages} events on {report.channels} channels to {out}; "
+               f"the input {state}")
+
+
+@app.command()
+def router(
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint to listen on.")
+                      ] = None,
+) -> None:
+    """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions."""
+    import signal
+    import threading
+
+    from agents.runtime.bus import BusConfig, open_session
+
+    endpoints = tuple(listen or ("tcp/0.0.0.0:7447",))
+    z = open_session(BusConfig(mode="router", listen=endpoints))
+    typer.echo(f"zenoh router listening on {', '.join(endpoints)}; Ctrl-C to stop", err=True)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    done.wait()
+    z.close()
+
+
+@bench_app.command("bus")
+def bench_bus(
+    events: Annotated[int, typer.Option(help="Events to publish in total.")] = 100_000,
+    publishers: Annotated[int, typer.Option(help="Publisher processes.")] = 3,
+    size: Annotated[int, typer.Option(help="Approximate bytes per event.")] = 200,
+    rtt_samples: Annotated[int, typer.Option(help="help.request round trips to time.")] = 500,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")
+                        ] = None,
+    out: Annotated[Path | None, typer.Option(help="Directory for the MCAP (default a "
+                                             "runs/ folder).")] = None,
+) -> None:
+    """Throughput and round trip of the bus with P publisher processes, the recorder and
+    an echo responder, each its own process."""
+    from coordinator.bench_bus import print_table, run_bench
+
+    if events < 1 or publishers < 1 or size < 16:
+        raise _fail("need --events >= 1, --publishers >= 1, --size >= 16")
+    result = run_bench(events, publishers, size, rtt_samples, out)
+    print_table(result)
+    if json_out:
+        json_out.write_text(json.dumps(result, indent=2))
+
+
+@app.command("bench-publisher", hidden=True)
+def bench_publisher(
+    session: Annotated[str, typer.Option()],
+    id: Annotated[str, typer.Option("--id")],
+    events: Annotated[int, typer.Option()],
+    size: Annotated[int, typer.Option()],
+    connect: Connect = None,
+) -> None:
+    """(internal) One publisher process of `jisa bench bus`."""
+    from coordinator.bench_bus import publisher_main
+
+    publisher_main(session, id, events, size, _bus("peer", connect, None))
+
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:
+        sys.exit(130)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,30 @@
+"""Agent kinds by name: what `jisa agent KIND` runs and what replay rebuilds from a
+recorded `agent.hello`. Imports are lazy so that one kind's dependencies do not load
+for another."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .reducer import Reducer
+
+AGENT_KINDS: dict[str, str] = {
+    "load": "agents.load.reducers:LoadSource",
+    "asker": "agents.load.reducers:Asker",
+    "echo": "agents.load.reducers:EchoSupervisor",
+}
+
+
+class UnknownAgentKind(KeyError):
+    def __str__(self) -> str:
+        return f"unknown agent kind {self.args[0]!r} (known: {', '.join(sorted(AGENT_KINDS))})"
+
+
+def make_reducer(kind: str) -> Reducer[Any]:
+    target = AGENT_KINDS.get(kind)
+    if target is None:
+        raise UnknownAgentKind(kind)
+    module, _, attr = target.partition(":")
+    cls = getattr(importlib.import_module(module), attr)
+    return cls()  # type: ignore[no-any-return]

@@ -1,0 +1,204 @@
+"""The node shell (DESIGN.md rule 2): everything between Zenoh and a reducer, nothing
+more.
+
+It opens the session, declares a liveliness token, subscribes the reducer's inputs and
+the session clock, decodes and validates every input, calls `step`, stamps and
+publishes the outputs, turns `timer.set` outputs into `timer.fired` inputs when the
+clock reaches them, sends heartbeats with the state digest, and on SIGTERM/SIGINT
+finishes cleanly: the inputs already received are processed, `agent.bye` closes the
+causes log, the session is closed. A rejected input is published as an `error` event;
+the reducer state is untouched and the process keeps running.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from bus_schema import BusSchemaError, Envelope, decode, key_expr
+from bus_schema.events import (
+    AgentBye,
+    AgentHeartbeat,
+    AgentHello,
+    Clock,
+    Error,
+    TimerCancel,
+    TimerFired,
+    TimerSet,
+)
+
+from .bus import BusConfig, liveliness_key, open_session
+from .ports import OutputPort
+from .reducer import Reducer
+from .timers import TimerTable
+from .version import code_version
+
+
+@dataclass
+class ShellConfig:
+    session: str
+    agent_id: str
+    seed: int
+    config: Mapping[str, Any] = field(default_factory=dict)
+    bus: BusConfig = field(default_factory=BusConfig)
+    heartbeat_s: float = 1.0
+    wait_for_recorder_s: float = 10.0
+    max_message_bytes: int = 64 << 20
+
+
+class NodeShell:
+    def __init__(self, reducer: Reducer[Any], cfg: ShellConfig) -> None:
+        self.reducer = reducer
+        self.cfg = cfg
+        self.state: Any = None
+        self.timers = TimerTable()
+        self.now_ns = 0
+        self.inputs_consumed = 0
+        self.rejected = 0
+        self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._z: zenoh.Session | None = None
+        self.port: OutputPort | None = None
+
+    # ------------------------------------------------------------ lifecycle
+
+    def request_stop(self, *_: object) -> None:
+        self._stop.set()
+
+    def install_signal_handlers(self) -> None:
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.request_stop()
+
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+
+    def run(self) -> None:
+        cfg = self.cfg
+        self._z = z = open_session(cfg.bus)
+        token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
+        port = self.port = OutputPort(z, cfg.session, cfg.agent_id)
+        subs = []
+        try:
+            self.state = self.reducer.init(cfg.agent_id, cfg.config, cfg.seed)
+            keys = list(self.reducer.subscriptions(cfg.session, cfg.agent_id, cfg.config))
+            clock_key = key_expr(cfg.session, "*", Clock.STREAM)
+            for key in [*keys, clock_key]:
+                subs.append(z.declare_subscriber(key, self._on_sample))
+            port.wait_for_subscribers(AgentHello.STREAM, cfg.wait_for_recorder_s)
+            port.emit(
+                AgentHello(
+                    agent_id=cfg.agent_id,
+                    agent_kind=self.reducer.kind,
+                    config=dict(cfg.config),
+                    seed=cfg.seed,
+                    code_version=code_version(),
+                    inputs=tuple(keys),
+                ),
+                self.now_ns,
+            )
+            self._loop()
+            port.emit(self._bye("stopped"), self.now_ns)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+            port.close()
+            token.undeclare()
+            z.close()
+
+    def _bye(self, reason: str) -> AgentBye:
+        assert self.port is not None
+        return AgentBye(
+            reason=reason,
+            state_digest=self.reducer.digest(self.state),
+            inputs_consumed=self.inputs_consumed,
+            outputs_published=self.port.published + 1,
+            rejected=self.rejected,
+        )
+
+    # ------------------------------------------------------------ input path
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on a Zenoh thread: hand the bytes over, nothing else.
+        self._inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _loop(self) -> None:
+        next_heartbeat = time.monotonic() + self.cfg.heartbeat_s
+        while True:
+            try:
+                key, data = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                if self._stop.is_set():
+                    return
+            else:
+                self.handle(key, data)
+            if time.monotonic() >= next_heartbeat:
+                next_heartbeat += self.cfg.heartbeat_s
+                self.heartbeat()
+
+    def heartbeat(self) -> None:
+        assert self.port is not None
+        self.port.emit(
+            AgentHeartbeat(
+                state_digest=self.reducer.digest(self.state),
+                inputs_consumed=self.inputs_consumed,
+                outputs_published=self.port.published,
+                rejected=self.rejected,
+            ),
+            self.now_ns,
+        )
+
+    def handle(self, key: str, data: bytes) -> None:
+        """Decode, validate and feed one input; publish what comes out."""
+        assert self.port is not None
+        try:
+            env = decode(data, self.cfg.max_message_bytes)
+            if env.session != self.cfg.session:
+                raise BusSchemaError(f"event of session {env.session!r} on this session's bus")
+        except BusSchemaError as exc:
+            self.rejected += 1
+            self.port.emit(
+                Error(stage="decode", error_type=type(exc).__name__, reason=str(exc),
+                      rejected_key=key),
+                self.now_ns,
+            )
+            return
+        if env.source == self.cfg.agent_id:
+            return  # our own output echoed back by a wildcard subscription
+        is_clock = isinstance(env.body, Clock)
+        self.now_ns = max(self.now_ns, env.stamp_ns)
+        if not is_clock or self.reducer.wants_clock:
+            self.feed(env)
+        if is_clock:
+            self.fire_due_timers()
+
+    def feed(self, env: Envelope) -> None:
+        assert self.port is not None
+        self.port.consumed(env.id)
+        self.inputs_consumed += 1
+        self.state, outputs = self.reducer.step(self.state, env)
+        for body in outputs:
+            if isinstance(body, TimerSet):
+                self.timers.set(body.timer_id, body.due_ns, body.purpose)
+            elif isinstance(body, TimerCancel):
+                self.timers.cancel(body.timer_id)
+            self.port.emit(body, self.now_ns)
+
+    def fire_due_timers(self) -> None:
+        assert self.port is not None
+        for timer_id, due_ns, purpose in self.timers.due(self.now_ns):
+            fired = self.port.emit(TimerFired(timer_id, due_ns, purpose), self.now_ns)
+            self.feed(fired)
+
+
+def run_agent(reducer: Reducer[Any], cfg: ShellConfig) -> None:
+    shell = NodeShell(reducer, cfg)
+    shell.install_signal_handlers()
+    shell.run()

@@ -1,0 +1,224 @@
+"""The event kinds every agent shares (lifecycle, errors, gaps, clock and timers, and the
+JISA interaction events). Application kinds live in their own modules of this package.
+
+Naming follows the paper: a `help.request` is an SC-based request for assistance with a
+self-confidence metric, its value and threshold, and a no-response strategy; an
+`intervention` is SA-based and may come at any time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from .interventions import InterventionBody
+from .registry import Event, event_kind
+from .types import Array, ArraySpec, JSONField
+
+PAYLOAD_ARRAY = ArraySpec(max_elements=1 << 25)
+Decision = Literal["approve", "decline", "edit"]
+NoResponseStrategy = Literal["wait", "rerequest", "timeout_default", "hold_and_continue"]
+"""The paper's no-response strategies: wait for the answer; request again after each
+time-out; after the time-out take a default decision; put the request on hold and let
+the agent continue with other work (it is answered whenever the supervisor gets to it)."""
+
+
+def _empty_arrays() -> dict[str, Any]:
+    return {}
+
+
+# ------------------------------------------------------------------ lifecycle
+
+
+@event_kind("agent.hello")
+@dataclass(frozen=True)
+class AgentHello(Event):
+    """First output of every agent: everything replay needs to rebuild its reducer."""
+
+    agent_id: str
+    agent_kind: str
+    config: JSONField
+    seed: int
+    code_version: str
+    inputs: tuple[str, ...] = ()
+
+
+@event_kind("agent.heartbeat")
+@dataclass(frozen=True)
+class AgentHeartbeat(Event):
+    state_digest: str
+    inputs_consumed: int
+    outputs_published: int
+    rejected: int = 0
+
+
+@event_kind("agent.bye")
+@dataclass(frozen=True)
+class AgentBye(Event):
+    """Last output of an agent that stops cleanly; its causes close the input log."""
+
+    reason: str
+    state_digest: str
+    inputs_consumed: int
+    outputs_published: int
+    rejected: int = 0
+
+
+@event_kind("agent.lost")
+@dataclass(frozen=True)
+class AgentLost(Event):
+    """Written by the recorder when an agent's liveliness ends without `agent.bye`."""
+
+    agent_id: str
+    last_seq: int
+
+
+@event_kind("session.start")
+@dataclass(frozen=True)
+class SessionStart(Event):
+    scenario: str
+    seed: int
+    agents: tuple[str, ...]
+    config: JSONField
+
+
+@event_kind("session.end")
+@dataclass(frozen=True)
+class SessionEnd(Event):
+    reason: str
+    ok: bool
+
+
+# ------------------------------------------------------------------ faults
+
+
+@event_kind("error")
+@dataclass(frozen=True)
+class Error(Event):
+    """A rejected input. `stage` says who rejected it: the shell's decoder, the agent's
+    reducer (a well-formed event that makes no sense now), or the coordinator's router."""
+
+    stage: Literal["decode", "reducer", "route"]
+    error_type: str
+    reason: str
+    rejected_key: str = ""
+    rejected_id: tuple[str, int] | None = None
+
+
+@event_kind("gap")
+@dataclass(frozen=True)
+class Gap(Event):
+    """Written by the recorder: events `first_missing..last_missing` of a source never
+    arrived."""
+
+    gap_source: str
+    first_missing: int
+    last_missing: int
+
+
+# ------------------------------------------------------------------ time
+
+
+@event_kind("clock")
+@dataclass(frozen=True)
+class Clock(Event):
+    """The session's one clock source: simulation time is the envelope's `stamp_ns`."""
+
+    rate: float = 1.0
+
+
+@event_kind("timer.set")
+@dataclass(frozen=True)
+class TimerSet(Event):
+    """A reducer asks its shell for a `timer.fired` input once the clock reaches due_ns."""
+
+    timer_id: str
+    due_ns: int
+    purpose: str = ""
+
+
+@event_kind("timer.cancel")
+@dataclass(frozen=True)
+class TimerCancel(Event):
+    timer_id: str
+
+
+@event_kind("timer.fired")
+@dataclass(frozen=True)
+class TimerFired(Event):
+    timer_id: str
+    due_ns: int
+    purpose: str = ""
+
+
+# ------------------------------------------------------------------ JISA interaction
+
+
+@event_kind("help.request")
+@dataclass(frozen=True)
+class HelpRequest(Event):
+    """An SC-based request for assistance (paper: SC-Interaction handler).
+
+    `requester` is the agent that needs help (the coordinator forwards the request under
+    its own source); `payload` and `arrays` carry what the supervisor needs to judge
+    (e.g. the temporary cluster image and the two responsible pieces)."""
+
+    request_id: str
+    requester: str
+    task: str
+    sc_metric: str
+    sc_value: float
+    sc_threshold: float
+    no_response_strategy: NoResponseStrategy
+    timeout_ns: int
+    blocking: bool
+    default_decision: Literal["approve", "decline"] | None = None
+    payload: JSONField = field(default_factory=dict)
+    arrays: dict[str, Array(PAYLOAD_ARRAY)] = field(  # type: ignore[valid-type]
+        default_factory=_empty_arrays
+    )
+
+
+@event_kind("help.response")
+@dataclass(frozen=True)
+class HelpResponse(Event):
+    request_id: str
+    decision: Decision
+    responder: str
+    edit: JSONField = field(default_factory=dict)
+    edit_arrays: dict[str, Array(PAYLOAD_ARRAY)] = field(  # type: ignore[valid-type]
+        default_factory=_empty_arrays
+    )
+
+
+@event_kind("help.timeout")
+@dataclass(frozen=True)
+class HelpTimeout(Event):
+    """The coordinator applied the request's no-response strategy."""
+
+    request_id: str
+    strategy: NoResponseStrategy
+    outcome: Literal["approve", "decline", "rerequest", "hold", "wait"]
+
+
+@event_kind("intervention")
+@dataclass(frozen=True)
+class Intervention(Event):
+    """An SA-based intervention from the supervisor, routed to the agent `target`."""
+
+    intervention_id: str
+    target: str
+    body: InterventionBody
+    responder: str = ""
+
+
+# ------------------------------------------------------------------ load scenarios
+
+
+@event_kind("load.sample")
+@dataclass(frozen=True)
+class LoadSample(Event):
+    """Synthetic traffic for the load scenarios and the bus benchmark."""
+
+    index: int
+    payload: bytes

@@ -1,0 +1,279 @@
+"""`jisa launch`: run every process of a session and leave `session.mcap` and
+`summary.json` behind.
+
+Order: the launcher opens the hub Zenoh session (the endpoint every child connects to),
+starts the recorder and waits for its liveliness token, starts the agents (each its own
+OS process) and waits until all are alive, publishes `session.start`, drives the session
+clock (it is the clock source of sessions without a simulator) until the scenario's
+simulated duration is over, publishes `session.end`, stops the agents (SIGTERM, so each
+says `agent.bye`), then the recorder (which finishes the file). If a child fails to
+start or dies, it says which and why, still ends the session cleanly, and exits
+non-zero.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from agents.runtime.bus import BusConfig, liveliness_key, open_session
+from agents.runtime.ports import OutputPort
+from agents.runtime.reducer import agent_seed
+from agents.runtime.version import code_version
+from bus_schema import BusSchemaError, decode_header, session_selector
+from bus_schema.events import Clock, SessionEnd, SessionStart
+
+from .processes import Child, cli_command, free_port, stop_all
+from .scenarios import Scenario
+
+LAUNCHER_ID = "launcher"
+RECORDER_ID = "recorder"
+
+
+@dataclass
+class LaunchResult:
+    ok: bool
+    reason: str
+    out_dir: Path
+    summary: dict[str, Any]
+
+
+@dataclass
+class _Watch:
+    """What the launcher sees of the bus, for the progress display."""
+
+    events: int = 0
+    by_kind: Counter[str] = field(default_factory=Counter)
+    pending: set[str] = field(default_factory=set)
+    alive: set[str] = field(default_factory=set)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            h = decode_header(sample.payload.to_bytes())
+        except BusSchemaError:
+            return
+        with self.lock:
+            self.events += 1
+            self.by_kind[h.kind] += 1
+            if h.kind == "help.request" and h.source != "coordinator":
+                self.pending.add(f"{h.source}/{h.seq}")
+            elif h.kind in ("help.response", "help.timeout") and self.pending:
+                self.pending.pop()
+
+    def on_liveliness(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if len(parts) == 4:
+            with self.lock:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    self.alive.add(parts[2])
+                else:
+                    self.alive.discard(parts[2])
+
+
+def default_session_id(scenario: str, seed: int) -> str:
+    return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}"
+
+
+class Launcher:
+    def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
+                 router: str | None = None, console: Console | None = None,
+                 start_timeout_s: float = 30.0) -> None:
+        self.scenario = scenario
+        self.seed = seed
+        self.out_dir = out_dir
+        self.session = session_id
+        self.router = router
+        self.console = console or Console(stderr=True)
+        self.start_timeout_s = start_timeout_s
+        self.children: list[Child] = []
+        self.watch = _Watch()
+
+    # ------------------------------------------------------------ helpers
+
+    def _child_bus_args(self, hub: str) -> list[str]:
+        if self.router:
+            return ["--mode", "client", "--connect", self.router]
+        return ["--connect", hub]
+
+    def _wait_alive(self, names: set[str], children: list[Child]) -> str | None:
+        """None when every name is alive; otherwise why not."""
+        deadline = time.monotonic() + self.start_timeout_s
+        while time.monotonic() < deadline:
+            for c in children:
+                if c.poll() is not None:
+                    return f"{c.describe_death()}"
+            with self.watch.lock:
+                if names <= self.watch.alive:
+                    return None
+            time.sleep(0.02)
+        with self.watch.lock:
+            missing = sorted(names - self.watch.alive)
+        return f"not alive after {self.start_timeout_s:.0f} s: {', '.join(missing)}"
+
+    def _table(self, sim_s: float) -> Table:
+        t = Table(title=f"session {self.session} ({self.scenario.name})", show_header=False)
+        with self.watch.lock:
+            alive = sorted(self.watch.alive)
+            t.add_row("agents alive", f"{len(alive)}: {', '.join(alive)}")
+            t.add_row("events on the bus", str(self.watch.events))
+            t.add_row("pending requests", str(len(self.watch.pending)))
+        t.add_row("simulated time", f"{sim_s:.1f} / {self.scenario.sim_seconds:.1f} s")
+        return t
+
+    # ------------------------------------------------------------ the session
+
+    def run(self) -> LaunchResult:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        mcap_path = self.out_dir / "session.mcap"
+        logs = self.out_dir / "logs"
+        t0 = time.monotonic()
+        hub = f"tcp/127.0.0.1:{free_port()}"
+        bus = (BusConfig(mode="client", connect=(self.router,)) if self.router
+               else BusConfig(listen=(hub,)))
+        z = open_session(bus)
+        sub = z.declare_subscriber(session_selector(self.session), self.watch.on_sample)
+        live = z.liveliness().declare_subscriber(
+            session_selector(self.session), self.watch.on_liveliness, history=True)
+        port = OutputPort(z, self.session, LAUNCHER_ID)
+        ok, reason = True, "completed"
+        sim_ns = 0
+        meta = {
+            "scenario": self.scenario.name, "seed": self.seed,
+            "agents": [{"id": a.agent_id, "kind": a.kind, "config": a.config,
+                        "seed": agent_seed(self.seed, a.agent_id)} for a in self.scenario.agents],
+            "code_version": code_version(), "packages": _package_versions(),
+        }
+        meta_path = self.out_dir / "session-config.json"
+        meta_path.write_text(json.dumps(meta, indent=2))
+        recorder = Child(RECORDER_ID, cli_command(
+            "record", "--session", self.session, "--out", str(mcap_path),
+            "--metadata", str(meta_path), "--stats", str(self.out_dir / "recorder-stats.json"),
+            *self._child_bus_args(hub)), logs / "recorder.log")
+        agents = [
+            Child(a.agent_id, cli_command(
+                "agent", a.kind, "--id", a.agent_id, "--session", self.session,
+                "--seed", str(agent_seed(self.seed, a.agent_id)),
+                "--config", json.dumps(a.config), *self._child_bus_args(hub)),
+                logs / f"{a.agent_id}.log")
+            for a in self.scenario.agents
+        ]
+        self.children = [recorder, *agents]
+        try:
+            with Live(self._table(0), console=self.console, refresh_per_second=4,
+                      transient=False) as display:
+                recorder.start()
+                why = self._wait_alive({RECORDER_ID}, [recorder])
+                if why is None:
+                    for c in agents:
+                        c.start()
+                    why = self._wait_alive({a.agent_id for a in self.scenario.agents},
+                                           self.children)
+                if why is not None:
+                    ok, reason = False, f"start failed: {why}"
+                else:
+                    port.emit(SessionStart(
+                        scenario=self.scenario.name, seed=self.seed,
+                        agents=tuple(a.agent_id for a in self.scenario.agents),
+                        config={"sim_seconds": self.scenario.sim_seconds,
+                                "tick_s": self.scenario.tick_s, "rate": self.scenario.rate},
+                    ), 0)
+                    ok, reason, sim_ns = self._drive_clock(port, display)
+                port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
+                display.update(self._table(sim_ns / 1e9))
+                time.sleep(0.2)  # let session.end reach the recorder
+                stop_all(agents)
+                stop_all([recorder], timeout_s=30.0)
+        finally:
+            stop_all(self.children, timeout_s=5.0)
+            port.close()
+            sub.undeclare()
+            live.undeclare()
+            z.close()
+        for c in agents:
+            if ok and not c.stopped_by_us:
+                ok, reason = False, c.describe_death()
+            elif c.exit_code not in (0, None) and c.stopped_by_us and ok:
+                ok, reason = False, f"{c.name} did not stop cleanly: {c.describe_death()}"
+        summary = self._summary(ok, reason, mcap_path, sim_ns, time.monotonic() - t0)
+        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        return LaunchResult(ok, reason, self.out_dir, summary)
+
+    def _drive_clock(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
+        sc = self.scenario
+        tick_ns = int(sc.tick_s * 1e9)
+        end_ns = int(sc.sim_seconds * 1e9)
+        wall0 = time.monotonic()
+        sim_ns = 0
+        last_draw = 0.0
+        while sim_ns < end_ns:
+            sim_ns += tick_ns
+            if sc.rate > 0:
+                delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            port.emit(Clock(rate=sc.rate), sim_ns)
+            for c in self.children:
+                if c.poll() is not None:
+                    return False, c.describe_death(), sim_ns
+            if time.monotonic() - last_draw > 0.25:
+                display.update(self._table(sim_ns / 1e9))
+                last_draw = time.monotonic()
+        return True, "completed", sim_ns
+
+    def _summary(self, ok: bool, reason: str, mcap_path: Path, sim_ns: int,
+                 wall_s: float) -> dict[str, Any]:
+        from recorder.reader import scan
+
+        stats_path = self.out_dir / "recorder-stats.json"
+        rec_stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
+        by_kind: Counter[str] = Counter()
+        complete = False
+        if mcap_path.exists():
+            raw = scan(mcap_path)
+            complete = raw.complete
+            kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
+            for m in raw.messages:
+                by_kind[kinds.get(m.channel_id, "?")] += 1
+        return {
+            "session": self.session, "scenario": self.scenario.name, "seed": self.seed,
+            "ok": ok, "reason": reason, "mcap": str(mcap_path), "mcap_complete": complete,
+            "sim_seconds": sim_ns / 1e9, "wall_seconds": round(wall_s, 3),
+            "agents": {c.name: {"exit_code": c.exit_code} for c in self.children},
+            "recorder": rec_stats, "events_by_kind": dict(sorted(by_kind.items())),
+            "events_recorded": sum(by_kind.values()),
+        }
+
+
+def _package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {}
+    for name in ("jisa", "eclipse-zenoh", "mcap", "msgpack", "numpy", "rerun-sdk"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def wait_token(z: zenoh.Session, session: str, agent: str, timeout_s: float) -> bool:
+    """True once `agent`'s liveliness token is visible (used by the bench and tests)."""
+    deadline = time.monotonic() + timeout_s
+    key = liveliness_key(session, agent)
+    while time.monotonic() < deadline:
+        replies = list(z.liveliness().get(key, timeout=0.5))
+        if any(r.ok is not None for r in replies):
+            return True
+        time.sleep(0.05)
+    return False

@@ -1,0 +1,83 @@
+"""Writing events to MCAP: one channel per key expression, one schema per event kind
+(JSON Schema generated from the dataclass, message encoding msgpack), the MCAP
+`sequence` field filled with the envelope sequence, `log_time` the receive time and
+`publish_time` the publisher's wall time.
+
+Crash safety: chunks are small and `flush()` is called periodically by the recorder, so
+a `kill -9` loses at most the events since the last flush; `recover.py` turns such an
+unfinished file into a complete, indexed one.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+
+from bus_schema import REGISTRY, Header, Registry
+from bus_schema.jsonschema import envelope_schema_bytes
+
+PROFILE = "jisa"
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "jsonschema"
+METADATA_NAME = "jisa.session"
+CHUNK_BYTES = 64 * 1024
+
+
+class McapStore:
+    """An MCAP writer that knows our schemas and channels. Not thread-safe: one writer
+    thread owns it."""
+
+    def __init__(self, stream: IO[bytes], registry: Registry = REGISTRY,
+                 chunk_size: int = CHUNK_BYTES) -> None:
+        self._stream = stream
+        self._writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="jisa recorder")
+        self._registry = registry
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.messages = 0
+
+    def schema_id(self, kind: str) -> int:
+        sid = self._schemas.get(kind)
+        if sid is None:
+            cls = self._registry.kinds[kind]
+            sid = self._writer.register_schema(
+                name=f"jisa.{kind}", encoding=SCHEMA_ENCODING, data=envelope_schema_bytes(cls)
+            )
+            self._schemas[kind] = sid
+        return sid
+
+    def channel_id(self, topic: str, kind: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._writer.register_channel(
+                topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=self.schema_id(kind),
+                metadata={"kind": kind},
+            )
+            self._channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, header: Header, data: bytes, log_time_ns: int) -> None:
+        self._writer.add_message(
+            channel_id=self.channel_id(topic, header.kind),
+            log_time=log_time_ns,
+            data=data,
+            publish_time=header.wall_ns,
+            sequence=header.seq & 0xFFFFFFFF,
+        )
+        self.messages += 1
+
+    def add_metadata(self, data: dict[str, Any]) -> None:
+        """Metadata values must be strings in MCAP: nested values are JSON-encoded."""
+        flat = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                for k, v in data.items()}
+        self._writer.add_metadata(METADATA_NAME, flat)
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def finish(self) -> None:
+        self._writer.finish()
+        self._stream.flush()

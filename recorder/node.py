@@ -1,0 +1,215 @@
+"""The recorder process: subscribes `jisa/<session>/**`, writes every event to MCAP.
+
+Theory of operation. The Zenoh callback only queues `(key, bytes, receive time)`; one
+writer thread decodes the envelope header (the body is stored as received, byte for
+byte), checks per-source sequence numbers, and appends to the MCAP store. Every
+`flush_s` it finishes the current chunk and flushes the file, which bounds what a
+`kill -9` can lose. Liveliness tokens tell it when an agent vanishes without
+`agent.bye`: that is written as an `agent.lost` event. Its own events (`gap`,
+`agent.lost`) have the source id `recorder` and their own sequence numbers. On
+SIGTERM it drains what has arrived, then finishes the file (summary and index).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from agents.runtime.bus import BusConfig, liveliness_key, open_session
+from agents.runtime.ports import OutputPort
+from bus_schema import BusSchemaError, Envelope, Event, decode_header, encode, session_selector
+from bus_schema.events import AgentBye, AgentLost, Gap
+
+from .mcap_store import McapStore
+
+RECORDER_ID = "recorder"
+# A liveliness token and the agent's last data travel separately: after a token vanishes
+# the recorder waits this long for an `agent.bye` before it writes `agent.lost`.
+LOST_GRACE_S = 1.0
+
+
+@dataclass
+class SourceTrack:
+    next_seq: int = 0
+    last_seq: int = -1
+    said_bye: bool = False
+    gone_at: float | None = None
+
+
+@dataclass
+class RecorderStats:
+    recorded: int = 0
+    invalid: int = 0
+    gaps: int = 0
+    missing: int = 0
+    reordered: int = 0
+    lost_agents: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"recorded": self.recorded, "invalid": self.invalid, "gaps": self.gaps,
+                "missing": self.missing, "reordered": self.reordered,
+                "lost_agents": list(self.lost_agents)}
+
+
+class Recorder:
+    def __init__(self, session: str, out: Path, bus: BusConfig,
+                 metadata: dict[str, Any] | None = None, flush_s: float = 0.25,
+                 stats_path: Path | None = None) -> None:
+        self.session = session
+        self.out = out
+        self.bus = bus
+        self.metadata = metadata or {}
+        self.flush_s = flush_s
+        self.stats_path = stats_path
+        self.stats = RecorderStats()
+        self.sources: dict[str, SourceTrack] = {}
+        self._inbox: queue.SimpleQueue[tuple[str, bytes, int] | tuple[str, str]] = (
+            queue.SimpleQueue()
+        )
+        self._stop = threading.Event()
+        self._store: McapStore | None = None
+        self._own = OutputPort(None, session, RECORDER_ID)
+        self._now_ns = 0
+
+    def request_stop(self, *_: object) -> None:
+        self._stop.set()
+
+    # Zenoh threads: enqueue only.
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._inbox.put((str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        state = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
+        self._inbox.put((str(sample.key_expr), state))
+
+    def run(self, ready: threading.Event | None = None) -> RecorderStats:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        z = open_session(self.bus)
+        with open(self.out, "wb") as f:
+            self._store = store = McapStore(f)
+            store.add_metadata({"session": self.session, **self.metadata})
+            store.flush()
+            sub = z.declare_subscriber(session_selector(self.session), self._on_sample)
+            live = z.liveliness().declare_subscriber(
+                session_selector(self.session), self._on_liveliness, history=True
+            )
+            token = z.liveliness().declare_token(liveliness_key(self.session, RECORDER_ID))
+            if ready is not None:
+                ready.set()
+            try:
+                self._loop()
+            finally:
+                token.undeclare()
+                sub.undeclare()
+                live.undeclare()
+                self._drain(quiet_s=0.0)
+                self._check_lost(float("inf"))
+                store.finish()
+                z.close()
+        self._write_stats()
+        return self.stats
+
+    def _loop(self) -> None:
+        next_flush = time.monotonic() + self.flush_s
+        while not self._stop.is_set():
+            try:
+                item = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                pass
+            else:
+                self._handle(item)
+            self._check_lost(time.monotonic() - LOST_GRACE_S)
+            if time.monotonic() >= next_flush:
+                assert self._store is not None
+                self._store.flush()
+                self._write_stats()
+                next_flush = time.monotonic() + self.flush_s
+        # Stopping: take in what is still arriving until the bus is quiet.
+        self._drain(quiet_s=0.3)
+
+    def _drain(self, quiet_s: float) -> None:
+        while True:
+            try:
+                item = self._inbox.get(timeout=quiet_s) if quiet_s else self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(item)
+
+    def _handle(self, item: tuple[str, bytes, int] | tuple[str, str]) -> None:
+        if len(item) == 2:
+            key, state = item
+            self._liveliness(key, state)
+            return
+        key, data, log_ns = item
+        assert self._store is not None
+        try:
+            header = decode_header(data)
+        except BusSchemaError:
+            # Not ours to judge further: the consuming agents publish the error events.
+            self.stats.invalid += 1
+            return
+        track = self.sources.setdefault(header.source, SourceTrack())
+        if header.seq > track.next_seq:
+            self._write_own(Gap(header.source, track.next_seq, header.seq - 1), log_ns)
+            self.stats.gaps += 1
+            self.stats.missing += header.seq - track.next_seq
+        elif header.seq < track.next_seq:
+            self.stats.reordered += 1
+        track.next_seq = max(track.next_seq, header.seq + 1)
+        track.last_seq = max(track.last_seq, header.seq)
+        if header.kind == AgentBye.KIND:
+            track.said_bye = True
+        self._now_ns = max(self._now_ns, header.stamp_ns)
+        self._store.write(key, header, data, log_ns)
+        self.stats.recorded += 1
+
+    def _liveliness(self, key: str, state: str) -> None:
+        parts = key.split("/")
+        if len(parts) != 4 or parts[3] != "alive" or parts[2] == RECORDER_ID:
+            return
+        agent = parts[2]
+        if state == "alive":
+            self.sources.setdefault(agent, SourceTrack())
+            return
+        track = self.sources.get(agent)
+        if track is not None:
+            track.gone_at = time.monotonic()
+
+    def _check_lost(self, gone_before: float) -> None:
+        for agent, track in self.sources.items():
+            if track.gone_at is not None and track.gone_at <= gone_before:
+                track.gone_at = None
+                if not track.said_bye:
+                    self._write_own(AgentLost(agent, track.last_seq), time.time_ns())
+                    self.stats.lost_agents.append(agent)
+
+    def _write_own(self, body: Event, log_ns: int) -> Envelope:
+        assert self._store is not None
+        env = self._own.stamp(body, self._now_ns)
+        data = encode(env)
+        self._store.write(env.key, decode_header(data), data, log_ns)
+        return env
+
+    def _write_stats(self) -> None:
+        if self.stats_path is not None:
+            tmp = self.stats_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(self.stats.to_json()))
+            tmp.replace(self.stats_path)
+
+
+def run_recorder(rec: Recorder) -> RecorderStats:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        rec.request_stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return rec.run()
