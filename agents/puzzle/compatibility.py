@@ -42,6 +42,10 @@ IntArray = NDArray[np.int64]
 #: Bytes of float64 scratch per row block of the compatibility product.
 BLOCK_BYTES = 128 * 1024 * 1024
 
+#: Best partners kept per edge side for the TBR's candidate edges. Clusters that cannot
+#: merge through any of them are left to trimming and filling.
+PARTNERS = 64
+
 
 def side_strips(pieces: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Boundary and inner pixel columns of every edge side.
@@ -137,6 +141,8 @@ class Compatibility:
     second: FloatArray
     best: IntArray
     delta: np.float32
+    #: ``ranked[e]``: the ``partners`` best partners of edge side ``e``, best first.
+    ranked: NDArray[np.int32]
 
     @property
     def n_pieces(self) -> int:
@@ -144,29 +150,37 @@ class Compatibility:
 
     @classmethod
     def from_pieces(
-        cls, pieces: FloatArray, block_bytes: int = BLOCK_BYTES, *, ambiguous_ties: bool = True
+        cls,
+        pieces: FloatArray,
+        block_bytes: int = BLOCK_BYTES,
+        *,
+        ambiguous_ties: bool = True,
+        partners: int = PARTNERS,
     ) -> Compatibility:
         """Score all pairs. ``ambiguous_ties=False`` is the paper's plain division (for
         comparison): exact 0 / 0 ties then rank as the most certain matches."""
         mgc = mgc_matrix(pieces, block_bytes)
         n_edges = mgc.shape[0]
-        second = np.empty(n_edges, dtype=np.float32)
-        best = np.empty(n_edges, dtype=np.int64)
-        step = max(1, block_bytes // (4 * n_edges))
+        k = max(2, min(partners, n_edges - 4))
+        ranked = np.empty((n_edges, k), dtype=np.int32)
+        step = max(1, block_bytes // (8 * n_edges))
         for start in range(0, n_edges, step):
             block = mgc[start : start + step]
-            two = np.argpartition(block, 1, axis=1)[:, :2]
-            vals = np.take_along_axis(block, two, axis=1)
-            order = np.argsort(vals, axis=1, kind="stable")
-            second[start : start + step] = np.take_along_axis(vals, order, axis=1)[:, 1]
-            best[start : start + step] = np.take_along_axis(two, order, axis=1)[:, 0]
+            part = np.argpartition(block, k - 1, axis=1)[:, :k]
+            vals = np.take_along_axis(block, part, axis=1)
+            # Rank by (score, partner index) so that ties are broken deterministically.
+            order = np.lexsort((part, vals), axis=1)
+            ranked[start : start + step] = np.take_along_axis(part, order, axis=1)
+        rows = np.arange(n_edges)
+        best = ranked[:, 0].astype(np.int64)
+        second = np.asarray(mgc[rows, ranked[:, 1]], dtype=np.float32)
         # Perfectly flat edges (saturated or constant pieces) score exactly 0 against each
         # other, so their second-smallest score is 0 too. They are ambiguous, not certain:
         # ``delta`` (far below any real score) makes 0 / 0 a ratio of 1.
         delta = np.float32(max(1e-6, float(np.median(second)) * 1e-3))
         if not ambiguous_ties:
-            return cls(mgc, np.maximum(second, delta * 1e-3), best, np.float32(0.0))
-        return cls(mgc, second, best, delta)
+            return cls(mgc, np.maximum(second, delta * 1e-3), best, np.float32(0.0), ranked)
+        return cls(mgc, second, best, delta, ranked)
 
     def normalised(self, e: IntArray, f: IntArray) -> FloatArray:
         """Normalised score of the pairings ``(e[k], f[k])``."""
@@ -185,26 +199,15 @@ class Compatibility:
         return np.asarray(mutual & (self.normalised(e, f) < 1.0))
 
     def nearest(self, k: int, start: int = 0) -> tuple[IntArray, IntArray]:
-        """For every edge side ``e`` its ``start``-th to ``start+k-1``-th best partners.
+        """For every edge side ``e`` its ``start``-th to ``start+k-1``-th best partners
+        (at most the ``partners`` kept when scoring).
 
         Returns the pairings as two flat arrays ``(e, f)`` (directed, not de-duplicated).
         """
-        n_edges = self.mgc.shape[0]
-        stop = min(start + k, n_edges - 4)
+        stop = min(start + k, self.ranked.shape[1])
         if stop <= start:
             empty = np.empty(0, dtype=np.int64)
             return empty, empty
-        es: list[IntArray] = []
-        fs: list[IntArray] = []
-        step = max(1, BLOCK_BYTES // (4 * n_edges))
-        for lo in range(0, n_edges, step):
-            block = self.mgc[lo : lo + step]
-            part = np.argpartition(block, stop - 1, axis=1)[:, :stop]
-            vals = np.take_along_axis(block, part, axis=1)
-            # Rank by (score, partner index) so ties are broken deterministically.
-            order = np.lexsort((part, vals), axis=1)
-            ranked = np.take_along_axis(part, order, axis=1)[:, start:stop]
-            rows = np.arange(lo, lo + block.shape[0], dtype=np.int64)
-            es.append(np.repeat(rows, ranked.shape[1]))
-            fs.append(ranked.reshape(-1).astype(np.int64))
-        return np.concatenate(es), np.concatenate(fs)
+        f = self.ranked[:, start:stop].astype(np.int64)
+        e = np.repeat(np.arange(f.shape[0], dtype=np.int64), stop - start)
+        return e, f.reshape(-1)

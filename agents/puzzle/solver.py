@@ -17,13 +17,18 @@ IntArray = NDArray[np.int64]
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Switches for the improvements over the paper (all on by default)."""
+    """Switches for the changes to the paper's method; the defaults are the best measured
+    combination on the scikit-image photographs (see docs/puzzle.md for each effect)."""
 
     #: Exact 0 / 0 ties of the normalised MGC (flat pieces) count as ambiguous.
     ambiguous_ties: bool = True
+    #: Gallagher's constrained MST: no cluster may outgrow the image (either orientation).
     frame_constraint: bool = True
-    best_buddies_first: bool = True
+    #: Best-buddy edges first (Paikin & Tal 2015). Measured: slightly worse here.
+    best_buddies_first: bool = False
+    #: Drop the frame constraint when it blocks every remaining merge.
     relax_frame: bool = True
+    #: Re-queue merges at the median score of the other pairs they join. Measured: worse.
     merge_support: bool = False
     #: Trim frames tried (most pieces inside first); each is filled and the completed
     #: grid with the lowest solution_cost wins. 1 = the paper's single trim frame.
@@ -91,7 +96,7 @@ def finish(
             best = (cost, k)
     assert best is not None
     grid, turns = results[best[1]]
-    merges = sum(1 for e in tbr.edges if tbr.status(e.id) == EdgeStatus.USED)
+    merges = tbr.count(EdgeStatus.USED)
     return Solution(grid, turns, frames[best[1]], merges, len(ids))
 
 

@@ -54,11 +54,6 @@ STEP: tuple[tuple[int, int], ...] = ((-1, 0), (0, -1), (1, 0), (0, 1))
 #: double it, when the queue runs dry before the assembly is complete.
 FIRST_BATCH = 8
 
-#: No batch goes beyond this many partners per edge side: clusters that cannot
-#: merge through any of their 64 best pairings are left to trimming and filling
-#: (with the frame constraint this is how the last few clusters end).
-MAX_PARTNERS = 64
-
 
 def turn_coords(y: int, x: int, turns: int) -> tuple[int, int]:
     """Grid coordinates after turning a whole cluster ``turns`` quarter turns counter-clockwise."""
@@ -148,11 +143,10 @@ class TreeReconstruction:
         compatibility: Compatibility,
         *,
         frame: tuple[int, int] | None = None,
-        best_buddies_first: bool = True,
+        best_buddies_first: bool = False,
         relax_frame: bool = True,
         merge_support: bool = True,
         first_batch: int = FIRST_BATCH,
-        max_partners: int = MAX_PARTNERS,
     ) -> None:
         self.compatibility = compatibility
         self.n_pieces = compatibility.n_pieces
@@ -170,9 +164,13 @@ class TreeReconstruction:
             c.add(piece, 0, 0, 0)
             self._clusters[piece] = c
             self._bbox[piece] = (0, 0, 0, 0)
-        self._edges: list[Edge] = []
+        # The candidate edges, by id: edge sides, normalised score, best-buddy flag, status.
+        self._side_a: list[int] = []
+        self._side_b: list[int] = []
+        self._score: list[float] = []
+        self._buddy: list[bool] = []
         self._status: list[EdgeStatus] = []
-        self._seen: set[tuple[int, int]] = set()
+        self._seen: IntArray = np.empty(0, dtype=np.int64)
         self._heap: list[tuple[int, float, int]] = []
         self.e_unused: list[int] = []
         self._history: list[_Commit] = []
@@ -180,7 +178,7 @@ class TreeReconstruction:
         self._serial = 0
         self._batch_start = 0
         self._batch_size = first_batch
-        self._max_partners = max_partners
+        self._max_partners = int(compatibility.ranked.shape[1])
         self._add_batch()
 
     # ------------------------------------------------------------------ queue
@@ -203,29 +201,48 @@ class TreeReconstruction:
             if self.best_buddies_first
             else np.zeros(len(pairs), np.int64)
         )
+        keys = pairs[:, 0] * (4 * self.n_pieces) + pairs[:, 1]
+        fresh = ~np.isin(keys, self._seen)
+        if not fresh.any():
+            return False
+        self._seen = np.union1d(self._seen, keys[fresh])
+        pairs, scores, buddies, tier = pairs[fresh], scores[fresh], buddies[fresh], tier[fresh]
         order = np.lexsort((pairs[:, 1], pairs[:, 0], scores, tier))
-        added = False
-        for k in order:
-            a, b = int(pairs[k, 0]), int(pairs[k, 1])
-            if (a, b) in self._seen:
-                continue
-            self._seen.add((a, b))
-            edge = Edge(
-                len(self._edges), a // 4, a % 4, b // 4, b % 4, float(scores[k]), bool(buddies[k])
-            )
-            self._edges.append(edge)
-            self._status.append(EdgeStatus.PENDING)
-            heapq.heappush(self._heap, (int(tier[k]), edge.score, edge.id))
-            added = True
-        return added
+        first = len(self._side_a)
+        ids = range(first, first + len(order))
+        self._side_a.extend(pairs[order, 0].tolist())
+        self._side_b.extend(pairs[order, 1].tolist())
+        self._score.extend(scores[order].astype(np.float64).tolist())
+        self._buddy.extend(buddies[order].tolist())
+        self._status.extend([EdgeStatus.PENDING] * len(order))
+        self._heap.extend(zip(tier[order].tolist(), self._score[first:], ids, strict=True))
+        heapq.heapify(self._heap)
+        return True
+
+    def edge(self, edge_id: int) -> Edge:
+        """The candidate edge with this id."""
+        a, b = self._side_a[edge_id], self._side_b[edge_id]
+        return Edge(
+            edge_id, a // 4, a % 4, b // 4, b % 4, self._score[edge_id], self._buddy[edge_id]
+        )
+
+    def _touches(self, edge_id: int, pieces: set[int]) -> bool:
+        return self._side_a[edge_id] // 4 in pieces or self._side_b[edge_id] // 4 in pieces
 
     def _pop(self) -> tuple[Edge, int, float] | None:
         """The next pending edge with the tier and score it was queued with."""
         while True:
             while self._heap:
                 tier, priority, edge_id = heapq.heappop(self._heap)
-                if self._status[edge_id] == EdgeStatus.PENDING:
-                    return self._edges[edge_id], tier, priority
+                if self._status[edge_id] != EdgeStatus.PENDING:
+                    continue
+                cluster_of = self._cluster_of
+                if cluster_of[self._side_a[edge_id] // 4] == cluster_of[self._side_b[edge_id] // 4]:
+                    # Both pieces already in one forest: straight to E_unused (fast path).
+                    self._status[edge_id] = EdgeStatus.UNUSED
+                    self.e_unused.append(edge_id)
+                    continue
+                return self.edge(edge_id), tier, priority
             if self.is_complete():
                 return None
             if self.frame_active and self.relax_frame:
@@ -247,7 +264,11 @@ class TreeReconstruction:
 
     @property
     def edges(self) -> tuple[Edge, ...]:
-        return tuple(self._edges)
+        return tuple(self.edge(i) for i in range(len(self._status)))
+
+    def count(self, status: EdgeStatus) -> int:
+        """Number of candidate edges with this status."""
+        return sum(1 for s in self._status if s == status)
 
     def status(self, edge_id: int) -> EdgeStatus:
         return self._status[edge_id]
@@ -486,7 +507,7 @@ class TreeReconstruction:
 
     def _requeue(self, edge_ids: list[int]) -> None:
         for edge_id in edge_ids:
-            edge = self._edges[edge_id]
+            edge = self.edge(edge_id)
             self._status[edge_id] = EdgeStatus.PENDING
             tier = 0 if (edge.best_buddy or not self.best_buddies_first) else 1
             heapq.heappush(self._heap, (tier, edge.score, edge_id))
@@ -526,16 +547,10 @@ class TreeReconstruction:
             self._cluster_of[p] = p
         touched = set(doomed)
         # The supervisor judged these placements wrong: the edges that made them leave E.
-        for edge in self._edges:
-            if self._status[edge.id] == EdgeStatus.USED and (
-                edge.piece_a in touched or edge.piece_b in touched
-            ):
-                self._status[edge.id] = EdgeStatus.DELETED
-        again = [
-            e
-            for e in self.e_unused
-            if self._edges[e].piece_a in touched or self._edges[e].piece_b in touched
-        ]
+        for edge_id, status in enumerate(self._status):
+            if status == EdgeStatus.USED and self._touches(edge_id, touched):
+                self._status[edge_id] = EdgeStatus.DELETED
+        again = [e for e in self.e_unused if self._touches(e, touched)]
         requeued = set(again)
         self.e_unused[:] = [e for e in self.e_unused if e not in requeued]
         self._requeue(again)
