@@ -1,12 +1,192 @@
-"""Command-line entry points (placeholder module; filled in by its package's work)."""
+"""``jisa slam run`` and ``jisa bench slam``: the SLAM filter on logs and scenarios.
+
+Heavy imports stay inside the commands so that ``jisa --help`` stays fast.
+"""
 
 from __future__ import annotations
 
+import json
+import statistics
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, help="Robot SLAM: GMapping-style RBPF on logs and "
+                  "simulated worlds.")
+
+FREIBURG = "freiburg-101-corrected.log.gz"
 
 
-def bench() -> None:
-    """Not yet built."""
-    raise typer.Exit(code=2)
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=2)
+
+
+def _write_json(path: Path, payload: Any) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    except OSError as exc:
+        raise _fail(f"cannot write {path}: {exc.strerror}") from None
+
+
+@app.command("run")
+def run(
+    log: Annotated[Path | None, typer.Argument(help="CARMEN log (plain or .gz)")] = None,
+    scenario: Annotated[str | None, typer.Option(help="simulated world: arena | loop")] = None,
+    particles: Annotated[int, typer.Option(min=1, max=2000)] = 30,
+    laser_range: Annotated[str | None, typer.Option(
+        help="paper's laser range set A|B|C (default: C on scenarios, GMapping's 80 m on logs)",
+    )] = None,
+    seed: Annotated[int, typer.Option(help="filter seed (and simulation seed)")] = 0,
+    noise_seed: Annotated[int, typer.Option(help="seed of synthesised odometry (logs)")] = 0,
+    max_scans: Annotated[int | None, typer.Option(min=1, help="stop after this many scans")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="write the figures here")] = None,
+    map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
+) -> None:
+    """Run the filter on a CARMEN LOG or on a simulated --scenario and print its figures."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from agents.robot import experiment
+    from agents.sim.carmen import CarmenFormatError
+
+    if (log is None) == (scenario is None):
+        raise _fail("give either a LOG file or --scenario NAME (not both)")
+    if laser_range is not None and laser_range not in ("A", "B", "C"):
+        raise _fail(f"--laser-range must be A, B or C, not {laser_range!r}")
+    console = Console(stderr=True)
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                  transient=True) as bar:
+        task = bar.add_task("SLAM", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        try:
+            if log is not None:
+                if not log.is_file():
+                    raise _fail(f"no such log file: {log}")
+                result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
+                                            max_scans, progress)
+            else:
+                assert scenario is not None
+                result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
+                                                 max_scans, progress)
+        except CarmenFormatError as exc:
+            raise _fail(str(exc)) from None
+        except (ValueError, OSError, EOFError) as exc:
+            raise _fail(str(exc)) from None
+    figures = result.figures
+    for key in sorted(figures):
+        typer.echo(f"{key:>24}: {figures[key]}")
+    if json_out is not None:
+        _write_json(json_out, figures)
+    if map_png is not None:
+        try:
+            experiment.render_map(result, map_png)
+        except OSError as exc:
+            raise _fail(str(exc)) from None
+
+
+def bench(
+    particles: Annotated[str, typer.Option(help="comma-separated particle counts")] = "5,50,100",
+    laser_ranges: Annotated[str, typer.Option(help="comma-separated sets")] = "A,B,C",
+    seeds: Annotated[int, typer.Option(min=1, help="runs per set")] = 3,
+    scenario: Annotated[str, typer.Option(help="simulated world")] = "loop",
+    log: Annotated[Path | None, typer.Option(help="CARMEN log to add (default: shared "
+                                                  "Freiburg log if present)")] = None,
+    speed_particles: Annotated[str, typer.Option(
+        help="particle counts for the speed rows (3 runs each, laser set C)")] = "30,100",
+    json_out: Annotated[Path, typer.Option("--json", help="write all runs here")] = Path(
+        "runs/bench-slam.json"),
+) -> None:
+    """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from agents.robot import experiment
+    from agents.sim.scenarios import scenario as make_scenario
+    from agents.sim.scenarios import simulate
+
+    try:
+        counts = [int(p) for p in particles.split(",") if p.strip()]
+        speed_counts = [int(p) for p in speed_particles.split(",") if p.strip()]
+    except ValueError:
+        raise _fail("--particles and --speed-particles take comma-separated integers") from None
+    sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
+    if not counts or any(c < 1 for c in counts) or any(s not in ("A", "B", "C") for s in sets):
+        raise _fail("particles must be positive integers and laser ranges among A, B, C")
+    try:
+        sc = make_scenario(scenario)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    console = Console()
+    runs: list[dict[str, Any]] = []
+    for rs in sets:
+        for seed in range(seeds):
+            sim = simulate(sc, rs, seed)
+            for n in counts:
+                res = experiment.run_scenario(scenario, n, rs, seed, sim=sim)
+                runs.append(res.figures)
+                console.log(f"{scenario} set {rs} N={n} seed {seed}: "
+                            f"ATE {res.figures['ate_rmse_m']:.3f} m, "
+                            f"success {res.figures['success']}, "
+                            f"{res.figures['updates_per_s']:.1f} updates/s")
+    speed: dict[str, float] = {}
+    sim_c = {seed: simulate(sc, "C", seed) for seed in range(3)}
+    for n in speed_counts:
+        ups = [experiment.run_scenario(scenario, n, "C", s, sim=sim_c[s]).figures[
+            "updates_per_s"] for s in range(3)]
+        speed[str(n)] = statistics.median(ups)
+        console.log(f"speed N={n}: updates/s {ups} median {speed[str(n)]}")
+    logs: list[dict[str, Any]] = []
+    log_path = log or experiment.default_data_dir() / FREIBURG
+    if log_path.is_file():
+        for noise_seed in range(seeds):
+            res = experiment.run_log(log_path, 30, None, 0, noise_seed)
+            logs.append(res.figures)
+            console.log(f"{log_path.name} noise seed {noise_seed}: ATE "
+                        f"{res.figures['ate_rmse_m']:.3f} m, RPE10 "
+                        f"{res.figures['rpe10_trans_m']:.3f} m")
+    elif log is not None:
+        raise _fail(f"no such log file: {log}")
+    else:
+        console.log(f"shared log not found in {experiment.default_data_dir()}: skipped")
+
+    table = Table(title=f"SLAM benchmark on '{scenario}' ({seeds} seeds per set)")
+    for col in ("set", "particles", "success", "ATE m (mean)", "RPE10 m", "map F1",
+                "updates/s"):
+        table.add_column(col, justify="right")
+    summary = []
+    for rs in sets:
+        for n in counts:
+            rows = [r for r in runs if r["laser_range"] == rs and r["particles"] == n]
+            ok = sum(bool(r["success"]) for r in rows)
+            row = {
+                "laser_range": rs, "particles": n, "runs": len(rows),
+                "success_rate": ok / len(rows),
+                "ate_rmse_m": statistics.mean(r["ate_rmse_m"] for r in rows),
+                "rpe10_trans_m": statistics.mean(r["rpe10_trans_m"] for r in rows),
+                "map_f1": statistics.mean(r["map_f1"] for r in rows),
+                "updates_per_s": statistics.median(r["updates_per_s"] for r in rows),
+            }
+            summary.append(row)
+            table.add_row(rs, str(n), f"{ok}/{len(rows)}", f"{row['ate_rmse_m']:.3f}",
+                          f"{row['rpe10_trans_m']:.3f}", f"{row['map_f1']:.3f}",
+                          f"{row['updates_per_s']:.1f}")
+    total_ok = sum(bool(r["success"]) for r in runs)
+    console.print(table)
+    console.print(f"overall success rate: {total_ok}/{len(runs)} = "
+                  f"{100 * total_ok / max(len(runs), 1):.1f}% (paper, GMapping autonomous: 57.4%)")
+    console.print(f"median updates/s on set C: {speed}")
+    for r in logs:
+        console.print(f"{r['source']} noise seed {r['noise_seed']}: ATE {r['ate_rmse_m']:.3f} m "
+                      f"(odometry {r['odom_ate_rmse_m']:.3f} m), RPE10 {r['rpe10_trans_m']:.3f} m "
+                      f"/ {r['rpe10_rot_deg']:.2f} deg, {r['updates_per_s']:.1f} updates/s")
+    _write_json(json_out, {"scenario": scenario, "summary": summary, "runs": runs,
+                           "success_rate": total_ok / max(len(runs), 1),
+                           "updates_per_s_median": speed, "logs": logs})
+    console.print(f"wrote {json_out}")

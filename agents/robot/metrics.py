@@ -12,11 +12,16 @@
   occupied cell lies within ``tolerance`` of it, a true cell is found when a map
   cell lies within ``tolerance`` of it.
 - ``success``: the paper's "useful map, no areas overlaying on top of each
-  other". Test (on simulated worlds, where the map frame is the world frame):
-  the map's precision at ``SUCCESS_TOLERANCE_M`` is at least
-  ``SUCCESS_MIN_PRECISION``. A duplicated or overlaid area draws its walls a
-  second time away from the true walls, so it shows up as occupied cells with
-  no true wall nearby; a few stray cells from noise do not reach the threshold.
+  other". An area is drawn twice exactly when the robot comes back to a place it
+  has mapped before and its estimate of where it is *relative to its earlier
+  visit* is wrong; slow global drift bends a map but does not overlay it. Test:
+  for every revisit, a pair of scans (i, j) at least ``REVISIT_MIN_GAP`` scans
+  apart whose true poses are within ``REVISIT_RADIUS_M``, compare the estimated
+  relative pose est_i^-1 est_j with the true one; the run succeeds when no
+  revisit is off by more than ``OVERLAY_TRANS_M`` or ``OVERLAY_ROT_DEG`` (the
+  offset at which a wall is visibly doubled). A run without revisits succeeds
+  when its map precision (below) is at least ``SUCCESS_MIN_PRECISION`` at
+  ``OVERLAY_TRANS_M``. It needs ground truth (simulated worlds, corrected logs).
 """
 
 from __future__ import annotations
@@ -33,7 +38,10 @@ from agents.robot.motion_model import relative_motion
 
 FloatArray = NDArray[np.float64]
 
-SUCCESS_TOLERANCE_M = 0.3
+OVERLAY_TRANS_M = 0.3
+OVERLAY_ROT_DEG = 3.0
+REVISIT_RADIUS_M = 2.0
+REVISIT_MIN_GAP = 50
 SUCCESS_MIN_PRECISION = 0.9
 
 
@@ -126,8 +134,33 @@ def map_scores(occupancy: NDArray[np.int8], geometry: GridGeometry,
     return MapScores(precision, recall, f1, n)
 
 
-def success(occupancy: NDArray[np.int8], geometry: GridGeometry, truth: NDArray[np.bool_],
-            truth_geometry: GridGeometry) -> bool:
+@dataclass(frozen=True)
+class OverlayCheck:
+    revisits: int
+    worst_trans_m: float
+    worst_rot_deg: float
+
+    @property
+    def overlaid(self) -> bool:
+        return self.worst_trans_m > OVERLAY_TRANS_M or self.worst_rot_deg > OVERLAY_ROT_DEG
+
+
+def overlay_check(est: FloatArray, gt: FloatArray) -> OverlayCheck:
+    """Worst relative-pose error over all revisits (see the module docstring)."""
+    k = len(gt)
+    i, j = np.triu_indices(k, REVISIT_MIN_GAP)
+    close = np.hypot(gt[i, 0] - gt[j, 0], gt[i, 1] - gt[j, 1]) <= REVISIT_RADIUS_M
+    i, j = i[close], j[close]
+    if len(i) == 0:
+        return OverlayCheck(0, 0.0, 0.0)
+    e = relative_motion(relative_motion(gt[i], gt[j]), relative_motion(est[i], est[j]))
+    return OverlayCheck(len(i), float(np.hypot(e[:, 0], e[:, 1]).max()),
+                        float(np.degrees(np.abs(e[:, 2])).max()))
+
+
+def success(est: FloatArray, gt: FloatArray, map_precision: float | None = None) -> bool:
     """The paper's success test, made precise (see the module docstring)."""
-    scores = map_scores(occupancy, geometry, truth, truth_geometry, SUCCESS_TOLERANCE_M)
-    return scores.occupied_cells > 0 and scores.precision >= SUCCESS_MIN_PRECISION
+    check = overlay_check(est, gt)
+    if check.revisits == 0:
+        return map_precision is None or map_precision >= SUCCESS_MIN_PRECISION
+    return not check.overlaid

@@ -20,8 +20,9 @@ Inputs:
   pose is drawn from ``N(mu, Sigma)``, then scan-matched against the last full
   scan and importance-weighted (the paper's SC handler).
 
-Outputs: one ``PoseEstimate`` per scan / correction (best particle, weighted
-mean and covariance of the particle cloud, ``n_eff``) and, after every map
+Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
+update, in between that pose moved by the odometry since; the weighted mean and
+covariance of the particle cloud; ``n_eff``) and, after every map
 update, one ``MapDelta`` of the best particle's occupancy map (the cells that
 changed since the previous delta; a full keyframe every ``keyframe_every``
 deltas, whenever the grid grows, and whenever the best particle changes).
@@ -50,7 +51,7 @@ from agents.robot.events import (
     as_pose,
 )
 from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
-from agents.robot.motion_model import draw_from_motion, relative_motion, wrap_angle
+from agents.robot.motion_model import compose, draw_from_motion, relative_motion, wrap_angle
 from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
 
 FloatArray = NDArray[np.float64]
@@ -81,6 +82,8 @@ class _Memory:
     updates: int = 0
     resamples: int = 0
     maps_copied: int = 0
+    anchor_pose: FloatArray | None = None  # best particle's pose at the last full update
+    anchor_odom: FloatArray | None = None  # the odometry at that moment
     extra: dict[str, float] = field(default_factory=dict)
 
 
@@ -142,8 +145,18 @@ class RBPF:
         d = p - mean
         d[:, 2] = wrap_angle(d[:, 2])
         cov = (d * w[:, None]).T @ d
-        return PoseEstimate(stamp_ns, p[self.best].copy(), mean, cov, self.n_eff, updated,
-                            resampled, corrected)
+        m = self.memory
+        if updated or corrected or m.anchor_pose is None or m.last_odom is None:
+            best = p[self.best].copy()
+            m.anchor_pose, m.anchor_odom = best, m.last_odom
+        else:
+            # Between full updates the estimate follows odometry from the last corrected
+            # pose (as GMapping's map->odom correction does); the particles themselves
+            # keep diffusing with the motion model for the next proposal.
+            assert m.anchor_odom is not None
+            best = compose(m.anchor_pose, relative_motion(m.anchor_odom, m.last_odom))
+        return PoseEstimate(stamp_ns, best, mean, cov, self.n_eff, updated, resampled,
+                            corrected)
 
     # ------------------------------------------------------------------ reducer
     def step(self, event: LaserScan | Odometry | PoseCorrection) -> list[Output]:

@@ -1,0 +1,186 @@
+"""One SLAM run, start to finish: events in, filter, figures out.
+
+This is the harness the CLI and the benchmark share. The filter stays a pure
+reducer; reading the log and timing the run happen here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot import metrics
+from agents.robot.config import LASER_RANGE_SETS, SlamConfig
+from agents.robot.events import LaserScan, Odometry, PoseEstimate
+from agents.robot.grid import GridGeometry
+from agents.robot.rbpf import RBPF
+
+FloatArray = NDArray[np.float64]
+Progress = Callable[[int, int], None]
+
+SLAM_DATA_ENV = "JISA_SLAM_DATA"
+
+
+def default_data_dir() -> Path:
+    """``../shared/data/slam`` next to the checkout, or ``$JISA_SLAM_DATA``."""
+    override = os.environ.get(SLAM_DATA_ENV)
+    if override:
+        return Path(override)
+    repo_root = Path(__file__).resolve().parents[2]
+    return repo_root.parent / "shared" / "data" / "slam"
+
+
+@dataclass
+class RunResult:
+    figures: dict[str, Any]
+    occupancy: NDArray[np.int8]
+    geometry: GridGeometry
+    estimate: FloatArray
+    truth: NDArray[np.bool_] | None = None
+    truth_geometry: GridGeometry | None = None
+
+
+def config_for(particles: int, laser_range: str | None) -> SlamConfig:
+    cfg = SlamConfig(particles=particles)
+    if laser_range is not None:
+        if laser_range not in LASER_RANGE_SETS:
+            raise ValueError(f"unknown laser range set {laser_range!r}; choose one of "
+                             f"{', '.join(LASER_RANGE_SETS)}")
+        urange, max_range = LASER_RANGE_SETS[laser_range]
+        cfg = cfg.replace(max_urange=urange, max_range=max_range)
+    return cfg
+
+
+def _peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_events(events: Sequence[LaserScan | Odometry], n_scans: int, cfg: SlamConfig, seed: int,
+               initial_pose: FloatArray, progress: Progress | None = None) -> tuple[
+                   RBPF, FloatArray, float]:
+    slam = RBPF(cfg, seed=seed, initial_pose=(float(initial_pose[0]), float(initial_pose[1]),
+                                              float(initial_pose[2])))
+    poses: list[FloatArray] = []
+    start = time.perf_counter()
+    for event in events:
+        for out in slam.step(event):
+            if isinstance(out, PoseEstimate):
+                poses.append(out.pose)
+        if progress is not None and isinstance(event, LaserScan):
+            progress(slam.scans, n_scans)
+    seconds = time.perf_counter() - start
+    return slam, np.array(poses), seconds
+
+
+def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
+             odom: FloatArray) -> dict[str, Any]:
+    f: dict[str, Any] = {
+        "scans": slam.scans,
+        "updates": slam.updates,
+        "seconds": round(seconds, 3),
+        "scans_per_s": round(slam.scans / seconds, 2) if seconds > 0 else math.inf,
+        "updates_per_s": round(slam.updates / seconds, 2) if seconds > 0 else math.inf,
+        "particles": slam.config.particles,
+        "resamples": slam.memory.resamples,
+        "final_n_eff": round(slam.n_eff, 3),
+        "peak_rss_mib": round(_peak_rss_mib(), 1),
+        "digest": slam.digest(),
+    }
+    if gt is not None and len(gt) == len(est):
+        r = metrics.rpe(est, gt, 10)
+        ro = metrics.rpe(odom, gt, 10)
+        check = metrics.overlay_check(est, gt)
+        f.update({
+            "ate_rmse_m": round(metrics.ate_rmse(est, gt), 4),
+            "rpe10_trans_m": round(r.trans_mean_m, 4),
+            "rpe10_trans_std_m": round(r.trans_std_m, 4),
+            "rpe10_rot_deg": round(r.rot_mean_deg, 4),
+            "rpe10_rot_std_deg": round(r.rot_std_deg, 4),
+            "odom_ate_rmse_m": round(metrics.ate_rmse(odom, gt), 4),
+            "odom_rpe10_trans_m": round(ro.trans_mean_m, 4),
+            "odom_rpe10_rot_deg": round(ro.rot_mean_deg, 4),
+            "revisits": check.revisits,
+            "revisit_worst_trans_m": round(check.worst_trans_m, 4),
+            "revisit_worst_rot_deg": round(check.worst_rot_deg, 4),
+            "success": metrics.success(est, gt),
+        })
+    return f
+
+
+def run_log(path: Path, particles: int = 30, laser_range: str | None = None, seed: int = 0,
+            noise_seed: int = 0, max_scans: int | None = None,
+            progress: Progress | None = None) -> RunResult:
+    from agents.sim.carmen import read_carmen
+
+    log = read_carmen(path, noise_seed=noise_seed)
+    scans = log.scans[:max_scans] if max_scans else log.scans
+    last = scans[-1].stamp_ns
+    kept = {id(s) for s in scans}
+    events = [e for e in log.events() if e.stamp_ns <= last
+              and (not isinstance(e, LaserScan) or id(e) in kept)]
+    cfg = config_for(particles, laser_range)
+    odom = np.array([s.odom for s in scans])
+    slam, est, seconds = run_events(events, len(scans), cfg, seed, odom[0], progress)
+    gt = log.ground_truth[: len(scans)] if log.ground_truth is not None else None
+    fig = {"source": path.name, "beams": log.beams, "noise_seed": noise_seed, "seed": seed,
+           "laser_range": laser_range}
+    fig.update(_figures(slam, est, seconds, gt, odom))
+    return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est)
+
+
+def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: int = 0,
+                 max_scans: int | None = None, progress: Progress | None = None,
+                 sim: Any | None = None) -> RunResult:
+    from agents.sim.scenarios import scenario, simulate
+
+    sc = scenario(name)
+    run = sim if sim is not None else simulate(sc, laser_range, seed, max_scans=max_scans)
+    cfg = config_for(particles, laser_range)
+    odom = run.odometry_at_scans
+    slam, est, seconds = run_events(run.scans, len(run.scans), cfg, seed, run.ground_truth[0],
+                                    progress)
+    fig: dict[str, Any] = {"source": f"scenario:{name}", "beams": run.lidar.beams,
+                           "seed": seed, "laser_range": laser_range}
+    fig.update(_figures(slam, est, seconds, run.ground_truth, odom))
+    truth, tg = sc.world.truth_grid(slam.config.delta)
+    occ = slam.best_occupancy()
+    scores = metrics.map_scores(occ, slam.maps.geometry, truth, tg)
+    # What a LiDAR at its height could have seen at all: the floor to judge it by.
+    visible, vg = sc.world.truth_grid(slam.config.delta, z=run.lidar.mount_height,
+                                      see_glass=False)
+    visible_scores = metrics.map_scores(occ, slam.maps.geometry, visible, vg)
+    fig.update({
+        "map_precision": round(scores.precision, 4),
+        "map_recall": round(scores.recall, 4),
+        "map_f1": round(scores.f1, 4),
+        "map_f1_lidar_visible": round(visible_scores.f1, 4),
+    })
+    return RunResult(fig, occ, slam.maps.geometry, est, truth, tg)
+
+
+def render_map(result: RunResult, path: Path) -> None:
+    """PNG of the map: free white, occupied black, unknown grey, true walls red."""
+    import cv2
+
+    occ, g = result.occupancy, result.geometry
+    img = np.full((*occ.shape, 3), 128, dtype=np.uint8)
+    img[occ == 0] = 255
+    img[occ == 100] = 0
+    if result.truth is not None and result.truth_geometry is not None:
+        tg = result.truth_geometry
+        rr, cc = np.nonzero(result.truth)
+        mc = np.floor((tg.x0 + (cc + 0.5) * tg.delta - g.x0) / g.delta).astype(np.int64)
+        mr = np.floor((tg.y0 + (rr + 0.5) * tg.delta - g.y0) / g.delta).astype(np.int64)
+        ok = (mc >= 0) & (mc < g.cols) & (mr >= 0) & (mr < g.rows)
+        img[mr[ok], mc[ok]] = (0, 0, 255)
+    if not cv2.imwrite(str(path), img[::-1]):
+        raise OSError(f"could not write {path}")

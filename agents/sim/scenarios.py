@@ -1,0 +1,177 @@
+"""Scenarios: the paper's arena and a ~170 m building loop, and the run simulator.
+
+``simulate(scenario, laser_range, seed)`` drives the robot along the scenario's
+path and returns the scan events (odometry embedded) with the ground truth. The
+world layout is fixed; ``seed`` only draws the odometry and range noise, so runs
+with different seeds are repetitions of the same experiment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot.config import LASER_RANGE_SETS
+from agents.robot.events import LaserScan
+from agents.sim.carmen import format_flaser
+from agents.sim.lidar import Lidar
+from agents.sim.robot import DiffDrive, drive
+from agents.sim.world import Obstacle, World, box, wall
+
+FloatArray = NDArray[np.float64]
+
+LIDAR_HEIGHT = 0.3
+POOR_TEXTURE = 0.05
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    world: World
+    path: FloatArray  # (K, 2) waypoints driven in order
+    robot: DiffDrive
+    scan_every: int = 2  # one scan every this many control steps
+    regions: tuple[tuple[str, tuple[float, float, float, float]], ...] = ()
+
+
+def arena() -> Scenario:
+    """The paper's arena (Fig. "Blueprint of the testing arena").
+
+    Region I (x 0..10): a room whose obstacles 1-5 lie outside the LiDAR plane
+    (low boxes, a table top, a shelf, a hanging panel) plus pillars it can see;
+    its exit to Region II is 0.4 m wide, too narrow for the robot. Region II
+    (x 10..28): a long corridor with poorly textured walls. Region III (x 28..36):
+    a room with two glass walls facing each other. The robot is driven in Region I.
+    """
+    o: list[Obstacle] = []
+    # Region I outer walls, exit gap at y 3.8..4.2 in the east wall.
+    o += [wall(0, 0, 10, 0), wall(0, 8, 10, 8), wall(0, 0, 0, 8), wall(10, 0, 10, 3.8),
+          wall(10, 4.2, 10, 8)]
+    o += [box(2.0, 5.5, 2.6, 6.1, name="pillar-a"), box(7.0, 1.8, 7.5, 2.3, name="pillar-b"),
+          box(5.0, 7.0, 6.5, 7.9, name="cabinet")]
+    o += [
+        box(2.5, 1.5, 3.3, 2.2, z_max=0.15, name="1-low-box"),
+        box(4.5, 4.0, 6.0, 4.8, z_min=0.70, z_max=0.75, name="2-table-top"),
+        box(8.2, 5.5, 9.6, 6.0, z_min=0.5, z_max=2.0, name="3-shelf"),
+        box(1.0, 3.5, 1.8, 4.3, z_max=0.2, name="4-low-platform"),
+        box(6.5, 5.8, 7.3, 6.0, z_min=1.2, z_max=1.5, name="5-hanging-panel"),
+    ]
+    # Region II: corridor, poorly textured.
+    o += [wall(10, 3.0, 28, 3.0, texture=POOR_TEXTURE),
+          wall(10, 5.0, 28, 5.0, texture=POOR_TEXTURE)]
+    # Region III: room with two facing glass walls.
+    o += [wall(28, 0, 36, 0), wall(28, 8, 36, 8), wall(36, 0, 36, 8), wall(28, 0, 28, 3.0),
+          wall(28, 5.0, 28, 8)]
+    o += [wall(29.5, 2.0, 34.5, 2.0, material="glass", texture=0.0, name="glass-south"),
+          wall(29.5, 6.0, 34.5, 6.0, material="glass", texture=0.0, name="glass-north")]
+    path = np.array([[1.0, 1.0], [8.5, 1.0], [9.0, 4.0], [8.0, 7.0], [4.0, 6.5], [1.0, 7.0],
+                     [0.8, 5.0], [3.5, 3.0], [6.5, 3.2], [8.5, 1.0], [1.0, 1.0]])
+    regions = (("I", (0.0, 0.0, 10.0, 8.0)), ("II", (10.0, 3.0, 28.0, 5.0)),
+               ("III", (28.0, 0.0, 36.0, 8.0)))
+    return Scenario("arena", World(tuple(o), "arena"), path, DiffDrive(), regions=regions)
+
+
+def loop() -> Scenario:
+    """A building loop of about 170 m: corridors 2.4 m wide around a 50 x 35 m block.
+
+    Door recesses, pillars and side rooms are placed by a fixed layout generator
+    (layout seed 101, independent of the run seed); some stretches are bare, which
+    is what makes short laser ranges fail (the paper's success rate).
+    """
+    rng = np.random.default_rng(101)
+    o: list[Obstacle] = []
+    w2 = 1.2
+    corners = [(0.0, 0.0), (50.0, 0.0), (50.0, 35.0), (0.0, 35.0)]
+    for i in range(4):
+        (ax, ay), (bx, by) = corners[i], corners[(i + 1) % 4]
+        d = np.array([bx - ax, by - ay])
+        length = float(np.linalg.norm(d))
+        u = d / length
+        n = np.array([-u[1], u[0]])  # points into the block (counter-clockwise loop)
+        for side, sign in (("inner", 1.0), ("outer", -1.0)):
+            off = n * w2 * sign
+            s = -w2 if side == "outer" else w2
+            e = length + w2 if side == "outer" else length - w2
+            # Split the wall with door recesses at random positions.
+            cuts = []
+            pos = s + 2.0
+            while pos < e - 3.0:
+                pos += float(rng.uniform(2.5, 9.0))
+                if pos < e - 2.0 and rng.uniform() < 0.6:
+                    cuts.append(pos)
+            cur = s
+            for c in cuts:
+                width = float(rng.uniform(0.8, 1.4))
+                depth = float(rng.uniform(0.3, 1.0)) * sign
+                p0 = np.array([ax, ay]) + u * cur + off
+                p1 = np.array([ax, ay]) + u * c + off
+                o.append(wall(*p0, *p1))
+                q0 = p1
+                q1 = p1 + n * depth
+                q2 = q1 + u * width
+                q3 = q0 + u * width
+                o += [wall(*q0, *q1), wall(*q1, *q2), wall(*q2, *q3)]
+                cur = c + width
+            p0 = np.array([ax, ay]) + u * cur + off
+            p1 = np.array([ax, ay]) + u * e + off
+            o.append(wall(*p0, *p1))
+        # A few pillars / boxes along the corridor.
+        for _ in range(int(rng.integers(2, 5))):
+            t = float(rng.uniform(3.0, length - 3.0))
+            side = 1.0 if rng.uniform() < 0.5 else -1.0
+            c = np.array([ax, ay]) + u * t + n * side * (w2 - 0.25)
+            o.append(box(c[0] - 0.15, c[1] - 0.15, c[0] + 0.15, c[1] + 0.15))
+    path = np.array([*corners, corners[0], (8.0, 0.0)])
+    return Scenario("loop", World(tuple(o), "loop"), path, DiffDrive(), scan_every=2)
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {"arena": arena, "loop": loop}
+
+
+def scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]()
+
+
+@dataclass(frozen=True)
+class SimRun:
+    scenario: Scenario
+    lidar: Lidar
+    scans: list[LaserScan]
+    ground_truth: FloatArray  # (len(scans), 3)
+
+    @property
+    def odometry_at_scans(self) -> FloatArray:
+        return np.array([s.odom for s in self.scans])
+
+    def carmen_lines(self, corrected: bool = True) -> list[str]:
+        """The run as a CARMEN log: ``corrected`` writes truth in both pose fields."""
+        out = []
+        for s, gt in zip(self.scans, self.ground_truth, strict=True):
+            odom = gt if corrected else s.odom
+            out.append(format_flaser(s.ranges, gt, odom, s.stamp_ns / 1e9))
+        return out
+
+
+def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
+             max_scans: int | None = None, lidar: Lidar | None = None) -> SimRun:
+    if laser_range not in LASER_RANGE_SETS:
+        raise ValueError(f"unknown laser range set {laser_range!r}")
+    lidar = lidar or Lidar.for_range_set(laser_range, mount_height=LIDAR_HEIGHT)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 5]))
+    scan_rng = np.random.default_rng(np.random.SeedSequence([seed, 6]))
+    scans: list[LaserScan] = []
+    truth: list[FloatArray] = []
+    for k, tick in enumerate(drive(sc.path, sc.robot, rng)):
+        if k % sc.scan_every:
+            continue
+        ranges = lidar.scan(sc.world, tick.truth, scan_rng)
+        scans.append(LaserScan(tick.stamp_ns, ranges, lidar.angles, tick.odom))
+        truth.append(tick.truth)
+        if max_scans is not None and len(scans) >= max_scans:
+            break
+    return SimRun(sc, lidar, scans, np.array(truth))
