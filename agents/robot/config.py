@@ -6,6 +6,7 @@ Names follow GMapping's own (snake_case of ``linearUpdate``, ``resampleThreshold
 
 from __future__ import annotations
 
+import builtins
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -86,7 +87,7 @@ class SlamConfig:
     def replace(self, **changes: Any) -> SlamConfig:
         return replace(self, **changes)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[builtins.str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 

@@ -76,7 +76,7 @@ class GridGeometry:
     def cell_centers(self) -> tuple[FloatArray, FloatArray]:
         xs = self.x0 + (np.arange(self.cols) + 0.5) * self.delta
         ys = self.y0 + (np.arange(self.rows) + 0.5) * self.delta
-        return xs, ys
+        return xs.astype(np.float64), ys.astype(np.float64)
 
     def contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
         return xmin >= self.x0 and ymin >= self.y0 and xmax < self.xmax and ymax < self.ymax
@@ -144,7 +144,8 @@ class ParticleMaps:
         return len(self.slot_of)
 
     def logodds(self, particle: int) -> NDArray[np.float32]:
-        return (self.data[self.slot_of[particle]] / np.float32(LOGODDS_SCALE)).astype(np.float32)
+        raw = self.data[self.slot_of[particle]]
+        return np.asarray(raw, dtype=np.float32) / np.float32(LOGODDS_SCALE)
 
     def occupancy(self, particle: int, occ_threshold: float | None = None) -> NDArray[np.int8]:
         """-1 unknown (never updated or back at 0), 0 free, 100 occupied."""

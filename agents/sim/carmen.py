@@ -102,7 +102,7 @@ class CarmenLog:
 
 def beam_angles(n: int) -> FloatArray:
     res = math.pi / n if n % 2 == 0 else math.pi / (n - 1)
-    return -math.pi / 2 + np.arange(n) * res
+    return np.asarray(-math.pi / 2 + np.arange(n) * res, dtype=np.float64)
 
 
 def _floats(tokens: list[str], line: int, source: str) -> list[float]:
@@ -163,7 +163,7 @@ def parse_lines(lines: Iterable[str], source: str = "<log>") -> tuple[
             rest = tok[10 + n + m:]
             tail = _floats(rest[:12], number, source)
             start, _fov, res = head[1], head[2], head[3]
-            angles = start + np.arange(n) * res
+            angles = np.asarray(start + np.arange(n) * res, dtype=np.float64)
             lasers.append(LaserRecord(number, tail[11], ranges, angles, np.array(tail[0:3]),
                                       np.array(tail[3:6])))
         elif kind == "ODOM":

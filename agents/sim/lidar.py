@@ -38,7 +38,8 @@ class Lidar:
     @property
     def angles(self) -> FloatArray:
         # GMapping/CARMEN convention: first beam at -fov/2, step fov/beams (even count).
-        return -self.fov / 2 + np.arange(self.beams) * (self.fov / self.beams)
+        step = self.fov / self.beams
+        return np.asarray(-self.fov / 2 + np.arange(self.beams) * step, dtype=np.float64)
 
     def scan(self, world: World, pose: FloatArray, rng: np.random.Generator) -> FloatArray:
         true = world.raycast(pose[:2], pose[2] + self.angles, self.max_range,

@@ -121,9 +121,9 @@ def loop() -> Scenario:
         # A few pillars / boxes along the corridor.
         for _ in range(int(rng.integers(2, 5))):
             t = float(rng.uniform(3.0, length - 3.0))
-            side = 1.0 if rng.uniform() < 0.5 else -1.0
-            c = np.array([ax, ay]) + u * t + n * side * (w2 - 0.25)
-            o.append(box(c[0] - 0.15, c[1] - 0.15, c[0] + 0.15, c[1] + 0.15))
+            sign = 1.0 if rng.uniform() < 0.5 else -1.0
+            centre = np.array([ax, ay]) + u * t + n * sign * (w2 - 0.25)
+            o.append(box(centre[0] - 0.15, centre[1] - 0.15, centre[0] + 0.15, centre[1] + 0.15))
     path = np.array([*corners, corners[0], (8.0, 0.0)])
     return Scenario("loop", World(tuple(o), "loop"), path, DiffDrive(), scan_every=2)
 
