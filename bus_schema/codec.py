@@ -118,7 +118,8 @@ def _array_to(value: Any) -> dict[str, Any]:
     arr = np.asarray(value)
     if arr.dtype.byteorder == ">" or (arr.dtype.byteorder == "=" and not _LITTLE):
         arr = arr.astype(arr.dtype.newbyteorder("<"))
-    arr = np.ascontiguousarray(arr)
+    if not arr.flags.c_contiguous:
+        arr = arr.copy(order="C")  # (np.ascontiguousarray would turn 0-d into 1-d)
     return {"dtype": arr.dtype.str, "shape": list(arr.shape), "data": arr.tobytes()}
 
 
@@ -149,7 +150,7 @@ def _array_from(spec: ArraySpec) -> FromWire:
                 path, f"data holds {len(data)} bytes, shape {shape} of {dtype} needs "
                 f"{count * dt.itemsize}"
             )
-        arr = np.frombuffer(data, dtype=dt).reshape(shape)
+        arr = np.frombuffer(data, dtype=dt).reshape(tuple(shape))
         if dt.kind == "b" and count and np.any(np.frombuffer(data, dtype=np.uint8) > 1):
             raise ArrayError(path, "bool array holds bytes other than 0 and 1")
         if spec.finite and dt.kind == "f" and not np.all(np.isfinite(arr)):

@@ -61,6 +61,16 @@ def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
                      connect=tuple(connect or ()))
 
 
+def _sigterm_interrupts() -> None:
+    """SIGTERM ends a session like Ctrl-C does: cleanly, with a finished recording."""
+    import signal
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 @app.command()
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (see --list).")] = "",
@@ -102,6 +112,7 @@ def launch(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     out_dir = out or Path("runs") / sid
+    _sigterm_interrupts()
     result = Launcher(sc, seed, out_dir, sid, router=router).run()
     s = result.summary
     typer.echo(json.dumps({k: s[k] for k in ("session", "ok", "reason", "events_recorded",

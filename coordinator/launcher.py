@@ -188,7 +188,11 @@ class Launcher:
                         config={"sim_seconds": self.scenario.sim_seconds,
                                 "tick_s": self.scenario.tick_s, "rate": self.scenario.rate},
                     ), 0)
-                    ok, reason, sim_ns = self._drive_clock(port, display)
+                    try:
+                        ok, reason, sim_ns = self._drive_clock(port, display)
+                    except KeyboardInterrupt:
+                        ok, reason = False, "interrupted (SIGINT/SIGTERM)"
+
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
                 display.update(self._table(sim_ns / 1e9))
                 time.sleep(0.2)  # let session.end reach the recorder

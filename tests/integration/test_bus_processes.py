@@ -1,0 +1,173 @@
+"""Delivery across processes, bursts, crashes and isolation on a real Zenoh bus."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from bus_schema import decode_header, key_expr
+from bus_schema.events import LoadSample
+from coordinator.bench_bus import run_bench
+from coordinator.processes import cli_command
+from recorder.reader import iter_recorded, scan
+
+from .harness import BusHarness
+
+pytestmark = pytest.mark.integration
+
+
+def _kinds(path: Path) -> Counter[tuple[str, str]]:
+    return Counter((r.envelope.source, r.envelope.kind) for r in iter_recorded(path))
+
+
+def test_burst_of_200k_events_across_processes_loses_nothing(tmp_path: Path) -> None:
+    result = run_bench(events=200_000, publishers=2, size=100, rtt_samples=20, out=tmp_path)
+    assert result["lost"] == 0 and result["gaps"] == 0
+    assert result["recorded"] == result["published"] == 200_000
+    assert result["publisher_exit_codes"] == [0, 0]
+    assert result["rtt_samples"] == 20
+    with open(result["mcap"], "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    counts = {summary.channels[c].topic: n
+              for c, n in summary.statistics.channel_message_counts.items()}
+    samples = {t: n for t, n in counts.items() if t.endswith("/load_sample")}
+    assert sorted(samples.values()) == [100_000, 100_000]
+
+
+def test_publisher_killed_while_others_go_on(bus: BusHarness, tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    rec = bus.recorder(out)
+    victim = bus.agent("load", "load1", {"burst": 5, "size": 64})
+    bus.agent("load", "load2", {"burst": 5, "size": 64})
+    bus.tick(30)
+    bus.kill9(victim)
+    bus.tick(30)
+    time.sleep(1.5)  # past the recorder's grace for a vanished liveliness token
+    bus.close()
+    assert rec.exit_code == 0
+    kinds = _kinds(out)
+    assert kinds[("load2", "load.sample")] == 5 * 60  # the survivor missed nothing
+    assert 0 < kinds[("load1", "load.sample")] <= 5 * 30
+    lost = [r.envelope.body for r in iter_recorded(out) if r.envelope.kind == "agent.lost"]
+    assert [b.agent_id for b in lost] == ["load1"]  # type: ignore[attr-defined]
+    assert kinds[("load2", "agent.bye")] == 1 and kinds[("load1", "agent.bye")] == 0
+    assert scan(out).complete
+
+
+def test_recorder_killed_then_recovered_loses_at_most_a_second(
+        bus: BusHarness, tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    rec = bus.recorder(out)
+    bus.agent("load", "load1", {"burst": 10, "size": 64})
+    received: list[float] = []
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        with lock:
+            received.append(time.monotonic())
+
+    sub = bus.z.declare_subscriber(key_expr(bus.session, "load1", LoadSample.STREAM), on)
+    bus.tick(300)  # ~3 s of traffic at ~1000 events/s
+    killed_at = time.monotonic()
+    bus.kill9(rec)
+    sub.undeclare()
+    assert not scan(out).complete
+    fixed = tmp_path / "fixed.mcap"
+    res = subprocess.run(cli_command("recover", str(out), "-o", str(fixed)),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert "saved" in res.stdout
+    saved = sum(1 for r in iter_recorded(fixed) if r.envelope.kind == "load.sample")
+    with lock:
+        before_last_second = sum(1 for t in received if t <= killed_at - 1.0)
+        total = len(received)
+    assert total > 2000
+    assert before_last_second <= saved <= total
+    with open(fixed, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+
+
+def test_late_joiner_takes_part(bus: BusHarness, tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    bus.recorder(out)
+    bus.agent("asker", "asker", {"period_s": 0.02})
+    bus.tick(20)  # requests go unanswered: nobody supervises yet
+    bus.agent("echo", "supervisor")
+    bus.tick(40)
+    bus.close()
+    events = [r.envelope for r in iter_recorded(out)]
+    requests = [e for e in events if e.kind == "help.request"]
+    responses = [e for e in events if e.kind == "help.response"]
+    assert len(requests) >= 10 and len(responses) >= 10
+    joined = next(i for i, e in enumerate(events) if e.kind == "agent.hello"
+                  and e.source == "supervisor")
+    asked_after = {e.body.request_id for e in events[joined:]  # type: ignore[attr-defined]
+                   if e.kind == "help.request"}
+    answered = {e.body.request_id for e in responses}  # type: ignore[attr-defined]
+    assert asked_after - answered <= {max(asked_after)}  # all but perhaps the very last
+
+
+def test_two_sessions_on_one_bus_do_not_see_each_other(bus: BusHarness, tmp_path: Path) -> None:
+    other = BusHarness(tmp_path, bus.session + "x", hub=bus.hub)
+    try:
+        a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+        bus.recorder(a)
+        other.recorder(b)
+        bus.agent("load", "load1", {"burst": 3})
+        other.agent("load", "load1", {"burst": 7})
+        bus.tick(10)
+        other.tick(10)
+        bus.close()
+        other.close()
+    finally:
+        other.close()
+    ka, kb = _kinds(a), _kinds(b)
+    assert ka[("load1", "load.sample")] == 30 and kb[("load1", "load.sample")] == 70
+    assert {r.envelope.session for r in iter_recorded(a)} == {bus.session}
+    assert {r.envelope.session for r in iter_recorded(b)} == {other.session}
+
+
+def test_router_and_client_mode(tmp_path: Path) -> None:
+    from coordinator.processes import Child, free_port, stop_all
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = Child("router", cli_command("router", "--listen", endpoint), tmp_path / "r.log")
+    router.start()
+    time.sleep(1.0)
+    try:
+        h = BusHarness(tmp_path, "routed", hub=endpoint)
+        out = tmp_path / "s.mcap"
+        h.spawn("recorder", cli_command("record", "--session", "routed", "--out", str(out),
+                                        "--mode", "client", "--connect", endpoint))
+        h.agent("load", "load1", {"burst": 4}, extra=("--mode", "client"))
+        h.tick(10)
+        h.close()
+    finally:
+        stop_all([router])
+    assert _kinds(out)[("load1", "load.sample")] == 40
+
+
+def test_bad_bytes_on_the_bus_become_error_events(bus: BusHarness, tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    bus.recorder(out)
+    bus.agent("echo", "supervisor")
+    bus.z.put(key_expr(bus.session, "intruder", "help_request"), b"\xc1not msgpack")
+    bus.z.put(key_expr(bus.session, "intruder", "help_request"), json.dumps({"a": 1}).encode())
+    time.sleep(0.5)
+    bus.close()
+    errors = [r.envelope for r in iter_recorded(out) if r.envelope.kind == "error"]
+    assert len(errors) == 2 and all(e.source == "supervisor" for e in errors)
+    assert all(e.body.stage == "decode" for e in errors)  # type: ignore[attr-defined]
+    stats = json.loads(out.with_suffix(".stats.json").read_text())
+    assert stats["invalid"] == 2
+    assert all(decode_header(r.data) for r in iter_recorded(out))

@@ -1,0 +1,63 @@
+"""End to end: `jisa launch` runs every process of a session and leaves a complete
+recording and a summary; a child that fails is named, the session still ends cleanly
+and nothing is left running."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import psutil
+import pytest
+from mcap.reader import make_reader
+
+from coordinator.launcher import Launcher
+from coordinator.processes import cli_command
+from coordinator.scenarios import AgentPlan, Scenario
+from recorder.reader import iter_recorded
+
+pytestmark = pytest.mark.integration
+
+
+def test_launch_default_scenario_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = subprocess.run(cli_command("launch", "--out", str(out), "--seed", "3",
+                                     "--sim-seconds", "2", "--session-id", "e2e"),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["mcap_complete"] and summary["seed"] == 3
+    assert summary["recorder"]["gaps"] == 0 and summary["recorder"]["lost_agents"] == []
+    with open(out / "session.mcap", "rb") as f:
+        stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+    assert stats is not None and stats.message_count == summary["events_recorded"]
+    events = [r.envelope for r in iter_recorded(out / "session.mcap")]
+    agents = {"load1", "load2", "asker", "supervisor"}
+    assert {e.source for e in events if e.kind == "agent.hello"} == agents
+    assert {e.source for e in events if e.kind == "agent.bye"} == agents
+    launcher = [e.kind for e in events if e.source == "launcher"]
+    assert launcher[0] == "session.start" and launcher[-1] == "session.end"
+    by = summary["events_by_kind"]
+    assert by["load.sample"] == 2 * 20 * 40  # 2 sources x 20 per tick x 40 ticks
+    assert by["help.response"] >= by["help.request"] - 1
+
+
+def test_launch_rejects_bad_arguments(tmp_path: Path) -> None:
+    res = subprocess.run(cli_command("launch", "--scenario", "nope", "--out", str(tmp_path)),
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "unknown scenario 'nope'" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_failed_agent_is_named_and_nothing_is_orphaned(tmp_path: Path) -> None:
+    sc = Scenario("broken", "one agent cannot start",
+                  (AgentPlan("load1", "load"), AgentPlan("ghost", "no-such-kind")), 2.0)
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    result = Launcher(sc, 0, tmp_path, "broken1", start_timeout_s=20).run()
+    assert not result.ok
+    assert "ghost" in result.reason and "unknown agent kind" in result.reason
+    assert result.summary["mcap_complete"]
+    left = {p.pid for p in psutil.Process().children(recursive=True)} - before
+    assert not {p for p in left if psutil.pid_exists(p) and psutil.Process(p).status()
+                != psutil.STATUS_ZOMBIE}
