@@ -152,3 +152,8 @@ def make_puzzle(
         turns = np.asarray(rng.integers(0, 4, size=n), dtype=np.int64)
     shuffled = np.stack([np.rot90(original[o], int(t)) for o, t in zip(origin, turns, strict=True)])
     return Puzzle(np.ascontiguousarray(shuffled), rows, cols, origin, turns)
+
+
+def oriented(pieces: FloatArray, piece: int, turns: int) -> FloatArray:
+    """Pixels of ``piece`` as it shows with ``turns`` quarter turns (e.g. for an SC metric)."""
+    return np.ascontiguousarray(np.rot90(pieces[piece], turns))

@@ -10,7 +10,14 @@ from numpy.typing import NDArray
 from agents.puzzle.compatibility import Compatibility
 from agents.puzzle.pieces import FloatArray
 from agents.puzzle.tbr import EdgeStatus, TreeReconstruction
-from agents.puzzle.trimming import TrimFrame, apply_frame, fill, solution_cost, trim_frames
+from agents.puzzle.trimming import (
+    TrimFrame,
+    apply_frame,
+    fill,
+    piece_confidence,
+    solution_cost,
+    trim_frames,
+)
 
 IntArray = NDArray[np.int64]
 
@@ -35,6 +42,8 @@ class SolverOptions:
     trim_candidates: int = 8
     #: Only frames holding as many pieces as the best one compete (cost breaks ties).
     trim_ties_only: bool = True
+    #: The trim frame holds the most piece confidence instead of the most pieces.
+    trim_by_confidence: bool = True
 
 
 @dataclass(frozen=True)
@@ -80,12 +89,14 @@ def finish(
     cols: int,
     trim_candidates: int = 1,
     trim_ties_only: bool = True,
+    trim_by_confidence: bool = False,
 ) -> Solution:
     """Trim and fill; with several candidate frames keep the lowest-cost completion."""
     ids = tbr.cluster_ids()
-    frames = trim_frames(tbr.layout(ids[0]), rows, cols, trim_candidates)
+    weights = piece_confidence(tbr.compatibility) if trim_by_confidence else None
+    frames = trim_frames(tbr.layout(ids[0]), rows, cols, trim_candidates, weights)
     if trim_ties_only:
-        frames = [f for f in frames if f.pieces_inside == frames[0].pieces_inside]
+        frames = [f for f in frames if f.score == frames[0].score]
     best: tuple[float, int] | None = None
     results = []
     for k, frame in enumerate(frames):
@@ -105,4 +116,11 @@ def solve(
 ) -> Solution:
     compat = Compatibility.from_pieces(pieces, ambiguous_ties=options.ambiguous_ties)
     tbr = reconstruct(compat, rows, cols, options)
-    return finish(tbr, rows, cols, options.trim_candidates, options.trim_ties_only)
+    return finish(
+        tbr,
+        rows,
+        cols,
+        options.trim_candidates,
+        options.trim_ties_only,
+        options.trim_by_confidence,
+    )

@@ -26,7 +26,9 @@ IntArray = NDArray[np.int64]
 @dataclass(frozen=True)
 class TrimFrame:
     """A frame over a cluster layout: top-left ``(y, x)`` in layout coordinates,
-    ``height x width`` cells, and the quarter turns that bring it to ``rows x cols``."""
+    ``height x width`` cells, and the quarter turns that bring it to ``rows x cols``.
+    The JISA layer may move it (any ``y``, ``x``, and ``turns`` 0 or 1 for a
+    non-square grid) before :func:`apply_frame`."""
 
     y: int
     x: int
@@ -34,43 +36,78 @@ class TrimFrame:
     width: int
     turns: int
     pieces_inside: int
+    #: What the frame maximises: pieces inside, or their summed weight.
+    score: float
 
 
-def _occupancy(layout: IntArray) -> NDArray[np.int64]:
+def _occupancy(layout: IntArray, values: NDArray[np.float64]) -> NDArray[np.float64]:
     h = int(layout[:, 1].max()) + 1
     w = int(layout[:, 2].max()) + 1
-    occ = np.zeros((h, w), dtype=np.int64)
-    occ[layout[:, 1], layout[:, 2]] = 1
+    occ = np.zeros((h, w), dtype=np.float64)
+    occ[layout[:, 1], layout[:, 2]] = values
     return occ
 
 
-def trim_frames(layout: IntArray, rows: int, cols: int, k: int = 1) -> list[TrimFrame]:
-    """The ``k`` frame placements (landscape and portrait) holding the most pieces of ``layout``.
-
-    Ranked by pieces inside, then orientation (landscape first), row, column.
-    """
-    occ = _occupancy(layout)
+def _window_sums(occ: NDArray[np.float64], fh: int, fw: int) -> NDArray[np.float64]:
+    """Sum of ``occ`` under every placement of an ``fh x fw`` window, overhang allowed."""
     h, w = occ.shape
+    pad = np.zeros((h + 2 * fh, w + 2 * fw), dtype=np.float64)
+    pad[fh : fh + h, fw : fw + w] = occ
+    s = np.zeros((pad.shape[0] + 1, pad.shape[1] + 1), dtype=np.float64)
+    s[1:, 1:] = pad.cumsum(0).cumsum(1)
+    return np.asarray(s[fh:, fw:] - s[:-fh, fw:] - s[fh:, :-fw] + s[:-fh, :-fw])
+
+
+def trim_frames(
+    layout: IntArray,
+    rows: int,
+    cols: int,
+    k: int = 1,
+    weights: NDArray[np.float64] | None = None,
+) -> list[TrimFrame]:
+    """The ``k`` best frame placements (landscape and portrait) over ``layout``.
+
+    Without ``weights`` the best frame holds the most pieces (the paper). With
+    per-piece ``weights`` it holds the most weight (see :func:`piece_confidence`).
+    Ranked by that, then orientation (landscape first), row, column.
+    """
+    ones = np.ones(len(layout), dtype=np.float64)
+    values = ones if weights is None else np.asarray(weights, dtype=np.float64)[layout[:, 0]]
+    occ = _occupancy(layout, values)
+    count = _occupancy(layout, ones)
     found: list[TrimFrame] = []
     shapes = [(rows, cols, 0)] if rows == cols else [(rows, cols, 0), (cols, rows, 1)]
     for fh, fw, turns in shapes:
-        # Pad so the frame can also hang over the edges of a small cluster.
-        pad = np.zeros((h + 2 * fh, w + 2 * fw), dtype=np.int64)
-        pad[fh : fh + h, fw : fw + w] = occ
-        s = np.zeros((pad.shape[0] + 1, pad.shape[1] + 1), dtype=np.int64)
-        s[1:, 1:] = pad.cumsum(0).cumsum(1)
-        counts = (s[fh:, fw:] - s[:-fh, fw:] - s[fh:, :-fw] + s[:-fh, :-fw]).ravel()
-        top = np.argsort(-counts, kind="stable")[:k]
-        for idx in top.tolist():
-            cy, cx = divmod(idx, s.shape[1] - fw)
-            found.append(TrimFrame(cy - fh, cx - fw, fh, fw, turns, int(counts[idx])))
-    found.sort(key=lambda f: (-f.pieces_inside, f.turns, f.y, f.x))
+        scores = _window_sums(occ, fh, fw).ravel()
+        counts = _window_sums(count, fh, fw)
+        width = counts.shape[1]
+        for idx in np.argsort(-scores, kind="stable")[:k].tolist():
+            cy, cx = divmod(idx, width)
+            score = round(float(scores[idx]), 9)
+            found.append(TrimFrame(cy - fh, cx - fw, fh, fw, turns, round(counts[cy, cx]), score))
+    found.sort(key=lambda f: (-f.score, f.turns, f.y, f.x))
     return found[:k]
 
 
-def trim_frame(layout: IntArray, rows: int, cols: int) -> TrimFrame:
-    """The frame placement holding the most pieces of ``layout`` (the paper's trim frame)."""
-    return trim_frames(layout, rows, cols, 1)[0]
+def trim_frame(
+    layout: IntArray, rows: int, cols: int, weights: NDArray[np.float64] | None = None
+) -> TrimFrame:
+    """The frame placement holding the most pieces (or weight) of ``layout``: the trim frame."""
+    return trim_frames(layout, rows, cols, 1, weights)[0]
+
+
+def piece_confidence(compat: Compatibility) -> NDArray[np.float64]:
+    """Per piece, how distinctive its best-fitting side is: ``max_side (1 - best / second)``.
+
+    0 for a piece whose every side fits several partners equally well (flat, saturated
+    or repeated content), near 1 for a piece with one unmistakable neighbour.
+    """
+    e = np.arange(compat.mgc.shape[0], dtype=np.int64)
+    d = np.float64(compat.delta)
+    best = compat.mgc[e, compat.best].astype(np.float64)
+    ratio = (best + d) / (compat.second.astype(np.float64) + d)
+    side = np.clip(1.0 - ratio, 0.0, 1.0)
+    return np.asarray(side.reshape(-1, 4).max(axis=1))
 
 
 def solution_cost(compat: Compatibility, grid: IntArray, turns: IntArray) -> float:

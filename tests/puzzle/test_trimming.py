@@ -24,7 +24,7 @@ def test_the_frame_holding_most_pieces_wins_in_portrait_too() -> None:
     )  # fmt: skip
     frame = trim_frame(layout, 2, 3)
     assert (frame.y, frame.x, frame.height, frame.width) == (0, 0, 3, 2)
-    assert frame.turns == 1 and frame.pieces_inside == 6
+    assert frame.turns == 1 and frame.pieces_inside == 6 and frame.score == 6.0
     grid, turns, trimmed = apply_frame(layout, frame, 2, 3)
     assert trimmed == [6]
     # A counter-clockwise quarter turn of the portrait block.
