@@ -62,6 +62,8 @@ class AgentBye(Event):
     inputs_consumed: int
     outputs_published: int
     rejected: int = 0
+    cpu_s: float = 0.0
+    """CPU seconds the agent's process used (replay compares its own speed to this)."""
 
 
 @event_kind("agent.lost")

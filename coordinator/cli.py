@@ -213,6 +213,62 @@ def router(
     z.close()
 
 
+@app.command()
+def replay(
+    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    verify: Annotated[bool, typer.Option("--verify", help="Re-run every agent's reducer on "
+                                         "its recorded inputs and compare every output.")
+                      ] = False,
+    agent: Annotated[list[str] | None, typer.Option("--agent", help="Only these agents "
+                                                    "(repeatable).")] = None,
+    publish: Annotated[bool, typer.Option("--publish", help="Re-publish the recorded events "
+                                          "on the bus, like rosbag play.")] = False,
+    rate: Annotated[float, typer.Option(help="With --publish: speed factor over the recorded "
+                                        "times (0 = as fast as possible).")] = 1.0,
+    replace: Annotated[str | None, typer.Option(help="With --publish: drop this agent's "
+                                                "recorded outputs and run a live instance "
+                                                "against the recorded inputs.")] = None,
+    session: Annotated[str | None, typer.Option(help="With --publish: session id to publish "
+                                                "under (default <recorded>-replay).")] = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")
+                        ] = None,
+) -> None:
+    """Deterministic replay of a recording: --verify compares byte for byte, --publish
+    plays it back on the bus."""
+    if not recording.is_file():
+        raise _fail(f"{recording} is not a file")
+    if verify == publish:
+        raise _fail("say what to do: --verify or --publish")
+    if verify:
+        from recorder.replay_cli import run_verify
+
+        raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out))
+    from recorder.replay_publish import run_publish
+
+    if rate < 0:
+        raise _fail("--rate must be >= 0")
+    raise typer.Exit(run_publish(recording, rate, replace, session,
+                                 _bus("peer", connect, listen)))
+
+
+@app.command()
+def inspect(
+    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    at: Annotated[float | None, typer.Option(help="Fold the session up to this simulated "
+                                             "time (seconds; default: the end).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Write the state (PNG images, JSON "
+                                             "summary) to this directory.")] = None,
+) -> None:
+    """Print what a recording contains; with --out, write the state at --at."""
+    from recorder.replay_cli import run_inspect
+
+    if not recording.is_file():
+        raise _fail(f"{recording} is not a file")
+    raise typer.Exit(run_inspect(recording, at, out))
+
+
 @bench_app.command("bus")
 def bench_bus(
     events: Annotated[int, typer.Option(help="Events to publish in total.")] = 100_000,

@@ -121,6 +121,7 @@ class NodeShell:
             inputs_consumed=self.inputs_consumed,
             outputs_published=self.port.published + 1,
             rejected=self.rejected,
+            cpu_s=round(time.process_time(), 3),
         )
 
     # ------------------------------------------------------------ input path

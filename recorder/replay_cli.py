@@ -1,0 +1,108 @@
+"""Terminal front ends of `jisa replay --verify` and `jisa inspect`: tables and exit
+codes around `replay.verify` and `inspect.digest_session`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from bus_schema import BusSchemaError
+
+from .inspect import FOLDS, digest_session
+from .reader import iter_recorded
+from .replay import verify
+
+
+def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
+    console = Console()
+    try:
+        report = verify(path, only)
+    except BusSchemaError as exc:
+        console.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        return 2
+    if report.code_version_mismatch:
+        versions = sorted(set(report.code_version_mismatch.values()))
+        console.print(f"[yellow]note:[/yellow] recorded by code version {', '.join(versions)}; "
+                      f"replaying with the current code. Divergences may come from the change.")
+    t = Table(title=f"replay --verify {path}")
+    for col in ("agent", "kind", "inputs fed", "outputs compared", "checkpoints",
+                "divergences", "replay CPU s", "recorded CPU s"):
+        t.add_column(col, justify="right" if col not in ("agent", "kind") else "left")
+    for a in report.agents:
+        t.add_row(a.agent, a.kind, str(a.inputs_fed), str(a.outputs_compared),
+                  str(a.checkpoints), str(len(a.divergences)) if not a.divergences
+                  else f"[red]{len(a.divergences)}[/red]", f"{a.replay_cpu_s:.3f}",
+                  f"{a.recorded_cpu_s:.3f}")
+    console.print(t)
+    for source, why in sorted(report.skipped.items()):
+        console.print(f"  not replayed: {source}: {why}")
+    replay_cpu = sum(a.replay_cpu_s for a in report.agents)
+    agents_cpu = sum(a.recorded_cpu_s for a in report.agents)
+    console.print(f"replay CPU {replay_cpu:.2f} s; the agents' processes used {agents_cpu:.2f} s;"
+                  f" the session took {report.session_wall_s:.2f} s of wall time")
+    for d in report.divergences:
+        console.print(f"[red]DIVERGENCE[/red] {d.describe()}")
+    if json_out:
+        json_out.write_text(json.dumps({
+            "ok": report.ok, "events": report.events,
+            "session_wall_s": report.session_wall_s, "replay_cpu_s": replay_cpu,
+            "agents_cpu_s": agents_cpu,
+            "agents": [{"agent": a.agent, "kind": a.kind, "inputs_fed": a.inputs_fed,
+                        "outputs_compared": a.outputs_compared, "checkpoints": a.checkpoints,
+                        "divergences": [d.describe() for d in a.divergences],
+                        "replay_cpu_s": a.replay_cpu_s, "recorded_cpu_s": a.recorded_cpu_s}
+                       for a in report.agents],
+            "skipped": report.skipped,
+        }, indent=2))
+    if not report.agents:
+        console.print("[red]nothing to verify:[/red] the recording holds no replayable agent")
+        return 1
+    console.print("[green]no divergence[/green]" if report.ok
+                  else f"[red]{len(report.divergences)} divergence(s)[/red]")
+    return 0 if report.ok else 1
+
+
+def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
+    console = Console()
+    try:
+        events = [r.envelope for r in iter_recorded(path)]
+    except BusSchemaError as exc:
+        console.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        return 2
+    if at is not None:
+        events = [e for e in events if e.stamp_ns <= at * 1e9]
+    d = digest_session(events)
+    t = Table(title=f"{path}: agents")
+    for col in ("agent", "kind", "outputs", "ended"):
+        t.add_column(col)
+    for name, a in sorted(d.agents.items()):
+        t.add_row(name, a["kind"], str(a["outputs"]), a["ended"])
+    console.print(t)
+    k = Table(title="events by kind")
+    k.add_column("kind")
+    k.add_column("count", justify="right")
+    for kind, n in sorted(d.events_by_kind.items()):
+        k.add_row(kind, str(n))
+    console.print(k)
+    if d.requests:
+        r = Table(title="requests by task and outcome")
+        r.add_column("task")
+        r.add_column("outcomes")
+        for task, c in sorted(d.requests.items()):
+            r.add_row(task, ", ".join(f"{o}: {n}" for o, n in sorted(c.items())))
+        console.print(r)
+    console.print(f"interventions: {dict(d.interventions) or 'none'}; gaps: {len(d.gaps)}; "
+                  f"errors: {len(d.errors)}; simulated time {d.last_stamp_ns / 1e9:.2f} s")
+    for err in d.errors[:10]:
+        console.print(f"  error from {err['source']} ({err['stage']}): {err['reason']}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        summary = d.to_json()
+        for name, fold in sorted(FOLDS.items()):
+            summary[name] = fold(events, out)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        console.print(f"state written to {out}")
+    return 0

@@ -1,0 +1,106 @@
+"""`jisa replay --verify` reproduces every output of every agent of a real session, and
+finds a single changed byte or a single dropped input."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from bus_schema import Envelope
+from bus_schema.events import HelpRequest, LoadSample
+from coordinator.processes import cli_command
+from recorder.replay import verify
+
+from .tools import rewrite
+
+pytestmark = pytest.mark.integration
+GOLDEN = Path(__file__).resolve().parents[1] / "golden"
+
+
+def test_launched_session_replays_without_divergence(launched: Path, tmp_path: Path) -> None:
+    report = verify(launched)
+    assert report.ok
+    assert {a.agent for a in report.agents} == {"load1", "load2", "asker", "supervisor"}
+    assert all(a.outputs_compared > 0 and a.checkpoints >= 1 for a in report.agents)
+    assert sum(a.outputs_compared for a in report.agents) >= 2 * 20 * 40
+    out = tmp_path / "verify.json"
+    res = subprocess.run(cli_command("replay", str(launched), "--verify", "--json", str(out)),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "no divergence" in res.stdout
+    assert json.loads(out.read_text())["ok"] is True
+
+
+def test_one_changed_byte_is_found_and_named(launched: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+
+    def flip(env: Envelope) -> Envelope:
+        b = env.body
+        if env.source == "load2" and isinstance(b, LoadSample) and b.index == 17:
+            payload = bytearray(b.payload)
+            payload[3] ^= 0x01
+            return dataclasses.replace(env, body=LoadSample(b.index, bytes(payload)))
+        return env
+
+    assert rewrite(launched, bad, flip) == 1
+    report = verify(bad)
+    assert not report.ok
+    [d] = report.divergences
+    assert (d.agent, d.kind) == ("load2", "load.sample")
+    assert list(d.fields) == ["payload"]
+    res = subprocess.run(cli_command("replay", str(bad), "--verify"), capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 1
+    assert "DIVERGENCE" in res.stdout and "load2" in res.stdout and "payload" in res.stdout
+
+
+def test_one_dropped_input_is_found(launched: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "dropped.mcap"
+    dropped = rewrite(launched, bad, lambda e: None if isinstance(e.body, HelpRequest)
+                      and e.body.request_id == "ask-2" else e)
+    assert dropped == 1
+    report = verify(bad)
+    assert not report.ok
+    # The asker's recorded outputs skip one it does produce on replay; the supervisor
+    # consumed an input that is no longer in the recording.
+    first = {}
+    for d in report.divergences:
+        first.setdefault(d.agent, d)
+    assert set(first) == {"asker", "supervisor"}
+    assert "not in the recording" in first["supervisor"].what
+    assert set(first["asker"].fields) & {"request_id", "state_digest"}
+
+
+def test_golden_recording_still_replays() -> None:
+    """A recording made by an older build: replay of old recordings must keep working."""
+    golden = GOLDEN / "load-session.mcap"
+    report = verify(golden)
+    assert report.ok, "\n".join(d.describe() for d in report.divergences)
+    assert sum(a.outputs_compared for a in report.agents) > 100
+
+
+def test_replay_publish_with_a_live_replacement(launched: Path, tmp_path: Path) -> None:
+    from tests.integration.harness import BusHarness
+
+    h = BusHarness(tmp_path, "replay-fixture-replay")
+    try:
+        out = tmp_path / "replayed.mcap"
+        h.recorder(out)
+        res = subprocess.run(cli_command("replay", str(launched), "--publish", "--rate", "0",
+                                         "--replace", "supervisor", "--connect", h.hub),
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stdout + res.stderr
+    finally:
+        h.close()
+    from recorder.reader import iter_recorded
+
+    events = [r.envelope for r in iter_recorded(out)]
+    original = [r for r in verify(launched).agents if r.agent == "supervisor"][0]
+    answers = [e for e in events if e.source == "supervisor" and e.kind == "help.response"]
+    assert answers, "the live supervisor answered the replayed requests"
+    assert len(answers) >= original.outputs_compared - 1
+    assert sum(1 for e in events if e.kind == "load.sample") == 2 * 20 * 40
