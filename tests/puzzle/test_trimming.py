@@ -10,6 +10,7 @@ from agents.puzzle.trimming import (
     apply_frame,
     fill,
     neighbour_counts,
+    piece_confidence,
     solution_cost,
     trim_frame,
     trim_frames,
@@ -69,3 +70,17 @@ def test_solution_cost_prefers_the_true_solution(photo: NDArray[np.uint8]) -> No
     true_cost = solution_cost(compat, grid, turns)
     assert true_cost < solution_cost(compat, np.roll(grid, 1, axis=1), turns)
     assert true_cost == pytest.approx(solution_cost(compat, np.rot90(grid, 2), turns + 2))
+
+
+def test_flat_pieces_carry_no_confidence_and_do_not_pull_the_frame() -> None:
+    rng = np.random.default_rng(2)
+    image = rng.integers(0, 256, size=(56, 112, 3)).astype(np.uint8)
+    image[:, 56:] = 0  # the right half is four identical black pieces
+    pieces, _, _ = cut(image, 28)
+    compat = Compatibility.from_pieces(pieces)
+    conf = piece_confidence(compat)
+    assert np.all(conf[[2, 3, 6, 7]] == 0.0)
+    # A 1x2 frame over a row of two textured pieces and a black one sticking out on the left.
+    layout = np.array([[2, 0, 0, 0], [0, 0, 1, 0], [1, 0, 2, 0]], dtype=np.int64)
+    assert trim_frame(layout, 1, 2).x == 0  # by count, the first of two equal placements
+    assert trim_frame(layout, 1, 2, conf).x == 1  # by confidence, the textured pair
