@@ -47,6 +47,11 @@ BLOCK_BYTES = 128 * 1024 * 1024
 PARTNERS = 64
 
 
+def mgc_bytes(n_pieces: int) -> int:
+    """Memory the float32 MGC matrix of ``n_pieces`` pieces takes."""
+    return 4 * (4 * n_pieces) ** 2
+
+
 def side_strips(pieces: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Boundary and inner pixel columns of every edge side.
 

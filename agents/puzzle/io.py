@@ -37,6 +37,9 @@ def save_image(path: str | Path, rgb: NDArray[np.uint8]) -> None:
     import cv2
 
     p = Path(path)
-    ok = cv2.imwrite(str(p), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    try:
+        ok = cv2.imwrite(str(p), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    except cv2.error:
+        ok = False
     if not ok:
         raise PuzzleInputError(f"{p}: cannot write the image (check the directory and extension)")

@@ -143,6 +143,8 @@ def make_puzzle(
 
     All randomness comes from ``numpy.random.default_rng(seed)``.
     """
+    if seed < 0:
+        raise PuzzleInputError(f"the seed must be a non-negative integer, got {seed}")
     original, rows, cols = cut(image, piece_size)
     rng = np.random.default_rng(seed)
     n = original.shape[0]
@@ -150,8 +152,11 @@ def make_puzzle(
     turns: IntArray = np.zeros(n, dtype=np.int64)
     if rotate:
         turns = np.asarray(rng.integers(0, 4, size=n), dtype=np.int64)
-    shuffled = np.stack([np.rot90(original[o], int(t)) for o, t in zip(origin, turns, strict=True)])
-    return Puzzle(np.ascontiguousarray(shuffled), rows, cols, origin, turns)
+    shuffled = np.empty_like(original)
+    for t in range(4):
+        picked = turns == t
+        shuffled[picked] = np.rot90(original[origin[picked]], t, axes=(1, 2))
+    return Puzzle(shuffled, rows, cols, origin, turns)
 
 
 def oriented(pieces: FloatArray, piece: int, turns: int) -> FloatArray:

@@ -8,11 +8,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.puzzle.compatibility import mgc_bytes
+from agents.puzzle.errors import PuzzleInputError
 from agents.puzzle.metrics import accuracy, to_placement
-from agents.puzzle.pieces import Puzzle, make_puzzle
+from agents.puzzle.pieces import Puzzle, grid_shape, make_puzzle
 from agents.puzzle.solver import Solution, SolverOptions, solve
 
 MODES: tuple[str, ...] = ("autonomous",)
+
+
+def check_memory(n_pieces: int) -> None:
+    """Refuse a puzzle whose MGC matrix (twice, with scratch) would not fit in free memory."""
+    import psutil
+
+    need = 2 * mgc_bytes(n_pieces)
+    free = int(psutil.virtual_memory().available)
+    if need > free:
+        raise PuzzleInputError(
+            f"{n_pieces} pieces need about {need / 2**30:.1f} GiB for the compatibility"
+            f" matrix, {free / 2**30:.1f} GiB is free: use larger pieces"
+        )
 
 
 def run_puzzle(
@@ -23,6 +38,8 @@ def run_puzzle(
 ) -> tuple[dict[str, Any], Puzzle, Solution]:
     """Cut, shuffle (from ``seed``), solve and score; ``seconds`` times the solver only
     (compatibility, reconstruction, trimming, filling), not the cutting."""
+    rows, cols = grid_shape(int(image.shape[0]), int(image.shape[1]), piece_size)
+    check_memory(rows * cols)
     puzzle = make_puzzle(image, piece_size, seed)
     start = time.perf_counter()
     solution = solve(puzzle.pieces, puzzle.rows, puzzle.cols, options or SolverOptions())

@@ -57,6 +57,8 @@ def test_a_cropped_image_warns_on_stderr(tmp_path: Path, photo: NDArray[np.uint8
         ("photo", ["--piece-size", "1"], "at least 2 px"),
         ("tiny", [], "at least 2x2 pieces"),
         ("photo", ["--resize", "big"], "--resize"),
+        ("photo", ["--seed", "-1"], "non-negative"),
+        ("photo", ["--out", "solved.unknown-format"], "cannot write the image"),
     ],
 )
 def test_bad_input_gives_a_message_and_non_zero_exit(
@@ -70,6 +72,7 @@ def test_bad_input_gives_a_message_and_non_zero_exit(
     }
     paths["text"].write_text("not a picture")
     cv2.imwrite(str(paths["tiny"]), np.zeros((30, 80, 3), dtype=np.uint8))
+    args = [str(tmp_path / a) if a.startswith("solved.") else a for a in args]
     result = runner.invoke(app, ["solve", str(paths[make]), *args])
     assert result.exit_code == 2
     assert message in result.stderr
@@ -102,3 +105,23 @@ def test_bench_rejects_an_unknown_mode(photo_png: Path) -> None:
     result = runner.invoke(main_app, ["bench", "puzzle", str(photo_png), "--mode", "jisa"])
     assert result.exit_code == 2
     assert "unknown mode" in result.stderr
+
+
+def test_sixteen_bit_and_grey_files_are_read(tmp_path: Path, photo: NDArray[np.uint8]) -> None:
+    deep = tmp_path / "deep.tif"
+    cv2.imwrite(str(deep), cv2.cvtColor(photo, cv2.COLOR_RGB2BGR).astype(np.uint16) * 257)
+    result = runner.invoke(app, ["solve", str(deep), "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    assert "48 pieces (6x8)" in result.stdout and "perfect True" in result.stdout
+    grey = tmp_path / "grey.jpg"
+    cv2.imwrite(str(grey), cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY))
+    result = runner.invoke(app, ["solve", str(grey)])
+    assert result.exit_code == 0 and "48 pieces (6x8)" in result.stdout
+
+
+def test_a_puzzle_too_big_for_memory_is_refused(tmp_path: Path) -> None:
+    big = tmp_path / "big.png"
+    cv2.imwrite(str(big), np.zeros((2000, 2000), dtype=np.uint8))
+    result = runner.invoke(app, ["solve", str(big), "--piece-size", "2"])  # a million pieces
+    assert result.exit_code == 2
+    assert "GiB" in result.stderr
