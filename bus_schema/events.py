@@ -41,6 +41,8 @@ class AgentHello(Event):
     seed: int
     code_version: str
     inputs: tuple[str, ...] = ()
+    wants_clock: bool = False
+    lockstep: bool = False
 
 
 @event_kind("agent.heartbeat")
@@ -124,9 +126,31 @@ class Gap(Event):
 @event_kind("clock")
 @dataclass(frozen=True)
 class Clock(Event):
-    """The session's one clock source: simulation time is the envelope's `stamp_ns`."""
+    """The session's one clock source: simulation time is the envelope's `stamp_ns`.
+
+    In lockstep sessions each tick has rounds: at round r every agent processes, in
+    (stamp, source, seq) order, the inputs that arrived since round r-1, then reports
+    `agent.sync`; the clock source starts round r+1 once every event of round r has been
+    delivered, and the next tick once a round produced nothing. That makes a whole
+    multi-process session deterministic, not only each agent."""
 
     rate: float = 1.0
+    round: int = 0
+
+
+@event_kind("agent.sync")
+@dataclass(frozen=True)
+class AgentSync(Event):
+    """Lockstep control, on `jisa-ctl/<session>/<agent>/agent_sync` (not recorded): the
+    agent is idle after round `round` of tick `tick_ns`, has received `received` bus
+    events and published `published`; its earliest pending timer is due at
+    `next_timer_ns` (-1: none)."""
+
+    tick_ns: int
+    round: int
+    received: int
+    published: int
+    next_timer_ns: int = -1
 
 
 @event_kind("timer.set")

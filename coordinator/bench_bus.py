@@ -23,7 +23,7 @@ import zenoh
 from rich.console import Console
 from rich.table import Table
 
-from agents.runtime.bus import BusConfig, open_session
+from agents.runtime.bus import BusConfig, open_session, wait_for_recorder
 from agents.runtime.ports import OutputPort
 from agents.runtime.version import code_version
 from bus_schema import decode, key_expr
@@ -38,7 +38,7 @@ BENCH_ID = "bench"
 def publisher_main(session: str, agent_id: str, events: int, size: int, bus: BusConfig) -> None:
     z = open_session(bus)
     port = OutputPort(z, session, agent_id)
-    port.wait_for_subscribers(LoadSample.STREAM, 20.0)
+    wait_for_recorder(z, session, 20.0)
     port.emit(AgentHello(agent_id, "bench-publisher", {"events": events, "size": size}, 0,
                          code_version()), 0)
     payload = os.urandom(max(0, size - 60))

@@ -132,6 +132,8 @@ def agent(
     listen: Listen = None,
     mode: Mode = "peer",
     heartbeat_s: Annotated[float, typer.Option(help="Heartbeat period (wall seconds).")] = 1.0,
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
+                                           "source's rounds (deterministic sessions).")] = False,
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
@@ -148,7 +150,8 @@ def agent(
     except (ValueError, UnknownAgentKind) as exc:
         raise _fail(str(exc)) from None
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
-                                   bus=_bus(mode, connect, listen), heartbeat_s=heartbeat_s))
+                                   bus=_bus(mode, connect, listen), heartbeat_s=heartbeat_s,
+                                   lockstep=lockstep))
 
 
 @app.command()

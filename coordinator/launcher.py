@@ -30,8 +30,8 @@ from agents.runtime.bus import BusConfig, liveliness_key, open_session
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
 from agents.runtime.version import code_version
-from bus_schema import BusSchemaError, decode_header, session_selector
-from bus_schema.events import Clock, SessionEnd, SessionStart
+from bus_schema import BusSchemaError, decode, decode_header, key_expr, session_selector
+from bus_schema.events import AgentHello, AgentSync, Clock, SessionEnd, SessionStart
 
 from .processes import Child, cli_command, free_port, stop_all
 from .scenarios import Scenario
@@ -50,26 +50,80 @@ class LaunchResult:
 
 @dataclass
 class _Watch:
-    """What the launcher sees of the bus, for the progress display."""
+    """What the launcher sees of the bus: progress figures, and for lockstep the
+    subscriptions of every agent (from its `agent.hello`), the deliveries each agent is
+    owed, what each agent published, and its latest `agent.sync`."""
 
     events: int = 0
+    data_events: int = 0
     by_kind: Counter[str] = field(default_factory=Counter)
     pending: set[str] = field(default_factory=set)
     alive: set[str] = field(default_factory=set)
+    hellos: dict[str, AgentHello] = field(default_factory=dict)
+    expected: Counter[str] = field(default_factory=Counter)
+    observed_from: Counter[str] = field(default_factory=Counter)
+    syncs: dict[str, AgentSync] = field(default_factory=dict)
+    _match: dict[str, tuple[str, ...]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
+    def _receivers(self, topic: str, source: str) -> tuple[str, ...]:
+        got = self._match.get(topic)
+        if got is None:
+            k = zenoh.KeyExpr(topic)
+            got = tuple(a for a, h in self.hellos.items()
+                        if any(zenoh.KeyExpr(i).intersects(k) for i in h.inputs))
+            self._match[topic] = got
+        return tuple(a for a in got if a != source)
+
     def on_sample(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
         try:
-            h = decode_header(sample.payload.to_bytes())
+            h = decode_header(data)
+            hello = decode(data).body if h.kind == AgentHello.KIND else None
         except BusSchemaError:
             return
+        topic = str(sample.key_expr)
         with self.lock:
             self.events += 1
             self.by_kind[h.kind] += 1
+            self.observed_from[h.source] += 1
+            if isinstance(hello, AgentHello):
+                self.hellos[h.source] = hello
+                self._match.clear()
+            if h.kind != Clock.KIND:
+                self.data_events += 1
+                for a in self._receivers(topic, h.source):
+                    self.expected[a] += 1
             if h.kind == "help.request" and h.source != "coordinator":
                 self.pending.add(f"{h.source}/{h.seq}")
             elif h.kind in ("help.response", "help.timeout") and self.pending:
                 self.pending.pop()
+
+    def on_sync(self, sample: zenoh.Sample) -> None:
+        try:
+            env = decode(sample.payload.to_bytes())
+        except BusSchemaError:
+            return
+        if isinstance(env.body, AgentSync):
+            with self.lock:
+                self.syncs[env.source] = env.body
+
+    def quiescent(self, agents: list[str], tick_ns: int, rnd: int) -> bool:
+        """Every agent has processed round `rnd` of `tick_ns`, has received every event
+        the launcher saw addressed to it, and the launcher has seen all it published."""
+        with self.lock:
+            for a in agents:
+                s = self.syncs.get(a)
+                if (s is None or s.tick_ns != tick_ns or s.round != rnd
+                        or s.received < self.expected[a] or self.observed_from[a] < s.published):
+                    return False
+            return True
+
+    def next_timer(self, agents: list[str]) -> int | None:
+        with self.lock:
+            dues = [s.next_timer_ns for a in agents if (s := self.syncs.get(a)) is not None
+                    and s.next_timer_ns >= 0]
+        return min(dues) if dues else None
 
     def on_liveliness(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
@@ -114,7 +168,8 @@ class Launcher:
                 if c.poll() is not None:
                     return f"{c.describe_death()}"
             with self.watch.lock:
-                if names <= self.watch.alive:
+                hellos = set(self.watch.hellos) | {RECORDER_ID}
+                if names <= self.watch.alive and names <= hellos:
                     return None
             time.sleep(0.02)
         with self.watch.lock:
@@ -145,6 +200,9 @@ class Launcher:
         sub = z.declare_subscriber(session_selector(self.session), self.watch.on_sample)
         live = z.liveliness().declare_subscriber(
             session_selector(self.session), self.watch.on_liveliness, history=True)
+        sync_sub = z.declare_subscriber(
+            "jisa-ctl" + key_expr(self.session, "*", AgentSync.STREAM)[len("jisa"):],
+            self.watch.on_sync)
         port = OutputPort(z, self.session, LAUNCHER_ID)
         ok, reason = True, "completed"
         sim_ns = 0
@@ -164,7 +222,8 @@ class Launcher:
             Child(a.agent_id, cli_command(
                 "agent", a.kind, "--id", a.agent_id, "--session", self.session,
                 "--seed", str(agent_seed(self.seed, a.agent_id)),
-                "--config", json.dumps(a.config), *self._child_bus_args(hub)),
+                "--config", json.dumps(a.config),
+                *(["--lockstep"] if self.scenario.lockstep else []), *self._child_bus_args(hub)),
                 logs / f"{a.agent_id}.log")
             for a in self.scenario.agents
         ]
@@ -189,7 +248,9 @@ class Launcher:
                                 "tick_s": self.scenario.tick_s, "rate": self.scenario.rate},
                     ), 0)
                     try:
-                        ok, reason, sim_ns = self._drive_clock(port, display)
+                        drive = (self._drive_lockstep if self.scenario.lockstep
+                                 else self._drive_clock)
+                        ok, reason, sim_ns = drive(port, display)
                     except KeyboardInterrupt:
                         ok, reason = False, "interrupted (SIGINT/SIGTERM)"
 
@@ -202,6 +263,7 @@ class Launcher:
             stop_all(self.children, timeout_s=5.0)
             port.close()
             sub.undeclare()
+            sync_sub.undeclare()
             live.undeclare()
             z.close()
         for c in agents:
@@ -230,6 +292,56 @@ class Launcher:
             for c in self.children:
                 if c.poll() is not None:
                     return False, c.describe_death(), sim_ns
+            if time.monotonic() - last_draw > 0.25:
+                display.update(self._table(sim_ns / 1e9))
+                last_draw = time.monotonic()
+        return True, "completed", sim_ns
+
+    def _dead_child(self) -> str | None:
+        for c in self.children:
+            if c.poll() is not None:
+                return c.describe_death()
+        return None
+
+    def _drive_lockstep(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
+        """Ticks made of rounds (see `Clock`): a round starts when every event of the
+        previous one has been delivered and processed; a tick ends with a round that
+        produced nothing. With rate 0 and no agent that wants every tick, the clock
+        jumps straight to the next pending timer."""
+        sc = self.scenario
+        tick_ns = int(sc.tick_s * 1e9)
+        end_ns = int(sc.sim_seconds * 1e9)
+        names = [a.agent_id for a in sc.agents]
+        with self.watch.lock:
+            every_tick = any(self.watch.hellos[n].wants_clock for n in names)
+        wall0 = time.monotonic()
+        sim_ns = 0
+        last_draw = 0.0
+        while sim_ns < end_ns:
+            nxt = sim_ns + tick_ns
+            if sc.rate == 0 and not every_tick:
+                due = self.watch.next_timer(names)
+                nxt = max(sim_ns + 1, due) if due is not None and due > sim_ns else nxt
+            sim_ns = min(nxt, end_ns)
+            if sc.rate > 0:
+                delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            rnd = 0
+            while True:
+                with self.watch.lock:
+                    before = self.watch.data_events
+                port.emit(Clock(rate=sc.rate, round=rnd), sim_ns)
+                while not self.watch.quiescent(names, sim_ns, rnd):
+                    dead = self._dead_child()
+                    if dead is not None:
+                        return False, dead, sim_ns
+                    time.sleep(0.0005)
+                with self.watch.lock:
+                    produced = self.watch.data_events - before
+                if produced == 0:
+                    break
+                rnd += 1
             if time.monotonic() - last_draw > 0.25:
                 display.update(self._table(sim_ns / 1e9))
                 last_draw = time.monotonic()

@@ -22,7 +22,11 @@ class Scenario:
     sim_seconds: float
     tick_s: float = 0.1
     rate: float = 1.0
-    """Simulated seconds per wall second of the launcher's clock."""
+    """Simulated seconds per wall second of the launcher's clock (0: as fast as the
+    agents go)."""
+    lockstep: bool = True
+    """Deterministic rounds (see `bus_schema.events.Clock`); off, agents consume inputs
+    as they arrive."""
 
     def with_overrides(self, sim_seconds: float | None = None, rate: float | None = None
                        ) -> Scenario:

@@ -24,7 +24,7 @@ from typing import Any
 
 import zenoh
 
-from agents.runtime.bus import BusConfig, liveliness_key, open_session
+from agents.runtime.bus import BusConfig, liveliness_key, open_session, recorder_presence_key
 from agents.runtime.ports import OutputPort
 from bus_schema import BusSchemaError, Envelope, Event, decode_header, encode, session_selector
 from bus_schema.events import AgentBye, AgentLost, Gap
@@ -99,6 +99,7 @@ class Recorder:
             store.add_metadata({"session": self.session, **self.metadata})
             store.flush()
             sub = z.declare_subscriber(session_selector(self.session), self._on_sample)
+            presence = z.declare_subscriber(recorder_presence_key(self.session), _ignore)
             live = z.liveliness().declare_subscriber(
                 session_selector(self.session), self._on_liveliness, history=True
             )
@@ -109,6 +110,7 @@ class Recorder:
                 self._loop()
             finally:
                 token.undeclare()
+                presence.undeclare()
                 sub.undeclare()
                 live.undeclare()
                 self._drain(quiet_s=0.0)
@@ -204,6 +206,10 @@ class Recorder:
             tmp = self.stats_path.with_suffix(".tmp")
             tmp.write_text(json.dumps(self.stats.to_json()))
             tmp.replace(self.stats_path)
+
+
+def _ignore(sample: zenoh.Sample) -> None:
+    pass
 
 
 def run_recorder(rec: Recorder) -> RecorderStats:

@@ -193,3 +193,26 @@ def verify(path: str | Path, only: set[str] | None = None) -> VerifyReport:
 
 def kind_counts(events: Iterable[Envelope]) -> Counter[str]:
     return Counter(e.kind for e in events)
+
+
+def output_digests(events: Iterable[Envelope]) -> dict[str, str]:
+    """Per agent, a digest of every reducer output in sequence order (canonical bytes,
+    so independent of envelopes, sessions and wall times) and of its final state. Two
+    runs with the same seed must give the same digests."""
+    import hashlib
+
+    per: dict[str, list[Envelope]] = {}
+    for e in events:
+        per.setdefault(e.source, []).append(e)
+    out = {}
+    for source, evs in sorted(per.items()):
+        if not any(isinstance(e.body, AgentHello) for e in evs):
+            continue
+        h = hashlib.sha256()
+        for e in sorted(evs, key=lambda e: e.seq):
+            if isinstance(e.body, AgentBye):
+                h.update(e.body.state_digest.encode())
+            elif not is_shell_output(e):
+                h.update(canonical_bytes(e.body))
+        out[source] = h.hexdigest()[:16]
+    return out

@@ -67,3 +67,25 @@ def reliable_publisher(z: zenoh.Session, key: str) -> zenoh.Publisher:
         congestion_control=zenoh.CongestionControl.BLOCK,
         reliability=zenoh.Reliability.RELIABLE,
     )
+
+
+def recorder_presence_key(session: str) -> str:
+    """A key only the recorder subscribes to. Its subscriptions reach a peer in the order
+    they were declared, so once this one matches, the peer also knows the recorder's
+    `jisa/<session>/**` subscription and its first events will be recorded."""
+    return f"jisa-ctl/{session}/recorder/present"
+
+
+def wait_for_recorder(z: zenoh.Session, session: str, timeout_s: float) -> bool:
+    import time
+
+    pub = z.declare_publisher(recorder_presence_key(session))
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if pub.matching_status.matching:
+                return True
+            time.sleep(0.005)
+        return False
+    finally:
+        pub.undeclare()

@@ -25,8 +25,10 @@ class OutputPort:
         session: str,
         source: str,
         on_emit: Callable[[Envelope, bytes], None] | None = None,
+        prefix: str = "jisa",
     ) -> None:
         self._z = z
+        self._prefix = prefix
         self.session = session
         self.source = source
         self.next_seq = 0
@@ -42,7 +44,10 @@ class OutputPort:
         pub = self._publishers.get(stream)
         if pub is None:
             assert self._z is not None
-            pub = reliable_publisher(self._z, key_expr(self.session, self.source, stream))
+            key = key_expr(self.session, self.source, stream)
+            if self._prefix != "jisa":
+                key = self._prefix + key[len("jisa"):]
+            pub = reliable_publisher(self._z, key)
             self._publishers[stream] = pub
         return pub
 
@@ -69,17 +74,6 @@ class OutputPort:
         if self._on_emit is not None:
             self._on_emit(env, data)
         return env
-
-    def wait_for_subscribers(self, stream: str, timeout_s: float) -> bool:
-        """Block until someone (the recorder) subscribes to `stream`, so that the first
-        events are not published into the void while declarations propagate."""
-        pub = self.publisher(stream)
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if pub.matching_status.matching:
-                return True
-            time.sleep(0.01)
-        return False
 
     def close(self) -> None:
         for pub in self._publishers.values():

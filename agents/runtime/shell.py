@@ -28,6 +28,7 @@ from bus_schema.events import (
     AgentBye,
     AgentHeartbeat,
     AgentHello,
+    AgentSync,
     Clock,
     Error,
     TimerCancel,
@@ -35,7 +36,7 @@ from bus_schema.events import (
     TimerSet,
 )
 
-from .bus import BusConfig, liveliness_key, open_session
+from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder
 from .ports import OutputPort
 from .reducer import Reducer
 from .timers import TimerTable
@@ -52,6 +53,8 @@ class ShellConfig:
     heartbeat_s: float = 1.0
     wait_for_recorder_s: float = 10.0
     max_message_bytes: int = 64 << 20
+    lockstep: bool = False
+    clock_source: str = "launcher"
 
 
 class NodeShell:
@@ -67,6 +70,11 @@ class NodeShell:
         self._stop = threading.Event()
         self._z: zenoh.Session | None = None
         self.port: OutputPort | None = None
+        self.sync_port: OutputPort | None = None
+        self.received = 0
+        self._buffer: list[Envelope] = []
+        self._round: tuple[int, int] = (-1, -1)
+        self._synced: tuple[int, int, int, int] | None = None
 
     # ------------------------------------------------------------ lifecycle
 
@@ -85,6 +93,7 @@ class NodeShell:
         self._z = z = open_session(cfg.bus)
         token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
         port = self.port = OutputPort(z, cfg.session, cfg.agent_id)
+        self.sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
         subs = []
         try:
             self.state = self.reducer.init(cfg.agent_id, cfg.config, cfg.seed)
@@ -92,7 +101,9 @@ class NodeShell:
             clock_key = key_expr(cfg.session, "*", Clock.STREAM)
             for key in [*keys, clock_key]:
                 subs.append(z.declare_subscriber(key, self._on_sample))
-            port.wait_for_subscribers(AgentHello.STREAM, cfg.wait_for_recorder_s)
+            if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
+                print(f"{cfg.agent_id}: no recorder on session {cfg.session} after "
+                      f"{cfg.wait_for_recorder_s:.0f} s; going on unrecorded", flush=True)
             port.emit(
                 AgentHello(
                     agent_id=cfg.agent_id,
@@ -101,6 +112,8 @@ class NodeShell:
                     seed=cfg.seed,
                     code_version=code_version(),
                     inputs=tuple(keys),
+                    wants_clock=self.reducer.wants_clock,
+                    lockstep=cfg.lockstep,
                 ),
                 self.now_ns,
             )
@@ -110,6 +123,7 @@ class NodeShell:
             for sub in subs:
                 sub.undeclare()
             port.close()
+            self.sync_port.close()
             token.undeclare()
             z.close()
 
@@ -137,9 +151,12 @@ class NodeShell:
                 key, data = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 if self._stop.is_set():
+                    self.flush_buffer()
                     return
             else:
                 self.handle(key, data)
+                if self.cfg.lockstep and self._inbox.empty():
+                    self.report_sync()
             if time.monotonic() >= next_heartbeat:
                 next_heartbeat += self.cfg.heartbeat_s
                 self.heartbeat()
@@ -165,6 +182,7 @@ class NodeShell:
                 raise BusSchemaError(f"event of session {env.session!r} on this session's bus")
         except BusSchemaError as exc:
             self.rejected += 1
+            self.received += 1
             self.port.emit(
                 Error(stage="decode", error_type=type(exc).__name__, reason=str(exc),
                       rejected_key=key),
@@ -174,11 +192,59 @@ class NodeShell:
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
         is_clock = isinstance(env.body, Clock)
+        if not is_clock:
+            self.received += 1
+        if self.cfg.lockstep:
+            if is_clock and env.source == self.cfg.clock_source:
+                self.run_round(env)
+            elif not is_clock:
+                self._buffer.append(env)
+            return
         self.now_ns = max(self.now_ns, env.stamp_ns)
         if not is_clock or self.reducer.wants_clock:
             self.feed(env)
         if is_clock:
             self.fire_due_timers()
+
+    # ------------------------------------------------------------ lockstep
+
+    def flush_buffer(self) -> None:
+        """Feed the buffered inputs in (stamp, source, seq) order: the deterministic
+        order of one round."""
+        batch, self._buffer = self._buffer, []
+        batch.sort(key=lambda e: (e.stamp_ns, e.source, e.seq))
+        for env in batch:
+            self.now_ns = max(self.now_ns, env.stamp_ns)
+            self.feed(env)
+
+    def run_round(self, clock: Envelope) -> None:
+        assert isinstance(clock.body, Clock)
+        self.flush_buffer()
+        self.now_ns = max(self.now_ns, clock.stamp_ns)
+        if clock.body.round == 0:
+            if self.reducer.wants_clock:
+                self.feed(clock)
+            self.fire_due_timers()
+        self._round = (clock.stamp_ns, clock.body.round)
+        self._synced = None
+        self.report_sync()
+
+    def report_sync(self) -> None:
+        """Tell the clock source that this agent is idle, unless nothing changed since
+        the last report."""
+        assert self.port is not None and self.sync_port is not None
+        if self._round[0] < 0:
+            return
+        due = self.timers.next_due()
+        state = (*self._round, self.received, self.port.published)
+        if state == self._synced:
+            return
+        self._synced = state
+        self.sync_port.emit(
+            AgentSync(tick_ns=self._round[0], round=self._round[1], received=self.received,
+                      published=self.port.published, next_timer_ns=-1 if due is None else due),
+            self.now_ns,
+        )
 
     def feed(self, env: Envelope) -> None:
         assert self.port is not None

@@ -43,5 +43,10 @@ class TimerTable:
                 fired.append((entry.timer_id, entry.due_ns, entry.purpose))
         return fired
 
+    def next_due(self) -> int | None:
+        while self._heap and self._live.get(self._heap[0].timer_id) is not self._heap[0]:
+            heapq.heappop(self._heap)
+        return self._heap[0].due_ns if self._heap else None
+
     def __len__(self) -> int:
         return len(self._live)

@@ -112,3 +112,20 @@ def test_asker_and_echo_are_deterministic() -> None:
         s2, o2 = a2.step(s2, env)
         assert o1 == o2
     assert s1.asked == 10 and a1.digest(s1) == a2.digest(s2)
+
+
+def test_lockstep_feeds_a_round_in_stamp_source_seq_order() -> None:
+    runs = []
+    for order in ([0, 1, 2, 3], [3, 1, 0, 2], [2, 3, 1, 0]):
+        shell, out = _shell(EchoSupervisor())
+        shell.cfg.lockstep = True
+        shell.sync_port = OutputPort(None, "s1", "sup")
+        reqs = [encode(Envelope("s1", src, seq, 5, HelpRequest(f"{src}{seq}", src, "t", "m",
+                                                                0.0, 1.0, "wait", 0, True)))
+                for src, seq in (("a", 1), ("a", 2), ("b", 1), ("c", 7))]
+        for i in order:
+            shell.handle("k", reqs[i])
+        assert out == [] and shell.received == 4  # buffered until the round marker
+        shell.handle("k", encode(Envelope("s1", "launcher", 0, 5, Clock(round=0))))
+        runs.append([e.body.request_id for e in out])  # type: ignore[attr-defined]
+    assert runs[0] == runs[1] == runs[2] == ["a1", "a2", "b1", "c7"]

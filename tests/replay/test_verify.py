@@ -99,8 +99,27 @@ def test_replay_publish_with_a_live_replacement(launched: Path, tmp_path: Path) 
     from recorder.reader import iter_recorded
 
     events = [r.envelope for r in iter_recorded(out)]
-    original = [r for r in verify(launched).agents if r.agent == "supervisor"][0]
+    original = next(r for r in verify(launched).agents if r.agent == "supervisor")
     answers = [e for e in events if e.source == "supervisor" and e.kind == "help.response"]
     assert answers, "the live supervisor answered the replayed requests"
     assert len(answers) >= original.outputs_compared - 1
     assert sum(1 for e in events if e.kind == "load.sample") == 2 * 20 * 40
+
+
+def test_same_seed_same_outputs_across_multi_process_sessions(tmp_path: Path) -> None:
+    """Lockstep rounds make whole sessions deterministic, not only each agent."""
+    from recorder.reader import read_envelopes
+    from recorder.replay import output_digests
+
+    digests = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        res = subprocess.run(cli_command("launch", "--out", str(out), "--seed", "11",
+                                         "--sim-seconds", "1.5", "--rate", "0"),
+                             capture_output=True, text=True, timeout=180)
+        assert res.returncode == 0, res.stdout + res.stderr
+        events = read_envelopes(out / "session.mcap")
+        digests.append(output_digests(events))
+        assert verify(out / "session.mcap").ok
+    assert set(digests[0]) == {"load1", "load2", "asker", "supervisor"}
+    assert digests[0] == digests[1]
