@@ -37,6 +37,7 @@ from .processes import Child, cli_command, free_port, stop_all
 from .scenarios import Scenario
 
 LAUNCHER_ID = "launcher"
+MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
 RECORDER_ID = "recorder"
 
 
@@ -315,14 +316,15 @@ class Launcher:
         with self.watch.lock:
             every_tick = any(self.watch.hellos[n].wants_clock for n in names)
         wall0 = time.monotonic()
-        sim_ns = 0
+        sim_ns = last_marker = 0
         last_draw = 0.0
         while sim_ns < end_ns:
             nxt = sim_ns + tick_ns
             if sc.rate == 0 and not every_tick:
                 due = self.watch.next_timer(names)
-                nxt = max(sim_ns + 1, due) if due is not None and due > sim_ns else nxt
-            sim_ns = min(nxt, end_ns)
+                nxt = max(sim_ns + tick_ns // 1000, due) if due is not None and due > sim_ns \
+                    else nxt
+            sim_ns = max(min(nxt, end_ns), last_marker + 1)
             if sc.rate > 0:
                 delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
                 if delay > 0:
@@ -331,8 +333,9 @@ class Launcher:
             while True:
                 with self.watch.lock:
                     before = self.watch.data_events
-                port.emit(Clock(rate=sc.rate, round=rnd), sim_ns)
-                while not self.watch.quiescent(names, sim_ns, rnd):
+                marker_ns = last_marker = sim_ns + rnd  # round r of tick t happens at t + r ns
+                port.emit(Clock(rate=sc.rate, round=rnd), marker_ns)
+                while not self.watch.quiescent(names, marker_ns, rnd):
                     dead = self._dead_child()
                     if dead is not None:
                         return False, dead, sim_ns
@@ -342,6 +345,9 @@ class Launcher:
                 if produced == 0:
                     break
                 rnd += 1
+                if rnd >= MAX_ROUNDS:
+                    return False, f"tick {sim_ns / 1e9:.3f} s did not settle in {MAX_ROUNDS} " \
+                        "rounds (agents keep answering each other)", sim_ns
             if time.monotonic() - last_draw > 0.25:
                 display.update(self._table(sim_ns / 1e9))
                 last_draw = time.monotonic()

@@ -208,19 +208,28 @@ class NodeShell:
 
     # ------------------------------------------------------------ lockstep
 
-    def flush_buffer(self) -> None:
-        """Feed the buffered inputs in (stamp, source, seq) order: the deterministic
-        order of one round."""
-        batch, self._buffer = self._buffer, []
+    def flush_buffer(self, before_ns: int | None = None) -> None:
+        """Feed the buffered inputs stamped before `before_ns` in (stamp, source, seq)
+        order: the deterministic order of one round. Inputs stamped at or after it were
+        produced in the current round by agents that got the marker first; they wait
+        for the next round, as they would have if they had arrived a little later."""
+        if before_ns is None:
+            batch, self._buffer = self._buffer, []
+        else:
+            batch = [e for e in self._buffer if e.stamp_ns < before_ns]
+            self._buffer = [e for e in self._buffer if e.stamp_ns >= before_ns]
         batch.sort(key=lambda e: (e.stamp_ns, e.source, e.seq))
         for env in batch:
             self.now_ns = max(self.now_ns, env.stamp_ns)
             self.feed(env)
 
     def run_round(self, clock: Envelope) -> None:
+        """Round r of tick t has the marker time t + r (ns): every output of the round is
+        stamped with it, and the next round feeds exactly what is stamped before its own
+        marker time."""
         assert isinstance(clock.body, Clock)
-        self.flush_buffer()
         self.now_ns = max(self.now_ns, clock.stamp_ns)
+        self.flush_buffer(before_ns=clock.stamp_ns)
         if clock.body.round == 0:
             if self.reducer.wants_clock:
                 self.feed(clock)

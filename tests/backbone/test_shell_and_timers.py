@@ -126,6 +126,12 @@ def test_lockstep_feeds_a_round_in_stamp_source_seq_order() -> None:
         for i in order:
             shell.handle("k", reqs[i])
         assert out == [] and shell.received == 4  # buffered until the round marker
-        shell.handle("k", encode(Envelope("s1", "launcher", 0, 5, Clock(round=0))))
+        late = encode(Envelope("s1", "z", 1, 6, HelpRequest("late", "z", "t", "m", 0.0, 1.0,
+                                                            "wait", 0, True)))
+        shell.handle("k", late)  # produced in the marker's own round: waits for the next
+        shell.handle("k", encode(Envelope("s1", "launcher", 0, 6, Clock(round=0))))
         runs.append([e.body.request_id for e in out])  # type: ignore[attr-defined]
     assert runs[0] == runs[1] == runs[2] == ["a1", "a2", "b1", "c7"]
+    assert all(e.stamp_ns == 6 for e in out)  # outputs carry the marker time
+    shell.handle("k", encode(Envelope("s1", "launcher", 1, 7, Clock(round=1))))
+    assert out[-1].body.request_id == "late"  # type: ignore[attr-defined]
