@@ -14,6 +14,7 @@ from agents.puzzle.trimming import (
     TrimFrame,
     apply_frame,
     fill,
+    fill_clusters,
     piece_confidence,
     solution_cost,
     trim_frames,
@@ -44,6 +45,9 @@ class SolverOptions:
     trim_ties_only: bool = True
     #: The trim frame holds the most piece confidence instead of the most pieces.
     trim_by_confidence: bool = True
+    #: Place the clusters the TBR left over whole into the holes before piece filling.
+    #: Measured: no change with relax_frame (the default), +2.8 neighbour without it.
+    fill_clusters: bool = False
 
 
 @dataclass(frozen=True)
@@ -73,14 +77,19 @@ def reconstruct(
 
 
 def complete(
-    tbr: TreeReconstruction, rows: int, cols: int, frame: TrimFrame
+    tbr: TreeReconstruction, rows: int, cols: int, frame: TrimFrame, whole_clusters: bool = False
 ) -> tuple[IntArray, IntArray]:
-    """Trim the largest cluster to ``frame`` and fill the holes with all other pieces."""
+    """Trim the largest cluster to ``frame`` and fill the holes with all other pieces
+    (with ``whole_clusters``, the other clusters are placed as blocks first)."""
     ids = tbr.cluster_ids()
     main = tbr.layout(ids[0])
     grid, turns, trimmed = apply_frame(main, frame, rows, cols)
-    pool = trimmed + [int(p) for c in ids[1:] for p in tbr.layout(c)[:, 0]]
-    return fill(tbr.compatibility, grid, turns, pool)
+    others = [tbr.layout(c) for c in ids[1:]]
+    if whole_clusters:
+        grid, turns, loose = fill_clusters(tbr.compatibility, grid, turns, others)
+    else:
+        loose = [int(p) for lay in others for p in lay[:, 0]]
+    return fill(tbr.compatibility, grid, turns, trimmed + loose)
 
 
 def finish(
@@ -90,6 +99,7 @@ def finish(
     trim_candidates: int = 1,
     trim_ties_only: bool = True,
     trim_by_confidence: bool = False,
+    whole_clusters: bool = False,
 ) -> Solution:
     """Trim and fill; with several candidate frames keep the lowest-cost completion."""
     ids = tbr.cluster_ids()
@@ -100,7 +110,7 @@ def finish(
     best: tuple[float, int] | None = None
     results = []
     for k, frame in enumerate(frames):
-        grid, turns = complete(tbr, rows, cols, frame)
+        grid, turns = complete(tbr, rows, cols, frame, whole_clusters)
         results.append((grid, turns))
         cost = solution_cost(tbr.compatibility, grid, turns)
         if best is None or cost < best[0]:
@@ -123,4 +133,5 @@ def solve(
         options.trim_candidates,
         options.trim_ties_only,
         options.trim_by_confidence,
+        options.fill_clusters,
     )

@@ -195,3 +195,81 @@ def fill(
         turns[y, x] = r
         remaining = np.delete(remaining, k)
     return grid, turns
+
+
+def _turn_layout(layout: IntArray, turns: int) -> IntArray:
+    """A cluster layout turned ``turns`` quarter turns counter-clockwise, shifted to 0."""
+    out = layout.copy()
+    for _ in range(turns % 4):
+        y, x = out[:, 1].copy(), out[:, 2].copy()
+        out[:, 1], out[:, 2] = -x, y
+        out[:, 3] = (out[:, 3] + 1) % 4
+    out[:, 1] -= out[:, 1].min()
+    out[:, 2] -= out[:, 2].min()
+    return out
+
+
+def _placement_cost(
+    compat: Compatibility, grid: IntArray, turns: IntArray, block: IntArray, oy: int, ox: int
+) -> float:
+    """Mean ``log(1 + normalised MGC)`` of the pairs a block placed at (oy, ox) makes with
+    the grid; ``inf`` if it touches nothing."""
+    rows, cols = grid.shape
+    es: list[int] = []
+    fs: list[int] = []
+    inside = {(int(y) + oy, int(x) + ox) for y, x in block[:, 1:3].tolist()}
+    for q, y, x, t in block.tolist():
+        gy, gx = y + oy, x + ox
+        for d, (dy, dx) in enumerate(STEP):
+            ny, nx = gy + dy, gx + dx
+            if not (0 <= ny < rows and 0 <= nx < cols) or (ny, nx) in inside:
+                continue
+            g = int(grid[ny, nx])
+            if g < 0:
+                continue
+            es.append(4 * q + (d - t) % 4)
+            fs.append(4 * g + (d + 2 - int(turns[ny, nx])) % 4)
+    if not es:
+        return float("inf")
+    ratio = compat.normalised(np.array(es, dtype=np.int64), np.array(fs, dtype=np.int64))
+    return float(np.mean(np.log1p(ratio.astype(np.float64))))
+
+
+def fill_clusters(
+    compat: Compatibility, grid: IntArray, turns: IntArray, layouts: list[IntArray]
+) -> tuple[IntArray, IntArray, list[int]]:
+    """Place whole clusters (2 pieces or more, largest first) into the holes of ``grid``.
+
+    Each goes, in whichever of its 4 rotations and positions fits entirely in holes, where
+    its pieces fit their new neighbours best; clusters that fit nowhere are returned as
+    loose pieces for :func:`fill`, together with all singletons.
+    """
+    from scipy.signal import correlate2d
+
+    grid, turns = grid.copy(), turns.copy()
+    loose: list[int] = []
+    for layout in sorted(layouts, key=lambda lay: (-len(lay), int(lay[:, 0].min()))):
+        if len(layout) < 2:
+            loose.extend(int(p) for p in layout[:, 0])
+            continue
+        best: tuple[float, int, int, int] | None = None
+        holes = (grid < 0).astype(np.int64)
+        for r in range(4):
+            block = _turn_layout(layout, r)
+            mask = np.zeros((int(block[:, 1].max()) + 1, int(block[:, 2].max()) + 1), np.int64)
+            mask[block[:, 1], block[:, 2]] = 1
+            if mask.shape[0] > grid.shape[0] or mask.shape[1] > grid.shape[1]:
+                continue
+            fits = correlate2d(holes, mask, mode="valid") == len(block)
+            for oy, ox in zip(*np.nonzero(fits), strict=True):
+                cost = _placement_cost(compat, grid, turns, block, int(oy), int(ox))
+                if best is None or cost < best[0]:
+                    best = (cost, r, int(oy), int(ox))
+        if best is None or not np.isfinite(best[0]):
+            loose.extend(int(p) for p in layout[:, 0])
+            continue
+        _, r, oy, ox = best
+        block = _turn_layout(layout, r)
+        grid[block[:, 1] + oy, block[:, 2] + ox] = block[:, 0]
+        turns[block[:, 1] + oy, block[:, 2] + ox] = block[:, 3]
+    return grid, turns, sorted(loose)

@@ -7,8 +7,10 @@ from numpy.typing import NDArray
 from agents.puzzle.compatibility import Compatibility
 from agents.puzzle.pieces import cut
 from agents.puzzle.trimming import (
+    _turn_layout,
     apply_frame,
     fill,
+    fill_clusters,
     neighbour_counts,
     piece_confidence,
     solution_cost,
@@ -84,3 +86,20 @@ def test_flat_pieces_carry_no_confidence_and_do_not_pull_the_frame() -> None:
     layout = np.array([[2, 0, 0, 0], [0, 0, 1, 0], [1, 0, 2, 0]], dtype=np.int64)
     assert trim_frame(layout, 1, 2).x == 0  # by count, the first of two equal placements
     assert trim_frame(layout, 1, 2, conf).x == 1  # by confidence, the textured pair
+
+
+def test_a_leftover_cluster_goes_back_whole_and_turned(photo: NDArray[np.uint8]) -> None:
+    pieces, rows, cols = cut(photo, 28)
+    compat = Compatibility.from_pieces(pieces)
+    truth = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    grid, turns = truth.copy(), np.zeros_like(truth)
+    grid[2:4, 3:6] = -1  # a 2x3 block of pieces is missing
+    block = [[int(truth[y, x]), y - 2, x - 3, 0] for y in range(2, 4) for x in range(3, 6)]
+    # Hand it over turned a quarter turn, as another cluster of the TBR could be.
+    layout = _turn_layout(np.array(block, dtype=np.int64), 1)
+    single = np.array([[int(truth[0, 0]), 0, 0, 0]], dtype=np.int64)
+    grid[0, 0] = -1
+    filled, filled_turns, loose = fill_clusters(compat, grid, turns, [single, layout])
+    assert loose == [int(truth[0, 0])]
+    np.testing.assert_array_equal(filled[2:4, 3:6], truth[2:4, 3:6])
+    assert not filled_turns[2:4, 3:6].any()
