@@ -8,7 +8,7 @@
 
 from __future__ import annotations
 
-from . import events, interventions
+from . import events, interventions, puzzle
 from .codec import DEFAULT_MAX_MESSAGE_BYTES
 from .envelope import (
     Envelope,
@@ -59,6 +59,7 @@ __all__ = [
     "events",
     "interventions",
     "key_expr",
+    "puzzle",
     "session_selector",
     "upcaster",
 ]

@@ -63,7 +63,8 @@ def render() -> str:
         hints = get_type_hints(cls, include_extras=True)
         for f in dataclasses.fields(cls):
             ann = hints[f.name]
-            members = [a for a in get_args(ann) if dataclasses.is_dataclass(a)]
+            members = [a for a in get_args(ann)
+                       if isinstance(a, type) and dataclasses.is_dataclass(a)]
             for m in members:
                 mdoc = inspect.getdoc(m) or ""
                 out += [f"### `{f.name}` type `{m.TYPE}`", "", mdoc, "",

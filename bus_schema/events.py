@@ -142,14 +142,15 @@ class Clock(Event):
 @dataclass(frozen=True)
 class AgentSync(Event):
     """Lockstep control, on `jisa-ctl/<session>/<agent>/agent_sync` (not recorded): the
-    agent is idle after round `round` of tick `tick_ns`, has received `received` bus
-    events and published `published`; its earliest pending timer is due at
+    agent is idle after the round marked `tick_ns` (round `round`), has received up to
+    sequence number `last_seen[source]` from each source (delivery is in order per
+    source) and has published `published` events; its earliest pending timer is due at
     `next_timer_ns` (-1: none)."""
 
     tick_ns: int
     round: int
-    received: int
     published: int
+    last_seen: dict[str, int]
     next_timer_ns: int = -1
 
 

@@ -33,6 +33,7 @@ from agents.runtime.version import code_version
 from bus_schema import BusSchemaError, decode, decode_header, key_expr, session_selector
 from bus_schema.events import AgentHello, AgentSync, Clock, SessionEnd, SessionStart
 
+from .lockstep import next_tick
 from .processes import Child, cli_command, free_port, stop_all
 from .scenarios import Scenario
 
@@ -61,9 +62,10 @@ class _Watch:
     pending: set[str] = field(default_factory=set)
     alive: set[str] = field(default_factory=set)
     hellos: dict[str, AgentHello] = field(default_factory=dict)
-    expected: Counter[str] = field(default_factory=Counter)
+    last_match: dict[str, dict[str, int]] = field(default_factory=dict)
     observed_from: Counter[str] = field(default_factory=Counter)
     syncs: dict[str, AgentSync] = field(default_factory=dict)
+    seen: set[tuple[str, str]] = field(default_factory=set)
     _match: dict[str, tuple[str, ...]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -88,13 +90,14 @@ class _Watch:
             self.events += 1
             self.by_kind[h.kind] += 1
             self.observed_from[h.source] += 1
+            self.seen.add((h.source, h.kind))
             if isinstance(hello, AgentHello):
                 self.hellos[h.source] = hello
                 self._match.clear()
             if h.kind != Clock.KIND:
                 self.data_events += 1
                 for a in self._receivers(topic, h.source):
-                    self.expected[a] += 1
+                    self.last_match.setdefault(a, {})[h.source] = h.seq
             if h.kind == "help.request" and h.source != "coordinator":
                 self.pending.add(f"{h.source}/{h.seq}")
             elif h.kind in ("help.response", "help.timeout") and self.pending:
@@ -110,14 +113,19 @@ class _Watch:
                 self.syncs[env.source] = env.body
 
     def quiescent(self, agents: list[str], tick_ns: int, rnd: int) -> bool:
-        """Every agent has processed round `rnd` of `tick_ns`, has received every event
-        the launcher saw addressed to it, and the launcher has seen all it published."""
+        """Every agent has processed the round marked `tick_ns`, has received the last
+        event the launcher saw addressed to it from every source, and the launcher has
+        seen all it published. Per-source sequence numbers, not counts: the launcher
+        may learn an agent's subscriptions after that agent received its first events."""
         with self.lock:
             for a in agents:
                 s = self.syncs.get(a)
                 if (s is None or s.tick_ns != tick_ns or s.round != rnd
-                        or s.received < self.expected[a] or self.observed_from[a] < s.published):
+                        or self.observed_from[a] < s.published):
                     return False
+                for src, seq in self.last_match.get(a, {}).items():
+                    if s.last_seen.get(src, -1) < seq:
+                        return False
             return True
 
     def next_timer(self, agents: list[str]) -> int | None:
@@ -248,6 +256,8 @@ class Launcher:
                         config={"sim_seconds": self.scenario.sim_seconds,
                                 "tick_s": self.scenario.tick_s, "rate": self.scenario.rate},
                     ), 0)
+                    for body in self.scenario.initial_events(self.seed):
+                        port.emit(body, 0)
                     try:
                         drive = (self._drive_lockstep if self.scenario.lockstep
                                  else self._drive_clock)
@@ -319,12 +329,8 @@ class Launcher:
         sim_ns = last_marker = 0
         last_draw = 0.0
         while sim_ns < end_ns:
-            nxt = sim_ns + tick_ns
-            if sc.rate == 0 and not every_tick:
-                due = self.watch.next_timer(names)
-                nxt = max(sim_ns + tick_ns // 1000, due) if due is not None and due > sim_ns \
-                    else nxt
-            sim_ns = max(min(nxt, end_ns), last_marker + 1)
+            sim_ns = next_tick(sim_ns, last_marker, tick_ns, end_ns, sc.rate, every_tick,
+                               self.watch.next_timer(names))
             if sc.rate > 0:
                 delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
                 if delay > 0:
@@ -351,6 +357,9 @@ class Launcher:
             if time.monotonic() - last_draw > 0.25:
                 display.update(self._table(sim_ns / 1e9))
                 last_draw = time.monotonic()
+            with self.watch.lock:
+                if sc.is_done(self.watch.seen):
+                    return True, "done", sim_ns
         return True, "completed", sim_ns
 
     def _summary(self, ok: bool, reason: str, mcap_path: Path, sim_ns: int,
@@ -367,7 +376,16 @@ class Launcher:
             kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
             for m in raw.messages:
                 by_kind[kinds.get(m.channel_id, "?")] += 1
+        extra: dict[str, Any] = {}
+        if self.scenario.summarize is not None and mcap_path.exists():
+            from recorder.reader import read_envelopes
+
+            try:
+                extra = self.scenario.summarize(read_envelopes(mcap_path))
+            except Exception as exc:  # a summary must not lose the session's other figures
+                extra = {"summary_error": f"{type(exc).__name__}: {exc}"}
         return {
+            **extra,
             "session": self.session, "scenario": self.scenario.name, "seed": self.seed,
             "ok": ok, "reason": reason, "mcap": str(mcap_path), "mcap_complete": complete,
             "sim_seconds": sim_ns / 1e9, "wall_seconds": round(wall_s, 3),

@@ -1,10 +1,14 @@
-"""Named scenarios for `jisa launch`: which agents run, with what configuration, for how
-long in simulated time, and how fast the session clock runs."""
+"""Named scenarios for `jisa launch`: which agents run, with what configuration, what
+the clock source publishes at the start, when the session is over, and how its
+recording is summarised."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+from bus_schema import Envelope, Event
 
 
 @dataclass(frozen=True)
@@ -12,6 +16,10 @@ class AgentPlan:
     agent_id: str
     kind: str
     config: dict[str, Any] = field(default_factory=dict)
+
+
+def _no_events(seed: int) -> Sequence[Event]:
+    return ()
 
 
 @dataclass(frozen=True)
@@ -27,6 +35,11 @@ class Scenario:
     lockstep: bool = True
     """Deterministic rounds (see `bus_schema.events.Clock`); off, agents consume inputs
     as they arrive."""
+    initial_events: Callable[[int], Sequence[Event]] = _no_events
+    """Events the clock source publishes right after `session.start` (given the seed)."""
+    done_when: tuple[tuple[str, str], ...] = ()
+    """(agent, kind) pairs: the session ends early once each agent has published one."""
+    summarize: Callable[[list[Envelope]], dict[str, Any]] | None = None
 
     def with_overrides(self, sim_seconds: float | None = None, rate: float | None = None
                        ) -> Scenario:
@@ -35,6 +48,9 @@ class Scenario:
             sim_seconds=self.sim_seconds if sim_seconds is None else sim_seconds,
             rate=self.rate if rate is None else rate,
         )
+
+    def is_done(self, seen: set[tuple[str, str]]) -> bool:
+        return bool(self.done_when) and all(p in seen for p in self.done_when)
 
 
 def _load() -> Scenario:
@@ -53,7 +69,21 @@ def _load() -> Scenario:
     )
 
 
-SCENARIOS = {"load": _load}
+def _puzzle(mode: str) -> Callable[[], Scenario]:
+    def make() -> Scenario:
+        from .puzzle_session import puzzle_scenario
+
+        return puzzle_scenario(mode)
+
+    return make
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "load": _load,
+    "puzzle": _puzzle("jisa"),
+    "puzzle-sc": _puzzle("sc"),
+    "puzzle-autonomous": _puzzle("autonomous"),
+}
 DEFAULT_SCENARIO = "load"
 
 

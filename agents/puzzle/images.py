@@ -40,7 +40,7 @@ def skimage_photograph(name: str) -> NDArray[np.uint8]:
         import skimage.data
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise PuzzleInputError(
-            "scikit-image is not installed (pip install 'jisa[images]')"
+            "scikit-image is not installed (pip install scikit-image)"
         ) from exc
     image = getattr(skimage.data, name)()
     if isinstance(image, tuple):

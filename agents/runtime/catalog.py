@@ -13,6 +13,9 @@ AGENT_KINDS: dict[str, str] = {
     "load": "agents.load.reducers:LoadSource",
     "asker": "agents.load.reducers:Asker",
     "echo": "agents.load.reducers:EchoSupervisor",
+    "coordinator": "coordinator.jisac:Coordinator",
+    "puzzle": "agents.puzzle.jisa_agent:PuzzleAgent",
+    "sim-supervisor": "agents.supervisor.sim:SimSupervisor",
 }
 
 

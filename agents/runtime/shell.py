@@ -72,6 +72,7 @@ class NodeShell:
         self.port: OutputPort | None = None
         self.sync_port: OutputPort | None = None
         self.received = 0
+        self.last_seen: dict[str, int] = {}
         self._buffer: list[Envelope] = []
         self._round: tuple[int, int] = (-1, -1)
         self._synced: tuple[int, int, int, int] | None = None
@@ -88,42 +89,57 @@ class NodeShell:
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
 
+    def input_keys(self) -> list[str]:
+        """The reducer's subscriptions plus the session clock."""
+        cfg = self.cfg
+        keys = list(self.reducer.subscriptions(cfg.session, cfg.agent_id, cfg.config))
+        return [*keys, key_expr(cfg.session, "*", Clock.STREAM)]
+
+    def start(self, port: OutputPort, sync_port: OutputPort) -> None:
+        """Build the reducer state and say hello (shared by `run` and in-process runs)."""
+        cfg = self.cfg
+        self.port, self.sync_port = port, sync_port
+        self.state = self.reducer.init(cfg.agent_id, cfg.config, cfg.seed)
+        port.emit(
+            AgentHello(
+                agent_id=cfg.agent_id,
+                agent_kind=self.reducer.kind,
+                config=dict(cfg.config),
+                seed=cfg.seed,
+                code_version=code_version(),
+                inputs=tuple(self.input_keys()[:-1]),
+                wants_clock=self.reducer.wants_clock,
+                lockstep=cfg.lockstep,
+            ),
+            self.now_ns,
+        )
+
+    def finish(self, reason: str = "stopped") -> None:
+        assert self.port is not None
+        self.flush_buffer()
+        self.port.emit(self._bye(reason), self.now_ns)
+
     def run(self) -> None:
         cfg = self.cfg
         self._z = z = open_session(cfg.bus)
         token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
-        port = self.port = OutputPort(z, cfg.session, cfg.agent_id)
-        self.sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
+        port = OutputPort(z, cfg.session, cfg.agent_id)
+        sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
         subs = []
         try:
-            self.state = self.reducer.init(cfg.agent_id, cfg.config, cfg.seed)
-            keys = list(self.reducer.subscriptions(cfg.session, cfg.agent_id, cfg.config))
-            clock_key = key_expr(cfg.session, "*", Clock.STREAM)
-            for key in [*keys, clock_key]:
+            for key in self.input_keys():
                 subs.append(z.declare_subscriber(key, self._on_sample))
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
                 print(f"{cfg.agent_id}: no recorder on session {cfg.session} after "
                       f"{cfg.wait_for_recorder_s:.0f} s; going on unrecorded", flush=True)
-            port.emit(
-                AgentHello(
-                    agent_id=cfg.agent_id,
-                    agent_kind=self.reducer.kind,
-                    config=dict(cfg.config),
-                    seed=cfg.seed,
-                    code_version=code_version(),
-                    inputs=tuple(keys),
-                    wants_clock=self.reducer.wants_clock,
-                    lockstep=cfg.lockstep,
-                ),
-                self.now_ns,
-            )
+            self.start(port, sync_port)
             self._loop()
-            port.emit(self._bye("stopped"), self.now_ns)
+            self.finish()
         finally:
             for sub in subs:
                 sub.undeclare()
             port.close()
-            self.sync_port.close()
+            sync_port.close()
             token.undeclare()
             z.close()
 
@@ -151,7 +167,6 @@ class NodeShell:
                 key, data = self._inbox.get(timeout=0.05)
             except queue.Empty:
                 if self._stop.is_set():
-                    self.flush_buffer()
                     return
             else:
                 self.handle(key, data)
@@ -192,6 +207,7 @@ class NodeShell:
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
         is_clock = isinstance(env.body, Clock)
+        self.last_seen[env.source] = max(self.last_seen.get(env.source, -1), env.seq)
         if not is_clock:
             self.received += 1
         if self.cfg.lockstep:
@@ -250,8 +266,9 @@ class NodeShell:
             return
         self._synced = state
         self.sync_port.emit(
-            AgentSync(tick_ns=self._round[0], round=self._round[1], received=self.received,
-                      published=self.port.published, next_timer_ns=-1 if due is None else due),
+            AgentSync(tick_ns=self._round[0], round=self._round[1],
+                      published=self.port.published, last_seen=dict(self.last_seen),
+                      next_timer_ns=-1 if due is None else due),
             self.now_ns,
         )
 

@@ -36,11 +36,11 @@ def arrays(spec: ArraySpec) -> st.SearchStrategy[np.ndarray[Any, Any]]:
         info = np.iinfo(dt)
         return rng.integers(info.min, info.max, size=shape, dtype=dt, endpoint=True)
 
-    ndims = [n for n in spec.ndim if n <= 3]
+    ndims = [n for n in spec.ndim if n <= 4]
     return st.builds(
         build,
         st.sampled_from(spec.dtypes),
-        st.sampled_from(ndims).flatmap(lambda n: st.tuples(*[st.integers(0, 4)] * n)),
+        st.sampled_from(ndims).flatmap(lambda n: st.tuples(*[st.integers(0, 3)] * n)),
         st.integers(0, 2**32 - 1),
     )
 

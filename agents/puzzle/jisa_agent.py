@@ -1,0 +1,342 @@
+"""The puzzle agent as a JISA reducer (paper: "JISA in Automated Puzzle Reconstruction").
+
+Theory of operation. A `puzzle.task` brings the shuffled pieces; the agent computes the
+MGC compatibilities and runs the tree-based reconstruction one proposal at a time. In
+`sc` and `jisa` modes, a merge whose either piece has a GLCM entropy below the
+threshold is not committed: the agent publishes a `help.request` (task
+`merge_approval`) with the temporary cluster, the two responsible pieces and their
+location in it, and waits. Approve commits the merge, decline rejects it (its edge is
+deleted for good); no answer within the time-out proceeds with the merge, which the
+coordinator signals with a `help.timeout` whose outcome is the default decision.
+
+SA interventions (`jisa` mode's supervisor sends them, any mode accepts them): deleting
+pieces of a cluster turns them into singleton forests that reconnect through their
+edges. A deletion that arrives while a merge awaits its answer is applied right after
+the answer. When no merge is left, the agent proposes the trim frame (`trim_approval`,
+`jisa` mode only); the supervisor approves it or moves/turns it (decision `edit` with
+`{y, x, turns}`); then filling runs and `puzzle.solved` carries the result.
+
+States: waiting -> assembling -> (awaiting_merge <-> assembling) -> awaiting_trim ->
+solved. Every transition is driven by an input event; nothing reads a clock.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from bus_schema import Envelope, Event, key_expr
+from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.interventions import DeletePieces
+from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+
+from .compatibility import Compatibility
+from .entropy import edge_entropy, piece_entropies
+from .render import render_layout
+from .solver import SolverOptions, complete, finish
+from .tbr import MergeProposal, TreeReconstruction
+from .trimming import TrimFrame
+
+Mode = Literal["autonomous", "sc", "jisa"]
+COORDINATOR = "coordinator"
+#: Default SC threshold (bits of GLCM entropy, 16 levels); see docs/puzzle-jisa.md for
+#: the calibration that chose it.
+DEFAULT_THRESHOLD = 2.25
+MAX_IMAGE_BYTES = 512 * 1024
+
+
+@dataclass
+class PuzzleAgentState:
+    agent_id: str
+    mode: Mode
+    threshold: float
+    merge_timeout_ns: int
+    trim_timeout_ns: int
+    options: SolverOptions
+    phase: str = "waiting"
+    task: PuzzleTask | None = None
+    pieces: np.ndarray[Any, Any] | None = None
+    compat: Compatibility | None = None
+    tbr: TreeReconstruction | None = None
+    entropies: np.ndarray[Any, Any] | None = None
+    proposal: MergeProposal | None = None
+    pending: str | None = None
+    trim_solution: Any = None
+    deferred: list[tuple[Envelope, DeletePieces]] = field(default_factory=list)
+    requests: int = 0
+    merges: int = 0
+    counts: Counter[str] = field(default_factory=Counter)
+
+
+def _error(env: Envelope, reason: str, error_type: str = "PuzzleRejected") -> Error:
+    return Error(stage="reducer", error_type=error_type, reason=reason, rejected_key=env.key,
+                 rejected_id=env.id)
+
+
+class PuzzleAgent:
+    kind = "puzzle"
+    wants_clock = False
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> PuzzleAgentState:
+        mode = config.get("mode", "jisa")
+        if mode not in ("autonomous", "sc", "jisa"):
+            raise ValueError(f"mode must be autonomous, sc or jisa, not {mode!r}")
+        return PuzzleAgentState(
+            agent_id=agent_id, mode=mode,
+            threshold=float(config.get("sc_threshold", DEFAULT_THRESHOLD)),
+            merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
+            trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
+            options=SolverOptions(),
+        )
+
+    def subscriptions(
+        self, session: str, agent_id: str, config: Mapping[str, Any]
+    ) -> Sequence[str]:
+        return (
+            key_expr(session, "*", PuzzleTask.STREAM),
+            key_expr(session, COORDINATOR, HelpResponse.STREAM),
+            key_expr(session, COORDINATOR, HelpTimeout.STREAM),
+            key_expr(session, COORDINATOR, Intervention.STREAM),
+        )
+
+    def digest(self, state: PuzzleAgentState) -> str:
+        h = hashlib.sha256(f"{state.phase}:{state.pending}:{state.requests}".encode())
+        if state.tbr is not None:
+            h.update(state.tbr.digest().encode())
+        return h.hexdigest()[:16]
+
+    # ------------------------------------------------------------ dispatch
+
+    def step(self, state: PuzzleAgentState, env: Envelope
+             ) -> tuple[PuzzleAgentState, Sequence[Event]]:
+        body = env.body
+        if isinstance(body, PuzzleTask):
+            if body.target != state.agent_id:
+                return state, ()
+            if state.phase != "waiting":
+                return state, [_error(env, "this agent already has a puzzle")]
+            return state, self._start(state, body)
+        if isinstance(body, HelpResponse | HelpTimeout):
+            return state, self._answer(state, env, body)
+        if isinstance(body, Intervention):
+            if body.target != state.agent_id:
+                return state, ()
+            if not isinstance(body.body, DeletePieces):
+                return state, [_error(env, f"a puzzle agent takes no {type(body.body).TYPE}")]
+            return state, self._delete(state, env, body.body)
+        return state, ()
+
+    # ------------------------------------------------------------ assembly
+
+    def _start(self, state: PuzzleAgentState, task: PuzzleTask) -> list[Event]:
+        pieces = task.pieces.astype(np.float32)
+        state.task = task
+        state.pieces = pieces
+        state.compat = Compatibility.from_pieces(pieces,
+                                                 ambiguous_ties=state.options.ambiguous_ties)
+        state.tbr = TreeReconstruction(
+            state.compat, frame=(task.rows, task.cols) if state.options.frame_constraint
+            else None, best_buddies_first=state.options.best_buddies_first,
+            relax_frame=state.options.relax_frame, merge_support=state.options.merge_support)
+        state.entropies = piece_entropies(pieces)
+        state.phase = "assembling"
+        return self._advance(state)
+
+    def _snapshot(self, state: PuzzleAgentState) -> PuzzleClusters:
+        assert state.tbr is not None
+        rows = []
+        for cid in state.tbr.cluster_ids():
+            lay = state.tbr.layout(cid)
+            rows.append(np.column_stack([np.full(len(lay), cid), lay]))
+        layout = np.concatenate(rows).astype(np.int32)
+        biggest = len(state.tbr.layout(state.tbr.cluster_ids()[0]))
+        return PuzzleClusters(state.phase, state.merges, biggest / len(layout), layout)
+
+    def _advance(self, state: PuzzleAgentState) -> list[Event]:
+        """Run the TBR until a merge needs the supervisor or no merge is left."""
+        tbr, ent = state.tbr, state.entropies
+        assert tbr is not None and ent is not None
+        out: list[Event] = []
+        while True:
+            proposal = tbr.propose()
+            if proposal is None:
+                break
+            e = proposal.edge
+            sc = min(edge_entropy(ent, e.piece_a, e.side_a), edge_entropy(ent, e.piece_b, e.side_b))
+            if state.mode != "autonomous" and sc < state.threshold:
+                state.proposal = proposal
+                state.phase = "awaiting_merge"
+                out.append(self._merge_request(state, proposal, sc))
+                out.append(self._snapshot(state))
+                return out
+            tbr.commit(proposal)
+            state.merges += 1
+        return out + self._trim(state)
+
+    def _request_id(self, state: PuzzleAgentState) -> str:
+        state.requests += 1
+        return f"{state.agent_id}-{state.requests}"
+
+    def _merge_request(self, state: PuzzleAgentState, p: MergeProposal, sc: float
+                       ) -> HelpRequest:
+        assert state.tbr is not None and state.pieces is not None and state.entropies is not None
+        layout = state.tbr.proposal_layout(p)
+        where = {int(r[0]): [int(r[1]), int(r[2])] for r in layout if r[0] in p.pieces}
+        image = render_layout(state.pieces, layout)
+        while image.nbytes > MAX_IMAGE_BYTES:
+            image = image[::2, ::2]
+        e = p.edge
+        state.pending = self._request_id(state)
+        state.counts["merge_requests"] += 1
+        return HelpRequest(
+            request_id=state.pending, requester=state.agent_id, task="merge_approval",
+            sc_metric="glcm_entropy", sc_value=round(sc, 6), sc_threshold=state.threshold,
+            no_response_strategy="timeout_default", timeout_ns=state.merge_timeout_ns,
+            blocking=True, default_decision="approve",
+            payload={"cluster_a": p.cluster_a, "cluster_b": p.cluster_b,
+                     "pieces": [e.piece_a, e.piece_b], "sides": [e.side_a, e.side_b],
+                     "location": {str(k): v for k, v in where.items()},
+                     "entropy": [round(edge_entropy(state.entropies, e.piece_a, e.side_a), 6),
+                                 round(edge_entropy(state.entropies, e.piece_b, e.side_b), 6)]},
+            arrays={"layout": layout.astype(np.int32), "image": image},
+        )
+
+    # ------------------------------------------------------------ answers
+
+    def _answer(self, state: PuzzleAgentState, env: Envelope,
+                body: HelpResponse | HelpTimeout) -> list[Event]:
+        rid = body.request_id
+        if not rid.startswith(f"{state.agent_id}-"):
+            return []  # another agent's request
+        if rid != state.pending:
+            return [_error(env, f"no open request {rid!r} (unknown, or already answered)")]
+        decision = body.decision if isinstance(body, HelpResponse) else body.outcome
+        if isinstance(body, HelpTimeout):
+            state.counts["timeouts"] += 1
+        else:
+            state.counts[f"{body.decision}s"] += 1
+        if state.phase == "awaiting_merge":
+            return self._merge_answer(state, env, decision)
+        return self._trim_answer(state, env, body, decision)
+
+    def _merge_answer(self, state: PuzzleAgentState, env: Envelope, decision: str
+                      ) -> list[Event]:
+        assert state.tbr is not None and state.proposal is not None
+        if decision not in ("approve", "decline"):
+            return [_error(env, f"a merge takes approve or decline, not {decision!r}")]
+        if decision == "approve":
+            state.tbr.commit(state.proposal)
+            state.merges += 1
+        else:
+            state.tbr.reject(state.proposal)
+        state.proposal = None
+        state.pending = None
+        state.phase = "assembling"
+        out: list[Event] = []
+        deferred, state.deferred = state.deferred, []
+        for denv, dbody in deferred:
+            out += self._apply_delete(state, denv, dbody)
+        return out + self._advance(state)
+
+    # ------------------------------------------------------------ SA: deletions
+
+    def _delete(self, state: PuzzleAgentState, env: Envelope, body: DeletePieces) -> list[Event]:
+        if state.phase in ("waiting", "awaiting_trim", "solved"):
+            return [_error(env, f"no deletions while {state.phase.replace('_', ' ')}")]
+        if state.phase == "awaiting_merge":
+            state.deferred.append((env, body))
+            return []
+        return self._apply_delete(state, env, body) + self._advance(state)
+
+    def _apply_delete(self, state: PuzzleAgentState, env: Envelope, body: DeletePieces
+                      ) -> list[Event]:
+        tbr = state.tbr
+        assert tbr is not None
+        if body.cluster not in tbr.cluster_ids():
+            return [_error(env, f"no cluster {body.cluster}")]
+        members = {int(p) for p in tbr.layout(body.cluster)[:, 0]}
+        outside = sorted(set(body.pieces) - members)
+        if outside or not body.pieces:
+            return [_error(env, f"pieces {outside or '[]'} are not in cluster {body.cluster}")]
+        tbr.delete_pieces(sorted(set(body.pieces)))
+        state.counts["deleted_pieces"] += len(set(body.pieces))
+        state.counts["deletions"] += 1
+        return []
+
+    # ------------------------------------------------------------ trimming and filling
+
+    def _trim(self, state: PuzzleAgentState) -> list[Event]:
+        tbr, task = state.tbr, state.task
+        assert tbr is not None and task is not None and state.pieces is not None
+        o = state.options
+        sol = finish(tbr, task.rows, task.cols, o.trim_candidates, o.trim_ties_only,
+                     o.trim_by_confidence, o.fill_clusters)
+        state.trim_solution = sol
+        if state.mode != "jisa":
+            return self._solved(state, sol.grid, sol.turns, sol.frame)
+        main = tbr.layout(tbr.cluster_ids()[0])
+        f = sol.frame
+        state.pending = self._request_id(state)
+        state.phase = "awaiting_trim"
+        state.counts["trim_requests"] += 1
+        image = render_layout(state.pieces, main)
+        while image.nbytes > MAX_IMAGE_BYTES:
+            image = image[::2, ::2]
+        return [self._snapshot(state), HelpRequest(
+            request_id=state.pending, requester=state.agent_id, task="trim_approval",
+            sc_metric="none", sc_value=0.0, sc_threshold=0.0,
+            no_response_strategy="timeout_default", timeout_ns=state.trim_timeout_ns,
+            blocking=True, default_decision="approve",
+            payload={"frame": {"y": f.y, "x": f.x, "height": f.height, "width": f.width,
+                               "turns": f.turns}, "rows": task.rows, "cols": task.cols,
+                     "cluster": tbr.cluster_ids()[0]},
+            arrays={"layout": main.astype(np.int32), "image": image},
+        )]
+
+    def _trim_answer(self, state: PuzzleAgentState, env: Envelope,
+                     body: HelpResponse | HelpTimeout, decision: str) -> list[Event]:
+        tbr, task, sol = state.tbr, state.task, state.trim_solution
+        assert tbr is not None and task is not None and sol is not None
+        if decision != "edit":
+            state.pending = None
+            return self._solved(state, sol.grid, sol.turns, sol.frame)
+        assert isinstance(body, HelpResponse)
+        frame, why = self._edited_frame(tbr, task, body.edit)
+        if frame is None:
+            # Still awaiting a valid frame: ask again under a new id.
+            state.pending = None
+            return [_error(env, f"trim frame rejected: {why}"), *self._trim(state)]
+        state.pending = None
+        grid, turns = complete(tbr, task.rows, task.cols, frame, state.options.fill_clusters)
+        return self._solved(state, grid, turns, frame)
+
+    @staticmethod
+    def _edited_frame(tbr: TreeReconstruction, task: PuzzleTask, edit: Any
+                      ) -> tuple[TrimFrame | None, str]:
+        if not isinstance(edit, dict) or not {"y", "x", "turns"} <= edit.keys():
+            return None, "an edit needs integer y, x and turns"
+        y, x, t = edit["y"], edit["x"], edit["turns"]
+        if not all(type(v) is int for v in (y, x, t)) or t not in (0, 1, 2, 3):
+            return None, "y, x must be integers and turns 0..3"
+        main = tbr.layout(tbr.cluster_ids()[0])
+        h, w = (task.rows, task.cols) if t % 2 == 0 else (task.cols, task.rows)
+        ly, lx = int(main[:, 1].max()) + 1, int(main[:, 2].max()) + 1
+        if y + h <= 0 or x + w <= 0 or y >= ly or x >= lx:
+            return None, (f"a {w}x{h} frame at ({y}, {x}) does not overlap the assembly of "
+                          f"{lx}x{ly} cells")
+        inside = int(np.sum((main[:, 1] >= y) & (main[:, 1] < y + h) & (main[:, 2] >= x)
+                            & (main[:, 2] < x + w)))
+        return TrimFrame(y, x, h, w, t, inside, float(inside)), ""
+
+    def _solved(self, state: PuzzleAgentState, grid: Any, turns: Any, frame: TrimFrame
+                ) -> list[Event]:
+        state.phase = "solved"
+        return [self._snapshot(state), PuzzleSolved(
+            grid=np.asarray(grid, np.int64), turns=np.asarray(turns, np.int64),
+            frame=(frame.y, frame.x, frame.height, frame.width, frame.turns),
+            merges=state.merges, requests=state.requests)]

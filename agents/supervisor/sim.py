@@ -1,0 +1,178 @@
+"""The simulated supervisor: a person who knows the ground truth (the true puzzle
+layout; later the true floor plan), answers what the coordinator offers after a
+latency, sometimes not at all, sometimes wrongly, and intervenes now and then from
+what it sees. Everything is in simulated time and seeded, so sessions with it run
+unattended and reproducibly.
+
+Behaviour (config keys, defaults):
+- `latency_mean_s` (2.0) and `latency_min_s` (0.5): an answer comes
+  `latency_min_s + Exp(latency_mean_s - latency_min_s)` after the offer;
+- `no_response_p` (0.05): the chance of never answering an offer;
+- `error_p` (0.02): the chance of a wrong judgement on a merge;
+- `sa` (true): intervene unasked; `sa_interval_s` (5.0) at most one intervention per
+  agent this often; `sa_max_pieces` (8) pieces deleted at most per intervention;
+- `trim` (true): judge the trim frame (false: approve whatever is proposed).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bus_schema import Envelope, Event, key_expr
+from bus_schema.events import (
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    TimerFired,
+    TimerSet,
+)
+from bus_schema.interventions import DeletePieces
+from bus_schema.puzzle import PuzzleClusters, PuzzleTruth
+
+from .puzzle_judge import Truth
+
+COORDINATOR = "coordinator"
+
+
+@dataclass
+class Planned:
+    response: HelpResponse
+
+
+@dataclass
+class SimSupervisorState:
+    agent_id: str
+    rng: np.random.Generator
+    latency_mean_ns: float
+    latency_min_ns: int
+    no_response_p: float
+    error_p: float
+    sa: bool
+    sa_interval_ns: int
+    sa_max_pieces: int
+    judge_trim: bool
+    truths: dict[str, Truth] = field(default_factory=dict)
+    planned: dict[str, Planned] = field(default_factory=dict)
+    next_sa_ns: dict[str, int] = field(default_factory=dict)
+    interventions: int = 0
+    counts: Counter[str] = field(default_factory=Counter)
+
+
+class SimSupervisor:
+    kind = "sim-supervisor"
+    wants_clock = False
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> SimSupervisorState:
+        mean = float(config.get("latency_mean_s", 2.0))
+        low = float(config.get("latency_min_s", 0.5))
+        return SimSupervisorState(
+            agent_id=agent_id, rng=np.random.default_rng(seed),
+            latency_mean_ns=max(mean - low, 0.0) * 1e9, latency_min_ns=int(low * 1e9),
+            no_response_p=float(config.get("no_response_p", 0.05)),
+            error_p=float(config.get("error_p", 0.02)), sa=bool(config.get("sa", True)),
+            sa_interval_ns=int(float(config.get("sa_interval_s", 5.0)) * 1e9),
+            sa_max_pieces=int(config.get("sa_max_pieces", 8)),
+            judge_trim=bool(config.get("trim", True)),
+        )
+
+    def subscriptions(
+        self, session: str, agent_id: str, config: Mapping[str, Any]
+    ) -> Sequence[str]:
+        return (
+            key_expr(session, COORDINATOR, HelpRequest.STREAM),
+            key_expr(session, COORDINATOR, HelpTimeout.STREAM),
+            key_expr(session, "*", PuzzleTruth.STREAM),
+            key_expr(session, "*", PuzzleClusters.STREAM),
+        )
+
+    def digest(self, state: SimSupervisorState) -> str:
+        text = repr((sorted(state.planned), state.interventions, sorted(state.counts.items()),
+                     state.rng.bit_generator.state["state"]))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def step(self, state: SimSupervisorState, env: Envelope
+             ) -> tuple[SimSupervisorState, Sequence[Event]]:
+        b = env.body
+        if isinstance(b, PuzzleTruth):
+            state.truths[b.target] = Truth(b.rows, b.cols, b.origin, b.turns)
+            return state, ()
+        if isinstance(b, HelpRequest):
+            return state, self._offered(state, env, b)
+        if isinstance(b, HelpTimeout):
+            if b.outcome != "rerequest":
+                state.planned.pop(b.request_id, None)
+            return state, ()
+        if isinstance(b, TimerFired) and b.timer_id.startswith("answer:"):
+            planned = state.planned.pop(b.timer_id[len("answer:"):], None)
+            return state, ([planned.response] if planned else [])
+        if isinstance(b, PuzzleClusters):
+            return state, self._look(state, env, b)
+        return state, ()
+
+    # ------------------------------------------------------------ SC: answering
+
+    def _offered(self, state: SimSupervisorState, env: Envelope, req: HelpRequest
+                 ) -> list[Event]:
+        if req.request_id in state.planned:
+            return []  # offered again (re-request): the answer is already on its way
+        if state.rng.random() < state.no_response_p:
+            state.counts["ignored"] += 1
+            return []
+        response = self._judge(state, req)
+        if response is None:
+            return []
+        latency = state.latency_min_ns + int(state.rng.exponential(state.latency_mean_ns)) \
+            if state.latency_mean_ns > 0 else state.latency_min_ns
+        state.planned[req.request_id] = Planned(response)
+        return [TimerSet(f"answer:{req.request_id}", env.stamp_ns + latency, "answer")]
+
+    def _judge(self, state: SimSupervisorState, req: HelpRequest) -> HelpResponse | None:
+        truth = state.truths.get(req.requester)
+        if req.task == "merge_approval" and truth is not None:
+            a, b = req.payload["pieces"]
+            ok = truth.pair_correct(req.arrays["layout"], int(a), int(b))
+            if state.rng.random() < state.error_p:
+                ok = not ok
+                state.counts["misjudged"] += 1
+            state.counts["approve" if ok else "decline"] += 1
+            return HelpResponse(req.request_id, "approve" if ok else "decline", state.agent_id)
+        if req.task == "trim_approval" and truth is not None and state.judge_trim:
+            best = truth.best_frame(req.arrays["layout"])
+            proposed = req.payload["frame"]
+            same = (proposed["y"], proposed["x"], proposed["turns"] % 2) == \
+                (best["y"], best["x"], best["turns"])
+            state.counts["trim_approve" if same else "trim_edit"] += 1
+            return HelpResponse(req.request_id, "approve" if same else "edit", state.agent_id,
+                                edit={} if same else best)
+        state.counts["approve_unjudged"] += 1
+        return HelpResponse(req.request_id, "approve", state.agent_id)
+
+    # ------------------------------------------------------------ SA: looking
+
+    def _look(self, state: SimSupervisorState, env: Envelope, snap: PuzzleClusters
+              ) -> list[Event]:
+        truth = state.truths.get(env.source)
+        if not state.sa or truth is None or snap.phase not in ("assembling", "awaiting_merge"):
+            return []
+        if env.stamp_ns < state.next_sa_ns.get(env.source, 0):
+            return []
+        layout = snap.layout
+        for cid in np.unique(layout[:, 0]).tolist():
+            rows = layout[layout[:, 0] == cid][:, 1:]
+            wrong = truth.misplaced(rows)
+            if wrong:
+                state.next_sa_ns[env.source] = env.stamp_ns + state.sa_interval_ns
+                state.interventions += 1
+                return [Intervention(
+                    intervention_id=f"{state.agent_id}-iv{state.interventions}",
+                    target=env.source,
+                    body=DeletePieces(int(cid), tuple(wrong[: state.sa_max_pieces])),
+                    responder=state.agent_id)]
+        return []

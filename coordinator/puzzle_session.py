@@ -1,0 +1,113 @@
+"""Puzzle sessions: the tasks the clock source hands out (shuffled pieces for each
+puzzle agent, the truth for the simulated supervisor), and the summary of a recording
+(accuracy per puzzle next to its interaction counts, as in the paper's table)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.runtime.reducer import agent_seed
+from bus_schema import Envelope, Event
+from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.puzzle import PuzzleSolved, PuzzleTask, PuzzleTruth
+
+from .scenarios import AgentPlan, Scenario
+
+
+@dataclass(frozen=True)
+class PuzzleSpec:
+    agent_id: str
+    image: str
+    """`skimage:NAME` for a photograph shipped with scikit-image, or a file path."""
+    piece_size: int = 28
+    width: int = 672
+    height: int = 504
+
+
+DEFAULT_PUZZLES = (PuzzleSpec("puzzle1", "skimage:chelsea"),
+                   PuzzleSpec("puzzle2", "skimage:coffee"))
+
+
+def load_spec_image(spec: PuzzleSpec) -> np.ndarray[Any, Any]:
+    from agents.puzzle.images import fit_to, skimage_photograph
+    from agents.puzzle.io import load_image
+
+    if spec.image.startswith("skimage:"):
+        image = skimage_photograph(spec.image.split(":", 1)[1])
+    else:
+        image = load_image(spec.image)
+    return fit_to(np.asarray(image), spec.width, spec.height)
+
+
+def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
+    from agents.puzzle.pieces import make_puzzle
+
+    out: list[Event] = []
+    for spec in specs:
+        puzzle = make_puzzle(load_spec_image(spec), spec.piece_size,
+                             agent_seed(seed, spec.agent_id) % (1 << 32))
+        pieces = np.clip(np.rint(puzzle.pieces), 0, 255).astype(np.uint8)
+        out.append(PuzzleTask(spec.agent_id, spec.image, puzzle.rows, puzzle.cols, pieces))
+        out.append(PuzzleTruth(spec.agent_id, puzzle.rows, puzzle.cols,
+                               puzzle.origin.astype(np.int64), puzzle.turns.astype(np.int64)))
+    return out
+
+
+def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
+    from agents.puzzle.metrics import accuracy, to_placement
+
+    truths = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTruth)}
+    solved = {e.source: e.body for e in events if isinstance(e.body, PuzzleSolved)}
+    requester: dict[str, str] = {}
+    per: dict[str, Counter[str]] = {a: Counter() for a in truths}
+    for e in events:
+        b = e.body
+        if isinstance(b, HelpRequest) and e.source in per:
+            requester[b.request_id] = e.source
+            per[e.source][f"requests:{b.task}"] += 1
+        elif isinstance(b, HelpResponse) and e.source == "coordinator" and \
+                b.request_id in requester:
+            per[requester[b.request_id]][b.decision] += 1
+        elif isinstance(b, HelpTimeout) and b.request_id in requester:
+            per[requester[b.request_id]]["timeouts"] += 1
+        elif isinstance(b, Intervention) and e.source == "coordinator" and b.target in per:
+            per[b.target]["interventions"] += 1
+    puzzles = {}
+    for agent, truth in sorted(truths.items()):
+        row: dict[str, Any] = {"pieces": len(truth.origin), "rows": truth.rows,
+                               "cols": truth.cols, **dict(per[agent])}
+        sol = solved.get(agent)
+        if sol is not None:
+            piece, q = to_placement(sol.grid, sol.turns, truth.origin, truth.turns)
+            acc = accuracy(piece, q)
+            row.update(direct=acc.direct, neighbor=acc.neighbor, perfect=acc.perfect,
+                       merges=sol.merges, placement=np.stack([piece, q], -1).tolist())
+        else:
+            row.update(direct=None, neighbor=None, perfect=False)
+        puzzles[agent] = row
+    done = [p for p in puzzles.values() if p["direct"] is not None]
+    return {"puzzles": puzzles, "solved": len(done), "mean_direct":
+            float(np.mean([p["direct"] for p in done])) if done else None,
+            "mean_neighbor": float(np.mean([p["neighbor"] for p in done])) if done else None}
+
+
+def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
+                    supervisor: dict[str, Any] | None = None) -> Scenario:
+    sup = {"sa": mode == "jisa", "trim": mode == "jisa", **(supervisor or {})}
+    agents = [AgentPlan("coordinator", "coordinator", {"supervisors": ["supervisor"]})]
+    agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode}) for s in specs]
+    agents += [AgentPlan("supervisor", "sim-supervisor", sup)]
+    return Scenario(
+        name=f"puzzle-{mode}" if mode != "jisa" else "puzzle",
+        description=f"{len(specs)} puzzle agents ({mode}), one simulated supervisor, the "
+        "JISA coordinator",
+        agents=tuple(agents), sim_seconds=3600.0, tick_s=0.1, rate=0.0,
+        initial_events=lambda seed: puzzle_events(specs, seed),
+        done_when=tuple((s.agent_id, PuzzleSolved.KIND) for s in specs),
+        summarize=puzzle_summary,
+    )
