@@ -97,10 +97,11 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
 
 
 def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
-                    supervisor: dict[str, Any] | None = None) -> Scenario:
+                    supervisor: dict[str, Any] | None = None,
+                    agent: dict[str, Any] | None = None) -> Scenario:
     sup = {"sa": mode == "jisa", "trim": mode == "jisa", **(supervisor or {})}
     agents = [AgentPlan("coordinator", "coordinator", {"supervisors": ["supervisor"]})]
-    agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode}) for s in specs]
+    agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode, **(agent or {})}) for s in specs]
     agents += [AgentPlan("supervisor", "sim-supervisor", sup)]
     return Scenario(
         name=f"puzzle-{mode}" if mode != "jisa" else "puzzle",

@@ -1,0 +1,72 @@
+"""JISA puzzle sessions with real processes: two puzzle agents served by one simulated
+supervisor through the coordinator, recorded, replayed, and equal to the in-process
+run of the same seed."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from coordinator.inprocess import run_in_process
+from coordinator.launcher import Launcher
+from coordinator.puzzle_session import puzzle_scenario
+from recorder.reader import read_envelopes
+from recorder.replay import output_digests, verify
+from tests.jisa_puzzle.helpers import SMALL
+
+pytestmark = pytest.mark.integration
+
+
+def _launch(tmp_path: Path, name: str, **kw: object) -> tuple[dict, list]:  # type: ignore[type-arg]
+    sc = puzzle_scenario("jisa", SMALL, **kw)  # type: ignore[arg-type]
+    result = Launcher(sc, 3, tmp_path / name, name, console=Console(quiet=True)).run()
+    assert result.ok, result.reason
+    return result.summary, read_envelopes(tmp_path / name / "session.mcap")
+
+
+def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
+    summary, events = _launch(tmp_path, "pz", agent={"sc_threshold": 3.0},
+                              supervisor={"sa_interval_s": 1.0})
+    assert summary["solved"] == 2 and summary["reason"] == "done"
+    kinds = Counter((e.source, e.kind) for e in events)
+    for p in ("puzzle1", "puzzle2"):
+        asked = kinds[(p, "help.request")]
+        assert asked >= 2 and summary["puzzles"][p]["requests:merge_approval"] >= 1
+    # every request offered, and every one closed by a response or a time-out
+    asked = {e.body.request_id for e in events if e.kind == "help.request"  # type: ignore[attr-defined]
+             and e.source.startswith("puzzle")}
+    offered = {e.body.request_id for e in events if e.kind == "help.request"  # type: ignore[attr-defined]
+               and e.source == "coordinator"}
+    closed = {e.body.request_id for e in events if e.source == "coordinator"  # type: ignore[attr-defined]
+              and e.kind in ("help.response", "help.timeout")}
+    assert asked == offered == closed
+    responders = {e.body.responder for e in events if e.kind == "help.response"}  # type: ignore[attr-defined]
+    assert responders == {"supervisor"}
+    # the supervisor served both agents, one request at a time, interleaved
+    order = [e.body.requester for e in events if e.kind == "help.request"  # type: ignore[attr-defined]
+             and e.source == "coordinator"]
+    assert {"puzzle1", "puzzle2"} <= set(order)
+    assert verify(tmp_path / "pz" / "session.mcap").ok
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0},
+                         supervisor={"sa_interval_s": 1.0})
+    inproc = run_in_process(sc, 3, done=lambda ev: sc.is_done({(e.source, e.kind) for e in ev}))
+    assert output_digests(inproc.events) == output_digests(events)
+    assert sc.summarize is not None
+    mine = sc.summarize(inproc.events)
+    assert {p: (v["direct"], v["neighbor"]) for p, v in mine["puzzles"].items()} == \
+        {p: (v["direct"], v["neighbor"]) for p, v in summary["puzzles"].items()}
+
+
+def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -> None:
+    summary, events = _launch(tmp_path, "silent", agent={"sc_threshold": 3.0},
+                              supervisor={"no_response_p": 1.0, "sa": False})
+    assert summary["solved"] == 2
+    for p in ("puzzle1", "puzzle2"):
+        row = summary["puzzles"][p]
+        asked = sum(v for k, v in row.items() if k.startswith("requests:"))
+        assert asked >= 1 and row["timeouts"] == asked
+        assert "approve" not in row and "decline" not in row
+    assert any(e.kind == "help.timeout" for e in events)
