@@ -96,10 +96,20 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         "digest": slam.digest(),
     }
     if gt is not None and len(gt) == len(est):
+        # The SLAM result is the best particle's own trajectory (the path its map was
+        # built from, as in GMapping's trajectory tree); ``online_*`` are the poses as
+        # published scan by scan, before later evidence picked a different particle.
+        online = est
+        est = slam.trajectory()
         r = metrics.rpe(est, gt, 10)
         ro = metrics.rpe(odom, gt, 10)
+        r_online = metrics.rpe(online, gt, 10)
         check = metrics.overlay_check(est, gt)
         f.update({
+            "online_ate_rmse_m": round(metrics.ate_rmse(online, gt), 4),
+            "online_rpe10_trans_m": round(r_online.trans_mean_m, 4),
+            "online_rpe10_rot_deg": round(r_online.rot_mean_deg, 4),
+            "online_success": metrics.success(online, gt),
             "ate_rmse_m": round(metrics.ate_rmse(est, gt), 4),
             "rpe10_trans_m": round(r.trans_mean_m, 4),
             "rpe10_trans_std_m": round(r.trans_std_m, 4),

@@ -39,6 +39,14 @@ FREE = np.int8(0)
 OCCUPIED = np.int8(100)
 # Log-odds are stored as int16 in units of 1/LOGODDS_SCALE.
 LOGODDS_SCALE = 100
+# Mean hit position inside a cell: per axis an integer 0..MEAN_LEVELS-1, the point
+# (m + 1/2) / MEAN_LEVELS of a cell from its lower-left corner; packed as col-axis * 256
+# + row-axis in one uint16 so that the scan matcher reads both with one gather.
+MEAN_LEVELS = 256
+CENTRE_MEAN = (MEAN_LEVELS // 2) * 256 + MEAN_LEVELS // 2
+# The running mean counts at most this many hits, then becomes an exponential average
+# with weight 1 / (HIT_COUNT_CAP + 1) (integer rounding would freeze it beyond).
+HIT_COUNT_CAP = 15
 
 
 @dataclass(frozen=True)
@@ -126,6 +134,10 @@ class ParticleMaps:
         self.geometry = geometry
         self.data = np.zeros((n, geometry.rows, geometry.cols), dtype=np.int16)
         self.field = np.zeros((n, geometry.rows, geometry.cols), dtype=np.uint8)
+        # GMapping's per-cell accumulated hit point, kept as a running mean (packed,
+        # see MEAN_LEVELS) and its hit count (capped).
+        self.mean = np.full((n, geometry.rows, geometry.cols), CENTRE_MEAN, dtype=np.uint16)
+        self.hits = np.zeros((n, geometry.rows, geometry.cols), dtype=np.uint8)
         self.slot_of = np.arange(n, dtype=np.int64)
         self.occ_threshold = round(occ_threshold * LOGODDS_SCALE)
         k = int(kernel_size)
@@ -166,9 +178,10 @@ class ParticleMaps:
             max(g.xmax, xmax + margin), max(g.ymax, ymax + margin), g.delta,
         )
         dc, dr = new.offset_of(g)
-        for name in ("data", "field"):
+        for name in ("data", "field", "mean", "hits"):
             old = getattr(self, name)
-            grown = np.zeros((old.shape[0], new.rows, new.cols), dtype=old.dtype)
+            fill = CENTRE_MEAN if name == "mean" else 0
+            grown = np.full((old.shape[0], new.rows, new.cols), fill, dtype=old.dtype)
             grown[:, dr:dr + g.rows, dc:dc + g.cols] = old
             setattr(self, name, grown)
         self.geometry = new
@@ -190,16 +203,21 @@ class ParticleMaps:
             src = old_slots[indices[dup]]
             self.data[new_slots[dup]] = self.data[src]
             self.field[new_slots[dup]] = self.field[src]
+            self.mean[new_slots[dup]] = self.mean[src]
+            self.hits[new_slots[dup]] = self.hits[src]
         self.slot_of = new_slots
         return len(dup)
 
     def integrate(self, cell_start: IntArray, cell_end: IntArray, is_hit: NDArray[np.bool_],
-                  l_occ: float, l_free: float, l_min: float, l_max: float) -> None:
+                  l_occ: float, l_free: float, l_min: float, l_max: float,
+                  end_xy: FloatArray | None = None) -> None:
         """Integrate one scan per particle.
 
         ``cell_start`` (N, 2): each particle's sensor cell; ``cell_end`` (N, B, 2): each
         beam's end cell (already clipped to the usable range); ``is_hit`` (N, B): the
         beam ended on an obstacle (False for max-range beams: they only clear).
+        ``end_xy`` (N, B, 2): the beams' continuous end points in the world, folded
+        into the hit cells' mean hit position (the cell centre when not given).
         All cells must lie inside the grid (call ``ensure_contains`` first).
         """
         b = is_hit.shape[1]
@@ -225,11 +243,42 @@ class ParticleMaps:
                                  lo, hi)
         flat[hit_idx] = np.clip(before_hit.astype(np.int32) + round(l_occ * LOGODDS_SCALE),
                                 lo, hi)
+        if end_xy is not None and len(hit_idx):
+            g = self.geometry
+            pts = end_xy.reshape(-1, 2)[~miss]
+            cells = ends[~miss]
+            level = np.stack([(pts[:, 0] - g.x0) / g.delta - cells[:, 0],
+                              (pts[:, 1] - g.y0) / g.delta - cells[:, 1]], axis=1)
+            self._add_hits(hit_idx, np.clip(np.floor(level * MEAN_LEVELS), 0,
+                                            MEAN_LEVELS - 1).astype(np.int32))
         touched = np.concatenate([free_idx, hit_idx])
         was = np.concatenate([before_free, before_hit]) > self.occ_threshold
         flipped = touched[was != (flat[touched] > self.occ_threshold)]
         if len(flipped):
             self._refresh_field(np.unique(flipped))
+
+    def _add_hits(self, idx: IntArray, level: NDArray[np.int32]) -> None:
+        """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.
+
+        A cell hit by several beams of one scan takes one of them (a scan changes a cell
+        once); integer arithmetic, rounding half up, so the result is exact.
+        """
+        mean, hits = self.mean.reshape(-1), self.hits.reshape(-1)
+        packed = mean[idx].astype(np.int32)
+        old = np.stack([packed >> 8, packed & 0xFF], axis=1)
+        n1 = hits[idx].astype(np.int32)[:, None] + 1
+        new = old + np.floor_divide(2 * (level - old) + n1, 2 * n1)
+        mean[idx] = (new[:, 0] * 256 + new[:, 1]).astype(np.uint16)
+        hits[idx] = np.minimum(n1[:, 0], HIT_COUNT_CAP).astype(np.uint8)
+
+    def mean_hit(self, particle: int) -> tuple[FloatArray, FloatArray]:
+        """World (x, y) of every cell's mean hit position (cell centre if never hit)."""
+        g = self.geometry
+        packed = self.mean[self.slot_of[particle]].astype(np.int64)
+        cols, rows = np.meshgrid(np.arange(g.cols), np.arange(g.rows))
+        x = g.x0 + (cols + ((packed >> 8) + 0.5) / MEAN_LEVELS) * g.delta
+        y = g.y0 + (rows + ((packed & 0xFF) + 0.5) / MEAN_LEVELS) * g.delta
+        return x.astype(np.float64), y.astype(np.float64)
 
     def _refresh_field(self, flipped: IntArray) -> None:
         """Recompute the kernel field around cells whose occupancy flipped."""

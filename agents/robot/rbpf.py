@@ -21,11 +21,22 @@ Inputs:
   scan and importance-weighted (the paper's SC handler).
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
-update, in between that pose moved by the odometry since; the weighted mean and
-covariance of the particle cloud; ``n_eff``) and, after every map
-update, one ``MapDelta`` of the best particle's occupancy map (the cells that
-changed since the previous delta; a full keyframe every ``keyframe_every``
-deltas, whenever the grid grows, and whenever the best particle changes).
+update; the weighted mean and covariance of the particle cloud; ``n_eff``) and,
+after every map update, one ``MapDelta`` of the best particle's occupancy map (the
+cells that changed since the previous delta; a full keyframe every
+``keyframe_every`` deltas, whenever the grid grows, and whenever the best particle
+changes).
+
+Between full updates every particle's pose at the scan is its pose at the last
+full update moved by the odometry since (GMapping's map->odom correction, per
+particle), then scan-matched in its own map (no weighting, no map update); the
+published pose is the best particle's. The particles themselves keep diffusing
+with the motion model for the next proposal.
+
+Trajectory tree (GMapping's ``TNode``): each scan adds one node per particle
+(that pose) pointing at the particle's previous node; resampling re-points
+``node_of``. ``trajectory()`` walks the best particle's nodes back: its own path
+through resampling, consistent with its map, which is the SLAM result to judge.
 
 Weights follow GMapping: each particle accumulates the log-likelihood of its
 scans; normalised weights are ``exp((l_i - max l) / (ogain * N))``; resampling
@@ -82,8 +93,7 @@ class _Memory:
     updates: int = 0
     resamples: int = 0
     maps_copied: int = 0
-    anchor_pose: FloatArray | None = None  # best particle's pose at the last full update
-    anchor_odom: FloatArray | None = None  # the odometry at that moment
+    update_odom: FloatArray | None = None  # odometry at the last full update (or correction)
     extra: dict[str, float] = field(default_factory=dict)
 
 
@@ -106,6 +116,15 @@ class RBPF:
                                          start[0] + cfg.xmax, start[1] + cfg.ymax, cfg.delta)
         self.maps = ParticleMaps(n, geometry, cfg.kernel_size, cfg.occ_threshold)
         self.memory = _Memory()
+        # Trajectory tree (GMapping's TNode): one node per particle per scan, with its
+        # parent; resampling only re-points ``node_of``. ``update_poses`` are the
+        # particles' poses at the last full update, from which the nodes of scans
+        # in between follow by odometry.
+        self.update_poses = self.poses.copy()
+        self.node_of = np.full(n, -1, dtype=np.int64)
+        self._node_pose = np.zeros((0, 3))
+        self._node_parent = np.zeros(0, dtype=np.int64)
+        self._nodes = 0
 
     # ----------------------------------------------------------------- queries
     @property
@@ -124,6 +143,37 @@ class RBPF:
         gain = 1.0 / (self.config.ogain * len(self.log_weights))
         w = np.exp(gain * (self.log_weights - self.log_weights.max()))
         return np.asarray(w / w.sum(), dtype=np.float64)
+
+    def trajectory(self, particle: int | None = None) -> FloatArray:
+        """(scans, 3) pose of ``particle`` (default: the best) at every scan so far.
+
+        This is the particle's own history through resampling (GMapping's trajectory
+        tree): the path that its map was built from, and the SLAM result to judge.
+        """
+        node = int(self.node_of[self.best if particle is None else particle])
+        out = np.empty((self.memory.scans, 3))
+        k = self.memory.scans - 1
+        while node >= 0:
+            out[k] = self._node_pose[node]
+            node = int(self._node_parent[node])
+            k -= 1
+        assert k == -1
+        return out
+
+    def _record(self, poses: FloatArray) -> None:
+        n = len(poses)
+        if self._nodes + n > len(self._node_pose):
+            cap = max(2 * len(self._node_pose), self._nodes + n, 1024)
+            grown = np.zeros((cap, 3))
+            grown[: self._nodes] = self._node_pose[: self._nodes]
+            parent = np.full(cap, -1, dtype=np.int64)
+            parent[: self._nodes] = self._node_parent[: self._nodes]
+            self._node_pose, self._node_parent = grown, parent
+        ids = np.arange(self._nodes, self._nodes + n, dtype=np.int64)
+        self._node_pose[ids] = poses
+        self._node_parent[ids] = self.node_of
+        self.node_of = ids
+        self._nodes += n
 
     def best_occupancy(self) -> NDArray[np.int8]:
         return self.maps.occupancy(self.best, self.config.occ_threshold)
@@ -145,16 +195,14 @@ class RBPF:
         d = p - mean
         d[:, 2] = wrap_angle(d[:, 2])
         cov = (d * w[:, None]).T @ d
-        m = self.memory
-        if updated or corrected or m.anchor_pose is None or m.last_odom is None:
+        if updated or corrected or self.node_of[self.best] < 0:
             best = p[self.best].copy()
-            m.anchor_pose, m.anchor_odom = best, m.last_odom
         else:
-            # Between full updates the estimate follows odometry from the last corrected
-            # pose (as GMapping's map->odom correction does); the particles themselves
-            # keep diffusing with the motion model for the next proposal.
-            assert m.anchor_odom is not None
-            best = compose(m.anchor_pose, relative_motion(m.anchor_odom, m.last_odom))
+            # Between full updates: the best particle's pose at this scan in its
+            # trajectory (its pose at the last full update moved by the odometry since,
+            # then scan-matched in its map); the particles themselves keep diffusing
+            # with the motion model for the next proposal.
+            best = self._node_pose[self.node_of[self.best]].copy()
         return PoseEstimate(stamp_ns, best, mean, cov, self.n_eff, updated, resampled,
                             corrected)
 
@@ -187,6 +235,14 @@ class RBPF:
         m.scans += 1
         due = m.moved_linear >= cfg.linear_update or m.moved_angular >= cfg.angular_update
         if not first and not due:
+            assert m.update_odom is not None and m.last_odom is not None
+            between = compose(self.update_poses, relative_motion(m.update_odom, m.last_odom))
+            beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
+            if len(beams.hit_xy) > 0:
+                matched, score = optimize(self._field(between, beams), between, beams, cfg)
+                accept = score > cfg.minimum_score
+                between[accept] = matched[accept]
+            self._record(between)
             return [self.estimate(scan.stamp_ns, False, False)]
         m.moved_linear = m.moved_angular = 0.0
         beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
@@ -202,6 +258,8 @@ class RBPF:
             self.weight_sums += ll
             resampled = self._weigh_and_resample()
         m.last_beams = beams
+        self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
+        self._record(self.poses)
         self._register(scan)
         return [self.estimate(scan.stamp_ns, True, resampled), self._map_delta(scan.stamp_ns)]
 
@@ -224,6 +282,7 @@ class RBPF:
             self.log_weights = ll.copy()
             self.weight_sums = ll.copy()
             resampled = self._weigh_and_resample()
+        self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
         return [self.estimate(event.stamp_ns, False, resampled, corrected=True)]
 
     # ----------------------------------------------------------------- helpers
@@ -241,6 +300,7 @@ class RBPF:
         positions = (self.rng.uniform(0.0, 1.0 / n) + np.arange(n) / n)
         idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1).astype(np.int64)
         self.poses = self.poses[idx]
+        self.node_of = self.node_of[idx]
         self.weight_sums = self.weight_sums[idx]
         self.log_weights = np.zeros(n)
         m.maps_copied += self.maps.resample(idx)
@@ -267,7 +327,8 @@ class RBPF:
         start = g.to_cells(p[:, :2])
         end = g.to_cells(np.stack([ex, ey], axis=-1))
         is_hit = np.broadcast_to(hit[None, :], ex.shape)
-        self.maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max)
+        self.maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max,
+                            np.stack([ex, ey], axis=-1))
 
     def _map_delta(self, stamp_ns: int) -> MapDelta:
         m, cfg = self.memory, self.config

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.robot.config import SlamConfig
-from agents.robot.grid import GridGeometry, ParticleMaps
+from agents.robot.grid import MEAN_LEVELS, GridGeometry, ParticleMaps
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
@@ -89,7 +89,8 @@ class KernelField:
         slot = self.maps.slot_of[particles].reshape((-1,) + (1,) * (poses.ndim - 1))
         field = self.maps.field.reshape(-1)
 
-        def lookup(pts: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.uint8]]:
+        def lookup(pts: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.uint8],
+                                             NDArray[np.int64]]:
             px, py = pts[:, 0] / g.delta, pts[:, 1] / g.delta
             u = c * px - s * py + tx
             v = s * px + c * py + ty
@@ -99,13 +100,19 @@ class KernelField:
             idx = (slot * g.rows + np.clip(row, 0, g.rows - 1)) * g.cols + np.clip(
                 col, 0, g.cols - 1)
             code = np.where(inside, field[idx], 0).astype(np.uint8)
-            return u - cu, v - cv, code
+            return u - cu, v - cv, code, idx
 
-        fu, fv, code = lookup(beams.hit_xy)
-        _, _, free_code = lookup(beams.free_xy)
+        fu, fv, code, idx = lookup(beams.hit_xy)
+        _, _, free_code, _ = lookup(beams.free_xy)
         code[free_code == self.maps.occupied_code] = 0
         off = self.maps.offset_lut[code]
-        d2 = ((fu - 0.5 - off[..., 1]) ** 2 + (fv - 0.5 - off[..., 0]) ** 2) * (g.delta * g.delta)
+        # The occupied cell's mean hit position (same slot; code 0 reads a harmless cell).
+        packed = self.maps.mean.reshape(-1)[
+            np.clip(idx + off[..., 0] * g.cols + off[..., 1], 0, self.maps.mean.size - 1)
+        ].astype(np.int64)
+        mx = ((packed >> 8) + 0.5) * (1.0 / MEAN_LEVELS)
+        my = ((packed & 0xFF) + 0.5) * (1.0 / MEAN_LEVELS)
+        d2 = ((fu - mx - off[..., 1]) ** 2 + (fv - my - off[..., 0]) ** 2) * (g.delta * g.delta)
         found = code > 0
         score = np.where(found, np.exp(-d2 / self.sigma), 0.0).sum(axis=-1)
         if not with_likelihood:
