@@ -87,6 +87,8 @@ def launch(
                                                "(0 = as fast as possible).")] = None,
     list_scenarios: Annotated[bool, typer.Option("--list", help="List scenarios and exit.")
                               ] = False,
+    rrd: Annotated[bool, typer.Option("--rrd", help="Also write DIR/session.rrd (Rerun) at "
+                                      "the end.")] = False,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
@@ -115,8 +117,14 @@ def launch(
     _sigterm_interrupts()
     result = Launcher(sc, seed, out_dir, sid, router=router).run()
     s = result.summary
+    if rrd and (out_dir / "session.mcap").exists():
+        from viewer.rrd import convert
+
+        convert(out_dir / "session.mcap", out_dir / "session.rrd")
+        s["rrd"] = str(out_dir / "session.rrd")
     typer.echo(json.dumps({k: s[k] for k in ("session", "ok", "reason", "events_recorded",
-                                               "sim_seconds", "wall_seconds", "mcap")}, indent=2))
+                                               "sim_seconds", "wall_seconds", "mcap", "rrd")
+                           if k in s}, indent=2))
     if not result.ok:
         raise _fail(f"session failed: {result.reason}", code=1)
 
@@ -270,6 +278,26 @@ def inspect(
     if not recording.is_file():
         raise _fail(f"{recording} is not a file")
     raise typer.Exit(run_inspect(recording, at, out))
+
+
+@app.command()
+def view(
+    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The .rrd file to write.")],
+) -> None:
+    """Convert a recording to a Rerun file with a saved blueprint (open it with
+    `rerun FILE.rrd`)."""
+    import time
+
+    from viewer.rrd import convert
+
+    if not recording.is_file():
+        raise _fail(f"{recording} is not a file")
+    if out.suffix != ".rrd":
+        raise _fail("the output file must end in .rrd")
+    t = time.perf_counter()
+    n = convert(recording, out)
+    typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
 
 
 @bench_app.command("bus")

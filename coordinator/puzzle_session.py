@@ -112,3 +112,37 @@ def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
         done_when=tuple((s.agent_id, PuzzleSolved.KIND) for s in specs),
         summarize=puzzle_summary,
     )
+
+
+def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mode: str,
+                    name: str = "image", supervisor: dict[str, Any] | None = None
+                    ) -> dict[str, Any]:
+    """One puzzle (shuffled from `seed`, as the autonomous benchmark shuffles it) solved
+    by a puzzle agent in `mode` with the coordinator and the simulated supervisor, all
+    in one process; the record has the benchmark's keys plus the interaction counts."""
+    import time
+
+    from agents.puzzle.pieces import make_puzzle
+
+    from .inprocess import run_in_process
+
+    puzzle = make_puzzle(image, piece_size, seed)
+    pieces = np.clip(np.rint(puzzle.pieces), 0, 255).astype(np.uint8)
+    events: list[Event] = [
+        PuzzleTask("puzzle1", name, puzzle.rows, puzzle.cols, pieces),
+        PuzzleTruth("puzzle1", puzzle.rows, puzzle.cols, puzzle.origin.astype(np.int64),
+                    puzzle.turns.astype(np.int64))]
+    base = puzzle_scenario(mode, (PuzzleSpec("puzzle1", name, piece_size),), supervisor)
+    from dataclasses import replace
+
+    sc = replace(base, initial_events=lambda s: events, sim_seconds=1e6)
+    start = time.perf_counter()
+    res = run_in_process(sc, seed, done=lambda ev: sc.is_done({(e.source, e.kind) for e in ev}))
+    seconds = time.perf_counter() - start
+    row = puzzle_summary(res.events)["puzzles"]["puzzle1"]
+    if row["direct"] is None:  # not solved within the simulated time: say so, score 0
+        row.update(direct=0.0, neighbor=0.0, perfect=False, unsolved=True)
+    requests = sum(v for k, v in row.items() if k.startswith("requests:"))
+    return {**row, "seconds": seconds, "sim_seconds": res.sim_ns / 1e9, "requests": requests,
+            "interventions": row.get("interventions", 0), "timeouts": row.get("timeouts", 0),
+            "declines": row.get("decline", 0), "piece_size": piece_size}

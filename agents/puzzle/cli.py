@@ -63,8 +63,11 @@ def _load(source: str, resize: tuple[int, int] | str | None) -> Any:
     return image
 
 
-def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None) -> Any:
-    """Load and solve one puzzle, with input errors and warnings turned into messages."""
+def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None,
+         mode: str = "autonomous") -> Any:
+    """Load and solve one puzzle, with input errors and warnings turned into messages.
+    The sc and jisa modes run the puzzle agent with the JISA coordinator and the
+    simulated supervisor in one process (the same reducers as a multi-process session)."""
     from agents.puzzle.errors import PuzzleInputError
     from agents.puzzle.runs import run_puzzle
 
@@ -72,7 +75,14 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             image = _load(source, resize)
-            result = run_puzzle(image, piece_size, seed)
+            if mode == "autonomous":
+                result = run_puzzle(image, piece_size, seed)
+            else:
+                from coordinator.puzzle_session import run_jisa_puzzle
+
+                record = run_jisa_puzzle(image, piece_size, seed, mode, name=source)
+                record.pop("placement", None)
+                result = (record, None, None)
         for w in caught:
             if issubclass(w.category, UserWarning):
                 typer.echo(f"warning: {source}: {w.message}", err=True)
@@ -167,12 +177,13 @@ def bench(
             for m in modes:
                 for seed in range(seeds):
                     progress.update(task, description=f"{source} seed {seed}")
-                    record, _, _ = _run(source, piece_size, seed, size)
+                    record, _, _ = _run(source, piece_size, seed, size, m)
                     results.append({"image": source, "seed": seed, "mode": m, **record})
                     progress.advance(task)
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
-    for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "seconds"):
+    for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "seconds",
+                "requests", "declines", "timeouts", "interventions"):
         left = col in ("mode", "image")
         table.add_column(col, justify="left" if left else "right", no_wrap=left)
     for m in modes:
@@ -187,6 +198,8 @@ def bench(
                 f"{statistics.fmean(r['neighbor'] for r in rs):.1%}",
                 f"{sum(r['perfect'] for r in rs)}/{len(rs)}",
                 f"{statistics.median(r['seconds'] for r in rs):.2f}",
+                *[f"{statistics.fmean(r.get(k, 0) for r in rs):.1f}"
+                  for k in ("requests", "declines", "timeouts", "interventions")],
             )
         summary[m] = {
             "direct": statistics.fmean(r["direct"] for r in mine),
@@ -194,6 +207,8 @@ def bench(
             "perfect": sum(bool(r["perfect"]) for r in mine),
             "runs": len(mine),
             "seconds": statistics.median(r["seconds"] for r in mine),
+            **{k: statistics.fmean(r.get(k, 0) for r in mine)
+               for k in ("requests", "declines", "timeouts", "interventions")},
         }
         s = summary[m]
         table.add_row(
@@ -204,6 +219,7 @@ def bench(
             f"{s['neighbor']:.1%}",
             f"{s['perfect']}/{s['runs']}",
             f"{s['seconds']:.2f}",
+            *[f"{s[k]:.1f}" for k in ("requests", "declines", "timeouts", "interventions")],
             end_section=True,
         )
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -14,7 +14,9 @@ from agents.puzzle.metrics import accuracy, to_placement
 from agents.puzzle.pieces import Puzzle, grid_shape, make_puzzle
 from agents.puzzle.solver import Solution, SolverOptions, solve
 
-MODES: tuple[str, ...] = ("autonomous",)
+#: autonomous: the solver alone; sc: the puzzle agent asks the simulated supervisor on low
+#: self-confidence; jisa: SC requests, SA deletions and trim-frame approval.
+MODES: tuple[str, ...] = ("autonomous", "sc", "jisa")
 
 
 def check_memory(n_pieces: int) -> None:

@@ -1,0 +1,65 @@
+"""`jisa view`: a real session's recording to a Rerun file that the `rerun` CLI verifies
+and `rerun.chunk.RrdReader` reads back with the expected entities and a blueprint."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from coordinator.launcher import Launcher
+from coordinator.processes import cli_command
+from coordinator.puzzle_session import puzzle_scenario
+from tests.jisa_puzzle.helpers import SMALL
+
+pytestmark = pytest.mark.integration
+
+
+def _rerun_cli() -> str:
+    exe = Path(sys.executable).with_name("rerun")
+    return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+
+
+@pytest.fixture(scope="module")
+def puzzle_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("viewer")
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0})
+    assert Launcher(sc, 1, out, "viewer1", console=Console(quiet=True)).run().ok
+    return out / "session.mcap"
+
+
+def test_view_writes_a_verified_rrd_with_blueprint(puzzle_recording: Path, tmp_path: Path
+                                                   ) -> None:
+    import rerun.chunk as rc
+
+    rrd = tmp_path / "session.rrd"
+    res = subprocess.run(cli_command("view", str(puzzle_recording), "-o", str(rrd)),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
+                         text=True, timeout=120)
+    assert ver.returncode == 0, ver.stdout + ver.stderr
+    reader = rc.RrdReader(rrd)
+    [recording] = reader.recordings()
+    assert recording.recording_id == "viewer1"
+    assert len(reader.blueprints()) == 1
+    store = reader.store(store=recording)
+    paths = set(store.schema().entity_paths())
+    for agent in ("puzzle1", "puzzle2"):
+        assert {f"/puzzle/{agent}/assembly", f"/puzzle/{agent}/completion",
+                f"/puzzle/{agent}/review", f"/puzzle/{agent}/solved"} <= paths
+    assert "/puzzle/puzzle1/review/pieces" in paths and "/log" in paths
+    summary = store.summary()
+    assert "sim_time" in summary and "event" in summary
+    assert "TextLog:text" in summary
+
+
+def test_view_rejects_bad_arguments(tmp_path: Path) -> None:
+    res = subprocess.run(cli_command("view", str(tmp_path / "nope.mcap"), "-o",
+                                     str(tmp_path / "x.rrd")), capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2 and "is not a file" in res.stderr
