@@ -7,7 +7,6 @@ form is what benchmarks use to run many sessions quickly.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import zenoh
@@ -39,6 +38,7 @@ class InProcessSession:
         self.seed = seed
         self.session = session
         self.events: list[Envelope] = []
+        self.seen: set[tuple[str, str]] = set()
         self.shells: dict[str, NodeShell] = {}
         self._subs: list[tuple[str, list[zenoh.KeyExpr]]] = []
         self._match: dict[str, list[str]] = {}
@@ -46,6 +46,7 @@ class InProcessSession:
 
     def _deliver(self, env: Envelope, data: bytes) -> None:
         self.events.append(env)
+        self.seen.add((env.source, env.kind))
         key = env.key
         targets = self._match.get(key)
         if targets is None:
@@ -56,7 +57,8 @@ class InProcessSession:
             if agent != env.source:
                 self.shells[agent].handle(key, data)
 
-    def run(self, done: Callable[[list[Envelope]], bool] | None = None) -> InProcessResult:
+    def run(self) -> InProcessResult:
+        """Run to the scenario's end: its simulated duration, or `done_when`."""
         sc = self.scenario
         for plan in sc.agents:
             shell = NodeShell(make_reducer(plan.kind), ShellConfig(
@@ -73,7 +75,7 @@ class InProcessSession:
             config={"sim_seconds": sc.sim_seconds, "tick_s": sc.tick_s, "rate": sc.rate}), 0)
         for body in sc.initial_events(self.seed):
             self.launcher.emit(body, 0)
-        reason, sim_ns = self._drive(done)
+        reason, sim_ns = self._drive()
         self.launcher.emit(SessionEnd(reason=reason, ok=True), sim_ns)
         for shell in self.shells.values():
             shell.finish()
@@ -83,7 +85,7 @@ class InProcessSession:
         dues = [d for s in self.shells.values() if (d := s.timers.next_due()) is not None]
         return min(dues) if dues else None
 
-    def _drive(self, done: Callable[[list[Envelope]], bool] | None) -> tuple[str, int]:
+    def _drive(self) -> tuple[str, int]:
         sc = self.scenario
         tick_ns, end_ns = int(sc.tick_s * 1e9), int(sc.sim_seconds * 1e9)
         every_tick = any(s.reducer.wants_clock for s in self.shells.values())
@@ -99,7 +101,7 @@ class InProcessSession:
                 if len(self.events) == before + 1:
                     break
                 rnd += 1
-            if done is not None and done(self.events):
+            if sc.is_done(self.seen):
                 return "done", sim_ns
         return "completed", sim_ns
 
@@ -111,9 +113,8 @@ def events_by_source(events: list[Envelope]) -> dict[str, list[Event]]:
     return out
 
 
-def run_in_process(scenario: Scenario, seed: int, done: Callable[[list[Envelope]], bool]
-                   | None = None, session: str = "inproc") -> InProcessResult:
-    return InProcessSession(scenario, seed, session).run(done)
+def run_in_process(scenario: Scenario, seed: int, session: str = "inproc") -> InProcessResult:
+    return InProcessSession(scenario, seed, session).run()
 
 
 __all__ = ["InProcessResult", "InProcessSession", "events_by_source", "run_in_process"]

@@ -137,7 +137,7 @@ def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mod
 
     sc = replace(base, initial_events=lambda s: events, sim_seconds=1e6)
     start = time.perf_counter()
-    res = run_in_process(sc, seed, done=lambda ev: sc.is_done({(e.source, e.kind) for e in ev}))
+    res = run_in_process(sc, seed)
     seconds = time.perf_counter() - start
     row = puzzle_summary(res.events)["puzzles"]["puzzle1"]
     if row["direct"] is None:  # not solved within the simulated time: say so, score 0

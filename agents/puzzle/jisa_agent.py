@@ -57,6 +57,7 @@ class PuzzleAgentState:
     threshold: float
     merge_timeout_ns: int
     trim_timeout_ns: int
+    max_requests: int
     options: SolverOptions
     phase: str = "waiting"
     task: PuzzleTask | None = None
@@ -91,6 +92,7 @@ class PuzzleAgent:
             threshold=float(config.get("sc_threshold", DEFAULT_THRESHOLD)),
             merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
             trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
+            max_requests=int(config.get("max_requests", 500)),
             options=SolverOptions(),
         )
 
@@ -168,7 +170,11 @@ class PuzzleAgent:
                 break
             e = proposal.edge
             sc = min(edge_entropy(ent, e.piece_a, e.side_a), edge_entropy(ent, e.piece_b, e.side_b))
-            if state.mode != "autonomous" and sc < state.threshold:
+            # The supervisor's attention is finite: past `max_requests` merge requests
+            # the agent goes on alone (documented; a puzzle with no usable
+            # compatibility would otherwise ask about every candidate edge).
+            if state.mode != "autonomous" and sc < state.threshold and \
+                    state.counts["merge_requests"] < state.max_requests:
                 state.proposal = proposal
                 state.phase = "awaiting_merge"
                 out.append(self._merge_request(state, proposal, sc))

@@ -11,6 +11,7 @@ Behaviour (config keys, defaults):
 - `error_p` (0.02): the chance of a wrong judgement on a merge;
 - `sa` (true): intervene unasked; `sa_interval_s` (5.0) at most one intervention per
   agent this often; `sa_max_pieces` (8) pieces deleted at most per intervention;
+  `sa_max_interventions` (40) per agent in all (a person gives up at some point);
 - `trim` (true): judge the trim frame (false: approve whatever is proposed).
 """
 
@@ -57,10 +58,12 @@ class SimSupervisorState:
     sa: bool
     sa_interval_ns: int
     sa_max_pieces: int
+    sa_max_interventions: int
     judge_trim: bool
     truths: dict[str, Truth] = field(default_factory=dict)
     planned: dict[str, Planned] = field(default_factory=dict)
     next_sa_ns: dict[str, int] = field(default_factory=dict)
+    sa_done: Counter[str] = field(default_factory=Counter)
     interventions: int = 0
     counts: Counter[str] = field(default_factory=Counter)
 
@@ -79,6 +82,7 @@ class SimSupervisor:
             error_p=float(config.get("error_p", 0.02)), sa=bool(config.get("sa", True)),
             sa_interval_ns=int(float(config.get("sa_interval_s", 5.0)) * 1e9),
             sa_max_pieces=int(config.get("sa_max_pieces", 8)),
+            sa_max_interventions=int(config.get("sa_max_interventions", 40)),
             judge_trim=bool(config.get("trim", True)),
         )
 
@@ -161,7 +165,8 @@ class SimSupervisor:
         truth = state.truths.get(env.source)
         if not state.sa or truth is None or snap.phase not in ("assembling", "awaiting_merge"):
             return []
-        if env.stamp_ns < state.next_sa_ns.get(env.source, 0):
+        if env.stamp_ns < state.next_sa_ns.get(env.source, 0) or \
+                state.sa_done[env.source] >= state.sa_max_interventions:
             return []
         layout = snap.layout
         for cid in np.unique(layout[:, 0]).tolist():
@@ -170,6 +175,7 @@ class SimSupervisor:
             if wrong:
                 state.next_sa_ns[env.source] = env.stamp_ns + state.sa_interval_ns
                 state.interventions += 1
+                state.sa_done[env.source] += 1
                 return [Intervention(
                     intervention_id=f"{state.agent_id}-iv{state.interventions}",
                     target=env.source,

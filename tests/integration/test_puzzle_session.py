@@ -52,7 +52,7 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
     assert verify(tmp_path / "pz" / "session.mcap").ok
     sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0},
                          supervisor={"sa_interval_s": 1.0})
-    inproc = run_in_process(sc, 3, done=lambda ev: sc.is_done({(e.source, e.kind) for e in ev}))
+    inproc = run_in_process(sc, 3)
     assert output_digests(inproc.events) == output_digests(events)
     assert sc.summarize is not None
     mine = sc.summarize(inproc.events)

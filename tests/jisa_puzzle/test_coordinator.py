@@ -62,7 +62,7 @@ def test_blocking_requests_are_offered_first_one_at_a_time() -> None:
 
 def test_timeout_default_decides_and_offers_the_next() -> None:
     f = Feed()
-    [timer, offer] = f("p1", req("p1-1", "p1", timeout_s=5), 0)
+    [timer, _offer] = f("p1", req("p1-1", "p1", timeout_s=5), 0)
     assert isinstance(timer, TimerSet) and timer.due_ns == 5_000_000_000
     f("p2", req("p2-1", "p2"), 1)
     out = f("coordinator", TimerFired(timer.timer_id, timer.due_ns), timer.due_ns)
