@@ -61,6 +61,15 @@ def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
                      connect=tuple(connect or ()))
 
 
+def _stack_dumps_on_sigusr1() -> None:
+    """A process that does not stop when asked dumps its threads' stacks to its log on
+    SIGUSR1 (the launcher sends it before SIGKILL), so a hang can be diagnosed."""
+    import faulthandler
+    import signal
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+
+
 def _sigterm_interrupts() -> None:
     """SIGTERM ends a session like Ctrl-C does: cleanly, with a finished recording."""
     import signal
@@ -144,6 +153,7 @@ def agent(
                                            "source's rounds (deterministic sessions).")] = False,
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
+    _stack_dumps_on_sigusr1()
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
     from agents.runtime.envelope_names import validate_agent_id, validate_session_id
     from agents.runtime.shell import ShellConfig, run_agent
@@ -175,6 +185,7 @@ def record(
     mode: Mode = "peer",
 ) -> None:
     """Record every event of a session to MCAP until SIGTERM/SIGINT."""
+    _stack_dumps_on_sigusr1()
     from recorder.node import Recorder, run_recorder
 
     meta = json.loads(metadata.read_text()) if metadata else {}

@@ -72,7 +72,7 @@ class Child:
         return f"{self.name} {how}" + (f":\n{tail}" if tail else "")
 
 
-def stop_all(children: Sequence[Child], timeout_s: float = 10.0) -> None:
+def stop_all(children: Sequence[Child], timeout_s: float = 20.0) -> None:
     """SIGTERM every live child, wait, then SIGKILL whatever is left."""
     live = [c for c in children if c.proc is not None and c.poll() is None]
     for c in live:
@@ -85,6 +85,9 @@ def stop_all(children: Sequence[Child], timeout_s: float = 10.0) -> None:
         try:
             c.proc.wait(max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            # Ask for a stack dump into its log first (see `jisa agent`), then kill.
+            c.proc.send_signal(signal.SIGUSR1)
+            time.sleep(0.5)
             c.proc.kill()
             c.proc.wait()
         c.poll()

@@ -84,7 +84,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "puzzle-sc": _puzzle("sc"),
     "puzzle-autonomous": _puzzle("autonomous"),
 }
-DEFAULT_SCENARIO = "load"
+DEFAULT_SCENARIO = "puzzle"
 
 
 def get_scenario(name: str) -> Scenario:

@@ -75,12 +75,29 @@ def test_one_dropped_input_is_found(launched: Path, tmp_path: Path) -> None:
     assert set(first["asker"].fields) & {"request_id", "state_digest"}
 
 
-def test_golden_recording_still_replays() -> None:
-    """A recording made by an older build: replay of old recordings must keep working."""
-    golden = GOLDEN / "load-session.mcap"
-    report = verify(golden)
+@pytest.mark.parametrize("name", ["load-session.mcap", "puzzle-session.mcap"])
+def test_golden_recording_still_replays(name: str) -> None:
+    """Recordings made by older builds: replay of old recordings must keep working."""
+    report = verify(GOLDEN / name)
     assert report.ok, "\n".join(d.describe() for d in report.divergences)
     assert sum(a.outputs_compared for a in report.agents) > 100
+
+
+def test_inspect_folds_the_golden_puzzle_session(tmp_path: Path) -> None:
+    res = subprocess.run(cli_command("inspect", str(GOLDEN / "puzzle-session.mcap"), "--out",
+                                     str(tmp_path), "--at", "5"), capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "merge_approval" in res.stdout and "puzzle1" in res.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["sim_seconds"] <= 5.0
+    assert set(summary["puzzles"]) == {"puzzle1", "puzzle2"}
+    assert (tmp_path / "puzzle1-largest-cluster.png").stat().st_size > 1000
+    full = tmp_path / "end"
+    subprocess.run(cli_command("inspect", str(GOLDEN / "puzzle-session.mcap"), "--out",
+                               str(full)), check=True, capture_output=True, timeout=120)
+    assert (full / "puzzle2-solved.png").exists()
+    assert json.loads((full / "summary.json").read_text())["puzzles"]["puzzle2"]["solved"]
 
 
 def test_replay_publish_with_a_live_replacement(launched: Path, tmp_path: Path) -> None:
@@ -114,7 +131,7 @@ def test_same_seed_same_outputs_across_multi_process_sessions(tmp_path: Path) ->
     digests = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        res = subprocess.run(cli_command("launch", "--out", str(out), "--seed", "11",
+        res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out), "--seed", "11",
                                          "--sim-seconds", "1.5", "--rate", "0"),
                              capture_output=True, text=True, timeout=180)
         assert res.returncode == 0, res.stdout + res.stderr
