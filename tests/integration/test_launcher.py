@@ -22,7 +22,8 @@ pytestmark = pytest.mark.integration
 
 def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out), "--seed", "3",
+    res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out),
+                                     "--seed", "3",
                                      "--sim-seconds", "2", "--session-id", "e2e"),
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr

@@ -12,7 +12,8 @@ from coordinator.processes import cli_command
 def launched(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One real default-scenario session, shared by the replay tests."""
     out = tmp_path_factory.mktemp("launched")
-    res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out), "--seed", "5",
+    res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out),
+                                     "--seed", "5",
                                      "--sim-seconds", "2", "--session-id", "replay-fixture"),
                          capture_output=True, text=True, timeout=180)
     assert res.returncode == 0, res.stdout + res.stderr

@@ -131,7 +131,8 @@ def test_same_seed_same_outputs_across_multi_process_sessions(tmp_path: Path) ->
     digests = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out), "--seed", "11",
+        res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out),
+                                     "--seed", "11",
                                          "--sim-seconds", "1.5", "--rate", "0"),
                              capture_output=True, text=True, timeout=180)
         assert res.returncode == 0, res.stdout + res.stderr
