@@ -8,7 +8,7 @@
 
 from __future__ import annotations
 
-from . import events, interventions, puzzle
+from . import events, interventions, puzzle, slam
 from .codec import DEFAULT_MAX_MESSAGE_BYTES
 from .envelope import (
     Envelope,
@@ -61,5 +61,6 @@ __all__ = [
     "key_expr",
     "puzzle",
     "session_selector",
+    "slam",
     "upcaster",
 ]

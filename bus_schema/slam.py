@@ -1,0 +1,120 @@
+"""Event kinds of the collaborative SLAM application (paper: "JISA in Collaborative
+SLAM").
+
+Frames: every pose and every grid is in the robot's map frame (metres, radians); the
+headset's frame is aligned with it (the paper's known transform). Grids share one
+geometry `(x0, y0, delta, rows, cols)`: cell `(row, col)` covers
+`[x0 + col*delta, x0 + (col+1)*delta) x [y0 + row*delta, ...)`. Occupancy values are
+`-1` unknown, `0` free, `100` occupied.
+
+Who publishes what: the world simulator `slam.scan` and `slam.truth`; the robot
+`slam.pose`, `slam.map_delta` (layer `robot`), `slam.cmd` and `slam.finished`; the
+headset `slam.map_delta` (layer `headset`); the coordinator `slam.map_delta` (layer
+`global`); the simulated supervisor `slam.walk` and `slam.finished`. Only the
+simulated supervisor and the summary read `slam.truth`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from .registry import Event, event_kind
+from .types import Array, ArraySpec
+
+RANGES = ArraySpec(dtypes=("<f8",), ndim=(1,), max_elements=1 << 16)
+COV = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=9)
+CELL_INDEX = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 24)
+CELL_VALUES = ArraySpec(dtypes=("|i1",), ndim=(1,), max_elements=1 << 24)
+ROUTE = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=1 << 14)
+Pose = tuple[float, float, float]
+
+
+@event_kind("slam.scan")
+@dataclass(frozen=True)
+class SlamScan(Event):
+    """One 2D LiDAR scan with the odometry pose at that instant. Beam k points at
+    `angle_min + k * angle_step` in the robot frame; a miss reads exactly `max_range`."""
+
+    scan: int
+    ranges: Array(RANGES)  # type: ignore[valid-type]
+    angle_min: float
+    angle_step: float
+    max_range: float
+    odom: Pose
+
+
+@event_kind("slam.truth")
+@dataclass(frozen=True)
+class SlamTruth(Event):
+    """Ground truth at scan `scan`: the robot's true pose and the headset's (its
+    tracking pose while it tracks; the supervisor carries it)."""
+
+    scan: int
+    robot: Pose
+    headset: Pose
+
+
+@event_kind("slam.cmd")
+@dataclass(frozen=True)
+class SlamCmd(Event):
+    """The robot's velocity command, held until the next one (v m/s, w rad/s)."""
+
+    v: float
+    w: float
+    reason: str = ""
+
+
+@event_kind("slam.pose")
+@dataclass(frozen=True)
+class SlamPose(Event):
+    """The robot's estimate at scan `scan`: best particle pose, weighted mean and
+    covariance of the particles, and `n_eff` of the last full update (the SC metric)."""
+
+    scan: int
+    pose: Pose
+    mean: Pose
+    covariance: Array(COV)  # type: ignore[valid-type]
+    n_eff: float
+    updated: bool
+    corrected: bool = False
+
+
+@event_kind("slam.map_delta")
+@dataclass(frozen=True)
+class SlamMapDelta(Event):
+    """Changed cells of a layer's occupancy grid since its previous delta. A keyframe
+    has the whole grid row-major in `values` and an empty `index`; otherwise
+    `values[k]` is the new value of flat cell `index[k] = row * cols + col`."""
+
+    layer: Literal["robot", "headset", "global"]
+    seq: int
+    keyframe: bool
+    x0: float
+    y0: float
+    delta: float
+    rows: int
+    cols: int
+    index: Array(CELL_INDEX)  # type: ignore[valid-type]
+    values: Array(CELL_VALUES)  # type: ignore[valid-type]
+
+
+@event_kind("slam.walk")
+@dataclass(frozen=True)
+class SlamWalk(Event):
+    """The supervisor's walk (it carries the headset): a route of (x, y) waypoints
+    replacing the current one (empty: keep it), or a pause/resume."""
+
+    route: Array(ROUTE)  # type: ignore[valid-type]
+    paused: bool = False
+    speed: float = 1.0
+
+
+@event_kind("slam.finished")
+@dataclass(frozen=True)
+class SlamFinished(Event):
+    """The robot has tried every navigation goal, or the supervisor has done its part."""
+
+    reached: int = 0
+    unreachable: int = 0
+    detail: str = ""
