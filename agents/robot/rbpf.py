@@ -67,6 +67,10 @@ from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
 
 FloatArray = NDArray[np.float64]
 
+# A scan between full updates is scan-matched (not only dead-reckoned) when it is at
+# least this fraction of linear_update / angular_update away from the previous scan.
+BETWEEN_MATCH_FRACTION = 0.5
+
 
 def n_eff(weights: FloatArray) -> float:
     """Effective sample size ``1 / sum(w_i^2)`` of normalised weights (paper eq. N_eff)."""
@@ -94,6 +98,9 @@ class _Memory:
     resamples: int = 0
     maps_copied: int = 0
     update_odom: FloatArray | None = None  # odometry at the last full update (or correction)
+    odometry_checks: int = 0  # scans between full updates whose odometry was corrected
+    last_scan_odom: FloatArray | None = None
+    scan_step: FloatArray = field(default_factory=lambda: np.zeros(3))  # odometry since then
     extra: dict[str, float] = field(default_factory=dict)
 
 
@@ -232,17 +239,15 @@ class RBPF:
         m, cfg = self.memory, self.config
         first = m.scans == 0
         self._propagate(scan.odom)
+        if m.last_scan_odom is not None:
+            m.scan_step = relative_motion(m.last_scan_odom, scan.odom)
+        m.last_scan_odom = scan.odom
         m.scans += 1
         due = m.moved_linear >= cfg.linear_update or m.moved_angular >= cfg.angular_update
         if not first and not due:
             assert m.update_odom is not None and m.last_odom is not None
             between = compose(self.update_poses, relative_motion(m.update_odom, m.last_odom))
-            beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
-            if len(beams.hit_xy) > 0:
-                matched, score = optimize(self._field(between, beams), between, beams, cfg)
-                accept = score > cfg.minimum_score
-                between[accept] = matched[accept]
-            self._record(between)
+            self._record(self._check_odometry(between, scan))
             return [self.estimate(scan.stamp_ns, False, False)]
         m.moved_linear = m.moved_angular = 0.0
         beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
@@ -286,6 +291,35 @@ class RBPF:
         return [self.estimate(event.stamp_ns, False, resampled, corrected=True)]
 
     # ----------------------------------------------------------------- helpers
+    def _check_odometry(self, between: FloatArray, scan: LaserScan) -> FloatArray:
+        """Poses at a scan between full updates: odometry, scan-corrected if far apart.
+
+        ``between`` (N, 3) is every particle's pose at the last full update moved by
+        the odometry since (GMapping's map->odom correction). GMapping skips such
+        scans because they nearly repeat the previous one; that holds when scans
+        come much closer together than ``linear_update`` / ``angular_update``. When
+        this scan is at least ``BETWEEN_MATCH_FRACTION`` of either away from the
+        previous scan (logs recorded at about the update distance), it is not
+        redundant: the best particle is scan-matched in its map and the same
+        robot-frame correction (the odometry's error since the last full update,
+        common to all particles) is applied to every particle.
+        """
+        m, cfg = self.memory, self.config
+        step = m.scan_step
+        if not (np.hypot(step[0], step[1]) >= BETWEEN_MATCH_FRACTION * cfg.linear_update
+                or abs(step[2]) >= BETWEEN_MATCH_FRACTION * cfg.angular_update):
+            return between
+        beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
+        if len(beams.hit_xy) == 0:
+            return between
+        best = np.array([self.best], dtype=np.int64)
+        matched, score = optimize(KernelField.of(self.maps, cfg), between[best], beams, cfg,
+                                  particles=best)
+        if not score[0] > cfg.minimum_score:
+            return between
+        m.odometry_checks += 1
+        return compose(between, relative_motion(between[best[0]], matched[0])[None, :])
+
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
         return KernelField.of(self.maps, self.config)
 

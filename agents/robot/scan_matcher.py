@@ -3,7 +3,8 @@
 Score (GMapping ``ScanMatcher::score``): a beam that ends within ``kernel_size``
 cells of an occupied cell, while the point a little before its end (``sqrt(2)``
 cells back along the beam) is not occupied, scores ``exp(-d**2 / sigma)`` with
-``d`` the distance between the two cells' centres; the scan's score is the sum.
+``d`` the distance from the end point to that cell's mean hit position; the
+scan's score is the sum.
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
 
@@ -12,9 +13,9 @@ candidate pose, each particle map carries a *kernel field* (``ParticleMaps.field
 kept up to date incrementally by the map update): per cell, the offset of the
 nearest occupied cell within the kernel. A candidate pose then costs two gathers
 per beam (the field at the end point and at the free point). The free-cell test
-is made once per beam instead of once per kernel cell, and ``d`` is measured to
-the centre of the occupied cell rather than to the mean of its hits
-(simplifications of GMapping, which stores hit sums per cell).
+is made once per beam instead of once per kernel cell (a simplification of
+GMapping), and ``d`` is measured to the mean hit position of the occupied cell
+(``ParticleMaps.mean``, as GMapping's per-cell hit sums).
 
 Optimisation (``ScanMatcher::optimize``): hill climbing over the six moves
 +-lstep in x, y and +-astep in theta; when no move improves the score the steps
@@ -77,9 +78,8 @@ class KernelField:
                  with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
         """Score (and optionally log-likelihood) of poses (P, C, 3) for each particle.
 
-        ``d`` is the distance from the beam's (continuous) end point to the centre of
-        the nearest occupied cell of the kernel, which gives the hill climbing a
-        slope inside a cell.
+        ``d`` is the distance from the beam's (continuous) end point to the mean hit
+        position of the nearest occupied cell of the kernel.
         """
         g: GridGeometry = self.maps.geometry
         c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
@@ -121,11 +121,14 @@ class KernelField:
         return score, ll
 
 
-def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig) -> tuple[
-        FloatArray, FloatArray]:
-    """Hill-climb every particle's pose (N, 3); returns (best poses, best scores)."""
+def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
+             particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:
+    """Hill-climb poses (N, 3) of ``particles`` (default: all, in order).
+
+    Returns (best poses, best scores).
+    """
     n = poses.shape[0]
-    everyone = np.arange(n, dtype=np.int64)
+    everyone = np.arange(n, dtype=np.int64) if particles is None else particles
     current = poses.copy()
     current_score, _ = field.evaluate(everyone, current[:, None, :], beams)
     current_score = current_score[:, 0]
@@ -143,7 +146,7 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
         best_score[a] = current_score[a]
         step = np.stack([ldelta[a], ldelta[a], adelta[a]], axis=1)
         candidates = current[a][:, None, :] + _MOVES[None, :, :] * step[:, None, :]
-        scores, _ = field.evaluate(a, candidates, beams)
+        scores, _ = field.evaluate(everyone[a], candidates, beams)
         pick = np.argmax(scores, axis=1)
         top = scores[np.arange(len(a)), pick]
         better = top > current_score[a]

@@ -49,21 +49,34 @@ def test_score_measures_the_distance_to_the_mean_hit_not_the_cell_centre() -> No
     assert at_centre[0, 0] == pytest.approx(np.exp(-d2 / cfg.sigma), abs=1e-3)
 
 
-def test_pose_between_full_updates_is_scan_matched_not_dead_reckoned() -> None:
+def _between(step_true: np.ndarray, step_odom: np.ndarray) -> tuple[PoseEstimate, np.ndarray,
+                                                                     np.ndarray]:
     world = arena().world
     lidar = Lidar(max_range=10.1, range_noise_std=0.0)
     pose = np.array([4.0, 2.5, 0.3])
     slam = RBPF(SlamConfig(particles=4), seed=0, initial_pose=tuple(pose))
     slam.step(LaserScan(0, lidar.scan(world, pose, np.random.default_rng(0)), lidar.angles,
                         pose))
-    moved = pose + np.array([0.3, 0.1, 0.05])
-    odom = pose + np.array([0.2, 0.15, 0.0])  # 0.11 m and 0.05 rad off; not due yet
+    moved, odom = pose + step_true, pose + step_odom
     out = slam.step(LaserScan(1, lidar.scan(world, moved, np.random.default_rng(1)),
                               lidar.angles, odom))
     est = out[0]
-    assert isinstance(est, PoseEstimate) and not est.updated
+    assert isinstance(est, PoseEstimate) and not est.updated  # below linear/angular update
+    assert np.array_equal(slam.trajectory()[-1], est.pose)
+    return est, moved, odom
+
+
+def test_a_scan_far_from_the_previous_one_is_scan_matched_between_updates() -> None:
+    # 0.71 m since the previous scan (> half of linear_update): odometry 0.07 m and
+    # 0.03 rad off is corrected by matching the best particle.
+    est, moved, _ = _between(np.array([0.6, 0.3, 0.05]), np.array([0.54, 0.33, 0.02]))
     assert np.hypot(*(est.pose[:2] - moved[:2])) < 0.03
     assert abs(est.pose[2] - moved[2]) < 0.015
+
+
+def test_a_scan_close_to_the_previous_one_follows_odometry_between_updates() -> None:
+    est, _, odom = _between(np.array([0.3, 0.1, 0.05]), np.array([0.2, 0.15, 0.0]))
+    assert np.allclose(est.pose, odom)  # GMapping: the last full update moved by odometry
 
 
 def test_trajectory_is_each_particles_own_history_through_resampling() -> None:
