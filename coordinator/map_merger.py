@@ -18,12 +18,13 @@ Everything is vectorised numpy; nothing loops over cells.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.robot.grid import GridGeometry, trace_rays
+from bus_schema.slam import SlamMapDelta
 
 Grid = NDArray[np.int8]
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
@@ -123,3 +124,11 @@ def edit_cells(body: Any, rows: int, cols: int) -> tuple[NDArray[np.int64], int]
     if rr.size == 0:
         return "the edit names no cell"
     return (rr * cols + cc).astype(np.int64), value
+
+
+def delta_event(layer: Literal["robot", "headset", "global"], seq: int, keyframe: bool,
+                g: GridGeometry, index: NDArray[np.int64], values: NDArray[np.int8]
+                ) -> SlamMapDelta:
+    return SlamMapDelta(layer, seq, keyframe, float(g.x0), float(g.y0), float(g.delta),
+                        int(g.rows), int(g.cols), index.astype(np.int64),
+                        values.astype(np.int8))

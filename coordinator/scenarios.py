@@ -78,11 +78,22 @@ def _puzzle(mode: str) -> Callable[[], Scenario]:
     return make
 
 
+def _slam(mode: str) -> Callable[[], Scenario]:
+    def make() -> Scenario:
+        from .slam_session import slam_scenario
+
+        return slam_scenario(mode)
+
+    return make
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "load": _load,
     "puzzle": _puzzle("jisa"),
     "puzzle-sc": _puzzle("sc"),
     "puzzle-autonomous": _puzzle("autonomous"),
+    "slam": _slam("jisa"),
+    "slam-autonomous": _slam("autonomous"),
 }
 DEFAULT_SCENARIO = "puzzle"
 

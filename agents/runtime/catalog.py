@@ -16,6 +16,11 @@ AGENT_KINDS: dict[str, str] = {
     "coordinator": "coordinator.jisac:Coordinator",
     "puzzle": "agents.puzzle.jisa_agent:PuzzleAgent",
     "sim-supervisor": "agents.supervisor.sim:SimSupervisor",
+    "world": "agents.sim.world_agent:WorldAgent",
+    "robot": "agents.robot.agent:RobotAgent",
+    "arhmd": "agents.arhmd.agent:HeadsetAgent",
+    "slam-coordinator": "coordinator.slam_coordinator:SlamCoordinator",
+    "slam-supervisor": "agents.supervisor.slam_sim:SlamSupervisor",
 }
 
 

@@ -1,0 +1,356 @@
+"""The robot agent as a JISA reducer: the RBPF (`agents.robot.rbpf`) on the world's
+scans, its two SC attributes (paper, Table "JISA attributes in collaborative SLAM"),
+and navigation to goals on the global map.
+
+Theory of operation.
+- **Pose SC.** After every full update the filter reports `N_eff` (before resampling).
+  In `jisa` mode, when `N_eff / N < r_th` the robot stops (`slam.cmd` 0, 0) and sends
+  a `help.request` (task `pose_estimation`, strategy `wait`: nothing moves until the
+  supervisor answers) with the estimate and the particle covariance. `approve` (or
+  `decline`) keeps the estimate; `edit` with `{x, y, theta}` is treated as uncertain:
+  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma), scan-matches it
+  and re-weights it (`RBPF.step`). After an answer, `cooldown_updates` full updates
+  pass before the next request. A `robot.correct_pose` intervention does the same
+  correction unasked, at any time.
+- **Navigation SC.** Goals are visited in order; each is planned on the newest global
+  map from the coordinator (the robot's own map until one arrives) with
+  `agents.robot.planner`. A goal with no valid path sends a `help.request` (task
+  `map_area`, strategy `hold_and_continue`, not blocking) and the robot moves on to the
+  next goal at once. The path is re-planned every `replan_s`; a goal not reached
+  within `goal_timeout_s` is given up. After the last goal: `slam.finished`.
+- `autonomous` mode: the same robot that never asks.
+
+States: driving -> (awaiting_pose <-> driving) -> finished.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot.config import LASER_RANGE_SETS, SlamConfig
+from agents.robot.events import LaserScan, MapDelta, PoseCorrection, PoseEstimate
+from agents.robot.grid import GridGeometry
+from agents.robot.motion_model import wrap_angle
+from agents.robot.planner import PlannerConfig, plan
+from agents.robot.rbpf import RBPF
+from bus_schema import Envelope, Event, key_expr
+from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.interventions import CorrectPose
+from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan
+from coordinator.map_merger import apply_delta, delta_event
+
+COORDINATOR = "coordinator"
+#: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
+DEFAULT_R_TH = 0.2
+
+FloatArray = NDArray[np.float64]
+
+
+def geometry_of(config: Mapping[str, Any]) -> GridGeometry:
+    g = config["geometry"]
+    return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
+                        int(g["cols"]))
+
+
+def _pose3(p: FloatArray) -> tuple[float, float, float]:
+    return (float(p[0]), float(p[1]), float(p[2]))
+
+
+@dataclass
+class RobotState:
+    agent_id: str
+    mode: str
+    slam: RBPF
+    geometry: GridGeometry
+    r_th: float
+    cooldown_updates: int
+    correction_sigma: FloatArray
+    goals: FloatArray
+    planner: PlannerConfig
+    replan_ns: int
+    goal_timeout_ns: int
+    speed: float
+    turn_rate: float
+    phase: str = "driving"
+    goal: int = 0
+    path: FloatArray | None = None
+    planned_ns: int = -1
+    goal_started_ns: int = -1
+    pose: FloatArray = field(default_factory=lambda: np.zeros(3))
+    last_estimate: PoseEstimate | None = None
+    global_map: NDArray[np.int8] | None = None
+    own_map: NDArray[np.int8] | None = None
+    pending: str | None = None
+    updates_since_answer: int = 1 << 30
+    requests: int = 0
+    cmd: tuple[float, float] = (0.0, 0.0)
+    sent_cmd: tuple[float, float] = (0.0, 0.0)
+    counts: Counter[str] = field(default_factory=Counter)
+
+
+def _error(env: Envelope, reason: str) -> Error:
+    return Error(stage="reducer", error_type="RobotRejected", reason=reason,
+                 rejected_key=env.key, rejected_id=env.id)
+
+
+class RobotAgent:
+    kind = "robot"
+    wants_clock = False
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> RobotState:
+        mode = str(config.get("mode", "jisa"))
+        if mode not in ("autonomous", "jisa"):
+            raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
+        g = geometry_of(config)
+        start = np.asarray(config["start"], dtype=np.float64)
+        urange, mrange = LASER_RANGE_SETS[str(config.get("laser_range", "C"))]
+        cfg = SlamConfig(particles=int(config.get("particles", 30)), max_urange=urange,
+                         max_range=mrange, delta=g.delta,
+                         xmin=g.x0 - start[0], ymin=g.y0 - start[1],
+                         xmax=g.xmax - g.delta - start[0], ymax=g.ymax - g.delta - start[1])
+        sig = np.asarray(config.get("correction_sigma", (0.05, 0.05, math.radians(2.0))),
+                         dtype=np.float64)
+        return RobotState(
+            agent_id=agent_id, mode=mode,
+            slam=RBPF(cfg, seed % (1 << 63), (float(start[0]), float(start[1]),
+                                              float(start[2]))),
+            geometry=g, r_th=float(config.get("r_th", DEFAULT_R_TH)),
+            cooldown_updates=int(config.get("cooldown_updates", 3)),
+            correction_sigma=np.diag(sig ** 2),
+            goals=np.asarray(config.get("goals", ()), dtype=np.float64).reshape(-1, 2),
+            planner=PlannerConfig(radius=float(config.get("radius", 0.25))),
+            replan_ns=int(float(config.get("replan_s", 5.0)) * 1e9),
+            goal_timeout_ns=int(float(config.get("goal_timeout_s", 90.0)) * 1e9),
+            speed=float(config.get("speed", 0.5)), turn_rate=float(config.get("turn_rate", 0.8)),
+            pose=start.copy())
+
+    def subscriptions(
+        self, session: str, agent_id: str, config: Mapping[str, Any]
+    ) -> Sequence[str]:
+        return (key_expr(session, "*", SlamScan.STREAM),
+                key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
+                key_expr(session, COORDINATOR, HelpResponse.STREAM),
+                key_expr(session, COORDINATOR, HelpTimeout.STREAM),
+                key_expr(session, COORDINATOR, Intervention.STREAM))
+
+    def digest(self, state: RobotState) -> str:
+        h = hashlib.sha256(f"{state.phase}:{state.goal}:{state.pending}:{state.requests}:"
+                           f"{state.cmd}".encode())
+        h.update(state.slam.digest().encode())
+        return h.hexdigest()[:16]
+
+    # ------------------------------------------------------------ dispatch
+
+    def step(self, state: RobotState, env: Envelope) -> tuple[RobotState, Sequence[Event]]:
+        b = env.body
+        if isinstance(b, SlamScan):
+            return state, self._scan(state, env, b)
+        if isinstance(b, SlamMapDelta):
+            if b.layer == "global" and env.source == COORDINATOR:
+                try:
+                    state.global_map = apply_delta(state.global_map, b.keyframe, b.rows, b.cols,
+                                                   b.index, b.values)
+                except ValueError as exc:
+                    return state, [_error(env, str(exc))]
+            return state, ()
+        if isinstance(b, HelpResponse | HelpTimeout):
+            return state, self._answer(state, env, b)
+        if isinstance(b, Intervention):
+            if b.target != state.agent_id:
+                return state, ()
+            if not isinstance(b.body, CorrectPose):
+                return state, [_error(env, f"a robot takes no {type(b.body).TYPE}")]
+            state.counts["unasked_corrections"] += 1
+            return state, self._correct(state, env, b.body.x, b.body.y, b.body.theta)
+        return state, ()
+
+    # ------------------------------------------------------------ SLAM
+
+    def _scan(self, state: RobotState, env: Envelope, scan: SlamScan) -> list[Event]:
+        n = len(scan.ranges)
+        angles = scan.angle_min + np.arange(n) * scan.angle_step
+        outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
+                                         np.asarray(scan.odom, dtype=np.float64)))
+        events: list[Event] = []
+        asked = False
+        for o in outs:
+            if isinstance(o, PoseEstimate):
+                events.append(self._pose_event(state, scan.scan, o))
+                if o.updated:
+                    state.updates_since_answer += 1
+                    asked = self._pose_sc(state, o, scan.scan, events)
+            elif isinstance(o, MapDelta):
+                events.append(self._map_event(state, o))
+        if state.phase == "driving" and not asked:
+            events += self._navigate(state, env.stamp_ns)
+        return self._dedupe_cmd(state, events)
+
+    @staticmethod
+    def _dedupe_cmd(state: RobotState, events: list[Event]) -> list[Event]:
+        """Commands are held by the world: send one only when it changes."""
+        out: list[Event] = []
+        for e in events:
+            if isinstance(e, SlamCmd):
+                if (e.v, e.w) == state.sent_cmd:
+                    continue
+                state.sent_cmd = (e.v, e.w)
+            out.append(e)
+        return out
+
+    def _pose_event(self, state: RobotState, scan: int, o: PoseEstimate) -> SlamPose:
+        state.pose = np.asarray(o.pose, dtype=np.float64).copy()
+        state.last_estimate = o
+        return SlamPose(scan, _pose3(o.pose), _pose3(o.mean),
+                        np.asarray(o.covariance, dtype=np.float64), float(o.n_eff),
+                        bool(o.updated), bool(o.corrected))
+
+    def _map_event(self, state: RobotState, d: MapDelta) -> SlamMapDelta:
+        state.own_map = d.apply(state.own_map)
+        return delta_event("robot", d.seq, d.keyframe, d.geometry, d.index, d.values)
+
+    def _pose_sc(self, state: RobotState, o: PoseEstimate, scan: int,
+                 events: list[Event]) -> bool:
+        n = state.slam.config.particles
+        ratio = o.n_eff / n
+        if state.mode != "jisa" or state.phase != "driving" or ratio >= state.r_th or \
+                state.updates_since_answer < state.cooldown_updates:
+            return False
+        state.requests += 1
+        state.pending = f"{state.agent_id}-{state.requests}"
+        state.phase = "awaiting_pose"
+        state.counts["requests:pose_estimation"] += 1
+        events.append(self._command(state, 0.0, 0.0, "awaiting pose"))
+        events.append(HelpRequest(
+            request_id=state.pending, requester=state.agent_id, task="pose_estimation",
+            sc_metric="n_eff_ratio", sc_value=round(float(ratio), 6), sc_threshold=state.r_th,
+            no_response_strategy="wait", timeout_ns=0, blocking=True,
+            payload={"pose": [round(float(v), 6) for v in o.pose],
+                     "mean": [round(float(v), 6) for v in o.mean],
+                     "n_eff": round(float(o.n_eff), 6), "particles": n, "scan": scan},
+            arrays={"covariance": np.asarray(o.covariance, dtype=np.float64)}))
+        return True
+
+    def _correct(self, state: RobotState, env: Envelope, x: Any, y: Any, theta: Any
+                 ) -> list[Event]:
+        try:
+            mu = np.array([float(x), float(y), float(theta)])
+        except (TypeError, ValueError):
+            return [_error(env, "a pose needs numbers x, y, theta")]
+        if not np.all(np.isfinite(mu)):
+            return [_error(env, f"pose {mu.tolist()} is not finite")]
+        g = state.geometry
+        if not (g.x0 <= mu[0] < g.xmax and g.y0 <= mu[1] < g.ymax):
+            return [_error(env, f"pose ({mu[0]:.2f}, {mu[1]:.2f}) is outside the map")]
+        mu[2] = float(wrap_angle(mu[2]))
+        outs = state.slam.step(PoseCorrection(env.stamp_ns, mu, state.correction_sigma))
+        state.counts["corrections"] += 1
+        state.path = None  # re-plan from the corrected pose
+        scan = state.slam.scans - 1
+        return [self._pose_event(state, scan, o) for o in outs if isinstance(o, PoseEstimate)]
+
+    # ------------------------------------------------------------ answers
+
+    def _answer(self, state: RobotState, env: Envelope, b: HelpResponse | HelpTimeout
+                ) -> list[Event]:
+        rid = b.request_id
+        if not rid.startswith(f"{state.agent_id}-"):
+            return []
+        if rid == state.pending:
+            state.pending = None
+            state.phase = "driving"
+            state.updates_since_answer = 0
+            out: list[Event] = []
+            if isinstance(b, HelpResponse) and b.decision == "edit":
+                e = b.edit if isinstance(b.edit, dict) else {}
+                out = self._correct(state, env, e.get("x"), e.get("y"), e.get("theta"))
+                state.counts["pose_edited" if not any(isinstance(o, Error) for o in out)
+                             else "pose_edit_rejected"] += 1
+            else:
+                state.counts["pose_kept"] += 1
+            return self._dedupe_cmd(state, out + self._navigate(state, env.stamp_ns))
+        decision = b.decision if isinstance(b, HelpResponse) else b.outcome
+        state.counts[f"map_area:{decision}"] += 1
+        return []
+
+    # ------------------------------------------------------------ navigation
+
+    def _command(self, state: RobotState, v: float, w: float, reason: str) -> SlamCmd:
+        state.cmd = (v, w)
+        return SlamCmd(v, w, reason)
+
+    def _navigate(self, state: RobotState, now_ns: int) -> list[Event]:
+        out: list[Event] = []
+        while state.goal < len(state.goals):
+            goal = state.goals[state.goal]
+            if state.goal_started_ns < 0:
+                state.goal_started_ns = now_ns
+            if np.hypot(*(goal - state.pose[:2])) < 0.25:
+                state.counts["reached"] += 1
+                self._next_goal(state)
+                continue
+            if now_ns - state.goal_started_ns > state.goal_timeout_ns:
+                state.counts["timed_out"] += 1
+                self._next_goal(state)
+                continue
+            if state.path is None or now_ns - state.planned_ns >= state.replan_ns:
+                grid = state.global_map if state.global_map is not None else state.own_map
+                path = None if grid is None else plan(grid, state.geometry, state.pose[:2], goal,
+                                                      state.planner)
+                state.planned_ns = now_ns
+                if path is None and state.path is None:
+                    out += self._unreachable(state, goal)
+                    self._next_goal(state)
+                    continue
+                if path is not None:
+                    state.path = path
+            return [*out, self._follow(state)]
+        if state.phase != "finished":
+            state.phase = "finished"
+            out += [self._command(state, 0.0, 0.0, "finished"),
+                    SlamFinished(state.counts["reached"], state.counts["unreachable"],
+                                 f"{len(state.goals)} goals")]
+        return out
+
+    def _next_goal(self, state: RobotState) -> None:
+        state.goal += 1
+        state.path = None
+        state.goal_started_ns = -1
+
+    def _unreachable(self, state: RobotState, goal: FloatArray) -> list[Event]:
+        state.counts["unreachable"] += 1
+        if state.mode != "jisa":
+            return []
+        state.requests += 1
+        state.counts["requests:map_area"] += 1
+        return [HelpRequest(
+            request_id=f"{state.agent_id}-{state.requests}", requester=state.agent_id,
+            task="map_area", sc_metric="path_found", sc_value=0.0, sc_threshold=1.0,
+            no_response_strategy="hold_and_continue", timeout_ns=0, blocking=False,
+            payload={"goal": [float(goal[0]), float(goal[1])],
+                     "from": [round(float(v), 6) for v in state.pose]})]
+
+    def _follow(self, state: RobotState) -> SlamCmd:
+        assert state.path is not None
+        path = state.path
+        d = np.hypot(path[:, 0] - state.pose[0], path[:, 1] - state.pose[1])
+        ahead = np.flatnonzero(d > 0.2)
+        if len(ahead) == 0:
+            return self._command(state, 0.0, 0.0, "at goal")
+        # Drop the waypoints already passed: the first one still ahead after the
+        # nearest one.
+        k = int(ahead[ahead >= int(np.argmin(d))][0]) if np.any(ahead >= int(np.argmin(d))) \
+            else int(ahead[-1])
+        state.path = path[k:]
+        to = state.path[0] - state.pose[:2]
+        err = float(wrap_angle(math.atan2(to[1], to[0]) - state.pose[2]))
+        w = float(np.clip(2.0 * err, -state.turn_rate, state.turn_rate))
+        v = state.speed if abs(err) < 0.3 else 0.0
+        return self._command(state, v, w, "goal")

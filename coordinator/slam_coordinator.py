@@ -1,0 +1,158 @@
+"""The JISA coordinator with the SLAM SA-interaction handler's map mergers.
+
+It is the puzzle coordinator (`coordinator.jisac.Coordinator`: SC handler, SA
+routing) plus the maps: it folds the robot's and the headset's `slam.map_delta`
+streams into their grids, keeps the supervisor's map edits (interventions addressed to
+`coordinator`: `map.set_cells`, `map.draw_line`, `map.free_region`) in an edit layer,
+and runs the two mergers of `coordinator.map_merger`:
+
+- on a headset delta or an edit: the AR map merger (robot + headset + edits), then the
+  global merger with the current robot map;
+- on a robot delta: the global merger of the last AR merge with the newest robot map.
+
+The global map goes out as `slam.map_delta` (layer `global`) whenever it changed, as
+changed cells with a keyframe every `keyframe_every` deltas. An edit that names a cell
+outside the map is rejected with an `error` event and changes nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.robot.grid import GridGeometry
+from bus_schema import Envelope, Event, key_expr
+from bus_schema.events import Intervention
+from bus_schema.interventions import DrawLine, FreeRegion, SetCells
+from bus_schema.slam import SlamMapDelta
+
+from .jisac import COORDINATOR_ID, Coordinator, CoordinatorState, _reject
+from .map_merger import (
+    Grid,
+    apply_delta,
+    ar_merge,
+    changed,
+    delta_event,
+    edit_cells,
+    global_merge,
+    paste,
+    unknown_grid,
+)
+
+
+@dataclass
+class MapState:
+    geometry: GridGeometry
+    keyframe_every: int
+    robot_id: str
+    headset_id: str
+    robot: Grid
+    robot_src: Grid | None
+    headset: Grid
+    edits: Grid
+    ar: Grid
+    robot_ref: Grid
+    global_map: Grid
+    published: Grid | None = None
+    seq: int = 0
+    edits_applied: int = 0
+
+
+@dataclass
+class SlamCoordinatorState:
+    base: CoordinatorState
+    maps: MapState
+
+
+class SlamCoordinator(Coordinator):
+    kind = "slam-coordinator"
+    wants_clock = False
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int
+             ) -> SlamCoordinatorState:  # type: ignore[override]
+        base = super().init(agent_id, config, seed)
+        g = config["geometry"]
+        geom = GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
+                            int(g["cols"]))
+        u = unknown_grid(geom)
+        maps = MapState(geom, int(config.get("keyframe_every", 10)),
+                        str(config.get("robot", "robot")), str(config.get("headset", "arhmd")),
+                        u.copy(), None, u.copy(), u.copy(), u.copy(), u.copy(), u.copy())
+        return SlamCoordinatorState(base, maps)
+
+    def subscriptions(
+        self, session: str, agent_id: str, config: Mapping[str, Any]
+    ) -> Sequence[str]:
+        base = tuple(super().subscriptions(session, agent_id, config))
+        return (*base,
+                key_expr(session, str(config.get("robot", "robot")), SlamMapDelta.STREAM),
+                key_expr(session, str(config.get("headset", "arhmd")), SlamMapDelta.STREAM))
+
+    def digest(self, state: SlamCoordinatorState) -> str:  # type: ignore[override]
+        h = hashlib.sha256(super().digest(state.base).encode())
+        h.update(state.maps.global_map.tobytes())
+        return h.hexdigest()[:16]
+
+    def step(self, state: SlamCoordinatorState, env: Envelope  # type: ignore[override]
+             ) -> tuple[SlamCoordinatorState, Sequence[Event]]:
+        b, m = env.body, state.maps
+        if isinstance(b, SlamMapDelta):
+            return state, self._delta(state, env, b)
+        if isinstance(b, Intervention) and b.target == COORDINATOR_ID and \
+                isinstance(b.body, SetCells | DrawLine | FreeRegion):
+            cells = edit_cells(b.body, m.geometry.rows, m.geometry.cols)
+            if isinstance(cells, str):
+                return state, [_reject(env, f"map edit rejected: {cells}")]
+            before = len(state.base.map_edits)
+            _, out = super().step(state.base, env)
+            if len(state.base.map_edits) == before:
+                return state, out
+            index, value = cells
+            m.edits.reshape(-1)[index] = value
+            m.edits_applied += 1
+            return state, [*out, *self._merge(m, ar=True)]
+        _, out = super().step(state.base, env)
+        return state, out
+
+    def _delta(self, state: SlamCoordinatorState, env: Envelope, d: SlamMapDelta
+               ) -> list[Event]:
+        m = state.maps
+        if env.source not in (m.robot_id, m.headset_id) or d.layer == "global":
+            return []
+        src = GridGeometry(d.x0, d.y0, d.delta, d.rows, d.cols)
+        try:
+            if env.source == m.robot_id:
+                m.robot_src = apply_delta(m.robot_src, d.keyframe, d.rows, d.cols, d.index,
+                                          d.values)
+                m.robot = paste(m.robot_src, src, m.geometry)
+                return self._merge(m, ar=False)
+            if src != m.geometry:
+                return [_reject(env, f"headset grid {src} is not the shared {m.geometry}",
+                                "MapError")]
+            m.headset = apply_delta(m.headset, d.keyframe, d.rows, d.cols, d.index, d.values)
+        except ValueError as exc:
+            return [_reject(env, str(exc), "MapError")]
+        return self._merge(m, ar=True)
+
+    @staticmethod
+    def _merge(m: MapState, ar: bool) -> list[Event]:
+        if ar:
+            m.ar = ar_merge(m.robot, m.headset, m.edits)
+            m.robot_ref = m.robot.copy()
+        m.global_map = global_merge(m.ar, m.robot_ref, m.robot)
+        index = changed(m.published, m.global_map)
+        keyframe = m.published is None or m.seq % m.keyframe_every == 0
+        if not keyframe and index.size == 0:
+            return []
+        flat = m.global_map.reshape(-1)
+        if keyframe:
+            ev = delta_event("global", m.seq, True, m.geometry, np.zeros(0, np.int64), flat.copy())
+        else:
+            ev = delta_event("global", m.seq, False, m.geometry, index, flat[index].copy())
+        m.published = m.global_map.copy()
+        m.seq += 1
+        return [ev]

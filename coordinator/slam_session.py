@@ -1,0 +1,163 @@
+"""Collaborative SLAM sessions (paper: "JISA in Collaborative SLAM"): the world
+simulator, the robot, the AR-HMD, the coordinator with the map mergers and the
+simulated supervisor on the paper's arena, and the summary of a recording.
+
+Modes: `autonomous` (the robot alone: no requests, no headset, no supervisor) and
+`jisa` (pose requests on N_eff, map_area requests for unreachable goals, the headset
+map builder, the supervisor's answers and map edits).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents.robot.grid import GridGeometry
+from bus_schema import Envelope
+from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth
+
+from .scenarios import AgentPlan, Scenario
+
+#: The shared grid of the arena: every map (robot, headset, merged, global) uses it.
+ARENA_GEOMETRY = {"x0": -2.0, "y0": -2.0, "delta": 0.05, "rows": 241, "cols": 801}
+#: The robot's goals in Region I, and one in Region II behind the 0.4 m exit (no
+#: valid path for the robot: the map_area request).
+ARENA_GOALS = ((8.5, 1.0), (9.0, 4.0), (8.0, 7.0), (20.0, 4.0), (4.0, 6.5), (1.0, 7.0),
+               (0.8, 5.0), (3.5, 3.0), (6.5, 3.2), (1.5, 1.5))
+#: Where the supervisor walks with the headset mapper on: around the obstacles of
+#: Region I the LiDAR cannot see, and through the exit along Regions II and III.
+REGION_I_TOUR = ((1.5, 0.6), (4.0, 0.6), (4.0, 3.0), (2.0, 3.0), (0.6, 2.5), (0.6, 4.8),
+                 (2.2, 4.8), (3.6, 5.0), (3.8, 6.6), (6.6, 6.6), (7.6, 5.2), (9.6, 4.8),
+                 (9.6, 6.8), (7.8, 6.6), (6.8, 3.6), (4.2, 3.6), (3.0, 3.0))
+REGIONS_II_III_TOUR = ((9.5, 4.0), (10.5, 4.0), (16.0, 4.0), (22.0, 4.0), (27.5, 4.0),
+                       (29.0, 4.0), (29.0, 1.0), (35.0, 1.0), (35.0, 4.0), (30.0, 4.0),
+                       (35.0, 7.0), (29.0, 7.0), (29.0, 4.0), (22.0, 4.0), (16.0, 4.0),
+                       (10.5, 4.0), (9.0, 4.0))
+
+
+def geometry(g: dict[str, Any] = ARENA_GEOMETRY) -> GridGeometry:
+    return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
+                        int(g["cols"]))
+
+
+def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
+                  robot: dict[str, Any] | None = None,
+                  supervisor: dict[str, Any] | None = None,
+                  headset: dict[str, Any] | None = None,
+                  sim_seconds: float = 600.0) -> Scenario:
+    if mode not in ("autonomous", "jisa"):
+        raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
+    from agents.sim.world_agent import start_pose
+
+    start = start_pose("arena")
+    common = {"geometry": ARENA_GEOMETRY}
+    agents = [
+        AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"]}),
+        AgentPlan("world", "world", {"scenario": "arena", "laser_range": laser_range,
+                                     "start": list(start), "headset": [0.6, 0.6, 0.0]}),
+        AgentPlan("robot", "robot", {**common, "mode": mode, "start": list(start),
+                                     "particles": particles, "laser_range": laser_range,
+                                     "goals": [list(g) for g in ARENA_GOALS], **(robot or {})}),
+    ]
+    done = [("robot", SlamFinished.KIND)]
+    if mode == "jisa":
+        agents.append(AgentPlan("arhmd", "arhmd", {**common, "scenario": "arena",
+                                                   **(headset or {})}))
+        agents.append(AgentPlan("supervisor", "slam-supervisor", {
+            **common, "scenario": "arena", "tours": {
+                "start": [list(p) for p in REGION_I_TOUR],
+                "map_area": [list(p) for p in REGIONS_II_III_TOUR]},
+            **(supervisor or {})}))
+        done.append(("supervisor", SlamFinished.KIND))
+    return Scenario(
+        name="slam" if mode == "jisa" else f"slam-{mode}",
+        description=f"collaborative SLAM on the arena ({mode}): world, robot"
+        + (", AR-HMD, simulated supervisor" if mode == "jisa" else "") + ", coordinator",
+        agents=tuple(agents), sim_seconds=sim_seconds, tick_s=0.1, rate=0.0,
+        done_when=tuple(done), summarize=slam_summary)
+
+
+# ------------------------------------------------------------------ summary
+
+
+def _fold(events: Sequence[Envelope], source: str, layer: str) -> np.ndarray[Any, Any] | None:
+    from .map_merger import apply_delta
+
+    grid = None
+    for e in events:
+        b = e.body
+        if isinstance(b, SlamMapDelta) and e.source == source and b.layer == layer:
+            grid = apply_delta(grid, b.keyframe, b.rows, b.cols, b.index, b.values)
+    return grid
+
+
+def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None) -> float | None:
+    """F1 of the occupied cells against the true floor plan of the arena (obstacles at
+    every height and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`)."""
+    if grid is None:
+        return None
+    from agents.robot.metrics import map_scores
+    from agents.sim.scenarios import arena
+
+    truth, tg = arena().world.truth_grid(0.05)
+    return round(map_scores(grid, g or geometry(), truth, tg).f1, 4)
+
+
+def slam_summary(events: list[Envelope]) -> dict[str, Any]:
+    from agents.robot.metrics import ate_rmse, map_scores, success
+
+    poses: dict[int, tuple[float, float, float]] = {}
+    truth: dict[int, tuple[float, float, float]] = {}
+    requests: Counter[str] = Counter()
+    decisions: Counter[str] = Counter()
+    interventions: Counter[str] = Counter()
+    task_of: dict[str, str] = {}
+    errors = 0
+    finished: dict[str, dict[str, Any]] = {}
+    for e in events:
+        b = e.body
+        if isinstance(b, SlamPose) and e.source == "robot":
+            poses[b.scan] = b.pose
+        elif isinstance(b, SlamTruth):
+            truth[b.scan] = b.robot
+        elif isinstance(b, HelpRequest) and e.source != "coordinator":
+            requests[b.task] += 1
+            task_of[b.request_id] = b.task
+        elif isinstance(b, HelpResponse) and e.source == "coordinator":
+            decisions[f"{task_of.get(b.request_id, '?')}:{b.decision}"] += 1
+        elif isinstance(b, Intervention) and e.source == "supervisor":
+            interventions[type(b.body).TYPE] += 1
+        elif isinstance(b, Error):
+            errors += 1
+        elif isinstance(b, SlamFinished):
+            finished[e.source] = {"reached": b.reached, "unreachable": b.unreachable}
+    scans = sorted(set(poses) & set(truth))
+    est = np.array([poses[k] for k in scans]) if scans else np.zeros((0, 3))
+    gt = np.array([truth[k] for k in scans]) if scans else np.zeros((0, 3))
+    robot_map = _fold(events, "robot", "robot")
+    global_map = _fold(events, "coordinator", "global")
+    from agents.sim.scenarios import arena
+
+    tgrid, tg = arena().world.truth_grid(0.05)
+    precision = None
+    if robot_map is not None:
+        precision = map_scores(robot_map, geometry(), tgrid, tg).precision
+    answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
+    edited = decisions.get("pose_estimation:edit", 0)
+    return {
+        "success": bool(len(scans) > 1 and success(est, gt, precision)),
+        "robot_map_f1": map_f1(robot_map),
+        "global_map_f1": map_f1(global_map),
+        "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(scans) > 1 else None,
+        "requests": dict(requests),
+        "decisions": dict(decisions),
+        "pose_changed_fraction": round(edited / answered, 4) if answered else None,
+        "interventions": dict(interventions),
+        "errors": errors,
+        "scans": len(scans),
+        "finished": finished,
+    }
