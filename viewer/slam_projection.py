@@ -1,11 +1,188 @@
-"""SLAM entities of the viewer. The SLAM session's events (robot pose, particles,
-N_eff, map deltas, the fused global map) register their projectors here as they land;
-until then this contributes no view."""
+"""SLAM entities of the viewer: the robot, headset and fused global maps as separate,
+toggleable layers, the human edits, the robot's estimated and true trajectory, the
+headset's position, and N_eff against the request threshold.
+
+Maps are drawn as images with north up: pixel (u, v) of a grid with geometry
+(x0, y0, delta, rows, cols) is u = (x - x0) / delta, v = rows - (y - y0) / delta, so
+poses and edits overlay the map images in one 2D view. Each layer is re-drawn at most
+once per simulated second (a session publishes hundreds of deltas).
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
-def views(state: Any) -> list[Any]:
-    return []
+from bus_schema import Envelope
+from bus_schema.events import HelpRequest, Intervention
+from bus_schema.interventions import DrawLine, FreeRegion, SetCells
+from bus_schema.slam import SlamMapDelta, SlamPose, SlamTruth
+
+from .projection import ViewState, projects
+
+REDRAW_NS = 1_000_000_000
+
+
+@dataclass
+class _Layer:
+    geometry: tuple[float, float, float, int, int]
+    grid: np.ndarray[Any, Any]
+    drawn_ns: int = -(1 << 62)
+
+
+@dataclass
+class SlamView:
+    layers: dict[str, _Layer] = field(default_factory=dict)
+    track: list[tuple[float, float]] = field(default_factory=list)
+    truth: list[tuple[float, float]] = field(default_factory=list)
+    geometry: tuple[float, float, float, int, int] | None = None
+
+
+def _slam(st: ViewState) -> SlamView:
+    view = getattr(st, "_slam", None)
+    if view is None:
+        view = SlamView()
+        st._slam = view  # type: ignore[attr-defined]
+    return view
+
+
+def _pixels(geom: tuple[float, float, float, int, int], xy: np.ndarray[Any, Any]
+            ) -> np.ndarray[Any, Any]:
+    x0, y0, delta, rows, _ = geom
+    xy = np.atleast_2d(np.asarray(xy, np.float64))
+    return np.column_stack([(xy[:, 0] - x0) / delta, rows - (xy[:, 1] - y0) / delta])
+
+
+def _map_image(grid: np.ndarray[Any, Any]) -> Any:
+    import cv2
+
+    img = np.full(grid.shape, 128, np.uint8)  # unknown: grey
+    img[grid == 0] = 255
+    img[grid >= 50] = 0
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(img[::-1]))
+    assert ok
+    return rr.EncodedImage(contents=png.tobytes(), media_type="image/png")
+
+
+@projects(SlamMapDelta)
+def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    b = e.body
+    assert isinstance(b, SlamMapDelta)
+    view = _slam(st)
+    geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
+    layer = view.layers.get(b.layer)
+    if b.keyframe or layer is None or layer.geometry != geom:
+        grid = (b.values.reshape(b.rows, b.cols).copy() if b.keyframe
+                else np.full((b.rows, b.cols), -1, np.int8))
+        layer = view.layers[b.layer] = _Layer(geom, grid, layer.drawn_ns if layer else -(1 << 62))
+    if not b.keyframe and len(b.index):
+        layer.grid.reshape(-1)[b.index] = b.values
+    if b.layer == "global" or view.geometry is None:
+        view.geometry = geom
+    if e.stamp_ns - layer.drawn_ns >= REDRAW_NS or b.keyframe:
+        layer.drawn_ns = e.stamp_ns
+        rec.log(f"slam/map/{b.layer}", _map_image(layer.grid),
+                rr.DrawOrder({"global": 1.0, "robot": 2.0, "headset": 3.0}[b.layer]))
+
+
+@projects(SlamPose)
+def _pose(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    b = e.body
+    assert isinstance(b, SlamPose)
+    view = _slam(st)
+    rec.log("slam/n_eff", rr.Scalars(b.n_eff))
+    view.track.append((b.pose[0], b.pose[1]))
+    if view.geometry is None:
+        return
+    px = _pixels(view.geometry, np.array(view.track))
+    rec.log("slam/robot/trajectory", rr.LineStrips2D([px], colors=[[40, 120, 255]]))
+    rec.log("slam/robot/pose", rr.Points2D(px[-1:], radii=3.0, colors=[[40, 120, 255]],
+                                           labels=["robot (estimate)"]))
+    sd = float(np.sqrt(max(b.covariance[0, 0], 0) + max(b.covariance[1, 1], 0)))
+    rec.log("slam/robot/spread", rr.Scalars(sd))
+
+
+@projects(SlamTruth)
+def _truth(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    b = e.body
+    assert isinstance(b, SlamTruth)
+    view = _slam(st)
+    view.truth.append((b.robot[0], b.robot[1]))
+    if view.geometry is None:
+        return
+    px = _pixels(view.geometry, np.array(view.truth))
+    rec.log("slam/truth/trajectory", rr.LineStrips2D([px], colors=[[60, 200, 60]]))
+    hp = _pixels(view.geometry, np.array([b.headset[:2]]))
+    rec.log("slam/headset", rr.Points2D(hp, radii=3.0, colors=[[255, 160, 0]],
+                                        labels=["headset"]))
+
+
+def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    b = e.body
+    if isinstance(b, HelpRequest) and b.task == "pose_estimation" and e.source != "coordinator":
+        rec.log("slam/n_eff_threshold", rr.Scalars(b.sc_threshold))
+
+
+def _edit(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    b = e.body
+    if not isinstance(b, Intervention) or e.source != "coordinator":
+        return
+    view = _slam(st)
+    if view.geometry is None:
+        return
+    rows = view.geometry[3]
+    body = b.body
+    if isinstance(body, SetCells):
+        cells = body.cells.astype(np.float64)
+    elif isinstance(body, DrawLine):
+        n = max(abs(body.r1 - body.r0), abs(body.c1 - body.c0)) + 1
+        cells = np.column_stack([np.linspace(body.r0, body.r1, n),
+                                 np.linspace(body.c0, body.c1, n)])
+    elif isinstance(body, FreeRegion):
+        rec.log(f"slam/edits/{b.intervention_id}", rr.Boxes2D(
+            mins=[[body.c0, rows - body.r1 - 1]], sizes=[[body.c1 - body.c0 + 1,
+                                                          body.r1 - body.r0 + 1]],
+            colors=[[255, 0, 255]], labels=["freed"]))
+        return
+    else:
+        return
+    px = np.column_stack([cells[:, 1] + 0.5, rows - cells[:, 0] - 0.5])
+    rec.log(f"slam/edits/{b.intervention_id}", rr.Points2D(px, radii=0.6,
+                                                            colors=[[255, 0, 255]]))
+
+
+
+
+def _chain(kind: type, extra: Any) -> None:
+    """Add `extra` after the projector already registered for `kind`."""
+    from .projection import PROJECTORS
+
+    first = PROJECTORS.get(kind)
+
+    def both(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+        if first is not None:
+            first(rec, st, e)
+        extra(rec, st, e)
+
+    PROJECTORS[kind] = both
+
+
+_chain(HelpRequest, _n_eff_threshold)
+_chain(Intervention, _edit)
+
+
+def views(state: ViewState) -> list[Any]:
+    if not any(k in ("robot", "arhmd", "world") for k in state.agents.values()):
+        return []
+    return [rrb.Vertical(
+        rrb.Spatial2DView(name="maps (global, robot, headset), trajectories, edits",
+                          origin="slam", contents=["slam/map/**", "slam/robot/**",
+                                                   "slam/truth/**", "slam/headset/**",
+                                                   "slam/edits/**"]),
+        rrb.TimeSeriesView(name="N_eff and threshold", origin="slam",
+                           contents=["slam/n_eff", "slam/n_eff_threshold"]),
+    )]
