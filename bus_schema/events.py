@@ -109,6 +109,13 @@ class Error(Event):
     rejected_id: tuple[str, int] | None = None
 
 
+def rejection(env: Any, reason: str, stage: Literal["decode", "reducer", "route"] = "reducer",
+              error_type: str = "Rejected") -> Error:
+    """The `error` event that rejects input `env` (an `Envelope`) for `reason`."""
+    return Error(stage=stage, error_type=error_type, reason=reason, rejected_key=env.key,
+                 rejected_id=env.id)
+
+
 @event_kind("gap")
 @dataclass(frozen=True)
 class Gap(Event):

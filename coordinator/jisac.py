@@ -27,6 +27,7 @@ from bus_schema.events import (
     TimerCancel,
     TimerFired,
     TimerSet,
+    rejection,
 )
 
 from .sa_handler import route_error
@@ -46,9 +47,8 @@ class CoordinatorState:
     map_edits: list[Intervention] = field(default_factory=list)
 
 
-def _reject(env: Envelope, reason: str, error_type: str = "RouteError") -> Error:
-    return Error(stage="route", error_type=error_type, reason=reason, rejected_key=env.key,
-                 rejected_id=env.id)
+def _reject(env: Envelope, reason: str) -> Error:
+    return rejection(env, reason, stage="route", error_type="RouteError")
 
 
 class Coordinator:

@@ -31,7 +31,14 @@ from typing import Any, Literal
 import numpy as np
 
 from bus_schema import Envelope, Event, key_expr
-from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.events import (
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    rejection,
+)
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 
@@ -74,9 +81,8 @@ class PuzzleAgentState:
     counts: Counter[str] = field(default_factory=Counter)
 
 
-def _error(env: Envelope, reason: str, error_type: str = "PuzzleRejected") -> Error:
-    return Error(stage="reducer", error_type=error_type, reason=reason, rejected_key=env.key,
-                 rejected_id=env.id)
+def _error(env: Envelope, reason: str) -> Error:
+    return rejection(env, reason, error_type="PuzzleRejected")
 
 
 class PuzzleAgent:
