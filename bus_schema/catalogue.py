@@ -61,13 +61,13 @@ def render() -> str:
             out += [doc, ""]
         out += ["| field | type |", "| --- | --- |", *_fields(cls), ""]
         hints = get_type_hints(cls, include_extras=True)
-        for f in dataclasses.fields(cls):
+        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
             ann = hints[f.name]
             members = [a for a in get_args(ann)
                        if isinstance(a, type) and dataclasses.is_dataclass(a)]
             for m in members:
                 mdoc = inspect.getdoc(m) or ""
-                out += [f"### `{f.name}` type `{m.TYPE}`", "", mdoc, "",
+                out += [f"### `{f.name}` type `{getattr(m, 'TYPE', m.__name__)}`", "", mdoc, "",
                         "| field | type |", "| --- | --- |", *_fields(m), ""]
     return "\n".join(out).rstrip() + "\n"
 

@@ -47,8 +47,8 @@ class CoordinatorState:
     map_edits: list[Intervention] = field(default_factory=list)
 
 
-def _reject(env: Envelope, reason: str) -> Error:
-    return rejection(env, reason, stage="route", error_type="RouteError")
+def _reject(env: Envelope, reason: str, error_type: str = "RouteError") -> Error:
+    return rejection(env, reason, stage="route", error_type=error_type)
 
 
 class Coordinator:

@@ -37,6 +37,7 @@ def load_spec_image(spec: PuzzleSpec) -> np.ndarray[Any, Any]:
     from agents.puzzle.images import fit_to, skimage_photograph
     from agents.puzzle.io import load_image
 
+    image: np.ndarray[Any, Any]
     if spec.image.startswith("skimage:"):
         image = skimage_photograph(spec.image.split(":", 1)[1])
     else:

@@ -82,7 +82,7 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
 
                 record = run_jisa_puzzle(image, piece_size, seed, mode, name=source)
                 record.pop("placement", None)
-                result = (record, None, None)
+                result = (record, None, None)  # type: ignore[assignment]
         for w in caught:
             if issubclass(w.category, UserWarning):
                 typer.echo(f"warning: {source}: {w.message}", err=True)

@@ -83,7 +83,8 @@ def wait_for_recorder(z: zenoh.Session, session: str, timeout_s: float) -> bool:
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if pub.matching_status.matching:
+            # (the stubs type matching_status as bool; it is a MatchingStatus)
+            if pub.matching_status.matching:  # type: ignore[attr-defined]
                 return True
             time.sleep(0.005)
         return False

@@ -17,6 +17,8 @@ from bus_schema import Envelope, Event, EventId, encode, key_expr
 
 from .bus import reliable_publisher
 
+__all__ = ["OutputPort", "reliable_publisher"]
+
 
 class OutputPort:
     def __init__(
