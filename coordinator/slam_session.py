@@ -108,7 +108,7 @@ def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None) -> 
 
 
 def slam_summary(events: list[Envelope]) -> dict[str, Any]:
-    from agents.robot.metrics import ate_rmse, map_scores, success
+    from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
 
     poses: dict[int, tuple[float, float, float]] = {}
     truth: dict[int, tuple[float, float, float]] = {}
@@ -146,12 +146,23 @@ def slam_summary(events: list[Envelope]) -> dict[str, Any]:
     precision = None
     if robot_map is not None:
         precision = map_scores(robot_map, geometry(), tgrid, tg).precision
+    check = overlay_check(est, gt) if len(scans) > 1 else None
+    headset_map = _fold(events, "arhmd", "headset")
+    robot_headset = None
+    if robot_map is not None and headset_map is not None:
+        from .map_merger import ar_merge, unknown_grid
+
+        robot_headset = ar_merge(robot_map, headset_map, unknown_grid(geometry()))
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
     return {
         "success": bool(len(scans) > 1 and success(est, gt, precision)),
         "robot_map_f1": map_f1(robot_map),
         "global_map_f1": map_f1(global_map),
+        "robot_headset_map_f1": map_f1(robot_headset),
+        "headset_map_f1": map_f1(headset_map),
+        "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
+        "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
         "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(scans) > 1 else None,
         "requests": dict(requests),
         "decisions": dict(decisions),

@@ -49,7 +49,7 @@ from coordinator.map_merger import apply_delta, delta_event
 
 COORDINATOR = "coordinator"
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
-DEFAULT_R_TH = 0.2
+DEFAULT_R_TH = 0.5
 
 FloatArray = NDArray[np.float64]
 

@@ -1,0 +1,1 @@
+"""The AR head-mounted display agent (the headset the supervisor wears)."""

@@ -1,0 +1,310 @@
+"""The simulated supervisor for collaborative SLAM: a person who knows the true floor
+plan, carries the headset, answers the robot's and the headset's requests after a
+latency, and edits the global map from what it sees. It also serves puzzle agents: any
+other request or event goes to the puzzle supervisor (`agents.supervisor.sim`), so one
+supervisor can serve a mixed session.
+
+Behaviour (config keys, defaults), all in simulated time and seeded:
+- latency: `latency_min_s` (0.5) + Exp(`latency_mean_s` (2.0) - min) after the offer;
+  `no_response_p` (0.05): the chance of not noticing a request; since the robot's and
+  the headset's requests wait for their answer, an unnoticed one is answered
+  `late_s` (30) later instead.
+- pose requests: approve when the estimate is within `approve_tol_m` (0.1) and
+  `approve_tol_deg` (2) of the truth, else `edit` with the true pose plus Gaussian
+  error `correction_error_m` (0.05) / `correction_error_deg` (1.0).
+- relocalisation requests: pause the walk, answer `edit` with the headset's pose,
+  then walk on.
+- map_area requests: answer `approve` at once (the robot has moved on), then walk the
+  configured `tours.map_area` route with the headset mapper on. At the start it
+  walks `tours.start` (around the obstacles the LiDAR cannot see) with the mapper on.
+- SA edits: every `sa_interval_s` (3.0) it compares the global map with the truth
+  within `sa_radius_m` (4.0) of where it stands, and sets at most `sa_max_cells` (100)
+  wrong cells per edit: true obstacle cells with no occupied cell within 0.1 m
+  (`map.set_cells` occupied: low and high obstacles, glass) and occupied cells farther
+  than 0.15 m from any obstacle (`map.set_cells` free). `sa` (true) switches this off.
+- it publishes `slam.finished` once the robot is finished, its walks are done, nothing
+  is pending, and its last look found nothing to edit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from agents.robot.agent import geometry_of
+from agents.robot.grid import GridGeometry, trace_rays
+from agents.sim.scenarios import scenario
+from bus_schema import Envelope, Event, key_expr
+from bus_schema.events import (
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    TimerFired,
+    TimerSet,
+)
+from bus_schema.interventions import HeadsetMapper, SetCells
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamTruth, SlamWalk
+from coordinator.map_merger import apply_delta
+
+from .sim import SimSupervisor, SimSupervisorState
+
+COORDINATOR = "coordinator"
+SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
+FloatArray = NDArray[np.float64]
+
+
+def truth_cells(config: Mapping[str, Any], g: GridGeometry) -> NDArray[np.bool_]:
+    """The true floor plan (every obstacle face, every height, glass) in grid `g`."""
+    world = scenario(str(config.get("scenario", "arena"))).world
+    grid = np.zeros((g.rows, g.cols), dtype=bool)
+    seg = np.concatenate([ob.edges() for ob in world.obstacles])
+    start, end = g.to_cells(seg[:, 0, :]), g.to_cells(seg[:, 1, :])
+    cols, rows, _ = trace_rays(start, end)
+    cols, rows = np.r_[cols, end[:, 0]], np.r_[rows, end[:, 1]]
+    ok = (rows >= 0) & (rows < g.rows) & (cols >= 0) & (cols < g.cols)
+    grid[rows[ok], cols[ok]] = True
+    return grid
+
+
+@dataclass
+class SlamSupervisorState:
+    agent_id: str
+    puzzle: SimSupervisorState
+    rng: np.random.Generator
+    geometry: GridGeometry
+    truth: NDArray[np.bool_]
+    truth_dist: NDArray[np.float64]
+    latency_mean_ns: float
+    latency_min_ns: int
+    no_response_p: float
+    late_ns: int
+    approve_tol_m: float
+    approve_tol_rad: float
+    corr_m: float
+    corr_rad: float
+    sa: bool
+    sa_interval_ns: int
+    sa_radius: float
+    sa_max_cells: int
+    tours: dict[str, FloatArray]
+    robot: FloatArray | None = None
+    headset: FloatArray | None = None
+    global_map: NDArray[np.int8] | None = None
+    started: bool = False
+    walk_queue: list[tuple[FloatArray, str | None]] = field(default_factory=list)
+    walking: tuple[FloatArray, str | None] | None = None
+    paused_for: str | None = None
+    planned: dict[str, HelpResponse] = field(default_factory=dict)
+    map_area_done: bool = False
+    next_sa_ns: int = 0
+    clean_looks: int = 0
+    robot_finished: bool = False
+    finished: bool = False
+    interventions: int = 0
+    counts: Counter[str] = field(default_factory=Counter)
+
+
+class SlamSupervisor:
+    kind = "slam-supervisor"
+    wants_clock = False
+
+    def __init__(self) -> None:
+        self.puzzle = SimSupervisor()
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> SlamSupervisorState:
+        g = geometry_of(config)
+        truth = truth_cells(config, g)
+        mean = float(config.get("latency_mean_s", 2.0))
+        low = float(config.get("latency_min_s", 0.5))
+        tours = {k: np.asarray(v, dtype=np.float64).reshape(-1, 2)
+                 for k, v in dict(config.get("tours", {})).items()}
+        return SlamSupervisorState(
+            agent_id=agent_id, puzzle=self.puzzle.init(agent_id, config, seed ^ 0x5A5A),
+            rng=np.random.default_rng(seed), geometry=g, truth=truth,
+            truth_dist=ndimage.distance_transform_edt(~truth) * g.delta,
+            latency_mean_ns=max(mean - low, 0.0) * 1e9, latency_min_ns=int(low * 1e9),
+            no_response_p=float(config.get("no_response_p", 0.05)),
+            late_ns=int(float(config.get("late_s", 30.0)) * 1e9),
+            approve_tol_m=float(config.get("approve_tol_m", 0.1)),
+            approve_tol_rad=math.radians(float(config.get("approve_tol_deg", 2.0))),
+            corr_m=float(config.get("correction_error_m", 0.05)),
+            corr_rad=math.radians(float(config.get("correction_error_deg", 1.0))),
+            sa=bool(config.get("sa", True)),
+            sa_interval_ns=int(float(config.get("sa_interval_s", 3.0)) * 1e9),
+            sa_radius=float(config.get("sa_radius_m", 4.0)),
+            sa_max_cells=int(config.get("sa_max_cells", 100)), tours=tours)
+
+    def subscriptions(
+        self, session: str, agent_id: str, config: Mapping[str, Any]
+    ) -> Sequence[str]:
+        return (*self.puzzle.subscriptions(session, agent_id, config),
+                key_expr(session, "*", SlamTruth.STREAM),
+                key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
+                key_expr(session, "*", SlamFinished.STREAM))
+
+    def digest(self, state: SlamSupervisorState) -> str:
+        text = repr((sorted(state.planned), state.interventions, sorted(state.counts.items()),
+                     state.rng.bit_generator.state["state"], self.puzzle.digest(state.puzzle)))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    # ------------------------------------------------------------ dispatch
+
+    def step(self, state: SlamSupervisorState, env: Envelope
+             ) -> tuple[SlamSupervisorState, Sequence[Event]]:
+        b = env.body
+        if isinstance(b, SlamTruth):
+            state.robot = np.asarray(b.robot, dtype=np.float64)
+            state.headset = np.asarray(b.headset, dtype=np.float64)
+            return state, self._look(state, env.stamp_ns)
+        if isinstance(b, SlamMapDelta):
+            if b.layer == "global":
+                state.global_map = apply_delta(state.global_map, b.keyframe, b.rows, b.cols,
+                                               b.index, b.values)
+            return state, ()
+        if isinstance(b, SlamFinished):
+            if env.source != state.agent_id:
+                state.robot_finished = True
+            return state, ()
+        if isinstance(b, HelpRequest) and b.task in SLAM_TASKS:
+            return state, self._offered(state, env, b)
+        if isinstance(b, HelpTimeout) and b.request_id in state.planned:
+            state.planned.pop(b.request_id, None)
+            return state, ()
+        if isinstance(b, TimerFired) and b.timer_id.startswith("slam-answer:"):
+            return state, self._answer(state, b.timer_id[len("slam-answer:"):])
+        state.puzzle, out = self.puzzle.step(state.puzzle, env)
+        return state, out
+
+    # ------------------------------------------------------------ SC: answering
+
+    def _latency(self, state: SlamSupervisorState) -> int:
+        lat = state.latency_min_ns + (int(state.rng.exponential(state.latency_mean_ns))
+                                      if state.latency_mean_ns > 0 else 0)
+        if state.rng.random() < state.no_response_p:
+            state.counts["noticed_late"] += 1
+            lat += state.late_ns
+        return lat
+
+    def _offered(self, state: SlamSupervisorState, env: Envelope, req: HelpRequest
+                 ) -> list[Event]:
+        rid = req.request_id
+        if rid in state.planned:
+            return []
+        if req.task == "map_area":
+            state.counts["map_area"] += 1
+            if state.map_area_done or "map_area" not in state.tours:
+                return [HelpResponse(rid, "approve", state.agent_id)]
+            # Acknowledge at once (the robot has moved on: hold_and_continue), then walk.
+            state.map_area_done = True
+            state.walk_queue.append((state.tours["map_area"], None))
+            return [HelpResponse(rid, "approve", state.agent_id), *self._walk_next(state)]
+        out: list[Event] = []
+        if req.task == "hmd_relocalize":
+            state.paused_for = rid
+            out.append(SlamWalk(np.zeros((0, 2)), paused=True))
+            state.planned[rid] = HelpResponse(rid, "edit", state.agent_id)  # filled at answer
+        else:
+            state.planned[rid] = self._judge_pose(state, req)
+        return [*out, TimerSet(f"slam-answer:{rid}", env.stamp_ns + self._latency(state),
+                               "answer")]
+
+    def _judge_pose(self, state: SlamSupervisorState, req: HelpRequest) -> HelpResponse:
+        rid = req.request_id
+        if state.robot is None:
+            return HelpResponse(rid, "approve", state.agent_id)
+        est = np.asarray(req.payload.get("pose", (0.0, 0.0, 0.0)), dtype=np.float64)
+        err_xy = float(np.hypot(*(est[:2] - state.robot[:2])))
+        err_th = abs(float((est[2] - state.robot[2] + np.pi) % (2 * np.pi) - np.pi))
+        if err_xy <= state.approve_tol_m and err_th <= state.approve_tol_rad:
+            state.counts["pose_approve"] += 1
+            return HelpResponse(rid, "approve", state.agent_id)
+        state.counts["pose_edit"] += 1
+        n = state.rng.standard_normal(3)
+        x, y = state.robot[:2] + n[:2] * state.corr_m
+        th = state.robot[2] + n[2] * state.corr_rad
+        return HelpResponse(rid, "edit", state.agent_id,
+                            edit={"x": round(float(x), 4), "y": round(float(y), 4),
+                                  "theta": round(float(th), 5)})
+
+    def _answer(self, state: SlamSupervisorState, rid: str) -> list[Event]:
+        resp = state.planned.pop(rid, None)
+        if resp is None:
+            return []
+        out: list[Event] = []
+        if rid == state.paused_for:
+            state.paused_for = None
+            pose = state.headset if state.headset is not None else np.zeros(3)
+            resp = HelpResponse(rid, "edit", state.agent_id,
+                                edit={"x": round(float(pose[0]), 4), "y": round(float(pose[1]), 4),
+                                      "theta": round(float(pose[2]), 5)})
+            state.counts["relocalized"] += 1
+            out.append(SlamWalk(np.zeros((0, 2)), paused=False))
+        return [resp, *out]
+
+    # ------------------------------------------------------------ walking and looking
+
+    def _iv(self, state: SlamSupervisorState, target: str, body: Any) -> Intervention:
+        state.interventions += 1
+        return Intervention(f"{state.agent_id}-iv{state.interventions}", target, body,
+                            state.agent_id)
+
+    def _walk_next(self, state: SlamSupervisorState) -> list[Event]:
+        if state.walking is not None or not state.walk_queue:
+            return []
+        state.walking = state.walk_queue.pop(0)
+        return [self._iv(state, "arhmd", HeadsetMapper(True)),
+                SlamWalk(state.walking[0].astype(np.float64))]
+
+    def _look(self, state: SlamSupervisorState, now_ns: int) -> list[Event]:
+        out: list[Event] = []
+        if not state.started:
+            state.started = True
+            if "start" in state.tours:
+                state.walk_queue.insert(0, (state.tours["start"], None))
+            out += self._walk_next(state)
+        assert state.headset is not None
+        if state.walking is not None and \
+                np.hypot(*(state.walking[0][-1] - state.headset[:2])) < 1e-6:
+            rid = state.walking[1]
+            state.walking = None
+            state.clean_looks = 0
+            if rid is not None:
+                out.append(HelpResponse(rid, "approve", state.agent_id))
+            out += self._walk_next(state)
+        if now_ns >= state.next_sa_ns and state.global_map is not None:
+            state.next_sa_ns = now_ns + state.sa_interval_ns
+            edits = self._edits(state) if state.sa else []
+            state.clean_looks = 0 if edits else state.clean_looks + 1
+            out += edits
+        if not state.finished and state.robot_finished and state.walking is None and \
+                not state.walk_queue and not state.planned and state.clean_looks >= 2:
+            state.finished = True
+            out.append(SlamFinished(detail=f"{state.interventions} interventions"))
+        return out
+
+    def _edits(self, state: SlamSupervisorState) -> list[Event]:
+        g, m = state.geometry, state.global_map
+        assert m is not None and state.headset is not None
+        xs, ys = g.cell_centers()
+        near = ((xs[None, :] - state.headset[0]) ** 2 + (ys[:, None] - state.headset[1]) ** 2
+                <= state.sa_radius ** 2)
+        occ = m == 100
+        covered = ndimage.binary_dilation(occ, iterations=2)
+        missing = state.truth & ~covered & near
+        spurious = occ & (state.truth_dist > 0.15) & near
+        out: list[Event] = []
+        for mask, occupied in ((missing, True), (spurious, False)):
+            rc = np.argwhere(mask)[: state.sa_max_cells].astype(np.int32)
+            if len(rc):
+                state.counts["cells_set_occupied" if occupied else "cells_set_free"] += len(rc)
+                out.append(self._iv(state, COORDINATOR, SetCells(rc, occupied)))
+        return out
