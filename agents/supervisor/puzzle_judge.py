@@ -2,22 +2,31 @@
 whether two pieces sit right relative to each other, which pieces of a cluster are
 misplaced, and where the trim frame belongs.
 
-A cluster row `(piece, y, x, t)` shows original piece `origin[piece]`, at original cell
-`(r, c)`, turned by `q = (turns[piece] + t) % 4`. If the cluster is assembled right, the
-whole image has been turned by `q` and shifted: `(y, x) = turn(r, c, q) + offset`. Pieces
-that agree on `(q, offset)` are consistent with each other; the largest such group is
-what a person looking at the cluster would call the correct part.
+A cluster row `(piece, y, x, t)` shows original piece `o` at original cell `(r, c)`,
+turned by `q` quarter turns. If the cluster is assembled right, the whole image has
+been turned by `q` and shifted: `(y, x) = turn(r, c, q) + offset`. Pieces that agree on
+`(q, offset)` are consistent with each other; the largest such group is what a person
+looking at the cluster would call the correct part.
+
+A person judges by what they see, not by piece identity: pieces that are
+pixel-identical (flat sky, a black background), or identical to a turned copy of
+themselves, are interchangeable. So each shown piece has a set of candidate
+`(original, turns)` explanations, every one with the same pixels, and two pieces are
+consistent when some pair of their explanations implies the same pose.
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from agents.puzzle.tbr import turn_coords
+
+Pose = tuple[int, int, int]
 
 
 @dataclass(frozen=True)
@@ -26,40 +35,72 @@ class Truth:
     cols: int
     origin: np.ndarray[Any, Any]
     turns: np.ndarray[Any, Any]
+    #: piece -> every (original, turns) whose pixels equal what the piece shows
+    explanations: tuple[tuple[tuple[int, int], ...], ...] = field(default=())
 
-    def pose(self, piece: int, y: int, x: int, t: int) -> tuple[int, int, int]:
-        """(q, offset_y, offset_x) the piece implies for its whole cluster."""
-        r, c = divmod(int(self.origin[piece]), self.cols)
-        q = (int(self.turns[piece]) + t) % 4
-        ty, tx = turn_coords(r, c, q)
-        return q, y - ty, x - tx
+    @staticmethod
+    def with_pieces(rows: int, cols: int, origin: np.ndarray[Any, Any],
+                    turns: np.ndarray[Any, Any], pieces: np.ndarray[Any, Any]) -> Truth:
+        """Truth that knows which pieces look alike (from the shuffled pixels)."""
+        n = len(origin)
+        original = np.empty_like(pieces)
+        for k in range(n):
+            original[int(origin[k])] = np.rot90(pieces[k], -int(turns[k]))
+        looks: dict[bytes, list[tuple[int, int]]] = {}
+        for o in range(n):
+            for t in range(4):
+                key = hashlib.sha1(np.ascontiguousarray(np.rot90(original[o], t)).tobytes())
+                looks.setdefault(key.digest(), []).append((o, t))
+        expl = tuple(tuple(sorted(set(looks[hashlib.sha1(
+            np.ascontiguousarray(pieces[k]).tobytes()).digest()]))) for k in range(n))
+        return Truth(rows, cols, origin, turns, expl)
+
+    def _explanations(self, piece: int) -> tuple[tuple[int, int], ...]:
+        if self.explanations:
+            return self.explanations[piece]
+        return ((int(self.origin[piece]), int(self.turns[piece])),)
+
+    def poses(self, piece: int, y: int, x: int, t: int) -> set[Pose]:
+        """Every (q, offset_y, offset_x) the piece could imply for its whole cluster."""
+        out = set()
+        for o, tau in self._explanations(piece):
+            r, c = divmod(o, self.cols)
+            q = (tau + t) % 4
+            ty, tx = turn_coords(r, c, q)
+            out.add((q, y - ty, x - tx))
+        return out
 
     def pair_correct(self, layout: np.ndarray[Any, Any], a: int, b: int) -> bool:
         rows = {int(r[0]): r for r in layout}
         pa, pb = rows[a], rows[b]
-        return self.pose(a, int(pa[1]), int(pa[2]), int(pa[3])) == \
-            self.pose(b, int(pb[1]), int(pb[2]), int(pb[3]))
+        return bool(self.poses(a, int(pa[1]), int(pa[2]), int(pa[3])) &
+                    self.poses(b, int(pb[1]), int(pb[2]), int(pb[3])))
 
-    def groups(self, layout: np.ndarray[Any, Any]) -> Counter[tuple[int, int, int]]:
-        return Counter(self.pose(int(p), int(y), int(x), int(t)) for p, y, x, t in
-                       layout[:, :4])
+    def _votes(self, layout: np.ndarray[Any, Any]) -> tuple[Counter[Pose], list[set[Pose]]]:
+        sets = [self.poses(int(p), int(y), int(x), int(t)) for p, y, x, t in layout[:, :4]]
+        votes: Counter[Pose] = Counter()
+        for s in sets:
+            votes.update(s)
+        return votes, sets
+
+    def best_pose(self, layout: np.ndarray[Any, Any]) -> Pose:
+        votes, _ = self._votes(layout)
+        return min(votes, key=lambda k: (-votes[k], k))
 
     def misplaced(self, layout: np.ndarray[Any, Any]) -> list[int]:
-        """Pieces of a cluster that are not in its largest consistent group (ties: the
-        smallest pose wins, so the answer is deterministic)."""
+        """Pieces of a cluster that fit nowhere in its largest consistent group (ties:
+        the smallest pose wins, so the answer is deterministic)."""
         if len(layout) < 2:
             return []
-        counts = self.groups(layout)
-        best = min(counts, key=lambda k: (-counts[k], k))
-        return sorted(int(p) for p, y, x, t in layout[:, :4]
-                      if self.pose(int(p), int(y), int(x), int(t)) != best)
+        votes, sets = self._votes(layout)
+        best = min(votes, key=lambda k: (-votes[k], k))
+        return sorted(int(row[0]) for row, s in zip(layout, sets, strict=True) if best not in s)
 
     def best_frame(self, layout: np.ndarray[Any, Any]) -> dict[str, int]:
         """The frame over `layout` that holds the image where its largest consistent
         group says it is: top-left (y, x) and turns (0 or 1; a half turn is the same
         solution for the metrics)."""
-        counts = self.groups(layout)
-        q, oy, ox = min(counts, key=lambda k: (-counts[k], k))
+        q, oy, ox = self.best_pose(layout)
         corners = [turn_coords(r, c, q) for r, c in ((0, 0), (0, self.cols - 1),
                                                       (self.rows - 1, 0),
                                                       (self.rows - 1, self.cols - 1))]

@@ -35,7 +35,7 @@ from bus_schema.events import (
     TimerSet,
 )
 from bus_schema.interventions import DeletePieces
-from bus_schema.puzzle import PuzzleClusters, PuzzleTruth
+from bus_schema.puzzle import PuzzleClusters, PuzzleTask, PuzzleTruth
 
 from .puzzle_judge import Truth
 
@@ -61,6 +61,7 @@ class SimSupervisorState:
     sa_max_interventions: int
     judge_trim: bool
     truths: dict[str, Truth] = field(default_factory=dict)
+    pieces: dict[str, Any] = field(default_factory=dict)
     planned: dict[str, Planned] = field(default_factory=dict)
     next_sa_ns: dict[str, int] = field(default_factory=dict)
     sa_done: Counter[str] = field(default_factory=Counter)
@@ -93,6 +94,7 @@ class SimSupervisor:
             key_expr(session, COORDINATOR, HelpRequest.STREAM),
             key_expr(session, COORDINATOR, HelpTimeout.STREAM),
             key_expr(session, "*", PuzzleTruth.STREAM),
+            key_expr(session, "*", PuzzleTask.STREAM),
             key_expr(session, "*", PuzzleClusters.STREAM),
         )
 
@@ -104,8 +106,15 @@ class SimSupervisor:
     def step(self, state: SimSupervisorState, env: Envelope
              ) -> tuple[SimSupervisorState, Sequence[Event]]:
         b = env.body
+        if isinstance(b, PuzzleTask):
+            state.pieces[b.target] = b.pieces
+            return state, ()
         if isinstance(b, PuzzleTruth):
-            state.truths[b.target] = Truth(b.rows, b.cols, b.origin, b.turns)
+            # A person sees pixels: with the pieces, look-alike pieces are interchangeable.
+            pieces = state.pieces.get(b.target)
+            state.truths[b.target] = (
+                Truth.with_pieces(b.rows, b.cols, b.origin, b.turns, pieces)
+                if pieces is not None else Truth(b.rows, b.cols, b.origin, b.turns))
             return state, ()
         if isinstance(b, HelpRequest):
             return state, self._offered(state, env, b)
