@@ -98,6 +98,11 @@ def launch(
                               ] = False,
     rrd: Annotated[bool, typer.Option("--rrd", help="Also write DIR/session.rrd (Rerun) at "
                                       "the end.")] = False,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Stream the session live to a Rerun "
+                                        "viewer (spawned, or --rerun-url).")] = False,
+    rerun_url: Annotated[str | None, typer.Option(help="With --rerun: a running viewer, e.g. "
+                                                  "rerun+http://127.0.0.1:9876/proxy.")
+                         ] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
@@ -124,7 +129,10 @@ def launch(
         raise _fail(str(exc)) from None
     out_dir = out or Path("runs") / sid
     _sigterm_interrupts()
-    result = Launcher(sc, seed, out_dir, sid, router=router).run()
+    live = None
+    if rerun:
+        live = ["--url", rerun_url] if rerun_url else ["--spawn"]
+    result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live).run()
     s = result.summary
     if rrd and (out_dir / "session.mcap").exists():
         from viewer.rrd import convert
@@ -293,19 +301,41 @@ def inspect(
 
 @app.command()
 def view(
-    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
-    out: Annotated[Path, typer.Option("-o", "--out", help="The .rrd file to write.")],
+    recording: Annotated[Path | None, typer.Argument(help="A session.mcap (not with "
+                                                     "--live).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="The .rrd file to write.")
+                   ] = None,
+    live: Annotated[str | None, typer.Option("--live", help="Project session S live from "
+                                             "the bus instead of a recording.")] = None,
+    url: Annotated[str | None, typer.Option(help="With --live: stream to a running viewer, "
+                                            "e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="With --live: spawn a viewer.")
+                     ] = False,
+    connect: Connect = None,
+    mode: Mode = "peer",
 ) -> None:
     """Convert a recording to a Rerun file with a saved blueprint (open it with
-    `rerun FILE.rrd`)."""
+    `rerun FILE.rrd`), or with --live project a running session as it happens."""
     import time
 
+    if out is not None and out.suffix != ".rrd":
+        raise _fail("the output file must end in .rrd")
+    if live is not None:
+        from viewer.live import run_live
+
+        if recording is not None:
+            raise _fail("--live projects the bus: give no recording")
+        if out is None and url is None and not spawn:
+            raise _fail("--live needs somewhere to go: -o FILE.rrd, --url or --spawn")
+        n = run_live(live, _bus(mode, connect, None), out, url, spawn)
+        typer.echo(f"{n} events projected live", err=True)
+        return
     from viewer.rrd import convert
 
-    if not recording.is_file():
+    if recording is None or not recording.is_file():
         raise _fail(f"{recording} is not a file")
-    if out.suffix != ".rrd":
-        raise _fail("the output file must end in .rrd")
+    if out is None:
+        raise _fail("give -o FILE.rrd")
     t = time.perf_counter()
     n = convert(recording, out)
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")

@@ -40,6 +40,7 @@ from .scenarios import Scenario
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
 RECORDER_ID = "recorder"
+VIEWER_ID = "viewer"
 
 
 @dataclass
@@ -151,7 +152,7 @@ def default_session_id(scenario: str, seed: int) -> str:
 class Launcher:
     def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
                  router: str | None = None, console: Console | None = None,
-                 start_timeout_s: float = 30.0) -> None:
+                 start_timeout_s: float = 30.0, live_view: list[str] | None = None) -> None:
         self.scenario = scenario
         self.seed = seed
         self.out_dir = out_dir
@@ -161,6 +162,9 @@ class Launcher:
         self.start_timeout_s = start_timeout_s
         self.children: list[Child] = []
         self.watch = _Watch()
+        self.live_view = live_view
+        """Extra arguments of a `jisa view --live` child (e.g. ["--url", URL] or
+        ["-o", FILE]); None: no live viewer."""
 
     # ------------------------------------------------------------ helpers
 
@@ -177,7 +181,7 @@ class Launcher:
                 if c.poll() is not None:
                     return f"{c.describe_death()}"
             with self.watch.lock:
-                hellos = set(self.watch.hellos) | {RECORDER_ID}
+                hellos = set(self.watch.hellos) | {RECORDER_ID, VIEWER_ID}
                 if names <= self.watch.alive and names <= hellos:
                     return None
             time.sleep(0.02)
@@ -242,6 +246,13 @@ class Launcher:
                       transient=False) as display:
                 recorder.start()
                 why = self._wait_alive({RECORDER_ID}, [recorder])
+                if why is None and self.live_view is not None:
+                    viewer = Child(VIEWER_ID, cli_command(
+                        "view", "--live", self.session, *self.live_view,
+                        *self._child_bus_args(hub)), logs / "viewer.log")
+                    self.children.append(viewer)
+                    viewer.start()
+                    why = self._wait_alive({VIEWER_ID}, [viewer])
                 if why is None:
                     for c in agents:
                         c.start()
@@ -269,6 +280,7 @@ class Launcher:
                 display.update(self._table(sim_ns / 1e9))
                 time.sleep(0.2)  # let session.end reach the recorder
                 stop_all(agents)
+                stop_all([c for c in self.children if c.name == VIEWER_ID], timeout_s=30.0)
                 stop_all([recorder], timeout_s=30.0)
         finally:
             stop_all(self.children, timeout_s=5.0)

@@ -236,7 +236,6 @@ def blueprint(st: ViewState) -> rrb.Blueprint:
             rrb.Spatial2DView(name=f"{agent} under review", origin=f"puzzle/{agent}/review"),
             rrb.TimeSeriesView(name=f"{agent} completion", origin=f"puzzle/{agent}/completion"),
         ))
-    from . import slam_projection
 
     views += slam_projection.views(st)
     views.append(rrb.TextLogView(name="requests, interventions, errors", origin="log"))
@@ -259,15 +258,23 @@ def _image(img: np.ndarray[Any, Any]) -> Any:
     return rr.Image(img).compress(jpeg_quality=85)
 
 
-def project(events: Iterable[Envelope], rec: rr.RecordingStream) -> ViewState:
-    from . import slam_projection  # noqa: F401 - registers the SLAM projectors
+def project_one(rec: rr.RecordingStream, st: ViewState, e: Envelope, index: int) -> None:
+    """Project one event at position `index` of the stream (the `event` timeline)."""
+    fn = PROJECTORS.get(type(e.body))
+    if fn is None:
+        return
+    if isinstance(e.body, PuzzleTask) and e.body.target not in st.puzzles:
+        st.puzzles.append(e.body.target)
+    rec.set_time("event", sequence=index)
+    rec.set_time("sim_time", duration=e.stamp_ns / 1e9)
+    fn(rec, st, e)
 
+
+def project(events: Iterable[Envelope], rec: rr.RecordingStream) -> ViewState:
     st = ViewState()
     for i, e in enumerate(events):
-        fn = PROJECTORS.get(type(e.body))
-        if fn is None:
-            continue
-        rec.set_time("event", sequence=i)
-        rec.set_time("sim_time", duration=e.stamp_ns / 1e9)
-        fn(rec, st, e)
+        project_one(rec, st, e, i)
     return st
+
+
+from . import slam_projection  # noqa: E402 - registers the SLAM projectors

@@ -63,3 +63,22 @@ def test_view_rejects_bad_arguments(tmp_path: Path) -> None:
                                      str(tmp_path / "x.rrd")), capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 2 and "is not a file" in res.stderr
+
+
+def test_live_projection_of_a_running_session(tmp_path: Path) -> None:
+    """`jisa view --live` as a child of the session, writing the live stream to a file."""
+    import rerun.chunk as rc
+
+    live = tmp_path / "live.rrd"
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0})
+    result = Launcher(sc, 1, tmp_path / "run", "live1", console=Console(quiet=True),
+                      live_view=["-o", str(live)]).run()
+    assert result.ok, result.reason
+    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(live)], capture_output=True,
+                         text=True, timeout=120)
+    assert ver.returncode == 0, ver.stdout + ver.stderr
+    reader = rc.RrdReader(live)
+    [recording] = reader.recordings()
+    paths = set(reader.store(store=recording).schema().entity_paths())
+    assert {"/puzzle/puzzle1/solved", "/puzzle/puzzle2/solved", "/log"} <= paths
+    assert reader.blueprints()
