@@ -221,7 +221,7 @@ class RobotAgent:
         n = state.slam.config.particles
         ratio = o.n_eff / n
         if state.mode != "jisa" or state.phase != "driving" or ratio >= state.r_th or \
-                state.updates_since_answer < state.cooldown_updates:
+                state.updates_since_answer < state.cooldown_updates or state.slam.updates == 0:
             return False
         state.requests += 1
         state.pending = f"{state.agent_id}-{state.requests}"

@@ -1,0 +1,180 @@
+"""The SLAM reducers fed plain event lists: the robot's two SCs, the headset's
+tracking loss, the coordinator's map edits and bad input, the world's motion."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.arhmd.agent import HeadsetAgent
+from agents.robot.agent import RobotAgent
+from agents.sim.world_agent import WorldAgent
+from bus_schema import Envelope, Event
+from bus_schema.events import AgentHello, Clock, Error, HelpRequest, HelpResponse, Intervention
+from bus_schema.interventions import CorrectPose, DrawLine, HeadsetMapper, SetCells
+from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan, SlamTruth
+from coordinator.slam_coordinator import SlamCoordinator
+from coordinator.slam_session import ARENA_GEOMETRY
+
+G = ARENA_GEOMETRY
+
+
+class Feed:
+    def __init__(self, reducer: Any, agent_id: str, config: dict[str, Any]) -> None:
+        self.r = reducer
+        self.state = reducer.init(agent_id, config, 7)
+        self.seq: dict[str, int] = {}
+        self.t = 0
+
+    def __call__(self, source: str, body: Event, dt_ns: int = 100_000_000) -> list[Event]:
+        self.t += dt_ns
+        seq = self.seq.get(source, 0)
+        self.seq[source] = seq + 1
+        self.state, out = self.r.step(self.state, Envelope("s", source, seq, self.t, body))
+        return list(out)
+
+
+def _drive(world: Feed, robot: Feed, ticks: int) -> list[Event]:
+    """Close the loop world -> robot -> world for some ticks; the robot's outputs."""
+    outs: list[Event] = []
+    for _ in range(ticks):
+        for ev in world("launcher", Clock()):
+            if isinstance(ev, SlamScan):
+                for o in robot("world", ev, 0):
+                    outs.append(o)
+                    if isinstance(o, SlamCmd):
+                        world("robot", o, 0)
+    return outs
+
+
+def _pair(**robot_cfg: Any) -> tuple[Feed, Feed]:
+    from agents.sim.world_agent import start_pose
+
+    start = list(start_pose("arena"))
+    world = Feed(WorldAgent(), "world", {"scenario": "arena", "start": start})
+    robot = Feed(RobotAgent(), "robot", {"geometry": G, "start": start, "particles": 8,
+                                         **robot_cfg})
+    return world, robot
+
+
+def test_low_n_eff_stops_the_robot_until_the_supervisor_answers() -> None:
+    world, robot = _pair(r_th=1.01, goals=[[8.5, 1.0]])  # every full update asks
+    outs = _drive(world, robot, 40)
+    req = next(o for o in outs if isinstance(o, HelpRequest))
+    assert req.task == "pose_estimation" and req.no_response_strategy == "wait"
+    assert req.blocking and req.sc_metric == "n_eff_ratio" and req.sc_value < req.sc_threshold
+    stop = outs[outs.index(req) - 1]
+    assert isinstance(stop, SlamCmd) and (stop.v, stop.w) == (0.0, 0.0)
+    pose = world.state.truth.copy()
+    more = _drive(world, robot, 30)
+    assert not any(isinstance(o, HelpRequest) for o in more)  # one question at a time
+    assert np.allclose(world.state.truth, pose)  # nothing moves while it waits
+    # a correction: particles drawn around the human pose, a corrected estimate out
+    truth = world.state.truth
+    out = robot("coordinator", HelpResponse(req.request_id, "edit", "supervisor", edit={
+        "x": float(truth[0]), "y": float(truth[1]), "theta": float(truth[2])}))
+    corrected = [o for o in out if isinstance(o, SlamPose)]
+    assert corrected and corrected[0].corrected
+    assert np.hypot(*(np.array(corrected[0].pose[:2]) - truth[:2])) < 0.3
+    assert any(isinstance(o, SlamCmd) and (o.v, o.w) != (0.0, 0.0)
+               for o in out + _drive(world, robot, 3))  # it drives on
+
+
+def test_bad_pose_answers_and_interventions_are_rejected() -> None:
+    world, robot = _pair(r_th=1.01, goals=[[8.5, 1.0]])
+    req = next(o for o in _drive(world, robot, 40) if isinstance(o, HelpRequest))
+    out = robot("coordinator", HelpResponse(req.request_id, "edit", "supervisor",
+                                            edit={"x": "a", "y": 0, "theta": 0}))
+    assert any(isinstance(o, Error) for o in out)
+    out = robot("coordinator", Intervention("i1", "robot", CorrectPose(500.0, 0.0, 0.0)))
+    assert isinstance(out[0], Error) and "outside the map" in out[0].reason
+    out = robot("coordinator", Intervention("i2", "robot", HeadsetMapper(True)))
+    assert isinstance(out[0], Error)
+    out = robot("coordinator", Intervention("i3", "robot", CorrectPose(1.0, 1.0, 0.0)))
+    assert isinstance(out[0], SlamPose) and out[0].corrected
+
+
+def test_unreachable_goal_asks_for_the_area_and_moves_on() -> None:
+    world, robot = _pair(goals=[[20.0, 4.0], [3.0, 1.0]], r_th=0.0)
+    outs = _drive(world, robot, 5)
+    req = next(o for o in outs if isinstance(o, HelpRequest))
+    assert req.task == "map_area" and req.no_response_strategy == "hold_and_continue"
+    assert not req.blocking and req.payload["goal"] == [20.0, 4.0]
+    assert robot.state.goal == 1  # on to the next goal without waiting
+    x0 = world.state.truth[0]
+    outs = _drive(world, robot, 120)
+    assert world.state.truth[0] > x0 + 1.0
+    assert any(isinstance(o, SlamFinished) for o in outs)
+
+
+def _mapper(on: bool) -> Intervention:
+    return Intervention("iv", "arhmd", HeadsetMapper(on), "supervisor")
+
+
+def test_headset_maps_only_when_on_and_pauses_on_tracking_loss() -> None:
+    h = Feed(HeadsetAgent(), "arhmd", {"geometry": G, "loss_p": 1.0, "publish_every": 1})
+    truth = SlamTruth(0, (1.0, 1.0, 0.0), (3.0, 2.5, 0.0))
+    assert h("world", truth) == []  # mapper off
+    h("coordinator", _mapper(True))
+    out = h("world", truth)
+    d = out[0]
+    assert isinstance(d, SlamMapDelta) and d.layer == "headset" and d.keyframe
+    assert (d.values == 100).sum() > 50
+    corridor = SlamTruth(1, (1.0, 1.0, 0.0), (18.0, 4.0, 0.0))  # poorly textured walls
+    out = h("world", corridor)
+    req = next(o for o in out if isinstance(o, HelpRequest))
+    assert req.task == "hmd_relocalize"
+    assert h("world", corridor) == []  # stopped mapping
+    assert isinstance(h("coordinator", HelpResponse("arhmd-9", "approve", "s"))[0], Error)
+    h("coordinator", HelpResponse(req.request_id, "edit", "supervisor"))
+    out = h("world", corridor)  # the grace period after relocalising: maps again
+    assert out and isinstance(out[0], SlamMapDelta)
+
+
+def _coordinator() -> Feed:
+    c = Feed(SlamCoordinator(), "coordinator", {"geometry": G, "supervisors": ["supervisor"]})
+    c("arhmd", AgentHello("arhmd", "arhmd", {}, 0, "v"))
+    c("robot", AgentHello("robot", "robot", {}, 0, "v"))
+    return c
+
+
+def _key(values: np.ndarray, layer: str = "robot") -> SlamMapDelta:
+    return SlamMapDelta(layer, 0, True, G["x0"], G["y0"], G["delta"], G["rows"],  # type: ignore[arg-type]
+                        G["cols"], np.zeros(0, np.int64), values.reshape(-1).astype(np.int8))
+
+
+def test_coordinator_merges_edits_and_maps_and_rejects_bad_edits() -> None:
+    c = _coordinator()
+    robot = np.full((G["rows"], G["cols"]), -1, np.int8)
+    robot[10, 10:20] = 0
+    out = c("robot", _key(robot))
+    assert isinstance(out[0], SlamMapDelta) and out[0].layer == "global"
+    headset = np.full_like(robot, -1)
+    headset[10, 12] = 100
+    out = c("arhmd", _key(headset, "headset"))
+    g = c.state.maps.global_map
+    assert g[10, 12] == 100 and g[10, 11] == 0  # occupied wins over free
+    out = c("supervisor", Intervention("e1", "coordinator", SetCells(
+        np.array([[10, 12], [10, 13]], np.int32), occupied=False), "supervisor"))
+    assert c.state.maps.global_map[10, 12] == 0 and out[0].layer == "global"  # type: ignore[attr-defined]
+    before = c.state.maps.global_map.copy()
+    out = c("supervisor", Intervention("e2", "coordinator", DrawLine(0, 0, 0, 10_000),
+                                       "supervisor"))
+    assert isinstance(out[0], Error) and "outside" in out[0].reason
+    out = c("robot", Intervention("e3", "coordinator", DrawLine(0, 0, 0, 5), "robot"))
+    assert isinstance(out[0], Error)
+    assert (c.state.maps.global_map == before).all()
+    out = c("supervisor", HelpResponse("nobody-1", "approve", "supervisor"))
+    assert isinstance(out[0], Error)
+
+
+def test_world_moves_by_the_command_and_scans_every_other_tick() -> None:
+    w = Feed(WorldAgent(), "world", {"scenario": "arena"})
+    first = w("launcher", Clock())
+    assert [type(e) for e in first] == [SlamScan, SlamTruth]
+    w("robot", SlamCmd(0.5, 0.0), 0)
+    outs = [e for _ in range(10) for e in w("launcher", Clock())]
+    assert sum(isinstance(e, SlamScan) for e in outs) == 5
+    assert abs(w.state.truth[0] - 1.5) < 1e-6  # 10 ticks of 0.1 s at 0.5 m/s
+    assert abs(w.state.odom[0] - 1.5) < 0.1 and w.state.odom[0] != w.state.truth[0]
