@@ -163,11 +163,16 @@ class NodeShell:
     def _loop(self) -> None:
         next_heartbeat = time.monotonic() + self.cfg.heartbeat_s
         while True:
+            if self._stop.is_set():
+                # What had arrived when the stop came is processed; nothing after it,
+                # or a busy bus would keep the agent from ever stopping.
+                for _ in range(self._inbox.qsize()):
+                    self.handle(*self._inbox.get_nowait())
+                return
             try:
                 key, data = self._inbox.get(timeout=0.05)
             except queue.Empty:
-                if self._stop.is_set():
-                    return
+                pass
             else:
                 self.handle(key, data)
                 if self.cfg.lockstep and self._inbox.empty():
