@@ -118,7 +118,7 @@ def _response(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     req = st.requests.get(b.request_id)
     _text(rec, f"{b.responder} answered {b.request_id}: {b.decision}"
                + (f" {b.edit}" if b.edit else ""))
-    if req is not None:
+    if req is not None and req.requester in st.pieces:
         rec.log(f"puzzle/{req.requester}/review", rr.Clear(recursive=True))
 
 
@@ -128,7 +128,7 @@ def _timeout(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     assert isinstance(b, HelpTimeout)
     _text(rec, f"no response to {b.request_id}: {b.strategy} -> {b.outcome}", "WARN")
     req = st.requests.get(b.request_id)
-    if req is not None and b.outcome != "rerequest":
+    if req is not None and b.outcome != "rerequest" and req.requester in st.pieces:
         rec.log(f"puzzle/{req.requester}/review", rr.Clear(recursive=True))
 
 
@@ -136,8 +136,10 @@ def _timeout(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
 def _intervention(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, Intervention)
-    if e.source == "coordinator":
-        _text(rec, f"intervention {b.intervention_id} by {b.responder} on {b.target}: "
+    # Routed interventions come from the coordinator; map edits stay with it, so those
+    # are shown as the supervisor sent them.
+    if e.source == "coordinator" or b.target == "coordinator":
+        _text(rec, f"intervention {b.intervention_id} by {b.responder or e.source} on {b.target}: "
                    f"{type(b.body).TYPE} {_describe(b.body)}")
 
 

@@ -40,6 +40,8 @@ class SlamView:
     track: list[tuple[float, float]] = field(default_factory=list)
     truth: list[tuple[float, float]] = field(default_factory=list)
     geometry: tuple[float, float, float, int, int] | None = None
+    """The reference grid (the global map's, else the first seen): pixels of the view."""
+    placed: dict[str, tuple[float, float, float, int, int]] = field(default_factory=dict)
 
 
 def _slam(st: ViewState) -> SlamView:
@@ -57,7 +59,7 @@ def _pixels(geom: tuple[float, float, float, int, int], xy: np.ndarray[Any, Any]
     return np.column_stack([(xy[:, 0] - x0) / delta, rows - (xy[:, 1] - y0) / delta])
 
 
-def _map_image(grid: np.ndarray[Any, Any]) -> Any:
+def _map_image(grid: np.ndarray[Any, Any], draw_order: float) -> Any:
     import cv2
 
     img = np.full(grid.shape, 128, np.uint8)  # unknown: grey
@@ -65,7 +67,16 @@ def _map_image(grid: np.ndarray[Any, Any]) -> Any:
     img[grid >= 50] = 0
     ok, png = cv2.imencode(".png", np.ascontiguousarray(img[::-1]))
     assert ok
-    return rr.EncodedImage(contents=png.tobytes(), media_type="image/png")
+    return rr.EncodedImage(contents=png.tobytes(), media_type="image/png",
+                           draw_order=draw_order, opacity=0.6 if draw_order > 1 else 1.0)
+
+
+def _offset(ref: tuple[float, float, float, int, int],
+            geom: tuple[float, float, float, int, int]) -> list[float]:
+    """Where a layer's top-left pixel lies in the reference layer's pixels (grids of
+    different extents share the map frame and the resolution)."""
+    x0, y0, delta, rows, _ = ref
+    return [(geom[0] - x0) / delta, rows - (geom[1] + geom[3] * geom[2] - y0) / delta, 0.0]
 
 
 @projects(SlamMapDelta)
@@ -81,12 +92,17 @@ def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
         layer = view.layers[b.layer] = _Layer(geom, grid, layer.drawn_ns if layer else -(1 << 62))
     if not b.keyframe and len(b.index):
         layer.grid.reshape(-1)[b.index] = b.values
-    if b.layer == "global" or view.geometry is None:
+    if view.geometry is None or (b.layer == "global" and view.geometry != geom
+                                 and "global" not in view.placed):
         view.geometry = geom
     if e.stamp_ns - layer.drawn_ns >= REDRAW_NS or b.keyframe:
         layer.drawn_ns = e.stamp_ns
-        rec.log(f"slam/map/{b.layer}", _map_image(layer.grid),
-                rr.DrawOrder({"global": 1.0, "robot": 2.0, "headset": 3.0}[b.layer]))
+        if view.placed.get(b.layer) != geom:
+            view.placed[b.layer] = geom
+            rec.log(f"slam/map/{b.layer}",
+                    rr.Transform3D(translation=_offset(view.geometry, geom)))
+        order = {"global": 1.0, "robot": 2.0, "headset": 3.0}[b.layer]
+        rec.log(f"slam/map/{b.layer}", _map_image(layer.grid, order))
 
 
 @projects(SlamPose)
@@ -129,7 +145,8 @@ def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> Non
 
 def _edit(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
-    if not isinstance(b, Intervention) or e.source != "coordinator":
+    if not isinstance(b, Intervention) or not (e.source == "coordinator"
+                                                or b.target == "coordinator"):
         return
     view = _slam(st)
     if view.geometry is None:
