@@ -11,7 +11,7 @@ from rich.table import Table
 
 from bus_schema import BusSchemaError
 
-from . import puzzle_fold  # noqa: F401 - registers its fold
+from . import puzzle_fold, slam_fold  # noqa: F401 - register their folds
 from .inspect import FOLDS, digest_session
 from .reader import iter_recorded
 from .replay import verify
