@@ -102,9 +102,10 @@ def test_bench_prints_a_table_and_writes_the_summary(photo_png: Path, tmp_path: 
 def test_bench_rejects_an_unknown_mode(photo_png: Path) -> None:
     from coordinator.cli import app as main_app
 
-    result = runner.invoke(main_app, ["bench", "puzzle", str(photo_png), "--mode", "jisa"])
+    result = runner.invoke(main_app, ["bench", "puzzle", str(photo_png), "--mode", "shrug"])
     assert result.exit_code == 2
     assert "unknown mode" in result.stderr
+    assert "jisa" in result.stderr  # the modes that exist are listed
 
 
 def test_sixteen_bit_and_grey_files_are_read(tmp_path: Path, photo: NDArray[np.uint8]) -> None:
