@@ -61,6 +61,17 @@ def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
                      connect=tuple(connect or ()))
 
 
+_BULKY = frozenset({"agents", "recorder", "events_by_kind", "placement", "mcap_complete"})
+
+
+def _brief(summary: Any) -> Any:
+    """The summary without its bulky parts (per-agent exit codes, per-kind counts,
+    placements): what a person wants to read at the end of a session."""
+    if isinstance(summary, dict):
+        return {k: _brief(v) for k, v in summary.items() if k not in _BULKY}
+    return summary
+
+
 def _stack_dumps_on_sigusr1() -> None:
     """A process that does not stop when asked dumps its threads' stacks to its log on
     SIGUSR1 (the launcher sends it before SIGKILL), so a hang can be diagnosed."""
@@ -139,9 +150,7 @@ def launch(
 
         convert(out_dir / "session.mcap", out_dir / "session.rrd")
         s["rrd"] = str(out_dir / "session.rrd")
-    typer.echo(json.dumps({k: s[k] for k in ("session", "ok", "reason", "events_recorded",
-                                               "sim_seconds", "wall_seconds", "mcap", "rrd")
-                           if k in s}, indent=2))
+    typer.echo(json.dumps(_brief(s), indent=2))
     if not result.ok:
         raise _fail(f"session failed: {result.reason}", code=1)
 
