@@ -78,13 +78,19 @@ def _puzzle(mode: str) -> Callable[[], Scenario]:
     return make
 
 
-def _slam(mode: str) -> Callable[[], Scenario]:
+def _slam(mode: str, world: str = "arena") -> Callable[[], Scenario]:
     def make() -> Scenario:
         from .slam_session import slam_scenario
 
-        return slam_scenario(mode)
+        return slam_scenario(mode, world=world)
 
     return make
+
+
+def _full() -> Scenario:
+    from .slam_session import full_scenario
+
+    return full_scenario()
 
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
@@ -94,6 +100,9 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "puzzle-autonomous": _puzzle("autonomous"),
     "slam": _slam("jisa"),
     "slam-autonomous": _slam("autonomous"),
+    "slam-loop": _slam("jisa", "loop"),
+    "slam-loop-autonomous": _slam("autonomous", "loop"),
+    "full": _full,
 }
 DEFAULT_SCENARIO = "puzzle"
 

@@ -44,70 +44,89 @@ def geometry(g: dict[str, Any] = ARENA_GEOMETRY) -> GridGeometry:
                         int(g["cols"]))
 
 
+#: The loop's shared grid (the loop is driven along its path by the operator).
+LOOP_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 821, "cols": 1121}
+
+
 def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
                   robot: dict[str, Any] | None = None,
                   supervisor: dict[str, Any] | None = None,
                   headset: dict[str, Any] | None = None,
-                  sim_seconds: float = 600.0) -> Scenario:
+                  sim_seconds: float = 600.0, world: str = "arena") -> Scenario:
+    """The arena (robot + headset + supervisor in `jisa` mode), or the ~170 m `loop`
+    driven along its path (pose requests only: no headset, no map edits)."""
     if mode not in ("autonomous", "jisa"):
         raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
+    if world not in ("arena", "loop"):
+        raise ValueError(f"world must be arena or loop, not {world!r}")
     from agents.sim.world_agent import start_pose
 
-    start = start_pose("arena")
-    common = {"geometry": ARENA_GEOMETRY}
+    start = start_pose(world)
+    arena = world == "arena"
+    common = {"geometry": ARENA_GEOMETRY if arena else LOOP_GEOMETRY}
+    goals = ARENA_GOALS
     agents = [
         AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"]}),
-        AgentPlan("world", "world", {"scenario": "arena", "laser_range": laser_range,
-                                     "start": list(start), "headset": [0.6, 0.6, 0.0]}),
+        AgentPlan("world", "world", {"scenario": world, "laser_range": laser_range,
+                                     "start": list(start), "headset": [0.6, 0.6, 0.0],
+                                     "teleop": not arena}),
         AgentPlan("robot", "robot", {**common, "mode": mode, "start": list(start),
                                      "particles": particles, "laser_range": laser_range,
-                                     "goals": [list(g) for g in ARENA_GOALS], **(robot or {})}),
+                                     "goals": [list(g) for g in goals] if arena else [],
+                                     "teleop": not arena, **(robot or {})}),
     ]
-    done = [("robot", SlamFinished.KIND)]
+    done = [("robot" if arena else "world", SlamFinished.KIND)]
     if mode == "jisa":
-        agents.append(AgentPlan("arhmd", "arhmd", {**common, "scenario": "arena",
-                                                   **(headset or {})}))
+        if arena:
+            agents.append(AgentPlan("arhmd", "arhmd", {**common, "scenario": world,
+                                                       **(headset or {})}))
+        tours = {"start": [list(p) for p in REGION_I_TOUR],
+                 "map_area": [list(p) for p in REGIONS_II_III_TOUR]} if arena else {}
         agents.append(AgentPlan("supervisor", "slam-supervisor", {
-            **common, "scenario": "arena", "tours": {
-                "start": [list(p) for p in REGION_I_TOUR],
-                "map_area": [list(p) for p in REGIONS_II_III_TOUR]},
+            **common, "scenario": world, "tours": tours, "sa": arena,
             **(supervisor or {})}))
         done.append(("supervisor", SlamFinished.KIND))
+    name = "slam" if world == "arena" else f"slam-{world}"
     return Scenario(
-        name="slam" if mode == "jisa" else f"slam-{mode}",
-        description=f"collaborative SLAM on the arena ({mode}): world, robot"
-        + (", AR-HMD, simulated supervisor" if mode == "jisa" else "") + ", coordinator",
+        name=name if mode == "jisa" else f"{name}-{mode}",
+        description=f"collaborative SLAM on the {world} ({mode}): world, robot"
+        + (", AR-HMD" if mode == "jisa" and arena else "")
+        + (", simulated supervisor" if mode == "jisa" else "") + ", coordinator",
         agents=tuple(agents), sim_seconds=sim_seconds, tick_s=0.1, rate=0.0,
-        done_when=tuple(done), summarize=slam_summary)
+        done_when=tuple(done), summarize=lambda ev: slam_summary(ev, world))
 
 
 # ------------------------------------------------------------------ summary
 
 
-def _fold(events: Sequence[Envelope], source: str, layer: str) -> np.ndarray[Any, Any] | None:
-    from .map_merger import apply_delta
+def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
+          ) -> np.ndarray[Any, Any] | None:
+    """The last grid of a layer, in the shared geometry `g`."""
+    from .map_merger import apply_delta, paste
 
-    grid = None
+    grid, src = None, None
     for e in events:
         b = e.body
         if isinstance(b, SlamMapDelta) and e.source == source and b.layer == layer:
             grid = apply_delta(grid, b.keyframe, b.rows, b.cols, b.index, b.values)
-    return grid
+            src = GridGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
+    return None if grid is None or src is None else paste(grid, src, g)
 
 
-def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None) -> float | None:
-    """F1 of the occupied cells against the true floor plan of the arena (obstacles at
-    every height and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`)."""
+def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
+           world: str = "arena") -> float | None:
+    """F1 of the occupied cells against the true floor plan (obstacles at every height
+    and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`)."""
     if grid is None:
         return None
     from agents.robot.metrics import map_scores
-    from agents.sim.scenarios import arena
+    from agents.sim.scenarios import scenario
 
-    truth, tg = arena().world.truth_grid(0.05)
+    truth, tg = scenario(world).world.truth_grid(0.05)
     return round(map_scores(grid, g or geometry(), truth, tg).f1, 4)
 
 
-def slam_summary(events: list[Envelope]) -> dict[str, Any]:
+def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]:
     from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
 
     poses: dict[int, tuple[float, float, float]] = {}
@@ -138,29 +157,30 @@ def slam_summary(events: list[Envelope]) -> dict[str, Any]:
     scans = sorted(set(poses) & set(truth))
     est = np.array([poses[k] for k in scans]) if scans else np.zeros((0, 3))
     gt = np.array([truth[k] for k in scans]) if scans else np.zeros((0, 3))
-    robot_map = _fold(events, "robot", "robot")
-    global_map = _fold(events, "coordinator", "global")
-    from agents.sim.scenarios import arena
+    from agents.sim.scenarios import scenario
 
-    tgrid, tg = arena().world.truth_grid(0.05)
+    g = geometry(ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY)
+    tgrid, tg = scenario(world).world.truth_grid(0.05)
+    robot_map = _fold(events, "robot", "robot", g)
+    global_map = _fold(events, "coordinator", "global", g)
     precision = None
     if robot_map is not None:
-        precision = map_scores(robot_map, geometry(), tgrid, tg).precision
+        precision = map_scores(robot_map, g, tgrid, tg).precision
     check = overlay_check(est, gt) if len(scans) > 1 else None
-    headset_map = _fold(events, "arhmd", "headset")
+    headset_map = _fold(events, "arhmd", "headset", g)
     robot_headset = None
     if robot_map is not None and headset_map is not None:
         from .map_merger import ar_merge, unknown_grid
 
-        robot_headset = ar_merge(robot_map, headset_map, unknown_grid(geometry()))
+        robot_headset = ar_merge(robot_map, headset_map, unknown_grid(g))
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
     return {
         "success": bool(len(scans) > 1 and success(est, gt, precision)),
-        "robot_map_f1": map_f1(robot_map),
-        "global_map_f1": map_f1(global_map),
-        "robot_headset_map_f1": map_f1(robot_headset),
-        "headset_map_f1": map_f1(headset_map),
+        "robot_map_f1": map_f1(robot_map, g, world),
+        "global_map_f1": map_f1(global_map, g, world),
+        "robot_headset_map_f1": map_f1(robot_headset, g, world),
+        "headset_map_f1": map_f1(headset_map, g, world),
         "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
         "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
         "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(scans) > 1 else None,
@@ -172,3 +192,29 @@ def slam_summary(events: list[Envelope]) -> dict[str, Any]:
         "scans": len(scans),
         "finished": finished,
     }
+
+
+# ------------------------------------------------------------------ the full session
+
+
+def full_scenario(seed_specs: Any = None) -> Scenario:
+    """The whole JISA session: the arena with the robot and the headset plus the puzzle
+    agents, all served by one simulated supervisor through one coordinator (its queue
+    decides whom the supervisor answers first), recorded to one file."""
+    from .puzzle_session import DEFAULT_PUZZLES, puzzle_events, puzzle_summary
+
+    specs = seed_specs or DEFAULT_PUZZLES
+    slam = slam_scenario("jisa")
+    agents = list(slam.agents)
+    agents[1:1] = [AgentPlan(s.agent_id, "puzzle", {"mode": "jisa"}) for s in specs]
+
+    def summarize(events: list[Envelope]) -> dict[str, Any]:
+        return {"slam": slam_summary(events), "puzzle": puzzle_summary(events)}
+
+    return Scenario(
+        name="full", description="the arena (robot, AR-HMD) and "
+        f"{len(specs)} puzzle agents, one simulated supervisor, one coordinator",
+        agents=tuple(agents), sim_seconds=3600.0, tick_s=0.1, rate=0.0,
+        initial_events=lambda seed: puzzle_events(specs, seed),
+        done_when=(*slam.done_when, *((s.agent_id, "puzzle.solved") for s in specs)),
+        summarize=summarize)

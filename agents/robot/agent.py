@@ -17,8 +17,13 @@ Theory of operation.
   `agents.robot.planner`. A goal with no valid path sends a `help.request` (task
   `map_area`, strategy `hold_and_continue`, not blocking) and the robot moves on to the
   next goal at once. The path is re-planned every `replan_s`; a goal not reached
-  within `goal_timeout_s` is given up. After the last goal: `slam.finished`.
+  within `goal_timeout_s` is given up. After the last goal: `slam.finished`. With
+  `planner: false` the robot drives straight at each goal (a tele-operated run along
+  a defined trajectory, as in the paper's loop experiments).
 - `autonomous` mode: the same robot that never asks.
+- `teleop: true`: the operator drives (the world follows the scenario's path); the
+  robot only stops it while a pose request is open (`slam.cmd` reason
+  `awaiting pose`, then `resume`).
 
 States: driving -> (awaiting_pose <-> driving) -> finished.
 """
@@ -45,7 +50,7 @@ from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.interventions import CorrectPose
 from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan
-from coordinator.map_merger import apply_delta, delta_event
+from coordinator.map_merger import apply_delta, delta_event, paste
 
 COORDINATOR = "coordinator"
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
@@ -77,6 +82,8 @@ class RobotState:
     planner: PlannerConfig
     replan_ns: int
     goal_timeout_ns: int
+    use_planner: bool
+    teleop: bool
     speed: float
     turn_rate: float
     phase: str = "driving"
@@ -88,11 +95,12 @@ class RobotState:
     last_estimate: PoseEstimate | None = None
     global_map: NDArray[np.int8] | None = None
     own_map: NDArray[np.int8] | None = None
+    own_src: NDArray[np.int8] | None = None
     pending: str | None = None
     updates_since_answer: int = 1 << 30
     requests: int = 0
     cmd: tuple[float, float] = (0.0, 0.0)
-    sent_cmd: tuple[float, float] = (0.0, 0.0)
+    sent_cmd: tuple[float, float, str] = (0.0, 0.0, "")
     counts: Counter[str] = field(default_factory=Counter)
 
 
@@ -129,6 +137,8 @@ class RobotAgent:
             planner=PlannerConfig(radius=float(config.get("radius", 0.25))),
             replan_ns=int(float(config.get("replan_s", 5.0)) * 1e9),
             goal_timeout_ns=int(float(config.get("goal_timeout_s", 90.0)) * 1e9),
+            use_planner=bool(config.get("planner", True)),
+            teleop=bool(config.get("teleop", False)),
             speed=float(config.get("speed", 0.5)), turn_rate=float(config.get("turn_rate", 0.8)),
             pose=start.copy())
 
@@ -189,7 +199,7 @@ class RobotAgent:
                     asked = self._pose_sc(state, o, scan.scan, events)
             elif isinstance(o, MapDelta):
                 events.append(self._map_event(state, o))
-        if state.phase == "driving" and not asked:
+        if state.phase == "driving" and not asked and not state.teleop:
             events += self._navigate(state, env.stamp_ns)
         return self._dedupe_cmd(state, events)
 
@@ -199,9 +209,9 @@ class RobotAgent:
         out: list[Event] = []
         for e in events:
             if isinstance(e, SlamCmd):
-                if (e.v, e.w) == state.sent_cmd:
+                if (e.v, e.w, e.reason) == state.sent_cmd:
                     continue
-                state.sent_cmd = (e.v, e.w)
+                state.sent_cmd = (e.v, e.w, e.reason)
             out.append(e)
         return out
 
@@ -213,7 +223,8 @@ class RobotAgent:
                         bool(o.updated), bool(o.corrected))
 
     def _map_event(self, state: RobotState, d: MapDelta) -> SlamMapDelta:
-        state.own_map = d.apply(state.own_map)
+        state.own_src = d.apply(state.own_src)
+        state.own_map = paste(state.own_src, d.geometry, state.geometry)
         return delta_event("robot", d.seq, d.keyframe, d.geometry, d.index, d.values)
 
     def _pose_sc(self, state: RobotState, o: PoseEstimate, scan: int,
@@ -275,6 +286,8 @@ class RobotAgent:
                              else "pose_edit_rejected"] += 1
             else:
                 state.counts["pose_kept"] += 1
+            if state.teleop:
+                return self._dedupe_cmd(state, [*out, self._command(state, 0.0, 0.0, "resume")])
             return self._dedupe_cmd(state, out + self._navigate(state, env.stamp_ns))
         decision = b.decision if isinstance(b, HelpResponse) else b.outcome
         state.counts[f"map_area:{decision}"] += 1
@@ -300,7 +313,9 @@ class RobotAgent:
                 state.counts["timed_out"] += 1
                 self._next_goal(state)
                 continue
-            if state.path is None or now_ns - state.planned_ns >= state.replan_ns:
+            if not state.use_planner:  # tele-operated along the goals
+                state.path = goal[None, :].copy()
+            elif state.path is None or now_ns - state.planned_ns >= state.replan_ns:
                 grid = state.global_map if state.global_map is not None else state.own_map
                 path = None if grid is None else plan(grid, state.geometry, state.pose[:2], goal,
                                                       state.planner)

@@ -11,6 +11,11 @@ systematic turn bias). Every `scan_every` ticks the LiDAR is ray cast at the tru
 `slam.walk` route at walking speed (a person turns where they like: its heading is the
 direction of travel). No collision model: the robot goes where it is told.
 
+Tele-operated runs (`teleop: true`, the paper's loop experiments): the world drives
+the true robot along the scenario's path itself (turn on the spot, then drive, as
+`agents.sim.robot.drive`), halts it while the robot's last command says
+`awaiting pose`, and publishes `slam.finished` at the end of the path.
+
 Everything random comes from one generator seeded from the agent seed.
 """
 
@@ -32,7 +37,7 @@ from agents.sim.scenarios import LIDAR_HEIGHT, scenario
 from agents.sim.world import World
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Clock
-from bus_schema.slam import SlamCmd, SlamScan, SlamTruth, SlamWalk
+from bus_schema.slam import SlamCmd, SlamFinished, SlamScan, SlamTruth, SlamWalk
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +62,9 @@ class WorldState:
     route: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     paused: bool = False
     speed: float = 1.0
+    teleop: FloatArray | None = None
+    halted: bool = False
+    finished: bool = False
     ticks: int = 0
     scans: int = 0
     last_ns: int | None = None
@@ -87,7 +95,9 @@ class WorldAgent:
                           rng=np.random.default_rng(motion),
                           scan_rng=np.random.default_rng(scan),
                           scan_every=int(config.get("scan_every", sc.scan_every)),
-                          truth=start.copy(), odom=start.copy(), headset=headset)
+                          truth=start.copy(), odom=start.copy(), headset=headset,
+                          teleop=sc.path[1:].astype(np.float64).copy()
+                          if config.get("teleop", False) else None)
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -104,6 +114,7 @@ class WorldAgent:
         b = env.body
         if isinstance(b, SlamCmd):
             state.v, state.w = float(b.v), float(b.w)
+            state.halted = b.reason == "awaiting pose"
             return state, ()
         if isinstance(b, SlamWalk):
             if len(b.route):
@@ -117,20 +128,45 @@ class WorldAgent:
     def _tick(self, state: WorldState, now_ns: int) -> list[Event]:
         dt = 0.0 if state.last_ns is None else (now_ns - state.last_ns) / 1e9
         state.last_ns = now_ns
+        out: list[Event] = []
         if dt > 0:
+            if state.teleop is not None:
+                self._teleop(state, dt)
             self._move_robot(state, dt)
             self._move_headset(state, dt)
+        if state.teleop is not None and not len(state.teleop) and not state.finished:
+            state.finished = True
+            out.append(SlamFinished(detail="end of the tele-operated path"))
         state.ticks += 1
         if (state.ticks - 1) % state.scan_every:
-            return []
+            return out
         ranges = state.lidar.scan(state.world, state.truth, state.scan_rng)
         angles = state.lidar.angles
         k = state.scans
         state.scans += 1
-        return [SlamScan(k, ranges.astype(np.float64), float(angles[0]),
+        return [*out, SlamScan(k, ranges.astype(np.float64), float(angles[0]),
                          float(angles[1] - angles[0]), float(state.lidar.max_range),
                          _pose(state.odom)),
                 SlamTruth(k, _pose(state.truth), _pose(state.headset))]
+
+    @staticmethod
+    def _teleop(state: WorldState, dt: float) -> None:
+        """The operator's command towards the next waypoint of the path."""
+        assert state.teleop is not None
+        r = state.robot
+        state.v = state.w = 0.0
+        while len(state.teleop) and not state.halted:
+            to = state.teleop[0] - state.truth[:2]
+            dist = float(np.hypot(*to))
+            if dist < r.waypoint_tolerance:
+                state.teleop = state.teleop[1:]
+                continue
+            err = float((math.atan2(to[1], to[0]) - state.truth[2] + np.pi) % (2 * np.pi)
+                        - np.pi)
+            max_turn = r.turn_rate * dt
+            state.w = float(np.clip(err, -max_turn, max_turn)) / dt
+            state.v = min(r.speed * dt, dist) / dt if abs(err) < 0.2 else 0.0
+            return
 
     @staticmethod
     def _move_robot(state: WorldState, dt: float) -> None:

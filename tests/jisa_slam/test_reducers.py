@@ -178,3 +178,18 @@ def test_world_moves_by_the_command_and_scans_every_other_tick() -> None:
     assert sum(isinstance(e, SlamScan) for e in outs) == 5
     assert abs(w.state.truth[0] - 1.5) < 1e-6  # 10 ticks of 0.1 s at 0.5 m/s
     assert abs(w.state.odom[0] - 1.5) < 0.1 and w.state.odom[0] != w.state.truth[0]
+
+
+def test_teleoperated_world_halts_while_the_robot_waits_for_its_pose() -> None:
+    w = Feed(WorldAgent(), "world", {"scenario": "loop", "teleop": True})
+    for _ in range(20):
+        w("launcher", Clock())
+    moved = w.state.truth.copy()
+    assert moved[0] > 0.5  # the operator drives along the path
+    w("robot", SlamCmd(0.0, 0.0, "awaiting pose"), 0)
+    for _ in range(10):
+        w("launcher", Clock())
+    assert np.allclose(w.state.truth, moved)
+    w("robot", SlamCmd(0.0, 0.0, "resume"), 0)
+    w("launcher", Clock())
+    assert w.state.truth[0] > moved[0]

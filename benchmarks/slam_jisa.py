@@ -1,0 +1,58 @@
+"""Collaborative SLAM sessions, autonomous vs JISA, run in-process (the same reducers,
+shells and lockstep rounds as `jisa launch`, without Zenoh): success, map F1, ATE,
+requests and the time to a complete map, side by side.
+
+    python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
+    python benchmarks/slam_jisa.py --world loop --sets A50,B50 --seeds 0,1,2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from coordinator.inprocess import run_in_process
+from coordinator.slam_session import slam_scenario
+
+
+def run(world: str, mode: str, laser: str, particles: int, seed: int) -> dict[str, Any]:
+    sc = slam_scenario(mode, particles=particles, laser_range=laser, world=world,
+                       sim_seconds=900.0)
+    t0 = time.perf_counter()
+    res = run_in_process(sc, seed)
+    wall = time.perf_counter() - t0
+    assert sc.summarize is not None
+    s = sc.summarize(res.events)
+    return {"world": world, "mode": mode, "set": f"{laser}{particles}", "seed": seed,
+            "reason": res.reason, "sim_seconds": res.sim_ns / 1e9,
+            "wall_seconds": round(wall, 2), **s}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--world", default="arena")
+    ap.add_argument("--sets", default="C30", help="laser set letter + particles, e.g. A50,C30")
+    ap.add_argument("--modes", default="autonomous,jisa")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    rows = []
+    for st in a.sets.split(","):
+        for mode in a.modes.split(","):
+            for seed in (int(x) for x in a.seeds.split(",")):
+                r = run(a.world, mode, st[0], int(st[1:]), seed)
+                rows.append(r)
+                print(json.dumps({k: r[k] for k in (
+                    "world", "mode", "set", "seed", "success", "robot_map_f1",
+                    "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
+                    "interventions", "sim_seconds", "wall_seconds",
+                    "revisit_worst_trans_m", "revisit_worst_rot_deg")}), flush=True)
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
