@@ -42,14 +42,17 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
         console.print(f"  not replayed: {source}: {why}")
     replay_cpu = sum(a.replay_cpu_s for a in report.agents)
     agents_cpu = sum(a.recorded_cpu_s for a in report.agents)
+    wall = report.session_wall_s
     console.print(f"replay CPU {replay_cpu:.2f} s; the agents' processes used {agents_cpu:.2f} s;"
-                  f" the session took {report.session_wall_s:.2f} s of wall time")
+                  f" the session took {wall:.2f} s of wall time (replay / session wall = "
+                  f"{replay_cpu / wall if wall else 0:.2f})")
     for d in report.divergences:
         console.print(f"[red]DIVERGENCE[/red] {d.describe()}")
     if json_out:
         json_out.write_text(json.dumps({
             "ok": report.ok, "events": report.events,
             "session_wall_s": report.session_wall_s, "replay_cpu_s": replay_cpu,
+            "replay_to_session_wall": replay_cpu / wall if wall else None,
             "agents_cpu_s": agents_cpu,
             "agents": [{"agent": a.agent, "kind": a.kind, "inputs_fed": a.inputs_fed,
                         "outputs_compared": a.outputs_compared, "checkpoints": a.checkpoints,
