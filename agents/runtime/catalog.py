@@ -16,6 +16,7 @@ AGENT_KINDS: dict[str, str] = {
     "coordinator": "coordinator.jisac:Coordinator",
     "puzzle": "agents.puzzle.jisa_agent:PuzzleAgent",
     "sim-supervisor": "agents.supervisor.sim:SimSupervisor",
+    "console": "agents.supervisor.console.reducer:ConsoleSupervisor",
     "world": "agents.sim.world_agent:WorldAgent",
     "robot": "agents.robot.agent:RobotAgent",
     "arhmd": "agents.arhmd.agent:HeadsetAgent",

@@ -297,6 +297,15 @@ class NodeShell:
 
 
 def run_agent(reducer: Reducer[Any], cfg: ShellConfig) -> None:
-    shell = NodeShell(reducer, cfg)
+    """Run `reducer` under a node shell; a reducer may name a subclass of `NodeShell` that
+    runs it (`shell = "module:Class"`, e.g. the console supervisor's web server)."""
+    shell_cls: type[NodeShell] = NodeShell
+    target = getattr(reducer, "shell", None)
+    if isinstance(target, str):
+        import importlib
+
+        module, _, attr = target.partition(":")
+        shell_cls = getattr(importlib.import_module(module), attr)
+    shell = shell_cls(reducer, cfg)
     shell.install_signal_handlers()
     shell.run()

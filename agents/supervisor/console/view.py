@@ -1,0 +1,97 @@
+"""What the page shows, as JSON: built on the shell thread from the reducer state.
+Images are PNGs kept in a small cache under content keys; the page fetches a key only
+when it changes, so a snapshot stays small."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any
+
+import cv2
+import numpy as np
+
+from agents.puzzle.render import render_layout
+
+from .reducer import ConsoleState, Offered, PuzzleView
+
+CACHE_SIZE = 64
+
+
+class ImageCache:
+    def __init__(self) -> None:
+        self._png: OrderedDict[str, bytes] = OrderedDict()
+
+    def put(self, key: str, rgb: np.ndarray[Any, Any]) -> str:
+        if key not in self._png:
+            ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb),
+                                                        cv2.COLOR_RGB2BGR))
+            assert ok
+            self._png[key] = buf.tobytes()
+            while len(self._png) > CACHE_SIZE:
+                self._png.popitem(last=False)
+        return key
+
+    def get(self, key: str) -> bytes | None:
+        return self._png.get(key)
+
+
+def _cells(layout: np.ndarray[Any, Any]) -> list[list[int]]:
+    """(piece, y, x) of the rows of one cluster, shifted so the top-left is (0, 0)."""
+    ys, xs = layout[:, -3], layout[:, -2]
+    return [[int(p), int(y), int(x)] for p, y, x in
+            zip(layout[:, -4].tolist(), (ys - ys.min()).tolist(), (xs - xs.min()).tolist(),
+                strict=True)]
+
+
+def _request(o: Offered, now_ns: int, images: ImageCache, answered: str | None
+             ) -> dict[str, Any]:
+    r = o.request
+    out: dict[str, Any] = {
+        "request_id": r.request_id, "requester": r.requester, "task": r.task,
+        "sc_value": r.sc_value, "sc_threshold": r.sc_threshold, "blocking": r.blocking,
+        "strategy": r.no_response_strategy, "default": r.default_decision,
+        "remaining_s": None if o.deadline_ns < 0 else round(max(o.deadline_ns - now_ns, 0)
+                                                           / 1e9, 1),
+        "payload": r.payload, "answered": answered,
+    }
+    image, layout = r.arrays.get("image"), r.arrays.get("layout")
+    if image is not None:
+        out["image"] = images.put(f"req-{r.request_id}", image)
+    if layout is not None and len(layout):
+        ys, xs = layout[:, -3], layout[:, -2]
+        out["grid"] = [int(ys.max()) + 1, int(xs.max()) + 1]
+    return out
+
+
+def _priority(o: Offered) -> tuple[int, int, str, str]:
+    """The coordinator's order: blocking first, then arrival, requester, id."""
+    r = o.request
+    return (0 if r.blocking else 1, o.deadline_ns - r.timeout_ns, r.requester, r.request_id)
+
+
+def _puzzle(v: PuzzleView, images: ImageCache) -> dict[str, Any]:
+    out: dict[str, Any] = {"target": v.target, "name": v.name, "phase": v.phase,
+                           "merges": v.merges, "completion": round(v.completion, 4),
+                           "rows": v.rows, "cols": v.cols, "piece_px": int(v.pieces.shape[1])}
+    if v.layout is not None and len(v.layout):
+        ids, counts = np.unique(v.layout[:, 0], return_counts=True)
+        cid = int(ids[np.argmax(counts)])
+        rows = v.layout[v.layout[:, 0] == cid]
+        cells = _cells(rows)
+        lay = np.array([[p, y, x, t] for (p, y, x), t in
+                        zip(cells, rows[:, 4].tolist(), strict=True)], dtype=np.int64)
+        out.update(cluster=cid, cells=cells, clusters=len(ids),
+                   image=images.put(f"pz-{v.target}-{v.stamp_ns}-{cid}",
+                                    render_layout(v.pieces, lay)))
+    return out
+
+
+def snapshot(state: ConsoleState, now_ns: int, images: ImageCache) -> dict[str, Any]:
+    pending = sorted(state.pending.values(), key=_priority)
+    return {
+        "type": "state", "agent": state.agent_id, "now_s": round(now_ns / 1e9, 2),
+        "pending": [_request(o, now_ns, images, state.answered.get(o.request.request_id))
+                    for o in pending],
+        "puzzles": [_puzzle(v, images) for _, v in sorted(state.puzzles.items())],
+        "log": state.log[-200:],
+    }

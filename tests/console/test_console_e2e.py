@@ -1,0 +1,168 @@
+"""End to end: a puzzle session whose supervisor is the console, driven by a person's
+clicks in a real headless Chromium (the system browser, no download). The test approves
+one merge request, declines another, deletes a piece and approves the trim frames, then
+checks the recording: the responses and the intervention are there, attributed to the
+console, and the agents acted on them."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import statistics
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rich.console import Console
+
+from agents.supervisor.console.server import read_url_from_log
+from coordinator.launcher import Launcher, LaunchResult
+from coordinator.puzzle_session import puzzle_scenario
+from recorder.reader import iter_recorded
+from tests.jisa_puzzle.helpers import SMALL
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(shutil.which("chromium") is None and not Path(CHROMIUM).exists(),
+                       reason="no system Chromium (Debian packages chromium, chromium-driver)"),
+]
+
+
+def _scenario() -> Any:
+    # Every merge asks (threshold above the entropy maximum), two per puzzle, then the
+    # trim frame; time-outs long enough for a test that is slow to start.
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 9.0, "max_requests": 2,
+                                               "merge_timeout_s": 60, "trim_timeout_s": 60})
+    agents = tuple(dataclasses.replace(a, kind="console", config={})
+                   if a.agent_id == "supervisor" else a for a in sc.agents)
+    return dataclasses.replace(sc, agents=agents, rate=1.0, sim_seconds=120.0)
+
+
+def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    out = tmp_path / "session"
+    result: list[LaunchResult] = []
+    launcher = threading.Thread(target=lambda: result.append(Launcher(
+        _scenario(), 5, out, "console-e2e", console=Console(quiet=True)).run()), daemon=True)
+    launcher.start()
+    deadline = time.monotonic() + 30
+    url = None
+    while url is None and time.monotonic() < deadline and launcher.is_alive():
+        url = read_url_from_log(out / "logs" / "supervisor.log")
+        time.sleep(0.1)
+    assert url, "the console did not print its URL"
+
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 900})
+        page.goto(url)
+        second = browser.new_page()  # several tabs show the same state
+        second.goto(url)
+
+        def head(not_id: str = "", task: str = "merge_approval") -> str:
+            sel = f".request.head[data-task={task}]"
+            page.wait_for_function(
+                "([sel, not_id]) => { const e = document.querySelector(sel); return e &&"
+                " e.dataset.requestId !== not_id && !e.textContent.includes('sent:'); }",
+                arg=[sel, not_id], timeout=20_000)
+            rid = page.get_attribute(sel, "data-request-id")
+            assert rid
+            return rid
+
+        def last_result() -> dict[str, Any]:
+            page.wait_for_function("() => window.jisaResults.length > 0")
+            return page.evaluate("window.jisaResults[window.jisaResults.length - 1]")  # type: ignore[no-any-return]
+
+        approved = head()
+        second.wait_for_selector(f".request[data-request-id='{approved}']")
+        page.click(f".request[data-request-id='{approved}'] button.approve")
+        declined = head(not_id=approved)
+        page.keyboard.press("d")
+        target_req = head(not_id=declined)
+        # bad input: a malformed message and a decision for a closed request
+        page.evaluate("window.jisaSendRaw('{not json')")
+        page.wait_for_function("() => document.getElementById('banner').textContent"
+                               ".includes('not JSON')")
+        assert "error" in (page.get_attribute("#banner", "class") or "")
+        page.evaluate(f"window.jisaSendRaw(JSON.stringify({{op: 'respond', request_id: "
+                      f"{approved!r}, decision: 'decline'}}))")
+        page.wait_for_function(f"() => document.getElementById('banner').textContent"
+                               f".includes('{approved} was already')")
+        # delete one piece of the largest cluster of the puzzle that is waiting
+        target = page.get_attribute(f".request[data-request-id='{target_req}']",
+                                    "data-request-id").rsplit("-", 1)[0]  # type: ignore[union-attr]
+        cell = page.evaluate(f"window.jisaCellCenter({target!r}, 0)")
+        page.mouse.click(cell["x"], cell["y"])
+        page.wait_for_selector(f".puzzle[data-target={target}] button.delete:has-text('(1)')")
+        page.click(f".puzzle[data-target={target}] button.delete")
+        page.wait_for_function("() => document.getElementById('lines').textContent"
+                               ".includes('routed to')", timeout=10_000)
+        page.screenshot(path=str(tmp_path / "console-merge.png"))
+        page.click(f".request[data-request-id='{target_req}'] button.decline")
+        # the rest: approve merges with the keyboard, approve the trim frames
+        seen = {approved, declined, target_req}
+        trims: list[str] = []
+        while len(trims) < 2:
+            page.wait_for_function(
+                "(seen) => { const e = document.querySelector('.request.head');"
+                " return e && !seen.includes(e.dataset.requestId)"
+                " && !e.textContent.includes('sent:'); }", arg=list(seen), timeout=20_000)
+            rid = page.get_attribute(".request.head", "data-request-id")
+            task = page.get_attribute(".request.head", "data-task")
+            assert rid and task
+            seen.add(rid)
+            if task == "trim_approval":
+                if not trims:
+                    page.screenshot(path=str(tmp_path / "console-trim.png"))
+                page.click(f".request[data-request-id='{rid}'] button.approve")
+                trims.append(rid)
+            else:
+                page.keyboard.press("a")
+        assert last_result()["ok"]
+        clicks = page.evaluate("window.jisaClicks")
+        browser.close()
+    launcher.join(timeout=30)
+    assert result and result[0].ok, result and result[0].reason
+    assert result[0].summary["solved"] == 2
+
+    rec = list(iter_recorded(out / "session.mcap"))
+    events = [r.envelope for r in rec]
+    hello = next(e for e in events if e.kind == "agent.hello" and e.source == "supervisor")
+    assert hello.body.agent_kind == "console"  # type: ignore[attr-defined]
+    mine = {e.body.request_id: e.body for e in events  # type: ignore[attr-defined]
+            if e.kind == "help.response" and e.source == "supervisor"}
+    routed = {e.body.request_id: e.body for e in events  # type: ignore[attr-defined]
+              if e.kind == "help.response" and e.source == "coordinator"}
+    assert mine[approved].decision == "approve" and mine[declined].decision == "decline"
+    for rid in trims:
+        assert mine[rid].decision == "approve"
+    for rid, body in mine.items():
+        assert routed[rid] == body and body.responder == "supervisor"
+    ivs = [e for e in events if e.kind == "intervention"]
+    assert [(e.source, e.body.target, e.body.responder) for e in ivs] == [  # type: ignore[attr-defined]
+        ("supervisor", target, "supervisor"), ("coordinator", target, "supervisor")]
+    assert ivs[0].body.body.pieces == (cell["piece"],)  # type: ignore[attr-defined]
+    # nobody rejected the console's events; the agents acted on them
+    errors = [e for e in events if e.kind == "error" and e.source != "supervisor"]
+    assert errors == [], [e.body for e in errors]
+    timeouts = [e for e in events if e.kind == "help.timeout"]
+    assert timeouts == []
+    solved = {e.source for e in events if e.kind == "puzzle.solved"}
+    assert solved == {"puzzle1", "puzzle2"}
+    # click to recorded (recorder receive time), wall clock of this machine
+    log_ns = {r.envelope.body.request_id: r.log_time_ns for r in rec  # type: ignore[attr-defined]
+              if r.envelope.kind == "help.response" and r.envelope.source == "supervisor"}
+    lat = [log_ns[c["what"]["request_id"]] / 1e6 - c["t"] for c in clicks
+           if isinstance(c["what"], dict) and c["what"].get("request_id") in log_ns
+           and c["what"]["request_id"] in mine and c["what"].get("decision") ==
+           mine[c["what"]["request_id"]].decision]
+    assert lat
+    print(f"click to recorded: median {statistics.median(lat):.1f} ms, max {max(lat):.1f} ms "
+          f"over {len(lat)} decisions")
+    assert max(lat) < 1000

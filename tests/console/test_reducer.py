@@ -1,0 +1,165 @@
+"""The console supervisor's reducer and the validation of the page's messages, without a
+bus or a browser."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.supervisor.console.protocol import Delete, ProtocolError, Respond, parse_message
+from agents.supervisor.console.reducer import ConsoleState, ConsoleSupervisor
+from agents.supervisor.console.view import ImageCache, snapshot
+from bus_schema import Envelope, Event
+from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.interventions import DeletePieces
+from bus_schema.puzzle import PuzzleClusters, PuzzleTask
+
+
+class Feed:
+    def __init__(self) -> None:
+        self.r = ConsoleSupervisor()
+        self.state: ConsoleState = self.r.init("supervisor", {}, 0)
+        self.seq = 0
+        self.t = 0
+
+    def send(self, body: Event, source: str = "coordinator", at: int | None = None) -> None:
+        self.seq += 1
+        self.t = at if at is not None else self.t + 1_000_000
+        self.state, out = self.r.step(self.state, Envelope("s", source, self.seq, self.t, body))
+        assert list(out) == []
+
+    def act(self, action: Respond | Delete) -> tuple[list[Event], str | None]:
+        self.state, out, why = self.r.act(self.state, action, self.t)
+        return out, why
+
+
+def _merge(rid: str = "puzzle1-1", requester: str = "puzzle1") -> HelpRequest:
+    layout = np.array([[0, 0, 0, 0], [1, 0, 1, 0]], dtype=np.int32)
+    return HelpRequest(rid, requester, "merge_approval", "glcm_entropy", 1.0, 2.25,
+                       "timeout_default", 10_000_000_000, True, "approve",
+                       payload={"pieces": [0, 1], "location": {"0": [0, 0], "1": [0, 1]}},
+                       arrays={"layout": layout, "image": np.zeros((4, 8, 3), np.uint8)})
+
+
+def _trim(rid: str = "puzzle1-2") -> HelpRequest:
+    return HelpRequest(rid, "puzzle1", "trim_approval", "none", 0.0, 0.0, "timeout_default",
+                       30_000_000_000, True, "approve",
+                       payload={"frame": {"y": 0, "x": 0, "height": 2, "width": 3, "turns": 0}})
+
+
+def _puzzle(f: Feed, phase: str = "assembling") -> None:
+    f.send(PuzzleTask("puzzle1", "x", 2, 3, np.zeros((6, 4, 4, 3), np.uint8)), "launcher")
+    layout = np.array([[5, 0, 0, 0, 0], [5, 1, 0, 1, 0], [7, 2, 0, 0, 1]], dtype=np.int32)
+    f.send(PuzzleClusters(phase, 1, 2 / 3, layout), "puzzle1")
+
+
+def test_offered_request_is_answered_once() -> None:
+    f = Feed()
+    f.send(_merge(), "puzzle1", at=1_000_000_000)
+    f.send(_merge(), at=3_000_000_000)
+    o = f.state.pending["puzzle1-1"]
+    assert o.deadline_ns == 11_000_000_000  # the no-response clock starts at arrival
+    out, why = f.act(Respond("puzzle1-1", "approve"))
+    assert why is None and out == [HelpResponse("puzzle1-1", "approve", "supervisor")]
+    out, why = f.act(Respond("puzzle1-1", "decline"))
+    assert out == [] and why is not None and "already answered" in why
+    f.send(HelpResponse("puzzle1-1", "approve", "supervisor"))
+    assert "puzzle1-1" not in f.state.pending
+    out, why = f.act(Respond("puzzle1-1", "approve"))
+    assert out == [] and why is not None and "already answered approve" in why
+
+
+def test_a_decision_after_the_time_out_changes_nothing() -> None:
+    f = Feed()
+    f.send(_merge())
+    f.send(HelpTimeout("puzzle1-1", "timeout_default", "approve"))
+    before = f.r.digest(f.state)
+    out, why = f.act(Respond("puzzle1-1", "decline"))
+    assert out == [] and why is not None and "timed out" in why
+    assert f.r.digest(f.state) == before
+    out, why = f.act(Respond("nope", "approve"))
+    assert out == [] and why is not None and "no pending request" in why
+
+
+def test_decisions_must_fit_the_task() -> None:
+    f = Feed()
+    f.send(_merge())
+    f.send(_trim())
+    assert f.act(Respond("puzzle1-1", "edit", {"y": 0, "x": 0, "turns": 0}))[0] == []
+    assert f.act(Respond("puzzle1-2", "decline"))[0] == []
+    out, why = f.act(Respond("puzzle1-2", "edit", {"y": 1, "x": 0, "turns": 1}))
+    assert why is None
+    assert out == [HelpResponse("puzzle1-2", "edit", "supervisor",
+                                edit={"y": 1, "x": 0, "turns": 1})]
+
+
+def test_deletions_are_checked_against_the_last_clusters() -> None:
+    f = Feed()
+    assert f.act(Delete("puzzle1", 5, (0,)))[1] is not None  # nothing seen yet
+    _puzzle(f)
+    out, why = f.act(Delete("puzzle1", 5, (1,)))
+    assert why is None
+    assert out == [Intervention("supervisor-iv1", "puzzle1", DeletePieces(5, (1,)),
+                                "supervisor")]
+    out, why = f.act(Delete("puzzle1", 5, (1, 2)))
+    assert out == [] and why is not None and "[2] are not in cluster 5" in why
+    assert f.act(Delete("puzzle1", 9, (1,)))[1] == "puzzle1 has no cluster 9"
+    f.send(PuzzleClusters("awaiting_trim", 1, 1.0, f.state.puzzles["puzzle1"].layout), "puzzle1")
+    assert "no deletions while awaiting trim" in str(f.act(Delete("puzzle1", 5, (1,)))[1])
+
+
+def test_errors_addressed_to_the_console_are_logged() -> None:
+    f = Feed()
+    f.send(Error("route", "RouteError", "response rejected: request 'x' was already timed out",
+                 "jisa/s/supervisor/help_response", ("supervisor", 3)))
+    f.send(Error("route", "RouteError", "not mine", "", ("other", 1)), source="elsewhere")
+    assert [e["level"] for e in f.state.log] == ["error"]
+    assert "your event help_response" in f.state.log[0]["text"]
+
+
+def test_snapshot_lists_requests_in_priority_order_with_countdowns() -> None:
+    f = Feed()
+    _puzzle(f, "awaiting_merge")
+    f.send(_merge("puzzle1-1"), at=2_000_000_000)
+    f.send(HelpRequest(**{**_merge("puzzle2-1", "puzzle2").__dict__, "blocking": False}),
+           at=1_000_000_000)
+    snap = snapshot(f.state, 4_000_000_000, ImageCache())
+    json.dumps(snap)
+    assert [r["request_id"] for r in snap["pending"]] == ["puzzle1-1", "puzzle2-1"]
+    assert snap["pending"][0]["remaining_s"] == 8.0 and snap["pending"][0]["grid"] == [1, 2]
+    (p,) = snap["puzzles"]
+    assert p["cluster"] == 5 and p["cells"] == [[0, 0, 0], [1, 0, 1]] and p["image"]
+
+
+@pytest.mark.parametrize(("text", "why"), [
+    ("{not json", "not JSON"),
+    ("[1, 2]", "JSON object"),
+    ('{"op": "launch"}', "unknown op"),
+    ('{"op": "respond", "decision": "approve"}', "request_id"),
+    ('{"op": "respond", "request_id": "r", "decision": "maybe"}', "decision must be"),
+    ('{"op": "respond", "request_id": "r", "decision": "edit"}', "needs 'edit'"),
+    ('{"op": "respond", "request_id": "r", "decision": "edit", '
+     '"edit": {"y": 0, "x": 0, "turns": 7}}', "turns must be 0..3"),
+    ('{"op": "respond", "request_id": "r", "decision": "edit", '
+     '"edit": {"y": true, "x": 0, "turns": 0}}', "'y' must be an integer"),
+    ('{"op": "respond", "request_id": "r", "decision": "approve", "edit": {"y": 1}}',
+     "only an edit"),
+    ('{"op": "delete", "target": "p", "cluster": 1, "pieces": []}', "non-empty list"),
+    ('{"op": "delete", "target": "p", "cluster": "1", "pieces": [1]}', "'cluster' must be"),
+    ("x" * 70_000, "bytes (at most"),
+])
+def test_malformed_messages_are_refused_with_a_reason(text: str, why: str) -> None:
+    with pytest.raises(ProtocolError, match=why.replace("(", r"\(").replace(".", r"\.")):
+        parse_message(text)
+
+
+def test_well_formed_messages() -> None:
+    assert parse_message('{"op": "respond", "request_id": "r", "decision": "decline"}') == \
+        Respond("r", "decline")
+    assert parse_message('{"op": "respond", "request_id": "r", "decision": "edit", '
+                         '"edit": {"y": -1, "x": 2, "turns": 3}}') == \
+        Respond("r", "edit", {"y": -1, "x": 2, "turns": 3})
+    assert parse_message('{"op": "delete", "target": "p", "cluster": 1, "pieces": [3, 2, 3]}'
+                         ) == Delete("p", 1, (2, 3))
