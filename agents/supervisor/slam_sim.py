@@ -22,6 +22,11 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   wrong cells per edit: true obstacle cells with no occupied cell within 0.1 m
   (`map.set_cells` occupied: low and high obstacles, glass) and occupied cells farther
   than 0.15 m from any obstacle (`map.set_cells` free). `sa` (true) switches this off.
+- unasked pose corrections: every `pose_check_s` (0: off) it compares the robot's
+  estimate with the truth and, when it is off by more than `pose_check_tol_m` (0.2)
+  or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus the
+  correction error). Off by default: on the loop it made the revisit error worse
+  (see docs/slam-jisa.md).
 - it publishes `slam.finished` once the robot is finished, its walks are done, nothing
   is pending, and its last look found nothing to edit.
 """
@@ -51,8 +56,8 @@ from bus_schema.events import (
     TimerFired,
     TimerSet,
 )
-from bus_schema.interventions import HeadsetMapper, SetCells
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamTruth, SlamWalk
+from bus_schema.interventions import CorrectPose, HeadsetMapper, SetCells
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 from coordinator.map_merger import apply_delta
 
 from .sim import SimSupervisor, SimSupervisorState
@@ -96,6 +101,11 @@ class SlamSupervisorState:
     sa_radius: float
     sa_max_cells: int
     tours: dict[str, FloatArray]
+    pose_check_ns: int
+    pose_check_m: float
+    pose_check_rad: float
+    next_pose_check_ns: int = 0
+    truth_by_scan: dict[int, FloatArray] = field(default_factory=dict)
     robot: FloatArray | None = None
     headset: FloatArray | None = None
     global_map: NDArray[np.int8] | None = None
@@ -141,13 +151,17 @@ class SlamSupervisor:
             sa=bool(config.get("sa", True)),
             sa_interval_ns=int(float(config.get("sa_interval_s", 3.0)) * 1e9),
             sa_radius=float(config.get("sa_radius_m", 4.0)),
-            sa_max_cells=int(config.get("sa_max_cells", 100)), tours=tours)
+            sa_max_cells=int(config.get("sa_max_cells", 100)), tours=tours,
+            pose_check_ns=int(float(config.get("pose_check_s", 0.0)) * 1e9),
+            pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
+            pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
         return (*self.puzzle.subscriptions(session, agent_id, config),
                 key_expr(session, "*", SlamTruth.STREAM),
+                key_expr(session, "*", SlamPose.STREAM),
                 key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
                 key_expr(session, "*", SlamFinished.STREAM))
 
@@ -164,7 +178,11 @@ class SlamSupervisor:
         if isinstance(b, SlamTruth):
             state.robot = np.asarray(b.robot, dtype=np.float64)
             state.headset = np.asarray(b.headset, dtype=np.float64)
+            state.truth_by_scan[b.scan] = state.robot
+            state.truth_by_scan.pop(b.scan - 20, None)
             return state, self._look(state, env.stamp_ns)
+        if isinstance(b, SlamPose):
+            return state, self._check_pose(state, env, b)
         if isinstance(b, SlamMapDelta):
             if b.layer == "global":
                 state.global_map = apply_delta(state.global_map, b.keyframe, b.rows, b.cols,
@@ -234,6 +252,24 @@ class SlamSupervisor:
         return HelpResponse(rid, "edit", state.agent_id,
                             edit={"x": round(float(x), 4), "y": round(float(y), 4),
                                   "theta": round(float(th), 5)})
+
+    def _check_pose(self, state: SlamSupervisorState, env: Envelope, est: SlamPose
+                    ) -> list[Event]:
+        truth = state.truth_by_scan.get(est.scan)
+        if state.pose_check_ns <= 0 or truth is None or env.stamp_ns < state.next_pose_check_ns:
+            return []
+        state.next_pose_check_ns = env.stamp_ns + state.pose_check_ns
+        p = np.asarray(est.pose, dtype=np.float64)
+        err_th = abs(float((p[2] - truth[2] + np.pi) % (2 * np.pi) - np.pi))
+        if np.hypot(*(p[:2] - truth[:2])) <= state.pose_check_m and \
+                err_th <= state.pose_check_rad:
+            return []
+        n = state.rng.standard_normal(3)
+        state.counts["unasked_pose_corrections"] += 1
+        return [self._iv(state, env.source, CorrectPose(
+            round(float(truth[0] + n[0] * state.corr_m), 4),
+            round(float(truth[1] + n[1] * state.corr_m), 4),
+            round(float(truth[2] + n[2] * state.corr_rad), 5)))]
 
     def _answer(self, state: SlamSupervisorState, rid: str) -> list[Event]:
         resp = state.planned.pop(rid, None)
