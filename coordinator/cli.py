@@ -114,6 +114,9 @@ def launch(
     rerun_url: Annotated[str | None, typer.Option(help="With --rerun: a running viewer, e.g. "
                                                   "rerun+http://127.0.0.1:9876/proxy.")
                          ] = None,
+    supervisor: Annotated[str, typer.Option(help="sim: the scenario's simulated supervisor; "
+                                            "console: a person in the browser (prints the "
+                                            "URL; rate 1 unless --rate).")] = "sim",
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
@@ -127,10 +130,22 @@ def launch(
             typer.echo(f"{name:12s} {sc.description}")
         return
     name = scenario or DEFAULT_SCENARIO
+    if supervisor not in ("sim", "console"):
+        raise _fail(f"--supervisor must be sim or console, not {supervisor!r}")
+    if supervisor == "console" and rate is None:
+        rate = 1.0  # a person answers in real time
     try:
         sc = get_scenario(name).with_overrides(sim_seconds, rate)
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
+    if supervisor == "console":
+        import dataclasses
+
+        if not any(a.agent_id == "supervisor" for a in sc.agents):
+            raise _fail(f"scenario {name!r} has no agent 'supervisor' for the console")
+        sc = dataclasses.replace(sc, agents=tuple(
+            dataclasses.replace(a, kind="console", config={}) if a.agent_id == "supervisor"
+            else a for a in sc.agents))
     if seed < 0:
         raise _fail("--seed must be >= 0")
     sid = session_id or default_session_id(name, seed)
@@ -143,7 +158,16 @@ def launch(
     live = None
     if rerun:
         live = ["--url", rerun_url] if rerun_url else ["--spawn"]
-    result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live).run()
+    if supervisor == "console":
+        from agents.supervisor.console.server import echo_url_from_log
+
+        echo_url_from_log(out_dir / "logs" / "supervisor.log")
+    from coordinator.launcher import LaunchError
+
+    try:
+        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live).run()
+    except LaunchError as exc:
+        raise _fail(str(exc)) from None
     s = result.summary
     if rrd and (out_dir / "session.mcap").exists():
         from viewer.rrd import convert
@@ -187,6 +211,42 @@ def agent(
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
                                    bus=_bus(mode, connect, listen), heartbeat_s=heartbeat_s,
                                    lockstep=lockstep))
+
+
+@app.command()
+def console(
+    session: Annotated[str, typer.Option(help="Session id.")],
+    id: Annotated[str, typer.Option("--id", help="Agent id: one of the coordinator's "
+                                    "supervisors.")] = "supervisor",
+    host: Annotated[str, typer.Option(help="Address of the web page (another than loopback "
+                                      "needs the token in the URL).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port of the web page (0: a free port).")] = 0,
+    token: Annotated[str, typer.Option(help="Token the URL must carry (default: none on "
+                                       "loopback, a random one otherwise).")] = "",
+    seed: Annotated[int, typer.Option(help="The agent's seed.")] = 0,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
+                                           "source's rounds (sessions of jisa launch).")
+                        ] = False,
+) -> None:
+    """A supervisor agent whose decisions come from a person: serves the supervisor
+    console web page and prints its URL."""
+    _stack_dumps_on_sigusr1()
+    from agents.runtime.envelope_names import validate_agent_id, validate_session_id
+    from agents.runtime.shell import ShellConfig, run_agent
+    from agents.supervisor.console.reducer import ConsoleSupervisor
+
+    try:
+        validate_agent_id(id)
+        validate_session_id(session)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    cfg = {"host": host, "port": port, **({"token": token} if token else {})}
+    run_agent(ConsoleSupervisor(), ShellConfig(session=session, agent_id=id, seed=seed,
+                                               config=cfg, bus=_bus(mode, connect, listen),
+                                               lockstep=lockstep))
 
 
 @app.command()

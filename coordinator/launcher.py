@@ -43,6 +43,10 @@ RECORDER_ID = "recorder"
 VIEWER_ID = "viewer"
 
 
+class LaunchError(RuntimeError):
+    """The session could not start at all (no bus); nothing was launched."""
+
+
 @dataclass
 class LaunchResult:
     ok: bool
@@ -209,7 +213,11 @@ class Launcher:
         hub = f"tcp/127.0.0.1:{free_port()}"
         bus = (BusConfig(mode="client", connect=(self.router,)) if self.router
                else BusConfig(listen=(hub,)))
-        z = open_session(bus)
+        try:
+            z = open_session(bus)
+        except zenoh.ZError as exc:
+            where = self.router or hub
+            raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
         sub = z.declare_subscriber(session_selector(self.session), self.watch.on_sample)
         live = z.liveliness().declare_subscriber(
             session_selector(self.session), self.watch.on_liveliness, history=True)

@@ -62,3 +62,39 @@ def test_failed_agent_is_named_and_nothing_is_orphaned(tmp_path: Path) -> None:
     left = {p.pid for p in psutil.Process().children(recursive=True)} - before
     assert not {p for p in left if psutil.pid_exists(p) and psutil.Process(p).status()
                 != psutil.STATUS_ZOMBIE}
+
+
+def test_launch_through_a_router(tmp_path: Path) -> None:
+    """Every process of the session connects to a `jisa router` (the multi-host set-up)
+    instead of to loopback peers."""
+    from rich.console import Console
+
+    from coordinator.processes import Child, free_port, stop_all
+    from coordinator.scenarios import get_scenario
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = Child("router", cli_command("router", "--listen", endpoint), tmp_path / "r.log")
+    router.start()
+    _wait_port(int(endpoint.rsplit(":", 1)[1]))
+    try:
+        sc = get_scenario("load").with_overrides(sim_seconds=1.0, rate=0.0)
+        result = Launcher(sc, 4, tmp_path / "run", "routed1", router=endpoint,
+                          console=Console(quiet=True)).run()
+    finally:
+        stop_all([router])
+    assert result.ok, result.reason
+    assert result.summary["events_by_kind"]["load.sample"] == 2 * 20 * 20
+    assert result.summary["recorder"]["gaps"] == 0
+
+
+def _wait_port(port: int, timeout_s: float = 20.0) -> None:
+    import socket
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"nothing listens on port {port}")
