@@ -300,9 +300,8 @@ class RBPF:
         come much closer together than ``linear_update`` / ``angular_update``. When
         this scan is at least ``BETWEEN_MATCH_FRACTION`` of either away from the
         previous scan (logs recorded at about the update distance), it is not
-        redundant: the best particle is scan-matched in its map and the same
-        robot-frame correction (the odometry's error since the last full update,
-        common to all particles) is applied to every particle.
+        redundant: every particle is scan-matched in its own map (no weighting, no
+        map update), as the trajectory of whichever particle ends up best needs it.
         """
         m, cfg = self.memory, self.config
         step = m.scan_step
@@ -312,13 +311,11 @@ class RBPF:
         beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
         if len(beams.hit_xy) == 0:
             return between
-        best = np.array([self.best], dtype=np.int64)
-        matched, score = optimize(KernelField.of(self.maps, cfg), between[best], beams, cfg,
-                                  particles=best)
-        if not score[0] > cfg.minimum_score:
-            return between
+        matched, score = optimize(KernelField.of(self.maps, cfg), between, beams, cfg)
+        accept = score > cfg.minimum_score
+        between[accept] = matched[accept]
         m.odometry_checks += 1
-        return compose(between, relative_motion(between[best[0]], matched[0])[None, :])
+        return between
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
         return KernelField.of(self.maps, self.config)

@@ -37,6 +37,11 @@ FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
 FREE_CELL_RATIO = float(np.sqrt(2.0))
 
+# Packed mean hit position (see grid.MEAN_LEVELS) -> position in the cell, in cells.
+_PACKED = np.arange(65536)
+_MEAN_X = ((_PACKED >> 8) + 0.5) / MEAN_LEVELS
+_MEAN_Y = ((_PACKED & 0xFF) + 0.5) / MEAN_LEVELS
+
 _MOVES = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
@@ -106,12 +111,10 @@ class KernelField:
         _, _, free_code, _ = lookup(beams.free_xy)
         code[free_code == self.maps.occupied_code] = 0
         off = self.maps.offset_lut[code]
-        # The occupied cell's mean hit position (same slot; code 0 reads a harmless cell).
-        packed = self.maps.mean.reshape(-1)[
-            np.clip(idx + off[..., 0] * g.cols + off[..., 1], 0, self.maps.mean.size - 1)
-        ].astype(np.int64)
-        mx = ((packed >> 8) + 0.5) * (1.0 / MEAN_LEVELS)
-        my = ((packed & 0xFF) + 0.5) * (1.0 / MEAN_LEVELS)
+        # The occupied cell's mean hit position. The field only names occupied cells of
+        # the same slot inside the grid, and code 0 reads offset (0, 0): the index is valid.
+        packed = self.maps.mean.reshape(-1)[idx + off[..., 0] * g.cols + off[..., 1]]
+        mx, my = _MEAN_X[packed], _MEAN_Y[packed]
         d2 = ((fu - mx - off[..., 1]) ** 2 + (fv - my - off[..., 0]) ** 2) * (g.delta * g.delta)
         found = code > 0
         score = np.where(found, np.exp(-d2 / self.sigma), 0.0).sum(axis=-1)
