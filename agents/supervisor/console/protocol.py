@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, cast
 
 MAX_MESSAGE_BYTES = 64 << 10
 DECISIONS = ("approve", "decline", "edit")
@@ -26,7 +26,7 @@ class ProtocolError(ValueError):
 @dataclass(frozen=True)
 class Respond:
     request_id: str
-    decision: str
+    decision: Literal["approve", "decline", "edit"]
     edit: dict[str, int] | None = None
 
 
@@ -73,7 +73,7 @@ def parse_message(text: str | bytes) -> UiAction:
         if decision != "edit":
             if msg.get("edit") not in (None, {}):
                 raise ProtocolError(f"respond: only an edit carries 'edit', not {decision}")
-            return Respond(rid, decision)
+            return Respond(rid, cast(Literal["approve", "decline"], decision))
         edit = msg.get("edit")
         if not isinstance(edit, dict) or set(edit) != {"y", "x", "turns"}:
             raise ProtocolError("respond: an edit needs 'edit': {y, x, turns}")
