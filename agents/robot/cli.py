@@ -168,6 +168,7 @@ def bench(
             row = {
                 "laser_range": rs, "particles": n, "runs": len(rows),
                 "success_rate": ok / len(rows),
+                "online_success_rate": sum(bool(r.get("online_success")) for r in rows) / len(rows),
                 "ate_rmse_m": statistics.mean(r["ate_rmse_m"] for r in rows),
                 "rpe10_trans_m": statistics.mean(r["rpe10_trans_m"] for r in rows),
                 "map_f1": statistics.mean(r["map_f1"] for r in rows),
@@ -178,9 +179,11 @@ def bench(
                           f"{row['rpe10_trans_m']:.3f}", f"{row['map_f1']:.3f}",
                           f"{row['updates_per_s']:.1f}")
     total_ok = sum(bool(r["success"]) for r in runs)
+    online_ok = sum(bool(r.get("online_success")) for r in runs)
     console.print(table)
     console.print(f"overall success rate: {total_ok}/{len(runs)} = "
-                  f"{100 * total_ok / max(len(runs), 1):.1f}% (paper, GMapping autonomous: 57.4%)")
+                  f"{100 * total_ok / max(len(runs), 1):.1f}% (paper, GMapping autonomous: 57.4%); "
+                  f"judged on the poses as published online: {online_ok}/{len(runs)}")
     console.print(f"median updates/s on set C: {speed}")
     for r in logs:
         console.print(f"{r['source']} noise seed {r['noise_seed']}: ATE {r['ate_rmse_m']:.3f} m "
@@ -188,5 +191,6 @@ def bench(
                       f"/ {r['rpe10_rot_deg']:.2f} deg, {r['updates_per_s']:.1f} updates/s")
     _write_json(json_out, {"scenario": scenario, "summary": summary, "runs": runs,
                            "success_rate": total_ok / max(len(runs), 1),
+                           "online_success_rate": online_ok / max(len(runs), 1),
                            "updates_per_s_median": speed, "logs": logs})
     console.print(f"wrote {json_out}")

@@ -29,9 +29,11 @@ changes).
 
 Between full updates every particle's pose at the scan is its pose at the last
 full update moved by the odometry since (GMapping's map->odom correction, per
-particle), then scan-matched in its own map (no weighting, no map update); the
-published pose is the best particle's. The particles themselves keep diffusing
-with the motion model for the next proposal.
+particle); a scan at least ``BETWEEN_MATCH_FRACTION`` of the update distance or
+angle away from the previous scan is not redundant and is scan-matched too, for
+every particle in its own map (no weighting, no map update). The published pose
+is the best particle's. The particles themselves keep diffusing with the motion
+model for the next proposal.
 
 Trajectory tree (GMapping's ``TNode``): each scan adds one node per particle
 (that pose) pointing at the particle's previous node; resampling re-points
@@ -98,7 +100,7 @@ class _Memory:
     resamples: int = 0
     maps_copied: int = 0
     update_odom: FloatArray | None = None  # odometry at the last full update (or correction)
-    odometry_checks: int = 0  # scans between full updates whose odometry was corrected
+    between_matched: int = 0  # scans between full updates that were scan-matched
     last_scan_odom: FloatArray | None = None
     scan_step: FloatArray = field(default_factory=lambda: np.zeros(3))  # odometry since then
     extra: dict[str, float] = field(default_factory=dict)
@@ -314,7 +316,7 @@ class RBPF:
         matched, score = optimize(KernelField.of(self.maps, cfg), between, beams, cfg)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
-        m.odometry_checks += 1
+        m.between_matched += 1
         return between
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
