@@ -137,17 +137,28 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     task_of: dict[str, str] = {}
     errors = 0
     finished: dict[str, dict[str, Any]] = {}
+    # While a pose request is open the robot stands still with the estimate it has
+    # itself flagged as doubtful (and maps nothing): those scans are not scored.
+    waiting: str | None = None
+    held: set[int] = set()
     for e in events:
         b = e.body
         if isinstance(b, SlamPose) and e.source == "robot":
-            poses[b.scan] = b.pose
+            if waiting is None or b.corrected:
+                poses[b.scan] = b.pose
+            else:
+                held.add(b.scan)
         elif isinstance(b, SlamTruth):
             truth[b.scan] = b.robot
         elif isinstance(b, HelpRequest) and e.source != "coordinator":
             requests[b.task] += 1
             task_of[b.request_id] = b.task
+            if e.source == "robot" and b.task == "pose_estimation":
+                waiting = b.request_id
         elif isinstance(b, HelpResponse) and e.source == "coordinator":
             decisions[f"{task_of.get(b.request_id, '?')}:{b.decision}"] += 1
+            if b.request_id == waiting:
+                waiting = None
         elif isinstance(b, Intervention) and e.source == "supervisor":
             interventions[type(b.body).TYPE] += 1
         elif isinstance(b, Error):
@@ -190,6 +201,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "interventions": dict(interventions),
         "errors": errors,
         "scans": len(scans),
+        "scans_waiting_for_pose": len(held),
         "finished": finished,
     }
 
