@@ -143,21 +143,24 @@ class Clock(Event):
 
     rate: float = 1.0
     round: int = 0
+    expect: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Per agent, per source: how many events (other than clocks and hellos) the agent
+    must have received before it runs this round. A small marker can overtake a large
+    event on the wire; the agent waits for what the marker promises."""
 
 
 @event_kind("agent.sync")
 @dataclass(frozen=True)
 class AgentSync(Event):
     """Lockstep control, on `jisa-ctl/<session>/<agent>/agent_sync` (not recorded): the
-    agent is idle after the round marked `tick_ns` (round `round`), has received up to
-    sequence number `last_seen[source]` from each source (delivery is in order per
-    source) and has published `published` events; its earliest pending timer is due at
-    `next_timer_ns` (-1: none)."""
+    agent has run the round marked `tick_ns` (round `round`), has received `counts`
+    events from each source (clocks and hellos not counted) and has published
+    `published` events; its earliest pending timer is due at `next_timer_ns` (-1: none)."""
 
     tick_ns: int
     round: int
     published: int
-    last_seen: dict[str, int]
+    counts: dict[str, int]
     next_timer_ns: int = -1
 
 

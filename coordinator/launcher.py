@@ -67,7 +67,8 @@ class _Watch:
     pending: set[str] = field(default_factory=set)
     alive: set[str] = field(default_factory=set)
     hellos: dict[str, AgentHello] = field(default_factory=dict)
-    last_match: dict[str, dict[str, int]] = field(default_factory=dict)
+    expected: dict[str, Counter[str]] = field(default_factory=dict)
+    """Per agent, per source: events the launcher saw that the agent subscribes to."""
     observed_from: Counter[str] = field(default_factory=Counter)
     syncs: dict[str, AgentSync] = field(default_factory=dict)
     seen: set[tuple[str, str]] = field(default_factory=set)
@@ -101,8 +102,9 @@ class _Watch:
                 self._match.clear()
             if h.kind != Clock.KIND:
                 self.data_events += 1
-                for a in self._receivers(topic, h.source):
-                    self.last_match.setdefault(a, {})[h.source] = h.seq
+                if h.kind != AgentHello.KIND:
+                    for a in self._receivers(topic, h.source):
+                        self.expected.setdefault(a, Counter())[h.source] += 1
             if h.kind == "help.request" and h.source != "coordinator":
                 self.pending.add(f"{h.source}/{h.seq}")
             elif h.kind in ("help.response", "help.timeout") and self.pending:
@@ -118,20 +120,25 @@ class _Watch:
                 self.syncs[env.source] = env.body
 
     def quiescent(self, agents: list[str], tick_ns: int, rnd: int) -> bool:
-        """Every agent has processed the round marked `tick_ns`, has received the last
-        event the launcher saw addressed to it from every source, and the launcher has
-        seen all it published. Per-source sequence numbers, not counts: the launcher
-        may learn an agent's subscriptions after that agent received its first events."""
+        """Every agent has run the round marked `tick_ns` (it waited for everything the
+        marker promised it), and the launcher has seen everything each published."""
         with self.lock:
             for a in agents:
                 s = self.syncs.get(a)
                 if (s is None or s.tick_ns != tick_ns or s.round != rnd
                         or self.observed_from[a] < s.published):
                     return False
-                for src, seq in self.last_match.get(a, {}).items():
-                    if s.last_seen.get(src, -1) < seq:
-                        return False
             return True
+
+    def seen_from(self, source: str) -> int:
+        with self.lock:
+            return self.observed_from[source]
+
+    def expectations(self, agents: list[str]) -> dict[str, dict[str, int]]:
+        """What the next marker promises each agent: every event seen so far that it
+        subscribes to (hellos and clocks aside)."""
+        with self.lock:
+            return {a: dict(self.expected[a]) for a in agents if a in self.expected}
 
     def next_timer(self, agents: list[str]) -> int | None:
         with self.lock:
@@ -166,6 +173,8 @@ class Launcher:
         self.start_timeout_s = start_timeout_s
         self.children: list[Child] = []
         self.watch = _Watch()
+        self.sim_ns = 0
+        """The clock's latest tick (kept for the summary of an interrupted session)."""
         self.live_view = live_view
         """Extra arguments of a `jisa view --live` child (e.g. ["--url", URL] or
         ["-o", FILE]); None: no live viewer."""
@@ -349,8 +358,8 @@ class Launcher:
         sim_ns = last_marker = 0
         last_draw = 0.0
         while sim_ns < end_ns:
-            sim_ns = next_tick(sim_ns, last_marker, tick_ns, end_ns, sc.rate, every_tick,
-                               self.watch.next_timer(names))
+            sim_ns = self.sim_ns = next_tick(sim_ns, last_marker, tick_ns, end_ns, sc.rate,
+                                             every_tick, self.watch.next_timer(names))
             if sc.rate > 0:
                 delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
                 if delay > 0:
@@ -360,7 +369,11 @@ class Launcher:
                 with self.watch.lock:
                     before = self.watch.data_events
                 marker_ns = last_marker = sim_ns + rnd  # round r of tick t happens at t + r ns
-                port.emit(Clock(rate=sc.rate, round=rnd), marker_ns)
+                # The expectations must include the launcher's own last events (tasks).
+                while self.watch.seen_from(LAUNCHER_ID) < port.published:
+                    time.sleep(0.0002)
+                port.emit(Clock(rate=sc.rate, round=rnd,
+                                expect=self.watch.expectations(names)), marker_ns)
                 while not self.watch.quiescent(names, marker_ns, rnd):
                     dead = self._dead_child()
                     if dead is not None:

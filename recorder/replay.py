@@ -179,6 +179,11 @@ def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
         if hello.body.agent_kind not in AGENT_KINDS:
             skipped[source] = f"kind {hello.body.agent_kind!r} has no reducer to replay"
             continue
+        if not getattr(make_reducer(hello.body.agent_kind), "replayable", True):
+            # Its outputs are a person's decisions: recorded facts, inputs to the others,
+            # not something its inputs determine.
+            skipped[source] = f"a {hello.body.agent_kind} agent: its outputs come from a person"
+            continue
         if hello.body.code_version != current:
             mismatch[source] = hello.body.code_version
         agents.append(replay_agent(hello, [e for e in outs if e.seq > hello.seq], index))

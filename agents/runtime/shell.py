@@ -23,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from bus_schema import BusSchemaError, Envelope, decode, key_expr
+from bus_schema import BusSchemaError, Envelope, decode, decode_header, key_expr
 from bus_schema.events import (
     AgentBye,
     AgentHeartbeat,
@@ -72,7 +72,11 @@ class NodeShell:
         self.port: OutputPort | None = None
         self.sync_port: OutputPort | None = None
         self.received = 0
-        self.last_seen: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        """Per source, how many events (other than clocks and hellos) have arrived: a
+        round marker says how many it expects, since a small marker can overtake a
+        large event on the wire."""
+        self._pending_marker: Envelope | None = None
         self._buffer: list[Envelope] = []
         self._round: tuple[int, int] = (-1, -1)
         self._synced: tuple[int, int, int, int] | None = None
@@ -203,6 +207,7 @@ class NodeShell:
         except BusSchemaError as exc:
             self.rejected += 1
             self.received += 1
+            self._count_undecodable(data)
             self.port.emit(
                 Error(stage="decode", error_type=type(exc).__name__, reason=str(exc),
                       rejected_key=key),
@@ -212,14 +217,16 @@ class NodeShell:
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
         is_clock = isinstance(env.body, Clock)
-        self.last_seen[env.source] = max(self.last_seen.get(env.source, -1), env.seq)
         if not is_clock:
             self.received += 1
+            if not isinstance(env.body, AgentHello):
+                self.counts[env.source] = self.counts.get(env.source, 0) + 1
         if self.cfg.lockstep:
             if is_clock and env.source == self.cfg.clock_source:
-                self.run_round(env)
+                self._pending_marker = env
             elif not is_clock:
                 self._buffer.append(env)
+            self._maybe_run_round()
             return
         self.now_ns = max(self.now_ns, env.stamp_ns)
         if not is_clock or self.reducer.wants_clock:
@@ -227,7 +234,28 @@ class NodeShell:
         if is_clock:
             self.fire_due_timers()
 
+    def _count_undecodable(self, data: bytes) -> None:
+        """A rejected event still counts for its source, if its header says which."""
+        try:
+            h = decode_header(data, self.cfg.max_message_bytes)
+        except BusSchemaError:
+            return
+        if h.source != self.cfg.agent_id and h.kind not in (Clock.KIND, AgentHello.KIND):
+            self.counts[h.source] = self.counts.get(h.source, 0) + 1
+
     # ------------------------------------------------------------ lockstep
+
+    def _maybe_run_round(self) -> None:
+        """Run the pending round once everything its marker promises has arrived."""
+        marker = self._pending_marker
+        if marker is None:
+            return
+        assert isinstance(marker.body, Clock)
+        expected = marker.body.expect.get(self.cfg.agent_id, {})
+        if any(self.counts.get(src, 0) < n for src, n in expected.items()):
+            return
+        self._pending_marker = None
+        self.run_round(marker)
 
     def flush_buffer(self, before_ns: int | None = None) -> None:
         """Feed the buffered inputs stamped before `before_ns` in (stamp, source, seq)
@@ -272,7 +300,7 @@ class NodeShell:
         self._synced = state
         self.sync_port.emit(
             AgentSync(tick_ns=self._round[0], round=self._round[1],
-                      published=self.port.published, last_seen=dict(self.last_seen),
+                      published=self.port.published, counts=dict(self.counts),
                       next_timer_ns=-1 if due is None else due),
             self.now_ns,
         )

@@ -78,6 +78,8 @@ class ConsoleSupervisor:
     wants_clock = False
     shell = "agents.supervisor.console.server:ConsoleShell"
     """The shell that runs this reducer with its web server (see `run_agent`)."""
+    replayable = False
+    """`jisa replay --verify` does not re-derive its outputs: they are a person's."""
 
     def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> ConsoleState:
         return ConsoleState(agent_id=agent_id)
