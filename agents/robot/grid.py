@@ -3,8 +3,10 @@
 Theory of operation
 -------------------
 All particle maps share one geometry (origin, resolution ``delta``, shape) and live
-in one ``float32`` array ``data[slot, row, col]``; particle ``i`` owns slot
-``slot_of[i]``. Stacking is what lets scan matching and map updates index every
+in stacked arrays indexed ``[slot, row, col]``: the log-odds ``data`` (``int16``),
+the kernel ``field`` (``uint8``), each cell's mean hit position ``mean`` (``uint16``,
+two packed 8-bit levels) and hit count ``hits`` (``uint8``); particle ``i`` owns
+slot ``slot_of[i]``. Stacking is what lets scan matching and map updates index every
 particle's map in one numpy gather/scatter instead of a Python loop.
 
 Resampling (``resample``) keeps each surviving particle's slot and copies a map
@@ -139,6 +141,10 @@ class ParticleMaps:
         self.mean = np.full((n, geometry.rows, geometry.cols), CENTRE_MEAN, dtype=np.uint16)
         self.hits = np.zeros((n, geometry.rows, geometry.cols), dtype=np.uint8)
         self.slot_of = np.arange(n, dtype=np.int64)
+        # Rows and columns [r0, r1) x [c0, c1) that ``integrate`` has written in any
+        # slot (None before the first scan: then resampling copies whole maps).
+        # Outside it every slot holds the initial values, so copies skip it.
+        self.written: tuple[int, int, int, int] | None = None
         self.occ_threshold = round(occ_threshold * LOGODDS_SCALE)
         k = int(kernel_size)
         # Offsets ordered farthest first: code = position + 1, so a larger code means a
@@ -185,6 +191,9 @@ class ParticleMaps:
             grown[:, dr:dr + g.rows, dc:dc + g.cols] = old
             setattr(self, name, grown)
         self.geometry = new
+        if self.written is not None:
+            r0, r1, c0, c1 = self.written
+            self.written = (r0 + dr, r1 + dr, c0 + dc, c1 + dc)
         return True
 
     def resample(self, indices: IntArray) -> int:
@@ -201,10 +210,11 @@ class ParticleMaps:
         new_slots[dup] = free[: len(dup)]
         if len(dup):
             src = old_slots[indices[dup]]
-            self.data[new_slots[dup]] = self.data[src]
-            self.field[new_slots[dup]] = self.field[src]
-            self.mean[new_slots[dup]] = self.mean[src]
-            self.hits[new_slots[dup]] = self.hits[src]
+            g = self.geometry
+            r0, r1, c0, c1 = self.written or (0, g.rows, 0, g.cols)
+            for name in ("data", "field", "mean", "hits"):
+                arr = getattr(self, name)
+                arr[new_slots[dup], r0:r1, c0:c1] = arr[src, r0:r1, c0:c1]
         self.slot_of = new_slots
         return len(dup)
 
@@ -221,6 +231,7 @@ class ParticleMaps:
         All cells must lie inside the grid (call ``ensure_contains`` first).
         """
         b = is_hit.shape[1]
+        self._mark_written(cell_start, cell_end.reshape(-1, 2))
         cols_total = self.geometry.cols
         plane = self.geometry.rows * cols_total
         starts = np.repeat(cell_start, b, axis=0)
@@ -256,6 +267,22 @@ class ParticleMaps:
         flipped = touched[was != (flat[touched] > self.occ_threshold)]
         if len(flipped):
             self._refresh_field(np.unique(flipped))
+
+    def _mark_written(self, *cells: IntArray) -> None:
+        """Grow ``written`` over (col, row) cells, their rays and kernel neighbours."""
+        if not any(len(c) for c in cells):
+            return
+        allc = np.concatenate([c for c in cells if len(c)])
+        k = int(np.abs(self._offsets).max())
+        g = self.geometry
+        r0 = max(int(allc[:, 1].min()) - k, 0)
+        r1 = min(int(allc[:, 1].max()) + k + 1, g.rows)
+        c0 = max(int(allc[:, 0].min()) - k, 0)
+        c1 = min(int(allc[:, 0].max()) + k + 1, g.cols)
+        if self.written is not None:
+            w = self.written
+            r0, r1, c0, c1 = min(r0, w[0]), max(r1, w[1]), min(c0, w[2]), max(c1, w[3])
+        self.written = (r0, r1, c0, c1)
 
     def _add_hits(self, idx: IntArray, level: NDArray[np.int32]) -> None:
         """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.

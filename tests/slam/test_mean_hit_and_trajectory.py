@@ -101,3 +101,22 @@ def test_trajectory_is_each_particles_own_history_through_resampling() -> None:
     best = slam.trajectory()
     assert np.array_equal(best[-1], online[-1])
     assert metrics.ate_rmse(best, run.ground_truth) < 0.1
+
+
+def test_resampling_copies_the_written_window_and_gives_whole_equal_maps() -> None:
+    run = simulate(arena(), "C", seed=0, max_scans=60)
+    slam = RBPF(SlamConfig(particles=6), seed=2, initial_pose=tuple(run.ground_truth[0]))
+    for scan in run.scans:
+        slam.step(scan)
+    maps = slam.maps
+    assert maps.written is not None
+    r0, r1, c0, c1 = maps.written
+    g = maps.geometry
+    assert (r1 - r0) * (c1 - c0) < g.rows * g.cols  # the window is smaller than the grid
+    before = {name: getattr(maps, name)[maps.slot_of].copy()
+              for name in ("data", "field", "mean", "hits")}
+    idx = np.array([4, 4, 4, 1, 0, 1])
+    maps.resample(idx)
+    for name, old in before.items():
+        now = getattr(maps, name)[maps.slot_of]
+        assert np.array_equal(now, old[idx]), name
