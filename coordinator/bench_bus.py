@@ -138,7 +138,7 @@ def run_bench(events: int, publishers: int, size: int, rtt_samples: int,
         stop.set()
         th.join()
         publish_wall = time.perf_counter() - t_pub
-        _wait(lambda: _recorded(stats_path) >= events + 3 * publishers, 30.0, "the recorder")
+        _wait_progress(lambda: _recorded(stats_path), events + 3 * publishers, "the recorder")
     finally:
         prober.close()
         stop_all([echo])
@@ -155,6 +155,17 @@ def _recorded(stats_path: Path) -> int:
         return int(json.loads(stats_path.read_text())["recorded"])
     except (OSError, ValueError, KeyError):
         return 0
+
+
+def _wait_progress(count: Any, target: int, what: str, stall_s: float = 30.0) -> None:
+    """Wait until `count()` reaches `target`, for as long as it keeps moving."""
+    last, since = -1, time.monotonic()
+    while (n := count()) < target:
+        if n != last:
+            last, since = n, time.monotonic()
+        elif time.monotonic() - since > stall_s:
+            raise RuntimeError(f"{what} stalled at {n} of {target} for {stall_s:.0f} s")
+        time.sleep(0.1)
 
 
 def _wait(cond: Any, timeout_s: float, what: str) -> None:

@@ -91,9 +91,20 @@ class Recorder:
         state = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
         self._inbox.put((str(sample.key_expr), state))
 
+    handle_signals = False
+
+    def _install_handlers(self) -> None:
+        def handler(signum: int, frame: FrameType | None) -> None:
+            self.request_stop()
+
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+
     def run(self, ready: threading.Event | None = None) -> RecorderStats:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         z = open_session(self.bus)
+        if self.handle_signals:  # after Zenoh, which may install handlers of its own
+            self._install_handlers()
         with open(self.out, "wb") as f:
             self._store = store = McapStore(f)
             store.add_metadata({"session": self.session, **self.metadata})
@@ -213,9 +224,6 @@ def _ignore(sample: zenoh.Sample) -> None:
 
 
 def run_recorder(rec: Recorder) -> RecorderStats:
-    def handler(signum: int, frame: FrameType | None) -> None:
-        rec.request_stop()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    rec._install_handlers()
+    rec.handle_signals = True
     return rec.run()

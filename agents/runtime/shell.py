@@ -86,10 +86,13 @@ class NodeShell:
     def request_stop(self, *_: object) -> None:
         self._stop.set()
 
+    _handlers_wanted = False
+
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:
             self.request_stop()
 
+        self._handlers_wanted = True
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
 
@@ -126,6 +129,10 @@ class NodeShell:
     def run(self) -> None:
         cfg = self.cfg
         self._z = z = open_session(cfg.bus)
+        if self._handlers_wanted:
+            # After opening Zenoh: its runtime may install signal handlers of its own,
+            # and the ones installed last are the ones that run.
+            self.install_signal_handlers()
         token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
         port = OutputPort(z, cfg.session, cfg.agent_id)
         sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
