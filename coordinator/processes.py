@@ -73,23 +73,32 @@ class Child:
 
 
 def stop_all(children: Sequence[Child], timeout_s: float = 20.0) -> None:
-    """SIGTERM every live child, wait, then SIGKILL whatever is left."""
+    """SIGTERM every live child; ask again (SIGTERM, then SIGINT) if it has not gone after
+    a quarter of the time; at the end have it dump its stacks into its log, and
+    SIGKILL it."""
     live = [c for c in children if c.proc is not None and c.poll() is None]
     for c in live:
         c.stopped_by_us = True
         assert c.proc is not None
         c.proc.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + timeout_s
+    nudge = time.monotonic() + timeout_s / 4
     for c in live:
         assert c.proc is not None
         try:
-            c.proc.wait(max(0.0, deadline - time.monotonic()))
+            c.proc.wait(max(0.0, nudge - time.monotonic()))
         except subprocess.TimeoutExpired:
-            # Ask for a stack dump into its log first (see `jisa agent`), then kill.
-            c.proc.send_signal(signal.SIGUSR1)
-            time.sleep(0.5)
-            c.proc.kill()
-            c.proc.wait()
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                c.proc.send_signal(sig)
+                time.sleep(0.05)
+            try:
+                c.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                # Ask for a stack dump into its log first (see `jisa agent`), then kill.
+                c.proc.send_signal(signal.SIGUSR1)
+                time.sleep(0.5)
+                c.proc.kill()
+                c.proc.wait()
         c.poll()
 
 
