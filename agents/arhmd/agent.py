@@ -73,6 +73,7 @@ class HeadsetState:
     seq: int = 0
     grace_until_ns: int = 0
     published: NDArray[np.int8] | None = None
+    last_pose: FloatArray | None = None
     counts: Counter[str] = field(default_factory=Counter)
 
 
@@ -158,6 +159,7 @@ class HeadsetAgent:
             if not isinstance(b.body, HeadsetMapper):
                 return state, [_error(env, f"a headset takes no {type(b.body).TYPE}")]
             state.mapper_on = bool(b.body.on)
+            state.last_pose = None
             state.counts["mapper_on" if b.body.on else "mapper_off"] += 1
             return state, self._publish(state) if not b.body.on else ()
         if isinstance(b, HelpResponse | HelpTimeout):
@@ -167,6 +169,7 @@ class HeadsetAgent:
                 return state, ()
             state.pending = None
             state.tracking = True
+            state.last_pose = None
             state.grace_until_ns = env.stamp_ns + state.grace_ns
             state.counts["relocalized"] += 1
             return state, ()
@@ -175,6 +178,9 @@ class HeadsetAgent:
     def _pose(self, state: HeadsetState, env: Envelope, pose: FloatArray) -> list[Event]:
         if not state.mapper_on or not state.tracking:
             return []
+        if state.last_pose is not None and np.array_equal(pose, state.last_pose):
+            return []  # standing still: the same rays again would only saturate cells
+        state.last_pose = pose
         if env.stamp_ns >= state.grace_until_ns and self._feature_poor(state, pose) and \
                 state.rng.random() < state.loss_p:
             return self._lost(state, pose)

@@ -17,6 +17,7 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
 - map_area requests: answer `approve` at once (the robot has moved on), then walk the
   configured `tours.map_area` route with the headset mapper on. At the start it
   walks `tours.start` (around the obstacles the LiDAR cannot see) with the mapper on.
+  When no walk is left it switches the mapper off.
 - SA edits: every `sa_interval_s` (3.0) it compares the global map with the truth
   within `sa_radius_m` (4.0) of where it stands, and sets at most `sa_max_cells` (100)
   wrong cells per edit: true obstacle cells with no occupied cell within 0.1 m
@@ -316,6 +317,8 @@ class SlamSupervisor:
             if rid is not None:
                 out.append(HelpResponse(rid, "approve", state.agent_id))
             out += self._walk_next(state)
+            if state.walking is None:  # nothing left to walk: switch the builder off
+                out.append(self._iv(state, "arhmd", HeadsetMapper(False)))
         if now_ns >= state.next_sa_ns and state.global_map is not None:
             state.next_sa_ns = now_ns + state.sa_interval_ns
             edits = self._edits(state) if state.sa else []
