@@ -72,8 +72,9 @@ class SlamCoordinator(Coordinator):
     kind = "slam-coordinator"
     wants_clock = False
 
-    def init(self, agent_id: str, config: Mapping[str, Any], seed: int
-             ) -> SlamCoordinatorState:  # type: ignore[override]
+    def init(  # type: ignore[override]
+        self, agent_id: str, config: Mapping[str, Any], seed: int
+    ) -> SlamCoordinatorState:
         base = super().init(agent_id, config, seed)
         g = config["geometry"]
         geom = GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),

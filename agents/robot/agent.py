@@ -186,7 +186,7 @@ class RobotAgent:
 
     def _scan(self, state: RobotState, env: Envelope, scan: SlamScan) -> list[Event]:
         n = len(scan.ranges)
-        angles = scan.angle_min + np.arange(n) * scan.angle_step
+        angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
         outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
                                          np.asarray(scan.odom, dtype=np.float64)))
         events: list[Event] = []

@@ -33,6 +33,9 @@ def test_slam_session_multi_process(tmp_path: Path) -> None:
     assert result.ok and result.summary["reason"] == "done", result.reason
     events = read_envelopes(tmp_path / "s" / "session.mcap")
     s = result.summary
+    for key in ("success", "robot_map_f1", "global_map_f1", "ate_rmse_m", "requests",
+                "pose_changed_fraction", "interventions", "sim_seconds", "wall_seconds"):
+        assert key in s, key
     assert {"pose_estimation", "map_area", "hmd_relocalize"} <= set(s["requests"])
     assert s["robot_map_f1"] is not None and s["global_map_f1"] >= s["robot_map_f1"]
     asked = {e.body.request_id: e for e in events if isinstance(e.body, HelpRequest)
