@@ -10,8 +10,11 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   the headset's requests wait for their answer, an unnoticed one is answered
   `late_s` (30) later instead.
 - pose requests: approve when the estimate is within `approve_tol_m` (0.1) and
-  `approve_tol_deg` (2) of the truth, else `edit` with the true pose plus Gaussian
-  error `correction_error_m` (0.05) / `correction_error_deg` (1.0).
+  `approve_tol_deg` (2) of the reference pose, else `edit` with the reference pose plus
+  Gaussian error `correction_error_m` (0.05) / `correction_error_deg` (1.0). The
+  reference (`judge`): `truth` (default), the true pose; `map`, the pose at which the
+  scan fits the robot's map there, as a person comparing them on the screen judges
+  (`_reference`; measured worse on the loop, see docs/slam-jisa.md).
 - relocalisation requests: pause the walk, answer `edit` with the headset's pose,
   then walk on.
 - map_area requests: answer `approve` at once (the robot has moved on), then walk the
@@ -47,6 +50,7 @@ from scipy import ndimage
 
 from agents.robot.agent import geometry_of
 from agents.robot.grid import GridGeometry, trace_rays
+from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
@@ -106,7 +110,11 @@ class SlamSupervisorState:
     pose_check_m: float
     pose_check_rad: float
     next_pose_check_ns: int = 0
+    judge: str = "truth"
+    revisit_m: float = 2.0
+    recent_scans: int = 25
     truth_by_scan: dict[int, FloatArray] = field(default_factory=dict)
+    history: list[tuple[float, ...]] = field(default_factory=list)
     robot: FloatArray | None = None
     headset: FloatArray | None = None
     global_map: NDArray[np.int8] | None = None
@@ -155,7 +163,10 @@ class SlamSupervisor:
             sa_max_cells=int(config.get("sa_max_cells", 100)), tours=tours,
             pose_check_ns=int(float(config.get("pose_check_s", 0.0)) * 1e9),
             pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
-            pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))))
+            pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))),
+            judge=str(config.get("judge", "truth")),
+            revisit_m=float(config.get("revisit_m", 2.0)),
+            recent_scans=int(config.get("recent_scans", 25)))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -180,7 +191,7 @@ class SlamSupervisor:
             state.robot = np.asarray(b.robot, dtype=np.float64)
             state.headset = np.asarray(b.headset, dtype=np.float64)
             state.truth_by_scan[b.scan] = state.robot
-            state.truth_by_scan.pop(b.scan - 20, None)
+            state.truth_by_scan.pop(b.scan - 100, None)
             return state, self._look(state, env.stamp_ns)
         if isinstance(b, SlamPose):
             return state, self._check_pose(state, env, b)
@@ -236,20 +247,46 @@ class SlamSupervisor:
         return [*out, TimerSet(f"slam-answer:{rid}", env.stamp_ns + self._latency(state),
                                "answer")]
 
+    def _reference(self, state: SlamSupervisorState, scan: int) -> FloatArray | None:
+        """Where the robot is in the frame of its map (`judge: map`): a person
+        comparing the scan with the map on the screen sees the pose at which the scan
+        fits the map there, not the world's coordinates. That is the estimate of the
+        first visit to this place (within `revisit_m`, at least 50 scans back) moved by
+        the true motion since; with no earlier visit, the same from the estimate of
+        `recent_scans` scans ago (the part of the map built just before)."""
+        truth = state.truth_by_scan.get(scan, state.robot)
+        if truth is None or not state.history:
+            return truth
+        h = np.asarray(state.history, dtype=np.float64)  # scan, truth (3), estimate (3)
+        old = h[h[:, 0] <= scan - 50]
+        near = old[np.hypot(old[:, 1] - truth[0], old[:, 2] - truth[1]) <= state.revisit_m]
+        if len(near):
+            ref = near[0]
+        else:
+            recent = h[h[:, 0] <= scan - state.recent_scans]
+            if not len(recent):
+                return truth
+            ref = recent[-1]
+        return np.asarray(compose(ref[4:7], relative_motion(ref[1:4], truth)))
+
     def _judge_pose(self, state: SlamSupervisorState, req: HelpRequest) -> HelpResponse:
         rid = req.request_id
         if state.robot is None:
             return HelpResponse(rid, "approve", state.agent_id)
+        scan = int(req.payload.get("scan", -1))
+        target = self._reference(state, scan) if state.judge == "map" else \
+            state.truth_by_scan.get(scan, state.robot)
+        assert target is not None
         est = np.asarray(req.payload.get("pose", (0.0, 0.0, 0.0)), dtype=np.float64)
-        err_xy = float(np.hypot(*(est[:2] - state.robot[:2])))
-        err_th = abs(float((est[2] - state.robot[2] + np.pi) % (2 * np.pi) - np.pi))
+        err_xy = float(np.hypot(*(est[:2] - target[:2])))
+        err_th = abs(float((est[2] - target[2] + np.pi) % (2 * np.pi) - np.pi))
         if err_xy <= state.approve_tol_m and err_th <= state.approve_tol_rad:
             state.counts["pose_approve"] += 1
             return HelpResponse(rid, "approve", state.agent_id)
         state.counts["pose_edit"] += 1
         n = state.rng.standard_normal(3)
-        x, y = state.robot[:2] + n[:2] * state.corr_m
-        th = state.robot[2] + n[2] * state.corr_rad
+        x, y = target[:2] + n[:2] * state.corr_m
+        th = target[2] + n[2] * state.corr_rad
         return HelpResponse(rid, "edit", state.agent_id,
                             edit={"x": round(float(x), 4), "y": round(float(y), 4),
                                   "theta": round(float(th), 5)})
@@ -257,6 +294,8 @@ class SlamSupervisor:
     def _check_pose(self, state: SlamSupervisorState, env: Envelope, est: SlamPose
                     ) -> list[Event]:
         truth = state.truth_by_scan.get(est.scan)
+        if truth is not None and not est.corrected:
+            state.history.append((float(est.scan), *map(float, truth), *map(float, est.pose)))
         if state.pose_check_ns <= 0 or truth is None or env.stamp_ns < state.next_pose_check_ns:
             return []
         state.next_pose_check_ns = env.stamp_ns + state.pose_check_ns
