@@ -72,7 +72,7 @@ class InProcessSession:
                         OutputPort(None, self.session, plan.agent_id))
         self.launcher.emit(SessionStart(
             scenario=sc.name, seed=self.seed, agents=tuple(a.agent_id for a in sc.agents),
-            config={"sim_seconds": sc.sim_seconds, "tick_s": sc.tick_s, "rate": sc.rate}), 0)
+            config=sc.start_config()), 0)
         for body in sc.initial_events(self.seed):
             self.launcher.emit(body, 0)
         reason, sim_ns = self._drive()

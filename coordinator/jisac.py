@@ -24,6 +24,7 @@ from bus_schema.events import (
     HelpResponse,
     HelpTimeout,
     Intervention,
+    SessionStart,
     TimerCancel,
     TimerFired,
     TimerSet,
@@ -65,8 +66,9 @@ class Coordinator:
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
-        return tuple(key_expr(session, "*", s) for s in (
-            HelpRequest.STREAM, HelpResponse.STREAM, Intervention.STREAM, AgentHello.STREAM))
+        return (*(key_expr(session, "*", s) for s in (
+            HelpRequest.STREAM, HelpResponse.STREAM, Intervention.STREAM, AgentHello.STREAM)),
+            key_expr(session, "launcher", SessionStart.STREAM))
 
     def digest(self, state: CoordinatorState) -> str:
         text = repr((state.table.queue_order(), sorted(state.table.closed.items()),
@@ -80,6 +82,13 @@ class Coordinator:
         body = env.body
         if isinstance(body, AgentHello):
             state.kinds[env.source] = body.agent_kind
+            return state, ()
+        if isinstance(body, SessionStart):
+            # The plan's kinds: an agent's hello may have gone out before we subscribed.
+            kinds = body.config.get("agent_kinds", {}) if isinstance(body.config, dict) else {}
+            for agent, kind in kinds.items():
+                if isinstance(agent, str) and isinstance(kind, str):
+                    state.kinds.setdefault(agent, kind)
             return state, ()
         if isinstance(body, HelpRequest):
             return state, self._request(state, env, body)

@@ -281,8 +281,7 @@ class Launcher:
                     port.emit(SessionStart(
                         scenario=self.scenario.name, seed=self.seed,
                         agents=tuple(a.agent_id for a in self.scenario.agents),
-                        config={"sim_seconds": self.scenario.sim_seconds,
-                                "tick_s": self.scenario.tick_s, "rate": self.scenario.rate},
+                        config=self.scenario.start_config(),
                     ), 0)
                     for body in self.scenario.initial_events(self.seed):
                         port.emit(body, 0)

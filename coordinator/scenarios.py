@@ -49,6 +49,12 @@ class Scenario:
             rate=self.rate if rate is None else rate,
         )
 
+    def start_config(self) -> dict[str, Any]:
+        """The `session.start` config: the clock, and every agent's kind (the coordinator
+        routes by kind and must not depend on having caught every `agent.hello`)."""
+        return {"sim_seconds": self.sim_seconds, "tick_s": self.tick_s, "rate": self.rate,
+                "agent_kinds": {a.agent_id: a.kind for a in self.agents}}
+
     def is_done(self, seen: set[tuple[str, str]]) -> bool:
         return bool(self.done_when) and all(p in seen for p in self.done_when)
 
