@@ -162,6 +162,8 @@ class AgentSync(Event):
     published: int
     counts: dict[str, int]
     next_timer_ns: int = -1
+    wants_ticks: bool = False
+    """Whether the agent still needs every tick (a simulator that is still moving)."""
 
 
 @event_kind("timer.set")

@@ -88,9 +88,9 @@ class InProcessSession:
     def _drive(self) -> tuple[str, int]:
         sc = self.scenario
         tick_ns, end_ns = int(sc.tick_s * 1e9), int(sc.sim_seconds * 1e9)
-        every_tick = any(s.reducer.wants_clock for s in self.shells.values())
         sim_ns = last_marker = 0
         while sim_ns < end_ns:
+            every_tick = any(s.wants_ticks() for s in self.shells.values())
             sim_ns = next_tick(sim_ns, last_marker, tick_ns, end_ns, 0.0, every_tick,
                                self._next_due())
             rnd = 0

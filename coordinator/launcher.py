@@ -140,6 +140,15 @@ class _Watch:
         with self.lock:
             return {a: dict(self.expected[a]) for a in agents if a in self.expected}
 
+    def every_tick(self, agents: list[str]) -> bool:
+        """Whether some agent still needs every tick (before any sync: its hello says)."""
+        with self.lock:
+            for a in agents:
+                s = self.syncs.get(a)
+                if s.wants_ticks if s is not None else self.hellos[a].wants_clock:
+                    return True
+            return False
+
     def next_timer(self, agents: list[str]) -> int | None:
         with self.lock:
             dues = [s.next_timer_ns for a in agents if (s := self.syncs.get(a)) is not None
@@ -351,14 +360,13 @@ class Launcher:
         tick_ns = int(sc.tick_s * 1e9)
         end_ns = int(sc.sim_seconds * 1e9)
         names = [a.agent_id for a in sc.agents]
-        with self.watch.lock:
-            every_tick = any(self.watch.hellos[n].wants_clock for n in names)
         wall0 = time.monotonic()
         sim_ns = last_marker = 0
         last_draw = 0.0
         while sim_ns < end_ns:
             sim_ns = self.sim_ns = next_tick(sim_ns, last_marker, tick_ns, end_ns, sc.rate,
-                                             every_tick, self.watch.next_timer(names))
+                                             self.watch.every_tick(names),
+                                             self.watch.next_timer(names))
             if sc.rate > 0:
                 delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
                 if delay > 0:

@@ -110,7 +110,7 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "slam-loop-autonomous": _slam("autonomous", "loop"),
     "full": _full,
 }
-DEFAULT_SCENARIO = "puzzle"
+DEFAULT_SCENARIO = "full"
 
 
 def get_scenario(name: str) -> Scenario:

@@ -28,7 +28,9 @@ class Reducer(Protocol[S]):
     """The agent kind, e.g. 'puzzle', 'robot', 'coordinator'."""
 
     wants_clock: bool
-    """Whether `clock` events are fed to `step` (timers work either way)."""
+    """Whether `clock` events are fed to `step` (timers work either way). A clock-driven
+    reducer may also define `wants_ticks(state) -> bool`: once it returns False the
+    clock source may skip ahead to the next timer instead of ticking."""
 
     def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> S: ...
 

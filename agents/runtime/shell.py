@@ -308,9 +308,17 @@ class NodeShell:
         self.sync_port.emit(
             AgentSync(tick_ns=self._round[0], round=self._round[1],
                       published=self.port.published, counts=dict(self.counts),
-                      next_timer_ns=-1 if due is None else due),
+                      next_timer_ns=-1 if due is None else due,
+                      wants_ticks=self.wants_ticks()),
             self.now_ns,
         )
+
+    def wants_ticks(self) -> bool:
+        """A clock-driven reducer may say when it no longer needs every tick."""
+        if not self.reducer.wants_clock:
+            return False
+        ask = getattr(self.reducer, "wants_ticks", None)
+        return bool(ask(self.state)) if ask is not None else True
 
     def feed(self, env: Envelope) -> None:
         assert self.port is not None

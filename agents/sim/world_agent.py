@@ -65,6 +65,10 @@ class WorldState:
     teleop: FloatArray | None = None
     halted: bool = False
     finished: bool = False
+    idle: bool = False
+    """The session's SLAM part is over (`slam.finished` from `finished_by`): no more
+    ticks needed."""
+    finished_by: str = "supervisor"
     ticks: int = 0
     scans: int = 0
     last_ns: int | None = None
@@ -97,12 +101,18 @@ class WorldAgent:
                           scan_every=int(config.get("scan_every", sc.scan_every)),
                           truth=start.copy(), odom=start.copy(), headset=headset,
                           teleop=sc.path[1:].astype(np.float64).copy()
-                          if config.get("teleop", False) else None)
+                          if config.get("teleop", False) else None,
+                          finished_by=str(config.get("finished_by", "supervisor")))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
-        return (key_expr(session, "*", SlamCmd.STREAM), key_expr(session, "*", SlamWalk.STREAM))
+        return (key_expr(session, "*", SlamCmd.STREAM), key_expr(session, "*", SlamWalk.STREAM),
+                key_expr(session, str(config.get("finished_by", "supervisor")),
+                         SlamFinished.STREAM))
+
+    def wants_ticks(self, state: WorldState) -> bool:
+        return not (state.idle or state.finished)
 
     def digest(self, state: WorldState) -> str:
         h = hashlib.sha256(state.truth.tobytes() + state.odom.tobytes()
@@ -120,6 +130,9 @@ class WorldAgent:
             if len(b.route):
                 state.route = np.asarray(b.route, dtype=np.float64).reshape(-1, 2)
             state.paused, state.speed = bool(b.paused), float(b.speed)
+            return state, ()
+        if isinstance(b, SlamFinished) and env.source == state.finished_by:
+            state.idle = True
             return state, ()
         if isinstance(b, Clock):
             return state, self._tick(state, env.stamp_ns)
