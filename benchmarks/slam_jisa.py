@@ -10,25 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
-from typing import Any
 
-from coordinator.inprocess import run_in_process
-from coordinator.slam_session import slam_scenario
+from coordinator.slam_session import run_slam_session
 
-
-def run(world: str, mode: str, laser: str, particles: int, seed: int) -> dict[str, Any]:
-    sc = slam_scenario(mode, particles=particles, laser_range=laser, world=world,
-                       sim_seconds=900.0)
-    t0 = time.perf_counter()
-    res = run_in_process(sc, seed)
-    wall = time.perf_counter() - t0
-    assert sc.summarize is not None
-    s = sc.summarize(res.events)
-    return {"world": world, "mode": mode, "set": f"{laser}{particles}", "seed": seed,
-            "reason": res.reason, "sim_seconds": res.sim_ns / 1e9,
-            "wall_seconds": round(wall, 2), **s}
+run = run_slam_session
 
 
 def main() -> None:

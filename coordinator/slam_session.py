@@ -230,3 +230,22 @@ def full_scenario(seed_specs: Any = None) -> Scenario:
         initial_events=lambda seed: puzzle_events(specs, seed),
         done_when=(*slam.done_when, *((s.agent_id, "puzzle.solved") for s in specs)),
         summarize=summarize)
+
+
+def run_slam_session(world: str, mode: str, laser: str, particles: int, seed: int,
+                     sim_seconds: float = 900.0) -> dict[str, Any]:
+    """One SLAM session in-process (the same reducers, shells and lockstep rounds as
+    `jisa launch`, without Zenoh): the summary plus simulated and wall time."""
+    import time
+
+    from .inprocess import run_in_process
+
+    sc = slam_scenario(mode, particles=particles, laser_range=laser, world=world,
+                       sim_seconds=sim_seconds)
+    t0 = time.perf_counter()
+    res = run_in_process(sc, seed)
+    wall = time.perf_counter() - t0
+    assert sc.summarize is not None
+    return {"world": world, "mode": mode, "set": f"{laser}{particles}", "seed": seed,
+            "reason": res.reason, "sim_seconds": res.sim_ns / 1e9,
+            "wall_seconds": round(wall, 2), **sc.summarize(res.events)}

@@ -91,6 +91,64 @@ def run(
             raise _fail(str(exc)) from None
 
 
+def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
+                 json_out: Path) -> None:
+    """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
+    import json
+    import statistics
+
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from coordinator.slam_session import run_slam_session
+
+    modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
+    if not modes or any(m not in ("autonomous", "jisa") for m in modes):
+        raise _fail("--mode takes autonomous and/or jisa, comma-separated")
+    if world not in ("arena", "loop"):
+        raise _fail("sessions run on the arena or the loop (--scenario)")
+    try:
+        counts = [int(p) for p in particles.split(",") if p.strip()]
+    except ValueError:
+        raise _fail("--particles takes comma-separated integers") from None
+    sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
+    if any(s not in ("A", "B", "C") for s in sets):
+        raise _fail("--laser-ranges takes A, B and/or C")
+    rows = []
+    with Progress(console=Console(stderr=True), transient=True) as progress:
+        task = progress.add_task("sessions", total=len(sets) * len(counts) * len(modes) * seeds)
+        for laser in sets:
+            for n in counts:
+                for m in modes:
+                    for seed in range(seeds):
+                        progress.update(task, description=f"{m} {laser}{n} seed {seed}")
+                        rows.append(run_slam_session(world, m, laser, n, seed))
+                        progress.advance(task)
+    table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
+    for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
+                "mapping time (sim s)", "requests", "wall s"):
+        table.add_column(col, justify="left" if col in ("set", "mode") else "right")
+    for laser in sets:
+        for n in counts:
+            for m in modes:
+                rs = [r for r in rows if r["set"] == f"{laser}{n}" and r["mode"] == m]
+                mean = lambda k, rs=rs: statistics.fmean(  # noqa: E731
+                    float(r[k]) for r in rs if r.get(k) is not None) if any(
+                    r.get(k) is not None for r in rs) else float("nan")
+                table.add_row(f"{laser}{n}", m, f"{sum(bool(r['success']) for r in rs)}/{len(rs)}",
+                              f"{mean('robot_map_f1'):.3f}", f"{mean('global_map_f1'):.3f}",
+                              f"{mean('ate_rmse_m'):.3f}", f"{mean('sim_seconds'):.0f}",
+                              f"{statistics.fmean(sum(r['requests'].values()) for r in rs):.1f}",
+                              f"{mean('wall_seconds'):.1f}")
+    Console().print(table)
+    for m in modes:
+        mine = [r for r in rows if r["mode"] == m]
+        typer.echo(f"{m}: success {sum(bool(r['success']) for r in mine)}/{len(mine)}")
+    json_out.parent.mkdir(parents=True, exist_ok=True)
+    json_out.write_text(json.dumps(rows, indent=1, default=str))
+
+
 def bench(
     particles: Annotated[str, typer.Option(help="comma-separated particle counts")] = "5,50,100",
     laser_ranges: Annotated[str, typer.Option(help="comma-separated sets")] = "A,B,C",
@@ -102,8 +160,15 @@ def bench(
         help="particle counts for the speed rows (3 runs each, laser set C)")] = "30,100",
     json_out: Annotated[Path, typer.Option("--json", help="write all runs here")] = Path(
         "runs/bench-slam.json"),
+    mode: Annotated[str | None, typer.Option(
+        help="Compare session modes instead, e.g. autonomous,jisa: whole collaborative "
+        "SLAM sessions (robot, headset, supervisor, coordinator) in-process on the "
+        "parameter sets; prints success rate, map F1 and mapping time side by side")] = None,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
+    if mode is not None:
+        _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out)
+        return
     from rich.console import Console
     from rich.table import Table
 
