@@ -15,7 +15,7 @@ from agents.runtime.catalog import make_reducer
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
 from agents.runtime.shell import NodeShell, ShellConfig
-from bus_schema import Envelope, Event
+from bus_schema import Envelope
 from bus_schema.events import Clock, SessionEnd, SessionStart
 
 from .lockstep import next_tick
@@ -106,15 +106,8 @@ class InProcessSession:
         return "completed", sim_ns
 
 
-def events_by_source(events: list[Envelope]) -> dict[str, list[Event]]:
-    out: dict[str, list[Event]] = {}
-    for e in events:
-        out.setdefault(e.source, []).append(e.body)
-    return out
-
-
 def run_in_process(scenario: Scenario, seed: int, session: str = "inproc") -> InProcessResult:
     return InProcessSession(scenario, seed, session).run()
 
 
-__all__ = ["InProcessResult", "InProcessSession", "events_by_source", "run_in_process"]
+__all__ = ["InProcessResult", "InProcessSession", "run_in_process"]

@@ -31,7 +31,16 @@ from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
 from agents.runtime.version import code_version
 from bus_schema import BusSchemaError, decode, decode_header, key_expr, session_selector
-from bus_schema.events import AgentHello, AgentSync, Clock, SessionEnd, SessionStart
+from bus_schema.events import (
+    AgentHello,
+    AgentSync,
+    Clock,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    SessionEnd,
+    SessionStart,
+)
 
 from .lockstep import next_tick
 from .processes import Child, cli_command, free_port, stop_all
@@ -53,6 +62,9 @@ class LaunchResult:
     reason: str
     out_dir: Path
     summary: dict[str, Any]
+
+
+_DECODED = frozenset({AgentHello.KIND, HelpRequest.KIND, HelpResponse.KIND, HelpTimeout.KIND})
 
 
 @dataclass
@@ -88,9 +100,10 @@ class _Watch:
         data = sample.payload.to_bytes()
         try:
             h = decode_header(data)
-            hello = decode(data).body if h.kind == AgentHello.KIND else None
+            full = decode(data).body if h.kind in _DECODED else None
         except BusSchemaError:
             return
+        hello = full if isinstance(full, AgentHello) else None
         topic = str(sample.key_expr)
         with self.lock:
             self.events += 1
@@ -105,10 +118,13 @@ class _Watch:
                 if h.kind != AgentHello.KIND:
                     for a in self._receivers(topic, h.source):
                         self.expected.setdefault(a, Counter())[h.source] += 1
-            if h.kind == "help.request" and h.source != "coordinator":
-                self.pending.add(f"{h.source}/{h.seq}")
-            elif h.kind in ("help.response", "help.timeout") and self.pending:
-                self.pending.pop()
+            # Requests still open: asked by an agent, closed by the coordinator's forward
+            # of the answer or by a time-out that decided (a re-request keeps it open).
+            if isinstance(full, HelpRequest) and h.source != "coordinator":
+                self.pending.add(full.request_id)
+            elif (isinstance(full, HelpResponse) and h.source == "coordinator") or \
+                    (isinstance(full, HelpTimeout) and full.outcome != "rerequest"):
+                self.pending.discard(full.request_id)
 
     def on_sync(self, sample: zenoh.Sample) -> None:
         try:
@@ -431,6 +447,7 @@ class Launcher:
             "sim_seconds": sim_ns / 1e9, "wall_seconds": round(wall_s, 3),
             "agents": {c.name: {"exit_code": c.exit_code} for c in self.children},
             "recorder": rec_stats, "events_by_kind": dict(sorted(by_kind.items())),
+            "requests_open_at_end": sorted(self.watch.pending),
             "events_recorded": sum(by_kind.values()),
         }
 

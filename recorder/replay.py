@@ -16,7 +16,7 @@ point: a checkpoint every second of the session.
 from __future__ import annotations
 
 import time
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -194,10 +194,6 @@ def verify(path: str | Path, only: set[str] | None = None) -> VerifyReport:
     recs = list(iter_recorded(path))
     span = (recs[-1].log_time_ns - recs[0].log_time_ns) / 1e9 if recs else 0.0
     return verify_events([r.envelope for r in recs], span, only)
-
-
-def kind_counts(events: Iterable[Envelope]) -> Counter[str]:
-    return Counter(e.kind for e in events)
 
 
 def output_digests(events: Iterable[Envelope]) -> dict[str, str]:

@@ -31,6 +31,7 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
     summary, events = _launch(tmp_path, "pz", agent={"sc_threshold": 3.0},
                               supervisor={"sa_interval_s": 1.0})
     assert summary["solved"] == 2 and summary["reason"] == "done"
+    assert summary["requests_open_at_end"] == []
     kinds = Counter((e.source, e.kind) for e in events)
     for p in ("puzzle1", "puzzle2"):
         asked = kinds[(p, "help.request")]
