@@ -76,9 +76,10 @@ def stop_all(children: Sequence[Child], timeout_s: float = 20.0) -> None:
     """SIGTERM every live child; ask again (SIGTERM, then SIGINT) if it has not gone after
     a quarter of the time; at the end have it dump its stacks into its log, and
     SIGKILL it."""
+    for c in children:
+        c.stopped_by_us = True  # asked to stop (by the bus or now): not a death
     live = [c for c in children if c.proc is not None and c.poll() is None]
     for c in live:
-        c.stopped_by_us = True
         assert c.proc is not None
         c.proc.send_signal(signal.SIGTERM)
     deadline = time.monotonic() + timeout_s

@@ -31,6 +31,7 @@ from bus_schema.events import (
     AgentSync,
     Clock,
     Error,
+    SessionEnd,
     TimerCancel,
     TimerFired,
     TimerSet,
@@ -96,11 +97,17 @@ class NodeShell:
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
 
-    def input_keys(self) -> list[str]:
-        """The reducer's subscriptions plus the session clock."""
+    def reducer_keys(self) -> list[str]:
         cfg = self.cfg
-        keys = list(self.reducer.subscriptions(cfg.session, cfg.agent_id, cfg.config))
-        return [*keys, key_expr(cfg.session, "*", Clock.STREAM)]
+        return list(self.reducer.subscriptions(cfg.session, cfg.agent_id, cfg.config))
+
+    def input_keys(self) -> list[str]:
+        """The reducer's subscriptions plus what the shell itself listens to: the session
+        clock, and the clock source's `session.end` (a stop request that does not depend
+        on signals reaching the process)."""
+        cfg = self.cfg
+        return [*self.reducer_keys(), key_expr(cfg.session, "*", Clock.STREAM),
+                key_expr(cfg.session, cfg.clock_source, SessionEnd.STREAM)]
 
     def start(self, port: OutputPort, sync_port: OutputPort) -> None:
         """Build the reducer state and say hello (shared by `run` and in-process runs)."""
@@ -114,7 +121,7 @@ class NodeShell:
                 config=dict(cfg.config),
                 seed=cfg.seed,
                 code_version=code_version(),
-                inputs=tuple(self.input_keys()[:-1]),
+                inputs=tuple(self.reducer_keys()),
                 wants_clock=self.reducer.wants_clock,
                 lockstep=cfg.lockstep,
             ),
@@ -223,6 +230,9 @@ class NodeShell:
             return
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
+        if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
+            self.request_stop()  # the shell's own business: not fed to the reducer
+            return
         is_clock = isinstance(env.body, Clock)
         if not is_clock:
             self.received += 1
