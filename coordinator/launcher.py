@@ -181,6 +181,12 @@ class _Watch:
                     self.alive.discard(parts[2])
 
 
+def _wait_exit(children: list[Child], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and any(c.poll() is None for c in children):
+        time.sleep(0.02)
+
+
 def default_session_id(scenario: str, seed: int) -> str:
     return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}"
 
@@ -319,7 +325,9 @@ class Launcher:
 
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
                 display.update(self._table(sim_ns / 1e9))
-                time.sleep(0.2)  # let session.end reach the recorder
+                # Agents stop by themselves on session.end; signals only for stragglers
+                # (a signal that lands while a process finalises kills it outright).
+                _wait_exit(agents, 10.0)
                 stop_all(agents)
                 stop_all([c for c in self.children if c.name == VIEWER_ID], timeout_s=30.0)
                 stop_all([recorder], timeout_s=30.0)

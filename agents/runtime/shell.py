@@ -362,3 +362,6 @@ def run_agent(reducer: Reducer[Any], cfg: ShellConfig) -> None:
     shell = shell_cls(reducer, cfg)
     shell.install_signal_handlers()
     shell.run()
+    # Done: a late stop request must not kill the interpreter while it finalises.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
