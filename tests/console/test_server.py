@@ -66,3 +66,68 @@ def test_another_address_requires_the_token() -> None:
         assert asyncio.run(_get(local.split("?")[0] + "ws")) == 403
     finally:
         shell.web.stop()
+
+
+async def _binary(ws: aiohttp.ClientWebSocketResponse) -> bytes:
+    msg = await ws.receive(timeout=5)
+    assert msg.type == aiohttp.WSMsgType.BINARY, msg
+    return bytes(msg.data)
+
+
+def test_the_map_goes_out_as_a_keyframe_per_tab_then_deltas() -> None:
+    import struct
+
+    import numpy as np
+
+    from bus_schema import Envelope
+    from bus_schema.slam import SlamMapDelta
+
+    shell = _shell()
+    r = shell.console
+    shell.state = r.init("supervisor", {}, 0)
+
+    def feed(keyframe: bool, index: list[int], values: list[int]) -> None:
+        d = SlamMapDelta("global", 0, keyframe, 0.0, 0.0, 0.1, 4, 5,
+                         np.asarray(index, dtype=np.int64), np.asarray(values, dtype=np.int8))
+        shell.state, _ = r.step(shell.state, Envelope("s", "coordinator", 1, 1, d))
+
+    async def wait_for_client(n: int) -> None:
+        for _ in range(200):
+            if shell._want_keyframe.qsize() >= n:
+                return
+            await asyncio.sleep(0.01)
+        raise AssertionError("the tab did not connect")
+
+    async def run(url: str) -> None:
+        async with aiohttp.ClientSession() as s:
+            a = await s.ws_connect(url)
+            await wait_for_client(1)
+            shell.push_map()  # no map yet: the tab waits for its keyframe
+            feed(True, [], [-1] * 20)
+            shell.push_map()
+            key = await _binary(a)
+            assert struct.unpack_from("<B3xIIiI", key) == (1, 4, 5, 0, 20)
+            feed(False, [7, 13], [100, 0])
+            shell.push_map()
+            d = await _binary(a)
+            assert struct.unpack_from("<B3xIIiI", d)[0::4] == (2, 2)
+            assert np.frombuffer(d, "<i4", 2, 20).tolist() == [7, 13]
+            assert np.frombuffer(d, np.int8, 2, 28).tolist() == [100, 0]
+            b = await s.ws_connect(url)
+            await wait_for_client(1)
+            shell.push_map()  # nothing changed: only the new tab gets the keyframe
+            key_b = await _binary(b)
+            assert np.frombuffer(key_b, np.int8, 20, 20)[[7, 13]].tolist() == [100, 0]
+            try:  # and the first tab nothing
+                extra = await a.receive(timeout=0.3)
+                assert extra.type != aiohttp.WSMsgType.BINARY, extra
+            except TimeoutError:
+                pass
+            await a.close()
+            await b.close()
+
+    shell.web.start()
+    try:
+        asyncio.run(run(shell.web.url.replace("http", "ws") + "ws"))
+    finally:
+        shell.web.stop()

@@ -4,7 +4,13 @@ Every message is one JSON object with an `op`:
 
 - `{"op": "respond", "request_id": ID, "decision": "approve"|"decline"}`
 - `{"op": "respond", "request_id": ID, "decision": "edit", "edit": {"y": Y, "x": X, "turns": T}}`
+- `{"op": "respond", "request_id": ID, "decision": "edit", "edit": {"x": X, "y": Y, "theta": T}}`
+  (a pose in the map frame: metres, radians)
 - `{"op": "delete", "target": AGENT, "cluster": C, "pieces": [P, ...]}`
+- `{"op": "map_edit", "edit": "cells", "cells": [[ROW, COL], ...], "occupied": BOOL}`
+- `{"op": "map_edit", "edit": "line", "r0": R, "c0": C, "r1": R, "c1": C}` (occupied)
+- `{"op": "map_edit", "edit": "free_region", "r0": R, "c0": C, "r1": R, "c1": C}`
+- `{"op": "mapper", "on": BOOL}` (the headset's map builder)
 
 Anything else raises `ProtocolError` with a reason the page shows as it is.
 """
@@ -12,6 +18,7 @@ Anything else raises `ProtocolError` with a reason the page shows as it is.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from typing import Any, Literal, cast
 
@@ -27,7 +34,8 @@ class ProtocolError(ValueError):
 class Respond:
     request_id: str
     decision: Literal["approve", "decline", "edit"]
-    edit: dict[str, int] | None = None
+    edit: dict[str, float] | None = None
+    """`{y, x, turns}` (integers) for a trim frame, `{x, y, theta}` for a pose."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +45,26 @@ class Delete:
     pieces: tuple[int, ...]
 
 
-UiAction = Respond | Delete
+@dataclass(frozen=True)
+class MapEdit:
+    """One edit of the global map, in (row, col) cells of its grid."""
+
+    edit: Literal["cells", "line", "free_region"]
+    cells: tuple[tuple[int, int], ...] = ()
+    occupied: bool = True
+    r0: int = 0
+    c0: int = 0
+    r1: int = 0
+    c1: int = 0
+
+
+@dataclass(frozen=True)
+class Mapper:
+    on: bool
+
+
+UiAction = Respond | Delete | MapEdit | Mapper
+MAX_CELLS = 4096
 
 
 def _int(obj: dict[str, Any], key: str, what: str) -> int:
@@ -52,6 +79,50 @@ def _str(obj: dict[str, Any], key: str, what: str) -> str:
     if not isinstance(v, str) or not v or len(v) > 200:
         raise ProtocolError(f"{what}: {key!r} must be a non-empty string")
     return v
+
+
+def _num(obj: dict[str, Any], key: str, what: str) -> float:
+    v = obj.get(key)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ProtocolError(f"{what}: {key!r} must be a finite number, not {v!r}")
+    return float(v)
+
+
+def _edit(edit: Any) -> dict[str, float]:
+    if isinstance(edit, dict) and set(edit) == {"y", "x", "turns"}:
+        y, x, turns = (_int(edit, k, "edit") for k in ("y", "x", "turns"))
+        if not 0 <= turns <= 3:
+            raise ProtocolError(f"edit: turns must be 0..3, not {turns}")
+        return {"y": y, "x": x, "turns": turns}
+    if isinstance(edit, dict) and set(edit) == {"x", "y", "theta"}:
+        x, y, theta = (_num(edit, k, "edit") for k in ("x", "y", "theta"))
+        return {"x": x, "y": y, "theta": theta}
+    raise ProtocolError("respond: an edit needs 'edit': {y, x, turns} (a trim frame) or "
+                        "{x, y, theta} (a pose)")
+
+
+def _map_edit(msg: dict[str, Any]) -> MapEdit:
+    kind = msg.get("edit")
+    if kind == "cells":
+        cells = msg.get("cells")
+        if not isinstance(cells, list) or not cells or len(cells) > MAX_CELLS or any(
+                not isinstance(c, list) or len(c) != 2
+                or any(isinstance(v, bool) or not isinstance(v, int) for v in c)
+                for c in cells):
+            raise ProtocolError(f"map_edit: 'cells' must be a list of 1..{MAX_CELLS} "
+                                "[row, col] integer pairs")
+        occupied = msg.get("occupied")
+        if not isinstance(occupied, bool):
+            raise ProtocolError("map_edit: 'occupied' must be true or false")
+        return MapEdit("cells", tuple(sorted({(int(r), int(c)) for r, c in cells})),
+                       occupied)
+    if kind in ("line", "free_region"):
+        r0, c0, r1, c1 = (_int(msg, k, "map_edit") for k in ("r0", "c0", "r1", "c1"))
+        if kind == "free_region":  # any two opposite corners
+            r0, r1, c0, c1 = min(r0, r1), max(r0, r1), min(c0, c1), max(c0, c1)
+        return MapEdit(cast(Literal["line", "free_region"], kind), (), kind == "line",
+                       r0, c0, r1, c1)
+    raise ProtocolError(f"map_edit: 'edit' must be cells, line or free_region, not {kind!r}")
 
 
 def parse_message(text: str | bytes) -> UiAction:
@@ -74,13 +145,7 @@ def parse_message(text: str | bytes) -> UiAction:
             if msg.get("edit") not in (None, {}):
                 raise ProtocolError(f"respond: only an edit carries 'edit', not {decision}")
             return Respond(rid, cast(Literal["approve", "decline"], decision))
-        edit = msg.get("edit")
-        if not isinstance(edit, dict) or set(edit) != {"y", "x", "turns"}:
-            raise ProtocolError("respond: an edit needs 'edit': {y, x, turns}")
-        y, x, turns = (_int(edit, k, "edit") for k in ("y", "x", "turns"))
-        if not 0 <= turns <= 3:
-            raise ProtocolError(f"edit: turns must be 0..3, not {turns}")
-        return Respond(rid, "edit", {"y": y, "x": x, "turns": turns})
+        return Respond(rid, "edit", _edit(msg.get("edit")))
     if op == "delete":
         target = _str(msg, "target", "delete")
         cluster = _int(msg, "cluster", "delete")
@@ -89,4 +154,11 @@ def parse_message(text: str | bytes) -> UiAction:
                 isinstance(p, bool) or not isinstance(p, int) for p in pieces):
             raise ProtocolError("delete: 'pieces' must be a non-empty list of integers")
         return Delete(target, cluster, tuple(sorted(set(pieces))))
-    raise ProtocolError(f"unknown op {op!r} (known: respond, delete)")
+    if op == "map_edit":
+        return _map_edit(msg)
+    if op == "mapper":
+        on = msg.get("on")
+        if not isinstance(on, bool):
+            raise ProtocolError("mapper: 'on' must be true or false")
+        return Mapper(on)
+    raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper)")

@@ -2,9 +2,11 @@
 supervisor, but the decisions come from a person.
 
 `step` consumes what the coordinator offers and tells (help requests, time-outs, routed
-responses and interventions, its errors) and what the puzzle agents show (tasks,
-clusters); `act` turns one action of the person (`protocol.UiAction`) into at most one
-bus event, or into a reason why not. Both are pure: no clock, no I/O. The web server
+responses and interventions, its errors), what the puzzle agents show (tasks,
+clusters), what the SLAM agents show (the global map's deltas, the robot's estimate,
+where the headset is) and who is alive (hellos, heartbeats, byes); `act` turns one
+action of the person (`protocol.UiAction`) into at most one bus event, or into a
+reason why not. Both are pure: no clock, no I/O. The web server
 (`server.py`) calls `act` on the shell thread and publishes its outputs through the
 agent's output port, so the recording holds the person's decisions as this agent's
 outputs (see docs/console.md on replay).
@@ -13,6 +15,7 @@ outputs (see docs/console.md on replay).
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,16 +23,34 @@ from typing import Any
 import numpy as np
 
 from bus_schema import Envelope, Event, key_expr
-from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
-from bus_schema.interventions import DeletePieces
+from bus_schema.events import (
+    AgentBye,
+    AgentHeartbeat,
+    AgentHello,
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    SessionStart,
+)
+from bus_schema.interventions import DeletePieces, DrawLine, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth
+from coordinator.map_merger import apply_delta, edit_cells
 
-from .protocol import Delete, Respond, UiAction
+from .protocol import Delete, MapEdit, Mapper, Respond, UiAction
 
 COORDINATOR = "coordinator"
 LOG_LIMIT = 500
 TASK_DECISIONS = {"merge_approval": ("approve", "decline"),
-                  "trim_approval": ("approve", "edit")}
+                  "trim_approval": ("approve", "edit"),
+                  "pose_estimation": ("approve", "edit"),
+                  "hmd_relocalize": ("approve", "edit"),
+                  "map_area": ("approve", "decline")}
+POSE_TASKS = ("pose_estimation", "hmd_relocalize")
+EDITS_SHOWN = 200
+HEADSET_KIND = "arhmd"
 
 
 @dataclass
@@ -54,6 +75,48 @@ class PuzzleView:
     stamp_ns: int = 0
 
 
+@dataclass(frozen=True)
+class MapGeometry:
+    x0: float
+    y0: float
+    delta: float
+    rows: int
+    cols: int
+
+    def contains(self, x: float, y: float) -> bool:
+        return self.x0 <= x < self.x0 + self.cols * self.delta and \
+            self.y0 <= y < self.y0 + self.rows * self.delta
+
+
+@dataclass
+class SlamView:
+    """The SLAM part of what the console has seen: the global map (from the
+    coordinator's deltas), the robot's latest estimate, where the headset is, and the
+    map edits this console made (drawn as a layer)."""
+
+    geometry: MapGeometry | None = None
+    grid: np.ndarray[Any, Any] | None = None
+    map_seq: int = -1
+    map_deltas: int = 0
+    robot: str = ""
+    pose: dict[str, Any] | None = None
+    headset: tuple[float, float, float] | None = None
+    seen_robot: tuple[float, float, float] | None = None
+    """Where the robot really is (`slam.truth`): what a person in the room sees."""
+    edits: list[dict[str, Any]] = field(default_factory=list)
+    mapper_on: bool | None = None
+
+
+@dataclass
+class AgentView:
+    kind: str = "?"
+    status: str = "planned"
+    """planned (in the session plan, not heard yet), alive, or gone (said bye)."""
+    last_stamp_ns: int = 0
+    last_wall_ns: int = 0
+    detail: str = ""
+
+
 @dataclass
 class ConsoleState:
     agent_id: str
@@ -64,6 +127,8 @@ class ConsoleState:
     closed: dict[str, str] = field(default_factory=dict)
     puzzles: dict[str, PuzzleView] = field(default_factory=dict)
     log: list[dict[str, Any]] = field(default_factory=list)
+    slam: SlamView = field(default_factory=SlamView)
+    agents: dict[str, AgentView] = field(default_factory=dict)
     interventions: int = 0
     revision: int = 0
 
@@ -96,6 +161,14 @@ class ConsoleSupervisor:
             key_expr(session, "*", PuzzleTask.STREAM),
             key_expr(session, "*", PuzzleClusters.STREAM),
             key_expr(session, "*", PuzzleSolved.STREAM),
+            key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
+            key_expr(session, "*", SlamPose.STREAM),
+            key_expr(session, "*", SlamTruth.STREAM),
+            key_expr(session, "*", SlamFinished.STREAM),
+            key_expr(session, "*", AgentHello.STREAM),
+            key_expr(session, "*", AgentHeartbeat.STREAM),
+            key_expr(session, "*", AgentBye.STREAM),
+            key_expr(session, "launcher", SessionStart.STREAM),
         )
 
     def digest(self, state: ConsoleState) -> str:
@@ -107,8 +180,13 @@ class ConsoleSupervisor:
 
     def step(self, state: ConsoleState, env: Envelope) -> tuple[ConsoleState, Sequence[Event]]:
         b = env.body
+        if isinstance(b, AgentHello | AgentHeartbeat | AgentBye | SessionStart):
+            self._alive(state, env)
+            return state, ()
         state.revision += 1
-        if isinstance(b, HelpRequest):
+        if isinstance(b, SlamMapDelta | SlamPose | SlamTruth | SlamFinished):
+            self._slam(state, env)
+        elif isinstance(b, HelpRequest):
             if env.source != COORDINATOR:
                 state.arrived.setdefault(b.request_id, env.stamp_ns)
             elif b.request_id not in state.closed:
@@ -162,6 +240,63 @@ class ConsoleSupervisor:
                      f"{env.source} solved ({b.merges} merges, {b.requests} requests)")
         return state, ()
 
+    @staticmethod
+    def _alive(state: ConsoleState, env: Envelope) -> None:
+        b = env.body
+        if isinstance(b, SessionStart):
+            kinds = b.config.get("agent_kinds", {}) if isinstance(b.config, dict) else {}
+            for agent in b.agents:
+                v = state.agents.setdefault(agent, AgentView())
+                if v.kind == "?":
+                    v.kind = str(kinds.get(agent, "?"))
+            return
+        v = state.agents.setdefault(env.source, AgentView())
+        v.last_stamp_ns, v.last_wall_ns = env.stamp_ns, env.wall_ns
+        if isinstance(b, AgentHello):
+            v.kind, v.status, v.detail = b.agent_kind, "alive", ""
+        elif isinstance(b, AgentHeartbeat):
+            if v.status != "gone":
+                v.status = "alive"
+            v.detail = f"{b.inputs_consumed} in, {b.outputs_published} out" + \
+                (f", {b.rejected} rejected" if b.rejected else "")
+        else:
+            assert isinstance(b, AgentBye)
+            v.status, v.detail = "gone", f"bye: {b.reason}"
+
+    @staticmethod
+    def _slam(state: ConsoleState, env: Envelope) -> None:
+        b, sv = env.body, state.slam
+        if isinstance(b, SlamMapDelta):
+            if b.layer != "global" or env.source != COORDINATOR:
+                return
+            try:
+                grid = apply_delta(sv.grid, b.keyframe, b.rows, b.cols, b.index, b.values)
+            except ValueError as exc:
+                _log(state, env.stamp_ns, "error", f"global map delta {b.seq}: {exc}")
+                return
+            sv.grid, sv.map_seq = grid, b.seq
+            sv.geometry = MapGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
+            sv.map_deltas += 1
+        elif isinstance(b, SlamPose):
+            sv.robot = env.source
+            cov = np.asarray(b.covariance, dtype=np.float64)
+            sv.pose = {"scan": b.scan, "pose": [round(float(v), 4) for v in b.pose],
+                       "mean": [round(float(v), 4) for v in b.mean],
+                       "cov_xy": [round(float(v), 6) for v in
+                                  (cov[0, 0], cov[0, 1], cov[1, 1])] if cov.shape[0] >= 2
+                       else [0.0, 0.0, 0.0],
+                       "n_eff": round(b.n_eff, 3), "corrected": b.corrected,
+                       "t": round(env.stamp_ns / 1e9, 2)}
+            if b.corrected:
+                _log(state, env.stamp_ns, "info", f"{env.source} pose corrected: "
+                     f"({b.pose[0]:.2f}, {b.pose[1]:.2f}, {math.degrees(b.pose[2]):.0f} deg)")
+        elif isinstance(b, SlamTruth):
+            sv.headset = tuple(round(float(v), 4) for v in b.headset)  # type: ignore[assignment]
+            sv.seen_robot = tuple(round(float(v), 4) for v in b.robot)  # type: ignore[assignment]
+        elif isinstance(b, SlamFinished):
+            _log(state, env.stamp_ns, "info", f"{env.source} finished: {b.reached} goals "
+                 f"reached, {b.unreachable} unreachable{' ' + b.detail if b.detail else ''}")
+
     # ------------------------------------------------------------ what the person does
 
     def act(self, state: ConsoleState, action: UiAction, now_ns: int
@@ -175,20 +310,73 @@ class ConsoleSupervisor:
             state.revision += 1
             _log(state, now_ns, "you", f"{action.request_id}: {action.decision}"
                  f"{' ' + str(action.edit) if action.edit else ''}")
+            edit = dict(action.edit or {})
+            if "theta" in edit:  # a pose: the heading in (-pi, pi]
+                edit = {"x": round(edit["x"], 4), "y": round(edit["y"], 4),
+                        "theta": round(math.remainder(edit["theta"], 2 * math.pi), 5)}
             return state, [HelpResponse(action.request_id, action.decision, state.agent_id,
-                                        edit=dict(action.edit or {}))], None
+                                        edit=edit)], None
+        if isinstance(action, MapEdit):
+            return self._map_edit(state, action, now_ns)
+        if isinstance(action, Mapper):
+            return self._mapper(state, action, now_ns)
         assert isinstance(action, Delete)
         why = self._delete_error(state, action)
         if why is not None:
             return state, [], why
+        iv = self._intervention(state, action.target,
+                                DeletePieces(action.cluster, action.pieces))
+        _log(state, now_ns, "you", f"{iv.intervention_id}: delete pieces "
+             f"{list(action.pieces)} of cluster {action.cluster} of {action.target}")
+        return state, [iv], None
+
+    def _map_edit(self, state: ConsoleState, a: MapEdit, now_ns: int
+                  ) -> tuple[ConsoleState, list[Event], str | None]:
+        g = state.slam.geometry
+        if g is None:
+            return state, [], "no global map yet: nothing to edit"
+        body: SetCells | DrawLine | FreeRegion
+        if a.edit == "cells":
+            body = SetCells(np.array(a.cells, dtype=np.int32).reshape(-1, 2), a.occupied)
+            what = f"{len(a.cells)} cell{'s' * (len(a.cells) != 1)} " \
+                f"{'occupied' if a.occupied else 'free'}"
+        elif a.edit == "line":
+            body = DrawLine(a.r0, a.c0, a.r1, a.c1)
+            what = f"line of occupied cells ({a.r0}, {a.c0}) to ({a.r1}, {a.c1})"
+        else:
+            body = FreeRegion(a.r0, a.c0, a.r1, a.c1)
+            what = f"free rows {a.r0}..{a.r1}, cols {a.c0}..{a.c1}"
+        cells = edit_cells(body, g.rows, g.cols)
+        if isinstance(cells, str):
+            return state, [], f"map edit not sent: {cells}"
+        iv = self._intervention(state, COORDINATOR, body)
+        shown: dict[str, Any] = {"id": iv.intervention_id, "edit": a.edit}
+        if a.edit == "cells":
+            shown.update(cells=[list(c) for c in a.cells], occupied=a.occupied)
+        else:
+            shown.update(r0=a.r0, c0=a.c0, r1=a.r1, c1=a.c1)
+        state.slam.edits.append(shown)
+        del state.slam.edits[:-EDITS_SHOWN]
+        _log(state, now_ns, "you", f"{iv.intervention_id}: {what}")
+        return state, [iv], None
+
+    def _mapper(self, state: ConsoleState, a: Mapper, now_ns: int
+                ) -> tuple[ConsoleState, list[Event], str | None]:
+        headsets = sorted(k for k, v in state.agents.items() if v.kind == HEADSET_KIND)
+        if not headsets:
+            return state, [], "no headset in this session: nothing sent"
+        iv = self._intervention(state, headsets[0], HeadsetMapper(a.on))
+        state.slam.mapper_on = a.on
+        _log(state, now_ns, "you", f"{iv.intervention_id}: {headsets[0]} map builder "
+             f"{'on' if a.on else 'off'}")
+        return state, [iv], None
+
+    @staticmethod
+    def _intervention(state: ConsoleState, target: str, body: Any) -> Intervention:
         state.interventions += 1
         state.revision += 1
-        iid = f"{state.agent_id}-iv{state.interventions}"
-        _log(state, now_ns, "you", f"{iid}: delete pieces {list(action.pieces)} of cluster "
-             f"{action.cluster} of {action.target}")
-        return state, [Intervention(iid, action.target,
-                                    DeletePieces(action.cluster, action.pieces),
-                                    state.agent_id)], None
+        return Intervention(f"{state.agent_id}-iv{state.interventions}", target, body,
+                            state.agent_id)
 
     @staticmethod
     def _respond_error(state: ConsoleState, a: Respond) -> str | None:
@@ -201,9 +389,21 @@ class ConsoleSupervisor:
         if offered is None:
             return f"no pending request {rid}: nothing sent"
         allowed = TASK_DECISIONS.get(offered.request.task, ("approve", "decline"))
+        task = offered.request.task
         if a.decision not in allowed:
-            return f"a {offered.request.task} request takes {' or '.join(allowed)}, " \
-                f"not {a.decision}"
+            return f"a {task} request takes {' or '.join(allowed)}, not {a.decision}"
+        if a.decision == "edit":
+            edit = a.edit or {}
+            if task in POSE_TASKS:
+                if "theta" not in edit:
+                    return f"a {task} edit is a pose {{x, y, theta}}, not {edit}"
+                g = state.slam.geometry
+                if g is not None and not g.contains(edit["x"], edit["y"]):
+                    return f"the pose ({edit['x']:.2f}, {edit['y']:.2f}) is off the map " \
+                        f"(x {g.x0:.2f}..{g.x0 + g.cols * g.delta:.2f}, y {g.y0:.2f}.." \
+                        f"{g.y0 + g.rows * g.delta:.2f}): nothing sent"
+            elif "turns" not in edit:
+                return f"a {task} edit is a frame {{y, x, turns}}, not {edit}"
         return None
 
     @staticmethod

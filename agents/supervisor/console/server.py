@@ -6,7 +6,9 @@ PNGs of the views, and a websocket per open tab. A message from a tab is validat
 further), then handed to the shell thread, which calls the reducer's `act` and publishes
 what it returns through the agent's output port, stamped with the shell's current time,
 exactly like any other output. Every tab gets the same state snapshots, pushed by the
-shell thread when something changed (at most every `push_s`).
+shell thread when something changed (at most every `push_s`), and the global map as
+binary messages: a keyframe when the tab connects (or the grid changes shape), then
+only the cells changed since the previous push.
 
 Config keys: `host` (127.0.0.1), `port` (0: a free port), `token` (required in the URL
 when `host` is not a loopback address; generated when not given), `push_s` (0.2).
@@ -29,11 +31,12 @@ from aiohttp import WSMsgType, web
 
 from agents.runtime.reducer import Reducer
 from agents.runtime.shell import NodeShell, ShellConfig
+from coordinator.map_merger import changed
 
 from .page import INDEX_HTML
 from .protocol import ProtocolError, UiAction, parse_message
-from .reducer import ConsoleSupervisor
-from .view import ImageCache, snapshot
+from .reducer import ConsoleState, ConsoleSupervisor
+from .view import ImageCache, map_delta, map_keyframe, snapshot
 
 UI_KEY = "\x00console/ui"
 TICK_KEY = "\x00console/tick"
@@ -55,6 +58,9 @@ class ConsoleShell(NodeShell):
         self.images = ImageCache()
         self._actions: queue.SimpleQueue[tuple[int, UiAction]] = queue.SimpleQueue()
         self._last_text = ""
+        self._map_sent: Any = None
+        self._want_keyframe: queue.SimpleQueue[int] = queue.SimpleQueue()
+        self._waiting_keyframe: list[int] = []
 
     def run(self) -> None:
         self.web.start()
@@ -72,6 +78,9 @@ class ConsoleShell(NodeShell):
 
     def tick(self) -> None:
         self._inbox.put((TICK_KEY, b""))
+
+    def want_keyframe(self, client: int) -> None:
+        self._want_keyframe.put(client)
 
     # ------------------------------------------------------------ on the shell thread
 
@@ -99,10 +108,43 @@ class ConsoleShell(NodeShell):
     def push(self) -> None:
         if self.state is None:
             return
-        text = json.dumps(snapshot(self.state, self.now_ns, self.images))
+        text = json.dumps(snapshot(self.state, self.now_ns, self.images, time.time_ns()))
         if text != self._last_text:
             self._last_text = text
             self.web.broadcast(text)
+        self.push_map()
+
+    def push_map(self) -> None:
+        """The map's changed cells to the tabs that have its keyframe, then a keyframe
+        to the tabs that have just connected (in this order on the web thread's loop, so
+        a new tab's keyframe already holds the cells of the delta it did not get)."""
+        sv = self.console_state().slam
+        grid = sv.grid
+        while True:
+            try:
+                self._waiting_keyframe.append(self._want_keyframe.get_nowait())
+            except queue.Empty:
+                break
+        if grid is None:
+            return
+        sent = self._map_sent
+        if sent is None or sent.shape != grid.shape:
+            self.web.broadcast_binary(map_keyframe(grid, sv.map_seq), keyframe=True)
+            self._waiting_keyframe.clear()
+        elif sent is not grid:
+            index = changed(sent, grid)
+            if index.size:
+                self.web.broadcast_binary(map_delta(grid, index, sv.map_seq), keyframe=False)
+        self._map_sent = grid
+        if self._waiting_keyframe:
+            key = map_keyframe(grid, sv.map_seq)
+            for client in self._waiting_keyframe:
+                self.web.send_keyframe(client, key)
+            self._waiting_keyframe.clear()
+
+    def console_state(self) -> ConsoleState:
+        assert isinstance(self.state, ConsoleState)
+        return self.state
 
 
 class WebServer:
@@ -112,6 +154,8 @@ class WebServer:
             shell, host, port, token, push_s
         self.url = ""
         self.clients: dict[int, web.WebSocketResponse] = {}
+        self.map_synced: set[int] = set()
+        """Tabs that have the map's keyframe (touched on the web thread only)."""
         self.last_state = ""
         self._next_client = 0
         self._loop = asyncio.new_event_loop()
@@ -193,12 +237,13 @@ class WebServer:
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         if not self._allowed(request):
             return web.Response(status=403)
-        ws = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=20.0)
+        ws = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=20.0, compress=False)
         await ws.prepare(request)
         client = self._next_client = self._next_client + 1
         self.clients[client] = ws
         if self.last_state:
             await ws.send_str(self.last_state)
+        self.shell.want_keyframe(client)
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT:
@@ -215,6 +260,7 @@ class WebServer:
                                         "accepted"})
         finally:
             self.clients.pop(client, None)
+            self.map_synced.discard(client)
         return ws
 
     # ------------------------------------------------------------ from the shell thread
@@ -225,6 +271,27 @@ class WebServer:
             for ws in list(self.clients.values()):
                 if not ws.closed:
                     self._loop.create_task(ws.send_str(text))
+
+        self._call(send)
+
+    def broadcast_binary(self, data: bytes, keyframe: bool) -> None:
+        """A map message to every tab that has the keyframe (a keyframe: to every tab)."""
+
+        def send() -> None:
+            for client, ws in list(self.clients.items()):
+                if ws.closed or not (keyframe or client in self.map_synced):
+                    continue
+                self.map_synced.add(client)
+                self._loop.create_task(ws.send_bytes(data))
+
+        self._call(send)
+
+    def send_keyframe(self, client: int, data: bytes) -> None:
+        def send() -> None:
+            ws = self.clients.get(client)
+            if ws is not None and not ws.closed:
+                self.map_synced.add(client)
+                self._loop.create_task(ws.send_bytes(data))
 
         self._call(send)
 

@@ -1,9 +1,12 @@
 """What the page shows, as JSON: built on the shell thread from the reducer state.
 Images are PNGs kept in a small cache under content keys; the page fetches a key only
-when it changes, so a snapshot stays small."""
+when it changes, so a snapshot stays small. The global map is not in the snapshot: it
+goes to the page as binary keyframes and deltas of changed cells (`map_keyframe`,
+`map_delta`), which the page paints into an offscreen image cell by cell."""
 
 from __future__ import annotations
 
+import struct
 from collections import OrderedDict
 from typing import Any
 
@@ -12,9 +15,29 @@ import numpy as np
 
 from agents.puzzle.render import render_layout
 
-from .reducer import ConsoleState, Offered, PuzzleView
+from .reducer import ConsoleState, Offered, PuzzleView, SlamView
 
 CACHE_SIZE = 64
+SILENT_NS = 3_000_000_000
+"""An agent that has sent nothing for this long (wall time) is shown as silent."""
+MAP_KEYFRAME, MAP_DELTA = 1, 2
+_HEADER = struct.Struct("<B3xIIiI")
+
+
+def map_keyframe(grid: np.ndarray[Any, Any], seq: int) -> bytes:
+    """A binary websocket message with the whole grid: a 20-byte header (type 1, rows,
+    cols, map seq, cell count) and one int8 per cell, row-major."""
+    rows, cols = grid.shape
+    return _HEADER.pack(MAP_KEYFRAME, rows, cols, seq, rows * cols) + \
+        np.ascontiguousarray(grid, dtype=np.int8).tobytes()
+
+
+def map_delta(grid: np.ndarray[Any, Any], index: np.ndarray[Any, Any], seq: int) -> bytes:
+    """A binary websocket message with changed cells: the header (type 2, ..., n), n
+    int32 flat indices (row * cols + col), then n int8 values."""
+    rows, cols = grid.shape
+    return _HEADER.pack(MAP_DELTA, rows, cols, seq, index.size) + \
+        index.astype("<i4").tobytes() + grid.reshape(-1)[index].astype(np.int8).tobytes()
 
 
 class ImageCache:
@@ -86,12 +109,44 @@ def _puzzle(v: PuzzleView, images: ImageCache) -> dict[str, Any]:
     return out
 
 
-def snapshot(state: ConsoleState, now_ns: int, images: ImageCache) -> dict[str, Any]:
+def _slam(sv: SlamView) -> dict[str, Any] | None:
+    if sv.geometry is None and sv.pose is None:
+        return None
+    g = sv.geometry
+    return {"geometry": None if g is None else {"x0": g.x0, "y0": g.y0, "delta": g.delta,
+                                                 "rows": g.rows, "cols": g.cols},
+            "map_seq": sv.map_seq, "robot": sv.robot, "pose": sv.pose,
+            "headset": None if sv.headset is None else list(sv.headset),
+            "seen_robot": None if sv.seen_robot is None else list(sv.seen_robot),
+            "edits": sv.edits,
+            "mapper_on": sv.mapper_on}
+
+
+def _agents(state: ConsoleState, wall_ns: int) -> list[dict[str, Any]]:
+    out = []
+    for agent, v in sorted(state.agents.items()):
+        status = v.status
+        if status == "alive" and wall_ns and v.last_wall_ns and \
+                wall_ns - v.last_wall_ns > SILENT_NS:
+            status = "silent"
+        out.append({"id": agent, "kind": v.kind, "status": status, "detail": v.detail,
+                    "last_s": round(v.last_stamp_ns / 1e9, 1),
+                    "silent_s": round(max(wall_ns - v.last_wall_ns, 0) / 1e9, 1)
+                    if wall_ns and v.last_wall_ns else None})
+    return out
+
+
+def snapshot(state: ConsoleState, now_ns: int, images: ImageCache, wall_ns: int = 0
+             ) -> dict[str, Any]:
+    """`now_ns` the session's (simulated) time, `wall_ns` this machine's clock (for the
+    agents' silence), both from the shell."""
     pending = sorted(state.pending.values(), key=_priority)
     return {
         "type": "state", "agent": state.agent_id, "now_s": round(now_ns / 1e9, 2),
         "pending": [_request(o, now_ns, images, state.answered.get(o.request.request_id))
                     for o in pending],
         "puzzles": [_puzzle(v, images) for _, v in sorted(state.puzzles.items())],
+        "slam": _slam(state.slam),
+        "agents": _agents(state, wall_ns),
         "log": state.log[-200:],
     }
