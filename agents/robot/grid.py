@@ -1,18 +1,27 @@
-"""Log-odds occupancy grids, one per particle, stored as one stacked array.
+"""Log-odds occupancy grids, one per particle, as copy-on-write tiles.
 
 Theory of operation
 -------------------
-All particle maps share one geometry (origin, resolution ``delta``, shape) and live
-in stacked arrays indexed ``[slot, row, col]``: the log-odds ``data`` (``int16``),
-the kernel ``field`` (``uint8``), each cell's mean hit position ``mean`` (``uint16``,
-two packed 8-bit levels) and hit count ``hits`` (``uint8``); particle ``i`` owns
-slot ``slot_of[i]``. Stacking is what lets scan matching and map updates index every
-particle's map in one numpy gather/scatter instead of a Python loop.
+All particle maps share one geometry (origin, resolution ``delta``, shape). Each
+particle's map is a table of references (``ParticleMaps.table[particle, tile_row,
+tile_col]``) to fixed-size tiles of ``T x T`` cells (``T = 2 ** TILE_SHIFT``) in one
+shared tile pool per layer: the log-odds ``data`` (``int16``), the kernel ``field``
+(``uint8``), each cell's mean hit position ``mean`` (``uint16``, two packed 8-bit
+levels) and hit count ``hits`` (``uint8``). Tile 0 is the shared empty tile (unknown
+space). Each tile has a reference count. As in GMapping, which shares map patches
+between particles:
 
-Resampling (``resample``) keeps each surviving particle's slot and copies a map
-only for the *extra* copies of a duplicated particle, into the slots freed by the
-particles that died: exactly the copies that are needed anyway, because those
-duplicates diverge at the next map update.
+- resampling copies only the tile tables (a duplicate shares every tile of its
+  source; no cell is copied);
+- a map update first makes each tile it writes private (copy on write): a tile held
+  by several particles is copied for each writer, except that when all its holders
+  write it at once the first keeps it;
+- growing the grid only pads the tile tables with the empty tile.
+
+Scan matching and map updates still index every particle's map in one numpy
+gather/scatter: cell ``(row, col)`` of particle ``p`` is pool cell
+``table[p, row >> s, col >> s] * T * T + (row & (T - 1)) * T + (col & (T - 1))``
+(tile-grid coordinates, see ``ParticleMaps``).
 
 Ray casting (``trace_rays``) enumerates the cells of every beam at once with an
 integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
@@ -117,13 +126,31 @@ def trace_rays(start: IntArray, end: IntArray) -> tuple[IntArray, IntArray, IntA
     return cols, rows, ray
 
 
+# Tiles: TILE_SHIFT = 5 means 32 x 32 cells per tile.
+TILE_SHIFT = 5
+# Tile 0 is the shared empty tile (initial values everywhere); it is never written.
+EMPTY_TILE = 0
+_NEVER_PRIVATE = np.iinfo(np.int64).max // 2  # tile 0's reference count: always shared
+LAYERS = ("data", "field", "mean", "hits")
+_LAYER_INIT = {"data": 0, "field": 0, "mean": CENTRE_MEAN, "hits": 0}
+_LAYER_DTYPE = {"data": np.int16, "field": np.uint8, "mean": np.uint16, "hits": np.uint8}
+
+
 class ParticleMaps:
-    """The stacked log-odds maps of all particles (see the module docstring).
+    """The log-odds maps of all particles as copy-on-write tiles (module docstring).
 
     Log-odds are stored as ``int16`` in units of ``1 / LOGODDS_SCALE`` (exact integer
     arithmetic: the same updates give the same bits on every machine).
 
-    Beside the log-odds, each slot keeps its *kernel field* (``uint8``), maintained
+    Storage: four tile pools ``data``, ``field``, ``mean``, ``hits``, each of shape
+    ``(capacity, T * T)`` (``T = 2 ** tile_shift`` cells per tile side), and a tile
+    table ``table[particle, tile_row, tile_col]`` naming each particle's tiles, with a
+    reference count per tile. Geometry cell ``(row, col)`` is cell
+    ``(row + row_off, col + col_off)`` of the tile grid; a ring of at least one tile
+    around the geometry always holds the empty tile, so a clipped lookup of any
+    point outside the map reads unknown space.
+
+    Beside the log-odds, each cell keeps its *kernel field* (``uint8``), maintained
     incrementally: the code of a cell names the offset (``offset_lut[code]``) of the
     nearest occupied cell within ``kernel_size`` cells, 0 when there is none, and
     ``occupied_code`` when the cell itself is occupied. Scan matching reads it with one
@@ -132,21 +159,32 @@ class ParticleMaps:
     """
 
     def __init__(self, n: int, geometry: GridGeometry, kernel_size: int = 1,
-                 occ_threshold: float = 0.0) -> None:
+                 occ_threshold: float = 0.0, tile_shift: int = TILE_SHIFT) -> None:
         self.geometry = geometry
-        self.data = np.zeros((n, geometry.rows, geometry.cols), dtype=np.int16)
-        self.field = np.zeros((n, geometry.rows, geometry.cols), dtype=np.uint8)
+        self.tile_shift = int(tile_shift)
+        self.tile = 1 << self.tile_shift
+        self.tile_mask = self.tile - 1
+        t = self.tile
+        self.row_off = self.col_off = t
+        self.tile_rows = -(-(t + geometry.rows) // t) + 1
+        self.tile_cols = -(-(t + geometry.cols) // t) + 1
+        self.table = np.zeros((n, self.tile_rows, self.tile_cols), dtype=np.int64)
+        capacity = 64
+        self.data = np.zeros((capacity, t * t), dtype=np.int16)
+        self.field = np.zeros((capacity, t * t), dtype=np.uint8)
         # GMapping's per-cell accumulated hit point, kept as a running mean (packed,
         # see MEAN_LEVELS) and its hit count (capped).
-        self.mean = np.full((n, geometry.rows, geometry.cols), CENTRE_MEAN, dtype=np.uint16)
-        self.hits = np.zeros((n, geometry.rows, geometry.cols), dtype=np.uint8)
-        self.slot_of = np.arange(n, dtype=np.int64)
-        # Rows and columns [r0, r1) x [c0, c1) that ``integrate`` has written in any
-        # slot (None before the first scan: then resampling copies whole maps).
-        # Outside it every slot holds the initial values, so copies skip it.
-        self.written: tuple[int, int, int, int] | None = None
+        self.mean = np.full((capacity, t * t), CENTRE_MEAN, dtype=np.uint16)
+        self.hits = np.zeros((capacity, t * t), dtype=np.uint8)
+        self.refcount = np.zeros(capacity, dtype=np.int64)
+        self.refcount[EMPTY_TILE] = _NEVER_PRIVATE
+        # Free tiles, used as a stack (popped from the end: lowest ids first).
+        self._free = np.arange(capacity - 1, 0, -1, dtype=np.int64)
+        self.tiles_copied = 0  # copy-on-write copies so far
         self.occ_threshold = round(occ_threshold * LOGODDS_SCALE)
         k = int(kernel_size)
+        if k >= t:
+            raise ValueError(f"kernel_size {k} must be smaller than the tile side {t}")
         # Offsets ordered farthest first: code = position + 1, so a larger code means a
         # nearer occupied cell and the field is a plain maximum over the kernel.
         offsets = sorted(((dr, dc) for dr in range(-k, k + 1) for dc in range(-k, k + 1)),
@@ -156,26 +194,129 @@ class ParticleMaps:
         self.occupied_code = len(offsets)  # the (0, 0) offset comes last
         # offset_lut[code] = (d_row, d_col) of the nearest occupied cell; row 0 unused.
         self.offset_lut = np.vstack([np.zeros((1, 2), dtype=np.int64), self._offsets])
+        self.offset_row = np.ascontiguousarray(self.offset_lut[:, 0])
+        self.offset_col = np.ascontiguousarray(self.offset_lut[:, 1])
 
+    # ------------------------------------------------------------------ queries
     @property
     def n(self) -> int:
-        return len(self.slot_of)
+        return self.table.shape[0]
+
+    @property
+    def capacity(self) -> int:
+        return self.data.shape[0]
+
+    @property
+    def tiles_in_use(self) -> int:
+        """Distinct private or shared tiles referenced by some particle (not tile 0)."""
+        return self.capacity - 1 - len(self._free)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the tile pools and the table (the maps' memory)."""
+        return int(sum(getattr(self, name).nbytes for name in LAYERS) + self.table.nbytes
+                   + self.refcount.nbytes)
+
+    def layer(self, name: str, particle: int) -> NDArray[np.generic]:
+        """A copy of one particle's ``data``/``field``/``mean``/``hits`` as (rows, cols)."""
+        g, t, s = self.geometry, self.tile, self.tile_shift
+        tr0, tr1 = self.row_off >> s, ((self.row_off + g.rows - 1) >> s) + 1
+        tc0, tc1 = self.col_off >> s, ((self.col_off + g.cols - 1) >> s) + 1
+        tiles = self.table[particle, tr0:tr1, tc0:tc1]
+        full = getattr(self, name)[tiles].reshape(tr1 - tr0, tc1 - tc0, t, t)
+        full = full.transpose(0, 2, 1, 3).reshape((tr1 - tr0) * t, (tc1 - tc0) * t)
+        r0, c0 = self.row_off - tr0 * t, self.col_off - tc0 * t
+        return np.ascontiguousarray(full[r0:r0 + g.rows, c0:c0 + g.cols])
 
     def logodds(self, particle: int) -> NDArray[np.float32]:
-        raw = self.data[self.slot_of[particle]]
+        raw = self.layer("data", particle)
         return np.asarray(raw, dtype=np.float32) / np.float32(LOGODDS_SCALE)
 
     def occupancy(self, particle: int, occ_threshold: float | None = None) -> NDArray[np.int8]:
         """-1 unknown (never updated or back at 0), 0 free, 100 occupied."""
-        raw = self.data[self.slot_of[particle]]
+        raw = self.layer("data", particle)
         out = np.full(raw.shape, UNKNOWN, dtype=np.int8)
         out[raw < 0] = FREE
         out[raw > self.occ_threshold] = OCCUPIED
         return out
 
+    def shared_tiles(self, a: int, b: int) -> int:
+        """How many tile positions particles ``a`` and ``b`` hold in common (not tile 0)."""
+        ta, tb = self.table[a], self.table[b]
+        return int(np.count_nonzero((ta == tb) & (ta != EMPTY_TILE)))
+
+    # ------------------------------------------------------------ tile plumbing
+    def _tile_keys(self, particle: IntArray, rows: IntArray, cols: IntArray) -> IntArray:
+        """Flat table positions of tile-grid cells (rows, cols) of ``particle``."""
+        s = self.tile_shift
+        return (particle * self.tile_rows + (rows >> s)) * self.tile_cols + (cols >> s)
+
+    def _pool_index(self, tiles: IntArray, rows: IntArray, cols: IntArray) -> IntArray:
+        """Flat pool index of tile-grid cells (rows, cols) that lie in ``tiles``."""
+        s, m = self.tile_shift, self.tile_mask
+        return (tiles << (2 * s)) | ((rows & m) << s) | (cols & m)
+
+    def _alloc(self, k: int) -> IntArray:
+        if k > len(self._free):
+            old = self.capacity
+            new = max(old + old // 2, old + k - len(self._free) + 64)
+            for name in LAYERS:
+                # In place (realloc): no second copy of the pools at the peak. Nothing
+                # keeps a view of a pool between calls, so the reference check is moot.
+                arr = getattr(self, name)
+                arr.resize((new, arr.shape[1]), refcheck=False)
+                if _LAYER_INIT[name]:
+                    arr[old:] = _LAYER_INIT[name]
+            self.refcount.resize(new, refcheck=False)
+            self._free = np.concatenate([np.arange(new - 1, old - 1, -1, dtype=np.int64),
+                                         self._free])
+        ids = self._free[len(self._free) - k:][::-1].copy()
+        self._free = self._free[: len(self._free) - k]
+        return ids
+
+    def _unshare(self, keys: IntArray) -> None:
+        """Make the tiles at flat table positions ``keys`` (unique) private: copy on write.
+
+        A tile held by several particles is copied for each writer, except that when
+        every holder writes it at once, the first writer keeps the original. The empty
+        tile is always copied.
+        """
+        flat = self.table.reshape(-1)
+        tiles = flat[keys]
+        shared = self.refcount[tiles] != 1
+        if not shared.any():
+            return
+        keys, tiles = keys[shared], tiles[shared]
+        uniq, first, counts = np.unique(tiles, return_index=True, return_counts=True)
+        keep = (uniq != EMPTY_TILE) & (self.refcount[uniq] == counts)
+        copy = np.ones(len(tiles), dtype=bool)
+        copy[first[keep]] = False
+        keys, tiles = keys[copy], tiles[copy]
+        if not len(keys):
+            return
+        new = self._alloc(len(keys))
+        for name in LAYERS:
+            arr = getattr(self, name)
+            arr[new] = arr[tiles]
+        self.refcount[new] = 1
+        self.refcount -= np.bincount(tiles, minlength=self.capacity)
+        self.refcount[EMPTY_TILE] = _NEVER_PRIVATE
+        flat[keys] = new
+        self.tiles_copied += len(keys)
+
+    def _recount(self) -> None:
+        counts = np.bincount(self.table.reshape(-1), minlength=self.capacity)
+        counts[EMPTY_TILE] = _NEVER_PRIVATE
+        self.refcount = counts.astype(np.int64)
+        self._free = np.flatnonzero(counts == 0)[::-1].astype(np.int64)
+
+    # ------------------------------------------------------------------ updates
     def ensure_contains(self, xmin: float, ymin: float, xmax: float, ymax: float,
                         margin: float = 10.0) -> bool:
-        """Grow every map (deterministically) so the box fits; True if it grew."""
+        """Grow every map (deterministically) so the box fits; True if it grew.
+
+        Only the tile table grows (new positions hold the empty tile); no cell moves.
+        """
         g = self.geometry
         if g.contains(xmin, ymin, xmax, ymax):
             return False
@@ -184,39 +325,46 @@ class ParticleMaps:
             max(g.xmax, xmax + margin), max(g.ymax, ymax + margin), g.delta,
         )
         dc, dr = new.offset_of(g)
-        for name in ("data", "field", "mean", "hits"):
-            old = getattr(self, name)
-            fill = CENTRE_MEAN if name == "mean" else 0
-            grown = np.full((old.shape[0], new.rows, new.cols), fill, dtype=old.dtype)
-            grown[:, dr:dr + g.rows, dc:dc + g.cols] = old
-            setattr(self, name, grown)
+        t = self.tile
+        ro, co = self.row_off - dr, self.col_off - dc
+        top = max(0, -(-(t - ro) // t))
+        left = max(0, -(-(t - co) // t))
+        ro, co = ro + top * t, co + left * t
+        rows_needed = -(-(ro + new.rows) // t) + 1
+        cols_needed = -(-(co + new.cols) // t) + 1
+        bottom = max(0, rows_needed - (self.tile_rows + top))
+        right = max(0, cols_needed - (self.tile_cols + left))
+        self.table = np.pad(self.table, ((0, 0), (top, bottom), (left, right)),
+                            constant_values=EMPTY_TILE)
+        self.tile_rows, self.tile_cols = self.table.shape[1], self.table.shape[2]
+        self.row_off, self.col_off = ro, co
         self.geometry = new
-        if self.written is not None:
-            r0, r1, c0, c1 = self.written
-            self.written = (r0 + dr, r1 + dr, c0 + dc, c1 + dc)
         return True
 
     def resample(self, indices: IntArray) -> int:
-        """Particle ``i`` becomes a copy of old particle ``indices[i]``; returns maps copied."""
+        """Particle ``i`` becomes a copy of old particle ``indices[i]``.
+
+        Only tile tables are copied: the duplicates share every tile until one of them
+        writes it. Returns the number of duplicated particles (now sharing tiles).
+        """
         indices = np.asarray(indices, dtype=np.int64)
-        old_slots = self.slot_of
-        _, first = np.unique(indices, return_index=True)
-        is_first = np.zeros(len(indices), dtype=bool)
-        is_first[first] = True
-        new_slots = np.empty(len(indices), dtype=np.int64)
-        new_slots[is_first] = old_slots[indices[is_first]]
-        free = np.setdiff1d(old_slots, new_slots[is_first], assume_unique=True)
-        dup = np.flatnonzero(~is_first)
-        new_slots[dup] = free[: len(dup)]
-        if len(dup):
-            src = old_slots[indices[dup]]
-            g = self.geometry
-            r0, r1, c0, c1 = self.written or (0, g.rows, 0, g.cols)
-            for name in ("data", "field", "mean", "hits"):
-                arr = getattr(self, name)
-                arr[new_slots[dup], r0:r1, c0:c1] = arr[src, r0:r1, c0:c1]
-        self.slot_of = new_slots
-        return len(dup)
+        self.table = self.table[indices]
+        self._recount()
+        return len(indices) - len(np.unique(indices))
+
+    def set_layer(self, name: str, particle: int, rows: IntArray, cols: IntArray,
+                  values: NDArray[np.generic]) -> None:
+        """Write raw cells of one particle's layer (copy on write); for tests and tools.
+
+        Does not refresh the kernel field.
+        """
+        r = np.asarray(rows, dtype=np.int64) + self.row_off
+        c = np.asarray(cols, dtype=np.int64) + self.col_off
+        p = np.full(r.shape, particle, dtype=np.int64)
+        keys = self._tile_keys(p, r, c)
+        self._unshare(np.unique(keys))
+        idx = self._pool_index(self.table.reshape(-1)[keys], r, c)
+        getattr(self, name).reshape(-1)[idx] = values
 
     def integrate(self, cell_start: IntArray, cell_end: IntArray, is_hit: NDArray[np.bool_],
                   l_occ: float, l_free: float, l_min: float, l_max: float,
@@ -230,19 +378,29 @@ class ParticleMaps:
         into the hit cells' mean hit position (the cell centre when not given).
         All cells must lie inside the grid (call ``ensure_contains`` first).
         """
-        b = is_hit.shape[1]
-        self._mark_written(cell_start, cell_end.reshape(-1, 2))
-        cols_total = self.geometry.cols
-        plane = self.geometry.rows * cols_total
+        n, b = is_hit.shape
         starts = np.repeat(cell_start, b, axis=0)
         ends = cell_end.reshape(-1, 2)
         cols, rows, ray = trace_rays(starts, ends)
-        free_idx = self.slot_of[ray // b] * plane + rows * cols_total + cols
+        part = ray // b
+        rows += self.row_off
+        cols += self.col_off
+        end_part = np.repeat(np.arange(n, dtype=np.int64), b)
+        erows = ends[:, 1] + self.row_off
+        ecols = ends[:, 0] + self.col_off
+        free_keys = self._tile_keys(part, rows, cols)
+        end_keys = self._tile_keys(end_part, erows, ecols)
+        # Copy on write: every tile this scan writes becomes private first.
+        touched = np.zeros(self.table.size, dtype=bool)
+        touched[free_keys] = True
+        touched[end_keys] = True
+        self._unshare(np.flatnonzero(touched))
+        table = self.table.reshape(-1)
+        trace_idx = self._pool_index(table[free_keys], rows, cols)
+        end_idx = self._pool_index(table[end_keys], erows, ecols)
         # The end cell of a max-range beam is free space too.
         miss = ~is_hit.reshape(-1)
-        end_slot = np.repeat(self.slot_of, b)
-        end_idx = end_slot * plane + ends[:, 1] * cols_total + ends[:, 0]
-        free_idx = np.concatenate([free_idx, end_idx[miss]])
+        free_idx = np.concatenate([trace_idx, end_idx[miss]])
         hit_idx = end_idx[~miss]
         lo, hi = round(l_min * LOGODDS_SCALE), round(l_max * LOGODDS_SCALE)
         flat = self.data.reshape(-1)
@@ -262,27 +420,17 @@ class ParticleMaps:
                               (pts[:, 1] - g.y0) / g.delta - cells[:, 1]], axis=1)
             self._add_hits(hit_idx, np.clip(np.floor(level * MEAN_LEVELS), 0,
                                             MEAN_LEVELS - 1).astype(np.int32))
-        touched = np.concatenate([free_idx, hit_idx])
-        was = np.concatenate([before_free, before_hit]) > self.occ_threshold
-        flipped = touched[was != (flat[touched] > self.occ_threshold)]
-        if len(flipped):
-            self._refresh_field(np.unique(flipped))
-
-    def _mark_written(self, *cells: IntArray) -> None:
-        """Grow ``written`` over (col, row) cells, their rays and kernel neighbours."""
-        if not any(len(c) for c in cells):
-            return
-        allc = np.concatenate([c for c in cells if len(c)])
-        k = int(np.abs(self._offsets).max())
-        g = self.geometry
-        r0 = max(int(allc[:, 1].min()) - k, 0)
-        r1 = min(int(allc[:, 1].max()) + k + 1, g.rows)
-        c0 = max(int(allc[:, 0].min()) - k, 0)
-        c1 = min(int(allc[:, 0].max()) + k + 1, g.cols)
-        if self.written is not None:
-            w = self.written
-            r0, r1, c0, c1 = min(r0, w[0]), max(r1, w[1]), min(c0, w[2]), max(c1, w[3])
-        self.written = (r0, r1, c0, c1)
+        thr = self.occ_threshold
+        flip_free = (before_free > thr) != (flat[free_idx] > thr)
+        flip_hit = (before_hit > thr) != (flat[hit_idx] > thr)
+        if flip_free.any() or flip_hit.any():
+            nt = len(trace_idx)
+            fe, fh = flip_free[nt:], flip_hit
+            ft = flip_free[:nt]
+            self._refresh_field(
+                np.concatenate([part[ft], end_part[miss][fe], end_part[~miss][fh]]),
+                np.concatenate([rows[ft], erows[miss][fe], erows[~miss][fh]]),
+                np.concatenate([cols[ft], ecols[miss][fe], ecols[~miss][fh]]))
 
     def _add_hits(self, idx: IntArray, level: NDArray[np.int32]) -> None:
         """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.
@@ -301,35 +449,39 @@ class ParticleMaps:
     def mean_hit(self, particle: int) -> tuple[FloatArray, FloatArray]:
         """World (x, y) of every cell's mean hit position (cell centre if never hit)."""
         g = self.geometry
-        packed = self.mean[self.slot_of[particle]].astype(np.int64)
+        packed = self.layer("mean", particle).astype(np.int64)
         cols, rows = np.meshgrid(np.arange(g.cols), np.arange(g.rows))
         x = g.x0 + (cols + ((packed >> 8) + 0.5) / MEAN_LEVELS) * g.delta
         y = g.y0 + (rows + ((packed & 0xFF) + 0.5) / MEAN_LEVELS) * g.delta
         return x.astype(np.float64), y.astype(np.float64)
 
-    def _refresh_field(self, flipped: IntArray) -> None:
-        """Recompute the kernel field around cells whose occupancy flipped."""
+    def _refresh_field(self, part: IntArray, r: IntArray, c: IntArray) -> None:
+        """Recompute the kernel field around tile-grid cells whose occupancy flipped."""
         g = self.geometry
-        plane = g.rows * g.cols
-        slot, rest = np.divmod(flipped, plane)
-        r, c = np.divmod(rest, g.cols)
+        k = len(self._offsets)
         ar = (r[:, None] + self._offsets[None, :, 0]).reshape(-1)
         ac = (c[:, None] + self._offsets[None, :, 1]).reshape(-1)
-        aslot = np.repeat(slot, len(self._offsets))
-        ok = (ar >= 0) & (ar < g.rows) & (ac >= 0) & (ac < g.cols)
-        ar, ac, aslot = ar[ok], ac[ok], aslot[ok]
-        affected = np.unique(aslot * plane + ar * g.cols + ac)
-        aslot, rest = np.divmod(affected, plane)
-        ar, ac = np.divmod(rest, g.cols)
+        ap = np.repeat(part, k)
+        r0, r1 = self.row_off, self.row_off + g.rows
+        c0, c1 = self.col_off, self.col_off + g.cols
+        ok = (ar >= r0) & (ar < r1) & (ac >= c0) & (ac < c1)
+        big_r, big_c = self.tile_rows * self.tile, self.tile_cols * self.tile
+        affected = np.unique((ap[ok] * big_r + ar[ok]) * big_c + ac[ok])
+        ap, rest = np.divmod(affected, big_r * big_c)
+        ar, ac = np.divmod(rest, big_c)
+        # Kernel neighbours of a flipped cell may lie in tiles that no ray touched.
+        self._unshare(np.unique(self._tile_keys(ap, ar, ac)))
+        table = self.table.reshape(-1)
         flat = self.data.reshape(-1)
         code = np.zeros(len(affected), dtype=np.uint8)
         for (dr, dc), value in zip(self._offsets, self._offset_code, strict=True):
             nr, nc = ar + dr, ac + dc
-            inside = (nr >= 0) & (nr < g.rows) & (nc >= 0) & (nc < g.cols)
-            idx = aslot * plane + np.clip(nr, 0, g.rows - 1) * g.cols + np.clip(nc, 0, g.cols - 1)
+            inside = (nr >= r0) & (nr < r1) & (nc >= c0) & (nc < c1)
+            idx = self._pool_index(table[self._tile_keys(ap, nr, nc)], nr, nc)
             occ = inside & (flat[idx] > self.occ_threshold)
             np.maximum(code, np.where(occ, value, 0).astype(np.uint8), out=code)
-        self.field.reshape(-1)[affected] = code
+        idx = self._pool_index(table[self._tile_keys(ap, ar, ac)], ar, ac)
+        self.field.reshape(-1)[idx] = code
 
 
 def occupancy_from_logodds(lo: NDArray[np.float32], occ_threshold: float = 0.0) -> NDArray[np.int8]:

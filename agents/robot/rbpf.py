@@ -98,7 +98,7 @@ class _Memory:
     scans: int = 0
     updates: int = 0
     resamples: int = 0
-    maps_copied: int = 0
+    maps_shared: int = 0  # duplicated particles whose maps now share tiles
     update_odom: FloatArray | None = None  # odometry at the last full update (or correction)
     between_matched: int = 0  # scans between full updates that were scan-matched
     last_scan_odom: FloatArray | None = None
@@ -336,7 +336,7 @@ class RBPF:
         self.node_of = self.node_of[idx]
         self.weight_sums = self.weight_sums[idx]
         self.log_weights = np.zeros(n)
-        m.maps_copied += self.maps.resample(idx)
+        m.maps_shared += self.maps.resample(idx)
         m.resamples += 1
         return True
 

@@ -86,41 +86,81 @@ class KernelField:
         ``d`` is the distance from the beam's (continuous) end point to the mean hit
         position of the nearest occupied cell of the kernel.
         """
-        g: GridGeometry = self.maps.geometry
+        maps = self.maps
+        g: GridGeometry = maps.geometry
+        sh, mask = maps.tile_shift, maps.tile_mask
+        tile_rows, tile_cols = maps.tile_rows, maps.tile_cols
         c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
         # Pose and beams in cell units, so that floor() gives the cell directly.
         tx = ((poses[..., 0] - g.x0) / g.delta)[..., None]
         ty = ((poses[..., 1] - g.y0) / g.delta)[..., None]
-        slot = self.maps.slot_of[particles].reshape((-1,) + (1,) * (poses.ndim - 1))
-        field = self.maps.field.reshape(-1)
+        base = (particles * tile_rows).reshape((-1,) + (1,) * (poses.ndim - 1))
+        table = maps.table.reshape(-1)
+        field = maps.field.reshape(-1)
 
         def lookup(pts: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.uint8],
-                                             NDArray[np.int64]]:
+                                             NDArray[np.int64], NDArray[np.int64],
+                                             NDArray[np.int64], NDArray[np.int64]]:
+            """Fractional position in the cell, field code, tile row/col, row/col in it."""
             px, py = pts[:, 0] / g.delta, pts[:, 1] / g.delta
             u = c * px - s * py + tx
             v = s * px + c * py + ty
             cu, cv = np.floor(u), np.floor(v)
-            col, row = cu.astype(np.int64), cv.astype(np.int64)
-            inside = (col >= 0) & (col < g.cols) & (row >= 0) & (row < g.rows)
-            idx = (slot * g.rows + np.clip(row, 0, g.rows - 1)) * g.cols + np.clip(
-                col, 0, g.cols - 1)
-            code = np.where(inside, field[idx], 0).astype(np.uint8)
-            return u - cu, v - cv, code, idx
+            # Tile-grid cell; a clipped tile position outside the map is the empty tile
+            # (ParticleMaps keeps a ring of it), so no inside test is needed.
+            col = cu.astype(np.int64)
+            col += maps.col_off
+            row = cv.astype(np.int64)
+            row += maps.row_off
+            trow = np.clip(row >> sh, 0, tile_rows - 1)
+            tcol = np.clip(col >> sh, 0, tile_cols - 1)
+            row &= mask
+            col &= mask
+            key = base + trow
+            key *= tile_cols
+            key += tcol
+            idx = np.take(table, key)
+            idx <<= 2 * sh
+            idx |= row << sh
+            idx |= col
+            code = np.take(field, idx)
+            u -= cu
+            v -= cv
+            return u, v, code, trow, tcol, row, col
 
-        fu, fv, code, idx = lookup(beams.hit_xy)
-        _, _, free_code, _ = lookup(beams.free_xy)
-        code[free_code == self.maps.occupied_code] = 0
-        off = self.maps.offset_lut[code]
+        fu, fv, code, trow, tcol, lrow, lcol = lookup(beams.hit_xy)
+        free_code = lookup(beams.free_xy)[2]
+        code *= free_code != maps.occupied_code
+        # np.take on 1-D tables: much cheaper than fancy indexing a (codes, 2) table.
+        off_r = np.take(maps.offset_row, code)
+        off_c = np.take(maps.offset_col, code)
         # The occupied cell's mean hit position. The field only names occupied cells of
-        # the same slot inside the grid, and code 0 reads offset (0, 0): the index is valid.
-        packed = self.maps.mean.reshape(-1)[idx + off[..., 0] * g.cols + off[..., 1]]
-        mx, my = _MEAN_X[packed], _MEAN_Y[packed]
-        d2 = ((fu - mx - off[..., 1]) ** 2 + (fv - my - off[..., 0]) ** 2) * (g.delta * g.delta)
+        # the same particle inside the grid (possibly in the next tile: carry the local
+        # row/col over), and code 0 reads offset (0, 0): the index is valid.
+        lrow += off_r
+        lcol += off_c
+        trow += lrow >> sh
+        tcol += lcol >> sh
+        lrow &= mask
+        lcol &= mask
+        trow += base
+        trow *= tile_cols
+        trow += tcol
+        idx = np.take(table, trow)
+        idx <<= 2 * sh
+        idx |= lrow << sh
+        idx |= lcol
+        packed = np.take(maps.mean.reshape(-1), idx)
+        mx, my = np.take(_MEAN_X, packed), np.take(_MEAN_Y, packed)
+        d2 = ((fu - mx - off_c) ** 2 + (fv - my - off_r) ** 2) * (g.delta * g.delta)
+        # Multiplying by the mask equals np.where(found, x, 0) here (x is finite) and is
+        # several times cheaper.
         found = code > 0
-        score = np.where(found, np.exp(-d2 / self.sigma), 0.0).sum(axis=-1)
+        score = (np.exp(-d2 / self.sigma) * found).sum(axis=-1)
         if not with_likelihood:
             return score, None
-        ll = np.where(found, -d2 / self.lsigma, NULL_LIKELIHOOD / self.lsigma).sum(axis=-1)
+        ll = ((-d2 / self.lsigma) * found + (~found) * (NULL_LIKELIHOOD / self.lsigma)).sum(
+            axis=-1)
         return score, ll
 
 

@@ -55,7 +55,10 @@ def test_same_seed_same_map_bit_for_bit_and_deltas_fold_to_it() -> None:
     b, _ = _run(seed=7)
     c, _ = _run(seed=8)
     assert a.updates > 5
-    assert np.array_equal(a.maps.data, b.maps.data) and a.digest() == b.digest()
+    for name in ("data", "field", "mean", "hits"):
+        for i in range(a.maps.n):
+            assert np.array_equal(a.maps.layer(name, i), b.maps.layer(name, i)), (name, i)
+    assert a.digest() == b.digest()
     assert np.array_equal(a.poses, b.poses)
     assert a.digest() != c.digest()
     # Folding the deltas (keyframes + changed cells) gives the best particle's map.

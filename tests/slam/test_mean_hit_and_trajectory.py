@@ -103,20 +103,78 @@ def test_trajectory_is_each_particles_own_history_through_resampling() -> None:
     assert metrics.ate_rmse(best, run.ground_truth) < 0.1
 
 
-def test_resampling_copies_the_written_window_and_gives_whole_equal_maps() -> None:
-    run = simulate(arena(), "C", seed=0, max_scans=60)
-    slam = RBPF(SlamConfig(particles=6), seed=2, initial_pose=tuple(run.ground_truth[0]))
+LAYERS = ("data", "field", "mean", "hits")
+
+
+def _copy_of(maps: ParticleMaps, particle: int) -> ParticleMaps:
+    """A one-particle map holding exactly ``particle``'s layers, sharing nothing."""
+    g = maps.geometry
+    single = ParticleMaps(1, g, occ_threshold=maps.occ_threshold / 100)
+    rows, cols = np.divmod(np.arange(g.rows * g.cols), g.cols)
+    for name in LAYERS:
+        single.set_layer(name, 0, rows, cols, maps.layer(name, particle).reshape(-1))
+    return single
+
+
+def _mapped(particles: int, scans: int = 40) -> RBPF:
+    run = simulate(arena(), "C", seed=0, max_scans=scans)
+    slam = RBPF(SlamConfig(particles=particles), seed=2, initial_pose=tuple(run.ground_truth[0]))
     for scan in run.scans:
         slam.step(scan)
+    return slam
+
+
+def test_resampling_shares_tiles_and_gives_whole_equal_maps() -> None:
+    slam = _mapped(6)
     maps = slam.maps
-    assert maps.written is not None
-    r0, r1, c0, c1 = maps.written
-    g = maps.geometry
-    assert (r1 - r0) * (c1 - c0) < g.rows * g.cols  # the window is smaller than the grid
-    before = {name: getattr(maps, name)[maps.slot_of].copy()
-              for name in ("data", "field", "mean", "hits")}
+    before = {name: [maps.layer(name, i) for i in range(6)] for name in LAYERS}
+    in_use = maps.tiles_in_use
     idx = np.array([4, 4, 4, 1, 0, 1])
-    maps.resample(idx)
+    assert maps.resample(idx) == 3
     for name, old in before.items():
-        now = getattr(maps, name)[maps.slot_of]
-        assert np.array_equal(now, old[idx]), name
+        for i in range(6):
+            assert np.array_equal(maps.layer(name, i), old[idx[i]]), (name, i)
+    # Copies hold the very same tiles (no cell was copied); dead particles' tiles are free.
+    written = int(np.count_nonzero(maps.table[4]))
+    assert maps.shared_tiles(0, 1) == maps.shared_tiles(0, 2) == written > 0
+    assert maps.tiles_in_use < in_use
+
+
+def test_copy_on_write_never_lets_one_particles_write_into_anothers_map() -> None:
+    slam = _mapped(5)
+    maps = slam.maps
+    idx = np.array([2, 2, 2, 0, 2])
+    maps.resample(idx)
+    # References: independent one-particle copies of each particle's map.
+    refs = [_copy_of(maps, i) for i in range(5)]
+    # Each particle integrates a different scan (different sensor cells and beams).
+    rng = np.random.default_rng(5)
+    g = maps.geometry
+    start = np.stack([np.full(5, g.cols // 2), np.full(5, g.rows // 2)], axis=1)
+    start += rng.integers(-20, 20, (5, 2))
+    end = start[:, None, :] + rng.integers(-60, 60, (5, 30, 2))
+    end = np.clip(end, 0, [g.cols - 1, g.rows - 1])
+    hit = rng.random((5, 30)) < 0.8
+    maps.integrate(start, end, hit, 0.85, -0.4, -4.0, 4.0)
+    for i, ref in enumerate(refs):
+        ref.integrate(start[i:i + 1], end[i:i + 1], hit[i:i + 1], 0.85, -0.4, -4.0, 4.0)
+        for name in LAYERS:
+            assert np.array_equal(maps.layer(name, i), ref.layer(name, 0)), (name, i)
+    # The writes un-shared only the tiles they touched: copies still share the rest.
+    assert 0 < maps.shared_tiles(0, 1) < int(np.count_nonzero(maps.table[0]))
+    assert int(maps.refcount[1:maps.capacity][maps.refcount[1:maps.capacity] > 0].sum()) == \
+        int(np.count_nonzero(maps.table))
+
+
+def test_a_write_into_a_shared_tile_leaves_the_other_holders_unchanged() -> None:
+    maps = ParticleMaps(3, GridGeometry(0.0, 0.0, 1.0, 70, 70))
+    rows, cols = np.divmod(np.arange(70 * 70), 70)
+    maps.set_layer("data", 0, rows, cols, np.full(len(rows), 5, dtype=np.int16))
+    maps.resample(np.array([0, 0, 0]))
+    copied = maps.tiles_copied
+    maps.set_layer("data", 1, np.array([3]), np.array([66]), np.array([-9], dtype=np.int16))
+    assert maps.tiles_copied == copied + 1  # one tile, not the whole map
+    assert int(maps.layer("data", 1)[3, 66]) == -9
+    for i in (0, 2):
+        assert int(maps.layer("data", i)[3, 66]) == 5
+    assert np.count_nonzero(maps.layer("data", 1) != maps.layer("data", 0)) == 1

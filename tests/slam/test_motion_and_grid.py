@@ -81,29 +81,51 @@ def test_integrate_marks_free_and_hit_cells_exactly() -> None:
     assert maps.logodds(0)[2, 0] == pytest.approx(-0.4)
     assert maps.logodds(0)[2, 5] == pytest.approx(0.85)
     # The kernel field knows the occupied cell and its neighbours.
-    assert maps.field[0, 2, 5] == maps.occupied_code
-    assert maps.field[0, 1, 4] > 0 and maps.field[0, 0, 3] == 0
+    field = maps.layer("field", 0)
+    assert field[2, 5] == maps.occupied_code
+    assert field[1, 4] > 0 and field[0, 3] == 0
 
 
-def test_resample_copies_only_duplicates() -> None:
+def _fill(maps: ParticleMaps, particle: int, value: int) -> None:
+    g = maps.geometry
+    rows, cols = np.divmod(np.arange(g.rows * g.cols), g.cols)
+    maps.set_layer("data", particle, rows, cols, np.full(len(rows), value, dtype=np.int16))
+
+
+def test_resample_shares_tiles_and_copies_nothing() -> None:
     g = GridGeometry(0.0, 0.0, 1.0, 2, 2)
     maps = ParticleMaps(4, g)
     for i in range(4):
-        maps.data[maps.slot_of[i]] = i
-    copied = maps.resample(np.array([1, 1, 1, 3]))
-    assert copied == 2
-    assert [int(maps.data[maps.slot_of[i]][0, 0]) for i in range(4)] == [1, 1, 1, 3]
-    assert len(set(maps.slot_of.tolist())) == 4
+        _fill(maps, i, i)
+    in_use = maps.tiles_in_use
+    duplicated = maps.resample(np.array([1, 1, 1, 3]))
+    assert duplicated == 2
+    assert [int(maps.layer("data", i)[0, 0]) for i in range(4)] == [1, 1, 1, 3]
+    # The three copies of particle 1 hold the very same tiles; particles 0 and 2's old
+    # tiles went back to the pool.
+    assert maps.shared_tiles(0, 1) == maps.shared_tiles(1, 2) > 0
+    assert maps.shared_tiles(0, 3) == 0
+    assert maps.tiles_in_use == in_use // 2
 
 
-def test_grid_grows_and_keeps_contents() -> None:
+def test_grid_grows_in_the_tile_table_and_keeps_contents() -> None:
     maps = ParticleMaps(2, GridGeometry.covering(-1, -1, 1, 1, 0.5))
-    maps.data[:, 0, 0] = 7
+    for i in range(2):
+        _fill(maps, i, 7)
     x0, y0 = maps.geometry.x0, maps.geometry.y0
-    assert maps.ensure_contains(-3.0, -1.0, 1.0, 4.0, margin=0.0)
+    pool = maps.capacity
+    assert maps.ensure_contains(-30.0, -1.0, 1.0, 40.0, margin=0.0)
     dc, dr = maps.geometry.offset_of(GridGeometry(x0, y0, 0.5, 1, 1))
-    assert np.all(maps.data[:, dr, dc] == 7)
-    assert maps.geometry.contains(-3.0, -1.0, 1.0, 4.0)
+    g = maps.geometry
+    for i in range(2):
+        data = maps.layer("data", i)
+        assert data.shape == (g.rows, g.cols)
+        assert np.all(data[dr:dr + 5, dc:dc + 5] == 7)
+        assert np.count_nonzero(data) == 25  # the new area is unknown space
+    assert maps.geometry.contains(-30.0, -1.0, 1.0, 40.0)
+    assert maps.capacity == pool  # growing the grid allocated no cells
+
+
 
 
 def test_config_defaults_are_gmapping_and_validated() -> None:
