@@ -168,7 +168,9 @@ class ParticleMaps:
         self.row_off = self.col_off = t
         self.tile_rows = -(-(t + geometry.rows) // t) + 1
         self.tile_cols = -(-(t + geometry.cols) // t) + 1
-        self.table = np.zeros((n, self.tile_rows, self.tile_cols), dtype=np.int64)
+        # int32 tile ids (the pool is capped below 2**31 cells, see _alloc): the scan
+        # matcher's index arithmetic then runs on int32.
+        self.table = np.zeros((n, self.tile_rows, self.tile_cols), dtype=np.int32)
         capacity = 64
         self.data = np.zeros((capacity, t * t), dtype=np.int16)
         self.field = np.zeros((capacity, t * t), dtype=np.uint8)
@@ -194,8 +196,8 @@ class ParticleMaps:
         self.occupied_code = len(offsets)  # the (0, 0) offset comes last
         # offset_lut[code] = (d_row, d_col) of the nearest occupied cell; row 0 unused.
         self.offset_lut = np.vstack([np.zeros((1, 2), dtype=np.int64), self._offsets])
-        self.offset_row = np.ascontiguousarray(self.offset_lut[:, 0])
-        self.offset_col = np.ascontiguousarray(self.offset_lut[:, 1])
+        self.offset_row = self.offset_lut[:, 0].astype(np.int32)
+        self.offset_col = self.offset_lut[:, 1].astype(np.int32)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -260,6 +262,8 @@ class ParticleMaps:
         if k > len(self._free):
             old = self.capacity
             new = max(old + old // 2, old + k - len(self._free) + 64)
+            if new * self.tile * self.tile >= 2**31:
+                raise MemoryError(f"tile pool of {new} tiles exceeds 2**31 cells")
             for name in LAYERS:
                 # In place (realloc): no second copy of the pools at the peak. Nothing
                 # keeps a view of a pool between calls, so the reference check is moot.

@@ -79,6 +79,22 @@ class KernelField:
     def of(maps: ParticleMaps, cfg: SlamConfig) -> KernelField:
         return KernelField(maps, cfg.sigma, cfg.lsigma)
 
+    def rotate(self, theta: FloatArray, beams: Beams) -> Rotated:
+        """The beams turned by headings ``theta`` (P, K), in cell units: (P, K, B) each."""
+        d = self.maps.geometry.delta
+        c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
+        out = []
+        for pts in (beams.hit_xy, beams.free_xy):
+            px, py = pts[:, 0] / d, pts[:, 1] / d
+            out += [c * px - s * py, s * px + c * py]
+        return Rotated(out[0], out[1], out[2], out[3])
+
+    def translation(self, poses: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Positions (..., 3) in cell units from the grid origin, shaped (..., 1)."""
+        g = self.maps.geometry
+        return ((poses[..., 0] - g.x0) / g.delta)[..., None], (
+            (poses[..., 1] - g.y0) / g.delta)[..., None]
+
     def evaluate(self, particles: NDArray[np.int64], poses: FloatArray, beams: Beams,
                  with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
         """Score (and optionally log-likelihood) of poses (P, C, 3) for each particle.
@@ -86,31 +102,35 @@ class KernelField:
         ``d`` is the distance from the beam's (continuous) end point to the mean hit
         position of the nearest occupied cell of the kernel.
         """
+        r = self.rotate(poses[..., 2], beams)
+        tx, ty = self.translation(poses)
+        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, r.free_u + tx,
+                                 r.free_v + ty, with_likelihood)
+
+    def score_points(self, particles: NDArray[np.int64], hit_u: FloatArray, hit_v: FloatArray,
+                     free_u: FloatArray, free_v: FloatArray, with_likelihood: bool = False
+                     ) -> tuple[FloatArray, FloatArray | None]:
+        """Score of beam end points (P, C, B) given in cell units (consumed in place)."""
         maps = self.maps
         g: GridGeometry = maps.geometry
         sh, mask = maps.tile_shift, maps.tile_mask
         tile_rows, tile_cols = maps.tile_rows, maps.tile_cols
-        c, s = np.cos(poses[..., 2])[..., None], np.sin(poses[..., 2])[..., None]
-        # Pose and beams in cell units, so that floor() gives the cell directly.
-        tx = ((poses[..., 0] - g.x0) / g.delta)[..., None]
-        ty = ((poses[..., 1] - g.y0) / g.delta)[..., None]
-        base = (particles * tile_rows).reshape((-1,) + (1,) * (poses.ndim - 1))
+        base = (particles.astype(np.int32) * tile_rows).reshape(
+            (-1,) + (1,) * (hit_u.ndim - 1))
         table = maps.table.reshape(-1)
         field = maps.field.reshape(-1)
 
-        def lookup(pts: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.uint8],
-                                             NDArray[np.int64], NDArray[np.int64],
-                                             NDArray[np.int64], NDArray[np.int64]]:
+        def lookup(u: FloatArray, v: FloatArray) -> tuple[
+                FloatArray, FloatArray, NDArray[np.uint8], NDArray[np.int32],
+                NDArray[np.int32], NDArray[np.int32], NDArray[np.int32]]:
             """Fractional position in the cell, field code, tile row/col, row/col in it."""
-            px, py = pts[:, 0] / g.delta, pts[:, 1] / g.delta
-            u = c * px - s * py + tx
-            v = s * px + c * py + ty
             cu, cv = np.floor(u), np.floor(v)
             # Tile-grid cell; a clipped tile position outside the map is the empty tile
-            # (ParticleMaps keeps a ring of it), so no inside test is needed.
-            col = cu.astype(np.int64)
+            # (ParticleMaps keeps a ring of it), so no inside test is needed. int32 is
+            # enough (ParticleMaps caps its pool below 2**31 cells) and halves the traffic.
+            col = cu.astype(np.int32)
             col += maps.col_off
-            row = cv.astype(np.int64)
+            row = cv.astype(np.int32)
             row += maps.row_off
             trow = np.clip(row >> sh, 0, tile_rows - 1)
             tcol = np.clip(col >> sh, 0, tile_cols - 1)
@@ -128,8 +148,8 @@ class KernelField:
             v -= cv
             return u, v, code, trow, tcol, row, col
 
-        fu, fv, code, trow, tcol, lrow, lcol = lookup(beams.hit_xy)
-        free_code = lookup(beams.free_xy)[2]
+        fu, fv, code, trow, tcol, lrow, lcol = lookup(hit_u, hit_v)
+        free_code = lookup(free_u, free_v)[2]
         code *= free_code != maps.occupied_code
         # np.take on 1-D tables: much cheaper than fancy indexing a (codes, 2) table.
         off_r = np.take(maps.offset_row, code)
@@ -164,16 +184,48 @@ class KernelField:
         return score, ll
 
 
+@dataclass
+class Rotated:
+    """Beam end points (``hit``) and free points turned by some headings, in cells."""
+
+    hit_u: FloatArray
+    hit_v: FloatArray
+    free_u: FloatArray
+    free_v: FloatArray
+
+    def take(self, rows: NDArray[np.int64]) -> Rotated:
+        return Rotated(self.hit_u[rows], self.hit_v[rows], self.free_u[rows],
+                       self.free_v[rows])
+
+
+def _candidate_points(same: Rotated, turned: Rotated, tx: FloatArray, ty: FloatArray,
+                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """End points of the six moves: the four shifts keep the heading (``same``)."""
+    out = []
+    for a, b, t in ((same.hit_u, turned.hit_u, tx), (same.hit_v, turned.hit_v, ty),
+                    (same.free_u, turned.free_u, tx), (same.free_v, turned.free_v, ty)):
+        pts = np.empty((a.shape[0], 6, a.shape[2]))
+        np.add(a, t[:, :4], out=pts[:, :4])
+        np.add(b, t[:, 4:], out=pts[:, 4:])
+        out.append(pts)
+    return out[0], out[1], out[2], out[3]
+
+
 def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
              particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:
     """Hill-climb poses (N, 3) of ``particles`` (default: all, in order).
 
-    Returns (best poses, best scores).
+    Returns (best poses, best scores). The four shift moves keep a particle's heading,
+    so the beams turned by the current heading are kept between iterations and only
+    the two turn moves are rotated anew (the same arithmetic as ``evaluate``).
     """
     n = poses.shape[0]
     everyone = np.arange(n, dtype=np.int64) if particles is None else particles
     current = poses.copy()
-    current_score, _ = field.evaluate(everyone, current[:, None, :], beams)
+    rot = field.rotate(current[:, None, 2], beams)
+    tx, ty = field.translation(current[:, None, :])
+    current_score, _ = field.score_points(everyone, rot.hit_u + tx, rot.hit_v + ty,
+                                          rot.free_u + tx, rot.free_v + ty)
     current_score = current_score[:, 0]
     best_score = np.full(n, -np.inf)
     ldelta = np.full(n, cfg.lstep)
@@ -189,12 +241,22 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
         best_score[a] = current_score[a]
         step = np.stack([ldelta[a], ldelta[a], adelta[a]], axis=1)
         candidates = current[a][:, None, :] + _MOVES[None, :, :] * step[:, None, :]
-        scores, _ = field.evaluate(everyone[a], candidates, beams)
+        turned = field.rotate(candidates[:, 4:, 2], beams)
+        tx, ty = field.translation(candidates)
+        scores, _ = field.score_points(everyone[a], *_candidate_points(
+            rot.take(a), turned, tx, ty))
         pick = np.argmax(scores, axis=1)
         top = scores[np.arange(len(a)), pick]
         better = top > current_score[a]
         current[a[better]] = candidates[np.flatnonzero(better), pick[better]]
         current_score[a[better]] = top[better]
+        # A particle that took a turn move now has that move's rotated beams.
+        took = np.flatnonzero(better & (pick >= 4))
+        if len(took):
+            src = turned.take(took)
+            k = pick[took] - 4
+            for name in ("hit_u", "hit_v", "free_u", "free_v"):
+                getattr(rot, name)[a[took], 0] = getattr(src, name)[np.arange(len(took)), k]
         active[a] = (current_score[a] > best_score[a]) | (refinement[a] < cfg.iterations)
     current[:, 2] = (current[:, 2] + np.pi) % (2 * np.pi) - np.pi
     return current, current_score
