@@ -232,3 +232,18 @@ def test_well_formed_slam_messages() -> None:
     assert parse_message('{"op": "respond", "request_id": "r", "decision": "edit", '
                          '"edit": {"x": 1, "y": 2.5, "theta": -3}}') == \
         Respond("r", "edit", {"x": 1.0, "y": 2.5, "theta": -3.0})
+
+
+def test_the_person_says_once_that_their_part_is_done() -> None:
+    from agents.supervisor.console.protocol import Finish
+    from bus_schema.slam import SlamFinished
+
+    f = Feed()
+    assert f.act(Finish()) == ([], "no SLAM session here: nothing to finish")
+    f = _with_map()
+    (done,), why = f.act(Finish())
+    assert why is None and isinstance(done, SlamFinished) and "console" in done.detail
+    assert f.act(Finish()) == ([], "you already said you are done: nothing sent")
+    assert parse_message('{"op": "finish"}') == Finish()
+    with pytest.raises(ProtocolError, match="nothing but 'op'"):
+        parse_message('{"op": "finish", "now": 1}')

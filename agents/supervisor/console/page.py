@@ -71,6 +71,7 @@ INDEX_HTML = r"""<!doctype html>
         <button class="tool" data-tool="headset" title="relocalisation request: press where the headset is, drag toward its heading">Headset</button>
         <button id="mapper-on">Builder on</button><button id="mapper-off">Builder off</button>
         <button id="fit">Fit</button>
+        <button id="finish" title="slam.finished: your part of the session is done">I am done</button>
       </div>
       <div id="layers">
         <label><input type="checkbox" data-layer="estimate" checked> robot estimate</label>
@@ -99,7 +100,7 @@ const poses = {};             // request_id -> pose drawn on the map {x, y, thet
 const views = {};             // target -> {rot, zoom} of the puzzle view
 window.jisaClicks = [];       // [{what, t}] for latency measurements
 window.jisaResults = [];
-window.jisaMapStats = {keyframes: 0, deltas: 0, cells: 0, paint_ms: 0};
+window.jisaMapStats = {keyframes: 0, keyframe_ms: 0, deltas: 0, cells: 0, paint_ms: 0, frames: 0, draw_ms: 0, max_draw_ms: 0};
 
 function banner(ok, text) {
   const b = document.getElementById("banner");
@@ -170,7 +171,7 @@ function onMap(buf) {
       for (let c = 0; c < cols; c++) paintCell(d, pbase + c, MAP.values[base + c]);
     }
     MAP.offg.putImageData(MAP.img, 0, 0);
-    window.jisaMapStats.keyframes++;
+    window.jisaMapStats.keyframes++; window.jisaMapStats.keyframe_ms += performance.now() - t0;
     if (!MAP.fitted) fitMap();
   } else if (type === 2) {
     if (!MAP.img || rows !== MAP.rows || cols !== MAP.cols) return;  // a keyframe comes first
@@ -185,9 +186,9 @@ function onMap(buf) {
     }
     if (x1 >= 0) MAP.offg.putImageData(MAP.img, 0, 0, x0, y0, x1 - x0 + 1, y1 - y0 + 1);
     window.jisaMapStats.deltas++; window.jisaMapStats.cells += n;
+    window.jisaMapStats.paint_ms += performance.now() - t0;
   }
   MAP.seq = seq;
-  window.jisaMapStats.paint_ms += performance.now() - t0;
   drawSoon();
 }
 function geom() { return state && state.slam && state.slam.geometry; }
@@ -219,7 +220,7 @@ function centreOn(x, y) {
 }
 function drawSoon() { if (!MAP.queued) { MAP.queued = true; requestAnimationFrame(drawMap); } }
 function arrow(g, x, y, theta, len, colour, dashed) {
-  const [sx, sy] = w2s(x, y), L = Math.max(len, 14);
+  const [sx, sy] = w2s(x, y), L = Math.min(Math.max(len, 16), 48);
   const ex = sx + Math.cos(theta) * L, ey = sy - Math.sin(theta) * L;
   g.strokeStyle = colour; g.fillStyle = colour; g.lineWidth = 2.5; g.setLineDash(dashed ? [5, 4] : []);
   g.beginPath(); g.arc(sx, sy, 6, 0, 2 * Math.PI); g.stroke();
@@ -257,6 +258,12 @@ function drawEdits(g, edits) {
 }
 function drawMap() {
   MAP.queued = false;
+  const t0 = performance.now();
+  drawLayers();
+  const dt = performance.now() - t0, st = window.jisaMapStats;
+  st.frames++; st.draw_ms += dt; st.max_draw_ms = Math.max(st.max_draw_ms, dt);
+}
+function drawLayers() {
   const c = mapCanvas();
   if (!state || !state.slam || !c.clientWidth) return;
   if (c.width !== c.clientWidth || c.height !== c.clientHeight) { c.width = c.clientWidth; c.height = c.clientHeight; }
@@ -362,6 +369,7 @@ function setupMap() {
   document.getElementById("fit").onclick = fitMap;
   document.getElementById("mapper-on").onclick = () => send({op: "mapper", on: true});
   document.getElementById("mapper-off").onclick = () => send({op: "mapper", on: false});
+  document.getElementById("finish").onclick = () => send({op: "finish"});
   window.addEventListener("resize", drawSoon);
 }
 function setTool(tool) {
@@ -382,7 +390,9 @@ function renderSlam() {
   const g = sl.geometry, p = sl.pose;
   document.getElementById("mapinfo").textContent = (g ? g.cols + " x " + g.rows + " cells of " + g.delta + " m · map #" + sl.map_seq : "no map yet")
     + (p ? " · " + sl.robot + " at " + xy(p.pose) + ", " + deg(p.pose[2]) + "° · N_eff " + p.n_eff.toFixed(1) : "")
-    + (sl.mapper_on === null ? "" : " · builder " + (sl.mapper_on ? "on" : "off") + " (your last switch)");
+    + (sl.mapper_on === null ? "" : " · builder " + (sl.mapper_on ? "on" : "off") + " (your last switch)")
+    + (sl.finished ? " · you are done" : "");
+  document.getElementById("finish").disabled = sl.finished;
   if (!MAP.fitted && g) fitMap();
   drawSoon();
 }

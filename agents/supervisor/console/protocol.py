@@ -11,6 +11,7 @@ Every message is one JSON object with an `op`:
 - `{"op": "map_edit", "edit": "line", "r0": R, "c0": C, "r1": R, "c1": C}` (occupied)
 - `{"op": "map_edit", "edit": "free_region", "r0": R, "c0": C, "r1": R, "c1": C}`
 - `{"op": "mapper", "on": BOOL}` (the headset's map builder)
+- `{"op": "finish"}` (SLAM: the person has done their part, `slam.finished`)
 
 Anything else raises `ProtocolError` with a reason the page shows as it is.
 """
@@ -63,7 +64,12 @@ class Mapper:
     on: bool
 
 
-UiAction = Respond | Delete | MapEdit | Mapper
+@dataclass(frozen=True)
+class Finish:
+    pass
+
+
+UiAction = Respond | Delete | MapEdit | Mapper | Finish
 MAX_CELLS = 4096
 
 
@@ -161,4 +167,9 @@ def parse_message(text: str | bytes) -> UiAction:
         if not isinstance(on, bool):
             raise ProtocolError("mapper: 'on' must be true or false")
         return Mapper(on)
-    raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper)")
+    if op == "finish":
+        if set(msg) != {"op"}:
+            raise ProtocolError("finish takes nothing but 'op'")
+        return Finish()
+    raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper, "
+                        "finish)")

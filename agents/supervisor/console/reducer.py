@@ -39,7 +39,7 @@ from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth
 from coordinator.map_merger import apply_delta, edit_cells
 
-from .protocol import Delete, MapEdit, Mapper, Respond, UiAction
+from .protocol import Delete, Finish, MapEdit, Mapper, Respond, UiAction
 
 COORDINATOR = "coordinator"
 LOG_LIMIT = 500
@@ -105,6 +105,8 @@ class SlamView:
     """Where the robot really is (`slam.truth`): what a person in the room sees."""
     edits: list[dict[str, Any]] = field(default_factory=list)
     mapper_on: bool | None = None
+    finished: bool = False
+    """The person said their part is done (`slam.finished`)."""
 
 
 @dataclass
@@ -320,6 +322,17 @@ class ConsoleSupervisor:
             return self._map_edit(state, action, now_ns)
         if isinstance(action, Mapper):
             return self._mapper(state, action, now_ns)
+        if isinstance(action, Finish):
+            sv = state.slam
+            if sv.geometry is None and sv.pose is None:
+                return state, [], "no SLAM session here: nothing to finish"
+            if sv.finished:
+                return state, [], "you already said you are done: nothing sent"
+            sv.finished = True
+            state.revision += 1
+            _log(state, now_ns, "you", "done: slam.finished")
+            return state, [SlamFinished(detail=f"{state.agent_id}: the person at the console "
+                                        "is done")], None
         assert isinstance(action, Delete)
         why = self._delete_error(state, action)
         if why is not None:

@@ -119,13 +119,19 @@ def _slam(sv: SlamView) -> dict[str, Any] | None:
             "headset": None if sv.headset is None else list(sv.headset),
             "seen_robot": None if sv.seen_robot is None else list(sv.seen_robot),
             "edits": sv.edits,
-            "mapper_on": sv.mapper_on}
+            "mapper_on": sv.mapper_on, "finished": sv.finished}
 
 
-def _agents(state: ConsoleState, wall_ns: int) -> list[dict[str, Any]]:
-    out = []
+def _agents(state: ConsoleState, now_ns: int, wall_ns: int) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    state_now_s = now_ns / 1e9
     for agent, v in sorted(state.agents.items()):
         status = v.status
+        if agent == state.agent_id:  # its own hello and heartbeats never come back to it
+            out.append({"id": agent, "kind": "console", "status": "alive",
+                        "detail": "this console", "last_s": round(state_now_s, 1),
+                        "silent_s": None})
+            continue
         if status == "alive" and wall_ns and v.last_wall_ns and \
                 wall_ns - v.last_wall_ns > SILENT_NS:
             status = "silent"
@@ -147,6 +153,6 @@ def snapshot(state: ConsoleState, now_ns: int, images: ImageCache, wall_ns: int 
                     for o in pending],
         "puzzles": [_puzzle(v, images) for _, v in sorted(state.puzzles.items())],
         "slam": _slam(state.slam),
-        "agents": _agents(state, wall_ns),
+        "agents": _agents(state, now_ns, wall_ns),
         "log": state.log[-200:],
     }

@@ -1,0 +1,352 @@
+"""End to end: a collaborative SLAM session (`--scenario slam`) whose supervisor is the
+console, driven by a person's mouse in a real headless Chromium (the system browser, no
+download). The test toggles map cells (and measures click to recorded), answers the
+robot's pose request with a pose dragged on the map, frees a region of the global map,
+switches the headset's builder on and sends an edit off the map; then checks the
+recording: the response and the interventions are there, attributed to the console,
+and the robot and the coordinator acted on them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import statistics
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from agents.supervisor.console.server import read_url_from_log
+from bus_schema.events import HelpResponse, Intervention
+from bus_schema.interventions import FreeRegion, HeadsetMapper, SetCells
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose
+from coordinator.launcher import Launcher, LaunchResult
+from coordinator.map_merger import apply_delta
+from coordinator.slam_session import slam_scenario
+from recorder.reader import iter_recorded
+from tests.console.test_console_e2e import ARGS, CHROMIUM
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(shutil.which("chromium") is None and not Path(CHROMIUM).exists(),
+                       reason="no system Chromium (Debian packages chromium, chromium-driver)"),
+]
+CLICKS = 25
+SEED = 1  # its first pose request comes at about 19 s of simulated time
+
+
+def _scenario() -> Any:
+    # Rate 3; the session ends when the person says they are done (or at 150 s).
+    sc = slam_scenario("jisa", sim_seconds=150.0)
+    agents = tuple(dataclasses.replace(a, kind="console", config={})
+                   if a.agent_id == "supervisor" else a for a in sc.agents)
+    return dataclasses.replace(sc, agents=agents, rate=3.0,
+                               done_when=(("supervisor", "slam.finished"),))
+
+
+def _artifacts(tmp_path: Path) -> Path:
+    """Screenshots go to the test's tmp directory, or to $JISA_CONSOLE_SHOTS if set."""
+    out = Path(os.environ.get("JISA_CONSOLE_SHOTS", tmp_path / "artifacts"))
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> None:
+    sync_api = pytest.importorskip("playwright.sync_api")
+    shots = _artifacts(tmp_path)
+    out = tmp_path / "session"
+    result: list[LaunchResult] = []
+    launcher = threading.Thread(target=lambda: result.append(Launcher(
+        _scenario(), SEED, out, "console-slam-e2e", console=Console(quiet=True)).run()),
+        daemon=True)
+    launcher.start()
+    deadline = time.monotonic() + 30
+    url = None
+    while url is None and time.monotonic() < deadline and launcher.is_alive():
+        url = read_url_from_log(out / "logs" / "supervisor.log")
+        time.sleep(0.1)
+    assert url, "the console did not print its URL"
+
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        page.goto(url)
+        page.wait_for_function("() => window.jisaMapStats.keyframes > 0 && window.jisaMapView()"
+                               ".rows > 0", timeout=30_000)
+        page.wait_for_selector("#agentlist tr[data-agent=robot] .st-alive")
+
+        def results() -> int:
+            return page.evaluate("window.jisaResults.length")  # type: ignore[no-any-return]
+
+        def result_after(n: int) -> dict[str, Any]:
+            page.wait_for_function("(n) => window.jisaResults.length > n", arg=n)
+            return page.evaluate("window.jisaResults[window.jisaResults.length - 1]")  # type: ignore[no-any-return]
+
+        # Toggle cells in the unknown margin below the arena, one click each: each is one
+        # map.set_cells event (and the click-to-recorded latency sample).
+        page.click("button.tool[data-tool=cell]")
+        toggled = [(10, 400 + 2 * (k - CLICKS // 2)) for k in range(CLICKS)]
+        _zoom_at(page, "window.jisaMapCell(10, 400)", -1200)
+        for r, c in toggled:
+            p = page.evaluate(f"window.jisaMapCell({r}, {c})")
+            n = results()
+            page.mouse.click(p["x"], p["y"])
+            assert result_after(n)["ok"], page.evaluate("window.jisaResults.slice(-1)[0]")
+
+        # Bad input: an edit off the map and a malformed one change nothing.
+        n = results()
+        page.evaluate("window.jisaSendRaw(JSON.stringify({op: 'map_edit', edit: "
+                      "'free_region', r0: 0, c0: 790, r1: 5, c1: 900}))")
+        bad = result_after(n)
+        assert not bad["ok"] and "outside the 241x801 map" in bad["message"]
+        assert "outside" in page.text_content("#banner")  # type: ignore[operator]
+        assert "error" in (page.get_attribute("#banner", "class") or "")
+
+        # The headset's map builder on (from the map toolbar).
+        n = results()
+        page.click("#mapper-on")
+        assert result_after(n)["ok"]
+
+        # The robot's pose request: drag the pose where the robot really is (what the
+        # person sees in the room), toward its heading, and send it.
+        page.wait_for_selector(".request.head[data-task=pose_estimation]", timeout=40_000)
+        rid = page.get_attribute(".request.head", "data-request-id")
+        assert rid
+        page.click("#fit")
+        page.click(f".request[data-request-id='{rid}'] button.tool-select")
+        seen = page.evaluate("state.slam.seen_robot")
+        _zoom_at(page, f"window.jisaMapPoint({seen[0]}, {seen[1]})", -900)
+        start = page.evaluate(f"window.jisaMapPoint({seen[0]}, {seen[1]})")
+        tip = page.evaluate(f"window.jisaMapPoint({seen[0] + 0.8 * math.cos(seen[2])}, "
+                            f"{seen[1] + 0.8 * math.sin(seen[2])})")
+        page.mouse.move(start["x"], start["y"])
+        page.mouse.down()
+        page.mouse.move((start["x"] + tip["x"]) / 2, (start["y"] + tip["y"]) / 2)
+        page.mouse.move(tip["x"], tip["y"])
+        page.mouse.up()
+        drawn = page.evaluate(f"poses[{rid!r}]")
+        assert math.hypot(drawn["x"] - seen[0], drawn["y"] - seen[1]) < 0.05
+        assert abs(math.remainder(drawn["theta"] - seen[2], 2 * math.pi)) < 0.05
+        page.wait_for_selector(f".request[data-request-id='{rid}'] button.send-pose:enabled")
+        page.screenshot(path=str(shots / "console-slam-pose.png"))
+        page.locator("#slam").screenshot(path=str(shots / "console-slam-map.png"))
+        n = results()
+        page.click(f".request[data-request-id='{rid}'] button.send-pose")
+        assert result_after(n)["ok"]
+        page.wait_for_function("() => document.getElementById('lines').textContent"
+                               ".includes('pose corrected')", timeout=20_000)
+
+        # Free a region around an occupied cell near the robot, by dragging a rectangle.
+        found = page.evaluate("""([x, y]) => {
+            const g = state.slam.geometry, rr = Math.round((y - g.y0) / g.delta),
+                  cc = Math.round((x - g.x0) / g.delta);
+            let best = null;
+            for (let r = Math.max(rr - 60, 3); r < Math.min(rr + 60, g.rows - 3); r++)
+              for (let c = Math.max(cc - 60, 3); c < Math.min(cc + 60, g.cols - 3); c++)
+                if (window.jisaMapValue(r, c) >= 50) {
+                  const d = Math.hypot(r - rr, c - cc);
+                  if (!best || d < best.d) best = {r, c, d};
+                }
+            return best; }""", [seen[0], seen[1]])
+        assert found, "no occupied cell near the robot"
+        r0, c0, r1, c1 = found["r"] - 2, found["c"] - 2, found["r"] + 2, found["c"] + 2
+        page.click("button.tool[data-tool=free]")
+        page.click("#fit")
+        _zoom_at(page, f"window.jisaMapCell({found['r']}, {found['c']})", -900)
+        a = page.evaluate(f"window.jisaMapCell({r1}, {c0})")
+        b = page.evaluate(f"window.jisaMapCell({r0}, {c1})")
+        page.mouse.move(a["x"], a["y"])
+        page.mouse.down()
+        page.mouse.move(b["x"], b["y"])
+        page.mouse.up()
+        freed = result_after(n + 1)
+        assert freed["ok"], freed
+        page.wait_for_function(f"() => window.jisaMapValue({found['r']}, {found['c']}) === 0",
+                               timeout=20_000)
+        page.locator("#slam").screenshot(path=str(shots / "console-slam-freed.png"))
+        page.click("#fit")
+        page.wait_for_timeout(100)
+        page.screenshot(path=str(shots / "console-slam.png"))
+        # The builder off again: the headset publishes what it mapped from where it stands.
+        n = results()
+        page.click("#mapper-off")
+        assert result_after(n)["ok"]
+        clicks = page.evaluate("window.jisaClicks")
+        stats = page.evaluate("window.jisaMapStats")
+        n = results()
+        page.click("#finish")  # the person's part is done: the session ends
+        assert result_after(n)["ok"]
+        page.wait_for_selector("#finish:disabled")
+        browser.close()
+    launcher.join(timeout=60)
+    assert result and result[0].ok, result and result[0].reason
+
+    rec = list(iter_recorded(out / "session.mcap"))
+    events = [r.envelope for r in rec]
+    hello = next(e for e in events if e.kind == "agent.hello" and e.source == "supervisor")
+    assert hello.body.agent_kind == "console"  # type: ignore[attr-defined]
+    # the pose response: the console's, routed by the coordinator, as drawn
+    mine = [e for e in events if isinstance(e.body, HelpResponse) and e.source == "supervisor"]
+    assert [(e.body.request_id, e.body.decision) for e in mine] == [(rid, "edit")]  # type: ignore[attr-defined]
+    resp = mine[0].body
+    assert isinstance(resp, HelpResponse) and resp.responder == "supervisor"
+    assert resp.edit == {"x": round(drawn["x"], 4), "y": round(drawn["y"], 4),
+                         "theta": round(math.remainder(drawn["theta"], 2 * math.pi), 5)}
+    routed = next(e for e in events if isinstance(e.body, HelpResponse)
+                  and e.source == "coordinator" and e.body.request_id == rid)
+    assert routed.body == resp
+    # the robot took the pose: a corrected estimate after the response, near it
+    corrected = [e for e in events if isinstance(e.body, SlamPose) and e.source == "robot"
+                 and e.body.corrected and e.stamp_ns >= routed.stamp_ns]
+    assert corrected, "the robot published no corrected pose"
+    pose = corrected[0].body.pose  # type: ignore[attr-defined]
+    assert math.hypot(pose[0] - resp.edit["x"], pose[1] - resp.edit["y"]) < 0.3
+    # the interventions: cells, the builder, the freed region, all the console's
+    ivs = [e for e in events if isinstance(e.body, Intervention) and e.source == "supervisor"]
+    kinds = [type(e.body.body).__name__ for e in ivs]  # type: ignore[attr-defined]
+    assert kinds == ["SetCells"] * CLICKS + ["HeadsetMapper", "FreeRegion", "HeadsetMapper"], \
+        kinds
+    done = [e for e in events if isinstance(e.body, SlamFinished) and e.source == "supervisor"]
+    assert len(done) == 1 and result[0].reason == "done"
+    assert all(e.body.responder == "supervisor" for e in ivs)  # type: ignore[attr-defined]
+    for e, (r, c) in zip(ivs, toggled, strict=False):
+        assert isinstance(e.body, Intervention) and isinstance(e.body.body, SetCells)
+        assert e.body.body.cells.tolist() == [[r, c]] and e.body.body.occupied
+    assert ivs[CLICKS].body.body == HeadsetMapper(True)  # type: ignore[attr-defined]
+    assert ivs[-2].body.body == FreeRegion(r0, c0, r1, c1)  # type: ignore[attr-defined]
+    fwd = [e for e in events if isinstance(e.body, Intervention) and e.source == "coordinator"]
+    assert [(e.body.target, e.body.body) for e in fwd] == [  # type: ignore[attr-defined]
+        ("arhmd", HeadsetMapper(True)), ("arhmd", HeadsetMapper(False))]
+    assert any(isinstance(e.body, SlamMapDelta) and e.source == "arhmd"
+               and e.stamp_ns >= fwd[1].stamp_ns for e in events), \
+        "the headset published no map when its builder was switched off"
+    # the coordinator acted on the edits: its global map has them
+    errors = [e for e in events if e.kind == "error"]
+    assert errors == [], [e.body for e in errors]
+    grid = None
+    before_free = None
+    free_ns = ivs[-2].stamp_ns
+    for e in events:
+        if isinstance(e.body, SlamMapDelta) and e.source == "coordinator":
+            if e.stamp_ns > free_ns and before_free is None:
+                before_free = grid
+            b = e.body
+            grid = apply_delta(grid, b.keyframe, b.rows, b.cols, b.index, b.values)
+            if before_free is not None:
+                break
+    assert grid is not None and before_free is not None
+    assert (before_free[r0:r1 + 1, c0:c1 + 1] == 100).any()
+    assert (grid[r0:r1 + 1, c0:c1 + 1] == 0).all()
+    assert all(grid[r, c] == 100 for r, c in toggled)
+
+    # click to recorded (the recorder's receive time), on this machine's wall clock
+    log_ns = {e.envelope.body.intervention_id: e.log_time_ns for e in rec  # type: ignore[attr-defined]
+              if isinstance(e.envelope.body, Intervention) and e.envelope.source == "supervisor"}
+    cell_clicks = [c for c in clicks if isinstance(c["what"], dict)
+                   and c["what"].get("edit") == "cells"]
+    assert len(cell_clicks) == CLICKS
+    lat = np.array([log_ns[e.body.intervention_id] / 1e6 - c["t"]  # type: ignore[attr-defined]
+                    for e, c in zip(ivs[:CLICKS], cell_clicks, strict=True)])
+    p95 = float(np.percentile(lat, 95))
+    print(f"\nclick to recorded over {CLICKS} map edits: median {statistics.median(lat):.1f} ms, "
+          f"p95 {p95:.1f} ms, max {lat.max():.1f} ms; map: {stats['keyframes']} keyframe(s), "
+          f"{stats['deltas']} deltas, {stats['cells']} cells painted in "
+          f"{stats['paint_ms']:.1f} ms, {stats['frames']} frames drawn in "
+          f"{stats['draw_ms']:.1f} ms (max {stats['max_draw_ms']:.1f}); screenshots in {shots}")
+    assert p95 <= 100.0, lat
+
+
+def _zoom_at(page: Any, where: str, wheel: float) -> None:
+    """Zoom the map with the mouse wheel around a point (cells large enough that a click
+    at a cell's centre lands in it whatever the browser rounds)."""
+    p = page.evaluate(where)
+    before = page.evaluate("window.jisaMapView().s")
+    page.mouse.move(p["x"], p["y"])
+    page.mouse.wheel(0, wheel)
+    page.wait_for_function("(s) => window.jisaMapView().s !== s", arg=before)
+
+
+def test_a_2000_by_2000_map_stays_fluid(tmp_path: Path) -> None:
+    """The console's web side alone (no bus): a 2000x2000 global map, then deltas of
+    4000 changed cells each (a LiDAR sweep's worth), pushed as the shell pushes them;
+    the page paints each delta into its offscreen image and redraws the view, and keeps
+    zooming and panning. Prints what each step costs."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    from agents.runtime.shell import ShellConfig
+    from agents.supervisor.console.reducer import ConsoleSupervisor
+    from agents.supervisor.console.server import ConsoleShell
+    from bus_schema import Envelope
+
+    n, deltas, per = 2000, 40, 4000
+    shell = ConsoleShell(ConsoleSupervisor(), ShellConfig("s", "supervisor", 0, config={}))
+    r = shell.console
+    shell.state = r.init("supervisor", {}, 0)
+    rng = np.random.default_rng(0)
+    grid = np.full((n, n), -1, dtype=np.int8)
+    grid[rng.integers(0, n, 20_000), rng.integers(0, n, 20_000)] = 100
+
+    def feed(seq: int, keyframe: bool, index: Any, values: Any) -> None:
+        d = SlamMapDelta("global", seq, keyframe, 0.0, 0.0, 0.05, n, n,
+                         np.asarray(index, dtype=np.int64), np.asarray(values, dtype=np.int8))
+        shell.state, _ = r.step(shell.state, Envelope("s", "coordinator", seq + 1, seq, d))
+
+    shell.web.start()
+    try:
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(shell.web.url)
+            page.wait_for_function("() => document.getElementById('conn').textContent"
+                                   " === 'connected'")
+            feed(0, True, [], grid.reshape(-1))
+            t0 = time.perf_counter()
+            shell.push()
+            page.wait_for_function("() => window.jisaMapStats.keyframes === 1")
+            keyframe_s = time.perf_counter() - t0
+            push_ms = []
+            changed_cells = 0
+            for k in range(1, deltas + 1):
+                index = rng.choice(n * n, per, replace=False)
+                before = shell.console_state().slam.grid
+                feed(k, False, index, rng.choice(np.array([0, 100], np.int8), per))
+                after = shell.console_state().slam.grid
+                assert before is not None and after is not None
+                changed_cells += int((before != after).sum())
+                t = time.perf_counter()
+                shell.push()
+                push_ms.append((time.perf_counter() - t) * 1e3)
+                page.wait_for_function("(k) => window.jisaMapView().seq === k", arg=k)
+            for i in range(10):  # zoom in and out, pan
+                page.mouse.move(900 + 10 * i, 500)
+                page.mouse.wheel(0, -300 if i < 5 else 300)
+            page.mouse.move(900, 500)
+            page.mouse.down()
+            page.mouse.move(700, 400, steps=10)
+            page.mouse.up()
+            page.wait_for_timeout(200)
+            stats = page.evaluate("window.jisaMapStats")
+            sample = rng.integers(0, n * n, 200)
+            got = page.evaluate("(idx) => idx.map(i => window.jisaMapValue(Math.floor(i / "
+                                f"{n}), i % {n}))", sample.tolist())
+            page.locator("#slam").screenshot(path=str(_artifacts(tmp_path) /
+                                                      "console-map-2000.png"))
+            browser.close()
+    finally:
+        shell.web.stop()
+    final = shell.console_state().slam.grid
+    assert final is not None and got == final.reshape(-1)[sample].tolist()
+    assert stats["keyframes"] == 1 and stats["deltas"] == deltas
+    assert stats["cells"] == changed_cells  # only what changed crossed the websocket
+    paint = stats["paint_ms"] / deltas
+    draw = stats["draw_ms"] / max(stats["frames"], 1)
+    print(f"\n2000x2000 map: keyframe pushed and painted in {keyframe_s * 1e3:.0f} ms; "
+          f"per delta of {per} cells: shell push {statistics.median(push_ms):.1f} ms median, "
+          f"page paint {paint:.2f} ms mean; {stats['frames']} frames drawn, "
+          f"{draw:.2f} ms mean, {stats['max_draw_ms']:.1f} ms max")
+    assert paint < 16.0 and draw < 16.0
