@@ -105,24 +105,26 @@ class GridGeometry:
         return (round((other.x0 - self.x0) / self.delta), round((other.y0 - self.y0) / self.delta))
 
 
-def trace_rays(start: IntArray, end: IntArray) -> tuple[IntArray, IntArray, IntArray]:
+def trace_rays(start: IntArray, end: IntArray, labels: IntArray | None = None,
+               dtype: type[np.signedinteger] = np.int64) -> tuple[IntArray, IntArray, IntArray]:
     """Cells traversed by rays ``start[k] -> end[k]`` ((K, 2) (col, row) each).
 
     Returns ``(cols, rows, ray)`` of every traversed cell *excluding* each ray's end
-    cell, in ray order; ``ray`` says which ray a cell belongs to.
+    cell, in ray order; ``ray`` says which ray a cell belongs to (``labels[ray]`` when
+    ``labels`` is given). ``cols`` and ``rows`` have type ``dtype``.
     """
     d = end - start
     n = np.maximum(np.abs(d[:, 0]), np.abs(d[:, 1]))
     total = int(n.sum())
-    ray = np.repeat(np.arange(len(n)), n)
+    ray = np.repeat(np.arange(len(n)) if labels is None else labels, n)
     first = np.cumsum(n) - n
     t = (np.arange(total, dtype=np.int64) - np.repeat(first, n)).astype(np.float64)
     safe = np.maximum(n, 1).astype(np.float64)
     # floor(start + 1/2 + t*d/n): rounds halves up like the integer DDA would.
     sc = np.repeat(start[:, 0] + 0.5, n)
     sr = np.repeat(start[:, 1] + 0.5, n)
-    cols = np.floor(sc + t * np.repeat(d[:, 0] / safe, n)).astype(np.int64)
-    rows = np.floor(sr + t * np.repeat(d[:, 1] / safe, n)).astype(np.int64)
+    cols = np.floor(sc + t * np.repeat(d[:, 0] / safe, n)).astype(dtype)
+    rows = np.floor(sr + t * np.repeat(d[:, 1] / safe, n)).astype(dtype)
     return cols, rows, ray
 
 
@@ -385,13 +387,13 @@ class ParticleMaps:
         n, b = is_hit.shape
         starts = np.repeat(cell_start, b, axis=0)
         ends = cell_end.reshape(-1, 2)
-        cols, rows, ray = trace_rays(starts, ends)
-        part = ray // b
+        end_part = np.repeat(np.arange(n, dtype=np.int32), b)
+        # Cells in int32 (the tile grid and the pool stay below 2**31, see _alloc).
+        cols, rows, part = trace_rays(starts, ends, end_part, np.int32)
         rows += self.row_off
         cols += self.col_off
-        end_part = np.repeat(np.arange(n, dtype=np.int64), b)
-        erows = ends[:, 1] + self.row_off
-        ecols = ends[:, 0] + self.col_off
+        erows = (ends[:, 1] + self.row_off).astype(np.int32)
+        ecols = (ends[:, 0] + self.col_off).astype(np.int32)
         free_keys = self._tile_keys(part, rows, cols)
         end_keys = self._tile_keys(end_part, erows, ecols)
         # Copy on write: every tile this scan writes becomes private first.
@@ -400,22 +402,22 @@ class ParticleMaps:
         touched[end_keys] = True
         self._unshare(np.flatnonzero(touched))
         table = self.table.reshape(-1)
-        trace_idx = self._pool_index(table[free_keys], rows, cols)
-        end_idx = self._pool_index(table[end_keys], erows, ecols)
+        trace_idx = self._pool_index(np.take(table, free_keys), rows, cols)
+        end_idx = self._pool_index(np.take(table, end_keys), erows, ecols)
         # The end cell of a max-range beam is free space too.
         miss = ~is_hit.reshape(-1)
         free_idx = np.concatenate([trace_idx, end_idx[miss]])
         hit_idx = end_idx[~miss]
         lo, hi = round(l_min * LOGODDS_SCALE), round(l_max * LOGODDS_SCALE)
         flat = self.data.reshape(-1)
-        before_free = flat[free_idx]
-        before_hit = flat[hit_idx]
+        before_free = np.take(flat, free_idx)
+        before_hit = np.take(flat, hit_idx)
         # Fancy-index assignment writes a duplicated index once: one update per scan;
         # hits are written last, so a cell both traversed and hit counts as a hit.
-        flat[free_idx] = np.clip(before_free.astype(np.int32) + round(l_free * LOGODDS_SCALE),
-                                 lo, hi)
-        flat[hit_idx] = np.clip(before_hit.astype(np.int32) + round(l_occ * LOGODDS_SCALE),
-                                lo, hi)
+        new_free = np.clip(before_free.astype(np.int32) + round(l_free * LOGODDS_SCALE), lo, hi)
+        new_hit = np.clip(before_hit.astype(np.int32) + round(l_occ * LOGODDS_SCALE), lo, hi)
+        flat[free_idx] = new_free
+        flat[hit_idx] = new_hit
         if end_xy is not None and len(hit_idx):
             g = self.geometry
             pts = end_xy.reshape(-1, 2)[~miss]
@@ -424,17 +426,48 @@ class ParticleMaps:
                               (pts[:, 1] - g.y0) / g.delta - cells[:, 1]], axis=1)
             self._add_hits(hit_idx, np.clip(np.floor(level * MEAN_LEVELS), 0,
                                             MEAN_LEVELS - 1).astype(np.int32))
+        # Occupancy flips. A hit only raises a cell and hits are written last, so
+        # ``new_hit`` is the final value of a hit cell: ``gained`` is exact. A free
+        # update only lowers a cell; ``lost`` may also flag a cell that a hit raised
+        # again (then its neighbours are recomputed for nothing, still correctly).
         thr = self.occ_threshold
-        flip_free = (before_free > thr) != (flat[free_idx] > thr)
-        flip_hit = (before_hit > thr) != (flat[hit_idx] > thr)
-        if flip_free.any() or flip_hit.any():
+        gained = (new_hit > thr) & ~(before_hit > thr)
+        lost = (before_free > thr) & ~(new_free > thr)
+        if gained.any():
+            hp, hr, hc = end_part[~miss], erows[~miss], ecols[~miss]
+            self._field_gain(hp[gained], hr[gained], hc[gained])
+        if lost.any():
             nt = len(trace_idx)
-            fe, fh = flip_free[nt:], flip_hit
-            ft = flip_free[:nt]
-            self._refresh_field(
-                np.concatenate([part[ft], end_part[miss][fe], end_part[~miss][fh]]),
-                np.concatenate([rows[ft], erows[miss][fe], erows[~miss][fh]]),
-                np.concatenate([cols[ft], ecols[miss][fe], ecols[~miss][fh]]))
+            lt, le = lost[:nt], lost[nt:]
+            self._refresh_field(np.concatenate([part[lt], end_part[miss][le]]),
+                                np.concatenate([rows[lt], erows[miss][le]]),
+                                np.concatenate([cols[lt], ecols[miss][le]]))
+
+    def _field_gain(self, part: IntArray, r: IntArray, c: IntArray) -> None:
+        """Kernel field update for tile-grid cells that became occupied.
+
+        A cell ``x`` whose kernel neighbour ``x + o`` became occupied gets code
+        ``max(code, code_o)``: no recomputation. For one offset the cells ``x = y - o``
+        of distinct ``y`` are distinct, so one gather/scatter per offset is exact.
+        """
+        g = self.geometry
+        r0, r1 = self.row_off, self.row_off + g.rows
+        c0, c1 = self.col_off, self.col_off + g.cols
+        per_offset = []
+        for dr, dc in self._offsets:
+            xr, xc = r - dr, c - dc
+            ok = (xr >= r0) & (xr < r1) & (xc >= c0) & (xc < c1)
+            per_offset.append((part[ok], xr[ok], xc[ok]))
+        # Kernel neighbours may lie in tiles that no ray touched: make them private.
+        marks = np.zeros(self.table.size, dtype=bool)
+        for p, xr, xc in per_offset:
+            marks[self._tile_keys(p, xr, xc)] = True
+        self._unshare(np.flatnonzero(marks))
+        table = self.table.reshape(-1)
+        field = self.field.reshape(-1)
+        for (p, xr, xc), value in zip(per_offset, self._offset_code, strict=True):
+            idx = self._pool_index(np.take(table, self._tile_keys(p, xr, xc)), xr, xc)
+            field[idx] = np.maximum(np.take(field, idx), value)
 
     def _add_hits(self, idx: IntArray, level: NDArray[np.int32]) -> None:
         """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.
@@ -460,9 +493,10 @@ class ParticleMaps:
         return x.astype(np.float64), y.astype(np.float64)
 
     def _refresh_field(self, part: IntArray, r: IntArray, c: IntArray) -> None:
-        """Recompute the kernel field around tile-grid cells whose occupancy flipped."""
+        """Recompute the kernel field around tile-grid cells that may have lost occupancy."""
         g = self.geometry
         k = len(self._offsets)
+        part, r, c = part.astype(np.int64), r.astype(np.int64), c.astype(np.int64)
         ar = (r[:, None] + self._offsets[None, :, 0]).reshape(-1)
         ac = (c[:, None] + self._offsets[None, :, 1]).reshape(-1)
         ap = np.repeat(part, k)

@@ -178,3 +178,22 @@ def test_a_write_into_a_shared_tile_leaves_the_other_holders_unchanged() -> None
     for i in (0, 2):
         assert int(maps.layer("data", i)[3, 66]) == 5
     assert np.count_nonzero(maps.layer("data", 1) != maps.layer("data", 0)) == 1
+
+
+def _field_from_scratch(maps: ParticleMaps, particle: int) -> np.ndarray:
+    occ = maps.layer("data", particle) > maps.occ_threshold
+    rows, cols = occ.shape
+    code = np.zeros(occ.shape, dtype=np.uint8)
+    for (dr, dc), value in zip(maps.offset_lut[1:], range(1, len(maps.offset_lut)),
+                               strict=True):
+        shifted = np.zeros_like(occ)  # shifted[r, c] = occ[r + dr, c + dc] (inside)
+        shifted[max(-dr, 0):rows - max(dr, 0), max(-dc, 0):cols - max(dc, 0)] = \
+            occ[max(dr, 0):rows + min(dr, 0) or None, max(dc, 0):cols + min(dc, 0) or None]
+        code = np.where(shifted, np.maximum(code, value), code).astype(np.uint8)
+    return code
+
+
+def test_incremental_kernel_field_equals_the_field_computed_from_scratch() -> None:
+    slam = _mapped(4, scans=80)
+    for i in range(4):
+        assert np.array_equal(slam.maps.layer("field", i), _field_from_scratch(slam.maps, i)), i
