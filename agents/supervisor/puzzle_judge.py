@@ -76,6 +76,22 @@ class Truth:
         return bool(self.poses(a, int(pa[1]), int(pa[2]), int(pa[3])) &
                     self.poses(b, int(pb[1]), int(pb[2]), int(pb[3])))
 
+    def merge_correct(self, layout: np.ndarray[Any, Any], part: np.ndarray[Any, Any]) -> bool:
+        """Whether a temporary merge is right as a person sees it in the merged cluster:
+        the part that was cluster A and the part that was cluster B (`part` 0 or 1 per
+        layout row) continue each other, i.e. some pose is among the best-supported poses
+        of both parts. Misplaced pieces already inside A or B do not decide; a piece that
+        fits its partner but puts the other cluster in the wrong place does."""
+        part = np.asarray(part)
+        best: list[set[Pose]] = []
+        for side in (0, 1):
+            votes, _ = self._votes(np.asarray(layout)[part == side])
+            if not votes:
+                return False
+            top = max(votes.values())
+            best.append({k for k, v in votes.items() if v == top})
+        return bool(best[0] & best[1])
+
     def _votes(self, layout: np.ndarray[Any, Any]) -> tuple[Counter[Pose], list[set[Pose]]]:
         sets = [self.poses(int(p), int(y), int(x), int(t)) for p, y, x, t in layout[:, :4]]
         votes: Counter[Pose] = Counter()

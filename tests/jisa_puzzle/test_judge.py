@@ -57,3 +57,24 @@ def test_a_misplaced_piece_is_found_but_look_alikes_are_not_blamed() -> None:
     moved[k5, 1] += 10
     assert truth.misplaced(moved) == [k5]
     assert not truth.pair_correct(moved, k5, int(np.flatnonzero(pz.origin == 4)[0]))
+
+
+def test_a_merge_is_judged_by_whether_its_two_parts_continue_each_other() -> None:
+    pz = make_puzzle(_image(), 4, seed=1)
+    truth = Truth.with_pieces(pz.rows, pz.cols, pz.origin, pz.turns,
+                              np.clip(pz.pieces, 0, 255).astype(np.uint8))
+    ks = [int(np.flatnonzero(pz.origin == o)[0]) for o in range(len(pz.origin))]
+    for q in range(4):
+        layout = _true_layout(truth, q)
+        part = np.zeros(len(layout), dtype=np.int8)
+        part[[ks[o] for o in (10, 11, 16, 17)]] = 1  # a 2x2 block: rows 1-2, columns 4-5
+        assert truth.merge_correct(layout, part)
+        step = np.array(turn_coords(0, 1, q))  # one column right in the original
+        shifted = layout.copy()
+        shifted[part == 1, 1:3] += step  # the block one column too far: a wrong merge
+        assert not truth.merge_correct(shifted, part)
+        # The piece of A at the seam moved along with the block: the responsible pair
+        # (9, 10) sits as in the original, yet the block is wrong against the rest of A.
+        shifted[ks[9], 1:3] += step
+        assert truth.pair_correct(shifted, ks[9], ks[10])
+        assert not truth.merge_correct(shifted, part)
