@@ -60,9 +60,10 @@ def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
 
 
 def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
-    from agents.puzzle.metrics import accuracy, to_placement
+    from agents.puzzle.metrics import accuracy, appearance_direct, to_placement, upright_pieces
 
     truths = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTruth)}
+    tasks = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTask)}
     solved = {e.source: e.body for e in events if isinstance(e.body, PuzzleSolved)}
     requester: dict[str, str] = {}
     per: dict[str, Counter[str]] = {a: Counter() for a in truths}
@@ -88,6 +89,11 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
             acc = accuracy(piece, q)
             row.update(direct=acc.direct, neighbor=acc.neighbor, perfect=acc.perfect,
                        merges=sol.merges, placement=np.stack([piece, q], -1).tolist())
+            task = tasks.get(agent)
+            if task is not None:
+                # Secondary figure (metrics.appearance_direct): look-alikes count as right.
+                row["direct_appearance"] = appearance_direct(
+                    piece, q, upright_pieces(task.pieces, truth.origin, truth.turns))
         else:
             row.update(direct=None, neighbor=None, perfect=False)
         puzzles[agent] = row
@@ -142,7 +148,8 @@ def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mod
     seconds = time.perf_counter() - start
     row = puzzle_summary(res.events)["puzzles"]["puzzle1"]
     if row["direct"] is None:  # not solved within the simulated time: say so, score 0
-        row.update(direct=0.0, neighbor=0.0, perfect=False, unsolved=True)
+        row.update(direct=0.0, neighbor=0.0, perfect=False, unsolved=True,
+                   direct_appearance=0.0)
     requests = sum(v for k, v in row.items() if k.startswith("requests:"))
     return {**row, "seconds": seconds, "sim_seconds": res.sim_ns / 1e9, "requests": requests,
             "interventions": row.get("interventions", 0), "timeouts": row.get("timeouts", 0),

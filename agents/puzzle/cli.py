@@ -182,8 +182,8 @@ def bench(
                     progress.advance(task)
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
-    for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "seconds",
-                "requests", "declines", "timeouts", "interventions"):
+    for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "look-alike",
+                "seconds", "requests", "declines", "timeouts", "interventions"):
         left = col in ("mode", "image")
         table.add_column(col, justify="left" if left else "right", no_wrap=left)
     for m in modes:
@@ -197,6 +197,7 @@ def bench(
                 f"{statistics.fmean(r['direct'] for r in rs):.1%}",
                 f"{statistics.fmean(r['neighbor'] for r in rs):.1%}",
                 f"{sum(r['perfect'] for r in rs)}/{len(rs)}",
+                f"{statistics.fmean(r['direct_appearance'] for r in rs):.1%}",
                 f"{statistics.median(r['seconds'] for r in rs):.2f}",
                 *[f"{statistics.fmean(r.get(k, 0) for r in rs):.1f}"
                   for k in ("requests", "declines", "timeouts", "interventions")],
@@ -205,6 +206,9 @@ def bench(
             "direct": statistics.fmean(r["direct"] for r in mine),
             "neighbor": statistics.fmean(r["neighbor"] for r in mine),
             "perfect": sum(bool(r["perfect"]) for r in mine),
+            # Secondary (metrics.appearance_direct): pixel-identical pieces count as right.
+            "direct_appearance": statistics.fmean(r["direct_appearance"] for r in mine),
+            "perfect_appearance": sum(r["direct_appearance"] == 1.0 for r in mine),
             "runs": len(mine),
             "seconds": statistics.median(r["seconds"] for r in mine),
             **{k: statistics.fmean(r.get(k, 0) for r in mine)
@@ -218,6 +222,7 @@ def bench(
             f"{s['direct']:.1%}",
             f"{s['neighbor']:.1%}",
             f"{s['perfect']}/{s['runs']}",
+            f"{s['direct_appearance']:.1%}",
             f"{s['seconds']:.2f}",
             *[f"{s[k]:.1f}" for k in ("requests", "declines", "timeouts", "interventions")],
             end_section=True,

@@ -11,6 +11,11 @@ The true solution is ``piece[y, x] = y * cols + x`` with all turns 0.
 * neighbor: fraction of the truly adjacent pairs that are adjacent in the
   solution with the same relative placement and rotation (rotation invariant).
 * perfect: every cell right (direct == 1).
+
+A secondary figure, never a replacement for ``direct``: *appearance-equivalent* direct
+accuracy (:func:`appearance_direct`), where a cell also counts as right when the piece
+it holds, with its rotation, is pixel-identical to the true piece of that cell (flat sky,
+black background: pieces no one can tell apart). ``direct`` stays the primary metric.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.puzzle.pieces import piece_looks
 from agents.puzzle.tbr import STEP
 
 IntArray = NDArray[np.int64]
@@ -56,6 +62,36 @@ def direct_comparison(piece: IntArray, turns: IntArray) -> float:
             continue
         t = (np.rot90(turns, g) + g) % 4
         best = max(best, float(np.mean((p == truth) & (t == 0))))
+    return best
+
+
+def upright_pieces(pieces: NDArray[np.generic], origin: IntArray, piece_turns: IntArray
+                   ) -> NDArray[np.generic]:
+    """The original pieces upright, in original order, from the shuffled ones."""
+    out = np.empty_like(pieces)
+    for k in range(len(pieces)):
+        out[int(origin[k])] = np.rot90(pieces[k], -int(piece_turns[k]))
+    return out
+
+
+def appearance_direct(piece: IntArray, turns: IntArray,
+                      originals: NDArray[np.generic]) -> float:
+    """Direct accuracy where a cell is right when its piece, turned as it shows, has
+    exactly the pixels of the true piece of that cell (``originals[k]``: original piece
+    ``k`` upright). Best of the same global rotations as :func:`direct_comparison`;
+    never below it."""
+    rows, cols = piece.shape
+    looks = piece_looks(np.asarray(originals))
+    truth = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    best = 0.0
+    for g in (0, 1, 2, 3):
+        p = np.rot90(piece, g)
+        if p.shape != truth.shape:
+            continue
+        t = (np.rot90(turns, g) + g) % 4
+        placed = p >= 0
+        shown = looks[np.where(placed, p, 0), t]
+        best = max(best, float(np.mean(placed & (shown == looks[truth, 0]))))
     return best
 
 

@@ -162,3 +162,17 @@ def make_puzzle(
 def oriented(pieces: FloatArray, piece: int, turns: int) -> FloatArray:
     """Pixels of ``piece`` as it shows with ``turns`` quarter turns (e.g. for an SC metric)."""
     return np.ascontiguousarray(np.rot90(pieces[piece], turns))
+
+
+def piece_looks(pieces: NDArray[np.generic]) -> NDArray[np.int64]:
+    """``looks[k, t]``: an id of the pixels piece ``k`` shows with ``t`` quarter turns;
+    equal ids mean pixel-identical (flat or repeated content). Ids are assigned in order
+    of first appearance, so they depend on the pieces only."""
+    n = len(pieces)
+    ids: dict[bytes, int] = {}
+    out = np.empty((n, 4), dtype=np.int64)
+    for k in range(n):
+        for t in range(4):
+            key = np.ascontiguousarray(np.rot90(pieces[k], t)).tobytes()
+            out[k, t] = ids.setdefault(key, len(ids))
+    return out

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from agents.puzzle.compatibility import mgc_bytes
 from agents.puzzle.errors import PuzzleInputError
-from agents.puzzle.metrics import accuracy, to_placement
+from agents.puzzle.metrics import accuracy, appearance_direct, to_placement, upright_pieces
 from agents.puzzle.pieces import Puzzle, grid_shape, make_puzzle
 from agents.puzzle.solver import Solution, SolverOptions, solve
 
@@ -51,6 +51,8 @@ def run_puzzle(
     record: dict[str, Any] = {
         "direct": acc.direct,
         "neighbor": acc.neighbor,
+        "direct_appearance": appearance_direct(
+            piece, turns, upright_pieces(puzzle.pieces, puzzle.origin, puzzle.turns)),
         "perfect": acc.perfect,
         "pieces": puzzle.n_pieces,
         "rows": puzzle.rows,

@@ -56,3 +56,43 @@ def test_to_placement_composes_the_shuffle_turns() -> None:
     piece, q = to_placement(grid, turns, origin, piece_turns)
     np.testing.assert_array_equal(piece, [[0, 1], [2, -1]])
     np.testing.assert_array_equal(q, [[0, 0], [0, 0]])
+
+
+def _originals() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    pieces = rng.integers(0, 255, size=(ROWS * COLS, 3, 3, 3)).astype(np.uint8)
+    pieces[[1, 6]] = 0  # two flat black pieces: identical in every rotation
+    pieces[7] = np.rot90(pieces[2], 1)  # piece 7 looks like piece 2 turned once
+    return pieces
+
+
+def test_appearance_counts_look_alikes_as_right_and_nothing_else() -> None:
+    from agents.puzzle.metrics import appearance_direct, upright_pieces
+
+    originals = _originals()
+    assert appearance_direct(TRUTH, ZERO, originals) == 1.0
+    swapped = TRUTH.copy()
+    swapped.flat[[1, 6]] = [6, 1]  # the two black pieces swapped
+    turns = ZERO.copy()
+    turns.flat[1] = 3  # and one of them turned: still the same pixels
+    assert direct_comparison(swapped, turns) == pytest.approx(10 / 12)
+    assert appearance_direct(swapped, turns, originals) == 1.0
+    # Piece 2 where 7 belongs, turned once: it shows exactly 7's pixels; 7 in 2's place
+    # turned three times shows 2's.
+    alike = TRUTH.copy()
+    alike.flat[[2, 7]] = [7, 2]
+    t = ZERO.copy()
+    t.flat[7], t.flat[2] = 1, 3
+    assert appearance_direct(alike, t, originals) == 1.0
+    t.flat[7] = 0  # unturned it does not look the same: wrong in both metrics
+    assert appearance_direct(alike, t, originals) == pytest.approx(11 / 12)
+    distinct = TRUTH.copy()
+    distinct.flat[[0, 3]] = [3, 0]
+    assert appearance_direct(distinct, ZERO, originals) == pytest.approx(10 / 12)
+    assert appearance_direct(np.full_like(TRUTH, -1), ZERO, originals) == 0.0
+    # upright_pieces undoes the shuffle's turns.
+    origin = np.array([5, 0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 11])
+    shuffled_turns = np.arange(12) % 4
+    shuffled = np.stack([np.rot90(originals[o], k)
+                         for o, k in zip(origin, shuffled_turns, strict=True)])
+    assert np.array_equal(upright_pieces(shuffled, origin, shuffled_turns), originals)
