@@ -54,6 +54,9 @@ COORDINATOR = "coordinator"
 #: Default SC threshold (bits of GLCM entropy, 16 levels); see docs/puzzle-jisa.md for
 #: the calibration that chose it.
 DEFAULT_THRESHOLD = 2.25
+#: Normalised MGC below which a merge counts as sure whatever its entropy; see the
+#: calibration in docs/puzzle-jisa.md.
+DEFAULT_SURE_SCORE = 0.1
 MAX_IMAGE_BYTES = 512 * 1024
 
 
@@ -66,6 +69,9 @@ class PuzzleAgentState:
     trim_timeout_ns: int
     max_requests: int
     options: SolverOptions
+    #: A merge whose normalised MGC is below this (the best match this many times better
+    #: than the second best) is sure enough to need no request whatever its entropy.
+    sure_score: float = 0.0
     phase: str = "waiting"
     task: PuzzleTask | None = None
     pieces: np.ndarray[Any, Any] | None = None
@@ -100,6 +106,7 @@ class PuzzleAgent:
             trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
             max_requests=int(config.get("max_requests", 500)),
             options=SolverOptions(),
+            sure_score=float(config.get("sure_score", DEFAULT_SURE_SCORE)),
         )
 
     def subscriptions(
@@ -180,6 +187,7 @@ class PuzzleAgent:
             # the agent goes on alone (documented; a puzzle with no usable
             # compatibility would otherwise ask about every candidate edge).
             if state.mode != "autonomous" and sc < state.threshold and \
+                    e.score >= state.sure_score and \
                     state.counts["merge_requests"] < state.max_requests:
                 state.proposal = proposal
                 state.phase = "awaiting_merge"
@@ -198,6 +206,10 @@ class PuzzleAgent:
                        ) -> HelpRequest:
         assert state.tbr is not None and state.pieces is not None and state.entropies is not None
         layout = state.tbr.proposal_layout(p)
+        # Which part of the temporary cluster each piece comes from (0: cluster_a,
+        # 1: cluster_b), so the supervisor can see whether the two parts continue each other.
+        in_b = {int(q) for q in state.tbr.layout(p.cluster_b)[:, 0]}
+        part = np.array([int(r[0]) in in_b for r in layout], dtype=np.int8)
         where = {int(r[0]): [int(r[1]), int(r[2])] for r in layout if r[0] in p.pieces}
         image = render_layout(state.pieces, layout)
         while image.nbytes > MAX_IMAGE_BYTES:
@@ -215,7 +227,7 @@ class PuzzleAgent:
                      "location": {str(k): v for k, v in where.items()},
                      "entropy": [round(edge_entropy(state.entropies, e.piece_a, e.side_a), 6),
                                  round(edge_entropy(state.entropies, e.piece_b, e.side_b), 6)]},
-            arrays={"layout": layout.astype(np.int32), "image": image},
+            arrays={"layout": layout.astype(np.int32), "part": part, "image": image},
         )
 
     # ------------------------------------------------------------ answers
@@ -258,9 +270,9 @@ class PuzzleAgent:
     # ------------------------------------------------------------ SA: deletions
 
     def _delete(self, state: PuzzleAgentState, env: Envelope, body: DeletePieces) -> list[Event]:
-        if state.phase in ("waiting", "awaiting_trim", "solved"):
+        if state.phase in ("waiting", "solved"):
             return [_error(env, f"no deletions while {state.phase.replace('_', ' ')}")]
-        if state.phase == "awaiting_merge":
+        if state.phase in ("awaiting_merge", "awaiting_trim"):
             state.deferred.append((env, body))
             return []
         return self._apply_delete(state, env, body) + self._advance(state)
@@ -314,6 +326,16 @@ class PuzzleAgent:
                      body: HelpResponse | HelpTimeout, decision: str) -> list[Event]:
         tbr, task, sol = state.tbr, state.task, state.trim_solution
         assert tbr is not None and task is not None and sol is not None
+        if state.deferred:
+            # The supervisor deleted pieces of the assembly it was shown: the frame was
+            # judged on a layout that no longer is. Reconnect them, then propose again.
+            state.pending = None
+            state.phase = "assembling"
+            out: list[Event] = []
+            deferred, state.deferred = state.deferred, []
+            for denv, dbody in deferred:
+                out += self._apply_delete(state, denv, dbody)
+            return out + self._advance(state)
         if decision != "edit":
             state.pending = None
             return self._solved(state, sol.grid, sol.turns, sol.frame)

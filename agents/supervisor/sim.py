@@ -12,7 +12,9 @@ Behaviour (config keys, defaults):
 - `sa` (true): intervene unasked; `sa_interval_s` (5.0) at most one intervention per
   agent this often; `sa_max_pieces` (8) pieces deleted at most per intervention;
   `sa_max_interventions` (40) per agent in all (a person gives up at some point);
-- `trim` (true): judge the trim frame (false: approve whatever is proposed).
+- `trim` (true): judge the trim frame (false: approve whatever is proposed);
+- `sa_review` (true, with `sa`): when shown the assembly for the trim frame, delete the
+  pieces misplaced inside the image first (the agent reconnects them and asks again).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class SimSupervisorState:
     sa_max_pieces: int
     sa_max_interventions: int
     judge_trim: bool
+    sa_review: bool = True
     truths: dict[str, Truth] = field(default_factory=dict)
     pieces: dict[str, Any] = field(default_factory=dict)
     planned: dict[str, Planned] = field(default_factory=dict)
@@ -85,6 +88,7 @@ class SimSupervisor:
             sa_max_pieces=int(config.get("sa_max_pieces", 8)),
             sa_max_interventions=int(config.get("sa_max_interventions", 40)),
             judge_trim=bool(config.get("trim", True)),
+            sa_review=bool(config.get("sa_review", True)),
         )
 
     def subscriptions(
@@ -141,16 +145,46 @@ class SimSupervisor:
         response = self._judge(state, req)
         if response is None:
             return []
+        review = self._review(state, req)
         latency = state.latency_min_ns + int(state.rng.exponential(state.latency_mean_ns)) \
             if state.latency_mean_ns > 0 else state.latency_min_ns
         state.planned[req.request_id] = Planned(response)
-        return [TimerSet(f"answer:{req.request_id}", env.stamp_ns + latency, "answer")]
+        return [*review, TimerSet(f"answer:{req.request_id}", env.stamp_ns + latency, "answer")]
+
+    def _review(self, state: SimSupervisorState, req: HelpRequest) -> list[Event]:
+        """Shown the whole assembly for the trim frame, the supervisor also deletes the
+        pieces it sees misplaced inside the image (those outside are trimmed and refilled
+        anyway). SA at the last moment before trimming: it counts towards
+        `sa_max_interventions` but is not held to `sa_interval_s`, the agent asked for
+        a look."""
+        truth = state.truths.get(req.requester)
+        if not state.sa or not state.sa_review or truth is None or \
+                req.task != "trim_approval" or \
+                state.sa_done[req.requester] >= state.sa_max_interventions:
+            return []
+        layout = req.arrays["layout"]
+        frame = truth.best_frame(layout)
+        h, w = (truth.rows, truth.cols) if frame["turns"] == 0 else (truth.cols, truth.rows)
+        inside = {int(p) for p, y, x, _ in layout.tolist()
+                  if frame["y"] <= y < frame["y"] + h and frame["x"] <= x < frame["x"] + w}
+        # Pieces outside the true frame are trimmed and refilled anyway.
+        wrong = [p for p in truth.misplaced(layout) if p in inside]
+        if not wrong:
+            return []
+        state.interventions += 1
+        state.sa_done[req.requester] += 1
+        return [Intervention(
+            intervention_id=f"{state.agent_id}-iv{state.interventions}", target=req.requester,
+            body=DeletePieces(int(req.payload["cluster"]), tuple(wrong[: state.sa_max_pieces])),
+            responder=state.agent_id)]
 
     def _judge(self, state: SimSupervisorState, req: HelpRequest) -> HelpResponse | None:
         truth = state.truths.get(req.requester)
         if req.task == "merge_approval" and truth is not None:
             a, b = req.payload["pieces"]
-            ok = truth.pair_correct(req.arrays["layout"], int(a), int(b))
+            part = req.arrays.get("part")
+            ok = truth.merge_correct(req.arrays["layout"], part) if part is not None \
+                else truth.pair_correct(req.arrays["layout"], int(a), int(b))
             if state.rng.random() < state.error_p:
                 ok = not ok
                 state.counts["misjudged"] += 1

@@ -17,6 +17,7 @@ class AgentFeed:
     def __init__(self, mode: str = "jisa", **config: Any) -> None:
         # Threshold above the entropy maximum: every merge asks, so tests can steer each.
         config.setdefault("sc_threshold", 9.0)
+        config.setdefault("sure_score", 0.0)  # and no merge is sure enough to skip asking
         self.agent = PuzzleAgent()
         self.state: PuzzleAgentState = self.agent.init("puzzle1", {"mode": mode, **config}, 0)
         self.seq = 0

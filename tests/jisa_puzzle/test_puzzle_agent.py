@@ -133,3 +133,59 @@ def test_trim_frame_edit_out_of_bounds_is_rejected_and_asked_again() -> None:
                               edit={"y": frame["y"], "x": frame["x"], "turns": frame["turns"]}))
     solved = next(o for o in out if isinstance(o, PuzzleSolved))
     assert solved.frame[:2] == (frame["y"], frame["x"])
+
+
+def test_the_request_says_which_part_each_piece_comes_from() -> None:
+    f = AgentFeed()
+    r = _request(f.task())
+    p = f.state.proposal
+    tbr = f.state.tbr
+    assert p is not None and tbr is not None
+    layout, part = r.arrays["layout"], r.arrays["part"]
+    assert len(part) == len(layout) and set(part.tolist()) == {0, 1}
+    in_b = set(tbr.layout(p.cluster_b)[:, 0].tolist())
+    assert {int(q) for q, s in zip(layout[:, 0], part, strict=True) if s == 1} == in_b
+
+
+def test_a_sure_match_does_not_ask_whatever_its_entropy() -> None:
+    asks_all = AgentFeed()
+    first = _request(asks_all.task())
+    assert first.task == "merge_approval"
+    sure = AgentFeed(sure_score=1e9)  # every match counts as sure: nothing to ask
+    out = sure.task()
+    assert all(r.task == "trim_approval" for r in out if isinstance(r, HelpRequest))
+    assert sure.state.counts["merge_requests"] == 0 and sure.state.merges > 0
+    # Below the default cut-off only: a merge at the cut-off or above asks.
+    f = AgentFeed(sure_score=0.1)
+    r = _request(f.task())
+    if r.task == "merge_approval":
+        assert f.state.proposal is not None and f.state.proposal.edge.score >= 0.1
+
+
+def _to_trim(f: AgentFeed) -> HelpRequest:
+    out = f.task()
+    for _ in range(500):
+        r = _request(out)
+        if r.task == "trim_approval":
+            return r
+        out = f.send(HelpResponse(r.request_id, "approve", "supervisor"))
+    raise AssertionError("never asked for the trim frame")
+
+
+def test_a_deletion_while_the_trim_frame_awaits_is_applied_then_the_frame_asked_again() -> None:
+    f = AgentFeed(sure_score=1e9)  # no merge requests: straight to the trim frame
+    r = _to_trim(f)
+    tbr = f.state.tbr
+    assert tbr is not None and f.state.phase == "awaiting_trim"
+    cid = int(r.payload["cluster"])
+    victims = tuple(int(p) for p in tbr.layout(cid)[:2, 0])
+    assert f.send(Intervention("iv1", "puzzle1", DeletePieces(cid, victims))) == []
+    assert f.state.deferred and f.state.phase == "awaiting_trim"
+    out = f.send(HelpResponse(r.request_id, "approve", "supervisor"))
+    assert f.state.counts["deleted_pieces"] == 2 and not f.state.deferred
+    assert not any(isinstance(o, PuzzleSolved) for o in out)
+    again = _request(out)  # the pieces reconnected; the new assembly's frame is asked
+    assert again.task == "trim_approval" and again.request_id != r.request_id
+    assert tbr.is_complete()
+    out = f.send(HelpResponse(again.request_id, "approve", "supervisor"))
+    assert (next(o for o in out if isinstance(o, PuzzleSolved)).grid >= 0).all()
