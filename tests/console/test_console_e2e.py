@@ -1,12 +1,14 @@
 """End to end: a puzzle session whose supervisor is the console, driven by a person's
 clicks in a real headless Chromium (the system browser, no download). The test approves
-one merge request, declines another, deletes a piece and approves the trim frames, then
+one merge request, declines another, deletes a piece (in a turned, zoomed view), drags
+a trim frame with the mouse and sends it, approves the other, then
 checks the recording: the responses and the intervention are there, attributed to the
 console, and the agents acted on them."""
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import shutil
 import statistics
 import threading
@@ -34,6 +36,13 @@ pytestmark = [
 ]
 
 
+def artifacts(tmp_path: Path) -> Path:
+    """Screenshots go to the test's tmp directory, or to $JISA_CONSOLE_SHOTS if set."""
+    out = Path(os.environ.get("JISA_CONSOLE_SHOTS", tmp_path / "artifacts"))
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def _scenario() -> Any:
     # Every merge asks (threshold above the entropy maximum), two per puzzle, then the
     # trim frame; time-outs long enough for a test that is slow to start.
@@ -46,6 +55,7 @@ def _scenario() -> Any:
 
 def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> None:
     sync_api = pytest.importorskip("playwright.sync_api")
+    shots = artifacts(tmp_path)
     out = tmp_path / "session"
     result: list[LaunchResult] = []
     launcher = threading.Thread(target=lambda: result.append(Launcher(
@@ -97,13 +107,18 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         # delete one piece of the largest cluster of the puzzle that is waiting
         target = page.get_attribute(f".request[data-request-id='{target_req}']",
                                     "data-request-id").rsplit("-", 1)[0]  # type: ignore[union-attr]
+        # turn the view a quarter right and zoom in: the click still picks the piece
+        page.click(f".puzzle[data-target={target}] button.rotr")
+        page.click(f".puzzle[data-target={target}] button.zoomin")
+        page.wait_for_function(f"() => views[{target!r}].rot === 1 && views[{target!r}].zoom > 1")
+        page.wait_for_timeout(100)
         cell = page.evaluate(f"window.jisaCellCenter({target!r}, 0)")
         page.mouse.click(cell["x"], cell["y"])
         page.wait_for_selector(f".puzzle[data-target={target}] button.delete:has-text('(1)')")
         page.click(f".puzzle[data-target={target}] button.delete")
         page.wait_for_function("() => document.getElementById('lines').textContent"
                                ".includes('routed to')", timeout=10_000)
-        page.screenshot(path=str(tmp_path / "console-merge.png"))
+        page.screenshot(path=str(shots / "console-merge.png"))
         page.click(f".request[data-request-id='{target_req}'] button.decline")
         # the rest: approve merges with the keyboard, approve the trim frames
         seen = {approved, declined, target_req}
@@ -118,8 +133,19 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
             assert rid and task
             seen.add(rid)
             if task == "trim_approval":
-                if not trims:
-                    page.screenshot(path=str(tmp_path / "console-trim.png"))
+                if not trims:  # drag the frame a piece right with the mouse, and back
+                    f0 = page.evaluate(f"window.jisaTrimFrame({rid!r})")
+                    trim_edit = {k: f0["frame"][k] for k in ("y", "x", "turns")}
+                    page.mouse.move(f0["x"], f0["y"])
+                    page.mouse.down()
+                    page.mouse.move(f0["x"] + f0["piece"], f0["y"], steps=4)
+                    moved = page.evaluate(f"window.jisaTrimFrame({rid!r})")["frame"]
+                    assert moved == {**trim_edit, "x": trim_edit["x"] + 1}
+                    page.screenshot(path=str(shots / "console-trim.png"))
+                    page.mouse.move(f0["x"], f0["y"], steps=4)
+                    page.mouse.up()
+                    dragged = page.evaluate(f"window.jisaTrimFrame({rid!r})")["frame"]
+                    assert dragged == trim_edit
                 page.click(f".request[data-request-id='{rid}'] button.approve")
                 trims.append(rid)
             else:
@@ -140,8 +166,9 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
     routed = {e.body.request_id: e.body for e in events  # type: ignore[attr-defined]
               if e.kind == "help.response" and e.source == "coordinator"}
     assert mine[approved].decision == "approve" and mine[declined].decision == "decline"
-    for rid in trims:
-        assert mine[rid].decision == "approve"
+    # the dragged frame went as an edit (the same place), the other one approved
+    assert (mine[trims[0]].decision, mine[trims[0]].edit) == ("edit", trim_edit)
+    assert mine[trims[1]].decision == "approve"
     for rid, body in mine.items():
         assert routed[rid] == body and body.responder == "supervisor"
     ivs = [e for e in events if e.kind == "intervention"]

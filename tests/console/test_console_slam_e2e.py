@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import shutil
 import statistics
 import threading
@@ -25,12 +24,12 @@ from rich.console import Console
 from agents.supervisor.console.server import read_url_from_log
 from bus_schema.events import HelpResponse, Intervention
 from bus_schema.interventions import FreeRegion, HeadsetMapper, SetCells
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 from coordinator.launcher import Launcher, LaunchResult
 from coordinator.map_merger import apply_delta
 from coordinator.slam_session import slam_scenario
 from recorder.reader import iter_recorded
-from tests.console.test_console_e2e import ARGS, CHROMIUM
+from tests.console.test_console_e2e import ARGS, CHROMIUM, artifacts
 
 pytestmark = [
     pytest.mark.integration,
@@ -39,6 +38,7 @@ pytestmark = [
 ]
 CLICKS = 25
 SEED = 1  # its first pose request comes at about 19 s of simulated time
+WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 
 
 def _scenario() -> Any:
@@ -50,16 +50,9 @@ def _scenario() -> Any:
                                done_when=(("supervisor", "slam.finished"),))
 
 
-def _artifacts(tmp_path: Path) -> Path:
-    """Screenshots go to the test's tmp directory, or to $JISA_CONSOLE_SHOTS if set."""
-    out = Path(os.environ.get("JISA_CONSOLE_SHOTS", tmp_path / "artifacts"))
-    out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
 def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> None:
     sync_api = pytest.importorskip("playwright.sync_api")
-    shots = _artifacts(tmp_path)
+    shots = artifacts(tmp_path)
     out = tmp_path / "session"
     result: list[LaunchResult] = []
     launcher = threading.Thread(target=lambda: result.append(Launcher(
@@ -108,9 +101,18 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         assert "outside" in page.text_content("#banner")  # type: ignore[operator]
         assert "error" in (page.get_attribute("#banner", "class") or "")
 
-        # The headset's map builder on (from the map toolbar).
+        # The headset's map builder on (from the map toolbar), and a walk with it: two
+        # waypoints clicked with the Route tool, sent as one slam.walk.
         n = results()
         page.click("#mapper-on")
+        assert result_after(n)["ok"]
+        page.click("#fit")
+        page.click("button.tool[data-tool=walk]")
+        for wx, wy in WALK:
+            p = page.evaluate(f"window.jisaMapPoint({wx}, {wy})")
+            page.mouse.click(p["x"], p["y"])
+        n = results()
+        page.click("#walk")
         assert result_after(n)["ok"]
 
         # The robot's pose request: drag the pose where the robot really is (what the
@@ -212,6 +214,13 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
     kinds = [type(e.body.body).__name__ for e in ivs]  # type: ignore[attr-defined]
     assert kinds == ["SetCells"] * CLICKS + ["HeadsetMapper", "FreeRegion", "HeadsetMapper"], \
         kinds
+    walks = [e for e in events if isinstance(e.body, SlamWalk) and e.source == "supervisor"]
+    assert len(walks) == 1
+    end = walks[0].body.route[-1]  # type: ignore[attr-defined]
+    assert np.allclose(walks[0].body.route, WALK, atol=0.1)  # type: ignore[attr-defined]
+    there = [e for e in events if isinstance(e.body, SlamTruth) and e.stamp_ns > walks[0].stamp_ns
+             and math.hypot(e.body.headset[0] - end[0], e.body.headset[1] - end[1]) < 0.05]
+    assert there, "the headset did not walk the route"
     done = [e for e in events if isinstance(e.body, SlamFinished) and e.source == "supervisor"]
     assert len(done) == 1 and result[0].reason == "done"
     assert all(e.body.responder == "supervisor" for e in ivs)  # type: ignore[attr-defined]
@@ -334,7 +343,7 @@ def test_a_2000_by_2000_map_stays_fluid(tmp_path: Path) -> None:
             sample = rng.integers(0, n * n, 200)
             got = page.evaluate("(idx) => idx.map(i => window.jisaMapValue(Math.floor(i / "
                                 f"{n}), i % {n}))", sample.tolist())
-            page.locator("#slam").screenshot(path=str(_artifacts(tmp_path) /
+            page.locator("#slam").screenshot(path=str(artifacts(tmp_path) /
                                                       "console-map-2000.png"))
             browser.close()
     finally:

@@ -247,3 +247,23 @@ def test_the_person_says_once_that_their_part_is_done() -> None:
     assert parse_message('{"op": "finish"}') == Finish()
     with pytest.raises(ProtocolError, match="nothing but 'op'"):
         parse_message('{"op": "finish", "now": 1}')
+
+
+def test_the_walk_goes_out_when_every_waypoint_is_on_the_map() -> None:
+    from agents.supervisor.console.protocol import Walk
+    from bus_schema.slam import SlamWalk
+
+    f = Feed()
+    assert f.act(Walk(((-1.0, -1.5),))) == ([], "no global map yet: nowhere to walk")
+    f = _with_map()
+    out, why = f.act(Walk(((-1.0, -1.5), (9.0, -1.5))))
+    assert out == [] and why == "waypoint (9.00, -1.50) is off the map: nothing sent"
+    (walk,), why = f.act(Walk(((-1.0, -1.5), (-0.6, -1.1))))
+    assert why is None and isinstance(walk, SlamWalk)
+    assert walk.route.tolist() == [[-1.0, -1.5], [-0.6, -1.1]] and not walk.paused
+    assert snapshot(f.state, f.t, ImageCache())["slam"]["walk"] == walk.route.tolist()
+    assert parse_message('{"op": "walk", "route": [[1, 2.5]]}') == Walk(((1.0, 2.5),))
+    for bad in ('{"op": "walk", "route": []}', '{"op": "walk", "route": [[1]]}',
+                '{"op": "walk", "route": [[1, "a"]]}'):
+        with pytest.raises(ProtocolError, match="walk"):
+            parse_message(bad)

@@ -69,6 +69,8 @@ INDEX_HTML = r"""<!doctype html>
         <button class="tool" data-tool="free" title="drag: free every cell of the rectangle">Free region</button>
         <button class="tool" data-tool="pose" title="pose request: press at the position, drag toward the heading">Pose</button>
         <button class="tool" data-tool="headset" title="relocalisation request: press where the headset is, drag toward its heading">Headset</button>
+        <button class="tool" data-tool="walk" title="click waypoints where you walk with the headset, then Walk">Route</button>
+        <button id="walk" disabled>Walk</button>
         <button id="mapper-on">Builder on</button><button id="mapper-off">Builder off</button>
         <button id="fit">Fit</button>
         <button id="finish" title="slam.finished: your part of the session is done">I am done</button>
@@ -98,6 +100,7 @@ const selection = {};         // target -> Set of piece ids
 const frames = {};            // request_id -> edited frame {y, x, turns}
 const poses = {};             // request_id -> pose drawn on the map {x, y, theta}
 const views = {};             // target -> {rot, zoom} of the puzzle view
+let route = [];               // waypoints clicked with the Route tool, not sent yet
 window.jisaClicks = [];       // [{what, t}] for latency measurements
 window.jisaResults = [];
 window.jisaMapStats = {keyframes: 0, keyframe_ms: 0, deltas: 0, cells: 0, paint_ms: 0, frames: 0, draw_ms: 0, max_draw_ms: 0};
@@ -299,6 +302,15 @@ function drawLayers() {
     const r = state.pending.find(r => r.request_id === rid);
     if (r) arrow(g, p.x, p.y, p.theta, 0.6 * px, r.task === "hmd_relocalize" ? "#ff6d00" : "#00c853", true);
   }
+  const walks = [[sl.walk, "#ff6d0099", []], [route, "#ff6d00", [4, 4]]];
+  for (const [pts, colour, dash] of walks) {
+    if (!pts || !pts.length) continue;
+    g.strokeStyle = colour; g.lineWidth = 2; g.setLineDash(dash); g.beginPath();
+    if (sl.headset && pts === route) g.moveTo(...w2s(sl.headset[0], sl.headset[1]));
+    for (const [x, y] of pts) g.lineTo(...w2s(x, y));
+    g.stroke(); g.setLineDash([]);
+    for (const [x, y] of pts) { const [sx, sy] = w2s(x, y); g.fillStyle = colour; g.fillRect(sx - 3, sy - 3, 6, 6); }
+  }
   const d = MAP.drag;
   if (d && d.tool === "line") { g.strokeStyle = "#d500f9"; g.lineWidth = 2; g.setLineDash([6, 4]); g.beginPath(); g.moveTo(d.x0, d.y0); g.lineTo(d.x1, d.y1); g.stroke(); g.setLineDash([]); }
   if (d && d.tool === "free") { g.strokeStyle = "#00c853"; g.lineWidth = 2; g.setLineDash([6, 4]); g.strokeRect(Math.min(d.x0, d.x1), Math.min(d.y0, d.y1), Math.abs(d.x1 - d.x0), Math.abs(d.y1 - d.y0)); g.setLineDash([]); }
@@ -350,6 +362,11 @@ function mapUp(ev) {
   } else if (d.tool === "line") send({op: "map_edit", edit: "line", r0, c0, r1, c1});
   else if (d.tool === "free") send({op: "map_edit", edit: "free_region", r0, c0, r1, c1});
   else if (d.tool === "pose" || d.tool === "headset") { setPose(d); render(); }
+  else if (d.tool === "walk") {
+    const [x, y] = s2w(d.x1, d.y1);
+    route.push([+x.toFixed(3), +y.toFixed(3)]);
+    document.getElementById("walk").disabled = false;
+  }
   drawSoon();
 }
 function setupMap() {
@@ -370,6 +387,10 @@ function setupMap() {
   document.getElementById("mapper-on").onclick = () => send({op: "mapper", on: true});
   document.getElementById("mapper-off").onclick = () => send({op: "mapper", on: false});
   document.getElementById("finish").onclick = () => send({op: "finish"});
+  document.getElementById("walk").onclick = () => {
+    if (!route.length) { banner(false, "click waypoints with the Route tool first"); return; }
+    send({op: "walk", route}); route = []; document.getElementById("walk").disabled = true; drawSoon();
+  };
   window.addEventListener("resize", drawSoon);
 }
 function setTool(tool) {

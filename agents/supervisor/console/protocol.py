@@ -11,6 +11,8 @@ Every message is one JSON object with an `op`:
 - `{"op": "map_edit", "edit": "line", "r0": R, "c0": C, "r1": R, "c1": C}` (occupied)
 - `{"op": "map_edit", "edit": "free_region", "r0": R, "c0": C, "r1": R, "c1": C}`
 - `{"op": "mapper", "on": BOOL}` (the headset's map builder)
+- `{"op": "walk", "route": [[X, Y], ...]}` (SLAM: where the person carrying the headset
+  walks, waypoints in metres; in simulated sessions the world moves the headset along it)
 - `{"op": "finish"}` (SLAM: the person has done their part, `slam.finished`)
 
 Anything else raises `ProtocolError` with a reason the page shows as it is.
@@ -65,11 +67,17 @@ class Mapper:
 
 
 @dataclass(frozen=True)
+class Walk:
+    route: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
 class Finish:
     pass
 
 
-UiAction = Respond | Delete | MapEdit | Mapper | Finish
+UiAction = Respond | Delete | MapEdit | Mapper | Walk | Finish
+MAX_WAYPOINTS = 1000
 MAX_CELLS = 4096
 
 
@@ -167,9 +175,17 @@ def parse_message(text: str | bytes) -> UiAction:
         if not isinstance(on, bool):
             raise ProtocolError("mapper: 'on' must be true or false")
         return Mapper(on)
+    if op == "walk":
+        route = msg.get("route")
+        if not isinstance(route, list) or not route or len(route) > MAX_WAYPOINTS or any(
+                not isinstance(p, list) or len(p) != 2 for p in route):
+            raise ProtocolError(f"walk: 'route' must be a list of 1..{MAX_WAYPOINTS} [x, y] "
+                                "waypoints")
+        return Walk(tuple((_num({"x": p[0]}, "x", "walk"), _num({"y": p[1]}, "y", "walk"))
+                          for p in route))
     if op == "finish":
         if set(msg) != {"op"}:
             raise ProtocolError("finish takes nothing but 'op'")
         return Finish()
-    raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper, "
+    raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper, walk, "
                         "finish)")

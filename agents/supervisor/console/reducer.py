@@ -36,10 +36,10 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import DeletePieces, DrawLine, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 from coordinator.map_merger import apply_delta, edit_cells
 
-from .protocol import Delete, Finish, MapEdit, Mapper, Respond, UiAction
+from .protocol import Delete, Finish, MapEdit, Mapper, Respond, UiAction, Walk
 
 COORDINATOR = "coordinator"
 LOG_LIMIT = 500
@@ -107,6 +107,8 @@ class SlamView:
     mapper_on: bool | None = None
     finished: bool = False
     """The person said their part is done (`slam.finished`)."""
+    walk: list[list[float]] = field(default_factory=list)
+    """The last route this console sent (`slam.walk`)."""
 
 
 @dataclass
@@ -322,6 +324,20 @@ class ConsoleSupervisor:
             return self._map_edit(state, action, now_ns)
         if isinstance(action, Mapper):
             return self._mapper(state, action, now_ns)
+        if isinstance(action, Walk):
+            g = state.slam.geometry
+            if g is None:
+                return state, [], "no global map yet: nowhere to walk"
+            off = [p for p in action.route if not g.contains(*p)]
+            if off:
+                return state, [], f"waypoint ({off[0][0]:.2f}, {off[0][1]:.2f}) is off the " \
+                    "map: nothing sent"
+            state.slam.walk = [[round(x, 3), round(y, 3)] for x, y in action.route]
+            state.revision += 1
+            _log(state, now_ns, "you", f"walk: {len(action.route)} waypoint"
+                 f"{'s' * (len(action.route) != 1)} to ({action.route[-1][0]:.2f}, "
+                 f"{action.route[-1][1]:.2f})")
+            return state, [SlamWalk(np.asarray(state.slam.walk, dtype=np.float64))], None
         if isinstance(action, Finish):
             sv = state.slam
             if sv.geometry is None and sv.pose is None:

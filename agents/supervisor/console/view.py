@@ -119,7 +119,7 @@ def _slam(sv: SlamView) -> dict[str, Any] | None:
             "headset": None if sv.headset is None else list(sv.headset),
             "seen_robot": None if sv.seen_robot is None else list(sv.seen_robot),
             "edits": sv.edits,
-            "mapper_on": sv.mapper_on, "finished": sv.finished}
+            "mapper_on": sv.mapper_on, "finished": sv.finished, "walk": sv.walk}
 
 
 def _agents(state: ConsoleState, now_ns: int, wall_ns: int) -> list[dict[str, Any]]:
