@@ -173,7 +173,7 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
                                timeout=20_000)
         page.locator("#slam").screenshot(path=str(shots / "console-slam-freed.png"))
         page.click("#fit")
-        page.wait_for_timeout(100)
+        _zoom_at(page, "window.jisaMapPoint(5.0, 4.0)", -500)  # Region I
         page.screenshot(path=str(shots / "console-slam.png"))
         # The builder off again: the headset publishes what it mapped from where it stands.
         n = results()
