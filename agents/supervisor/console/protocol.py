@@ -109,8 +109,8 @@ def _edit(edit: Any) -> dict[str, float]:
             raise ProtocolError(f"edit: turns must be 0..3, not {turns}")
         return {"y": y, "x": x, "turns": turns}
     if isinstance(edit, dict) and set(edit) == {"x", "y", "theta"}:
-        x, y, theta = (_num(edit, k, "edit") for k in ("x", "y", "theta"))
-        return {"x": x, "y": y, "theta": theta}
+        px, py, theta = (_num(edit, k, "edit") for k in ("x", "y", "theta"))
+        return {"x": px, "y": py, "theta": theta}
     raise ProtocolError("respond: an edit needs 'edit': {y, x, turns} (a trim frame) or "
                         "{x, y, theta} (a pose)")
 

@@ -36,8 +36,9 @@ def map_delta(grid: np.ndarray[Any, Any], index: np.ndarray[Any, Any], seq: int)
     """A binary websocket message with changed cells: the header (type 2, ..., n), n
     int32 flat indices (row * cols + col), then n int8 values."""
     rows, cols = grid.shape
+    values: bytes = grid.reshape(-1)[index].astype(np.int8).tobytes()
     return _HEADER.pack(MAP_DELTA, rows, cols, seq, index.size) + \
-        index.astype("<i4").tobytes() + grid.reshape(-1)[index].astype(np.int8).tobytes()
+        index.astype("<i4").tobytes() + values
 
 
 class ImageCache:
