@@ -2,7 +2,8 @@
 console, driven by a person's mouse in a real headless Chromium (the system browser, no
 download). The test toggles map cells (and measures click to recorded), answers the
 robot's pose request with a pose dragged on the map, frees a region of the global map,
-switches the headset's builder on and sends an edit off the map; then checks the
+corrects the pose unasked, switches the headset's builder on and off, walks the headset
+and sends an edit off the map; then checks the
 recording: the response and the interventions are there, attributed to the console,
 and the robot and the coordinator acted on them."""
 
@@ -23,7 +24,7 @@ from rich.console import Console
 
 from agents.supervisor.console.server import read_url_from_log
 from bus_schema.events import HelpResponse, Intervention
-from bus_schema.interventions import FreeRegion, HeadsetMapper, SetCells
+from bus_schema.interventions import CorrectPose, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 from coordinator.launcher import Launcher, LaunchResult
 from coordinator.map_merger import apply_delta
@@ -175,6 +176,24 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         page.click("#fit")
         _zoom_at(page, "window.jisaMapPoint(5.0, 4.0)", -500)  # Region I
         page.screenshot(path=str(shots / "console-slam.png"))
+        # An unasked pose correction: the Pose tool with no request waiting, then the
+        # toolbar's button (the robot's pose as seen, its heading turned 3 degrees).
+        assert not page.evaluate("state.pending.some(r => r.task === 'pose_estimation')")
+        page.click("button.tool[data-tool=pose]")
+        seen2 = page.evaluate("state.slam.seen_robot")
+        _zoom_at(page, f"window.jisaMapPoint({seen2[0]}, {seen2[1]})", -300)
+        th = seen2[2] + math.radians(3)
+        start = page.evaluate(f"window.jisaMapPoint({seen2[0]}, {seen2[1]})")
+        tip = page.evaluate(f"window.jisaMapPoint({seen2[0] + 0.8 * math.cos(th)}, "
+                            f"{seen2[1] + 0.8 * math.sin(th)})")
+        page.mouse.move(start["x"], start["y"])
+        page.mouse.down()
+        page.mouse.move(tip["x"], tip["y"], steps=3)
+        page.mouse.up()
+        unasked = page.evaluate("poses[UNASKED]")
+        n = results()
+        page.click("#correct:enabled")
+        assert result_after(n)["ok"]
         # The builder off again: the headset publishes what it mapped from where it stands.
         n = results()
         page.click("#mapper-off")
@@ -212,8 +231,8 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
     # the interventions: cells, the builder, the freed region, all the console's
     ivs = [e for e in events if isinstance(e.body, Intervention) and e.source == "supervisor"]
     kinds = [type(e.body.body).__name__ for e in ivs]  # type: ignore[attr-defined]
-    assert kinds == ["SetCells"] * CLICKS + ["HeadsetMapper", "FreeRegion", "HeadsetMapper"], \
-        kinds
+    assert kinds == ["SetCells"] * CLICKS + ["HeadsetMapper", "FreeRegion", "CorrectPose",
+                                             "HeadsetMapper"], kinds
     walks = [e for e in events if isinstance(e.body, SlamWalk) and e.source == "supervisor"]
     assert len(walks) == 1
     end = walks[0].body.route[-1]  # type: ignore[attr-defined]
@@ -228,19 +247,27 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         assert isinstance(e.body, Intervention) and isinstance(e.body.body, SetCells)
         assert e.body.body.cells.tolist() == [[r, c]] and e.body.body.occupied
     assert ivs[CLICKS].body.body == HeadsetMapper(True)  # type: ignore[attr-defined]
-    assert ivs[-2].body.body == FreeRegion(r0, c0, r1, c1)  # type: ignore[attr-defined]
+    assert ivs[-3].body.body == FreeRegion(r0, c0, r1, c1)  # type: ignore[attr-defined]
+    fix = CorrectPose(round(unasked["x"], 4), round(unasked["y"], 4),
+                      round(math.remainder(unasked["theta"], 2 * math.pi), 5))
+    assert ivs[-2].body.body == fix  # type: ignore[attr-defined]
+    assert math.hypot(fix.x - seen2[0], fix.y - seen2[1]) < 0.05
     fwd = [e for e in events if isinstance(e.body, Intervention) and e.source == "coordinator"]
     assert [(e.body.target, e.body.body) for e in fwd] == [  # type: ignore[attr-defined]
-        ("arhmd", HeadsetMapper(True)), ("arhmd", HeadsetMapper(False))]
+        ("arhmd", HeadsetMapper(True)), ("robot", fix), ("arhmd", HeadsetMapper(False))]
+    assert any(isinstance(e.body, SlamPose) and e.source == "robot" and e.body.corrected
+               and e.stamp_ns >= fwd[1].stamp_ns
+               and math.hypot(e.body.pose[0] - fix.x, e.body.pose[1] - fix.y) < 0.3
+               for e in events), "the robot did not take the unasked correction"
     assert any(isinstance(e.body, SlamMapDelta) and e.source == "arhmd"
-               and e.stamp_ns >= fwd[1].stamp_ns for e in events), \
+               and e.stamp_ns >= fwd[2].stamp_ns for e in events), \
         "the headset published no map when its builder was switched off"
     # the coordinator acted on the edits: its global map has them
     errors = [e for e in events if e.kind == "error"]
     assert errors == [], [e.body for e in errors]
     grid = None
     before_free = None
-    free_ns = ivs[-2].stamp_ns
+    free_ns = ivs[-3].stamp_ns
     for e in events:
         if isinstance(e.body, SlamMapDelta) and e.source == "coordinator":
             if e.stamp_ns > free_ns and before_free is None:

@@ -267,3 +267,23 @@ def test_the_walk_goes_out_when_every_waypoint_is_on_the_map() -> None:
                 '{"op": "walk", "route": [[1, "a"]]}'):
         with pytest.raises(ProtocolError, match="walk"):
             parse_message(bad)
+
+
+def test_an_unasked_pose_correction_goes_to_the_robot() -> None:
+    from agents.supervisor.console.protocol import CorrectPoseAction
+    from bus_schema.interventions import CorrectPose
+
+    f = _with_map()
+    assert f.act(CorrectPoseAction(-1.5, -1.5, 0.0)) == (
+        [], "no robot estimate and map yet: nothing to correct")
+    f.send(SlamPose(3, (-1.5, -1.6, 0.5), (-1.5, -1.6, 0.5), np.eye(3) * 0.01, 11.5, True),
+           "robot")
+    assert f.act(CorrectPoseAction(-1.5, 3.0, 0.0)) == (
+        [], "the pose (-1.50, 3.00) is off the map: nothing sent")
+    (iv,), why = f.act(CorrectPoseAction(-1.4, -1.55, -4.0))
+    assert why is None and isinstance(iv, Intervention) and iv.target == "robot"
+    assert iv.body == CorrectPose(-1.4, -1.55, round(-4.0 + 2 * math.pi, 5))
+    assert parse_message('{"op": "correct_pose", "x": 1, "y": 2, "theta": 0.5}') == \
+        CorrectPoseAction(1.0, 2.0, 0.5)
+    with pytest.raises(ProtocolError, match="exactly x, y, theta"):
+        parse_message('{"op": "correct_pose", "x": 1, "y": 2}')

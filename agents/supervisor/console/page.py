@@ -71,6 +71,7 @@ INDEX_HTML = r"""<!doctype html>
         <button class="tool" data-tool="headset" title="relocalisation request: press where the headset is, drag toward its heading">Headset</button>
         <button class="tool" data-tool="walk" title="click waypoints where you walk with the headset, then Walk">Route</button>
         <button id="walk" disabled>Walk</button>
+        <button id="correct" disabled title="robot.correct_pose: send the pose drawn with the Pose tool while no pose request waits">Correct pose (unasked)</button>
         <button id="mapper-on">Builder on</button><button id="mapper-off">Builder off</button>
         <button id="fit">Fit</button>
         <button id="finish" title="slam.finished: your part of the session is done">I am done</button>
@@ -301,6 +302,7 @@ function drawLayers() {
   for (const [rid, p] of Object.entries(poses)) {
     const r = state.pending.find(r => r.request_id === rid);
     if (r) arrow(g, p.x, p.y, p.theta, 0.6 * px, r.task === "hmd_relocalize" ? "#ff6d00" : "#00c853", true);
+    else if (rid === UNASKED) arrow(g, p.x, p.y, p.theta, 0.6 * px, "#aa00ff", true);
   }
   const walks = [[sl.walk, "#ff6d0099", []], [route, "#ff6d00", [4, 4]]];
   for (const [pts, colour, dash] of walks) {
@@ -323,8 +325,8 @@ function mapDown(ev) {
   ev.preventDefault();
   const b = mapCanvas().getBoundingClientRect(), x = ev.clientX - b.left, y = ev.clientY - b.top;
   let tool = ev.button === 1 || ev.button === 2 ? "pan" : MAP.tool;
-  if ((tool === "pose" || tool === "headset") && !poseRequest(tool === "pose" ? "pose_estimation" : "hmd_relocalize")) {
-    banner(false, tool === "pose" ? "no pose request is waiting: nothing to correct" : "no relocalisation request is waiting");
+  if (tool === "headset" && !poseRequest("hmd_relocalize")) {
+    banner(false, "no relocalisation request is waiting");
     return;
   }
   MAP.drag = {tool, x0: x, y0: y, x1: x, y1: y, ox: MAP.ox, oy: MAP.oy, left: b.left, top: b.top};
@@ -342,12 +344,16 @@ function mapMove(ev) {
   if (d.tool === "pose" || d.tool === "headset") setPose(d);
   drawSoon();
 }
+const UNASKED = "(unasked)";  // the pose drawn while no pose request waits
 function setPose(d) {
   const r = poseRequest(d.tool === "pose" ? "pose_estimation" : "hmd_relocalize");
-  if (!r) return;
+  const rid = r ? r.request_id : UNASKED;
+  if (!r && d.tool !== "pose") return;
+  const est = state.slam.pose ? state.slam.pose.pose : [0, 0, 0];
   const [x, y] = s2w(d.x0, d.y0), moved = Math.hypot(d.x1 - d.x0, d.y1 - d.y0) > 4;
-  const old = poses[r.request_id] || {theta: d.tool === "pose" ? r.payload.pose[2] : (r.payload.last_pose || [0, 0, 0])[2]};
-  poses[r.request_id] = {x: +x.toFixed(4), y: +y.toFixed(4), theta: moved ? +Math.atan2(-(d.y1 - d.y0), d.x1 - d.x0).toFixed(5) : old.theta};
+  const old = poses[rid] || {theta: !r ? est[2] : d.tool === "pose" ? r.payload.pose[2] : (r.payload.last_pose || [0, 0, 0])[2]};
+  poses[rid] = {x: +x.toFixed(4), y: +y.toFixed(4), theta: moved ? +Math.atan2(-(d.y1 - d.y0), d.x1 - d.x0).toFixed(5) : old.theta};
+  document.getElementById("correct").disabled = !poses[UNASKED];
 }
 function mapUp(ev) {
   const d = MAP.drag;
@@ -387,6 +393,12 @@ function setupMap() {
   document.getElementById("mapper-on").onclick = () => send({op: "mapper", on: true});
   document.getElementById("mapper-off").onclick = () => send({op: "mapper", on: false});
   document.getElementById("finish").onclick = () => send({op: "finish"});
+  document.getElementById("correct").onclick = () => {
+    const p = poses[UNASKED];
+    if (!p) { banner(false, "draw the pose with the Pose tool first"); return; }
+    send({op: "correct_pose", x: p.x, y: p.y, theta: p.theta});
+    delete poses[UNASKED]; document.getElementById("correct").disabled = true; drawSoon();
+  };
   document.getElementById("walk").onclick = () => {
     if (!route.length) { banner(false, "click waypoints with the Route tool first"); return; }
     send({op: "walk", route}); route = []; document.getElementById("walk").disabled = true; drawSoon();

@@ -13,6 +13,8 @@ Every message is one JSON object with an `op`:
 - `{"op": "mapper", "on": BOOL}` (the headset's map builder)
 - `{"op": "walk", "route": [[X, Y], ...]}` (SLAM: where the person carrying the headset
   walks, waypoints in metres; in simulated sessions the world moves the headset along it)
+- `{"op": "correct_pose", "x": X, "y": Y, "theta": T}` (SLAM: correct the robot's pose
+  unasked, `robot.correct_pose`)
 - `{"op": "finish"}` (SLAM: the person has done their part, `slam.finished`)
 
 Anything else raises `ProtocolError` with a reason the page shows as it is.
@@ -72,11 +74,18 @@ class Walk:
 
 
 @dataclass(frozen=True)
+class CorrectPoseAction:
+    x: float
+    y: float
+    theta: float
+
+
+@dataclass(frozen=True)
 class Finish:
     pass
 
 
-UiAction = Respond | Delete | MapEdit | Mapper | Walk | Finish
+UiAction = Respond | Delete | MapEdit | Mapper | Walk | CorrectPoseAction | Finish
 MAX_WAYPOINTS = 1000
 MAX_CELLS = 4096
 
@@ -183,9 +192,13 @@ def parse_message(text: str | bytes) -> UiAction:
                                 "waypoints")
         return Walk(tuple((_num({"x": p[0]}, "x", "walk"), _num({"y": p[1]}, "y", "walk"))
                           for p in route))
+    if op == "correct_pose":
+        if set(msg) != {"op", "x", "y", "theta"}:
+            raise ProtocolError("correct_pose needs exactly x, y, theta")
+        return CorrectPoseAction(*(_num(msg, k, "correct_pose") for k in ("x", "y", "theta")))
     if op == "finish":
         if set(msg) != {"op"}:
             raise ProtocolError("finish takes nothing but 'op'")
         return Finish()
     raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper, walk, "
-                        "finish)")
+                        "correct_pose, finish)")

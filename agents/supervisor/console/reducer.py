@@ -34,12 +34,28 @@ from bus_schema.events import (
     Intervention,
     SessionStart,
 )
-from bus_schema.interventions import DeletePieces, DrawLine, FreeRegion, HeadsetMapper, SetCells
+from bus_schema.interventions import (
+    CorrectPose,
+    DeletePieces,
+    DrawLine,
+    FreeRegion,
+    HeadsetMapper,
+    SetCells,
+)
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 from coordinator.map_merger import apply_delta, edit_cells
 
-from .protocol import Delete, Finish, MapEdit, Mapper, Respond, UiAction, Walk
+from .protocol import (
+    CorrectPoseAction,
+    Delete,
+    Finish,
+    MapEdit,
+    Mapper,
+    Respond,
+    UiAction,
+    Walk,
+)
 
 COORDINATOR = "coordinator"
 LOG_LIMIT = 500
@@ -338,6 +354,8 @@ class ConsoleSupervisor:
                  f"{'s' * (len(action.route) != 1)} to ({action.route[-1][0]:.2f}, "
                  f"{action.route[-1][1]:.2f})")
             return state, [SlamWalk(np.asarray(state.slam.walk, dtype=np.float64))], None
+        if isinstance(action, CorrectPoseAction):
+            return self._correct(state, action, now_ns)
         if isinstance(action, Finish):
             sv = state.slam
             if sv.geometry is None and sv.pose is None:
@@ -398,6 +416,20 @@ class ConsoleSupervisor:
         state.slam.mapper_on = a.on
         _log(state, now_ns, "you", f"{iv.intervention_id}: {headsets[0]} map builder "
              f"{'on' if a.on else 'off'}")
+        return state, [iv], None
+
+    def _correct(self, state: ConsoleState, a: CorrectPoseAction, now_ns: int
+                 ) -> tuple[ConsoleState, list[Event], str | None]:
+        sv, g = state.slam, state.slam.geometry
+        if not sv.robot or g is None:
+            return state, [], "no robot estimate and map yet: nothing to correct"
+        if not g.contains(a.x, a.y):
+            return state, [], f"the pose ({a.x:.2f}, {a.y:.2f}) is off the map: nothing sent"
+        body = CorrectPose(round(a.x, 4), round(a.y, 4),
+                           round(math.remainder(a.theta, 2 * math.pi), 5))
+        iv = self._intervention(state, sv.robot, body)
+        _log(state, now_ns, "you", f"{iv.intervention_id}: {sv.robot} pose corrected unasked "
+             f"to ({body.x:.2f}, {body.y:.2f}, {math.degrees(body.theta):.0f} deg)")
         return state, [iv], None
 
     @staticmethod
