@@ -367,9 +367,12 @@ def test_a_2000_by_2000_map_stays_fluid(tmp_path: Path) -> None:
             page.mouse.up()
             page.wait_for_timeout(200)
             stats = page.evaluate("window.jisaMapStats")
-            sample = rng.integers(0, n * n, 200)
+            sample = np.r_[rng.integers(0, n * n, 200), index[:300]]  # and the last delta's
             got = page.evaluate("(idx) => idx.map(i => window.jisaMapValue(Math.floor(i / "
                                 f"{n}), i % {n}))", sample.tolist())
+            pixels = page.evaluate("(idx) => idx.map(i => window.jisaMapPixel(Math.floor(i / "
+                                   f"{n}), i % {n}))", sample.tolist())
+            colours = page.evaluate("window.jisaMapColours")
             page.locator("#slam").screenshot(path=str(artifacts(tmp_path) /
                                                       "console-map-2000.png"))
             browser.close()
@@ -377,6 +380,8 @@ def test_a_2000_by_2000_map_stays_fluid(tmp_path: Path) -> None:
         shell.web.stop()
     final = shell.console_state().slam.grid
     assert final is not None and got == final.reshape(-1)[sample].tolist()
+    want = [colours["unknown" if v < 0 else "occupied" if v >= 50 else "free"] for v in got]
+    assert pixels == want  # the offscreen image shows what the cells hold
     assert stats["keyframes"] == 1 and stats["deltas"] == deltas
     assert stats["cells"] == changed_cells  # only what changed crossed the websocket
     paint = stats["paint_ms"] / deltas

@@ -4,8 +4,9 @@ module so that every install ships it).
 
 The global map arrives as binary websocket messages (see `view.map_keyframe`,
 `view.map_delta`): a keyframe fills an offscreen canvas once, each delta repaints only
-its changed cells (`putImageData` of their bounding box); the visible canvas draws that
-image under the current zoom and pan and the layers over it, on the next animation
+its changed cells (`putImageData` of their bounding box; cells scattered over a large
+area are drawn one pixel each instead); the visible canvas draws that image under the
+current zoom and pan and the layers over it, on the next animation
 frame after something changed."""
 
 INDEX_HTML = r"""<!doctype html>
@@ -150,14 +151,13 @@ const deg = (r) => (r * 180 / Math.PI).toFixed(0);
 const xy = (p) => "(" + p[0].toFixed(2) + ", " + p[1].toFixed(2) + ")";
 
 // ------------------------------------------------------------------ global map
-const MAP = {rows: 0, cols: 0, seq: -1, values: null, img: null, off: null, offg: null,
+const MAP = {rows: 0, cols: 0, seq: -1, values: null, img: null, px: null, off: null, offg: null,
              s: 1, ox: 0, oy: 0, fitted: false, queued: false, tool: "pan", drag: null,
              layers: {estimate: true, spread: true, seen: true, headset: true, edits: true}};
 const RGB = {unknown: [150, 156, 160], free: [248, 248, 246], occupied: [20, 20, 20]};
-function paintCell(data, p, v) {
-  const c = v < 0 ? RGB.unknown : v >= 50 ? RGB.occupied : RGB.free;
-  const o = p * 4; data[o] = c[0]; data[o + 1] = c[1]; data[o + 2] = c[2]; data[o + 3] = 255;
-}
+const abgr = (c) => (255 << 24 | c[2] << 16 | c[1] << 8 | c[0]) >>> 0;  // little-endian RGBA
+const PX = {unknown: abgr(RGB.unknown), free: abgr(RGB.free), occupied: abgr(RGB.occupied)};
+function paintCell(px, p, v) { px[p] = v < 0 ? PX.unknown : v >= 50 ? PX.occupied : PX.free; }
 function onMap(buf) {
   const t0 = performance.now();
   const dv = new DataView(buf);
@@ -169,7 +169,7 @@ function onMap(buf) {
     MAP.off = document.createElement("canvas"); MAP.off.width = cols; MAP.off.height = rows;
     MAP.offg = MAP.off.getContext("2d");
     MAP.img = MAP.offg.createImageData(cols, rows);
-    const d = MAP.img.data;
+    const d = MAP.px = new Uint32Array(MAP.img.data.buffer);
     for (let r = 0; r < rows; r++) {
       const base = r * cols, pbase = (rows - 1 - r) * cols;   // row 0 (y0) at the bottom
       for (let c = 0; c < cols; c++) paintCell(d, pbase + c, MAP.values[base + c]);
@@ -180,7 +180,7 @@ function onMap(buf) {
   } else if (type === 2) {
     if (!MAP.img || rows !== MAP.rows || cols !== MAP.cols) return;  // a keyframe comes first
     const idx = new Int32Array(buf, 20, n), vals = new Int8Array(buf, 20 + 4 * n, n);
-    const d = MAP.img.data;
+    const d = MAP.px;
     let x0 = cols, x1 = -1, y0 = rows, y1 = -1;
     for (let k = 0; k < n; k++) {
       const i = idx[k], r = (i / cols) | 0, c = i - r * cols, pr = rows - 1 - r;
@@ -188,7 +188,19 @@ function onMap(buf) {
       paintCell(d, pr * cols + c, vals[k]);
       if (c < x0) x0 = c; if (c > x1) x1 = c; if (pr < y0) y0 = pr; if (pr > y1) y1 = pr;
     }
-    if (x1 >= 0) MAP.offg.putImageData(MAP.img, 0, 0, x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+    const area = (x1 - x0 + 1) * (y1 - y0 + 1);
+    if (x1 < 0) { /* nothing changed */ }
+    else if (area <= 65536 || area <= 16 * n) MAP.offg.putImageData(MAP.img, 0, 0, x0, y0, x1 - x0 + 1, y1 - y0 + 1);
+    else {  // scattered cells: one pixel each, by colour, not the whole bounding box
+      for (const [name, test] of [["unknown", (v) => v < 0], ["free", (v) => v >= 0 && v < 50], ["occupied", (v) => v >= 50]]) {
+        MAP.offg.fillStyle = "rgb(" + RGB[name].join(",") + ")";
+        for (let k = 0; k < n; k++) {
+          if (!test(vals[k])) continue;
+          const i = idx[k], r = (i / cols) | 0;
+          MAP.offg.fillRect(i - r * cols, rows - 1 - r, 1, 1);
+        }
+      }
+    }
     window.jisaMapStats.deltas++; window.jisaMapStats.cells += n;
     window.jisaMapStats.paint_ms += performance.now() - t0;
   }
@@ -413,6 +425,8 @@ function setTool(tool) {
 window.jisaMapPoint = (x, y) => { const b = mapCanvas().getBoundingClientRect(), [sx, sy] = w2s(x, y); return {x: b.left + sx, y: b.top + sy}; };
 window.jisaMapCell = (row, col) => { const b = mapCanvas().getBoundingClientRect(), [sx, sy] = cell2s(row, col); return {x: b.left + sx, y: b.top + sy}; };
 window.jisaMapValue = (row, col) => MAP.values ? MAP.values[row * MAP.cols + col] : null;
+window.jisaMapPixel = (row, col) => Array.from(MAP.offg.getImageData(col, MAP.rows - 1 - row, 1, 1).data.slice(0, 3));
+window.jisaMapColours = RGB;
 window.jisaMapView = () => ({s: MAP.s, ox: MAP.ox, oy: MAP.oy, seq: MAP.seq, rows: MAP.rows, cols: MAP.cols});
 window.jisaSetTool = setTool;
 
