@@ -44,12 +44,16 @@ from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 
 from .compatibility import Compatibility
 from .entropy import edge_entropy, piece_entropies
+from .pieces import piece_looks
 from .render import render_layout
 from .solver import SolverOptions, complete, finish
-from .tbr import MergeProposal, TreeReconstruction
+from .tbr import MergeProposal, TreeReconstruction, turn_coords
 from .trimming import TrimFrame
 
 Mode = Literal["autonomous", "sc", "jisa"]
+#: (dy, dx, look): a single piece at offset (dy, dx) in the anchor piece's frame, showing
+#: the pixels with look id `look` (see pieces.piece_looks).
+SeamKey = tuple[int, int, int]
 COORDINATOR = "coordinator"
 #: Default SC threshold (bits of GLCM entropy, 16 levels); see docs/puzzle-jisa.md for
 #: the calibration that chose it.
@@ -57,6 +61,9 @@ DEFAULT_THRESHOLD = 2.25
 #: Normalised MGC below which a merge counts as sure whatever its entropy; see the
 #: calibration in docs/puzzle-jisa.md.
 DEFAULT_SURE_SCORE = 0.1
+#: Declines of one arrangement after which the agent stops proposing it (learning from
+#: interaction; 2 so that one mistaken decline does not bar a right placement for good).
+LEARN_AFTER = 2
 MAX_IMAGE_BYTES = 512 * 1024
 
 
@@ -82,6 +89,12 @@ class PuzzleAgentState:
     pending: str | None = None
     trim_solution: Any = None
     deferred: list[tuple[Envelope, DeletePieces]] = field(default_factory=list)
+    #: pixel-look id of every piece in each of its 4 turns (equal ids: identical pixels)
+    looks: np.ndarray[Any, Any] | None = None
+    #: declines of one arrangement after which the agent stops proposing it (0: never)
+    learn_after: int = 0
+    #: learning from declines: anchor piece -> arrangements next to it, times declined
+    declined: dict[int, Counter[SeamKey]] = field(default_factory=dict)
     requests: int = 0
     merges: int = 0
     counts: Counter[str] = field(default_factory=Counter)
@@ -105,7 +118,7 @@ class PuzzleAgent:
             merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
             trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
             max_requests=int(config.get("max_requests", 500)),
-            options=SolverOptions(),
+            options=SolverOptions(), learn_after=int(config.get("learn_after", LEARN_AFTER)),
             sure_score=float(config.get("sure_score", DEFAULT_SURE_SCORE)),
         )
 
@@ -159,6 +172,7 @@ class PuzzleAgent:
             else None, best_buddies_first=state.options.best_buddies_first,
             relax_frame=state.options.relax_frame, merge_support=state.options.merge_support)
         state.entropies = piece_entropies(pieces)
+        state.looks = piece_looks(task.pieces)
         state.phase = "assembling"
         return self._advance(state)
 
@@ -181,6 +195,12 @@ class PuzzleAgent:
             proposal = tbr.propose()
             if proposal is None:
                 break
+            if state.learn_after and state.declined and self._was_declined(state, proposal):
+                # The supervisor declined this very picture (this piece, or a look-alike,
+                # in the same place next to the same piece) `learn_after` times already.
+                tbr.reject(proposal)
+                state.counts["learned_declines"] += 1
+                continue
             e = proposal.edge
             sc = min(edge_entropy(ent, e.piece_a, e.side_a), edge_entropy(ent, e.piece_b, e.side_b))
             # The supervisor's attention is finite: past `max_requests` merge requests
@@ -257,6 +277,8 @@ class PuzzleAgent:
             state.tbr.commit(state.proposal)
             state.merges += 1
         else:
+            if state.learn_after:
+                self._remember_decline(state, state.proposal)
             state.tbr.reject(state.proposal)
         state.proposal = None
         state.pending = None
@@ -266,6 +288,50 @@ class PuzzleAgent:
         for denv, dbody in deferred:
             out += self._apply_delete(state, denv, dbody)
         return out + self._advance(state)
+
+    # ------------------------------------------------------------ learning from declines
+
+    @staticmethod
+    def _seam_keys(state: PuzzleAgentState, p: MergeProposal) -> list[tuple[int, SeamKey]]:
+        """What the supervisor sees where a single piece joins a cluster, anchored on each
+        piece next to it: ``(anchor, (dy, dx, look))``, the offset and look (pixels as
+        turned) of the single piece in the anchor's frame. A look-alike in the same place
+        is the same picture. Merges of two larger clusters are never learned from: a
+        mistaken decline there would bar a right merge of many pieces for good."""
+        tbr, looks = state.tbr, state.looks
+        assert tbr is not None and looks is not None
+        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
+        single_moved = tbr.cluster_size(p.moved) == 1
+        single_kept = tbr.cluster_size(kept) == 1
+        keys: list[tuple[int, SeamKey]] = []
+        if not (single_moved or single_kept):
+            return keys
+        for a, b, dy, dx, dt in tbr.seam(p):
+            if single_moved:
+                keys.append((a, (dy, dx, int(looks[b, dt]))))
+            if single_kept:
+                back = -dt % 4
+                uy, ux = turn_coords(-dy, -dx, back)
+                keys.append((b, (uy, ux, int(looks[a, back]))))
+        return keys
+
+    def _was_declined(self, state: PuzzleAgentState, p: MergeProposal) -> bool:
+        for anchor, key in self._seam_keys(state, p):
+            seen = state.declined.get(anchor)
+            if seen and seen[key] >= state.learn_after:
+                return True
+        return False
+
+    def _remember_decline(self, state: PuzzleAgentState, p: MergeProposal) -> None:
+        for anchor, key in set(self._seam_keys(state, p)):
+            state.declined.setdefault(anchor, Counter())[key] += 1
+
+    @staticmethod
+    def _forget(state: PuzzleAgentState, pieces: set[int]) -> None:
+        """Deleted pieces were judged misplaced: what was declined next to them no longer
+        says anything."""
+        for anchor in pieces:
+            state.declined.pop(anchor, None)
 
     # ------------------------------------------------------------ SA: deletions
 
@@ -288,6 +354,7 @@ class PuzzleAgent:
         if outside or not body.pieces:
             return [_error(env, f"pieces {outside or '[]'} are not in cluster {body.cluster}")]
         tbr.delete_pieces(sorted(set(body.pieces)))
+        self._forget(state, set(body.pieces))
         state.counts["deleted_pieces"] += len(set(body.pieces))
         state.counts["deletions"] += 1
         return []

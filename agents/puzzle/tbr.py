@@ -280,6 +280,10 @@ class TreeReconstruction:
         """Cluster ids, largest cluster first (ties: smaller id first)."""
         return sorted(self._clusters, key=lambda c: (-len(self._clusters[c].pieces), c))
 
+    def cluster_size(self, cluster: int) -> int:
+        """Number of pieces in a cluster."""
+        return len(self._clusters[cluster].pieces)
+
     def placement(self, piece: int) -> tuple[int, int, int, int]:
         """``(cluster, y, x, turns)`` of a piece in its cluster's local frame."""
         cid = self._cluster_of[piece]
@@ -438,6 +442,25 @@ class TreeReconstruction:
         arr[:, 1] -= arr[:, 1].min()
         arr[:, 2] -= arr[:, 2].min()
         return arr
+
+    def seam(self, proposal: MergeProposal) -> list[tuple[int, int, int, int, int]]:
+        """Adjacent pairs the proposed merge creates across its seam, as ``(p, q, dy, dx, dt)``:
+        ``p`` of the kept cluster, ``q`` of the moved one, and where ``q`` sits and how it
+        is turned in ``p``'s own frame (offset ``(dy, dx)`` and ``dt`` quarter turns)."""
+        kept = proposal.cluster_b if proposal.moved == proposal.cluster_a else proposal.cluster_a
+        kc = self._clusters[kept]
+        out: list[tuple[int, int, int, int, int]] = []
+        for q, (y, x, t) in self._clusters[proposal.moved].pieces.items():
+            ry, rx = turn_coords(y, x, proposal.turns)
+            qy, qx, tq = ry + proposal.dy, rx + proposal.dx, (t + proposal.turns) % 4
+            for sy, sx in STEP:
+                other = kc.cells.get((qy + sy, qx + sx))
+                if other is None:
+                    continue
+                py, px, tp = kc.pieces[other]
+                vy, vx = turn_coords(qy - py, qx - px, -tp % 4)
+                out.append((other, q, vy, vx, (tq - tp) % 4))
+        return sorted(out)
 
     def commit(self, proposal: MergeProposal) -> int:
         """Apply the proposed merge; returns the id of the merged cluster."""

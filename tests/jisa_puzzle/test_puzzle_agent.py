@@ -189,3 +189,44 @@ def test_a_deletion_while_the_trim_frame_awaits_is_applied_then_the_frame_asked_
     assert tbr.is_complete()
     out = f.send(HelpResponse(again.request_id, "approve", "supervisor"))
     assert (next(o for o in out if isinstance(o, PuzzleSolved)).grid >= 0).all()
+
+
+def test_an_arrangement_declined_often_enough_is_not_proposed_again() -> None:
+    import dataclasses
+
+    f = AgentFeed(learn_after=2)
+    r = _request(f.task())
+    p = f.state.proposal
+    tbr = f.state.tbr
+    assert p is not None and tbr is not None and f.state.looks is not None
+    assert tbr.cluster_size(p.moved) == 1  # at the start every cluster is one piece
+    agent, state = f.agent, f.state
+    assert not agent._was_declined(state, p)
+    agent._remember_decline(state, p)
+    assert not agent._was_declined(state, p)  # once may be a mistake
+    agent._remember_decline(state, p)
+    assert agent._was_declined(state, p)
+    # A look-alike singleton in the same place is the same picture; another look is not.
+    moved = p.moved
+    other = next(q for q in range(len(state.looks)) if tbr.cluster_size(q) == 1
+                 and q not in (p.cluster_a, p.cluster_b))
+    twin = dataclasses.replace(p, moved=other, cluster_a=p.cluster_a if p.moved == p.cluster_b
+                               else other, cluster_b=p.cluster_b if p.moved == p.cluster_a
+                               else other)
+    assert not agent._was_declined(state, twin)
+    state.looks[other] = state.looks[moved]
+    assert agent._was_declined(state, twin)
+    # Deleting a piece forgets what was declined next to it.
+    anchors = {a for a, _ in agent._seam_keys(state, p)}
+    agent._forget(state, anchors)
+    assert not agent._was_declined(state, p) and not any(state.declined.values())
+    # The first request is still open and answered as usual.
+    f.send(HelpResponse(r.request_id, "decline", "supervisor"))
+    assert f.state.counts["declines"] == 1
+
+
+def test_without_learning_nothing_is_remembered() -> None:
+    f = AgentFeed(learn_after=0)
+    r = _request(f.task())
+    f.send(HelpResponse(r.request_id, "decline", "supervisor"))
+    assert f.state.declined == {} and f.state.counts["learned_declines"] == 0

@@ -164,3 +164,27 @@ def test_merge_support_defers_but_still_completes(compat: Compatibility) -> None
     assert tbr.is_complete()
     with pytest.raises(ProposalError):
         tbr.delete_pieces([compat.n_pieces])
+
+
+def test_seam_lists_every_pair_the_merge_makes_adjacent_in_the_anchor_frame(
+        compat: Compatibility) -> None:
+    tbr = TreeReconstruction(compat, frame=(6, 8))
+    checked = 0
+    while (p := tbr.propose()) is not None and checked < 40:
+        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
+        moved = set(tbr.layout(p.moved)[:, 0].tolist())
+        rows = {int(r[0]): r[1:] for r in tbr.proposal_layout(p)}
+        expected = set()
+        for a in tbr.layout(kept)[:, 0].tolist():
+            for b in moved:
+                (ya, xa, ta), (yb, xb, tb) = rows[a], rows[b]
+                if abs(ya - yb) + abs(xa - xb) == 1:
+                    dy, dx = turn_coords(int(yb - ya), int(xb - xa), -int(ta) % 4)
+                    expected.add((a, b, dy, dx, int(tb - ta) % 4))
+        seam = tbr.seam(p)
+        assert set(seam) == expected and len(seam) == len(expected) >= 1
+        assert all(abs(dy) + abs(dx) == 1 for _, _, dy, dx, _ in seam)
+        assert tbr.cluster_size(kept) + tbr.cluster_size(p.moved) == len(rows)
+        tbr.commit(p)
+        checked += 1
+    assert checked == 40
