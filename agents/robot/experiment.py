@@ -94,6 +94,10 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         "between_matched": slam.memory.between_matched,
         "final_n_eff": round(slam.n_eff, 3),
         "peak_rss_mib": round(_peak_rss_mib(), 1),
+        # The maps' memory at the end: tile pools (shared copy-on-write tiles) + tables.
+        "map_mib": round(slam.maps.nbytes / 2**20, 1),
+        "map_tiles": slam.maps.tiles_in_use,
+        "map_tiles_copied": slam.maps.tiles_copied,
         "digest": slam.digest(),
     }
     if gt is not None and len(gt) == len(est):
