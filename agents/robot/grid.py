@@ -186,10 +186,6 @@ class ParticleMaps:
         self._free = np.arange(capacity - 1, 0, -1, dtype=np.int64)
         self.tiles_copied = 0  # copy-on-write copies so far
         self.occ_threshold = round(occ_threshold * LOGODDS_SCALE)
-        # Occupancy of every int16 log-odds value, indexed by its uint16 bit pattern.
-        raw = np.arange(65536, dtype=np.uint32).astype(np.uint16).view(np.int16)
-        self._occ_lut = np.where(raw > self.occ_threshold, OCCUPIED,
-                                 np.where(raw < 0, FREE, UNKNOWN)).astype(np.int8)
         k = int(kernel_size)
         if k >= t:
             raise ValueError(f"kernel_size {k} must be smaller than the tile side {t}")
@@ -229,16 +225,13 @@ class ParticleMaps:
         """A copy of one particle's ``data``/``field``/``mean``/``hits`` as (rows, cols)."""
         return self._assemble(getattr(self, name), particle)
 
-    def _assemble(self, pool: NDArray[np.generic], particle: int,
-                  lut: NDArray[np.generic] | None = None) -> NDArray[np.generic]:
-        """One particle's grid from a pool (through ``lut`` on the pool's uint16 view)."""
+    def _assemble(self, pool: NDArray[np.generic], particle: int) -> NDArray[np.generic]:
+        """One particle's grid (rows, cols) gathered from its tiles in ``pool``."""
         g, t, s = self.geometry, self.tile, self.tile_shift
         tr0, tr1 = self.row_off >> s, ((self.row_off + g.rows - 1) >> s) + 1
         tc0, tc1 = self.col_off >> s, ((self.col_off + g.cols - 1) >> s) + 1
         tiles = self.table[particle, tr0:tr1, tc0:tc1].reshape(-1)
         block = np.take(pool, tiles, axis=0)
-        if lut is not None:
-            block = np.take(lut, block.view(np.uint16))
         full = block.reshape(tr1 - tr0, tc1 - tc0, t, t).transpose(0, 2, 1, 3).reshape(
             (tr1 - tr0) * t, (tc1 - tc0) * t)
         r0, c0 = self.row_off - tr0 * t, self.col_off - tc0 * t
@@ -250,7 +243,16 @@ class ParticleMaps:
 
     def occupancy(self, particle: int, occ_threshold: float | None = None) -> NDArray[np.int8]:
         """-1 unknown (never updated or back at 0), 0 free, 100 occupied."""
-        return self._assemble(self.data, particle, self._occ_lut)  # type: ignore[return-value]
+        raw = self.layer("data", particle)
+        free = (raw < 0).view(np.int8)
+        occupied = (raw > self.occ_threshold).view(np.int8)
+        if self.occ_threshold >= -1:
+            # Disjoint masks: -1 + free + 101 * occupied in int8 (one pass each).
+            out = free - np.int8(1)
+            out += occupied * np.int8(101)
+            return out
+        out = np.where(occupied, OCCUPIED, free - np.int8(1)).astype(np.int8)
+        return out
 
     def shared_tiles(self, a: int, b: int) -> int:
         """How many tile positions particles ``a`` and ``b`` hold in common (not tile 0)."""

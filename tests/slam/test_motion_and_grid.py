@@ -139,3 +139,18 @@ def test_config_defaults_are_gmapping_and_validated() -> None:
         SlamConfig(particles=0)
     with pytest.raises(ValueError):
         SlamConfig(resample_threshold=1.5)
+
+
+@pytest.mark.parametrize("threshold", [0.0, -0.2, 0.3])
+def test_occupancy_of_tiled_maps_matches_the_log_odds(threshold: float) -> None:
+    maps = ParticleMaps(2, GridGeometry(0.0, 0.0, 0.05, 70, 90), occ_threshold=threshold)
+    rows, cols = np.divmod(np.arange(70 * 90), 90)
+    raw = np.random.default_rng(0).integers(-400, 400, len(rows)).astype(np.int16)
+    maps.set_layer("data", 1, rows, cols, raw)
+    for particle in (0, 1):
+        data = maps.layer("data", particle)
+        expected = np.full(data.shape, UNKNOWN, dtype=np.int8)
+        expected[data < 0] = FREE
+        expected[data > maps.occ_threshold] = OCCUPIED
+        assert np.array_equal(maps.occupancy(particle), expected)
+    assert np.array_equal(maps.layer("data", 1).reshape(-1), raw)
