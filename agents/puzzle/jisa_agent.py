@@ -3,18 +3,24 @@
 Theory of operation. A `puzzle.task` brings the shuffled pieces; the agent computes the
 MGC compatibilities and runs the tree-based reconstruction one proposal at a time. In
 `sc` and `jisa` modes, a merge whose either piece has a GLCM entropy below the
-threshold is not committed: the agent publishes a `help.request` (task
-`merge_approval`) with the temporary cluster, the two responsible pieces and their
-location in it, and waits. Approve commits the merge, decline rejects it (its edge is
-deleted for good); no answer within the time-out proceeds with the merge, which the
-coordinator signals with a `help.timeout` whose outcome is the default decision.
+threshold, and whose match is not sure (normalised MGC at least `sure_score`), is not
+committed: the agent publishes a `help.request` (task `merge_approval`) with the
+temporary cluster, which of its two parts each piece comes from, the two responsible
+pieces and their location in it, and waits. Approve commits the merge, decline
+rejects it (its edge is deleted for good); no answer within the time-out proceeds with
+the merge, which the coordinator signals with a `help.timeout` whose outcome is the
+default decision. The agent learns from declines: a single piece (or a pixel-identical
+one) declined `learn_after` times in the same place next to the same piece is not
+proposed there again.
 
 SA interventions (`jisa` mode's supervisor sends them, any mode accepts them): deleting
 pieces of a cluster turns them into singleton forests that reconnect through their
-edges. A deletion that arrives while a merge awaits its answer is applied right after
-the answer. When no merge is left, the agent proposes the trim frame (`trim_approval`,
-`jisa` mode only); the supervisor approves it or moves/turns it (decision `edit` with
-`{y, x, turns}`); then filling runs and `puzzle.solved` carries the result.
+edges. A deletion that arrives while a merge or the trim frame awaits its answer is
+applied right after the answer (after a trim answer, the pieces reconnect and the frame
+is proposed again). When no merge is left, the agent proposes the trim frame
+(`trim_approval`, `jisa` mode only); the supervisor approves it or moves/turns it
+(decision `edit` with `{y, x, turns}`); then filling runs and `puzzle.solved` carries
+the result.
 
 States: waiting -> assembling -> (awaiting_merge <-> assembling) -> awaiting_trim ->
 solved. Every transition is driven by an input event; nothing reads a clock.
