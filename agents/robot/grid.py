@@ -37,6 +37,7 @@ Row index = y, column index = x; cell ``(row, col)`` covers
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -225,13 +226,20 @@ class ParticleMaps:
         """A copy of one particle's ``data``/``field``/``mean``/``hits`` as (rows, cols)."""
         return self._assemble(getattr(self, name), particle)
 
-    def _assemble(self, pool: NDArray[np.generic], particle: int) -> NDArray[np.generic]:
-        """One particle's grid (rows, cols) gathered from its tiles in ``pool``."""
+    def _assemble(self, pool: NDArray[np.generic], particle: int,
+                  transform: Callable[[NDArray[np.generic]], NDArray[np.generic]] | None = None,
+                  ) -> NDArray[np.generic]:
+        """One particle's grid (rows, cols) gathered from its tiles in ``pool``.
+
+        ``transform`` maps the gathered tiles (cellwise) before they are laid out.
+        """
         g, t, s = self.geometry, self.tile, self.tile_shift
         tr0, tr1 = self.row_off >> s, ((self.row_off + g.rows - 1) >> s) + 1
         tc0, tc1 = self.col_off >> s, ((self.col_off + g.cols - 1) >> s) + 1
         tiles = self.table[particle, tr0:tr1, tc0:tc1].reshape(-1)
         block = np.take(pool, tiles, axis=0)
+        if transform is not None:
+            block = transform(block)
         full = block.reshape(tr1 - tr0, tc1 - tc0, t, t).transpose(0, 2, 1, 3).reshape(
             (tr1 - tr0) * t, (tc1 - tc0) * t)
         r0, c0 = self.row_off - tr0 * t, self.col_off - tc0 * t
@@ -243,7 +251,9 @@ class ParticleMaps:
 
     def occupancy(self, particle: int, occ_threshold: float | None = None) -> NDArray[np.int8]:
         """-1 unknown (never updated or back at 0), 0 free, 100 occupied."""
-        raw = self.layer("data", particle)
+        return self._assemble(self.data, particle, self._occupancy_of)  # type: ignore[return-value]
+
+    def _occupancy_of(self, raw: NDArray[np.generic]) -> NDArray[np.int8]:
         free = (raw < 0).view(np.int8)
         occupied = (raw > self.occ_threshold).view(np.int8)
         if self.occ_threshold >= -1:
@@ -251,8 +261,7 @@ class ParticleMaps:
             out = free - np.int8(1)
             out += occupied * np.int8(101)
             return out
-        out = np.where(occupied, OCCUPIED, free - np.int8(1)).astype(np.int8)
-        return out
+        return np.where(occupied, OCCUPIED, free - np.int8(1)).astype(np.int8)
 
     def shared_tiles(self, a: int, b: int) -> int:
         """How many tile positions particles ``a`` and ``b`` hold in common (not tile 0)."""
@@ -353,6 +362,8 @@ class ParticleMaps:
         self.table = np.pad(self.table, ((0, 0), (top, bottom), (left, right)),
                             constant_values=EMPTY_TILE)
         self.tile_rows, self.tile_cols = self.table.shape[1], self.table.shape[2]
+        if self.table.size >= 2**31:
+            raise MemoryError("tile table exceeds 2**31 entries (int32 keys)")
         self.row_off, self.col_off = ro, co
         self.geometry = new
         return True
