@@ -106,8 +106,11 @@ def test_deletions_are_checked_against_the_last_clusters() -> None:
     out, why = f.act(Delete("puzzle1", 5, (1, 2)))
     assert out == [] and why is not None and "[2] are not in cluster 5" in why
     assert f.act(Delete("puzzle1", 9, (1,)))[1] == "puzzle1 has no cluster 9"
-    f.send(PuzzleClusters("awaiting_trim", 1, 1.0, f.state.puzzles["puzzle1"].layout), "puzzle1")
-    assert "no deletions while awaiting trim" in str(f.act(Delete("puzzle1", 5, (1,)))[1])
+    layout = f.state.puzzles["puzzle1"].layout
+    f.send(PuzzleClusters("awaiting_trim", 1, 1.0, layout), "puzzle1")
+    assert f.act(Delete("puzzle1", 5, (1,)))[1] is None  # the agent applies it after
+    f.send(PuzzleClusters("solved", 1, 1.0, layout), "puzzle1")
+    assert "no deletions while solved" in str(f.act(Delete("puzzle1", 5, (1,)))[1])
 
 
 def test_errors_addressed_to_the_console_are_logged() -> None:

@@ -472,7 +472,9 @@ class ConsoleSupervisor:
         view = state.puzzles.get(a.target)
         if view is None or view.layout is None:
             return f"no puzzle {a.target!r} with clusters to delete from"
-        if view.phase not in ("assembling", "awaiting_merge"):
+        # The agent queues a deletion that arrives while it waits for an answer and
+        # applies it after the answer (then it proposes the trim frame again).
+        if view.phase not in ("assembling", "awaiting_merge", "awaiting_trim"):
             return f"{a.target} takes no deletions while {view.phase.replace('_', ' ')}"
         layout = view.layout
         members = set(layout[layout[:, 0] == a.cluster][:, 1].tolist())
