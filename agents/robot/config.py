@@ -81,6 +81,9 @@ class SlamConfig:
             raise ValueError("resample_threshold must be in [0, 1]")
         if self.l_free >= 0 or self.l_min >= 0:
             raise ValueError("l_free and l_min must be negative")
+        if not (math.isfinite(self.occ_threshold) and self.occ_threshold >= 0):
+            # Below 0 unknown space (log-odds 0) would count as occupied.
+            raise ValueError("occ_threshold must be >= 0")
         if self.xmin >= self.xmax or self.ymin >= self.ymax:
             raise ValueError("map extent must have xmin < xmax and ymin < ymax")
 

@@ -186,6 +186,8 @@ class ParticleMaps:
         # Free tiles, used as a stack (popped from the end: lowest ids first).
         self._free = np.arange(capacity - 1, 0, -1, dtype=np.int64)
         self.tiles_copied = 0  # copy-on-write copies so far
+        if not occ_threshold >= 0:
+            raise ValueError("occ_threshold must be >= 0 (unknown space is not occupied)")
         self.occ_threshold = round(occ_threshold * LOGODDS_SCALE)
         k = int(kernel_size)
         if k >= t:
@@ -254,14 +256,11 @@ class ParticleMaps:
         return self._assemble(self.data, particle, self._occupancy_of)  # type: ignore[return-value]
 
     def _occupancy_of(self, raw: NDArray[np.generic]) -> NDArray[np.int8]:
-        free = (raw < 0).view(np.int8)
-        occupied = (raw > self.occ_threshold).view(np.int8)
-        if self.occ_threshold >= -1:
-            # Disjoint masks: -1 + free + 101 * occupied in int8 (one pass each).
-            out = free - np.int8(1)
-            out += occupied * np.int8(101)
-            return out
-        return np.where(occupied, OCCUPIED, free - np.int8(1)).astype(np.int8)
+        # The masks are disjoint (occ_threshold >= 0): -1 + free + 101 * occupied in
+        # int8, one pass each.
+        out = (raw < 0).view(np.int8) - np.int8(1)
+        out += (raw > self.occ_threshold).view(np.int8) * np.int8(101)
+        return out
 
     def shared_tiles(self, a: int, b: int) -> int:
         """How many tile positions particles ``a`` and ``b`` hold in common (not tile 0)."""
@@ -366,7 +365,30 @@ class ParticleMaps:
             raise MemoryError("tile table exceeds 2**31 entries (int32 keys)")
         self.row_off, self.col_off = ro, co
         self.geometry = new
+        self._refresh_old_border(ro + dr, co + dc, g.rows, g.cols)
         return True
+
+    def _refresh_old_border(self, r0: int, c0: int, rows: int, cols: int) -> None:
+        """After growing: kernel field of the cells just outside the old grid.
+
+        Those cells were outside the grid, so no field update reached them; they only
+        need one where an occupied cell lies within the kernel inside the old border
+        (the map update keeps hits away from the border, so normally there is none).
+        """
+        k = int(np.abs(self._offsets).max()) if len(self._offsets) else 0
+        if k == 0:
+            return
+        rr, cc = np.meshgrid(np.arange(r0, r0 + rows), np.arange(c0, c0 + cols), indexing="ij")
+        band = ((rr < r0 + k) | (rr >= r0 + rows - k) | (cc < c0 + k) | (cc >= c0 + cols - k))
+        br, bc = rr[band].astype(np.int64), cc[band].astype(np.int64)
+        n = self.n
+        p = np.repeat(np.arange(n, dtype=np.int64), len(br))
+        br, bc = np.tile(br, n), np.tile(bc, n)
+        idx = self._pool_index(np.take(self.table.reshape(-1), self._tile_keys(p, br, bc)),
+                               br, bc)
+        occupied = np.take(self.data.reshape(-1), idx) > self.occ_threshold
+        if occupied.any():
+            self._refresh_field(p[occupied], br[occupied], bc[occupied])
 
     def resample(self, indices: IntArray) -> int:
         """Particle ``i`` becomes a copy of old particle ``indices[i]``.

@@ -197,3 +197,26 @@ def test_incremental_kernel_field_equals_the_field_computed_from_scratch() -> No
     slam = _mapped(4, scans=80)
     for i in range(4):
         assert np.array_equal(slam.maps.layer("field", i), _field_from_scratch(slam.maps, i)), i
+
+
+def test_kernel_field_stays_exact_through_resampling_growth_and_border_hits() -> None:
+    """Random scans (ending anywhere, the grid border included), resampling, growth."""
+    rng = np.random.default_rng(11)
+    for kernel, shift in ((1, 3), (2, 4), (1, 5)):
+        maps = ParticleMaps(5, GridGeometry.covering(-2, -2, 2, 2, 0.1), kernel, tile_shift=shift)
+        for _ in range(15):
+            if rng.random() < 0.3:
+                maps.resample(np.sort(rng.integers(0, 5, 5)))
+            if rng.random() < 0.2:
+                x, y = rng.uniform(-6, 6, 2)
+                maps.ensure_contains(x, y, x + 0.5, y + 0.5, margin=float(rng.uniform(0, 1)))
+            g = maps.geometry
+            start = np.stack([rng.integers(0, g.cols, 5), rng.integers(0, g.rows, 5)], axis=1)
+            end = np.stack([rng.integers(0, g.cols, (5, 25)), rng.integers(0, g.rows, (5, 25))],
+                           axis=2)
+            maps.integrate(start, end, rng.random((5, 25)) < 0.7, 0.85, -0.4, -4.0, 4.0)
+        for i in range(5):
+            assert np.array_equal(maps.layer("field", i), _field_from_scratch(maps, i)), (kernel, i)
+        # Reference counts: every table entry but the empty tile counts once.
+        live = maps.refcount[1:maps.capacity]
+        assert int(live[live > 0].sum()) == int(np.count_nonzero(maps.table))

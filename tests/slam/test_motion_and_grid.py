@@ -139,9 +139,11 @@ def test_config_defaults_are_gmapping_and_validated() -> None:
         SlamConfig(particles=0)
     with pytest.raises(ValueError):
         SlamConfig(resample_threshold=1.5)
+    with pytest.raises(ValueError):
+        SlamConfig(occ_threshold=-0.1)
 
 
-@pytest.mark.parametrize("threshold", [0.0, -0.2, 0.3])
+@pytest.mark.parametrize("threshold", [0.0, 0.3])
 def test_occupancy_of_tiled_maps_matches_the_log_odds(threshold: float) -> None:
     maps = ParticleMaps(2, GridGeometry(0.0, 0.0, 0.05, 70, 90), occ_threshold=threshold)
     rows, cols = np.divmod(np.arange(70 * 90), 90)
