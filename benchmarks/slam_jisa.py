@@ -3,7 +3,7 @@ shells and lockstep rounds as `jisa launch`, without Zenoh): success, map F1, AT
 requests and the time to a complete map, side by side.
 
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
-    python benchmarks/slam_jisa.py --world loop --sets A50,B50 --seeds 0,1,2
+    python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ def main() -> None:
                     "world", "mode", "set", "seed", "success", "robot_map_f1",
                     "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
                     "interventions", "sim_seconds", "wall_seconds",
-                    "revisit_worst_trans_m", "revisit_worst_rot_deg")}), flush=True)
+                    "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",
+                    "online_success", "online_revisit_worst_trans_m")}), flush=True)
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
 

@@ -8,7 +8,8 @@ geometry `(x0, y0, delta, rows, cols)`: cell `(row, col)` covers
 `-1` unknown, `0` free, `100` occupied.
 
 Who publishes what: the world simulator `slam.scan` and `slam.truth`; the robot
-`slam.pose`, `slam.map_delta` (layer `robot`), `slam.cmd` and `slam.finished`; the
+`slam.pose`, `slam.map_delta` (layer `robot`), `slam.cmd`, `slam.trajectory` and
+`slam.finished`; the
 headset `slam.map_delta` (layer `headset`); the coordinator `slam.map_delta` (layer
 `global`); the simulated supervisor `slam.walk` and `slam.finished`. Only the
 simulated supervisor and the summary read `slam.truth`.
@@ -27,6 +28,8 @@ COV = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=9)
 CELL_INDEX = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 24)
 CELL_VALUES = ArraySpec(dtypes=("|i1",), ndim=(1,), max_elements=1 << 24)
 ROUTE = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=1 << 14)
+SCAN_IDS = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 20)
+PATH = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 20)
 Pose = tuple[float, float, float]
 
 
@@ -118,3 +121,16 @@ class SlamFinished(Event):
     reached: int = 0
     unreachable: int = 0
     detail: str = ""
+
+
+@event_kind("slam.trajectory")
+@dataclass(frozen=True)
+class SlamTrajectory(Event):
+    """The robot's SLAM result when it finishes: the best particle's own path through
+    resampling (GMapping's trajectory tree), the poses its map was built from.
+    `poses[k]` (x, y, theta) is its pose at scan `scans[k]`. Unlike the `slam.pose`
+    stream, which follows whichever particle was best at each scan, this path is
+    consistent with the final map."""
+
+    scans: Array(SCAN_IDS)  # type: ignore[valid-type]
+    poses: Array(PATH)  # type: ignore[valid-type]

@@ -18,7 +18,7 @@ import numpy as np
 from agents.robot.grid import GridGeometry
 from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 
 from .scenarios import AgentPlan, Scenario
 
@@ -75,7 +75,9 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
                                      "goals": [list(g) for g in goals] if arena else [],
                                      "teleop": not arena, **(robot or {})}),
     ]
-    done = [("robot" if arena else "world", SlamFinished.KIND)]
+    # The robot finishes after its last goal, or (tele-operated) when the world says
+    # the path is driven; it publishes its trajectory first.
+    done = [("robot", SlamFinished.KIND)]
     if mode == "jisa":
         if arena:
             agents.append(AgentPlan("arhmd", "arhmd", {**common, "scenario": world,
@@ -137,6 +139,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     task_of: dict[str, str] = {}
     errors = 0
     finished: dict[str, dict[str, Any]] = {}
+    trajectory: SlamTrajectory | None = None
     # While a pose request is open the robot stands still with the estimate it has
     # itself flagged as doubtful (and maps nothing): those scans are not scored.
     waiting: str | None = None
@@ -146,6 +149,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         if isinstance(b, SlamPose) and e.source == "robot":
             if waiting is None or b.corrected:
                 poses[b.scan] = b.pose
+                held.discard(b.scan)
             else:
                 held.add(b.scan)
         elif isinstance(b, SlamTruth):
@@ -163,11 +167,28 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
             interventions[type(b.body).TYPE] += 1
         elif isinstance(b, Error):
             errors += 1
+        elif isinstance(b, SlamTrajectory) and e.source == "robot":
+            trajectory = b
         elif isinstance(b, SlamFinished):
             finished[e.source] = {"reached": b.reached, "unreachable": b.unreachable}
-    scans = sorted(set(poses) & set(truth))
-    est = np.array([poses[k] for k in scans]) if scans else np.zeros((0, 3))
-    gt = np.array([truth[k] for k in scans]) if scans else np.zeros((0, 3))
+
+    def paired(path: dict[int, Any]) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
+        ks = sorted((set(path) & set(truth)) - held)
+        if not ks:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return (np.array([path[k] for k in ks], dtype=np.float64),
+                np.array([truth[k] for k in ks], dtype=np.float64))
+
+    online_est, online_gt = paired(poses)
+    # The SLAM result is the robot's final trajectory (the best particle's own path,
+    # the one its map was built from), as in docs/slam.md; the published poses
+    # (`online_*`) follow whichever particle was best at each scan.
+    if trajectory is not None:
+        est, gt = paired({int(k): p for k, p in zip(trajectory.scans, trajectory.poses,
+                                                      strict=True)})
+    else:
+        est, gt = online_est, online_gt
+    scans = list(range(len(est)))
     from agents.sim.scenarios import scenario
 
     g = geometry(ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY)
@@ -178,6 +199,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     if robot_map is not None:
         precision = map_scores(robot_map, g, tgrid, tg).precision
     check = overlay_check(est, gt) if len(scans) > 1 else None
+    online = overlay_check(online_est, online_gt) if len(online_est) > 1 else None
     headset_map = _fold(events, "arhmd", "headset", g)
     robot_headset = None
     if robot_map is not None and headset_map is not None:
@@ -195,6 +217,12 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
         "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
         "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(scans) > 1 else None,
+        "judged_on": "trajectory" if trajectory is not None else "published poses",
+        "online_success": bool(len(online_est) > 1
+                               and success(online_est, online_gt, precision)),
+        "online_ate_rmse_m": round(ate_rmse(online_est, online_gt), 4)
+        if len(online_est) > 1 else None,
+        "online_revisit_worst_trans_m": round(online.worst_trans_m, 4) if online else None,
         "requests": dict(requests),
         "decisions": dict(decisions),
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,

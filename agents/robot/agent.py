@@ -4,12 +4,13 @@ and navigation to goals on the global map.
 
 Theory of operation.
 - **Pose SC.** After every full update the filter reports `N_eff` (before resampling).
-  In `jisa` mode, when `N_eff / N < r_th` the robot stops (`slam.cmd` 0, 0) and sends
+  In `jisa` mode, when `N_eff / N < r_th` (or, if `spread_th` > 0, when the particle
+  cloud's 1-sigma spread exceeds `spread_th` m) the robot stops (`slam.cmd` 0, 0) and sends
   a `help.request` (task `pose_estimation`, strategy `wait`: nothing moves until the
   supervisor answers) with the estimate and the particle covariance. `approve` (or
   `decline`) keeps the estimate; `edit` with `{x, y, theta}` is treated as uncertain:
-  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma), scan-matches it
-  and re-weights it (`RBPF.step`). After an answer, `cooldown_updates` full updates
+  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma) and re-weights
+  it (`RBPF.step`; scan matching follows at the next full update). After an answer, `cooldown_updates` full updates
   pass before the next request. A `robot.correct_pose` intervention does the same
   correction unasked, at any time.
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
@@ -24,6 +25,10 @@ Theory of operation.
 - `teleop: true`: the operator drives (the world follows the scenario's path); the
   robot only stops it while a pose request is open (`slam.cmd` reason
   `awaiting pose`, then `resume`).
+
+- **Result.** On finishing (after the last goal, or when the world says the
+  tele-operated path is driven) the robot publishes `slam.trajectory`, the best
+  particle's own path, then `slam.finished`.
 
 States: driving -> (awaiting_pose <-> driving) -> finished.
 """
@@ -49,12 +54,22 @@ from agents.robot.rbpf import RBPF
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.interventions import CorrectPose
-from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan
+from bus_schema.slam import (
+    SlamCmd,
+    SlamFinished,
+    SlamMapDelta,
+    SlamPose,
+    SlamScan,
+    SlamTrajectory,
+)
 from coordinator.map_merger import apply_delta, delta_event, paste
 
 COORDINATOR = "coordinator"
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
+#: Default SC threshold on the particle cloud's spread (m, 1-sigma along its major
+#: axis); 0 switches that trigger off (see docs/slam-jisa.md for its calibration).
+DEFAULT_SPREAD_TH = 0.0
 
 FloatArray = NDArray[np.float64]
 
@@ -63,6 +78,13 @@ def geometry_of(config: Mapping[str, Any]) -> GridGeometry:
     g = config["geometry"]
     return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
                         int(g["cols"]))
+
+
+def pose_spread(covariance: Any) -> float:
+    """1-sigma spread (m) of the particle cloud along its major axis: the square root
+    of the largest eigenvalue of the xy block of the weighted covariance."""
+    c = np.asarray(covariance, dtype=np.float64)[:2, :2]
+    return float(np.sqrt(max(float(np.linalg.eigvalsh(c)[-1]), 0.0)))
 
 
 def _pose3(p: FloatArray) -> tuple[float, float, float]:
@@ -76,6 +98,7 @@ class RobotState:
     slam: RBPF
     geometry: GridGeometry
     r_th: float
+    spread_th: float
     cooldown_updates: int
     correction_sigma: FloatArray
     goals: FloatArray
@@ -102,6 +125,9 @@ class RobotState:
     cmd: tuple[float, float] = (0.0, 0.0)
     sent_cmd: tuple[float, float, str] = (0.0, 0.0, "")
     counts: Counter[str] = field(default_factory=Counter)
+    #: the world's id of every scan the filter has consumed, in order
+    scan_ids: list[int] = field(default_factory=list)
+    world: str = "world"
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -131,6 +157,7 @@ class RobotAgent:
             slam=RBPF(cfg, seed % (1 << 63), (float(start[0]), float(start[1]),
                                               float(start[2]))),
             geometry=g, r_th=float(config.get("r_th", DEFAULT_R_TH)),
+            spread_th=float(config.get("spread_th", DEFAULT_SPREAD_TH)),
             cooldown_updates=int(config.get("cooldown_updates", 3)),
             correction_sigma=np.diag(sig ** 2),
             goals=np.asarray(config.get("goals", ()), dtype=np.float64).reshape(-1, 2),
@@ -139,13 +166,18 @@ class RobotAgent:
             goal_timeout_ns=int(float(config.get("goal_timeout_s", 90.0)) * 1e9),
             use_planner=bool(config.get("planner", True)),
             teleop=bool(config.get("teleop", False)),
+            world=str(config.get("world", "world")),
             speed=float(config.get("speed", 0.5)), turn_rate=float(config.get("turn_rate", 0.8)),
             pose=start.copy())
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
+        world = str(config.get("world", "world"))
+        teleop = (key_expr(session, world, SlamFinished.STREAM),) \
+            if config.get("teleop", False) else ()
         return (key_expr(session, "*", SlamScan.STREAM),
+                *teleop,
                 key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
                 key_expr(session, COORDINATOR, HelpResponse.STREAM),
                 key_expr(session, COORDINATOR, HelpTimeout.STREAM),
@@ -173,6 +205,11 @@ class RobotAgent:
             return state, ()
         if isinstance(b, HelpResponse | HelpTimeout):
             return state, self._answer(state, env, b)
+        if isinstance(b, SlamFinished):
+            # The operator has driven the whole path (tele-operated runs).
+            if state.teleop and env.source == state.world:
+                return state, self._finish(state, b.detail or "end of the path")
+            return state, ()
         if isinstance(b, Intervention):
             if b.target != state.agent_id:
                 return state, ()
@@ -189,6 +226,7 @@ class RobotAgent:
         angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
         outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
                                          np.asarray(scan.odom, dtype=np.float64)))
+        state.scan_ids.append(int(scan.scan))
         events: list[Event] = []
         asked = False
         for o in outs:
@@ -231,21 +269,30 @@ class RobotAgent:
                  events: list[Event]) -> bool:
         n = state.slam.config.particles
         ratio = o.n_eff / n
-        if state.mode != "jisa" or state.phase != "driving" or ratio >= state.r_th or \
+        spread = pose_spread(o.covariance)
+        if state.mode != "jisa" or state.phase != "driving" or \
                 state.updates_since_answer < state.cooldown_updates or state.slam.updates == 0:
+            return False
+        if ratio < state.r_th:
+            metric, value, threshold = "n_eff_ratio", ratio, state.r_th
+        elif 0.0 < state.spread_th < spread:
+            metric, value, threshold = "pose_spread_m", spread, state.spread_th
+        else:
             return False
         state.requests += 1
         state.pending = f"{state.agent_id}-{state.requests}"
         state.phase = "awaiting_pose"
         state.counts["requests:pose_estimation"] += 1
+        state.counts[f"requests:pose_estimation:{metric}"] += 1
         events.append(self._command(state, 0.0, 0.0, "awaiting pose"))
         events.append(HelpRequest(
             request_id=state.pending, requester=state.agent_id, task="pose_estimation",
-            sc_metric="n_eff_ratio", sc_value=round(float(ratio), 6), sc_threshold=state.r_th,
+            sc_metric=metric, sc_value=round(float(value), 6), sc_threshold=threshold,
             no_response_strategy="wait", timeout_ns=0, blocking=True,
             payload={"pose": [round(float(v), 6) for v in o.pose],
                      "mean": [round(float(v), 6) for v in o.mean],
-                     "n_eff": round(float(o.n_eff), 6), "particles": n, "scan": scan},
+                     "n_eff": round(float(o.n_eff), 6), "particles": n, "scan": scan,
+                     "spread_m": round(float(spread), 6)},
             arrays={"covariance": np.asarray(o.covariance, dtype=np.float64)}))
         return True
 
@@ -327,12 +374,17 @@ class RobotAgent:
                 if path is not None:
                     state.path = path
             return [*out, self._follow(state)]
-        if state.phase != "finished":
-            state.phase = "finished"
-            out += [self._command(state, 0.0, 0.0, "finished"),
-                    SlamFinished(state.counts["reached"], state.counts["unreachable"],
-                                 f"{len(state.goals)} goals")]
-        return out
+        return out + self._finish(state, f"{len(state.goals)} goals")
+
+    def _finish(self, state: RobotState, detail: str) -> list[Event]:
+        """Stop, publish the SLAM result (the best particle's own path) and finish."""
+        if state.phase == "finished":
+            return []
+        state.phase = "finished"
+        return [self._command(state, 0.0, 0.0, "finished"),
+                SlamTrajectory(np.asarray(state.scan_ids, dtype=np.int64),
+                               np.ascontiguousarray(state.slam.trajectory(), dtype=np.float64)),
+                SlamFinished(state.counts["reached"], state.counts["unreachable"], detail)]
 
     def _next_goal(self, state: RobotState) -> None:
         state.goal += 1

@@ -17,8 +17,10 @@ Inputs:
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
-  pose is drawn from ``N(mu, Sigma)``, then scan-matched against the last full
-  scan and importance-weighted (the paper's SC handler).
+  pose is drawn from ``N(mu, Sigma)`` and importance-weighted on the last full
+  scan; the scan matching of the paper's SC handler happens at the next full
+  update, on a fresh scan (the last one is already in every map, at the pose the
+  supervisor overrules).
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
 update; the weighted mean and covariance of the particle cloud; ``n_eff``) and,
@@ -280,10 +282,13 @@ class RBPF:
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])
         resampled = False
         if m.last_beams is not None and len(m.last_beams.hit_xy) > 0:
+            # Weighting only, no hill climb: the last scan is already in every
+            # particle's map, at the pose the supervisor has just overruled, so
+            # climbing on it would carry each particle back there. Weighting it
+            # prefers the particles whose map agrees with the human pose; the scan
+            # matching of the paper's correction runs on the next full update's
+            # fresh scan.
             field_ = self._field(self.poses, m.last_beams)
-            matched, score = optimize(field_, self.poses, m.last_beams, cfg)
-            accept = score > cfg.minimum_score
-            self.poses[accept] = matched[accept]
             _, ll = likelihood(field_, self.poses, m.last_beams)
             # The old weights judged poses the supervisor has just overruled.
             self.log_weights = ll.copy()

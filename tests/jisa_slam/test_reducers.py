@@ -195,3 +195,74 @@ def test_teleoperated_world_halts_while_the_robot_waits_for_its_pose() -> None:
     w("robot", SlamCmd(0.0, 0.0, "resume"), 0)
     w("launcher", Clock())
     assert w.state.truth[0] > moved[0]
+
+
+def test_a_correction_is_not_pulled_back_to_the_overruled_pose() -> None:
+    """The last scan is in every particle's map at the estimate the supervisor
+    overrules; a correction must not climb back onto that imprint."""
+    world, robot = _pair(r_th=0.0, goals=[[8.5, 1.0]])
+    _drive(world, robot, 60)
+    est = robot.state.pose.copy()
+    # a human pose 0.25 m to the side of the estimate, along the corridor
+    mu = est + np.array([0.25 * np.cos(est[2]), 0.25 * np.sin(est[2]), 0.0])
+    out = robot("coordinator", Intervention("i0", "robot", CorrectPose(*map(float, mu))))
+    corrected = next(o for o in out if isinstance(o, SlamPose))
+    assert corrected.corrected
+    # within the correction's spread (0.05 m) of the human pose, not back at est
+    assert np.hypot(*(np.array(corrected.pose[:2]) - mu[:2])) < 0.15
+
+
+def test_a_wide_particle_cloud_asks_even_when_n_eff_is_high() -> None:
+    world, robot = _pair(r_th=0.0, spread_th=1e-4, goals=[[8.5, 1.0]])
+    req = next(o for o in _drive(world, robot, 40) if isinstance(o, HelpRequest))
+    assert req.task == "pose_estimation" and req.sc_metric == "pose_spread_m"
+    assert req.sc_value > req.sc_threshold == 1e-4
+    assert req.payload["spread_m"] == req.sc_value
+    _, quiet = _pair(r_th=0.0, spread_th=0.0, goals=[[8.5, 1.0]])  # 0: trigger off
+    assert not any(isinstance(o, HelpRequest) for o in _drive(_pair()[0], quiet, 40))
+
+
+def test_teleoperated_robot_publishes_its_trajectory_when_the_path_is_driven() -> None:
+    from agents.sim.world_agent import start_pose
+    from bus_schema.slam import SlamTrajectory
+
+    start = list(start_pose("loop"))
+    world = Feed(WorldAgent(), "world", {"scenario": "loop", "teleop": True, "start": start})
+    robot = Feed(RobotAgent(), "robot", {"geometry": G, "start": start, "particles": 4,
+                                         "teleop": True, "mode": "autonomous"})
+    scans = [ev.scan for _ in range(30) for ev in world("launcher", Clock())
+             if isinstance(ev, SlamScan) and not robot("world", ev, 0)[:0]]
+    assert robot("supervisor", SlamFinished(detail="not the world")) == []
+    out = robot("world", SlamFinished(detail="end of the tele-operated path"))
+    traj = next(o for o in out if isinstance(o, SlamTrajectory))
+    assert list(traj.scans) == scans
+    assert np.array_equal(traj.poses, robot.state.slam.trajectory())
+    assert isinstance(out[-1], SlamFinished) and out[-1].detail.startswith("end of")
+    assert robot("world", SlamFinished()) == []  # once
+
+
+def test_summary_judges_the_final_trajectory_and_reports_the_published_poses() -> None:
+    """Published poses follow whichever particle was best at each scan; the result
+    judged is the trajectory the robot publishes when it finishes."""
+    from bus_schema.slam import SlamTrajectory
+    from coordinator.slam_session import slam_summary
+
+    n = 120
+    x = np.linspace(0.0, 1.0, n)  # out and back: scan k and n-1-k are one place
+    truth = np.stack([np.where(np.arange(n) < n // 2, x * 6, (1 - x) * 6), np.zeros(n),
+                      np.zeros(n)], axis=1)
+    events: list[Envelope] = []
+    cov = np.eye(3) * 1e-4
+    for k in range(n):
+        published = truth[k] + (np.array([0.5, 0.0, 0.0]) if k >= n - 10 else 0.0)
+        events.append(Envelope("s", "world", k, k, SlamTruth(k, tuple(truth[k]), (0, 0, 0))))
+        events.append(Envelope("s", "robot", k, k, SlamPose(
+            k, tuple(published), tuple(published), cov, 4.0, True)))
+    events.append(Envelope("s", "robot", n, n, SlamTrajectory(
+        np.arange(n, dtype=np.int64), truth + np.array([0.01, 0.01, 0.0]))))
+    s = slam_summary(events, world="loop")
+    assert s["judged_on"] == "trajectory"
+    assert s["success"] and s["revisit_worst_trans_m"] < 1e-6
+    assert not s["online_success"] and s["online_revisit_worst_trans_m"] > 0.4
+    s = slam_summary(events[:-1], world="loop")  # no trajectory: the published poses
+    assert s["judged_on"] == "published poses" and not s["success"]
