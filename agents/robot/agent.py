@@ -9,9 +9,10 @@ Theory of operation.
   a `help.request` (task `pose_estimation`, strategy `wait`: nothing moves until the
   supervisor answers) with the estimate and the particle covariance. `approve` (or
   `decline`) keeps the estimate; `edit` with `{x, y, theta}` is treated as uncertain:
-  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma) and re-weights
-  it (`RBPF.step`; scan matching follows at the next full update). After an answer, `cooldown_updates` full updates
-  pass before the next request. A `robot.correct_pose` intervention does the same
+  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma), turns it to its
+  best heading and re-weights it on the last scan (`RBPF.step`; the full scan
+  matching follows at the next full update). After an answer, `cooldown_updates`
+  full updates pass before the next request. A `robot.correct_pose` intervention does the same
   correction unasked, at any time.
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
   map from the coordinator (the robot's own map until one arrives) with

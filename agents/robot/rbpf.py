@@ -17,10 +17,11 @@ Inputs:
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
-  pose is drawn from ``N(mu, Sigma)`` and importance-weighted on the last full
-  scan; the scan matching of the paper's SC handler happens at the next full
-  update, on a fresh scan (the last one is already in every map, at the pose the
-  supervisor overrules).
+  pose is drawn from ``N(mu, Sigma)``, turned to the best heading within
+  ``astep`` on the last full scan and importance-weighted on it; the full scan
+  matching of the paper's SC handler happens at the next full update, on a fresh
+  scan (the last one is already in every map, at the position the supervisor
+  overrules).
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
 update; the weighted mean and covariance of the particle cloud; ``n_eff``) and,
@@ -67,7 +68,7 @@ from agents.robot.events import (
 )
 from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
 from agents.robot.motion_model import compose, draw_from_motion, relative_motion, wrap_angle
-from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
+from agents.robot.scan_matcher import Beams, KernelField, best_heading, likelihood, optimize
 
 FloatArray = NDArray[np.float64]
 
@@ -282,13 +283,16 @@ class RBPF:
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])
         resampled = False
         if m.last_beams is not None and len(m.last_beams.hit_xy) > 0:
-            # Weighting only, no hill climb: the last scan is already in every
-            # particle's map, at the pose the supervisor has just overruled, so
-            # climbing on it would carry each particle back there. Weighting it
-            # prefers the particles whose map agrees with the human pose; the scan
-            # matching of the paper's correction runs on the next full update's
-            # fresh scan.
+            # No hill climb on the last scan: it is already in every particle's map,
+            # at the pose the supervisor has just overruled, and a climb would carry
+            # each particle back onto that imprint. Its heading is still worth
+            # taking: the directions of the walls are a local property that drift
+            # barely bends, so each particle takes the best heading within one
+            # angular step (astep) of its draw. Weighting then prefers the particles
+            # whose map agrees with the human pose; the full scan matching runs at
+            # the next full update, on a fresh scan.
             field_ = self._field(self.poses, m.last_beams)
+            self.poses = best_heading(field_, self.poses, m.last_beams, cfg.astep)
             _, ll = likelihood(field_, self.poses, m.last_beams)
             # The old weights judged poses the supervisor has just overruled.
             self.log_weights = ll.copy()

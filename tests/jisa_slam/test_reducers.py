@@ -266,3 +266,18 @@ def test_summary_judges_the_final_trajectory_and_reports_the_published_poses() -
     assert not s["online_success"] and s["online_revisit_worst_trans_m"] > 0.4
     s = slam_summary(events[:-1], world="loop")  # no trajectory: the published poses
     assert s["judged_on"] == "published poses" and not s["success"]
+
+
+def test_a_correction_takes_its_heading_from_the_walls() -> None:
+    """A human pose at the right place but turned by 2 degrees: the particles keep the
+    human position and take the heading that lines the last scan up with the map."""
+    world, robot = _pair(r_th=0.0, goals=[[8.5, 1.0]])
+    _drive(world, robot, 60)
+    est = robot.state.pose.copy()
+    mu = est + np.array([0.0, 0.0, np.radians(2.0)])
+    robot.state.correction_sigma = np.diag([1e-4, 1e-4, 1e-4]) ** 2  # the draw is mu
+    out = robot("coordinator", Intervention("i0", "robot", CorrectPose(*map(float, mu))))
+    corrected = next(o for o in out if isinstance(o, SlamPose))
+    assert np.hypot(*(np.array(corrected.pose[:2]) - mu[:2])) < 1e-3
+    turn = (corrected.pose[2] - est[2] + np.pi) % (2 * np.pi) - np.pi
+    assert abs(np.degrees(turn)) < 0.75  # from 2 degrees, within two heading steps
