@@ -17,10 +17,12 @@ simulated supervisor and the summary read `slam.truth`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
-from .registry import Event, event_kind
+import numpy as np
+
+from .registry import Event, event_kind, upcaster
 from .types import Array, ArraySpec
 
 RANGES = ArraySpec(dtypes=("<f8",), ndim=(1,), max_elements=1 << 16)
@@ -30,6 +32,7 @@ CELL_VALUES = ArraySpec(dtypes=("|i1",), ndim=(1,), max_elements=1 << 24)
 ROUTE = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=1 << 14)
 SCAN_IDS = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 20)
 PATH = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 20)
+PARTICLES = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 14)
 Pose = tuple[float, float, float]
 
 
@@ -68,11 +71,17 @@ class SlamCmd(Event):
     reason: str = ""
 
 
-@event_kind("slam.pose")
+def _no_particles() -> np.ndarray[Any, Any]:
+    return np.zeros((0, 3), dtype=np.float64)
+
+
+@event_kind("slam.pose", version=2)
 @dataclass(frozen=True)
 class SlamPose(Event):
     """The robot's estimate at scan `scan`: best particle pose, weighted mean and
-    covariance of the particles, and `n_eff` of the last full update (the SC metric)."""
+    covariance of the particles, and `n_eff` of the last full update (the SC metric).
+    `particles` (N, 3) holds the particles' poses (x, y, theta) at this scan (v2; a v1
+    message decodes with none)."""
 
     scan: int
     pose: Pose
@@ -81,6 +90,16 @@ class SlamPose(Event):
     n_eff: float
     updated: bool
     corrected: bool = False
+    particles: Array(PARTICLES) = field(  # type: ignore[valid-type]
+        default_factory=_no_particles
+    )
+
+
+@upcaster("slam.pose", from_version=1)
+def _pose_v1_v2(body: dict[str, Any]) -> dict[str, Any]:
+    """v1 carried no particles: an empty (0, 3) array."""
+    body["particles"] = {"dtype": "<f8", "shape": [0, 3], "data": b""}
+    return body
 
 
 @event_kind("slam.map_delta")

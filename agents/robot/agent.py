@@ -257,9 +257,11 @@ class RobotAgent:
     def _pose_event(self, state: RobotState, scan: int, o: PoseEstimate) -> SlamPose:
         state.pose = np.asarray(o.pose, dtype=np.float64).copy()
         state.last_estimate = o
+        # The particles as they are now: the filter has just produced `o` from them.
         return SlamPose(scan, _pose3(o.pose), _pose3(o.mean),
                         np.asarray(o.covariance, dtype=np.float64), float(o.n_eff),
-                        bool(o.updated), bool(o.corrected))
+                        bool(o.updated), bool(o.corrected),
+                        np.array(state.slam.poses, dtype=np.float64))
 
     def _map_event(self, state: RobotState, d: MapDelta) -> SlamMapDelta:
         state.own_src = d.apply(state.own_src)

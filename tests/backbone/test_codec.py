@@ -240,6 +240,24 @@ def test_upcaster_chain() -> None:
     assert env.body == Thing("x", 4, "m")
 
 
+def test_a_v1_slam_pose_decodes_without_particles() -> None:
+    from bus_schema.slam import SlamPose
+
+    cov = {"dtype": "<f8", "shape": [3, 3], "data": np.eye(3).tobytes()}
+    old = _pack({"schema": 1, "kind": "slam.pose", "version": 1, "session": "s",
+                 "source": "robot", "seq": 0, "stamp_ns": 0, "wall_ns": 0, "causes": [],
+                 "body": {"scan": 4, "pose": [1.0, 2.0, 0.5], "mean": [1.0, 2.0, 0.5],
+                          "covariance": cov, "n_eff": 7.0, "updated": True,
+                          "corrected": False}})
+    body = decode(old).body
+    assert isinstance(body, SlamPose) and SlamPose.VERSION == 2
+    assert body.scan == 4 and body.particles.shape == (0, 3)
+    parts = np.array([[1.0, 2.0, 0.5], [1.1, 2.0, 0.4]])
+    env = Envelope("s", "robot", 1, 0, SlamPose(4, (1.0, 2.0, 0.5), (1.0, 2.0, 0.5), np.eye(3),
+                                                 7.0, True, particles=parts))
+    assert np.array_equal(decode(encode(env)).body.particles, parts)  # type: ignore[attr-defined]
+
+
 def test_timer_and_canonical_stability() -> None:
     a = canonical_bytes(TimerSet("t1", 5, "x"))
     assert a == canonical_bytes(TimerSet("t1", 5, "x"))

@@ -74,6 +74,11 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         page.wait_for_function("() => window.jisaMapStats.keyframes > 0 && window.jisaMapView()"
                                ".rows > 0", timeout=30_000)
         page.wait_for_selector("#agentlist tr[data-agent=robot] .st-alive")
+        # The robot's particles reach the page and the particles layer draws them.
+        page.wait_for_function("() => state.slam.pose && state.slam.pose.particles.length "
+                               "=== 30 && window.jisaMapStats.particles === 30",
+                               timeout=30_000)
+        assert page.is_checked("#layers input[data-layer=particles]")
 
         def results() -> int:
             return page.evaluate("window.jisaResults.length")  # type: ignore[no-any-return]

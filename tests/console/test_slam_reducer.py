@@ -158,13 +158,32 @@ def test_the_map_builder_switch_goes_to_the_headset() -> None:
 def test_robot_estimate_and_headset_are_shown() -> None:
     f = _with_map()
     cov = np.diag([0.04, 0.01, 0.001])
-    f.send(SlamPose(3, (-1.5, -1.6, 0.5), (-1.5, -1.6, 0.5), cov, 11.5, True, corrected=True),
-           "robot")
+    parts = np.array([[-1.51234, -1.6, 0.5], [-1.4, -1.65, 0.456789]])
+    f.send(SlamPose(3, (-1.5, -1.6, 0.5), (-1.5, -1.6, 0.5), cov, 11.5, True, corrected=True,
+                    particles=parts), "robot")
     f.send(SlamTruth(3, (-1.4, -1.6, 0.5), (-1.0, -1.2, 1.0)), "world")
     s = snapshot(f.state, f.t, ImageCache())["slam"]
     assert s["pose"]["pose"] == [-1.5, -1.6, 0.5] and s["pose"]["cov_xy"] == [0.04, 0.0, 0.01]
+    # the particles reach the page, rounded (mm, 0.01 rad)
+    assert s["pose"]["particles"] == [[-1.512, -1.6, 0.5], [-1.4, -1.65, 0.46]]
     assert s["headset"] == [-1.0, -1.2, 1.0] and s["seen_robot"] == [-1.4, -1.6, 0.5]
     assert "robot pose corrected" in f.state.log[-1]["text"]
+
+
+def test_many_particles_are_thinned_and_none_is_empty() -> None:
+    from agents.supervisor.console.reducer import PARTICLES_SHOWN
+
+    f = _with_map()
+    many = np.column_stack([np.linspace(-1.9, -0.6, 2000), np.full(2000, -1.5),
+                            np.zeros(2000)])
+    f.send(SlamPose(4, (-1.5, -1.5, 0.0), (-1.5, -1.5, 0.0), np.eye(3) * 0.01, 9.0, True,
+                    particles=many), "robot")
+    shown = snapshot(f.state, f.t, ImageCache())["slam"]["pose"]["particles"]
+    assert len(shown) == PARTICLES_SHOWN and shown[0] == [-1.9, -1.5, 0.0] and \
+        shown[-1] == [-0.6, -1.5, 0.0]
+    f.send(SlamPose(5, (-1.5, -1.5, 0.0), (-1.5, -1.5, 0.0), np.eye(3) * 0.01, 9.0, True),
+           "robot")  # a v1 estimate: no particles
+    assert snapshot(f.state, f.t, ImageCache())["slam"]["pose"]["particles"] == []
 
 
 def test_agents_alive_silent_and_gone() -> None:

@@ -76,6 +76,10 @@ def test_low_n_eff_stops_the_robot_until_the_supervisor_answers() -> None:
         "x": float(truth[0]), "y": float(truth[1]), "theta": float(truth[2])}))
     corrected = [o for o in out if isinstance(o, SlamPose)]
     assert corrected and corrected[0].corrected
+    # the estimate carries the particles, drawn around the human pose (a copy)
+    assert np.array_equal(corrected[0].particles, robot.state.slam.poses)
+    assert corrected[0].particles is not robot.state.slam.poses
+    assert corrected[0].particles.shape == (8, 3)
     assert np.hypot(*(np.array(corrected[0].pose[:2]) - truth[:2])) < 0.3
     assert any(isinstance(o, SlamCmd) and (o.v, o.w) != (0.0, 0.0)
                for o in out + _drive(world, robot, 3))  # it drives on

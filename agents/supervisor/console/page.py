@@ -80,6 +80,7 @@ INDEX_HTML = r"""<!doctype html>
       <div id="layers">
         <label><input type="checkbox" data-layer="estimate" checked> robot estimate</label>
         <label><input type="checkbox" data-layer="spread" checked> particle spread (2σ)</label>
+        <label><input type="checkbox" data-layer="particles" checked> particles</label>
         <label><input type="checkbox" data-layer="seen" checked> robot as seen</label>
         <label><input type="checkbox" data-layer="headset" checked> headset</label>
         <label><input type="checkbox" data-layer="edits" checked> your edits</label>
@@ -105,7 +106,7 @@ const views = {};             // target -> {rot, zoom} of the puzzle view
 let route = [];               // waypoints clicked with the Route tool, not sent yet
 window.jisaClicks = [];       // [{what, t}] for latency measurements
 window.jisaResults = [];
-window.jisaMapStats = {keyframes: 0, keyframe_ms: 0, deltas: 0, cells: 0, paint_ms: 0, frames: 0, draw_ms: 0, max_draw_ms: 0};
+window.jisaMapStats = {keyframes: 0, keyframe_ms: 0, deltas: 0, cells: 0, paint_ms: 0, frames: 0, draw_ms: 0, max_draw_ms: 0, particles: 0};
 
 function banner(ok, text) {
   const b = document.getElementById("banner");
@@ -153,7 +154,7 @@ const xy = (p) => "(" + p[0].toFixed(2) + ", " + p[1].toFixed(2) + ")";
 // ------------------------------------------------------------------ global map
 const MAP = {rows: 0, cols: 0, seq: -1, values: null, img: null, px: null, off: null, offg: null,
              s: 1, ox: 0, oy: 0, fitted: false, queued: false, tool: "pan", drag: null,
-             layers: {estimate: true, spread: true, seen: true, headset: true, edits: true}};
+             layers: {estimate: true, spread: true, particles: true, seen: true, headset: true, edits: true}};
 const RGB = {unknown: [150, 156, 160], free: [248, 248, 246], occupied: [20, 20, 20]};
 const abgr = (c) => (255 << 24 | c[2] << 16 | c[1] << 8 | c[0]) >>> 0;  // little-endian RGBA
 const PX = {unknown: abgr(RGB.unknown), free: abgr(RGB.free), occupied: abgr(RGB.occupied)};
@@ -255,6 +256,16 @@ function ellipse(g, mean, cov, colour) {  // 2 sigma of the particles' position
   g.strokeStyle = colour; g.fillStyle = colour + "33"; g.lineWidth = 1.5;
   g.beginPath(); g.ellipse(sx, sy, r1, r2, -(b === 0 ? (a >= c ? 0 : Math.PI / 2) : ang), 0, 2 * Math.PI); g.fill(); g.stroke();
 }
+function drawParticles(g, parts, colour) {  // a dot per particle, a tick along its heading
+  g.fillStyle = colour; g.strokeStyle = colour; g.lineWidth = 1; g.beginPath();
+  for (const [x, y, th] of parts) {
+    const [sx, sy] = w2s(x, y);
+    g.moveTo(sx, sy); g.lineTo(sx + 6 * Math.cos(th), sy - 6 * Math.sin(th));
+    g.fillRect(sx - 1.5, sy - 1.5, 3, 3);
+  }
+  g.stroke();
+  return parts.length;
+}
 function drawEdits(g, edits) {
   const s = MAP.s;
   for (const e of edits) {
@@ -302,8 +313,10 @@ function drawLayers() {
     g.strokeStyle = "#ffab00"; g.lineWidth = 2; g.setLineDash([3, 3]);
     g.beginPath(); g.arc(sx, sy, Math.max(0.25 * px, 7), 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
   }
+  window.jisaMapStats.particles = 0;
   if (sl.pose) {
     if (MAP.layers.spread) ellipse(g, sl.pose.mean, sl.pose.cov_xy, "#2979ff");
+    if (MAP.layers.particles && sl.pose.particles) window.jisaMapStats.particles = drawParticles(g, sl.pose.particles, "#0d47a1");
     if (MAP.layers.estimate) arrow(g, sl.pose.pose[0], sl.pose.pose[1], sl.pose.pose[2], 0.6 * px, "#2962ff", false);
   }
   if (sl.headset && MAP.layers.headset) {

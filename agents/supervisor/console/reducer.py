@@ -67,6 +67,8 @@ TASK_DECISIONS = {"merge_approval": ("approve", "decline"),
 POSE_TASKS = ("pose_estimation", "hmd_relocalize")
 EDITS_SHOWN = 200
 HEADSET_KIND = "arhmd"
+PARTICLES_SHOWN = 500
+"""At most this many of the robot's particles go to the page (evenly picked)."""
 
 
 @dataclass
@@ -156,6 +158,18 @@ class ConsoleState:
 def _log(state: ConsoleState, stamp_ns: int, level: str, text: str) -> None:
     state.log.append({"t": round(stamp_ns / 1e9, 3), "level": level, "text": text})
     del state.log[:-LOG_LIMIT]
+
+
+def _particles(p: np.ndarray[Any, Any]) -> list[list[float]]:
+    """The particles for the page: [x, y] to the millimetre and theta to 0.01 rad."""
+    arr = np.asarray(p, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or not len(arr):
+        return []
+    if len(arr) > PARTICLES_SHOWN:
+        arr = arr[np.linspace(0, len(arr) - 1, PARTICLES_SHOWN).astype(np.int64)]
+    out = np.round(arr, 3)
+    out[:, 2] = np.round(arr[:, 2], 2)
+    return out.tolist()  # type: ignore[no-any-return]
 
 
 class ConsoleSupervisor:
@@ -306,6 +320,7 @@ class ConsoleSupervisor:
                                   (cov[0, 0], cov[0, 1], cov[1, 1])] if cov.shape[0] >= 2
                        else [0.0, 0.0, 0.0],
                        "n_eff": round(b.n_eff, 3), "corrected": b.corrected,
+                       "particles": _particles(b.particles),
                        "t": round(env.stamp_ns / 1e9, 2)}
             if b.corrected:
                 _log(state, env.stamp_ns, "info", f"{env.source} pose corrected: "
