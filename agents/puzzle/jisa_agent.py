@@ -287,6 +287,10 @@ class PuzzleAgent:
                 self._remember_decline(state, state.proposal)
             state.tbr.reject(state.proposal)
         state.proposal = None
+        return self._resume(state)
+
+    def _resume(self, state: PuzzleAgentState) -> list[Event]:
+        """Back to assembling: the deletions that waited for the answer, then on."""
         state.pending = None
         state.phase = "assembling"
         out: list[Event] = []
@@ -402,13 +406,7 @@ class PuzzleAgent:
         if state.deferred:
             # The supervisor deleted pieces of the assembly it was shown: the frame was
             # judged on a layout that no longer is. Reconnect them, then propose again.
-            state.pending = None
-            state.phase = "assembling"
-            out: list[Event] = []
-            deferred, state.deferred = state.deferred, []
-            for denv, dbody in deferred:
-                out += self._apply_delete(state, denv, dbody)
-            return out + self._advance(state)
+            return self._resume(state)
         if decision != "edit":
             state.pending = None
             return self._solved(state, sol.grid, sol.turns, sol.frame)

@@ -20,6 +20,7 @@ black background: pieces no one can tell apart). ``direct`` stays the primary me
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,17 +53,22 @@ def to_placement(
     return piece.astype(np.int64), q.astype(np.int64)
 
 
-def direct_comparison(piece: IntArray, turns: IntArray) -> float:
+def _global_rotations(piece: IntArray, turns: IntArray
+                      ) -> Iterator[tuple[IntArray, IntArray, IntArray]]:
+    """(pieces, their turns, true piece of each cell) for each global rotation of the
+    solution that fits the true grid: a solution is judged up to a rotation of the
+    whole picture."""
     rows, cols = piece.shape
     truth = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
-    best = 0.0
     for g in (0, 1, 2, 3):
         p = np.rot90(piece, g)
-        if p.shape != truth.shape:
-            continue
-        t = (np.rot90(turns, g) + g) % 4
-        best = max(best, float(np.mean((p == truth) & (t == 0))))
-    return best
+        if p.shape == truth.shape:
+            yield p, (np.rot90(turns, g) + g) % 4, truth
+
+
+def direct_comparison(piece: IntArray, turns: IntArray) -> float:
+    return max((float(np.mean((p == truth) & (t == 0)))
+                for p, t, truth in _global_rotations(piece, turns)), default=0.0)
 
 
 def upright_pieces(pieces: NDArray[np.generic], origin: IntArray, piece_turns: IntArray
@@ -80,15 +86,9 @@ def appearance_direct(piece: IntArray, turns: IntArray,
     exactly the pixels of the true piece of that cell (``originals[k]``: original piece
     ``k`` upright). Best of the same global rotations as :func:`direct_comparison`;
     never below it."""
-    rows, cols = piece.shape
     looks = piece_looks(np.asarray(originals))
-    truth = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
     best = 0.0
-    for g in (0, 1, 2, 3):
-        p = np.rot90(piece, g)
-        if p.shape != truth.shape:
-            continue
-        t = (np.rot90(turns, g) + g) % 4
+    for p, t, truth in _global_rotations(piece, turns):
         placed = p >= 0
         shown = looks[np.where(placed, p, 0), t]
         best = max(best, float(np.mean(placed & (shown == looks[truth, 0]))))

@@ -7,40 +7,25 @@ console, and the agents acted on them."""
 
 from __future__ import annotations
 
-import dataclasses
-import os
-import shutil
 import statistics
-import threading
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
-from rich.console import Console
 
-from agents.supervisor.console.server import read_url_from_log
-from coordinator.launcher import Launcher, LaunchResult
 from coordinator.puzzle_session import puzzle_scenario
 from recorder.reader import iter_recorded
+from tests.console.browser import (
+    ARGS,
+    CHROMIUM,
+    ConsoleSession,
+    artifacts,
+    needs_chromium,
+    with_console,
+)
 from tests.jisa_puzzle.helpers import SMALL
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-pytestmark = [
-    pytest.mark.integration,
-    pytest.mark.skipif(shutil.which("chromium") is None and not Path(CHROMIUM).exists(),
-                       reason="no system Chromium (Debian packages chromium, chromium-driver)"),
-]
-
-
-def artifacts(tmp_path: Path) -> Path:
-    """Screenshots go to the test's tmp directory, or to $JISA_CONSOLE_SHOTS if set."""
-    out = Path(os.environ.get("JISA_CONSOLE_SHOTS", tmp_path / "artifacts"))
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+pytestmark = [pytest.mark.integration, needs_chromium]
 
 
 def _scenario() -> Any:
@@ -48,25 +33,15 @@ def _scenario() -> Any:
     # trim frame; time-outs long enough for a test that is slow to start.
     sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 9.0, "max_requests": 2,
                                                "merge_timeout_s": 60, "trim_timeout_s": 60})
-    agents = tuple(dataclasses.replace(a, kind="console", config={})
-                   if a.agent_id == "supervisor" else a for a in sc.agents)
-    return dataclasses.replace(sc, agents=agents, rate=1.0, sim_seconds=120.0)
+    return with_console(sc, rate=1.0, sim_seconds=120.0)
 
 
 def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> None:
     sync_api = pytest.importorskip("playwright.sync_api")
     shots = artifacts(tmp_path)
     out = tmp_path / "session"
-    result: list[LaunchResult] = []
-    launcher = threading.Thread(target=lambda: result.append(Launcher(
-        _scenario(), 5, out, "console-e2e", console=Console(quiet=True)).run()), daemon=True)
-    launcher.start()
-    deadline = time.monotonic() + 30
-    url = None
-    while url is None and time.monotonic() < deadline and launcher.is_alive():
-        url = read_url_from_log(out / "logs" / "supervisor.log")
-        time.sleep(0.1)
-    assert url, "the console did not print its URL"
+    session = ConsoleSession(_scenario(), 5, out, "console-e2e")
+    url = session.url
 
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -153,9 +128,7 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         assert last_result()["ok"]
         clicks = page.evaluate("window.jisaClicks")
         browser.close()
-    launcher.join(timeout=30)
-    assert result and result[0].ok, result and result[0].reason
-    assert result[0].summary["solved"] == 2
+    assert session.result(timeout=30).summary["solved"] == 2
 
     rec = list(iter_recorded(out / "session.mcap"))
     events = [r.envelope for r in rec]

@@ -9,34 +9,31 @@ and the robot and the coordinator acted on them."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import shutil
 import statistics
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from rich.console import Console
 
-from agents.supervisor.console.server import read_url_from_log
 from bus_schema.events import HelpResponse, Intervention
 from bus_schema.interventions import CorrectPose, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
-from coordinator.launcher import Launcher, LaunchResult
 from coordinator.map_merger import apply_delta
 from coordinator.slam_session import slam_scenario
 from recorder.reader import iter_recorded
-from tests.console.test_console_e2e import ARGS, CHROMIUM, artifacts
+from tests.console.browser import (
+    ARGS,
+    CHROMIUM,
+    ConsoleSession,
+    artifacts,
+    needs_chromium,
+    with_console,
+)
 
-pytestmark = [
-    pytest.mark.integration,
-    pytest.mark.skipif(shutil.which("chromium") is None and not Path(CHROMIUM).exists(),
-                       reason="no system Chromium (Debian packages chromium, chromium-driver)"),
-]
+pytestmark = [pytest.mark.integration, needs_chromium]
 CLICKS = 25
 SEED = 1  # its first pose request comes at about 19 s of simulated time
 WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
@@ -45,27 +42,15 @@ WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 def _scenario() -> Any:
     # Rate 3; the session ends when the person says they are done (or at 150 s).
     sc = slam_scenario("jisa", sim_seconds=150.0)
-    agents = tuple(dataclasses.replace(a, kind="console", config={})
-                   if a.agent_id == "supervisor" else a for a in sc.agents)
-    return dataclasses.replace(sc, agents=agents, rate=3.0,
-                               done_when=(("supervisor", "slam.finished"),))
+    return with_console(sc, rate=3.0, done_when=(("supervisor", "slam.finished"),))
 
 
 def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> None:
     sync_api = pytest.importorskip("playwright.sync_api")
     shots = artifacts(tmp_path)
     out = tmp_path / "session"
-    result: list[LaunchResult] = []
-    launcher = threading.Thread(target=lambda: result.append(Launcher(
-        _scenario(), SEED, out, "console-slam-e2e", console=Console(quiet=True)).run()),
-        daemon=True)
-    launcher.start()
-    deadline = time.monotonic() + 30
-    url = None
-    while url is None and time.monotonic() < deadline and launcher.is_alive():
-        url = read_url_from_log(out / "logs" / "supervisor.log")
-        time.sleep(0.1)
-    assert url, "the console did not print its URL"
+    session = ConsoleSession(_scenario(), SEED, out, "console-slam-e2e")
+    url = session.url
 
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -210,8 +195,7 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         assert result_after(n)["ok"]
         page.wait_for_selector("#finish:disabled")
         browser.close()
-    launcher.join(timeout=60)
-    assert result and result[0].ok, result and result[0].reason
+    result = session.result(timeout=60)
 
     rec = list(iter_recorded(out / "session.mcap"))
     events = [r.envelope for r in rec]
@@ -246,7 +230,7 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
              and math.hypot(e.body.headset[0] - end[0], e.body.headset[1] - end[1]) < 0.05]
     assert there, "the headset did not walk the route"
     done = [e for e in events if isinstance(e.body, SlamFinished) and e.source == "supervisor"]
-    assert len(done) == 1 and result[0].reason == "done"
+    assert len(done) == 1 and result.reason == "done"
     assert all(e.body.responder == "supervisor" for e in ivs)  # type: ignore[attr-defined]
     for e, (r, c) in zip(ivs, toggled, strict=False):
         assert isinstance(e.body, Intervention) and isinstance(e.body.body, SetCells)
