@@ -1,6 +1,7 @@
 """SLAM entities of the viewer: the robot, headset and fused global maps as separate,
 toggleable layers, the human edits, the robot's estimated and true trajectory, the
-headset's position, and N_eff against the request threshold.
+headset's position, the particles, the final trajectory the robot publishes when it
+finishes (its SLAM result), and N_eff against the request threshold.
 
 Maps are drawn as images with north up: pixel (u, v) of a grid with geometry
 (x0, y0, delta, rows, cols) is u = (x - x0) / delta, v = rows - (y - y0) / delta, so
@@ -20,7 +21,7 @@ import rerun.blueprint as rrb
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest, Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
-from bus_schema.slam import SlamMapDelta, SlamPose, SlamTruth
+from bus_schema.slam import SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 
 from .projection import ViewState, projects
 
@@ -120,6 +121,22 @@ def _pose(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
                                            labels=["robot (estimate)"]))
     sd = float(np.sqrt(max(b.covariance[0, 0], 0) + max(b.covariance[1, 1], 0)))
     rec.log("slam/robot/spread", rr.Scalars(sd))
+    if len(b.particles):
+        rec.log("slam/robot/particles", rr.Points2D(
+            _pixels(view.geometry, b.particles[:, :2]), radii=1.0, colors=[[20, 40, 160]]))
+
+
+@projects(SlamTrajectory)
+def _result(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    """The robot's SLAM result when it finishes: the best particle's own path."""
+    b = e.body
+    assert isinstance(b, SlamTrajectory)
+    view = _slam(st)
+    if view.geometry is None or not len(b.poses):
+        return
+    rec.log("slam/robot/result", rr.LineStrips2D([_pixels(view.geometry, b.poses[:, :2])],
+                                                 colors=[[200, 0, 200]],
+                                                 labels=["SLAM result (final trajectory)"]))
 
 
 @projects(SlamTruth)

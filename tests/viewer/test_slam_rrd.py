@@ -6,9 +6,11 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from bus_schema import decode_header, encode
+from bus_schema import Envelope, decode_header, encode
+from bus_schema.slam import SlamPose, SlamTrajectory
 from coordinator.inprocess import run_in_process
 from coordinator.slam_session import slam_scenario
 from recorder.mcap_store import McapStore
@@ -24,6 +26,11 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
 
     sc = slam_scenario("jisa", sim_seconds=40.0)
     events = run_in_process(sc, 2, session="slamview").events
+    # the robot's result as it publishes it when it finishes (not within 40 s)
+    last = events[-1]
+    poses = np.array([e.body.pose for e in events if isinstance(e.body, SlamPose)])
+    events.append(Envelope(last.session, "robot", 1 << 20, last.stamp_ns, SlamTrajectory(
+        np.arange(len(poses), dtype=np.int64), poses)))
     mcap = tmp_path / "slam.mcap"
     with open(mcap, "wb") as f:
         store = McapStore(f)
@@ -42,7 +49,8 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
     store_ = reader.store(store=recording)
     paths = set(store_.schema().entity_paths())
     assert {"/slam/map/global", "/slam/map/robot", "/slam/robot/trajectory",
-            "/slam/robot/pose", "/slam/n_eff", "/log"} <= paths
+            "/slam/robot/pose", "/slam/robot/particles", "/slam/robot/result",
+            "/slam/n_eff", "/log"} <= paths
     kinds = {e.kind for e in events}
     if "help.request" in kinds:
         assert "/slam/n_eff_threshold" in paths or not any(
