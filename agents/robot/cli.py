@@ -133,9 +133,9 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
         for n in counts:
             for m in modes:
                 rs = [r for r in rows if r["set"] == f"{laser}{n}" and r["mode"] == m]
-                mean = lambda k, rs=rs: statistics.fmean(  # noqa: E731
-                    float(r[k]) for r in rs if r.get(k) is not None) if any(
-                    r.get(k) is not None for r in rs) else float("nan")
+                def mean(k: str, rs: list[dict[str, Any]] = rs) -> float:
+                    vals = [float(r[k]) for r in rs if r.get(k) is not None]
+                    return statistics.fmean(vals) if vals else float("nan")
                 table.add_row(f"{laser}{n}", m, f"{sum(bool(r['success']) for r in rs)}/{len(rs)}",
                               f"{mean('robot_map_f1'):.3f}", f"{mean('global_map_f1'):.3f}",
                               f"{mean('ate_rmse_m'):.3f}", f"{mean('sim_seconds'):.0f}",

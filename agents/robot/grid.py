@@ -39,11 +39,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 IntArray = NDArray[np.int64]
+#: Cell and tile indices: int64, or int32 where the arithmetic is known to fit.
+Index = NDArray[np.int64] | NDArray[np.int32]
 FloatArray = NDArray[np.float64]
 
 UNKNOWN = np.int8(-1)
@@ -106,8 +109,8 @@ class GridGeometry:
         return (round((other.x0 - self.x0) / self.delta), round((other.y0 - self.y0) / self.delta))
 
 
-def trace_rays(start: IntArray, end: IntArray, labels: IntArray | None = None,
-               dtype: type[np.signedinteger] = np.int64) -> tuple[IntArray, IntArray, IntArray]:
+def trace_rays(start: IntArray, end: IntArray, labels: Index | None = None,
+               dtype: type[np.signedinteger] = np.int64) -> tuple[Index, Index, Index]:
     """Cells traversed by rays ``start[k] -> end[k]`` ((K, 2) (col, row) each).
 
     Returns ``(cols, rows, ray)`` of every traversed cell *excluding* each ray's end
@@ -117,15 +120,16 @@ def trace_rays(start: IntArray, end: IntArray, labels: IntArray | None = None,
     d = end - start
     n = np.maximum(np.abs(d[:, 0]), np.abs(d[:, 1]))
     total = int(n.sum())
-    ray = np.repeat(np.arange(len(n)) if labels is None else labels, n)
+    ray = cast(Index, np.repeat(np.arange(len(n), dtype=np.int64) if labels is None
+                                else labels, n))
     first = np.cumsum(n) - n
     t = (np.arange(total, dtype=np.int64) - np.repeat(first, n)).astype(np.float64)
     safe = np.maximum(n, 1).astype(np.float64)
     # floor(start + 1/2 + t*d/n): rounds halves up like the integer DDA would.
     sc = np.repeat(start[:, 0] + 0.5, n)
     sr = np.repeat(start[:, 1] + 0.5, n)
-    cols = np.floor(sc + t * np.repeat(d[:, 0] / safe, n)).astype(dtype)
-    rows = np.floor(sr + t * np.repeat(d[:, 1] / safe, n)).astype(dtype)
+    cols: Index = np.floor(sc + t * np.repeat(d[:, 0] / safe, n)).astype(dtype)
+    rows: Index = np.floor(sr + t * np.repeat(d[:, 1] / safe, n)).astype(dtype)
     return cols, rows, ray
 
 
@@ -255,10 +259,10 @@ class ParticleMaps:
         """-1 unknown (never updated or back at 0), 0 free, 100 occupied."""
         return self._assemble(self.data, particle, self._occupancy_of)  # type: ignore[return-value]
 
-    def _occupancy_of(self, raw: NDArray[np.generic]) -> NDArray[np.int8]:
+    def _occupancy_of(self, raw: NDArray[Any]) -> NDArray[np.int8]:
         # The masks are disjoint (occ_threshold >= 0): -1 + free + 101 * occupied in
         # int8, one pass each.
-        out = (raw < 0).view(np.int8) - np.int8(1)
+        out: NDArray[np.int8] = (raw < 0).view(np.int8) - np.int8(1)
         out += (raw > self.occ_threshold).view(np.int8) * np.int8(101)
         return out
 
@@ -268,15 +272,17 @@ class ParticleMaps:
         return int(np.count_nonzero((ta == tb) & (ta != EMPTY_TILE)))
 
     # ------------------------------------------------------------ tile plumbing
-    def _tile_keys(self, particle: IntArray, rows: IntArray, cols: IntArray) -> IntArray:
+    def _tile_keys(self, particle: Index, rows: Index, cols: Index) -> Index:
         """Flat table positions of tile-grid cells (rows, cols) of ``particle``."""
         s = self.tile_shift
-        return (particle * self.tile_rows + (rows >> s)) * self.tile_cols + (cols >> s)
+        keys: Index = (particle * self.tile_rows + (rows >> s)) * self.tile_cols + (cols >> s)
+        return keys
 
-    def _pool_index(self, tiles: IntArray, rows: IntArray, cols: IntArray) -> IntArray:
+    def _pool_index(self, tiles: Index, rows: Index, cols: Index) -> Index:
         """Flat pool index of tile-grid cells (rows, cols) that lie in ``tiles``."""
         s, m = self.tile_shift, self.tile_mask
-        return (tiles << (2 * s)) | ((rows & m) << s) | (cols & m)
+        index: Index = (tiles << (2 * s)) | ((rows & m) << s) | (cols & m)
+        return index
 
     def _alloc(self, k: int) -> IntArray:
         if k > len(self._free):
@@ -486,7 +492,7 @@ class ParticleMaps:
                                 np.concatenate([rows[lt], erows[miss][le]]),
                                 np.concatenate([cols[lt], ecols[miss][le]]))
 
-    def _field_gain(self, part: IntArray, r: IntArray, c: IntArray) -> None:
+    def _field_gain(self, part: Index, r: Index, c: Index) -> None:
         """Kernel field update for tile-grid cells that became occupied.
 
         A cell ``x`` whose kernel neighbour ``x + o`` became occupied gets code
@@ -512,7 +518,7 @@ class ParticleMaps:
             idx = self._pool_index(np.take(table, self._tile_keys(p, xr, xc)), xr, xc)
             field[idx] = np.maximum(np.take(field, idx), value)
 
-    def _add_hits(self, idx: IntArray, level: NDArray[np.int32]) -> None:
+    def _add_hits(self, idx: Index, level: NDArray[np.int32]) -> None:
         """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.
 
         A cell hit by several beams of one scan takes one of them (a scan changes a cell

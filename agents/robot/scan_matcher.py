@@ -277,7 +277,7 @@ def best_heading(field: KernelField, poses: FloatArray, beams: Beams, span: floa
     # ties keep the draw's own heading (the middle candidate) rather than the first
     order = np.argsort(np.abs(turns), kind="stable")
     pick = order[np.argmax(scores[:, order], axis=1)]
-    out = candidates[np.arange(poses.shape[0]), pick]
+    out: FloatArray = candidates[np.arange(poses.shape[0]), pick]
     out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
     return out
 
