@@ -26,11 +26,11 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   wrong cells per edit: true obstacle cells with no occupied cell within 0.1 m
   (`map.set_cells` occupied: low and high obstacles, glass) and occupied cells farther
   than 0.15 m from any obstacle (`map.set_cells` free). `sa` (true) switches this off.
-- unasked pose corrections: every `pose_check_s` (0: off) it compares the robot's
-  estimate with the truth and, when it is off by more than `pose_check_tol_m` (0.2)
-  or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus the
-  correction error). Off by default: on the loop it made the revisit error worse
-  (see docs/slam-jisa.md).
+- unasked pose corrections (SA): every `pose_check_s` (10; 0: off) it compares the
+  robot's estimate with the truth and, when it is off by more than `pose_check_tol_m`
+  (0.2) or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus
+  the correction error). Measured on the loop's grid: 19/27 successes with it, 16/27
+  without (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2).
 - it publishes `slam.finished` once the robot is finished, its walks are done, nothing
   is pending, and its last look found nothing to edit.
 """
@@ -161,7 +161,7 @@ class SlamSupervisor:
             sa_interval_ns=int(float(config.get("sa_interval_s", 3.0)) * 1e9),
             sa_radius=float(config.get("sa_radius_m", 4.0)),
             sa_max_cells=int(config.get("sa_max_cells", 100)), tours=tours,
-            pose_check_ns=int(float(config.get("pose_check_s", 0.0)) * 1e9),
+            pose_check_ns=int(float(config.get("pose_check_s", 10.0)) * 1e9),
             pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
             pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))),
             judge=str(config.get("judge", "truth")),
