@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from .envelope import key_expr
 from .interventions import InterventionBody
 from .registry import Event, event_kind
 from .types import Array, ArraySpec, JSONField
@@ -249,6 +250,18 @@ class Intervention(Event):
     target: str
     body: InterventionBody
     responder: str = ""
+
+
+#: The JISA coordinator's agent id: requesters and supervisors hear it, not each other.
+COORDINATOR = "coordinator"
+
+
+def routed_to_agents(session: str) -> tuple[str, str, str]:
+    """What the coordinator routes to the agents that ask: the answers to their
+    requests (`help.response`, `help.timeout`) and the supervisor's interventions."""
+    return (key_expr(session, COORDINATOR, HelpResponse.STREAM),
+            key_expr(session, COORDINATOR, HelpTimeout.STREAM),
+            key_expr(session, COORDINATOR, Intervention.STREAM))
 
 
 # ------------------------------------------------------------------ load scenarios

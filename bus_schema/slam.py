@@ -36,6 +36,11 @@ PARTICLES = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 14)
 Pose = tuple[float, float, float]
 
 
+def pose_of(p: Any) -> Pose:
+    """An (x, y, theta) sequence or array as the plain `Pose` of an event field."""
+    return (float(p[0]), float(p[1]), float(p[2]))
+
+
 @event_kind("slam.scan")
 @dataclass(frozen=True)
 class SlamScan(Event):

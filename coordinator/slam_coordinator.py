@@ -59,7 +59,6 @@ class MapState:
     global_map: Grid
     published: Grid | None = None
     seq: int = 0
-    edits_applied: int = 0
 
 
 @dataclass
@@ -114,7 +113,6 @@ class SlamCoordinator(Coordinator):
                 return state, out
             index, value = cells
             m.edits.reshape(-1)[index] = value
-            m.edits_applied += 1
             return state, [*out, *self._merge(m, ar=True)]
         _, out = super().step(state.base, env)
         return state, out

@@ -116,16 +116,18 @@ def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
 
 
 def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
-           world: str = "arena") -> float | None:
+           world: str = "arena",
+           truth: tuple[np.ndarray[Any, Any], GridGeometry] | None = None) -> float | None:
     """F1 of the occupied cells against the true floor plan (obstacles at every height
-    and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`)."""
+    and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`). `truth`: the
+    world's truth grid and its geometry, when the caller has it already."""
     if grid is None:
         return None
     from agents.robot.metrics import map_scores
     from agents.sim.scenarios import scenario
 
-    truth, tg = scenario(world).world.truth_grid(0.05)
-    return round(map_scores(grid, g or geometry(), truth, tg).f1, 4)
+    tgrid, tg = truth if truth is not None else scenario(world).world.truth_grid(0.05)
+    return round(map_scores(grid, g or geometry(), tgrid, tg).f1, 4)
 
 
 def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]:
@@ -188,7 +190,6 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
                                                       strict=True)})
     else:
         est, gt = online_est, online_gt
-    scans = list(range(len(est)))
     from agents.sim.scenarios import scenario
 
     g = geometry(ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY)
@@ -198,7 +199,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     precision = None
     if robot_map is not None:
         precision = map_scores(robot_map, g, tgrid, tg).precision
-    check = overlay_check(est, gt) if len(scans) > 1 else None
+    check = overlay_check(est, gt) if len(est) > 1 else None
     online = overlay_check(online_est, online_gt) if len(online_est) > 1 else None
     headset_map = _fold(events, "arhmd", "headset", g)
     robot_headset = None
@@ -209,14 +210,14 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
     return {
-        "success": bool(len(scans) > 1 and success(est, gt, precision)),
-        "robot_map_f1": map_f1(robot_map, g, world),
-        "global_map_f1": map_f1(global_map, g, world),
-        "robot_headset_map_f1": map_f1(robot_headset, g, world),
-        "headset_map_f1": map_f1(headset_map, g, world),
+        "success": bool(len(est) > 1 and success(est, gt, precision)),
+        "robot_map_f1": map_f1(robot_map, g, truth=(tgrid, tg)),
+        "global_map_f1": map_f1(global_map, g, truth=(tgrid, tg)),
+        "robot_headset_map_f1": map_f1(robot_headset, g, truth=(tgrid, tg)),
+        "headset_map_f1": map_f1(headset_map, g, truth=(tgrid, tg)),
         "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
         "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
-        "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(scans) > 1 else None,
+        "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(est) > 1 else None,
         "judged_on": "trajectory" if trajectory is not None else "published poses",
         "online_success": bool(len(online_est) > 1
                                and success(online_est, online_gt, precision)),
@@ -228,7 +229,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,
         "interventions": dict(interventions),
         "errors": errors,
-        "scans": len(scans),
+        "scans": len(est),
         "scans_waiting_for_pose": len(held),
         "finished": finished,
     }

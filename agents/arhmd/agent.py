@@ -36,12 +36,18 @@ from agents.robot.grid import GridGeometry
 from agents.sim.scenarios import scenario
 from agents.sim.world import World
 from bus_schema import Envelope, Event, key_expr
-from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.events import (
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    routed_to_agents,
+)
 from bus_schema.interventions import HeadsetMapper
 from bus_schema.slam import SlamTruth
 from coordinator.map_merger import changed, delta_event
 
-COORDINATOR = "coordinator"
 FloatArray = NDArray[np.float64]
 
 
@@ -134,9 +140,7 @@ class HeadsetAgent:
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
         return (key_expr(session, "*", SlamTruth.STREAM),
-                key_expr(session, COORDINATOR, HelpResponse.STREAM),
-                key_expr(session, COORDINATOR, HelpTimeout.STREAM),
-                key_expr(session, COORDINATOR, Intervention.STREAM))
+                *routed_to_agents(session))
 
     def digest(self, state: HeadsetState) -> str:
         h = hashlib.sha256(state.logodds.tobytes())

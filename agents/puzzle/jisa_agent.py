@@ -44,6 +44,7 @@ from bus_schema.events import (
     HelpTimeout,
     Intervention,
     rejection,
+    routed_to_agents,
 )
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
@@ -60,7 +61,6 @@ Mode = Literal["autonomous", "sc", "jisa"]
 #: (dy, dx, look): a single piece at offset (dy, dx) in the anchor piece's frame, showing
 #: the pixels with look id `look` (see pieces.piece_looks).
 SeamKey = tuple[int, int, int]
-COORDINATOR = "coordinator"
 #: Default SC threshold (bits of GLCM entropy, 16 levels); see docs/puzzle-jisa.md for
 #: the calibration that chose it.
 DEFAULT_THRESHOLD = 2.25
@@ -133,9 +133,7 @@ class PuzzleAgent:
     ) -> Sequence[str]:
         return (
             key_expr(session, "*", PuzzleTask.STREAM),
-            key_expr(session, COORDINATOR, HelpResponse.STREAM),
-            key_expr(session, COORDINATOR, HelpTimeout.STREAM),
-            key_expr(session, COORDINATOR, Intervention.STREAM),
+            *routed_to_agents(session),
         )
 
     def digest(self, state: PuzzleAgentState) -> str:

@@ -53,7 +53,15 @@ from agents.robot.motion_model import wrap_angle
 from agents.robot.planner import PlannerConfig, plan
 from agents.robot.rbpf import RBPF
 from bus_schema import Envelope, Event, key_expr
-from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.events import (
+    COORDINATOR,
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    routed_to_agents,
+)
 from bus_schema.interventions import CorrectPose
 from bus_schema.slam import (
     SlamCmd,
@@ -62,10 +70,10 @@ from bus_schema.slam import (
     SlamPose,
     SlamScan,
     SlamTrajectory,
+    pose_of,
 )
 from coordinator.map_merger import apply_delta, delta_event, paste
 
-COORDINATOR = "coordinator"
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
 #: Default SC threshold on the particle cloud's spread (m, 1-sigma along its major
@@ -87,9 +95,6 @@ def pose_spread(covariance: Any) -> float:
     c = np.asarray(covariance, dtype=np.float64)[:2, :2]
     return float(np.sqrt(max(float(np.linalg.eigvalsh(c)[-1]), 0.0)))
 
-
-def _pose3(p: FloatArray) -> tuple[float, float, float]:
-    return (float(p[0]), float(p[1]), float(p[2]))
 
 
 @dataclass
@@ -180,9 +185,7 @@ class RobotAgent:
         return (key_expr(session, "*", SlamScan.STREAM),
                 *teleop,
                 key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
-                key_expr(session, COORDINATOR, HelpResponse.STREAM),
-                key_expr(session, COORDINATOR, HelpTimeout.STREAM),
-                key_expr(session, COORDINATOR, Intervention.STREAM))
+                *routed_to_agents(session))
 
     def digest(self, state: RobotState) -> str:
         h = hashlib.sha256(f"{state.phase}:{state.goal}:{state.pending}:{state.requests}:"
@@ -258,7 +261,7 @@ class RobotAgent:
         state.pose = np.asarray(o.pose, dtype=np.float64).copy()
         state.last_estimate = o
         # The particles as they are now: the filter has just produced `o` from them.
-        return SlamPose(scan, _pose3(o.pose), _pose3(o.mean),
+        return SlamPose(scan, pose_of(o.pose), pose_of(o.mean),
                         np.asarray(o.covariance, dtype=np.float64), float(o.n_eff),
                         bool(o.updated), bool(o.corrected),
                         np.array(state.slam.poses, dtype=np.float64))
@@ -272,10 +275,10 @@ class RobotAgent:
                  events: list[Event]) -> bool:
         n = state.slam.config.particles
         ratio = o.n_eff / n
-        spread = pose_spread(o.covariance)
         if state.mode != "jisa" or state.phase != "driving" or \
                 state.updates_since_answer < state.cooldown_updates or state.slam.updates == 0:
             return False
+        spread = pose_spread(o.covariance)
         if ratio < state.r_th:
             metric, value, threshold = "n_eff_ratio", ratio, state.r_th
         elif 0.0 < state.spread_th < spread:

@@ -37,13 +37,10 @@ from agents.sim.scenarios import LIDAR_HEIGHT, scenario
 from agents.sim.world import World
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Clock
-from bus_schema.slam import SlamCmd, SlamFinished, SlamScan, SlamTruth, SlamWalk
+from bus_schema.slam import SlamCmd, SlamFinished, SlamScan, SlamTruth, SlamWalk, pose_of
 
 FloatArray = NDArray[np.float64]
 
-
-def _pose(p: FloatArray) -> tuple[float, float, float]:
-    return (float(p[0]), float(p[1]), float(p[2]))
 
 
 @dataclass
@@ -159,8 +156,8 @@ class WorldAgent:
         state.scans += 1
         return [*out, SlamScan(k, ranges.astype(np.float64), float(angles[0]),
                          float(angles[1] - angles[0]), float(state.lidar.max_range),
-                         _pose(state.odom)),
-                SlamTruth(k, _pose(state.truth), _pose(state.headset))]
+                         pose_of(state.odom)),
+                SlamTruth(k, pose_of(state.truth), pose_of(state.headset))]
 
     @staticmethod
     def _teleop(state: WorldState, dt: float) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
+    COORDINATOR,
     HelpRequest,
     HelpResponse,
     HelpTimeout,
@@ -40,8 +41,6 @@ from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask, PuzzleTruth
 
 from .puzzle_judge import Truth
-
-COORDINATOR = "coordinator"
 
 
 @dataclass

@@ -54,6 +54,7 @@ from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
+    COORDINATOR,
     HelpRequest,
     HelpResponse,
     HelpTimeout,
@@ -67,7 +68,6 @@ from coordinator.map_merger import apply_delta
 
 from .sim import SimSupervisor, SimSupervisorState
 
-COORDINATOR = "coordinator"
 SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
 FloatArray = NDArray[np.float64]
 

@@ -47,8 +47,9 @@ def test_loopback_needs_no_token_and_bad_messages_get_a_reason() -> None:
         assert [r["ok"] for r in replies] == [False, False]
         assert "not JSON" in replies[0]["message"]
         assert "binary" in replies[1]["message"]
-        # a valid message reaches the shell thread, which is not running here
-        assert not shell._inbox.empty()
+        # the one valid message is queued for the shell thread, which is not running
+        # here (the web side also queues ticks, so look at the action queue itself)
+        assert shell._actions.qsize() == 1
     finally:
         shell.web.stop()
 

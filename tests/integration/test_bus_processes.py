@@ -161,9 +161,16 @@ def test_bad_bytes_on_the_bus_become_error_events(bus: BusHarness, tmp_path: Pat
     out = tmp_path / "s.mcap"
     bus.recorder(out)
     bus.agent("echo", "supervisor")
+    seen: list[bytes] = []
+    sub = bus.z.declare_subscriber(key_expr(bus.session, "supervisor", "error"),
+                                   lambda sample: seen.append(bytes(sample.payload)))
     bus.z.put(key_expr(bus.session, "intruder", "help_request"), b"\xc1not msgpack")
     bus.z.put(key_expr(bus.session, "intruder", "help_request"), json.dumps({"a": 1}).encode())
-    time.sleep(0.5)
+    deadline = time.monotonic() + 10  # a loaded machine may take a while
+    while len(seen) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)  # the recorder got them on the same bus; let it write them
+    sub.undeclare()
     bus.close()
     errors = [r.envelope for r in iter_recorded(out) if r.envelope.kind == "error"]
     assert len(errors) == 2 and all(e.source == "supervisor" for e in errors)

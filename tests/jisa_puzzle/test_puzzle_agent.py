@@ -158,8 +158,8 @@ def test_a_sure_match_does_not_ask_whatever_its_entropy() -> None:
     # Below the default cut-off only: a merge at the cut-off or above asks.
     f = AgentFeed(sure_score=0.1)
     r = _request(f.task())
-    if r.task == "merge_approval":
-        assert f.state.proposal is not None and f.state.proposal.edge.score >= 0.1
+    assert r.task == "merge_approval"
+    assert f.state.proposal is not None and f.state.proposal.edge.score >= 0.1
 
 
 def _to_trim(f: AgentFeed) -> HelpRequest:

@@ -57,7 +57,7 @@ def test_slam_session_multi_process(tmp_path: Path) -> None:
         if req.body.task == "pose_estimation":
             # the stop reaches the world within a tick; then nothing moves until answered
             held = [p for t, p in truths if t0 + 150_000_000 < t < t1]
-            assert all(p == held[0] for p in held)
+            assert held and all(p == held[0] for p in held)
         if req.body.task == "hmd_relocalize":
             assert not any(e.source == "arhmd" and e.kind == SlamMapDelta.KIND
                            and t0 < e.stamp_ns < t1 for e in events)

@@ -24,6 +24,7 @@ import numpy as np
 
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
+    COORDINATOR,
     AgentBye,
     AgentHeartbeat,
     AgentHello,
@@ -33,6 +34,7 @@ from bus_schema.events import (
     HelpTimeout,
     Intervention,
     SessionStart,
+    routed_to_agents,
 )
 from bus_schema.interventions import (
     CorrectPose,
@@ -57,7 +59,6 @@ from .protocol import (
     Walk,
 )
 
-COORDINATOR = "coordinator"
 LOG_LIMIT = 500
 TASK_DECISIONS = {"merge_approval": ("approve", "decline"),
                   "trim_approval": ("approve", "edit"),
@@ -74,7 +75,7 @@ PARTICLES_SHOWN = 500
 @dataclass
 class Offered:
     request: HelpRequest
-    offered_ns: int
+    arrived_ns: int  # when the request reached the coordinator (its priority order)
     deadline_ns: int
     """When the coordinator applies the no-response strategy (-1: never)."""
 
@@ -115,7 +116,6 @@ class SlamView:
     geometry: MapGeometry | None = None
     grid: np.ndarray[Any, Any] | None = None
     map_seq: int = -1
-    map_deltas: int = 0
     robot: str = ""
     pose: dict[str, Any] | None = None
     headset: tuple[float, float, float] | None = None
@@ -188,9 +188,7 @@ class ConsoleSupervisor:
     ) -> Sequence[str]:
         return (
             key_expr(session, "*", HelpRequest.STREAM),
-            key_expr(session, COORDINATOR, HelpResponse.STREAM),
-            key_expr(session, COORDINATOR, HelpTimeout.STREAM),
-            key_expr(session, COORDINATOR, Intervention.STREAM),
+            *routed_to_agents(session),
             key_expr(session, "*", Error.STREAM),
             key_expr(session, "*", PuzzleTask.STREAM),
             key_expr(session, "*", PuzzleClusters.STREAM),
@@ -227,7 +225,7 @@ class ConsoleSupervisor:
                 start = state.arrived.get(b.request_id, env.stamp_ns)
                 again = b.request_id in state.pending
                 state.pending[b.request_id] = Offered(
-                    b, env.stamp_ns, start + b.timeout_ns if b.timeout_ns > 0 else -1)
+                    b, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
                 _log(state, env.stamp_ns, "request",
                      f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
                      f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
@@ -310,7 +308,6 @@ class ConsoleSupervisor:
                 return
             sv.grid, sv.map_seq = grid, b.seq
             sv.geometry = MapGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
-            sv.map_deltas += 1
         elif isinstance(b, SlamPose):
             sv.robot = env.source
             cov = np.asarray(b.covariance, dtype=np.float64)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import struct
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -45,9 +46,11 @@ class ImageCache:
     def __init__(self) -> None:
         self._png: OrderedDict[str, bytes] = OrderedDict()
 
-    def put(self, key: str, rgb: np.ndarray[Any, Any]) -> str:
+    def put(self, key: str, rgb: Callable[[], np.ndarray[Any, Any]]) -> str:
+        """The key of the image ``rgb()`` renders; rendered and encoded only when the
+        key is new (a snapshot is built every push, the image changes far less)."""
         if key not in self._png:
-            ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb),
+            ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb()),
                                                         cv2.COLOR_RGB2BGR))
             assert ok
             self._png[key] = buf.tobytes()
@@ -80,7 +83,7 @@ def _request(o: Offered, now_ns: int, images: ImageCache, answered: str | None
     }
     image, layout = r.arrays.get("image"), r.arrays.get("layout")
     if image is not None:
-        out["image"] = images.put(f"req-{r.request_id}", image)
+        out["image"] = images.put(f"req-{r.request_id}", lambda: image)
     if layout is not None and len(layout):
         ys, xs = layout[:, -3], layout[:, -2]
         out["grid"] = [int(ys.max()) + 1, int(xs.max()) + 1]
@@ -90,7 +93,7 @@ def _request(o: Offered, now_ns: int, images: ImageCache, answered: str | None
 def _priority(o: Offered) -> tuple[int, int, str, str]:
     """The coordinator's order: blocking first, then arrival, requester, id."""
     r = o.request
-    return (0 if r.blocking else 1, o.deadline_ns - r.timeout_ns, r.requester, r.request_id)
+    return (0 if r.blocking else 1, o.arrived_ns, r.requester, r.request_id)
 
 
 def _puzzle(v: PuzzleView, images: ImageCache) -> dict[str, Any]:
@@ -106,7 +109,7 @@ def _puzzle(v: PuzzleView, images: ImageCache) -> dict[str, Any]:
                         zip(cells, rows[:, 4].tolist(), strict=True)], dtype=np.int64)
         out.update(cluster=cid, cells=cells, clusters=len(ids),
                    image=images.put(f"pz-{v.target}-{v.stamp_ns}-{cid}",
-                                    render_layout(v.pieces, lay)))
+                                    lambda: render_layout(v.pieces, lay)))
     return out
 
 
