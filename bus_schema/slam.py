@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .registry import Event, event_kind, upcaster
 from .types import Array, ArraySpec
@@ -124,6 +125,38 @@ class SlamMapDelta(Event):
     cols: int
     index: Array(CELL_INDEX)  # type: ignore[valid-type]
     values: Array(CELL_VALUES)  # type: ignore[valid-type]
+
+    def fold(self, grid: OccupancyGrid | None) -> OccupancyGrid:
+        """`fold_map_delta` of this delta: `grid` is changed in place unless this is a
+        keyframe."""
+        return fold_map_delta(grid, self.keyframe, self.rows, self.cols, self.index,
+                              self.values)
+
+
+OccupancyGrid = NDArray[np.int8]
+
+
+def fold_map_delta(grid: OccupancyGrid | None, keyframe: bool, rows: int, cols: int,
+                   index: NDArray[np.int64], values: NDArray[np.int8]) -> OccupancyGrid:
+    """Fold one `slam.map_delta` onto the previous grid of its layer and return the grid.
+
+    A keyframe returns a new grid (its values). Otherwise the changed cells are written
+    into `grid` itself, which is returned: the caller must own it (pass a copy to keep
+    the old grid), which is what makes a session's fold linear in the cells changed
+    rather than in deltas times grid size. A delta that does not fit (no keyframe yet,
+    another shape, an index outside the grid) raises `ValueError` and leaves `grid`
+    unchanged."""
+    if keyframe:
+        if values.size != rows * cols:
+            raise ValueError(f"a keyframe of {rows}x{cols} cells carries {values.size} values")
+        return values.reshape(rows, cols).astype(np.int8)
+    if grid is None or grid.shape != (rows, cols):
+        raise ValueError("a map delta needs the keyframe of its grid first")
+    if index.size != values.size or (index.size and (index.min() < 0
+                                                      or index.max() >= rows * cols)):
+        raise ValueError("map delta index out of the grid or not matching its values")
+    np.put(grid, index, values)  # in place, whatever the strides
+    return grid
 
 
 @event_kind("slam.walk")

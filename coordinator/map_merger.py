@@ -11,7 +11,7 @@ functions on occupancy grids of one geometry (`-1` unknown, `0` free, `100` occu
   now sees free stays occupied (an obstacle outside the LiDAR's plane must not be
   erased by the LiDAR, or the robot would run into it).
 
-Also here: folding a map delta into a grid, pasting a grid of another extent into
+Also here: folding a map delta into a copy of a grid, pasting a grid of another extent into
 the shared geometry, rasterising edits, and computing the delta between two grids.
 Everything is vectorised numpy; nothing loops over cells.
 """
@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.robot.grid import GridGeometry, trace_rays
-from bus_schema.slam import SlamMapDelta
+from bus_schema.slam import SlamMapDelta, fold_map_delta
 
 Grid = NDArray[np.int8]
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
@@ -70,19 +70,11 @@ def paste(grid: Grid, src: GridGeometry, dst: GridGeometry) -> Grid:
 
 def apply_delta(grid: Grid | None, keyframe: bool, rows: int, cols: int,
                 index: NDArray[np.int64], values: NDArray[np.int8]) -> Grid:
-    """Fold one map delta onto the previous grid of its layer."""
-    if keyframe:
-        if values.size != rows * cols:
-            raise ValueError(f"a keyframe of {rows}x{cols} cells carries {values.size} values")
-        return values.reshape(rows, cols).astype(np.int8)
-    if grid is None or grid.shape != (rows, cols):
-        raise ValueError("a map delta needs the keyframe of its grid first")
-    if index.size != values.size or (index.size and (index.min() < 0
-                                                      or index.max() >= rows * cols)):
-        raise ValueError("map delta index out of the grid or not matching its values")
-    out = grid.copy()
-    out.reshape(-1)[index] = values
-    return out
+    """Fold one map delta onto a copy of the previous grid of its layer (`grid` is left
+    as it was). A caller that owns its grid folds in place with
+    `bus_schema.slam.fold_map_delta` instead: this copy costs the whole grid per delta."""
+    base = grid.copy() if grid is not None and not keyframe else grid
+    return fold_map_delta(base, keyframe, rows, cols, index, values)
 
 
 def changed(old: Grid | None, new: Grid) -> NDArray[np.int64]:
@@ -132,3 +124,4 @@ def delta_event(layer: Literal["robot", "headset", "global"], seq: int, keyframe
     return SlamMapDelta(layer, seq, keyframe, float(g.x0), float(g.y0), float(g.delta),
                         int(g.rows), int(g.cols), index.astype(np.int64),
                         values.astype(np.int8))
+

@@ -33,7 +33,6 @@ from bus_schema.slam import SlamMapDelta
 from .jisac import COORDINATOR_ID, Coordinator, CoordinatorState, _reject
 from .map_merger import (
     Grid,
-    apply_delta,
     ar_merge,
     changed,
     delta_event,
@@ -125,14 +124,13 @@ class SlamCoordinator(Coordinator):
         src = GridGeometry(d.x0, d.y0, d.delta, d.rows, d.cols)
         try:
             if env.source == m.robot_id:
-                m.robot_src = apply_delta(m.robot_src, d.keyframe, d.rows, d.cols, d.index,
-                                          d.values)
+                m.robot_src = d.fold(m.robot_src)
                 m.robot = paste(m.robot_src, src, m.geometry)
                 return self._merge(m, ar=False)
             if src != m.geometry:
                 return [_reject(env, f"headset grid {src} is not the shared {m.geometry}",
                                 "MapError")]
-            m.headset = apply_delta(m.headset, d.keyframe, d.rows, d.cols, d.index, d.values)
+            m.headset = d.fold(m.headset)
         except ValueError as exc:
             return [_reject(env, str(exc), "MapError")]
         return self._merge(m, ar=True)

@@ -25,12 +25,10 @@ def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
         b = e.body
         if isinstance(b, SlamMapDelta):
             geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
-            if b.keyframe or geoms.get(b.layer) != geom:
-                grids[b.layer] = (b.values.reshape(b.rows, b.cols).copy() if b.keyframe
-                                  else np.full((b.rows, b.cols), -1, np.int8))
+            if geoms.get(b.layer) != geom:  # a recording may start after the keyframe
+                grids[b.layer] = np.full((b.rows, b.cols), -1, np.int8)
                 geoms[b.layer] = geom
-            if not b.keyframe and len(b.index):
-                grids[b.layer].reshape(-1)[b.index] = b.values
+            grids[b.layer] = b.fold(grids[b.layer])
         elif isinstance(b, SlamPose):
             pose = b
     report: dict[str, Any] = {}

@@ -87,12 +87,10 @@ def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     view = _slam(st)
     geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
     layer = view.layers.get(b.layer)
-    if b.keyframe or layer is None or layer.geometry != geom:
-        grid = (b.values.reshape(b.rows, b.cols).copy() if b.keyframe
-                else np.full((b.rows, b.cols), -1, np.int8))
-        layer = view.layers[b.layer] = _Layer(geom, grid, layer.drawn_ns if layer else -(1 << 62))
-    if not b.keyframe and len(b.index):
-        layer.grid.reshape(-1)[b.index] = b.values
+    if layer is None or layer.geometry != geom:  # a recording may start after the keyframe
+        layer = view.layers[b.layer] = _Layer(geom, np.full((b.rows, b.cols), -1, np.int8),
+                                              layer.drawn_ns if layer else -(1 << 62))
+    layer.grid = b.fold(layer.grid)
     if view.geometry is None or (b.layer == "global" and view.geometry != geom
                                  and "global" not in view.placed):
         view.geometry = geom
