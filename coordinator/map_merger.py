@@ -12,7 +12,8 @@ functions on occupancy grids of one geometry (`-1` unknown, `0` free, `100` occu
   erased by the LiDAR, or the robot would run into it).
 
 Also here: folding a map delta into a copy of a grid, pasting a grid of another extent into
-the shared geometry, rasterising edits, and computing the delta between two grids.
+the shared geometry, rasterising edits, and computing the delta between two grids (the
+publishing step the coordinator and the headset share).
 Everything is vectorised numpy; nothing loops over cells.
 """
 
@@ -125,3 +126,18 @@ def delta_event(layer: Literal["robot", "headset", "global"], seq: int, keyframe
                         int(g.rows), int(g.cols), index.astype(np.int64),
                         values.astype(np.int8))
 
+
+def next_delta(layer: Literal["robot", "headset", "global"], seq: int, keyframe_every: int,
+               g: GridGeometry, published: Grid | None, grid: Grid) -> SlamMapDelta | None:
+    """The `seq`-th delta of a layer that brings its subscribers from `published` (what
+    they hold, None before the first delta) to `grid`: a keyframe every
+    `keyframe_every` deltas and first, otherwise the changed cells; None when nothing
+    changed and no keyframe is due."""
+    keyframe = published is None or seq % keyframe_every == 0
+    index = changed(published, grid)
+    if not keyframe and index.size == 0:
+        return None
+    flat = grid.reshape(-1)
+    if keyframe:
+        return delta_event(layer, seq, True, g, np.zeros(0, np.int64), flat.copy())
+    return delta_event(layer, seq, False, g, index, flat[index].copy())

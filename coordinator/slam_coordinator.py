@@ -22,8 +22,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from agents.robot.grid import GridGeometry
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Intervention
@@ -34,10 +32,9 @@ from .jisac import COORDINATOR_ID, Coordinator, CoordinatorState, _reject
 from .map_merger import (
     Grid,
     ar_merge,
-    changed,
-    delta_event,
     edit_cells,
     global_merge,
+    next_delta,
     paste,
     unknown_grid,
 )
@@ -141,15 +138,10 @@ class SlamCoordinator(Coordinator):
             m.ar = ar_merge(m.robot, m.headset, m.edits)
             m.robot_ref = m.robot.copy()
         m.global_map = global_merge(m.ar, m.robot_ref, m.robot)
-        index = changed(m.published, m.global_map)
-        keyframe = m.published is None or m.seq % m.keyframe_every == 0
-        if not keyframe and index.size == 0:
+        ev = next_delta("global", m.seq, m.keyframe_every, m.geometry, m.published,
+                        m.global_map)
+        if ev is None:
             return []
-        flat = m.global_map.reshape(-1)
-        if keyframe:
-            ev = delta_event("global", m.seq, True, m.geometry, np.zeros(0, np.int64), flat.copy())
-        else:
-            ev = delta_event("global", m.seq, False, m.geometry, index, flat[index].copy())
         m.published = m.global_map.copy()
         m.seq += 1
         return [ev]

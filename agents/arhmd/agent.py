@@ -46,7 +46,7 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import HeadsetMapper
 from bus_schema.slam import SlamTruth
-from coordinator.map_merger import changed, delta_event
+from coordinator.map_merger import next_delta
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +71,10 @@ class HeadsetState:
     segments: FloatArray
     seg_texture: FloatArray
     logodds: NDArray[np.int16]
+    #: per ray, constant while the headset is worn: its horizontal share and the slant
+    #: range at which it meets the floor from eye height (inf for a ray that does not)
+    horizontal: FloatArray
+    t_floor: FloatArray
     mapper_on: bool = False
     tracking: bool = True
     pending: str | None = None
@@ -96,6 +100,12 @@ def ray_directions(azimuths: int, elevations_deg: Sequence[float]) -> FloatArray
                     axis=-1).reshape(-1, 3)
 
 
+def floor_ranges(directions: FloatArray, eye_height: float) -> FloatArray:
+    """Slant range at which each ray from eye height meets the floor (inf: never)."""
+    with np.errstate(divide="ignore"):
+        return np.where(directions[:, 2] < 0, -eye_height / directions[:, 2], np.inf)
+
+
 def _segment_distance(p: FloatArray, seg: FloatArray) -> FloatArray:
     a, b = seg[:, 0], seg[:, 1]
     ab = b - a
@@ -119,11 +129,12 @@ class HeadsetAgent:
             tex += [ob.texture] * len(e)
         elevations = config.get("elevations_deg", (-70, -60, -50, -42, -35, -29, -24, -20,
                                                    -16, -12, -8, -4, 0, 6, 14))
+        directions = ray_directions(int(config.get("azimuths", 120)), elevations)
+        eye_height = float(config.get("eye_height", 1.6))
         return HeadsetState(
             agent_id=agent_id, world=world, geometry=g, rng=np.random.default_rng(seed),
-            directions=ray_directions(int(config.get("azimuths", 120)), elevations),
-            range_m=float(config.get("range_m", 4.0)),
-            eye_height=float(config.get("eye_height", 1.6)),
+            directions=directions, range_m=float(config.get("range_m", 4.0)),
+            eye_height=eye_height,
             l_occ=round(float(config.get("l_occ", 0.85)) * 100),
             l_free=round(float(config.get("l_free", -0.4)) * 100),
             publish_every=int(config.get("publish_every", 5)),
@@ -134,6 +145,8 @@ class HeadsetAgent:
             grace_ns=int(float(config.get("grace_s", 4.0)) * 1e9),
             segments=np.concatenate(segs), seg_texture=np.asarray(tex, dtype=np.float64),
             logodds=np.zeros((g.rows, g.cols), dtype=np.int16),
+            horizontal=np.hypot(directions[:, 0], directions[:, 1]),
+            t_floor=floor_ranges(directions, eye_height),
             mapper_on=bool(config.get("mapper_on", False)))
 
     def subscriptions(
@@ -214,9 +227,7 @@ class HeadsetAgent:
         g, d = state.geometry, state.directions
         origin = np.array([pose[0], pose[1], state.eye_height])
         t = state.world.raycast_3d(origin, d, state.range_m / 0.5)  # slant range
-        horiz = np.hypot(d[:, 0], d[:, 1])
-        with np.errstate(divide="ignore"):
-            t_floor = np.where(d[:, 2] < 0, -state.eye_height / d[:, 2], np.inf)
+        horiz, t_floor = state.horizontal, state.t_floor
         hit = np.isfinite(t) & (t < t_floor) & (t * horiz <= state.range_m)
         floor = ~hit & np.isfinite(t_floor) & (t_floor * horiz <= state.range_m)
         lo = state.logodds
@@ -233,14 +244,10 @@ class HeadsetAgent:
 
     def _publish(self, state: HeadsetState) -> list[Event]:
         occ = self.occupancy(state)
-        keyframe = state.published is None or state.seq % state.keyframe_every == 0
-        index = changed(state.published, occ)
-        if not keyframe and index.size == 0:
+        ev = next_delta("headset", state.seq, state.keyframe_every, state.geometry,
+                        state.published, occ)
+        if ev is None:
             return []
-        flat = occ.reshape(-1)
-        ev = delta_event("headset", state.seq, keyframe, state.geometry,
-                         np.zeros(0, np.int64) if keyframe else index,
-                         flat.copy() if keyframe else flat[index].copy())
         state.published = occ
         state.seq += 1
         return [ev]

@@ -1,13 +1,15 @@
 """The one fold of `slam.map_delta` (`bus_schema.slam.fold_map_delta`) on hand-made
-deltas, and the copying `apply_delta` built on it."""
+deltas, the copying `apply_delta` built on it, and the publishing step the coordinator
+and the headset share (`next_delta`): folding what it publishes gives the grid back."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from agents.robot.grid import GridGeometry
 from bus_schema.slam import SlamMapDelta, fold_map_delta
-from coordinator.map_merger import apply_delta
+from coordinator.map_merger import apply_delta, next_delta
 
 U, F, X = -1, 0, 100
 NO_INDEX = np.zeros(0, np.int64)
@@ -61,3 +63,24 @@ def test_apply_delta_folds_onto_a_copy() -> None:
     key = apply_delta(grid, True, 2, 3, NO_INDEX, np.full(6, F, np.int8))
     assert key is not grid and (key == F).all() and (grid == U).all()
 
+
+def test_next_delta_keyframes_changed_cells_and_round_trip() -> None:
+    g = GridGeometry(0.0, 0.0, 0.1, 4, 5)
+    rng = np.random.default_rng(3)
+    published: np.ndarray | None = None
+    folded: np.ndarray | None = None
+    seq = 0
+    for step in range(12):
+        grid = rng.choice(np.array([U, F, X], np.int8), size=(4, 5)) if step % 4 else \
+            (published.copy() if published is not None else np.full((4, 5), U, np.int8))
+        ev = next_delta("headset", seq, 3, g, published, grid)
+        if ev is None:  # nothing changed and no keyframe due
+            assert published is not None and np.array_equal(published, grid) and seq % 3
+            continue
+        assert ev.keyframe == (published is None or seq % 3 == 0) and ev.seq == seq
+        if not ev.keyframe:
+            assert ev.index.tolist() == np.flatnonzero(published != grid).tolist()
+        folded = ev.fold(folded)
+        assert np.array_equal(folded, grid)
+        published, seq = grid.copy(), seq + 1
+    assert seq > 4
