@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.robot.render import occupancy_image
 from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose
 
@@ -33,10 +34,7 @@ def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
             pose = b
     report: dict[str, Any] = {}
     for layer, grid in sorted(grids.items()):
-        img = np.full(grid.shape, 128, np.uint8)
-        img[grid == 0] = 255
-        img[grid >= 50] = 0
-        _save_png(out / f"map-{layer}.png", np.ascontiguousarray(img[::-1]))
+        _save_png(out / f"map-{layer}.png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
         x0, y0, delta, rows, cols = geoms[layer]
         report[layer] = {"rows": rows, "cols": cols, "delta": delta, "x0": x0, "y0": y0,
                          "occupied": int((grid >= 50).sum()), "free": int((grid == 0).sum())}

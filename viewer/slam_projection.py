@@ -18,6 +18,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from agents.robot.render import occupancy_image
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest, Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
@@ -63,10 +64,7 @@ def _pixels(geom: tuple[float, float, float, int, int], xy: np.ndarray[Any, Any]
 def _map_image(grid: np.ndarray[Any, Any], draw_order: float) -> Any:
     import cv2
 
-    img = np.full(grid.shape, 128, np.uint8)  # unknown: grey
-    img[grid == 0] = 255
-    img[grid >= 50] = 0
-    ok, png = cv2.imencode(".png", np.ascontiguousarray(img[::-1]))
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
     assert ok
     return rr.EncodedImage(contents=png.tobytes(), media_type="image/png",
                            draw_order=draw_order, opacity=0.6 if draw_order > 1 else 1.0)

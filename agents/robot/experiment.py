@@ -23,6 +23,7 @@ from agents.robot.config import LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, Odometry, PoseEstimate
 from agents.robot.grid import GridGeometry
 from agents.robot.rbpf import RBPF
+from agents.robot.render import occupancy_image
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -187,9 +188,7 @@ def render_map(result: RunResult, path: Path) -> None:
     import cv2
 
     occ, g = result.occupancy, result.geometry
-    img = np.full((*occ.shape, 3), 128, dtype=np.uint8)
-    img[occ == 0] = 255
-    img[occ == 100] = 0
+    img = np.repeat(occupancy_image(occ)[:, :, None], 3, axis=2)
     if result.truth is not None and result.truth_geometry is not None:
         tg = result.truth_geometry
         rr, cc = np.nonzero(result.truth)
