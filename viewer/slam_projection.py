@@ -23,6 +23,7 @@ from bus_schema import Envelope
 from bus_schema.events import HelpRequest, Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+from coordinator.map_merger import edit_cells
 
 from .projection import ViewState, projects
 
@@ -157,34 +158,30 @@ def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> Non
 
 
 def _edit(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
+    """A map edit as the coordinator applies it: the cells `edit_cells` rasterises
+    (nothing for an edit it rejects as outside the map); a freed region as its box."""
     b = e.body
     if not isinstance(b, Intervention) or not (e.source == "coordinator"
                                                 or b.target == "coordinator"):
         return
     view = _slam(st)
-    if view.geometry is None:
-        return
-    rows = view.geometry[3]
     body = b.body
-    if isinstance(body, SetCells):
-        cells = body.cells.astype(np.float64)
-    elif isinstance(body, DrawLine):
-        n = max(abs(body.r1 - body.r0), abs(body.c1 - body.c0)) + 1
-        cells = np.column_stack([np.linspace(body.r0, body.r1, n),
-                                 np.linspace(body.c0, body.c1, n)])
-    elif isinstance(body, FreeRegion):
+    if view.geometry is None or not isinstance(body, SetCells | DrawLine | FreeRegion):
+        return
+    rows, cols = view.geometry[3], view.geometry[4]
+    cells = edit_cells(body, rows, cols)
+    if isinstance(cells, str):
+        return
+    if isinstance(body, FreeRegion):
         rec.log(f"slam/edits/{b.intervention_id}", rr.Boxes2D(
             mins=[[body.c0, rows - body.r1 - 1]], sizes=[[body.c1 - body.c0 + 1,
                                                           body.r1 - body.r0 + 1]],
             colors=[[255, 0, 255]], labels=["freed"]))
         return
-    else:
-        return
-    px = np.column_stack([cells[:, 1] + 0.5, rows - cells[:, 0] - 0.5])
+    r, c = np.divmod(cells[0], cols)
+    px = np.column_stack([c + 0.5, rows - r - 0.5])
     rec.log(f"slam/edits/{b.intervention_id}", rr.Points2D(px, radii=0.6,
                                                             colors=[[255, 0, 255]]))
-
-
 
 
 def _chain(kind: type, extra: Any) -> None:
