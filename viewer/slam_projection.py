@@ -28,6 +28,8 @@ from coordinator.map_merger import edit_cells
 from .projection import ViewState, projects
 
 REDRAW_NS = 1_000_000_000
+TRACK_PIECE = 128
+"""Segments per logged piece of a trajectory (see `_extend`)."""
 
 
 @dataclass
@@ -38,10 +40,17 @@ class _Layer:
 
 
 @dataclass
+class _Track:
+    points: list[tuple[float, float]] = field(default_factory=list)
+    drawn_in: tuple[float, float, float, int, int] | None = None
+    """The reference geometry its finished pieces were logged in."""
+
+
+@dataclass
 class SlamView:
     layers: dict[str, _Layer] = field(default_factory=dict)
-    track: list[tuple[float, float]] = field(default_factory=list)
-    truth: list[tuple[float, float]] = field(default_factory=list)
+    track: _Track = field(default_factory=_Track)
+    truth: _Track = field(default_factory=_Track)
     geometry: tuple[float, float, float, int, int] | None = None
     """The reference grid (the global map's, else the first seen): pixels of the view."""
     placed: dict[str, tuple[float, float, float, int, int]] = field(default_factory=dict)
@@ -69,6 +78,34 @@ def _map_image(grid: np.ndarray[Any, Any], draw_order: float) -> Any:
     assert ok
     return rr.EncodedImage(contents=png.tobytes(), media_type="image/png",
                            draw_order=draw_order, opacity=0.6 if draw_order > 1 else 1.0)
+
+
+def _extend(rec: rr.RecordingStream, entity: str, track: _Track,
+            geom: tuple[float, float, float, int, int], color: list[int]) -> None:
+    """Log a trajectory whose newest point has just been appended.
+
+    A 2D view shows each entity's latest value, so logging the whole track at every
+    pose would cost the session length squared. The track goes out in pieces of
+    `TRACK_PIECE` segments instead: each finished piece k once, to `entity/k`, and the
+    open one (at most `TRACK_PIECE` points) to `entity`; consecutive pieces share
+    their end point, so at any time the view shows the whole track up to then as one
+    line. When the reference geometry changes, the finished pieces are logged again in
+    its pixels."""
+    xy, p = track.points, TRACK_PIECE
+    finished = (len(xy) - 1) // p
+    if track.drawn_in != geom:
+        track.drawn_in, redo = geom, range(finished)
+    else:
+        redo = range(finished - 1, finished) if finished and (len(xy) - 1) % p == 0 \
+            else range(0)
+    for k in redo:
+        rec.log(f"{entity}/{k}", _strip(geom, xy[k * p:(k + 1) * p + 1], color))
+    rec.log(entity, _strip(geom, xy[finished * p:], color))
+
+
+def _strip(geom: tuple[float, float, float, int, int], xy: list[tuple[float, float]],
+           color: list[int]) -> Any:
+    return rr.LineStrips2D([_pixels(geom, np.array(xy))], colors=[color])
 
 
 def _offset(ref: tuple[float, float, float, int, int],
@@ -109,12 +146,12 @@ def _pose(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     assert isinstance(b, SlamPose)
     view = _slam(st)
     rec.log("slam/n_eff", rr.Scalars(b.n_eff))
-    view.track.append((b.pose[0], b.pose[1]))
+    view.track.points.append((b.pose[0], b.pose[1]))
     if view.geometry is None:
         return
-    px = _pixels(view.geometry, np.array(view.track))
-    rec.log("slam/robot/trajectory", rr.LineStrips2D([px], colors=[[40, 120, 255]]))
-    rec.log("slam/robot/pose", rr.Points2D(px[-1:], radii=3.0, colors=[[40, 120, 255]],
+    _extend(rec, "slam/robot/trajectory", view.track, view.geometry, [40, 120, 255])
+    rec.log("slam/robot/pose", rr.Points2D(_pixels(view.geometry, np.array(b.pose[:2])),
+                                           radii=3.0, colors=[[40, 120, 255]],
                                            labels=["robot (estimate)"]))
     sd = float(np.sqrt(max(b.covariance[0, 0], 0) + max(b.covariance[1, 1], 0)))
     rec.log("slam/robot/spread", rr.Scalars(sd))
@@ -141,11 +178,10 @@ def _truth(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, SlamTruth)
     view = _slam(st)
-    view.truth.append((b.robot[0], b.robot[1]))
+    view.truth.points.append((b.robot[0], b.robot[1]))
     if view.geometry is None:
         return
-    px = _pixels(view.geometry, np.array(view.truth))
-    rec.log("slam/truth/trajectory", rr.LineStrips2D([px], colors=[[60, 200, 60]]))
+    _extend(rec, "slam/truth/trajectory", view.truth, view.geometry, [60, 200, 60])
     hp = _pixels(view.geometry, np.array([b.headset[:2]]))
     rec.log("slam/headset", rr.Points2D(hp, radii=3.0, colors=[[255, 160, 0]],
                                         labels=["headset"]))
