@@ -27,7 +27,7 @@ def _save_png(path: Path, rgb: np.ndarray[Any, Any]) -> None:
 
 
 def fold_puzzles(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
-    from agents.puzzle.render import render_layout
+    from agents.puzzle.render import cluster_layout, render_layout, solution_layout
 
     pieces: dict[str, np.ndarray[Any, Any]] = {}
     clusters: dict[str, PuzzleClusters] = {}
@@ -49,10 +49,8 @@ def fold_puzzles(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
         order = ids[np.argsort(-counts, kind="stable")]
         images = []
         for cid in order:
-            lay = snap.layout[snap.layout[:, 0] == cid][:, 1:].astype(np.int64)
-            lay[:, 1] -= lay[:, 1].min()
-            lay[:, 2] -= lay[:, 2].min()
-            images.append(render_layout(p.astype(np.float32), lay))
+            images.append(render_layout(p.astype(np.float32),
+                                        cluster_layout(snap.layout, int(cid))))
         _save_png(out / f"{agent}-largest-cluster.png", images[0])
         h = max(im.shape[0] for im in images[:12])
         strip = np.concatenate([np.pad(im, ((0, h - im.shape[0]), (0, 4), (0, 0)))
@@ -62,9 +60,8 @@ def fold_puzzles(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
                                "completion": snap.completion, "merges": snap.merges}
         if agent in solved:
             s = solved[agent]
-            ys, xs = np.nonzero(s.grid >= 0)
-            lay = np.column_stack([s.grid[ys, xs], ys, xs, s.turns[ys, xs]]).astype(np.int64)
-            _save_png(out / f"{agent}-solved.png", render_layout(p.astype(np.float32), lay))
+            _save_png(out / f"{agent}-solved.png",
+                      render_layout(p.astype(np.float32), solution_layout(s.grid, s.turns)))
             row["solved"] = True
         report[agent] = row
     return report

@@ -25,6 +25,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from agents.puzzle.render import cluster_layout, solution_layout, tile_layout
 from bus_schema import Envelope
 from bus_schema.events import (
     AgentBye,
@@ -151,22 +152,6 @@ def _describe(body: Any) -> str:
 # ------------------------------------------------------------------ puzzles
 
 
-def _render(pieces: np.ndarray[Any, Any], layout: np.ndarray[Any, Any]) -> np.ndarray[Any, Any]:
-    """layout rows (piece, y, x, turns) -> uint8 image, vectorised over pieces."""
-    p = pieces.shape[1]
-    h, w = int(layout[:, 1].max()) + 1, int(layout[:, 2].max()) + 1
-    img = np.zeros((h * p, w * p, pieces.shape[3]), np.uint8)
-    for t in range(4):
-        sel = layout[layout[:, 3] == t]
-        if len(sel) == 0:
-            continue
-        tiles = np.rot90(pieces[sel[:, 0]], t, axes=(1, 2))
-        ys = (sel[:, 1, None] * p + np.arange(p)[None, :])
-        xs = (sel[:, 2, None] * p + np.arange(p)[None, :])
-        img[ys[:, :, None], xs[:, None, :]] = tiles
-    return img
-
-
 @projects(PuzzleTask)
 def _task(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
@@ -186,11 +171,8 @@ def _clusters(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     rec.log(f"puzzle/{e.source}/completion", rr.Scalars(b.completion))
     if pieces is None or len(b.layout) == 0:
         return
-    sizes = np.bincount(b.layout[:, 0])
-    main = b.layout[b.layout[:, 0] == int(np.argmax(sizes))][:, 1:].astype(np.int64)
-    main[:, 1] -= main[:, 1].min()
-    main[:, 2] -= main[:, 2].min()
-    rec.log(f"puzzle/{e.source}/assembly", _image(_render(pieces, main)))
+    main = cluster_layout(b.layout, int(np.argmax(np.bincount(b.layout[:, 0]))))
+    rec.log(f"puzzle/{e.source}/assembly", _image(tile_layout(pieces, main)))
 
 
 def _review(rec: rr.RecordingStream, st: ViewState, b: HelpRequest) -> None:
@@ -201,7 +183,7 @@ def _review(rec: rr.RecordingStream, st: ViewState, b: HelpRequest) -> None:
     layout = layout.astype(np.int64)
     p = pieces.shape[1]
     base = f"puzzle/{b.requester}/review"
-    rec.log(base, _image(_render(pieces, layout)))
+    rec.log(base, _image(tile_layout(pieces, layout)))
     if b.task == "merge_approval":
         where = b.payload.get("location", {})
         mins = [[x * p, y * p] for y, x in where.values()]
@@ -221,9 +203,8 @@ def _solved(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     pieces = st.pieces.get(e.source)
     if pieces is None:
         return
-    ys, xs = np.nonzero(b.grid >= 0)
-    layout = np.column_stack([b.grid[ys, xs], ys, xs, b.turns[ys, xs]]).astype(np.int64)
-    rec.log(f"puzzle/{e.source}/solved", _image(_render(pieces, layout)))
+    rec.log(f"puzzle/{e.source}/solved",
+            _image(tile_layout(pieces, solution_layout(b.grid, b.turns))))
     _text(rec, f"{e.source} solved its puzzle: {b.merges} merges, {b.requests} requests")
 
 
