@@ -174,22 +174,30 @@ class World:
 
     def truth_grid(self, delta: float = 0.05, margin: float = 1.0, z: float | None = None,
                    see_glass: bool = True) -> tuple[NDArray[np.bool_], GridGeometry]:
-        """Occupied cells of the obstacle faces (plan view), in the world frame.
+        """Occupied cells of the obstacle faces (plan view), in the world frame, on a grid
+        covering the world with ``margin`` to spare (`faces_in` on that grid).
 
         Default: every obstacle at every height, glass included (the true floor plan).
         ``z`` / ``see_glass=False`` give what a LiDAR at height ``z`` can see.
         """
         x0, y0, x1, y1 = self.bounds
         g = GridGeometry.covering(x0 - margin, y0 - margin, x1 + margin, y1 + margin, delta)
+        return self.faces_in(g, z, see_glass), g
+
+    def faces_in(self, g: GridGeometry, z: float | None = None, see_glass: bool = True
+                 ) -> NDArray[np.bool_]:
+        """The cells of grid ``g`` an obstacle face crosses (faces outside ``g`` are cut
+        off); ``z`` and ``see_glass`` as in `truth_grid`."""
         grid = np.zeros((g.rows, g.cols), dtype=bool)
         seg = self._seg[self._select(z, see_glass)]
         if len(seg):
             start = g.to_cells(seg[:, 0, :])
             end = g.to_cells(seg[:, 1, :])
             cols, rows, _ = trace_rays(start, end)
-            grid[rows, cols] = True
-            grid[end[:, 1], end[:, 0]] = True
-        return grid, g
+            cols, rows = np.r_[cols, end[:, 0]], np.r_[rows, end[:, 1]]
+            ok = (rows >= 0) & (rows < g.rows) & (cols >= 0) & (cols < g.cols)
+            grid[rows[ok], cols[ok]] = True
+        return grid
 
 
 def _point_in_polygon(pts: FloatArray, poly: FloatArray) -> NDArray[np.bool_]:

@@ -1,0 +1,34 @@
+"""`World.faces_in`: the obstacle faces rasterised into a given grid, the one routine
+behind `World.truth_grid` and the simulated supervisor's floor plan."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agents.robot.grid import GridGeometry
+from agents.sim.scenarios import scenario
+from agents.supervisor.slam_sim import truth_cells
+from coordinator.slam_session import ARENA_GEOMETRY, LOOP_GEOMETRY
+
+
+def test_faces_in_a_covering_grid_is_the_truth_grid_and_a_smaller_grid_cuts_them() -> None:
+    world = scenario("arena").world
+    grid, g = world.truth_grid(0.05)
+    assert grid.sum() > 100 and np.array_equal(world.faces_in(g), grid)
+    # a grid over the lower-left quarter only: the same cells there, nothing wraps round
+    part = GridGeometry(g.x0, g.y0, g.delta, g.rows // 2, g.cols // 2)
+    assert np.array_equal(world.faces_in(part), grid[:part.rows, :part.cols])
+    lidar, _ = world.truth_grid(0.05, z=0.3, see_glass=False)
+    assert np.array_equal(world.faces_in(g, z=0.3, see_glass=False), lidar)
+    assert lidar.sum() < grid.sum()
+
+
+@pytest.mark.parametrize("world, shared", [("arena", ARENA_GEOMETRY), ("loop", LOOP_GEOMETRY)])
+def test_faces_in_the_shared_grid_is_the_supervisors_floor_plan(
+        world: str, shared: dict[str, Any]) -> None:
+    g = GridGeometry(**shared)
+    plan = scenario(world).world.faces_in(g)
+    assert plan.any() and np.array_equal(plan, truth_cells({"scenario": world}, g))
