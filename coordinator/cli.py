@@ -61,6 +61,59 @@ def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
                      connect=tuple(connect or ()))
 
 
+def _recording(path: Path, *, note_truncation: bool = True) -> None:
+    """A recording given on the command line must be an MCAP file; one that its recorder
+    did not finish is read up to its last complete chunk, and the user is told so."""
+    from recorder.reader import MAGIC
+
+    if path.is_dir():
+        raise _fail(f"{path} is a directory, not a recording (give its session.mcap)")
+    if not path.is_file():
+        raise _fail(f"{path}: no such file")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MAGIC))
+            f.seek(max(0, path.stat().st_size - len(MAGIC)))
+            tail = f.read(len(MAGIC))
+    except OSError as exc:
+        raise _fail(f"cannot read {path}: {exc.strerror}") from None
+    if head != MAGIC:
+        raise _fail(f"{path} is not an MCAP recording" + ("" if head else " (it is empty)"))
+    if note_truncation and (tail != MAGIC or path.stat().st_size < 2 * len(MAGIC)):
+        typer.secho(f"note: {path} ends early (its recorder did not finish it); reading up to "
+                    f"its last complete chunk. `jisa recover {path} -o FIXED.mcap` writes a "
+                    "complete copy.", fg=typer.colors.YELLOW, err=True)
+
+
+def _output_file(path: Path, flag: str) -> None:
+    """Fail before the work, not after it, when an output file cannot be written."""
+    if path.is_dir():
+        raise _fail(f"{flag} {path} is a directory; give a file name")
+    if not path.parent.is_dir():
+        raise _fail(f"{flag} {path}: no such directory {path.parent}")
+    existed = path.exists()
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise _fail(f"{flag} {path}: cannot write it ({exc.strerror})") from None
+    if not existed:
+        path.unlink()
+
+
+def _output_dir(path: Path, flag: str) -> None:
+    """Create an output directory up front, with a one-line error if it cannot be."""
+    if path.exists() and not path.is_dir():
+        raise _fail(f"{flag} {path} exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".jisa-write-probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise _fail(f"{flag} {path}: cannot write there ({exc.strerror})") from None
+
+
 _BULKY = frozenset({"agents", "recorder", "events_by_kind", "placement", "mcap_complete"})
 
 
@@ -93,7 +146,8 @@ def _sigterm_interrupts() -> None:
 
 @app.command()
 def launch(
-    scenario: Annotated[str, typer.Option(help="Scenario name (see --list).")] = "",
+    scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
+                        ] = "",
     out: Annotated[Path | None, typer.Option(help="Output directory (default "
                                              "runs/<session-id>).")] = None,
     seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
@@ -125,9 +179,11 @@ def launch(
     from coordinator.scenarios import DEFAULT_SCENARIO, SCENARIOS, get_scenario
 
     if list_scenarios:
+        width = max(len(n) for n in SCENARIOS)
         for name in sorted(SCENARIOS):
             sc = SCENARIOS[name]()
-            typer.echo(f"{name:12s} {sc.description}")
+            default = " (default)" if name == DEFAULT_SCENARIO else ""
+            typer.echo(f"{name:{width}s}  {sc.description}{default}")
         return
     name = scenario or DEFAULT_SCENARIO
     if supervisor not in ("sim", "console"):
@@ -148,12 +204,17 @@ def launch(
             else a for a in sc.agents))
     if seed < 0:
         raise _fail("--seed must be >= 0")
+    if sim_seconds is not None and not sim_seconds > 0:
+        raise _fail(f"--sim-seconds must be > 0, not {sim_seconds:g}")
+    if rate is not None and not rate >= 0:
+        raise _fail(f"--rate must be >= 0 (0 = as fast as possible), not {rate:g}")
     sid = session_id or default_session_id(name, seed)
     try:
         validate_session_id(sid)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     out_dir = out or Path("runs") / sid
+    _output_dir(out_dir, "--out")
     _sigterm_interrupts()
     live = None
     if rerun:
@@ -262,10 +323,22 @@ def record(
     mode: Mode = "peer",
 ) -> None:
     """Record every event of a session to MCAP until SIGTERM/SIGINT."""
+    meta: dict[str, Any] = {}
+    if metadata is not None:
+        try:
+            meta = json.loads(metadata.read_text())
+        except OSError as exc:
+            raise _fail(f"--metadata {metadata}: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise _fail(f"--metadata {metadata} is not JSON: {exc}") from None
+        if not isinstance(meta, dict):
+            raise _fail(f"--metadata {metadata} must hold a JSON object")
+    _output_file(out, "--out")
+    if stats is not None:
+        _output_file(stats, "--stats")
     _stack_dumps_on_sigusr1()
     from recorder.node import Recorder, run_recorder
 
-    meta = json.loads(metadata.read_text()) if metadata else {}
     st = run_recorder(Recorder(session, out, _bus(mode, connect, listen), metadata=meta,
                                stats_path=stats))
     typer.echo(json.dumps(st.to_json()), err=True)
@@ -280,20 +353,24 @@ def recover(
     """Turn an unfinished MCAP file into a complete, indexed one."""
     from recorder.recover import recover as do_recover
 
-    if not broken.is_file():
-        raise _fail(f"{broken} is not a file")
+    _recording(broken, note_truncation=False)
+    if out.exists() and out.resolve() == broken.resolve():
+        raise _fail("recover writes a new file: the output must differ from the input")
+    _output_file(out, "-o")
     try:
         report = do_recover(broken, out)
     except ValueError as exc:
         raise _fail(str(exc)) from None
-    state = "was already complete" if report.was_complete else f"ended early ({report.stopped_at})"
+    state = ("was already complete" if report.was_complete
+             else f"ended early ({report.stopped_at}); everything before the cut is kept")
     typer.echo(f"saved {report.messages} events on {report.channels} channels to {out}; "
                f"the input {state}")
 
 
 @app.command()
 def router(
-    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint to listen on.")
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint to listen on "
+                                                     "(repeatable; default tcp/0.0.0.0:7447).")
                       ] = None,
 ) -> None:
     """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions."""
@@ -336,10 +413,11 @@ def replay(
 ) -> None:
     """Deterministic replay of a recording: --verify compares byte for byte, --publish
     plays it back on the bus."""
-    if not recording.is_file():
-        raise _fail(f"{recording} is not a file")
     if verify == publish:
         raise _fail("say what to do: --verify or --publish")
+    _recording(recording)
+    if json_out is not None:
+        _output_file(json_out, "--json")
     if verify:
         from recorder.replay_cli import run_verify
 
@@ -363,8 +441,11 @@ def inspect(
     """Print what a recording contains; with --out, write the state at --at."""
     from recorder.replay_cli import run_inspect
 
-    if not recording.is_file():
-        raise _fail(f"{recording} is not a file")
+    _recording(recording)
+    if at is not None and not at >= 0:
+        raise _fail(f"--at must be >= 0 (simulated seconds), not {at:g}")
+    if out is not None:
+        _output_dir(out, "--out")
     raise typer.Exit(run_inspect(recording, at, out))
 
 
@@ -389,6 +470,8 @@ def view(
 
     if out is not None and out.suffix != ".rrd":
         raise _fail("the output file must end in .rrd")
+    if out is not None:
+        _output_file(out, "-o")
     if live is not None:
         from viewer.live import run_live
 
@@ -401,10 +484,11 @@ def view(
         return
     from viewer.rrd import convert
 
-    if recording is None or not recording.is_file():
-        raise _fail(f"{recording} is not a file")
+    if recording is None:
+        raise _fail("give a recording (SESSION.mcap) and -o FILE.rrd, or --live SESSION")
     if out is None:
         raise _fail("give -o FILE.rrd")
+    _recording(recording)
     t = time.perf_counter()
     n = convert(recording, out)
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
@@ -425,8 +509,12 @@ def bench_bus(
     an echo responder, each its own process."""
     from coordinator.bench_bus import print_table, run_bench
 
-    if events < 1 or publishers < 1 or size < 16:
-        raise _fail("need --events >= 1, --publishers >= 1, --size >= 16")
+    if events < 1 or publishers < 1 or size < 16 or rtt_samples < 0:
+        raise _fail("need --events >= 1, --publishers >= 1, --size >= 16, --rtt-samples >= 0")
+    if json_out is not None:
+        _output_file(json_out, "--json")
+    if out is not None:
+        _output_dir(out, "--out")
     result = run_bench(events, publishers, size, rtt_samples, out)
     print_table(result)
     if json_out:

@@ -428,20 +428,26 @@ class Launcher:
 
     def _summary(self, ok: bool, reason: str, mcap_path: Path, sim_ns: int,
                  wall_s: float) -> dict[str, Any]:
-        from recorder.reader import scan
+        from recorder.reader import NotMcapError, scan
 
         stats_path = self.out_dir / "recorder-stats.json"
         rec_stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
         by_kind: Counter[str] = Counter()
         complete = False
+        readable = False
         if mcap_path.exists():
-            raw = scan(mcap_path)
-            complete = raw.complete
-            kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
-            for m in raw.messages:
-                by_kind[kinds.get(m.channel_id, "?")] += 1
+            try:  # a recorder that died at once may leave an empty file
+                raw = scan(mcap_path)
+                readable = True
+            except NotMcapError:
+                raw = None
+            if raw is not None:
+                complete = raw.complete
+                kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
+                for m in raw.messages:
+                    by_kind[kinds.get(m.channel_id, "?")] += 1
         extra: dict[str, Any] = {}
-        if self.scenario.summarize is not None and mcap_path.exists():
+        if self.scenario.summarize is not None and readable:
             from recorder.reader import read_envelopes
 
             try:

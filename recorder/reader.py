@@ -39,10 +39,24 @@ class RawRecords:
     error: str = ""
 
 
+MAGIC = b"\x89MCAP0\r\n"
+
+
+class NotMcapError(ValueError):
+    """The file does not start with the MCAP magic: not a recording at all (as opposed
+    to a recording cut short, which `scan` reads up to the cut)."""
+
+
 def scan(path: str | Path) -> RawRecords:
-    """Every record a sequential pass can read, stopping cleanly at a truncation."""
+    """Every record a sequential pass can read, stopping cleanly at a truncation.
+    Raises `NotMcapError` for a file that is not MCAP."""
     out = RawRecords({}, {}, [], [], complete=False)
     with open(path, "rb") as f:
+        head = f.read(len(MAGIC))
+        if head != MAGIC:
+            raise NotMcapError(f"{path} is not an MCAP file"
+                               + (" (it is empty)" if not head else ""))
+        f.seek(0)
         try:
             for record in StreamReader(f, skip_magic=False).records:
                 if isinstance(record, Schema):
@@ -55,7 +69,7 @@ def scan(path: str | Path) -> RawRecords:
                     out.metadata.append(record)
             out.complete = True
         except Exception as exc:  # mcap raises several types at a torn end
-            out.error = f"{type(exc).__name__}: {exc}"
+            out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
     return out
 
 

@@ -76,6 +76,10 @@ class VerifyReport:
     code_version_mismatch: dict[str, str]
     events: int
     session_wall_s: float
+    unknown: list[str] = field(default_factory=list)
+    """Agents asked for (`only`) that the recording does not hold."""
+    sources: list[str] = field(default_factory=list)
+    """Every source in the recording."""
 
     @property
     def ok(self) -> bool:
@@ -152,8 +156,15 @@ def replay_agent(hello: Envelope, outputs: Sequence[Envelope],
             return rep
     if queued:
         last = outputs[-1] if outputs else hello
-        diverge(last, f"replay produced {len(queued)} more outputs than were recorded, first "
-                f"{type(queued[0]).__name__}")
+        if isinstance(last.body, AgentBye):
+            diverge(last, f"replay produced {len(queued)} more outputs than were recorded, "
+                    f"first {type(queued[0]).__name__}")
+        else:
+            # No agent.bye: the recording ends while the agent ran (its recorder was
+            # killed, or the file was cut), so the rest of its last step's outputs were
+            # never written. Nothing recorded to compare them with: not a divergence.
+            rep.note = (f"the recording ends while it ran: {len(queued)} output(s) of its "
+                        "last step are not in the file")
     rep.replay_cpu_s = time.process_time() - t0
     return rep
 
@@ -167,6 +178,7 @@ def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
         by_source.setdefault(e.source, []).append(e)
     agents, skipped, mismatch = [], {}, {}
     current = code_version()
+    unknown = sorted(only - set(by_source)) if only is not None else []
     for source, outs in sorted(by_source.items()):
         if only is not None and source not in only:
             continue
@@ -187,7 +199,8 @@ def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
         if hello.body.code_version != current:
             mismatch[source] = hello.body.code_version
         agents.append(replay_agent(hello, [e for e in outs if e.seq > hello.seq], index))
-    return VerifyReport(agents, skipped, mismatch, len(events), wall_span_s)
+    return VerifyReport(agents, skipped, mismatch, len(events), wall_span_s, unknown,
+                        sorted(by_source))
 
 
 def verify(path: str | Path, only: set[str] | None = None) -> VerifyReport:

@@ -19,10 +19,15 @@ from .replay import verify
 
 def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
     console = Console()
+    errors = Console(stderr=True)
     try:
         report = verify(path, only)
     except BusSchemaError as exc:
-        console.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        errors.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        return 2
+    if report.unknown:
+        errors.print(f"[red]error:[/red] no agent {', '.join(map(repr, report.unknown))} in the "
+                      f"recording (it holds: {', '.join(report.sources) or 'nothing'})")
         return 2
     if report.code_version_mismatch:
         versions = sorted(set(report.code_version_mismatch.values()))
@@ -40,6 +45,9 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
     console.print(t)
     for source, why in sorted(report.skipped.items()):
         console.print(f"  not replayed: {source}: {why}")
+    for a in report.agents:
+        if a.note:
+            console.print(f"  note: {a.agent}: {a.note}")
     replay_cpu = sum(a.replay_cpu_s for a in report.agents)
     agents_cpu = sum(a.recorded_cpu_s for a in report.agents)
     wall = report.session_wall_s
@@ -62,7 +70,7 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
             "skipped": report.skipped,
         }, indent=2))
     if not report.agents:
-        console.print("[red]nothing to verify:[/red] the recording holds no replayable agent")
+        errors.print("[red]nothing to verify:[/red] the recording holds no replayable agent")
         return 1
     console.print("[green]no divergence[/green]" if report.ok
                   else f"[red]{len(report.divergences)} divergence(s)[/red]")
@@ -74,7 +82,8 @@ def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
     try:
         events = [r.envelope for r in iter_recorded(path)]
     except BusSchemaError as exc:
-        console.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        Console(stderr=True).print(
+            f"[red]error:[/red] the recording holds an unreadable event: {exc}")
         return 2
     if at is not None:
         events = [e for e in events if e.stamp_ns <= at * 1e9]

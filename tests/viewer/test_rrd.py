@@ -62,7 +62,7 @@ def test_view_rejects_bad_arguments(tmp_path: Path) -> None:
     res = subprocess.run(cli_command("view", str(tmp_path / "nope.mcap"), "-o",
                                      str(tmp_path / "x.rrd")), capture_output=True, text=True,
                          timeout=60)
-    assert res.returncode == 2 and "is not a file" in res.stderr
+    assert res.returncode == 2 and "no such file" in res.stderr
 
 
 def test_live_projection_of_a_running_session(tmp_path: Path) -> None:

@@ -1,0 +1,136 @@
+"""A user's mistakes on the command line get one line that says what is wrong and a
+non-zero exit, before any long work starts: never a traceback, never a silent success."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from coordinator.cli import app
+from recorder.reader import NotMcapError, read_envelopes, scan
+from recorder.replay import verify_events
+
+GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "load-session.mcap"
+runner = CliRunner()
+
+
+def _run(*args: str) -> tuple[int, str]:
+    res = runner.invoke(app, list(args))
+    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+    return res.exit_code, res.stderr
+
+
+@pytest.fixture()
+def files(tmp_path: Path) -> dict[str, Path]:
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a recording\n")
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(GOLDEN.read_bytes()[: GOLDEN.stat().st_size // 2])
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    return {"text": text, "empty": empty, "cut": cut, "dir": tmp_path, "file": a_file,
+            "missing": tmp_path / "nope.mcap"}
+
+
+@pytest.mark.parametrize("command", [["inspect"], ["replay", "--verify"], ["recover", "-o"],
+                                     ["view", "-o"]])
+@pytest.mark.parametrize(("which", "message"), [
+    ("text", "is not an MCAP recording"),
+    ("empty", "is not an MCAP recording (it is empty)"),
+    ("dir", "is a directory, not a recording"),
+    ("missing", "no such file"),
+])
+def test_a_file_that_is_not_a_recording_is_refused(
+        files: dict[str, Path], tmp_path: Path, command: list[str], which: str,
+        message: str) -> None:
+    args = [command[0], str(files[which]), *command[1:]]
+    if command[-1] == "-o":
+        args.append(str(tmp_path / ("out.rrd" if command[0] == "view" else "out.mcap")))
+    code, err = _run(*args)
+    assert code == 2 and message in err, err
+
+
+def test_scan_refuses_a_file_that_is_not_mcap(files: dict[str, Path]) -> None:
+    with pytest.raises(NotMcapError):
+        scan(files["text"])
+    assert not scan(files["cut"]).complete  # a cut recording is read, not refused
+
+
+def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: Path) -> None:
+    code, err = _run("inspect", str(files["cut"]))
+    assert code == 0 and "ends early" in err and "jisa recover" in err
+    code, err = _run("inspect", str(GOLDEN))
+    assert code == 0 and "ends early" not in err
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["launch", "--rate", "-1"], "--rate must be >= 0"),
+    (["launch", "--sim-seconds", "0"], "--sim-seconds must be > 0"),
+    (["launch", "--scenario", "load", "--out", "{file}"], "exists and is not a directory"),
+    (["launch", "--scenario", "load", "--out", "{file}/sub"], "cannot write there"),
+    (["inspect", str(GOLDEN), "--out", "{file}"], "exists and is not a directory"),
+    (["inspect", str(GOLDEN), "--at", "-1"], "--at must be >= 0"),
+    (["replay", str(GOLDEN), "--verify", "--json", "{dir}"], "is a directory"),
+    (["replay", str(GOLDEN), "--verify", "--agent", "nobody"], "no agent 'nobody'"),
+    (["view", str(GOLDEN), "-o", "{dir}/no/such/dir.rrd"], "no such directory"),
+    (["recover", str(GOLDEN), "-o", "{dir}"], "is a directory"),
+    (["record", "--session", "s", "--out", "{dir}/r.mcap", "--metadata", "{dir}/nope.json"],
+     "--metadata"),
+    (["bench", "bus", "--rtt-samples", "-1"], "--rtt-samples >= 0"),
+    (["bench", "bus", "--out", "{file}"], "exists and is not a directory"),
+    (["bench", "bus", "--json", "{dir}"], "is a directory"),
+])
+def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
+                                            message: str) -> None:
+    args = [a.format(file=files["file"], dir=files["dir"]) for a in args]
+    code, err = _run(*args)
+    assert code == 2 and message in err, err
+    assert "Traceback" not in err
+
+
+def test_recover_reports_the_cut_and_keeps_what_was_before(files: dict[str, Path],
+                                                           tmp_path: Path) -> None:
+    out = tmp_path / "fixed.mcap"
+    res = runner.invoke(app, ["recover", str(files["cut"]), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "ended early" in res.stdout and "EndOfFile: )" not in res.stdout
+    assert scan(out).complete and 0 < len(read_envelopes(out)) < len(read_envelopes(GOLDEN))
+
+
+def test_launch_list_names_the_default_in_aligned_columns() -> None:
+    res = runner.invoke(app, ["launch", "--list"])
+    assert res.exit_code == 0
+    lines = res.stdout.splitlines()
+    starts = {len(line) - len(line.split(None, 1)[1]) for line in lines}
+    assert len(starts) == 1, lines  # every description starts in the same column
+    assert any(line.startswith("full ") and line.endswith("(default)") for line in lines)
+
+
+def test_a_recording_cut_mid_step_is_no_divergence() -> None:
+    """A recording whose recorder died mid-step lacks the end of that step's outputs and
+    the agent's bye: replay produces those outputs, but there is nothing to compare."""
+    events = read_envelopes(GOLDEN)
+    load1 = sorted((e for e in events if e.source == "load1"), key=lambda e: e.seq)
+    assert load1[-1].kind == "agent.bye" and load1[-2].kind == load1[-3].kind == "load.sample"
+    assert not load1[-2].causes  # the last two samples came out of one step
+    cut = [e for e in events if e.id not in {load1[-1].id, load1[-2].id}]
+    report = verify_events(cut, only={"load1"})
+    assert report.ok, [d.describe() for d in report.divergences]
+    assert "not in the file" in report.agents[0].note
+    # With its bye recorded, a missing output is a divergence.
+    cut = [e for e in events if e.id != load1[-2].id]
+    report = verify_events(cut, only={"load1"})
+    assert not report.ok
+
+
+def test_replay_verify_of_a_cut_recording_passes_with_a_note(files: dict[str, Path],
+                                                             tmp_path: Path) -> None:
+    shutil.copy(files["cut"], tmp_path / "copy.mcap")
+    res = runner.invoke(app, ["replay", str(tmp_path / "copy.mcap"), "--verify"])
+    assert "ends early" in res.stderr
+    assert res.exit_code == 0, res.output
