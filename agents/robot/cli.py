@@ -31,11 +31,33 @@ def _write_json(path: Path, payload: Any) -> None:
         raise _fail(f"cannot write {path}: {exc.strerror}") from None
 
 
+def _check_output(path: Path, flag: str, image: bool = False) -> None:
+    """Refuse an output that cannot be written before the run, not after it."""
+    if path.is_dir():
+        raise _fail(f"{flag} {path} is a directory; give a file name")
+    if image:
+        import cv2
+
+        if not cv2.haveImageWriter(str(path)):
+            raise _fail(f"{flag} {path}: no image format for the extension "
+                        f"{path.suffix or '(none)'}; use .png")
+    existed = path.exists()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise _fail(f"{flag} {path}: cannot write it ({exc.strerror})") from None
+    if not existed:
+        path.unlink()
+
+
 @app.command("run")
 def run(
     log: Annotated[Path | None, typer.Argument(help="CARMEN log (plain or .gz)")] = None,
     scenario: Annotated[str | None, typer.Option(help="simulated world: arena | loop")] = None,
-    particles: Annotated[int, typer.Option(min=1, max=2000)] = 30,
+    particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
+                         ] = 30,
     laser_range: Annotated[str | None, typer.Option(
         help="paper's laser range set A|B|C (default: C on scenarios, GMapping's 80 m on logs)",
     )] = None,
@@ -56,6 +78,16 @@ def run(
         raise _fail("give either a LOG file or --scenario NAME (not both)")
     if laser_range is not None and laser_range not in ("A", "B", "C"):
         raise _fail(f"--laser-range must be A, B or C, not {laser_range!r}")
+    if seed < 0 or noise_seed < 0:
+        raise _fail("--seed and --noise-seed must be >= 0")
+    if log is not None and log.is_dir():
+        raise _fail(f"{log} is a directory; give a CARMEN log file")
+    if log is not None and not log.is_file():
+        raise _fail(f"no such log file: {log}")
+    if json_out is not None:
+        _check_output(json_out, "--json")
+    if map_png is not None:
+        _check_output(map_png, "--map", image=True)
     console = Console(stderr=True)
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console,
@@ -67,8 +99,6 @@ def run(
 
         try:
             if log is not None:
-                if not log.is_file():
-                    raise _fail(f"no such log file: {log}")
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress)
             else:
@@ -112,9 +142,12 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
         counts = [int(p) for p in particles.split(",") if p.strip()]
     except ValueError:
         raise _fail("--particles takes comma-separated integers") from None
+    if not counts or any(c < 1 for c in counts):
+        raise _fail("--particles takes positive integers")
     sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
-    if any(s not in ("A", "B", "C") for s in sets):
+    if not sets or any(s not in ("A", "B", "C") for s in sets):
         raise _fail("--laser-ranges takes A, B and/or C")
+    _check_output(json_out, "--json")
     rows = []
     with Progress(console=Console(stderr=True), transient=True) as progress:
         task = progress.add_task("sessions", total=len(sets) * len(counts) * len(modes) * seeds)
@@ -154,8 +187,10 @@ def bench(
     laser_ranges: Annotated[str, typer.Option(help="comma-separated sets")] = "A,B,C",
     seeds: Annotated[int, typer.Option(min=1, help="runs per set")] = 3,
     scenario: Annotated[str, typer.Option(help="simulated world")] = "loop",
-    log: Annotated[Path | None, typer.Option(help="CARMEN log to add (default: shared "
-                                                  "Freiburg log if present)")] = None,
+    log: Annotated[Path | None, typer.Option(help=f"CARMEN log to add, run with 30 particles "
+                                                  f"(default: {FREIBURG} in the SLAM data "
+                                                  "directory, $JISA_SLAM_DATA, if present)")
+                   ] = None,
     speed_particles: Annotated[str, typer.Option(
         help="particle counts for the speed rows (3 runs each, laser set C)")] = "30,100",
     json_out: Annotated[Path, typer.Option("--json", help="write all runs here")] = Path(
@@ -182,8 +217,12 @@ def bench(
     except ValueError:
         raise _fail("--particles and --speed-particles take comma-separated integers") from None
     sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
-    if not counts or any(c < 1 for c in counts) or any(s not in ("A", "B", "C") for s in sets):
+    if (not counts or any(c < 1 for c in counts) or any(c < 1 for c in speed_counts)
+            or not sets or any(s not in ("A", "B", "C") for s in sets)):
         raise _fail("particles must be positive integers and laser ranges among A, B, C")
+    if log is not None and not log.is_file():
+        raise _fail(f"no such log file: {log}")
+    _check_output(json_out, "--json")
     try:
         sc = make_scenario(scenario)
     except ValueError as exc:

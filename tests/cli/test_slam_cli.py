@@ -1,0 +1,47 @@
+"""`jisa slam run` and `jisa bench slam`: bad arguments are refused with one line, before
+the filter runs; a short run writes the figures and the map it was asked for."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from coordinator.cli import app
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["slam", "run", "--scenario", "arena", "--seed", "-1"], "must be >= 0"),
+    (["slam", "run", "--scenario", "arena", "--map", "{dir}"], "is a directory"),
+    (["slam", "run", "--scenario", "arena", "--map", "{dir}/map.txt"], "no image format"),
+    (["slam", "run", "--scenario", "arena", "--json", "{dir}"], "is a directory"),
+    (["slam", "run", "--scenario", "arena", "--json", "{file}/x.json"], "cannot write it"),
+    (["slam", "run", "{dir}"], "is a directory; give a CARMEN log"),
+    (["slam", "run", "{dir}/nope.log"], "no such log file"),
+    (["bench", "slam", "--mode", "autonomous", "--particles", "0"], "positive integers"),
+    (["bench", "slam", "--speed-particles", "0"], "positive integers"),
+    (["bench", "slam", "--json", "{dir}"], "is a directory"),
+    (["bench", "slam", "--log", "{dir}/nope.log"], "no such log file"),
+])
+def test_bad_arguments_are_refused_before_the_run(tmp_path: Path, args: list[str],
+                                                  message: str) -> None:
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    args = [a.format(dir=tmp_path, file=a_file) for a in args]
+    res = runner.invoke(app, args)
+    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+    assert res.exit_code == 2 and message in res.stderr, res.output
+    assert list(tmp_path.iterdir()) == [a_file]  # nothing written, no probe left behind
+
+
+def test_a_short_run_writes_its_figures_and_map(tmp_path: Path) -> None:
+    figures, png = tmp_path / "out" / "f.json", tmp_path / "out" / "map.png"
+    res = runner.invoke(app, ["slam", "run", "--scenario", "arena", "--particles", "3",
+                              "--max-scans", "8", "--json", str(figures), "--map", str(png)])
+    assert res.exit_code == 0, res.output
+    assert json.loads(figures.read_text())["scans"] == 8
+    assert png.read_bytes()[:4] == b"\x89PNG"
