@@ -114,6 +114,14 @@ def solve(
 ) -> None:
     """Solve one puzzle autonomously and print its accuracy."""
     size = _parse_resize(resize)
+    if out is not None:
+        from agents.puzzle.errors import PuzzleInputError
+        from agents.puzzle.io import check_writable_image
+
+        try:
+            check_writable_image(out)
+        except PuzzleInputError as exc:
+            raise _fail(str(exc)) from None
     record, puzzle, solution = _run(image, piece_size, seed, size)
     record = {"image": image, "seed": seed, "mode": "autonomous", **record}
     if out is not None:
@@ -140,7 +148,8 @@ def bench(
     ] = None,
     piece_size: PieceSize = 28,
     seeds: Annotated[int, typer.Option(help="Seeds per image (0..K-1).")] = 1,
-    mode: Annotated[list[str] | None, typer.Option(help="Solver mode (repeatable).")] = None,
+    mode: Annotated[list[str] | None, typer.Option(
+        help="autonomous (default), sc or jisa; repeatable, to compare them")] = None,
     skimage: Annotated[bool, typer.Option(help="Add all scikit-image photographs.")] = False,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
     resize: Annotated[

@@ -15,6 +15,8 @@ def load_image(path: str | Path) -> NDArray[np.generic]:
     import cv2
 
     p = Path(path)
+    if p.is_dir():
+        raise PuzzleInputError(f"{p} is a directory, not an image")
     if not p.is_file():
         raise PuzzleInputError(f"{p}: no such file")
     data = np.fromfile(p, dtype=np.uint8)
@@ -37,9 +39,24 @@ def save_image(path: str | Path, rgb: NDArray[np.uint8]) -> None:
     import cv2
 
     p = Path(path)
+    check_writable_image(p)
     try:
         ok = cv2.imwrite(str(p), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     except cv2.error:
         ok = False
     if not ok:
         raise PuzzleInputError(f"{p}: cannot write the image (check the directory and extension)")
+
+
+def check_writable_image(path: str | Path) -> None:
+    """Say precisely why an image cannot be written there, before any work is done."""
+    import cv2
+
+    p = Path(path)
+    if p.is_dir():
+        raise PuzzleInputError(f"{p}: cannot write the image: it is a directory")
+    if not p.parent.is_dir():
+        raise PuzzleInputError(f"{p}: cannot write the image: no such directory {p.parent}")
+    if not cv2.haveImageWriter(str(p)):
+        raise PuzzleInputError(f"{p}: cannot write the image: no image format for the "
+                               f"extension {p.suffix or '(none)'} (use .png or .jpg)")

@@ -59,6 +59,10 @@ def test_a_cropped_image_warns_on_stderr(tmp_path: Path, photo: NDArray[np.uint8
         ("photo", ["--resize", "big"], "--resize"),
         ("photo", ["--seed", "-1"], "non-negative"),
         ("photo", ["--out", "solved.unknown-format"], "cannot write the image"),
+        ("photo", ["--out", "solved.txt"], "no image format for the extension .txt"),
+        ("photo", ["--out", "solved.dir"], "it is a directory"),
+        ("photo", ["--out", "solved.none/x.png"], "no such directory"),
+        ("dir", [], "is a directory, not an image"),
     ],
 )
 def test_bad_input_gives_a_message_and_non_zero_exit(
@@ -69,7 +73,10 @@ def test_bad_input_gives_a_message_and_non_zero_exit(
         "text": tmp_path / "notes.png",
         "photo": photo_png,
         "tiny": tmp_path / "tiny.png",
+        "dir": tmp_path / "images",
     }
+    paths["dir"].mkdir()
+    (tmp_path / "solved.dir").mkdir()
     paths["text"].write_text("not a picture")
     cv2.imwrite(str(paths["tiny"]), np.zeros((30, 80, 3), dtype=np.uint8))
     args = [str(tmp_path / a) if a.startswith("solved.") else a for a in args]
