@@ -9,6 +9,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from agents.runtime.tables import print_table
 from bus_schema import BusSchemaError
 
 from . import puzzle_fold, slam_fold  # noqa: F401 - register their folds
@@ -42,7 +43,7 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
                   str(a.checkpoints), str(len(a.divergences)) if not a.divergences
                   else f"[red]{len(a.divergences)}[/red]", f"{a.replay_cpu_s:.3f}",
                   f"{a.recorded_cpu_s:.3f}")
-    console.print(t)
+    print_table(t, console)
     for source, why in sorted(report.skipped.items()):
         console.print(f"  not replayed: {source}: {why}")
     for a in report.agents:
@@ -93,20 +94,20 @@ def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
         t.add_column(col)
     for name, a in sorted(d.agents.items()):
         t.add_row(name, a["kind"], str(a["outputs"]), a["ended"])
-    console.print(t)
+    print_table(t, console)
     k = Table(title="events by kind")
     k.add_column("kind")
     k.add_column("count", justify="right")
     for kind, n in sorted(d.events_by_kind.items()):
         k.add_row(kind, str(n))
-    console.print(k)
+    print_table(k, console)
     if d.requests:
         r = Table(title="requests by task and outcome")
         r.add_column("task")
         r.add_column("outcomes")
         for task, c in sorted(d.requests.items()):
             r.add_row(task, ", ".join(f"{o}: {n}" for o, n in sorted(c.items())))
-        console.print(r)
+        print_table(r, console)
     console.print(f"interventions: {dict(d.interventions) or 'none'}; gaps: {len(d.gaps)}; "
                   f"errors: {len(d.errors)}; simulated time {d.last_stamp_ns / 1e9:.2f} s")
     for err in d.errors[:10]:

@@ -165,6 +165,7 @@ def bench(
 
     from agents.puzzle.images import SKIMAGE_PHOTOGRAPHS
     from agents.puzzle.runs import MODES
+    from agents.runtime.tables import print_table
 
     sources = list(images or [])
     if skimage:
@@ -237,7 +238,7 @@ def bench(
             end_section=True,
         )
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    Console(width=max(100, Console().width)).print(table)
+    print_table(table)
     typer.echo(f"peak resident memory of this process: {peak_mib:.0f} MiB")
     if json_path is not None:
         _write_json(

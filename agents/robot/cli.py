@@ -131,6 +131,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     from rich.progress import Progress
     from rich.table import Table
 
+    from agents.runtime.tables import print_table
     from coordinator.slam_session import run_slam_session
 
     modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
@@ -174,7 +175,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                               f"{mean('ate_rmse_m'):.3f}", f"{mean('sim_seconds'):.0f}",
                               f"{statistics.fmean(sum(r['requests'].values()) for r in rs):.1f}",
                               f"{mean('wall_seconds'):.1f}")
-    Console().print(table)
+    print_table(table)
     for m in modes:
         mine = [r for r in rows if r["mode"] == m]
         typer.echo(f"{m}: success {sum(bool(r['success']) for r in mine)}/{len(mine)}")
@@ -208,6 +209,7 @@ def bench(
     from rich.table import Table
 
     from agents.robot import experiment
+    from agents.runtime.tables import print_table
     from agents.sim.scenarios import scenario as make_scenario
     from agents.sim.scenarios import simulate
 
@@ -284,7 +286,7 @@ def bench(
                           f"{row['updates_per_s']:.1f}")
     total_ok = sum(bool(r["success"]) for r in runs)
     online_ok = sum(bool(r.get("online_success")) for r in runs)
-    console.print(table)
+    print_table(table, console)
     console.print(f"overall success rate: {total_ok}/{len(runs)} = "
                   f"{100 * total_ok / max(len(runs), 1):.1f}% (paper, GMapping autonomous: 57.4%); "
                   f"judged on the poses as published online: {online_ok}/{len(runs)}")
