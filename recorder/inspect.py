@@ -56,6 +56,7 @@ def digest_session(events: Iterable[Envelope]) -> SessionDigest:
     d = SessionDigest()
     task_of: dict[str, str] = {}
     outcome: dict[str, str] = {}
+    interventions: set[str] = set()
     for e in events:
         d.events_by_kind[e.kind] += 1
         d.last_stamp_ns = max(d.last_stamp_ns, e.stamp_ns)
@@ -75,7 +76,10 @@ def digest_session(events: Iterable[Envelope]) -> SessionDigest:
         elif isinstance(b, HelpTimeout) and b.request_id in task_of:
             if outcome.get(b.request_id) == "pending":
                 outcome[b.request_id] = f"timeout:{b.outcome}"
-        elif isinstance(b, Intervention):
+        elif isinstance(b, Intervention) and b.intervention_id not in interventions:
+            # The coordinator routes an intervention on to its target under the same
+            # id: one decision of the supervisor, counted once.
+            interventions.add(b.intervention_id)
             d.interventions[type(b.body).TYPE] += 1
         elif isinstance(b, Gap):
             d.gaps.append({"source": b.gap_source, "first": b.first_missing,
