@@ -50,9 +50,23 @@ def _fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+def _endpoints(endpoints: list[str] | None, flag: str) -> list[str]:
+    """Zenoh endpoints look like tcp/HOST:PORT; zenoh's own message for anything else is
+    a Rust traceback."""
+    import re
+
+    for ep in endpoints or ():
+        if not re.fullmatch(r"[a-z][a-z0-9-]*/[^\s/].*", ep):
+            raise _fail(f"{flag} {ep!r} is not a Zenoh endpoint: write PROTOCOL/ADDRESS, "
+                        "e.g. tcp/127.0.0.1:7447")
+    return list(endpoints or ())
+
+
 def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
     from agents.runtime.bus import BusConfig
 
+    _endpoints(connect, "--connect")
+    _endpoints(listen, "--listen")
     if mode not in ("peer", "client"):
         raise _fail(f"--mode must be peer or client, not {mode!r}")
     if mode == "client" and not connect:
@@ -204,6 +218,8 @@ def launch(
             else a for a in sc.agents))
     if seed < 0:
         raise _fail("--seed must be >= 0")
+    if router is not None:
+        _endpoints([router], "--router")
     if sim_seconds is not None and not sim_seconds > 0:
         raise _fail(f"--sim-seconds must be > 0, not {sim_seconds:g}")
     if rate is not None and not rate >= 0:
@@ -255,7 +271,6 @@ def agent(
                                            "source's rounds (deterministic sessions).")] = False,
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
-    _stack_dumps_on_sigusr1()
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
     from agents.runtime.envelope_names import validate_agent_id, validate_session_id
     from agents.runtime.shell import ShellConfig, run_agent
@@ -269,9 +284,10 @@ def agent(
         reducer = make_reducer(kind)
     except (ValueError, UnknownAgentKind) as exc:
         raise _fail(str(exc)) from None
+    bus = _bus(mode, connect, listen)
+    _stack_dumps_on_sigusr1()
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
-                                   bus=_bus(mode, connect, listen), heartbeat_s=heartbeat_s,
-                                   lockstep=lockstep))
+                                   bus=bus, heartbeat_s=heartbeat_s, lockstep=lockstep))
 
 
 @app.command()
@@ -294,7 +310,6 @@ def console(
 ) -> None:
     """A supervisor agent whose decisions come from a person: serves the supervisor
     console web page and prints its URL."""
-    _stack_dumps_on_sigusr1()
     from agents.runtime.envelope_names import validate_agent_id, validate_session_id
     from agents.runtime.shell import ShellConfig, run_agent
     from agents.supervisor.console.reducer import ConsoleSupervisor
@@ -305,9 +320,10 @@ def console(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     cfg = {"host": host, "port": port, **({"token": token} if token else {})}
+    bus = _bus(mode, connect, listen)
+    _stack_dumps_on_sigusr1()
     run_agent(ConsoleSupervisor(), ShellConfig(session=session, agent_id=id, seed=seed,
-                                               config=cfg, bus=_bus(mode, connect, listen),
-                                               lockstep=lockstep))
+                                               config=cfg, bus=bus, lockstep=lockstep))
 
 
 @app.command()
@@ -377,10 +393,16 @@ def router(
     import signal
     import threading
 
+    import zenoh
+
     from agents.runtime.bus import BusConfig, open_session
 
-    endpoints = tuple(listen or ("tcp/0.0.0.0:7447",))
-    z = open_session(BusConfig(mode="router", listen=endpoints))
+    endpoints = tuple(_endpoints(listen, "--listen") or ("tcp/0.0.0.0:7447",))
+    try:
+        z = open_session(BusConfig(mode="router", listen=endpoints))
+    except zenoh.ZError as exc:
+        reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
+        raise _fail(f"cannot listen on {', '.join(endpoints)}: {reason}") from None
     typer.echo(f"zenoh router listening on {', '.join(endpoints)}; Ctrl-C to stop", err=True)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())

@@ -84,6 +84,13 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
     (["bench", "bus", "--rtt-samples", "-1"], "--rtt-samples >= 0"),
     (["bench", "bus", "--out", "{file}"], "exists and is not a directory"),
     (["bench", "bus", "--json", "{dir}"], "is a directory"),
+    (["agent", "echo", "--id", "a", "--session", "s", "--connect", "host:7447"],
+     "is not a Zenoh endpoint"),
+    (["view", "--live", "s", "--connect", "garbage", "-o", "{dir}/l.rrd"],
+     "is not a Zenoh endpoint"),
+    (["launch", "--router", "host-a:7447"], "is not a Zenoh endpoint"),
+    (["router", "--listen", "7447"], "is not a Zenoh endpoint"),
+    (["router", "--listen", "tcp/nohost"], "cannot listen on tcp/nohost"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
                                             message: str) -> None:
