@@ -65,7 +65,8 @@ def run_publish(path: Path, rate: float, replace: str | None, session: str | Non
     t0_rec = recs[0].log_time_ns
     t0 = time.monotonic()
     try:
-        with Progress(console=console, transient=True) as progress:
+        with Progress(console=console, transient=True,
+                      disable=not console.is_terminal) as progress:
             task = progress.add_task("replaying", total=len(recs))
             for r in recs:
                 env = r.envelope

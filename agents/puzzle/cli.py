@@ -181,7 +181,8 @@ def bench(
     size = _parse_resize(resize)
     results: list[dict[str, Any]] = []
     console = Console(stderr=True)
-    with Progress(console=console, transient=True) as progress:
+    with Progress(console=console, transient=True, disable=not console.is_terminal
+                  ) as progress:
         task = progress.add_task("solving", total=len(sources) * seeds * len(modes))
         for source in sources:
             for m in modes:

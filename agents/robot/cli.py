@@ -89,9 +89,10 @@ def run(
     if map_png is not None:
         _check_output(map_png, "--map", image=True)
     console = Console(stderr=True)
+    failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                  transient=True) as bar:
+                  transient=True, disable=not console.is_terminal) as bar:
         task = bar.add_task("SLAM", total=None)
 
         def progress(done: int, total: int) -> None:
@@ -105,10 +106,13 @@ def run(
                 assert scenario is not None
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
                                                  max_scans, progress)
-        except CarmenFormatError as exc:
-            raise _fail(str(exc)) from None
-        except (ValueError, OSError, EOFError) as exc:
-            raise _fail(str(exc)) from None
+        except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
+            # Said after the progress display is gone, and naming the log.
+            failure = str(exc)
+            if log is not None and log.name not in failure:
+                failure = f"{log}: {failure}"
+    if failure:
+        raise _fail(failure)
     figures = result.figures
     for key in sorted(figures):
         typer.echo(f"{key:>24}: {figures[key]}")
@@ -150,7 +154,9 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
         raise _fail("--laser-ranges takes A, B and/or C")
     _check_output(json_out, "--json")
     rows = []
-    with Progress(console=Console(stderr=True), transient=True) as progress:
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True, disable=not console.is_terminal
+                  ) as progress:
         task = progress.add_task("sessions", total=len(sets) * len(counts) * len(modes) * seeds)
         for laser in sets:
             for n in counts:
@@ -206,6 +212,7 @@ def bench(
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out)
         return
     from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
     from rich.table import Table
 
     from agents.robot import experiment
@@ -252,7 +259,15 @@ def bench(
     log_path = log or experiment.default_data_dir() / FREIBURG
     if log_path.is_file():
         for noise_seed in range(seeds):
-            res = experiment.run_log(log_path, 30, None, 0, noise_seed)
+            with Progress("[progress.description]{task.description}", BarColumn(),
+                          MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                          transient=True, disable=not console.is_terminal) as bar:
+                task = bar.add_task(f"{log_path.name} noise seed {noise_seed}", total=None)
+
+                def progress(done: int, total: int, task: TaskID = task) -> None:
+                    bar.update(task, completed=done, total=total)
+
+                res = experiment.run_log(log_path, 30, None, 0, noise_seed, None, progress)
             logs.append(res.figures)
             console.log(f"{log_path.name} noise seed {noise_seed}: ATE "
                         f"{res.figures['ate_rmse_m']:.3f} m, RPE10 "

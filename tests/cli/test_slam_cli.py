@@ -45,3 +45,12 @@ def test_a_short_run_writes_its_figures_and_map(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert json.loads(figures.read_text())["scans"] == 8
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_file_that_is_no_carmen_log_is_named_in_one_line(tmp_path: Path) -> None:
+    notes = tmp_path / "notes.txt"
+    notes.write_text("these are my notes\n")
+    res = runner.invoke(app, ["slam", "run", str(notes)])
+    assert res.exit_code == 2
+    assert res.stderr.strip().splitlines() == [
+        f"error: {notes}: the log has no laser scans (FLASER or ROBOTLASER1 lines)"]
