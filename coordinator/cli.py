@@ -62,6 +62,16 @@ def _endpoints(endpoints: list[str] | None, flag: str) -> list[str]:
     return list(endpoints or ())
 
 
+def _session_id(session: str, flag: str = "--session") -> str:
+    from agents.runtime.envelope_names import validate_session_id
+
+    try:
+        validate_session_id(session)
+    except ValueError as exc:
+        raise _fail(f"{flag}: {exc}") from None
+    return session
+
+
 def _bus(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
     from agents.runtime.bus import BusConfig
 
@@ -339,6 +349,7 @@ def record(
     mode: Mode = "peer",
 ) -> None:
     """Record every event of a session to MCAP until SIGTERM/SIGINT."""
+    _session_id(session)
     meta: dict[str, Any] = {}
     if metadata is not None:
         try:
@@ -448,6 +459,8 @@ def replay(
 
     if rate < 0:
         raise _fail("--rate must be >= 0")
+    if session is not None:
+        _session_id(session)
     raise typer.Exit(run_publish(recording, rate, replace, session,
                                  _bus("peer", connect, listen)))
 
@@ -501,6 +514,7 @@ def view(
             raise _fail("--live projects the bus: give no recording")
         if out is None and url is None and not spawn:
             raise _fail("--live needs somewhere to go: -o FILE.rrd, --url or --spawn")
+        _session_id(live, "--live")
         n = run_live(live, _bus(mode, connect, None), out, url, spawn)
         typer.echo(f"{n} events projected live", err=True)
         return

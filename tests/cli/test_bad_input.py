@@ -91,6 +91,9 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
     (["launch", "--router", "host-a:7447"], "is not a Zenoh endpoint"),
     (["router", "--listen", "7447"], "is not a Zenoh endpoint"),
     (["router", "--listen", "tcp/nohost"], "cannot listen on tcp/nohost"),
+    (["record", "--session", "a/b", "--out", "{dir}/r.mcap"], "--session: session id"),
+    (["replay", str(GOLDEN), "--publish", "--session", "x y"], "--session: session id"),
+    (["view", "--live", "a/b", "-o", "{dir}/l.rrd"], "--live: session id"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
                                             message: str) -> None:
