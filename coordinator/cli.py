@@ -179,10 +179,13 @@ def launch(
                                                    "scenario, seed and time).")] = None,
     router: Annotated[str | None, typer.Option(help="Connect every process to this Zenoh "
                                                "router instead of loopback peers.")] = None,
-    sim_seconds: Annotated[float | None, typer.Option(help="Override the scenario's "
-                                                      "simulated duration.")] = None,
+    sim_seconds: Annotated[float | None, typer.Option(help="Longest simulated duration "
+                                                      "(default: the scenario's; a session "
+                                                      "ends earlier once its work is done)."
+                                                      )] = None,
     rate: Annotated[float | None, typer.Option(help="Simulated seconds per wall second "
-                                               "(0 = as fast as possible).")] = None,
+                                               "(default: the scenario's; 0 = as fast as "
+                                               "possible).")] = None,
     list_scenarios: Annotated[bool, typer.Option("--list", help="List scenarios and exit.")
                               ] = False,
     rrd: Annotated[bool, typer.Option("--rrd", help="Also write DIR/session.rrd (Rerun) at "
