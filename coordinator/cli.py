@@ -109,6 +109,11 @@ def _recording(path: Path, *, note_truncation: bool = True) -> None:
                     "complete copy.", fg=typer.colors.YELLOW, err=True)
 
 
+def _unreadable(recording: Path, exc: Exception) -> typer.Exit:
+    return _fail(f"{recording}: an event cannot be read (not a jisa recording, or a damaged "
+                 f"one): {exc}")
+
+
 def _output_file(path: Path, flag: str) -> None:
     """Fail before the work, not after it, when an output file cannot be written."""
     if path.is_dir():
@@ -464,8 +469,13 @@ def replay(
         raise _fail("--rate must be >= 0")
     if session is not None:
         _session_id(session)
-    raise typer.Exit(run_publish(recording, rate, replace, session,
-                                 _bus("peer", connect, listen)))
+    from bus_schema import BusSchemaError
+
+    try:
+        code = run_publish(recording, rate, replace, session, _bus("peer", connect, listen))
+    except BusSchemaError as exc:
+        raise _unreadable(recording, exc) from None
+    raise typer.Exit(code)
 
 
 @app.command()
@@ -528,8 +538,14 @@ def view(
     if out is None:
         raise _fail("give -o FILE.rrd")
     _recording(recording)
+    from bus_schema import BusSchemaError
+
     t = time.perf_counter()
-    n = convert(recording, out)
+    try:
+        n = convert(recording, out)
+    except BusSchemaError as exc:
+        out.unlink(missing_ok=True)
+        raise _unreadable(recording, exc) from None
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
 
 

@@ -55,6 +55,31 @@ def test_a_file_that_is_not_a_recording_is_refused(
     assert code == 2 and message in err, err
 
 
+def _foreign_mcap(path: Path) -> Path:
+    """A valid MCAP file that another tool wrote: its messages are not jisa events."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="another tool")
+        sid = w.register_schema(name="std_msgs/String", encoding="ros2msg", data=b"string data")
+        cid = w.register_channel(topic="/chatter", message_encoding="cdr", schema_id=sid)
+        w.add_message(channel_id=cid, log_time=1, data=b"\x00\x01\x00\x00hello", publish_time=1)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("command", [["inspect"], ["replay", "--verify"],
+                                     ["replay", "--publish", "--rate", "0"], ["view", "-o"]])
+def test_an_mcap_file_of_another_tool_is_refused(tmp_path: Path, command: list[str]) -> None:
+    args = [command[0], str(_foreign_mcap(tmp_path / "ros.mcap")), *command[1:]]
+    if command[-1] == "-o":
+        args.append(str(tmp_path / "out.rrd"))
+    code, err = _run(*args)
+    assert code == 2 and ("unreadable event" in err or "an event cannot be read" in err), err
+    assert not (tmp_path / "out.rrd").exists()
+
+
 def test_scan_refuses_a_file_that_is_not_mcap(files: dict[str, Path]) -> None:
     with pytest.raises(NotMcapError):
         scan(files["text"])
