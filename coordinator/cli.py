@@ -302,6 +302,8 @@ def agent(
         reducer = make_reducer(kind)
     except (ValueError, UnknownAgentKind) as exc:
         raise _fail(str(exc)) from None
+    if not heartbeat_s > 0:
+        raise _fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
     bus = _bus(mode, connect, listen)
     _stack_dumps_on_sigusr1()
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
@@ -337,6 +339,8 @@ def console(
         validate_session_id(session)
     except ValueError as exc:
         raise _fail(str(exc)) from None
+    if not 0 <= port <= 65535:
+        raise _fail(f"--port must be 0-65535 (0: a free port), not {port}")
     cfg = {"host": host, "port": port, **({"token": token} if token else {})}
     bus = _bus(mode, connect, listen)
     _stack_dumps_on_sigusr1()

@@ -119,6 +119,9 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
     (["record", "--session", "a/b", "--out", "{dir}/r.mcap"], "--session: session id"),
     (["replay", str(GOLDEN), "--publish", "--session", "x y"], "--session: session id"),
     (["view", "--live", "a/b", "-o", "{dir}/l.rrd"], "--live: session id"),
+    (["console", "--session", "s", "--port", "70000"], "--port must be 0-65535"),
+    (["agent", "echo", "--id", "a", "--session", "s", "--heartbeat-s", "0"],
+     "--heartbeat-s must be > 0"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
                                             message: str) -> None:
