@@ -341,6 +341,14 @@ def console(
         raise _fail(str(exc)) from None
     if not 0 <= port <= 65535:
         raise _fail(f"--port must be 0-65535 (0: a free port), not {port}")
+    if port:
+        import socket
+
+        try:  # the web server would find out only after joining the bus, as a traceback
+            with socket.create_server((host, port)):
+                pass
+        except OSError as exc:
+            raise _fail(f"cannot serve the console on {host}:{port}: {exc.strerror}") from None
     cfg = {"host": host, "port": port, **({"token": token} if token else {})}
     bus = _bus(mode, connect, listen)
     _stack_dumps_on_sigusr1()

@@ -140,6 +140,15 @@ def test_recover_reports_the_cut_and_keeps_what_was_before(files: dict[str, Path
     assert scan(out).complete and 0 < len(read_envelopes(out)) < len(read_envelopes(GOLDEN))
 
 
+def test_console_on_a_port_in_use_is_refused() -> None:
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        code, err = _run("console", "--session", "s", "--port", str(port))
+    assert code == 2 and f"cannot serve the console on 127.0.0.1:{port}" in err, err
+
+
 def test_launch_list_names_the_default_in_aligned_columns() -> None:
     res = runner.invoke(app, ["launch", "--list"])
     assert res.exit_code == 0
