@@ -321,7 +321,8 @@ class Launcher:
                                  else self._drive_clock)
                         ok, reason, sim_ns = drive(port, display)
                     except KeyboardInterrupt:
-                        ok, reason = False, "interrupted (SIGINT/SIGTERM)"
+                        # The session ends where the clock was, not at time 0.
+                        ok, reason, sim_ns = False, "interrupted (SIGINT/SIGTERM)", self.sim_ns
 
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
                 display.update(self._table(sim_ns / 1e9))
@@ -356,6 +357,7 @@ class Launcher:
         last_draw = 0.0
         while sim_ns < end_ns:
             sim_ns += tick_ns
+            self.sim_ns = sim_ns
             if sc.rate > 0:
                 delay = wall0 + sim_ns / 1e9 / sc.rate - time.monotonic()
                 if delay > 0:

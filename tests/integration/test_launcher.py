@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import psutil
 import pytest
@@ -49,6 +50,33 @@ def test_launch_rejects_bad_arguments(tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "unknown scenario 'nope'" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_an_interrupted_session_ends_where_its_clock_was(tmp_path: Path,
+                                                         lockstep: bool) -> None:
+    """Ctrl-C (or SIGTERM) mid-session: session.end and the summary carry the time the
+    clock had reached, not 0 (which put session.end before the events it ends)."""
+    from rich.console import Console
+
+    class Interrupted(Launcher):
+        fired = False
+
+        def _table(self, sim_s: float) -> Any:
+            if sim_s >= 1.0 and not self.fired:
+                self.fired = True
+                raise KeyboardInterrupt
+            return super()._table(sim_s)
+
+    sc = Scenario("ctrl-c", "interrupted", (AgentPlan("load1", "load", {"burst": 2}),), 60.0,
+                  rate=20.0, lockstep=lockstep)
+    result = Interrupted(sc, 0, tmp_path, "ctrl-c", console=Console(quiet=True)).run()
+    assert not result.ok and "interrupted" in result.reason
+    events = [r.envelope for r in iter_recorded(tmp_path / "session.mcap")]
+    end = next(e for e in events if e.kind == "session.end")
+    last_clock = max(e.stamp_ns for e in events if e.kind == "clock")
+    assert end.stamp_ns >= 1_000_000_000 and end.stamp_ns >= last_clock - 1_000
+    assert result.summary["sim_seconds"] == end.stamp_ns / 1e9
 
 
 def test_failed_agent_is_named_and_nothing_is_orphaned(tmp_path: Path) -> None:
