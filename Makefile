@@ -1,6 +1,7 @@
 # Two entry points for a fresh machine with Python 3.11:
 #   make launch   set up .venv and run a full multi-process JISA session (default scenario)
 #   make test     set up .venv with the dev tools and run the test suite
+#   make lint     ruff and mypy --strict, as every change must pass them
 PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -25,3 +26,4 @@ test: setup-dev
 
 lint: setup-dev
 	$(BIN)/ruff check .
+	$(BIN)/mypy --strict agents coordinator recorder viewer bus_schema
