@@ -81,8 +81,10 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
             per[b.target]["interventions"] += 1
     puzzles = {}
     for agent, truth in sorted(truths.items()):
+        # The counts a reader looks for are there when they are 0 too.
         row: dict[str, Any] = {"pieces": len(truth.origin), "rows": truth.rows,
-                               "cols": truth.cols, **dict(per[agent])}
+                               "cols": truth.cols, "approve": 0, "decline": 0, "timeouts": 0,
+                               "interventions": 0, **dict(per[agent])}
         sol = solved.get(agent)
         if sol is not None:
             piece, q = to_placement(sol.grid, sol.turns, truth.origin, truth.turns)
