@@ -69,5 +69,5 @@ def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -
         row = summary["puzzles"][p]
         asked = sum(v for k, v in row.items() if k.startswith("requests:"))
         assert asked >= 1 and row["timeouts"] == asked
-        assert "approve" not in row and "decline" not in row
+        assert row["approve"] == row["decline"] == 0
     assert any(e.kind == "help.timeout" for e in events)
