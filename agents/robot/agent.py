@@ -7,13 +7,17 @@ Theory of operation.
   In `jisa` mode, when `N_eff / N < r_th` (or, if `spread_th` > 0, when the particle
   cloud's 1-sigma spread exceeds `spread_th` m) the robot stops (`slam.cmd` 0, 0) and sends
   a `help.request` (task `pose_estimation`, strategy `wait`: nothing moves until the
-  supervisor answers) with the estimate and the particle covariance. `approve` (or
-  `decline`) keeps the estimate; `edit` with `{x, y, theta}` is treated as uncertain:
-  `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma), turns it to its
-  best heading and re-weights it on the last scan (`RBPF.step`; the full scan
-  matching follows at the next full update). After an answer, `cooldown_updates`
-  full updates pass before the next request. A `robot.correct_pose` intervention does the same
-  correction unasked, at any time.
+  supervisor answers) with the estimate and the particle covariance. With
+  `hold_update` (default) the full update that made the robot doubt is held before
+  resampling: that scan is in no map until the answer. `approve` (or `decline`) lets
+  it go on as it stood (`PoseApproval`); `edit` with `{x, y, theta}` is treated as
+  uncertain: `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma),
+  scan-matches it on the held scan in its own map (a match may not leave the
+  correction's 99% ellipse), weights and resamples, and only then draws the scan
+  into the maps (the paper's augmented pose). After an answer, `cooldown_updates`
+  full updates pass before the next request. A `robot.correct_pose` intervention
+  does the same correction unasked, at any time (with nothing held: see
+  `agents.robot.rbpf`).
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
   map from the coordinator (the robot's own map until one arrives) with
   `agents.robot.planner`. A goal with no valid path sends a `help.request` (task
@@ -47,7 +51,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.robot.config import LASER_RANGE_SETS, SlamConfig
-from agents.robot.events import LaserScan, MapDelta, PoseCorrection, PoseEstimate
+from agents.robot.events import LaserScan, MapDelta, PoseApproval, PoseCorrection, PoseEstimate
 from agents.robot.grid import GridGeometry
 from agents.robot.motion_model import wrap_angle
 from agents.robot.planner import PlannerConfig, plan
@@ -105,6 +109,7 @@ class RobotState:
     geometry: GridGeometry
     r_th: float
     spread_th: float
+    hold_update: bool
     cooldown_updates: int
     correction_sigma: FloatArray
     goals: FloatArray
@@ -164,6 +169,7 @@ class RobotAgent:
                                               float(start[2]))),
             geometry=g, r_th=float(config.get("r_th", DEFAULT_R_TH)),
             spread_th=float(config.get("spread_th", DEFAULT_SPREAD_TH)),
+            hold_update=bool(config.get("hold_update", True)),
             cooldown_updates=int(config.get("cooldown_updates", 3)),
             correction_sigma=np.diag(sig ** 2),
             goals=np.asarray(config.get("goals", ()), dtype=np.float64).reshape(-1, 2),
@@ -228,15 +234,18 @@ class RobotAgent:
     def _scan(self, state: RobotState, env: Envelope, scan: SlamScan) -> list[Event]:
         n = len(scan.ranges)
         angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
+        # Hold the full update for the supervisor when this one may ask (the scan
+        # that makes the robot doubt goes into its map only once answered).
+        ask_below = state.r_th if state.hold_update and self._may_ask(state, 1) else 0.0
         outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
-                                         np.asarray(scan.odom, dtype=np.float64)))
+                                         np.asarray(scan.odom, dtype=np.float64), ask_below))
         state.scan_ids.append(int(scan.scan))
         events: list[Event] = []
         asked = False
         for o in outs:
             if isinstance(o, PoseEstimate):
                 events.append(self._pose_event(state, scan.scan, o))
-                if o.updated:
+                if o.updated and not o.corrected:
                     state.updates_since_answer += 1
                     asked = self._pose_sc(state, o, scan.scan, events)
             elif isinstance(o, MapDelta):
@@ -271,12 +280,18 @@ class RobotAgent:
         state.own_map = paste(state.own_src, d.geometry, state.geometry)
         return delta_event("robot", d.seq, d.keyframe, d.geometry, d.index, d.values)
 
+    @staticmethod
+    def _may_ask(state: RobotState, ahead: int = 0) -> bool:
+        """A pose request may follow the full update `ahead` updates from now."""
+        return state.mode == "jisa" and state.phase == "driving" and \
+            state.updates_since_answer + ahead >= state.cooldown_updates and \
+            state.slam.updates + ahead > 0
+
     def _pose_sc(self, state: RobotState, o: PoseEstimate, scan: int,
                  events: list[Event]) -> bool:
         n = state.slam.config.particles
         ratio = o.n_eff / n
-        if state.mode != "jisa" or state.phase != "driving" or \
-                state.updates_since_answer < state.cooldown_updates or state.slam.updates == 0:
+        if not self._may_ask(state):
             return False
         spread = pose_spread(o.covariance)
         if ratio < state.r_th:
@@ -317,8 +332,14 @@ class RobotAgent:
         outs = state.slam.step(PoseCorrection(env.stamp_ns, mu, state.correction_sigma))
         state.counts["corrections"] += 1
         state.path = None  # re-plan from the corrected pose
+        return self._outputs(state, outs)
+
+    def _outputs(self, state: RobotState, outs: Sequence[PoseEstimate | MapDelta]
+                 ) -> list[Event]:
+        """The events of a correction or an approval (a held update resolved)."""
         scan = state.slam.scans - 1
-        return [self._pose_event(state, scan, o) for o in outs if isinstance(o, PoseEstimate)]
+        return [self._pose_event(state, scan, o) if isinstance(o, PoseEstimate)
+                else self._map_event(state, o) for o in outs]
 
     # ------------------------------------------------------------ answers
 
@@ -339,6 +360,7 @@ class RobotAgent:
                              else "pose_edit_rejected"] += 1
             else:
                 state.counts["pose_kept"] += 1
+                out = self._outputs(state, state.slam.step(PoseApproval(env.stamp_ns)))
             if state.teleop:
                 return self._dedupe_cmd(state, [*out, self._command(state, 0.0, 0.0, "resume")])
             return self._dedupe_cmd(state, out + self._navigate(state, env.stamp_ns))
@@ -387,7 +409,11 @@ class RobotAgent:
         if state.phase == "finished":
             return []
         state.phase = "finished"
-        return [self._command(state, 0.0, 0.0, "finished"),
+        # A held update still open goes on as it stood.
+        stamp = state.last_estimate.stamp_ns if state.last_estimate is not None else 0
+        held = self._outputs(state, state.slam.step(PoseApproval(stamp))) \
+            if state.slam.held else []
+        return [*held, self._command(state, 0.0, 0.0, "finished"),
                 SlamTrajectory(np.asarray(state.scan_ids, dtype=np.int64),
                                np.ascontiguousarray(state.slam.trajectory(), dtype=np.float64)),
                 SlamFinished(state.counts["reached"], state.counts["unreachable"], detail)]

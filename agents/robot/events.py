@@ -28,6 +28,10 @@ class LaserScan:
     ranges: FloatArray  # (B,) metres
     angles: FloatArray  # (B,) radians, in the robot frame
     odom: FloatArray  # (3,) odometry pose of the robot at this scan
+    #: JISA pose SC: when this scan's full update leaves ``N_eff / N`` below it, the
+    #: filter holds the update (no resampling, the scan not yet in any map) until a
+    #: ``PoseApproval`` or a ``PoseCorrection`` resolves it; 0: never hold.
+    ask_below: float = 0.0
 
     def __post_init__(self) -> None:
         r = np.asarray(self.ranges, dtype=np.float64)
@@ -67,6 +71,14 @@ class PoseCorrection:
 
 
 @dataclass(frozen=True)
+class PoseApproval:
+    """The supervisor kept the estimate: a held full update goes on as it stood
+    (resampling, then the scan into the maps)."""
+
+    stamp_ns: int
+
+
+@dataclass(frozen=True)
 class PoseEstimate:
     stamp_ns: int
     pose: FloatArray  # best particle (highest accumulated likelihood)
@@ -76,6 +88,7 @@ class PoseEstimate:
     updated: bool  # this scan went through the full update
     resampled: bool
     corrected: bool = False  # produced by a PoseCorrection
+    held: bool = False  # the full update is held for the supervisor (``ask_below``)
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,15 @@ Inputs:
   matching of the paper's SC handler happens at the next full update, on a fresh
   scan (the last one is already in every map, at the position the supervisor
   overrules).
+- Held updates (JISA pose SC): a ``LaserScan`` with ``ask_below`` > 0 whose full
+  update leaves ``N_eff / N`` below it stops before resampling: its scan is in no
+  map yet and its trajectory nodes are provisional. A ``PoseApproval`` lets the
+  update go on as it stood (resampling, the scan into the maps). A
+  ``PoseCorrection`` while held is the paper's augmented pose in full: every
+  particle drawn from ``N(mu, Sigma)``, scan-matched on the held scan in its own
+  map (which that scan is not in), weighted on it, resampled; the held nodes take
+  the new poses and only then is the scan drawn into the maps (``_resolve``). A full
+  update that falls due while one is held lets it go on first.
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
 update; the weighted mean and covariance of the particle cloud; ``n_eff``) and,
@@ -62,6 +71,7 @@ from agents.robot.events import (
     MapDelta,
     Odometry,
     Output,
+    PoseApproval,
     PoseCorrection,
     PoseEstimate,
     as_pose,
@@ -77,6 +87,19 @@ FloatArray = NDArray[np.float64]
 BETWEEN_MATCH_FRACTION = 0.5
 
 
+#: Chi-square (3 dof, 99%) gate on the squared Mahalanobis distance of a matched pose
+#: from the supervisor's: beyond it a held correction keeps the drawn pose.
+GATE_CHI2 = 11.34
+
+
+def mahalanobis2(poses: FloatArray, mu: FloatArray, sigma: FloatArray) -> FloatArray:
+    """Squared Mahalanobis distance of poses (N, 3) from ``mu`` under ``sigma`` (the
+    heading difference wrapped; a singular ``sigma`` by its pseudo-inverse)."""
+    d = poses - mu[None, :]
+    d[:, 2] = wrap_angle(d[:, 2])
+    return np.asarray(np.einsum("ni,ij,nj->n", d, np.linalg.pinv(sigma), d), dtype=np.float64)
+
+
 def n_eff(weights: FloatArray) -> float:
     """Effective sample size ``1 / sum(w_i^2)`` of normalised weights (paper eq. N_eff)."""
     w = np.asarray(weights, dtype=np.float64)
@@ -86,6 +109,17 @@ def n_eff(weights: FloatArray) -> float:
     w = w / total
     return float(1.0 / np.sum(w * w))
 
+
+
+@dataclass
+class _Held:
+    """A full update held for the supervisor (see the module docstring)."""
+
+    scan: LaserScan
+    beams: Beams
+    #: node ids (one per particle, in the particle order at the hold) recorded from
+    #: the held scan on, each with the odometry since the held scan
+    nodes: list[tuple[NDArray[np.int64], FloatArray]]
 
 
 @dataclass
@@ -107,6 +141,8 @@ class _Memory:
     last_scan_odom: FloatArray | None = None
     scan_step: FloatArray = field(default_factory=lambda: np.zeros(3))  # odometry since then
     extra: dict[str, float] = field(default_factory=dict)
+    held: _Held | None = None
+    holds: int = 0
 
 
 class RBPF:
@@ -198,8 +234,13 @@ class RBPF:
         h.update(self.maps.logodds(self.best).tobytes())
         return h.hexdigest()
 
+    @property
+    def held(self) -> bool:
+        """A full update is held for the supervisor."""
+        return self.memory.held is not None
+
     def estimate(self, stamp_ns: int, updated: bool, resampled: bool,
-                 corrected: bool = False) -> PoseEstimate:
+                 corrected: bool = False, held: bool = False) -> PoseEstimate:
         w = self.weights()
         p = self.poses
         mean_th = float(np.arctan2((w * np.sin(p[:, 2])).sum(), (w * np.cos(p[:, 2])).sum()))
@@ -216,17 +257,22 @@ class RBPF:
             # with the motion model for the next proposal.
             best = self._node_pose[self.node_of[self.best]].copy()
         return PoseEstimate(stamp_ns, best, mean, cov, self.n_eff, updated, resampled,
-                            corrected)
+                            corrected, held)
 
     # ------------------------------------------------------------------ reducer
-    def step(self, event: LaserScan | Odometry | PoseCorrection) -> list[Output]:
+    def step(self, event: LaserScan | Odometry | PoseCorrection | PoseApproval
+             ) -> list[Output]:
         if isinstance(event, LaserScan):
             return self._scan(event)
         if isinstance(event, Odometry):
             self._propagate(event.pose)
             return []
         if isinstance(event, PoseCorrection):
+            if self.memory.held is not None:
+                return self._resolve(event.stamp_ns, event)
             return self._correct(event)
+        if isinstance(event, PoseApproval):
+            return self._resolve(event.stamp_ns, None)
         raise TypeError(f"RBPF cannot consume {type(event).__name__}")
 
     def _propagate(self, odom: FloatArray) -> None:
@@ -251,9 +297,14 @@ class RBPF:
         due = m.moved_linear >= cfg.linear_update or m.moved_angular >= cfg.angular_update
         if not first and not due:
             assert m.update_odom is not None and m.last_odom is not None
-            between = compose(self.update_poses, relative_motion(m.update_odom, m.last_odom))
+            since = relative_motion(m.update_odom, m.last_odom)
+            between = compose(self.update_poses, since)
             self._record(self._check_odometry(between, scan))
+            if m.held is not None:
+                m.held.nodes.append((self.node_of.copy(), since))
             return [self.estimate(scan.stamp_ns, False, False)]
+        # A full update falls due while one is held: that one goes on as it stood.
+        released = self._resolve(scan.stamp_ns, None) if m.held is not None else []
         m.moved_linear = m.moved_angular = 0.0
         beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
         resampled = False
@@ -266,21 +317,73 @@ class RBPF:
             _, ll = likelihood(field_, self.poses, beams)
             self.log_weights += ll
             self.weight_sums += ll
+            if scan.ask_below > 0 and n_eff(self.weights()) < scan.ask_below * cfg.particles:
+                return released + self._hold(scan, beams)
             resampled = self._weigh_and_resample()
         m.last_beams = beams
         self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
         self._record(self.poses)
         self._register(scan)
-        return [self.estimate(scan.stamp_ns, True, resampled), self._map_delta(scan.stamp_ns)]
+        return [*released, self.estimate(scan.stamp_ns, True, resampled),
+                self._map_delta(scan.stamp_ns)]
 
-    def _correct(self, event: PoseCorrection) -> list[Output]:
+    def _hold(self, scan: LaserScan, beams: Beams) -> list[Output]:
+        """Stop a full update before resampling and the map update (``ask_below``)."""
+        m = self.memory
+        self.n_eff = n_eff(self.weights())
+        m.last_beams = beams
+        self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
+        self._record(self.poses)
+        m.held = _Held(scan, beams, [(self.node_of.copy(), np.zeros(3))])
+        m.holds += 1
+        return [self.estimate(scan.stamp_ns, True, False, held=True)]
+
+    def _resolve(self, stamp_ns: int, correction: PoseCorrection | None) -> list[Output]:
+        """Finish the held full update: as it stood (``correction`` None: approval) or
+        from the supervisor's pose (drawn, scan-matched, weighted on the held scan)."""
         m, cfg = self.memory, self.config
-        n = cfg.particles
+        h = m.held
+        if h is None:
+            return []
+        m.held = None
+        assert m.update_odom is not None and m.last_odom is not None
+        if correction is not None:
+            drawn = self._draw(correction)
+            field_ = self._field(drawn, h.beams)
+            matched, score = optimize(field_, drawn, h.beams, cfg)
+            # The match refines the supervisor's pose within its uncertainty: a climb
+            # that leaves it (into a drifted stretch of the map, or onto an aliased
+            # feature) is what the supervisor has just said is wrong.
+            accept = (score > cfg.minimum_score) & (
+                mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2)
+            drawn[accept] = matched[accept]
+            _, ll = likelihood(field_, drawn, h.beams)
+            # The old weights judged poses the supervisor has just overruled.
+            self.log_weights = ll.copy()
+            self.weight_sums = ll.copy()
+            # The provisional nodes since the held scan take the new poses.
+            for ids, since in h.nodes:
+                self._node_pose[ids] = compose(drawn, since)
+            self.update_poses = drawn
+            self.poses = compose(drawn, relative_motion(m.update_odom, m.last_odom))
+            self.n_eff = n_eff(self.weights())
+        resampled = self._weigh_and_resample()
+        self._register(h.scan, self.update_poses)
+        return [self.estimate(stamp_ns, True, resampled, corrected=correction is not None),
+                self._map_delta(stamp_ns)]
+
+    def _draw(self, event: PoseCorrection) -> FloatArray:
+        """Every particle's pose drawn from N(mu, Sigma)."""
         # Cholesky of a PSD matrix that may be singular: eigen-decomposition instead.
         vals, vecs = np.linalg.eigh(event.sigma)
         root = vecs * np.sqrt(np.clip(vals, 0.0, None))
-        self.poses = event.mu[None, :] + self.rng.standard_normal((n, 3)) @ root.T
-        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+        poses = event.mu[None, :] + self.rng.standard_normal((self.config.particles, 3)) @ root.T
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        return np.asarray(poses, dtype=np.float64)
+
+    def _correct(self, event: PoseCorrection) -> list[Output]:
+        m, cfg = self.memory, self.config
+        self.poses = self._draw(event)
         resampled = False
         if m.last_beams is not None and len(m.last_beams.hit_xy) > 0:
             # No hill climb on the last scan: it is already in every particle's map,
@@ -342,6 +445,7 @@ class RBPF:
         positions = (self.rng.uniform(0.0, 1.0 / n) + np.arange(n) / n)
         idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1).astype(np.int64)
         self.poses = self.poses[idx]
+        self.update_poses = self.update_poses[idx]
         self.node_of = self.node_of[idx]
         self.weight_sums = self.weight_sums[idx]
         self.log_weights = np.zeros(n)
@@ -349,14 +453,15 @@ class RBPF:
         m.resamples += 1
         return True
 
-    def _register(self, scan: LaserScan) -> None:
+    def _register(self, scan: LaserScan, poses: FloatArray | None = None) -> None:
+        """Draw ``scan`` into every particle's map from ``poses`` (default: now)."""
         cfg = self.config
         r = scan.ranges
         use = (r > 0) & (r <= cfg.max_range) & np.isfinite(r)
         r, a = r[use], scan.angles[use]
         hit = r < cfg.max_urange
         r = np.minimum(r, cfg.max_urange)
-        p = self.poses
+        p = self.poses if poses is None else poses
         ang = p[:, 2:3] + a[None, :]
         ex = p[:, 0:1] + r[None, :] * np.cos(ang)
         ey = p[:, 1:2] + r[None, :] * np.sin(ang)
@@ -397,6 +502,7 @@ __all__ = [
     "MapDelta",
     "Odometry",
     "Output",
+    "PoseApproval",
     "PoseCorrection",
     "PoseEstimate",
     "n_eff",
