@@ -17,18 +17,20 @@ Inputs:
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
-  pose is drawn from ``N(mu, Sigma)``, turned to the best heading within
-  ``astep`` on the last full scan and importance-weighted on it; the full scan
-  matching of the paper's SC handler happens at the next full update, on a fresh
-  scan (the last one is already in every map, at the position the supervisor
-  overrules).
+  pose is drawn from ``N(mu, Sigma)`` and the weights are reset. With nothing held
+  (an unasked correction) the last scan is already in every map, at the position
+  the supervisor overrules, so the scan matching and weighting of the paper's SC
+  handler run at the next full update, on a fresh scan, with every match gated to
+  the correction's 99% ellipse (moved by the odometry since).
 - Held updates (JISA pose SC): a ``LaserScan`` with ``ask_below`` > 0 whose full
   update leaves ``N_eff / N`` below it stops before resampling: its scan is in no
   map yet and its trajectory nodes are provisional. A ``PoseApproval`` lets the
   update go on as it stood (resampling, the scan into the maps). A
   ``PoseCorrection`` while held is the paper's augmented pose in full: every
   particle drawn from ``N(mu, Sigma)``, scan-matched on the held scan in its own
-  map (which that scan is not in), weighted on it, resampled; the held nodes take
+  map (which that scan is not in; a match may not leave the correction's 99%
+  ellipse), weighted on it times the prior's ratio at the matched and the drawn
+  pose, resampled; the held nodes take
   the new poses and only then is the scan drawn into the maps (``_resolve``). A full
   update that falls due while one is held lets it go on first.
 
@@ -78,7 +80,7 @@ from agents.robot.events import (
 )
 from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
 from agents.robot.motion_model import compose, draw_from_motion, relative_motion, wrap_angle
-from agents.robot.scan_matcher import Beams, KernelField, best_heading, likelihood, optimize
+from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
 
 FloatArray = NDArray[np.float64]
 
@@ -143,6 +145,9 @@ class _Memory:
     extra: dict[str, float] = field(default_factory=dict)
     held: _Held | None = None
     holds: int = 0
+    #: an unasked correction with nothing held: (mu, Sigma, odometry then), the
+    #: prior of the next full update's scan matching
+    prior: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
 
 class RBPF:
@@ -313,6 +318,17 @@ class RBPF:
             field_ = self._field(self.poses, beams)
             matched, score = optimize(field_, self.poses, beams, cfg)
             accept = score > cfg.minimum_score
+            if m.prior is not None:
+                # The first scan after an unasked correction: matched within the
+                # correction's ellipse (moved by the odometry since), and weighted
+                # afresh (the old weights judged the overruled poses).
+                mu, sigma, odom = m.prior
+                m.prior = None
+                assert m.last_odom is not None
+                mu_now = compose(mu, relative_motion(odom, m.last_odom))
+                accept &= mahalanobis2(matched, mu_now, sigma) <= GATE_CHI2
+                self.log_weights = np.zeros(cfg.particles)
+                self.weight_sums = np.zeros(cfg.particles)
             self.poses[accept] = matched[accept]
             _, ll = likelihood(field_, self.poses, beams)
             self.log_weights += ll
@@ -350,6 +366,7 @@ class RBPF:
         if correction is not None:
             drawn = self._draw(correction)
             field_ = self._field(drawn, h.beams)
+            before = mahalanobis2(drawn, correction.mu, correction.sigma)
             matched, score = optimize(field_, drawn, h.beams, cfg)
             # The match refines the supervisor's pose within its uncertainty: a climb
             # that leaves it (into a drifted stretch of the map, or onto an aliased
@@ -358,6 +375,15 @@ class RBPF:
                 mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2)
             drawn[accept] = matched[accept]
             _, ll = likelihood(field_, drawn, h.beams)
+            # Importance weight of the target p(z | x, m) N(x; mu, Sigma) under the
+            # proposal "draw, then match": the scan likelihood times the prior's ratio
+            # at the matched and the drawn pose, so a particle whose map agrees with
+            # the supervisor's pose (it matched near its draw) is preferred over one
+            # that had to climb away from it. The prior is a calibrated density, not
+            # a scan likelihood: it enters unsmoothed (the weights divide the log
+            # weights by ogain * N, GMapping's guard against over-confident scans).
+            ll = ll - 0.5 * cfg.ogain * cfg.particles * (
+                mahalanobis2(drawn, correction.mu, correction.sigma) - before)
             # The old weights judged poses the supervisor has just overruled.
             self.log_weights = ll.copy()
             self.weight_sums = ll.copy()
@@ -382,27 +408,20 @@ class RBPF:
         return np.asarray(poses, dtype=np.float64)
 
     def _correct(self, event: PoseCorrection) -> list[Output]:
+        """A correction with nothing held: every particle drawn from N(mu, Sigma), the
+        weights reset (they judged the poses the supervisor has just overruled). The
+        last scan is already in every map, at the overruled pose, so it cannot test
+        the draws; the next full update, on a fresh scan, matches them within the
+        correction's ellipse (``prior``) and weights them."""
         m, cfg = self.memory, self.config
         self.poses = self._draw(event)
-        resampled = False
-        if m.last_beams is not None and len(m.last_beams.hit_xy) > 0:
-            # No hill climb on the last scan: it is already in every particle's map,
-            # at the pose the supervisor has just overruled, and a climb would carry
-            # each particle back onto that imprint. Its heading is still worth
-            # taking: the directions of the walls are a local property that drift
-            # barely bends, so each particle takes the best heading within one
-            # angular step (astep) of its draw. Weighting then prefers the particles
-            # whose map agrees with the human pose; the full scan matching runs at
-            # the next full update, on a fresh scan.
-            field_ = self._field(self.poses, m.last_beams)
-            self.poses = best_heading(field_, self.poses, m.last_beams, cfg.astep)
-            _, ll = likelihood(field_, self.poses, m.last_beams)
-            # The old weights judged poses the supervisor has just overruled.
-            self.log_weights = ll.copy()
-            self.weight_sums = ll.copy()
-            resampled = self._weigh_and_resample()
+        m.prior = (event.mu, event.sigma,
+                   m.last_odom if m.last_odom is not None else np.zeros(3))
+        self.log_weights = np.zeros(cfg.particles)
+        self.weight_sums = np.zeros(cfg.particles)
+        self.n_eff = float(cfg.particles)
         self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
-        return [self.estimate(event.stamp_ns, False, resampled, corrected=True)]
+        return [self.estimate(event.stamp_ns, False, False, corrected=True)]
 
     # ----------------------------------------------------------------- helpers
     def _check_odometry(self, between: FloatArray, scan: LaserScan) -> FloatArray:
