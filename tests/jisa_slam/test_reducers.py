@@ -66,6 +66,9 @@ def test_low_n_eff_stops_the_robot_until_the_supervisor_answers() -> None:
     assert req.blocking and req.sc_metric == "n_eff_ratio" and req.sc_value < req.sc_threshold
     stop = outs[outs.index(req) - 1]
     assert isinstance(stop, SlamCmd) and (stop.v, stop.w) == (0.0, 0.0)
+    # the update that made it doubt is held: its scan is in no map until the answer
+    assert robot.state.slam.held
+    assert not isinstance(outs[outs.index(req) - 2], SlamMapDelta)
     pose = world.state.truth.copy()
     more = _drive(world, robot, 30)
     assert not any(isinstance(o, HelpRequest) for o in more)  # one question at a time
@@ -76,6 +79,7 @@ def test_low_n_eff_stops_the_robot_until_the_supervisor_answers() -> None:
         "x": float(truth[0]), "y": float(truth[1]), "theta": float(truth[2])}))
     corrected = [o for o in out if isinstance(o, SlamPose)]
     assert corrected and corrected[0].corrected
+    assert not robot.state.slam.held and any(isinstance(o, SlamMapDelta) for o in out)
     # the estimate carries the particles, drawn around the human pose (a copy)
     assert np.array_equal(corrected[0].particles, robot.state.slam.poses)
     assert corrected[0].particles is not robot.state.slam.poses
@@ -272,16 +276,86 @@ def test_summary_judges_the_final_trajectory_and_reports_the_published_poses() -
     assert s["judged_on"] == "published poses" and not s["success"]
 
 
-def test_a_correction_takes_its_heading_from_the_walls() -> None:
-    """A human pose at the right place but turned by 2 degrees: the particles keep the
-    human position and take the heading that lines the last scan up with the map."""
+def test_an_unasked_correction_is_not_turned_by_the_stale_scan() -> None:
+    """With nothing held, the last scan is in every map at the overruled pose: it must
+    not move or turn the drawn particles (it once turned corrected headings by
+    degrees). The next full update matches the draws, within the correction's
+    ellipse."""
     world, robot = _pair(r_th=0.0, goals=[[8.5, 1.0]])
     _drive(world, robot, 60)
     est = robot.state.pose.copy()
-    mu = est + np.array([0.0, 0.0, np.radians(2.0)])
+    mu = est + np.array([0.1, -0.1, np.radians(2.0)])
     robot.state.correction_sigma = np.diag([1e-4, 1e-4, 1e-4]) ** 2  # the draw is mu
     out = robot("coordinator", Intervention("i0", "robot", CorrectPose(*map(float, mu))))
     corrected = next(o for o in out if isinstance(o, SlamPose))
-    assert np.hypot(*(np.array(corrected.pose[:2]) - mu[:2])) < 1e-3
-    turn = (corrected.pose[2] - est[2] + np.pi) % (2 * np.pi) - np.pi
-    assert abs(np.degrees(turn)) < 0.75  # from 2 degrees, within two heading steps
+    assert np.allclose(corrected.pose, mu, atol=1e-3)
+    assert robot.state.slam.memory.prior is not None
+    updated = [o for o in _drive(world, robot, 12) if isinstance(o, SlamPose) and o.updated]
+    assert updated and robot.state.slam.memory.prior is None  # consumed by the update
+
+
+def _held_filter(particles: int = 10) -> tuple[Any, Any, Any]:
+    """An RBPF on the arena fed until its first held full update (ask_below > 1)."""
+    from dataclasses import replace
+
+    from agents.robot.config import SlamConfig
+    from agents.robot.rbpf import RBPF
+    from agents.sim.scenarios import arena, simulate
+
+    run = simulate(arena(), "C", seed=0, max_scans=200)
+    slam = RBPF(SlamConfig(particles=particles), seed=3,
+                initial_pose=tuple(run.ground_truth[0]))
+    for k, scan in enumerate(run.scans):
+        out = slam.step(replace(scan, ask_below=1.01) if k > 40 else scan)
+        if slam.held:
+            return slam, out, run.ground_truth[k]
+    raise AssertionError("no full update was held")
+
+
+def test_a_held_update_keeps_its_scan_out_of_the_map_until_approved() -> None:
+    from agents.robot.events import MapDelta, PoseApproval, PoseEstimate
+
+    slam, out, _ = _held_filter()
+    assert len(out) == 1 and isinstance(out[0], PoseEstimate) and out[0].held
+    assert out[0].updated and not out[0].resampled
+    before = slam.maps.logodds(slam.best).copy()
+    nodes = slam.trajectory().copy()
+    out = slam.step(PoseApproval(1))
+    assert not slam.held
+    assert isinstance(out[0], PoseEstimate) and not out[0].corrected
+    assert isinstance(out[1], MapDelta)
+    assert not np.array_equal(slam.maps.logodds(slam.best), before)  # now it is drawn
+    assert np.array_equal(slam.trajectory(), nodes)  # the nodes stand as they were
+    assert slam.step(PoseApproval(2)) == []  # nothing held any more
+
+
+def test_a_held_correction_moves_the_held_nodes_and_draws_the_scan_there() -> None:
+    from agents.robot.events import MapDelta, PoseCorrection, PoseEstimate
+    from agents.robot.rbpf import GATE_CHI2, mahalanobis2
+
+    slam, _, truth = _held_filter()
+    mu = np.asarray(truth, dtype=np.float64) + np.array([0.3, 0.0, 0.0])
+    sigma = np.diag([0.05, 0.05, np.radians(2.0)]) ** 2
+    out = slam.step(PoseCorrection(1, mu, sigma))
+    assert not slam.held
+    est = out[0]
+    assert isinstance(est, PoseEstimate) and est.corrected and isinstance(out[1], MapDelta)
+    # the held scan's node is the corrected particle's pose, inside the ellipse
+    node = slam.trajectory()[-1]
+    assert mahalanobis2(node[None, :], mu, sigma)[0] <= 2 * GATE_CHI2
+    assert np.hypot(*(node[:2] - mu[:2])) < 0.3
+    # a tiny ellipse: the scan matching may not carry a particle out of it (one
+    # particle: no weighting can choose one that stayed)
+    slam, _, truth = _held_filter(particles=1)
+    mu = np.asarray(truth, dtype=np.float64) + np.array([0.2, -0.1, 0.03])
+    slam.step(PoseCorrection(1, mu, np.diag([1e-3, 1e-3, 1e-3]) ** 2))
+    assert np.abs(slam.update_poses - mu).max() < 0.01
+
+
+def test_mahalanobis_wraps_the_heading() -> None:
+    from agents.robot.rbpf import mahalanobis2
+
+    sigma = np.diag([0.1, 0.1, 0.1]) ** 2
+    d2 = mahalanobis2(np.array([[0.1, 0.0, np.pi - 0.05], [0.0, 0.0, 0.0]]),
+                      np.array([0.0, 0.0, -np.pi + 0.05]), sigma)
+    assert np.allclose(d2, [2.0, (np.pi - 0.05) ** 2 / 0.01])
