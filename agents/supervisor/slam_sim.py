@@ -29,8 +29,9 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
 - unasked pose corrections (SA): every `pose_check_s` (10; 0: off) it compares the
   robot's estimate with the truth and, when it is off by more than `pose_check_tol_m`
   (0.2) or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus
-  the correction error). Measured on the loop's grid: 19/27 successes with it, 16/27
-  without (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2).
+  the correction error). Measured on the loop's grid with the correction rule of
+  before the held pose update: 19/27 successes with it, 16/27 without
+  (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2).
 - it publishes `slam.finished` once the robot is finished, its walks are done, nothing
   is pending, and its last look found nothing to edit.
 """
