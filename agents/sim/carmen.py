@@ -11,6 +11,18 @@ Line formats (CARMEN logger):
 Other message kinds (PARAM, SYNC, NEFF, comments...) are skipped; a line of a
 known kind that does not parse raises ``CarmenFormatError`` with its line number.
 
+What real logs contain and the player accepts: ranges that are zero, negative,
+``nan`` or ``inf`` (invalid beams: the filter skips them; pose and time fields
+must still be finite); the trailing ``host logger_ts`` fields missing (FLASER and
+ODOM then end at ``ipc_ts``); ROBOTLASER1 remission values. **No-return
+readings**: a scanner reports a beam that hits nothing as its maximum reading
+(a SICK at 80 m says 81.91, others 80.0 or 50.0), which FLASER does not flag.
+Read as a range it would be a wall at that distance all around the robot, so
+the player turns such readings into ``inf`` (no return): readings at or above
+ROBOTLASER1's ``max_range`` field, and in FLASER lines the log's largest reading
+when it is saturated (at least ``NO_RETURN_MIN_SHARE`` of all beams read exactly
+that value, which a real distance never does).
+
 FLASER beams span 180 degrees from -90 degrees with GMapping's resolution
 (1 degree for 180/181 beams, 0.5 degree for 360/361, generally pi/n for even n,
 pi/(n-1) for odd n).
@@ -100,6 +112,11 @@ class CarmenLog:
         return np.array([s.odom for s in self.scans])
 
 
+#: A log's largest FLASER reading is a no-return value when at least this share of
+#: all its beams read exactly it.
+NO_RETURN_MIN_SHARE = 0.005
+
+
 def beam_angles(n: int) -> FloatArray:
     res = math.pi / n if n % 2 == 0 else math.pi / (n - 1)
     return np.asarray(-math.pi / 2 + np.arange(n) * res, dtype=np.float64)
@@ -113,6 +130,14 @@ def _floats(tokens: list[str], line: int, source: str) -> list[float]:
     if not all(math.isfinite(v) for v in values):
         raise CarmenFormatError(line, "non-finite number", source)
     return values
+
+
+def _ranges(tokens: list[str], line: int, source: str) -> FloatArray:
+    """Range readings: any float, ``nan`` and ``inf`` included (invalid beams)."""
+    try:
+        return np.array([float(t) for t in tokens], dtype=np.float64)
+    except ValueError as exc:
+        raise CarmenFormatError(line, f"not a number: {exc}", source) from None
 
 
 def _count(token: str, line: int, source: str) -> int:
@@ -138,14 +163,15 @@ def parse_lines(lines: Iterable[str], source: str = "<log>") -> tuple[
             if len(tok) < 2:
                 raise CarmenFormatError(number, "FLASER without a beam count", source)
             n = _count(tok[1], number, source)
-            if len(tok) != 2 + n + 9:
+            # ranges, pose, odometry, ipc_ts, host, logger_ts (or without the last two)
+            if len(tok) not in (2 + n + 9, 2 + n + 7):
                 raise CarmenFormatError(
-                    number, f"FLASER with {n} beams needs {2 + n + 9} fields, got {len(tok)}",
-                    source)
-            v = _floats(tok[2:2 + n + 7], number, source)
-            ranges = np.array(v[:n])
-            lasers.append(LaserRecord(number, v[n + 6], ranges, beam_angles(n),
-                                      np.array(v[n:n + 3]), np.array(v[n + 3:n + 6])))
+                    number, f"FLASER with {n} beams needs {2 + n + 9} fields ({2 + n + 7} "
+                    f"without host and logger time), got {len(tok)}", source)
+            ranges = _ranges(tok[2:2 + n], number, source)
+            v = _floats(tok[2 + n:2 + n + 7], number, source)
+            lasers.append(LaserRecord(number, v[6], ranges, beam_angles(n),
+                                      np.array(v[0:3]), np.array(v[3:6])))
         elif kind == "ROBOTLASER1":
             if len(tok) < 9:
                 raise CarmenFormatError(number, "ROBOTLASER1 too short", source)
@@ -159,16 +185,21 @@ def parse_lines(lines: Iterable[str], source: str = "<log>") -> tuple[
             if len(tok) != expected:
                 raise CarmenFormatError(
                     number, f"ROBOTLASER1 needs {expected} fields, got {len(tok)}", source)
-            ranges = np.array(_floats(tok[9:9 + n], number, source))
+            ranges = _ranges(tok[9:9 + n], number, source)
+            _ranges(tok[10 + n:10 + n + m], number, source)  # remissions: numbers, unused
             rest = tok[10 + n + m:]
             tail = _floats(rest[:12], number, source)
-            start, _fov, res = head[1], head[2], head[3]
+            start, _fov, res, max_range = head[1], head[2], head[3], head[4]
+            if max_range > 0:
+                ranges[ranges >= max_range] = math.inf  # no return
             angles = np.asarray(start + np.arange(n) * res, dtype=np.float64)
             lasers.append(LaserRecord(number, tail[11], ranges, angles, np.array(tail[0:3]),
                                       np.array(tail[3:6])))
         elif kind == "ODOM":
-            if len(tok) != 10:
-                raise CarmenFormatError(number, f"ODOM needs 10 fields, got {len(tok)}", source)
+            # x y theta tv rv accel ipc_ts host logger_ts (or without the last two)
+            if len(tok) not in (10, 8):
+                raise CarmenFormatError(number, f"ODOM needs 10 fields (8 without host and "
+                                        f"logger time), got {len(tok)}", source)
             v = _floats(tok[1:8], number, source)
             odoms.append(OdomRecord(number, v[6], np.array(v[0:3])))
     return lasers, odoms
@@ -198,6 +229,7 @@ def build_log(lasers: list[LaserRecord], odoms: list[OdomRecord], *, noise_seed:
               corrected: bool | None = None, noise: OdometryNoise | None = None) -> CarmenLog:
     if not lasers:
         raise ValueError("the log has no laser scans (FLASER or ROBOTLASER1 lines)")
+    lasers = mark_no_return(lasers)
     if corrected is None:
         corrected = all(np.allclose(r.pose, r.odom) for r in lasers)
     stamps = _monotone([r.stamp_s for r in lasers])
@@ -213,6 +245,22 @@ def build_log(lasers: list[LaserRecord], odoms: list[OdomRecord], *, noise_seed:
     odo_stamps = _monotone([o.stamp_s for o in odoms])
     odometry = [Odometry(t, o.pose) for t, o in zip(odo_stamps, odoms, strict=True)]
     return CarmenLog(scans, odometry, None, False, len(lasers[0].ranges))
+
+
+def mark_no_return(lasers: list[LaserRecord]) -> list[LaserRecord]:
+    """The records with a saturated largest reading (see the module docstring) as inf."""
+    finite = [r.ranges[np.isfinite(r.ranges)] for r in lasers]
+    values = np.concatenate(finite) if finite else np.zeros(0)
+    if len(values) == 0:
+        return lasers
+    top = float(values.max())
+    if top <= 0 or np.count_nonzero(values == top) < NO_RETURN_MIN_SHARE * len(values):
+        return lasers
+    out = []
+    for r in lasers:
+        ranges = np.where(r.ranges == top, math.inf, r.ranges)
+        out.append(LaserRecord(r.line, r.stamp_s, ranges, r.angles, r.pose, r.odom))
+    return out
 
 
 def _monotone(seconds: list[float]) -> list[int]:

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan, Odometry
+from agents.robot.rbpf import RBPF
 from agents.sim.carmen import (
     CarmenFormatError,
     beam_angles,
@@ -110,3 +112,63 @@ def test_synthetic_odometry_noise_matches_the_default_model() -> None:
 def test_shared_log_parses(freiburg_log: Path) -> None:
     log = read_carmen(freiburg_log)
     assert log.corrected and log.beams == 360 and len(log.scans) == 292
+
+
+def test_invalid_ranges_and_short_trailers_are_read() -> None:
+    """Zero, negative, nan and inf ranges are invalid beams, not a malformed line; FLASER
+    and ODOM lines may end at the ipc timestamp (no host, no logger time)."""
+    ranges = ["nan", "0", "-1.5", "inf", "2.25"] + ["3.0"] * 175
+    flaser = f"FLASER 180 {' '.join(ranges)} 1 2 0.1 1 2 0.1 7.5 host 7.5"
+    short = "FLASER 180 " + " ".join(["3.0"] * 180) + " 2 2 0.1 2 2 0.1 8.5"
+    lasers, odoms = parse_lines(["# a comment", flaser, "ODOM 1 2 0.1 0 0 0 7.0", short])
+    assert len(lasers) == 2 and len(odoms) == 1
+    r = lasers[0].ranges
+    assert np.isnan(r[0]) and r[1] == 0 and r[2] == -1.5 and np.isinf(r[3]) and r[4] == 2.25
+    assert lasers[1].stamp_s == 8.5 and np.allclose(lasers[1].pose, [2, 2, 0.1])
+    assert odoms[0].stamp_s == 7.0
+    # The filter takes such a scan: the invalid beams are skipped.
+    log = build_log(lasers, odoms)
+    slam = RBPF(SlamConfig(particles=3), seed=0, initial_pose=tuple(log.scans[0].odom))
+    for e in log.events():
+        slam.step(e)
+    assert slam.scans == 2 and np.all(np.isfinite(slam.poses))
+    # A non-finite pose is still an error, with the line number.
+    with pytest.raises(CarmenFormatError) as err:
+        parse_lines([flaser, flaser.replace(" 1 2 0.1 1 2", " nan 2 0.1 1 2")])
+    assert err.value.line_number == 2
+
+
+def test_robotlaser1_remissions_and_max_range() -> None:
+    n = 361
+    ranges = ["2.5"] * (n - 2) + ["80", "81.91"]
+    line = (f"ROBOTLASER1 0 -1.5708 3.14159 {math.pi / (n - 1)} 80 0.01 1 {n} "
+            f"{' '.join(ranges)} {n} {' '.join(['120'] * n)} 0.1 0 0.3 0 0 0.3 0 0 0.5 0.2 0 "
+            f"4.0 host 4.0")
+    lasers, _ = parse_lines([line])
+    r = lasers[0].ranges
+    assert len(r) == n and np.all(r[:-2] == 2.5) and np.all(np.isinf(r[-2:]))
+    assert np.isclose(np.degrees(lasers[0].angles[1] - lasers[0].angles[0]), 0.5)
+    assert np.allclose(lasers[0].pose, [0.1, 0, 0.3]) and lasers[0].stamp_s == 4.0
+    # A remission count that does not match the values is a malformed line.
+    with pytest.raises(CarmenFormatError) as err:
+        parse_lines(["PARAM x y", line.replace(f" {n} 120", f" {n - 1} 120", 1)])
+    assert err.value.line_number == 2
+
+
+@pytest.mark.parametrize("no_return", [81.91, 80.0, 50.0])
+def test_saturated_max_reading_is_no_return(no_return: float) -> None:
+    """A scanner's no-return value (its largest reading, repeated) is not a wall."""
+    rng = np.random.default_rng(0)
+    lines, clean = [], []
+    for k in range(20):
+        r = np.round(rng.uniform(0.5, 30.0, 180), 2)
+        pose = np.array([k * 0.5, 0, 0])
+        clean.append(format_flaser(r, pose, pose, float(k)))
+        r[rng.uniform(size=180) < 0.2] = no_return
+        lines.append(format_flaser(r, pose, pose, float(k)))
+    ranges = np.concatenate([s.ranges for s in build_log(*parse_lines(lines)).scans])
+    assert np.isinf(ranges).mean() == pytest.approx(0.2, abs=0.03)
+    assert np.all(ranges[np.isfinite(ranges)] <= 30.0)
+    # A log whose largest reading is an ordinary distance keeps every reading.
+    kept = np.concatenate([s.ranges for s in build_log(*parse_lines(clean)).scans])
+    assert np.all(np.isfinite(kept)) and kept.max() > 29.0
