@@ -148,6 +148,19 @@ class SimRun:
     def odometry_at_scans(self) -> FloatArray:
         return np.array([s.odom for s in self.scans])
 
+    def subsampled(self, spacing: float, turn: float = 0.5) -> SimRun:
+        """Only the scans at least ``spacing`` m or ``turn`` rad (true motion) from the
+        last kept one, the first always kept: how corrected logs are thinned (one
+        scan per filter update of the mapper that wrote them)."""
+        keep = [0]
+        for k in range(1, len(self.scans)):
+            a, b = self.ground_truth[keep[-1]], self.ground_truth[k]
+            dth = abs((b[2] - a[2] + np.pi) % (2 * np.pi) - np.pi)
+            if np.hypot(b[0] - a[0], b[1] - a[1]) >= spacing or dth >= turn:
+                keep.append(k)
+        return SimRun(self.scenario, self.lidar, [self.scans[k] for k in keep],
+                      self.ground_truth[keep])
+
     def carmen_lines(self, corrected: bool = True) -> list[str]:
         """The run as a CARMEN log: ``corrected`` writes truth in both pose fields."""
         out = []

@@ -74,3 +74,27 @@ def test_simulation_is_seeded_and_deterministic() -> None:
                for x, y in zip(a.scans, b.scans, strict=True))
     assert not np.array_equal(a.odometry_at_scans, c.odometry_at_scans)
     assert max(s.ranges.max() for s in a.scans) <= 6.1
+
+
+def test_lidar_beam_geometry_and_no_return_value_as_in_carmen_logs() -> None:
+    from agents.sim.carmen import beam_angles
+
+    for n in (180, 181, 360, 361):
+        assert np.allclose(Lidar(beams=n).angles, beam_angles(n))
+    world = arena().world
+    pose = np.array([5.0, 4.0, 0.0])
+    far = Lidar(beams=361, max_range=3.0, range_noise_std=0.0, no_return=81.91)
+    r = far.scan(world, pose, np.random.default_rng(0))
+    assert np.any(r == 81.91) and np.all((r <= 3.0) | (r == 81.91))
+
+
+def test_subsampled_run_keeps_one_scan_per_spacing() -> None:
+    run = simulate(loop(), "C", seed=0, max_scans=400)
+    thin = run.subsampled(1.0)
+    gt = thin.ground_truth
+    assert np.array_equal(gt[0], run.ground_truth[0]) and len(thin.scans) == len(gt)
+    steps = np.hypot(*np.diff(gt[:, :2], axis=0).T)
+    turns = np.abs(np.angle(np.exp(1j * np.diff(gt[:, 2]))))
+    assert np.all((steps >= 1.0 - 1e-9) | (turns >= 0.5 - 1e-9))
+    assert np.all(steps < 1.2)
+    assert 0.25 * len(run.scans) / 10 < len(thin.scans) < len(run.scans) / 5

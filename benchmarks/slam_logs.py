@@ -1,0 +1,157 @@
+"""The SLAM core on corrected CARMEN logs: the shared Freiburg log plus simulated
+stand-ins for the office logs we do not have (Intel, ACES, MIT CSAIL, fr079).
+
+Each stand-in is a simulated run written as a *corrected* CARMEN log
+(``SimRun.carmen_lines()``: ground truth in the pose fields), thinned to one scan
+per ``spacing`` m or 0.5 rad of true motion as such logs are, and read back through
+``read_carmen`` with the default odometry noise model, exactly as ``jisa slam run
+LOG`` does (GMapping's 80 m ranges, default config). The world noise (range noise,
+the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
+``--noise-seeds`` draw the synthesised odometry.
+
+    python benchmarks/slam_logs.py                      # all logs, noise seeds 0,1,2
+    python benchmarks/slam_logs.py --logs loop-180 --noise-seeds 0 --jobs 2
+    python benchmarks/slam_logs.py --speed              # + loop set C speed, 30/100 particles
+
+Prints one row per log (mean over noise seeds, worst seed in brackets) and writes
+every run's figures to ``benchmarks/results/slam-logs.json`` (``--json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import statistics
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.robot import experiment
+from agents.sim.lidar import Lidar
+from agents.sim.scenarios import scenario, simulate
+
+FREIBURG = "freiburg-101-corrected.log.gz"
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+@dataclass(frozen=True)
+class StandIn:
+    """A simulated corrected log: world, scanner, thinning."""
+
+    world: str
+    beams: int
+    max_range: float
+    no_return: float  # what a beam that hits nothing reports (SICK at 80 m: 81.91)
+    spacing: float  # metres of true motion between kept scans
+    range_noise_std: float = 0.015
+    sim_seed: int = 0
+
+    def lines(self) -> list[str]:
+        lidar = Lidar(beams=self.beams, max_range=self.max_range,
+                      range_noise_std=self.range_noise_std, no_return=self.no_return)
+        run = simulate(scenario(self.world), "C", self.sim_seed, lidar=lidar)
+        return run.subsampled(self.spacing).carmen_lines(corrected=True)
+
+
+STAND_INS: dict[str, StandIn] = {
+    # ACES-like: 2.4 m corridors around a 50 x 35 m block, SICK at 80 m, one scan per metre.
+    "loop-180": StandIn("loop", 180, 80.0, 81.91, 1.0),
+    # The same building, one scan per 0.5 m.
+    "loop-180-0.5m": StandIn("loop", 180, 80.0, 81.91, 0.5),
+    # 361 beams at 0.5 degrees, a 50 m scanner whose misses read 50.0 (no flag in FLASER).
+    "loop-361-50m": StandIn("loop", 361, 50.0, 50.0, 0.75),
+    # The paper's arena (Region I room, narrow exit, corridor and glass room beyond).
+    "arena-180": StandIn("arena", 180, 80.0, 81.91, 0.75),
+}
+
+
+def write_stand_in(name: str, directory: Path) -> Path:
+    path = directory / f"{name}.log.gz"
+    with gzip.open(path, "wt") as f:
+        f.write("\n".join(STAND_INS[name].lines()) + "\n")
+    return path
+
+
+def one_run(args: tuple[str, str, int, int]) -> dict[str, Any]:
+    name, path, particles, noise_seed = args
+    res = experiment.run_log(Path(path), particles, None, 0, noise_seed)
+    fig = dict(res.figures)
+    fig["log"] = name
+    return fig
+
+
+def speed(particles: int) -> list[float]:
+    """updates/s of the loop scenario, set C, 180 beams, seeds 0, 1, 2 (the issue's)."""
+    return [experiment.run_scenario("loop", particles, "C", s).figures["updates_per_s"]
+            for s in range(3)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--logs", default=",".join([*STAND_INS, "freiburg"]))
+    ap.add_argument("--noise-seeds", default="0,1,2")
+    ap.add_argument("--particles", type=int, default=30)
+    ap.add_argument("--jobs", type=int, default=1, help="parallel runs (timings suffer)")
+    ap.add_argument("--speed", action="store_true",
+                    help="also time the loop scenario (set C) at 30 and 100 particles")
+    ap.add_argument("--json", type=Path, default=RESULTS / "slam-logs.json")
+    a = ap.parse_args()
+    names = [n.strip() for n in a.logs.split(",") if n.strip()]
+    seeds = [int(s) for s in a.noise_seeds.split(",")]
+    with tempfile.TemporaryDirectory() as tmp:
+        paths: dict[str, str] = {}
+        for name in names:
+            if name == "freiburg":
+                p = experiment.default_data_dir() / FREIBURG
+                if not p.is_file():
+                    print(f"shared log not found in {experiment.default_data_dir()}: skipped")
+                    continue
+                paths[name] = str(p)
+            else:
+                paths[name] = str(write_stand_in(name, Path(tmp)))
+        jobs = [(n, paths[n], a.particles, s) for n in paths for s in seeds]
+        if a.jobs > 1:
+            with ProcessPoolExecutor(a.jobs) as pool:
+                runs = list(pool.map(one_run, jobs))
+        else:
+            runs = [one_run(j) for j in jobs]
+    for r in runs:
+        print(json.dumps({k: r.get(k) for k in (
+            "log", "noise_seed", "scans", "updates", "ate_rmse_m", "rpe10_trans_m",
+            "rpe10_rot_deg", "odom_ate_rmse_m", "odom_rpe10_trans_m", "updates_per_s",
+            "digest")}), flush=True)
+    header = (f"{'log':<15} {'beams':>5} {'scans':>5} {'ATE m':>14} {'RPE10 m':>14} "
+              f"{'RPE10 deg':>9} {'odom ATE':>8} {'odom RPE10':>10} {'upd/s':>6}")
+    print(header)
+    for name in paths:
+        rs = [r for r in runs if r["log"] == name]
+        def mean(k: str, rs: list[dict[str, Any]] = rs) -> float:
+            return statistics.fmean(float(r[k]) for r in rs)
+        def worst(k: str, rs: list[dict[str, Any]] = rs) -> float:
+            return max(float(r[k]) for r in rs)
+        print(f"{name:<15} {rs[0]['beams']:>5} {rs[0]['scans']:>5} "
+              f"{mean('ate_rmse_m'):>6.3f} ({worst('ate_rmse_m'):.3f}) "
+              f"{mean('rpe10_trans_m'):>6.3f} ({worst('rpe10_trans_m'):.3f}) "
+              f"{mean('rpe10_rot_deg'):>9.2f} {mean('odom_ate_rmse_m'):>8.2f} "
+              f"{mean('odom_rpe10_trans_m'):>10.3f} "
+              f"{statistics.median(float(r['updates_per_s']) for r in rs):>6.1f}")
+    out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds,
+                           "stand_ins": {n: vars(STAND_INS[n]) for n in paths
+                                         if n in STAND_INS},
+                           "runs": runs}
+    if a.speed:
+        out["speed_updates_per_s"] = {}
+        for n in (30, 100):
+            ups = speed(n)
+            out["speed_updates_per_s"][str(n)] = {"runs": ups, "median": statistics.median(ups)}
+            print(f"loop set C, {n} particles: updates/s {ups}, median {statistics.median(ups)}")
+    a.json.parent.mkdir(parents=True, exist_ok=True)
+    a.json.write_text(json.dumps(out, indent=1, default=str) + "\n")
+    print(f"wrote {a.json.name}")
+
+
+if __name__ == "__main__":
+    main()
