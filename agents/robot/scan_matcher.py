@@ -1,21 +1,32 @@
 """GMapping-style scan matching and scan likelihood, batched over particles.
 
 Score (GMapping ``ScanMatcher::score``): a beam that ends within ``kernel_size``
-cells of an occupied cell, while the point a little before its end (``sqrt(2)``
-cells back along the beam) is not occupied, scores ``exp(-d**2 / sigma)`` with
-``d`` the distance from the end point to that cell's mean hit position; the
-scan's score is the sum.
+cells of an occupied cell scores ``exp(-d**2 / sigma)`` with ``d`` the distance
+from the end point to that cell's mean hit position; the scan's score is the sum.
+
+No free-cell test. GMapping also asks that a cell a little before the matched
+cell be free; as its code computes that point (``r - delta * freeDelta`` with
+``freeDelta = delta * freeCellRatio``: 3.5 mm before the end at 5 cm cells, then
+``world2map`` of the difference used as a cell offset), the test compares against
+a cell unrelated to the beam and rejects practically nothing. Ours tested the
+point ``sqrt(2)`` cells back along the beam, and that made the score asymmetric:
+a beam ending 2-3 cm *beyond* a wall has its free point inside the wall's
+occupied cells and scores 0, one ending as far *short* of it still scores. With a
+forward-looking 180-degree scanner every wall ahead then pulls the pose back:
+hill-climbing from the true pose in a map built from the true poses moved it
+2.5-3.1 cm backwards per scan (the shared log, the simulated arena and loop);
+without the test 0.3-1.1 cm (docs/slam.md). The test is gone, and with it one
+field gather per beam and candidate.
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
 
 Fast evaluation: instead of searching the kernel for every beam of every
 candidate pose, each particle map carries a *kernel field* (``ParticleMaps.field``,
 kept up to date incrementally by the map update): per cell, the offset of the
-nearest occupied cell within the kernel. A candidate pose then costs two gathers
-per beam (the field at the end point and at the free point). The free-cell test
-is made once per beam instead of once per kernel cell (a simplification of
-GMapping), and ``d`` is measured to the mean hit position of the occupied cell
-(``ParticleMaps.mean``, as GMapping's per-cell hit sums).
+nearest occupied cell within the kernel. A candidate pose then costs one field
+gather per beam (at the end point), and ``d`` is measured to the mean hit
+position of that occupied cell (``ParticleMaps.mean``, as GMapping's per-cell hit
+sums).
 
 Optimisation (``ScanMatcher::optimize``): hill climbing over the six moves
 +-lstep in x, y and +-astep in theta; when no move improves the score the steps
@@ -35,7 +46,6 @@ from agents.robot.grid import MEAN_LEVELS, GridGeometry, ParticleMaps
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
-FREE_CELL_RATIO = float(np.sqrt(2.0))
 
 # Packed mean hit position (see grid.MEAN_LEVELS) -> position in the cell, in cells.
 _PACKED = np.arange(65536)
@@ -52,7 +62,6 @@ class Beams:
     """The beams of one scan used for matching, in the sensor frame."""
 
     hit_xy: FloatArray  # (B, 2) end points of beams shorter than the usable range
-    free_xy: FloatArray  # (B, 2) the matching "free" points, sqrt(2) cells before the end
 
     @staticmethod
     def from_scan(ranges: FloatArray, angles: FloatArray, cfg: SlamConfig) -> Beams:
@@ -63,8 +72,7 @@ class Beams:
             keep &= skip
         r, a = ranges[keep], angles[keep]
         direction = np.stack([np.cos(a), np.sin(a)], axis=1)
-        free_r = np.maximum(r - cfg.delta * FREE_CELL_RATIO, 0.0)
-        return Beams(direction * r[:, None], direction * free_r[:, None])
+        return Beams(direction * r[:, None])
 
 
 @dataclass(frozen=True)
@@ -83,11 +91,8 @@ class KernelField:
         """The beams turned by headings ``theta`` (P, K), in cell units: (P, K, B) each."""
         d = self.maps.geometry.delta
         c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
-        out = []
-        for pts in (beams.hit_xy, beams.free_xy):
-            px, py = pts[:, 0] / d, pts[:, 1] / d
-            out += [c * px - s * py, s * px + c * py]
-        return Rotated(out[0], out[1], out[2], out[3])
+        px, py = beams.hit_xy[:, 0] / d, beams.hit_xy[:, 1] / d
+        return Rotated(c * px - s * py, s * px + c * py)
 
     def translation(self, poses: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Positions (..., 3) in cell units from the grid origin, shaped (..., 1)."""
@@ -104,12 +109,10 @@ class KernelField:
         """
         r = self.rotate(poses[..., 2], beams)
         tx, ty = self.translation(poses)
-        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, r.free_u + tx,
-                                 r.free_v + ty, with_likelihood)
+        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, with_likelihood)
 
     def score_points(self, particles: NDArray[np.int64], hit_u: FloatArray, hit_v: FloatArray,
-                     free_u: FloatArray, free_v: FloatArray, with_likelihood: bool = False
-                     ) -> tuple[FloatArray, FloatArray | None]:
+                     with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
         """Score of beam end points (P, C, B) given in cell units (consumed in place)."""
         maps = self.maps
         g: GridGeometry = maps.geometry
@@ -149,8 +152,6 @@ class KernelField:
             return u, v, code, trow, tcol, row, col
 
         fu, fv, code, trow, tcol, lrow, lcol = lookup(hit_u, hit_v)
-        free_code = lookup(free_u, free_v)[2]
-        code *= free_code != maps.occupied_code
         # np.take on 1-D tables: much cheaper than fancy indexing a (codes, 2) table.
         off_r = np.take(maps.offset_row, code)
         off_c = np.take(maps.offset_col, code)
@@ -186,29 +187,25 @@ class KernelField:
 
 @dataclass
 class Rotated:
-    """Beam end points (``hit``) and free points turned by some headings, in cells."""
+    """Beam end points turned by some headings, in cells."""
 
     hit_u: FloatArray
     hit_v: FloatArray
-    free_u: FloatArray
-    free_v: FloatArray
 
     def take(self, rows: NDArray[np.int64]) -> Rotated:
-        return Rotated(self.hit_u[rows], self.hit_v[rows], self.free_u[rows],
-                       self.free_v[rows])
+        return Rotated(self.hit_u[rows], self.hit_v[rows])
 
 
 def _candidate_points(same: Rotated, turned: Rotated, tx: FloatArray, ty: FloatArray,
-                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+                      ) -> tuple[FloatArray, FloatArray]:
     """End points of the six moves: the four shifts keep the heading (``same``)."""
     out = []
-    for a, b, t in ((same.hit_u, turned.hit_u, tx), (same.hit_v, turned.hit_v, ty),
-                    (same.free_u, turned.free_u, tx), (same.free_v, turned.free_v, ty)):
+    for a, b, t in ((same.hit_u, turned.hit_u, tx), (same.hit_v, turned.hit_v, ty)):
         pts = np.empty((a.shape[0], 6, a.shape[2]))
         np.add(a, t[:, :4], out=pts[:, :4])
         np.add(b, t[:, 4:], out=pts[:, 4:])
         out.append(pts)
-    return out[0], out[1], out[2], out[3]
+    return out[0], out[1]
 
 
 def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
@@ -224,8 +221,7 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     current = poses.copy()
     rot = field.rotate(current[:, None, 2], beams)
     tx, ty = field.translation(current[:, None, :])
-    current_score, _ = field.score_points(everyone, rot.hit_u + tx, rot.hit_v + ty,
-                                          rot.free_u + tx, rot.free_v + ty)
+    current_score, _ = field.score_points(everyone, rot.hit_u + tx, rot.hit_v + ty)
     current_score = current_score[:, 0]
     best_score = np.full(n, -np.inf)
     ldelta = np.full(n, cfg.lstep)
@@ -255,7 +251,7 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
         if len(took):
             src = turned.take(took)
             k = pick[took] - 4
-            for name in ("hit_u", "hit_v", "free_u", "free_v"):
+            for name in ("hit_u", "hit_v"):
                 getattr(rot, name)[a[took], 0] = getattr(src, name)[np.arange(len(took)), k]
         active[a] = (current_score[a] > best_score[a]) | (refinement[a] < cfg.iterations)
     current[:, 2] = (current[:, 2] + np.pi) % (2 * np.pi) - np.pi

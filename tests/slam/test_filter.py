@@ -26,19 +26,24 @@ def _mapped_filter(pose: np.ndarray) -> tuple[RBPF, Lidar]:
     return slam, lidar
 
 
-@pytest.mark.parametrize("offset", [(0.12, -0.08, 0.04), (-0.1, 0.1, -0.05)])
-def test_scan_matching_recovers_a_known_offset(offset: tuple[float, float, float]) -> None:
+def test_scan_matching_recovers_a_known_offset() -> None:
+    """From 20 starts up to 12 cm and 3 degrees off (seeded), the hill climb finds the
+    pose of a scan taken 0.3 m on in a one-scan map; a hill climb can stop on a local
+    maximum, so most (not all) starts must get there."""
     true_pose = np.array([4.0, 2.5, 0.3])
     slam, lidar = _mapped_filter(true_pose)
     world = arena().world
     moved = true_pose + np.array([0.3, 0.1, 0.05])
     ranges = lidar.scan(world, moved, np.random.default_rng(1))
     beams = Beams.from_scan(ranges, lidar.angles, slam.config)
-    start = (moved + np.array(offset))[None, :]
-    found, _ = optimize(KernelField.of(slam.maps, slam.config), start, beams, slam.config)
-    assert np.hypot(*(found[0, :2] - moved[:2])) < 0.03
-    assert abs(found[0, 2] - moved[2]) < min(0.015, 0.3 * abs(offset[2]))
-    assert np.hypot(*(start[0, :2] - moved[:2])) > 0.1  # it really had to move
+    offsets = np.random.default_rng(0).uniform(-1, 1, (20, 3)) * np.array([0.12, 0.12, 0.05])
+    found, _ = optimize(KernelField.of(slam.maps, slam.config), moved[None, :] + offsets,
+                        beams, slam.config, particles=np.zeros(20, dtype=np.int64))
+    err = np.hypot(*(found[:, :2] - moved[:2]).T)
+    recovered = (err < 0.03) & (np.abs(found[:, 2] - moved[2]) < 0.015)
+    assert recovered.mean() >= 0.8
+    assert np.median(err) < 0.025
+    assert np.median(np.hypot(*offsets[:, :2].T)) > 0.08  # it really had to move
 
 
 def _run(seed: int, n_scans: int = 120) -> tuple[RBPF, list[MapDelta]]:
@@ -101,6 +106,30 @@ def test_pose_injection_draws_around_the_human_pose_and_rescores() -> None:
         PoseCorrection(6, [0.0, np.nan, 0.0], sigma)
     with pytest.raises(ValueError):
         PoseCorrection(6, mu, -np.eye(3))
+
+
+def test_hill_climb_from_the_true_pose_is_not_pulled_back() -> None:
+    """In a map built from the true poses, the climb started at the true pose stays.
+
+    The score once rejected beams ending just beyond a wall (a free-cell test) but
+    not those ending as far short of it, which dragged every climb 3 cm backwards
+    per scan with a forward-looking scanner (docs/slam.md).
+    """
+    run = simulate(arena(), "C", seed=0).subsampled(0.75)
+    cfg = SlamConfig(particles=1)
+    slam = RBPF(cfg, seed=0, initial_pose=tuple(run.ground_truth[0]))
+    along = []
+    for k, (scan, truth) in enumerate(zip(run.scans, run.ground_truth, strict=True)):
+        if k:
+            beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
+            found, _ = optimize(KernelField.of(slam.maps, cfg), truth[None, :], beams, cfg)
+            d = found[0, :2] - truth[:2]
+            along.append(d[0] * np.cos(truth[2]) + d[1] * np.sin(truth[2]))
+        slam.poses[:] = truth
+        slam._register(scan)
+    assert len(along) > 40
+    assert abs(float(np.mean(along))) < 0.01
+    assert float(np.mean(np.abs(along))) < 0.02
 
 
 def test_simulated_carmen_log_runs_through_player_and_filter() -> None:

@@ -39,7 +39,7 @@ def test_score_measures_the_distance_to_the_mean_hit_not_the_cell_centre() -> No
     maps = ParticleMaps(1, GridGeometry(0.0, 0.0, 0.1, 40, 40))
     _one_hit(maps, 2.09, 1.51)  # far off the centre (2.05, 1.55) of its cell
     field = KernelField.of(maps, cfg)
-    beams = Beams(np.array([[1.0, 0.0]]), np.array([[1.0 - 0.1 * np.sqrt(2), 0.0]]))
+    beams = Beams(np.array([[1.0, 0.0]]))
     at_mean, ll_mean = field.evaluate(np.array([0]), np.array([[[1.09, 1.51, 0.0]]]), beams,
                                       with_likelihood=True)
     at_centre, _ = field.evaluate(np.array([0]), np.array([[[1.05, 1.55, 0.0]]]), beams)
@@ -67,11 +67,17 @@ def _between(step_true: np.ndarray, step_odom: np.ndarray) -> tuple[PoseEstimate
 
 
 def test_a_scan_far_from_the_previous_one_is_scan_matched_between_updates() -> None:
-    # 0.71 m since the previous scan (> half of linear_update): odometry 0.07 m and
-    # 0.03 rad off is corrected by matching the best particle.
-    est, moved, _ = _between(np.array([0.6, 0.3, 0.05]), np.array([0.54, 0.33, 0.02]))
-    assert np.hypot(*(est.pose[:2] - moved[:2])) < 0.03
-    assert abs(est.pose[2] - moved[2]) < 0.015
+    # 0.67 m since the previous scan (> half of linear_update): odometry up to 6 cm and
+    # 0.03 rad off (12 seeded draws) is corrected by matching the best particle; a hill
+    # climb may stop on a local maximum, so most (not all) draws must get there.
+    rng = np.random.default_rng(0)
+    recovered = 0
+    for _ in range(12):
+        step = np.array([0.6, 0.3, 0.05])
+        est, moved, _ = _between(step, step + rng.uniform(-1, 1, 3) * [0.06, 0.06, 0.03])
+        recovered += bool(np.hypot(*(est.pose[:2] - moved[:2])) < 0.03
+                          and abs(est.pose[2] - moved[2]) < 0.015)
+    assert recovered >= 10
 
 
 def test_a_scan_close_to_the_previous_one_follows_odometry_between_updates() -> None:
@@ -80,7 +86,9 @@ def test_a_scan_close_to_the_previous_one_follows_odometry_between_updates() -> 
 
 
 def test_trajectory_is_each_particles_own_history_through_resampling() -> None:
-    run = simulate(arena(), "C", seed=0, max_scans=120)
+    # 240 scans: this run resamples (at scan 210; the weights stay even for longer
+    # since beams just past a wall count again, see docs/slam.md).
+    run = simulate(arena(), "C", seed=0, max_scans=240)
     slam = RBPF(SlamConfig(particles=8), seed=1, initial_pose=tuple(run.ground_truth[0]))
     online = []
     checked = 0
