@@ -20,8 +20,10 @@ readings**: a scanner reports a beam that hits nothing as its maximum reading
 Read as a range it would be a wall at that distance all around the robot, so
 the player turns such readings into ``inf`` (no return): readings at or above
 ROBOTLASER1's ``max_range`` field, and in FLASER lines the log's largest reading
-when it is saturated (at least ``NO_RETURN_MIN_SHARE`` of all beams read exactly
-that value, which a real distance never does).
+when it is a spike at the top of the range distribution: at least
+``NO_RETURN_MIN_COUNT`` beams read exactly it, over ``NO_RETURN_SPIKE`` times as
+many as read any other single value in the ``NO_RETURN_BAND`` m below it (real
+distances spread over many values; a no-return value piles up on one number).
 
 FLASER beams span 180 degrees from -90 degrees with GMapping's resolution
 (1 degree for 180/181 beams, 0.5 degree for 360/361, generally pi/n for even n,
@@ -112,9 +114,12 @@ class CarmenLog:
         return np.array([s.odom for s in self.scans])
 
 
-#: A log's largest FLASER reading is a no-return value when at least this share of
-#: all its beams read exactly it.
-NO_RETURN_MIN_SHARE = 0.005
+#: A log's largest FLASER reading is a no-return value when at least this many beams
+#: read exactly it, over ``NO_RETURN_SPIKE`` times as many as read any other single
+#: value within ``NO_RETURN_BAND`` m below it.
+NO_RETURN_MIN_COUNT = 10
+NO_RETURN_SPIKE = 3
+NO_RETURN_BAND = 1.0
 
 
 def beam_angles(n: int) -> FloatArray:
@@ -248,13 +253,16 @@ def build_log(lasers: list[LaserRecord], odoms: list[OdomRecord], *, noise_seed:
 
 
 def mark_no_return(lasers: list[LaserRecord]) -> list[LaserRecord]:
-    """The records with a saturated largest reading (see the module docstring) as inf."""
+    """The records with the log's no-return reading (see the module docstring) as inf."""
     finite = [r.ranges[np.isfinite(r.ranges)] for r in lasers]
     values = np.concatenate(finite) if finite else np.zeros(0)
     if len(values) == 0:
         return lasers
     top = float(values.max())
-    if top <= 0 or np.count_nonzero(values == top) < NO_RETURN_MIN_SHARE * len(values):
+    at_top = np.count_nonzero(values == top)
+    band = values[(values >= top - NO_RETURN_BAND) & (values < top)]
+    neighbour = int(np.unique(band, return_counts=True)[1].max()) if len(band) else 0
+    if top <= 0 or at_top < NO_RETURN_MIN_COUNT or at_top <= NO_RETURN_SPIKE * neighbour:
         return lasers
     out = []
     for r in lasers:

@@ -155,20 +155,26 @@ def test_robotlaser1_remissions_and_max_range() -> None:
     assert err.value.line_number == 2
 
 
-@pytest.mark.parametrize("no_return", [81.91, 80.0, 50.0])
-def test_saturated_max_reading_is_no_return(no_return: float) -> None:
-    """A scanner's no-return value (its largest reading, repeated) is not a wall."""
+@pytest.mark.parametrize("no_return, share", [(81.91, 0.2), (80.0, 0.2), (50.0, 0.2),
+                                              (50.0, 0.005)])
+def test_saturated_max_reading_is_no_return(no_return: float, share: float) -> None:
+    """A scanner's no-return value (its largest reading, repeated) is not a wall, even
+    when few beams miss; ordinary readings up to just below it stay."""
     rng = np.random.default_rng(0)
     lines, clean = [], []
     for k in range(20):
         r = np.round(rng.uniform(0.5, 30.0, 180), 2)
+        # real far walls, up to 0.3 m short of the no-return value
+        r[:3] = np.round(no_return - rng.uniform(0.3, 3.0, 3), 2)
         pose = np.array([k * 0.5, 0, 0])
         clean.append(format_flaser(r, pose, pose, float(k)))
-        r[rng.uniform(size=180) < 0.2] = no_return
+        r[rng.uniform(size=180) < share] = no_return
         lines.append(format_flaser(r, pose, pose, float(k)))
     ranges = np.concatenate([s.ranges for s in build_log(*parse_lines(lines)).scans])
-    assert np.isinf(ranges).mean() == pytest.approx(0.2, abs=0.03)
-    assert np.all(ranges[np.isfinite(ranges)] <= 30.0)
+    assert np.isinf(ranges).sum() >= 10
+    assert np.isinf(ranges).mean() == pytest.approx(share, rel=0.5)
+    assert np.all(ranges[np.isfinite(ranges)] < no_return)
+    assert np.count_nonzero(ranges > no_return - 3.0) >= 50
     # A log whose largest reading is an ordinary distance keeps every reading.
     kept = np.concatenate([s.ranges for s in build_log(*parse_lines(clean)).scans])
     assert np.all(np.isfinite(kept)) and kept.max() > 29.0
