@@ -4,19 +4,23 @@ Score (GMapping ``ScanMatcher::score``): a beam that ends within ``kernel_size``
 cells of an occupied cell scores ``exp(-d**2 / sigma)`` with ``d`` the distance
 from the end point to that cell's mean hit position; the scan's score is the sum.
 
-No free-cell test. GMapping also asks that a cell a little before the matched
-cell be free; as its code computes that point (``r - delta * freeDelta`` with
-``freeDelta = delta * freeCellRatio``: 3.5 mm before the end at 5 cm cells, then
-``world2map`` of the difference used as a cell offset), the test compares against
-a cell unrelated to the beam and rejects practically nothing. Ours tested the
-point ``sqrt(2)`` cells back along the beam, and that made the score asymmetric:
-a beam ending 2-3 cm *beyond* a wall has its free point inside the wall's
-occupied cells and scores 0, one ending as far *short* of it still scores. With a
-forward-looking 180-degree scanner every wall ahead then pulls the pose back:
-hill-climbing from the true pose in a map built from the true poses moved it
-2.5-3.1 cm backwards per scan (the shared log, the simulated arena and loop);
-without the test 0.3-1.1 cm (docs/slam.md). The test is gone, and with it one
-field gather per beam and candidate.
+The free-cell test only in the likelihood. GMapping also asks that a cell a
+little before the matched cell be free. We test the point ``sqrt(2)`` cells back
+along the beam, and in the *score* that made the hill climb biased: a beam ending
+2-3 cm beyond a wall has its free point inside the wall's occupied cells and
+scores 0, one ending as far short of it still scores. With a forward-looking
+180-degree scanner every wall ahead then pulls the pose back: hill-climbing from
+the true pose in a map built from the true poses moved it 2.5-3.1 cm backwards per
+scan (the shared log, the simulated arena and loop); with the score free of the
+test 0.3-1.1 cm (docs/slam.md). (As GMapping's code computes that point,
+``r - delta * freeDelta`` with ``freeDelta = delta * freeCellRatio`` and then
+``world2map`` of the difference used as a cell offset, its test compares against a
+cell unrelated to the beam.) The *likelihood* keeps the test: a beam that ends
+behind a wall is evidence against the particle, and without it the weights of
+particles on the simulated loop stayed so even that the one consistent at the loop
+closure was not picked (worse revisit errors). So the climb costs one field gather
+per beam and candidate, and only the weighting (once per particle) two.
+
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
 
@@ -24,9 +28,9 @@ Fast evaluation: instead of searching the kernel for every beam of every
 candidate pose, each particle map carries a *kernel field* (``ParticleMaps.field``,
 kept up to date incrementally by the map update): per cell, the offset of the
 nearest occupied cell within the kernel. A candidate pose then costs one field
-gather per beam (at the end point), and ``d`` is measured to the mean hit
-position of that occupied cell (``ParticleMaps.mean``, as GMapping's per-cell hit
-sums).
+gather per beam (at the end point; the likelihood one more, at the free point),
+and ``d`` is measured to the mean hit position of that occupied cell
+(``ParticleMaps.mean``, as GMapping's per-cell hit sums).
 
 Optimisation (``ScanMatcher::optimize``): hill climbing over the six moves
 +-lstep in x, y and +-astep in theta; when no move improves the score the steps
@@ -46,6 +50,7 @@ from agents.robot.grid import MEAN_LEVELS, GridGeometry, ParticleMaps
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
+FREE_CELL_RATIO = float(np.sqrt(2.0))
 
 # Packed mean hit position (see grid.MEAN_LEVELS) -> position in the cell, in cells.
 _PACKED = np.arange(65536)
@@ -62,6 +67,8 @@ class Beams:
     """The beams of one scan used for matching, in the sensor frame."""
 
     hit_xy: FloatArray  # (B, 2) end points of beams shorter than the usable range
+    # (B, 2) points sqrt(2) cells before the end: the likelihood's free-cell test
+    free_xy: FloatArray | None = None
 
     @staticmethod
     def from_scan(ranges: FloatArray, angles: FloatArray, cfg: SlamConfig) -> Beams:
@@ -72,7 +79,8 @@ class Beams:
             keep &= skip
         r, a = ranges[keep], angles[keep]
         direction = np.stack([np.cos(a), np.sin(a)], axis=1)
-        return Beams(direction * r[:, None])
+        free_r = np.maximum(r - cfg.delta * FREE_CELL_RATIO, 0.0)
+        return Beams(direction * r[:, None], direction * free_r[:, None])
 
 
 @dataclass(frozen=True)
@@ -109,10 +117,16 @@ class KernelField:
         """
         r = self.rotate(poses[..., 2], beams)
         tx, ty = self.translation(poses)
-        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, with_likelihood)
+        free = None
+        if with_likelihood and beams.free_xy is not None:
+            f = self.rotate(poses[..., 2], Beams(beams.free_xy))
+            free = (f.hit_u + tx, f.hit_v + ty)
+        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, with_likelihood, free)
 
     def score_points(self, particles: NDArray[np.int64], hit_u: FloatArray, hit_v: FloatArray,
-                     with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
+                     with_likelihood: bool = False,
+                     free: tuple[FloatArray, FloatArray] | None = None,
+                     ) -> tuple[FloatArray, FloatArray | None]:
         """Score of beam end points (P, C, B) given in cell units (consumed in place)."""
         maps = self.maps
         g: GridGeometry = maps.geometry
@@ -180,6 +194,8 @@ class KernelField:
         score = (np.exp(-d2 / self.sigma) * found).sum(axis=-1)
         if not with_likelihood:
             return score, None
+        if free is not None:
+            found &= lookup(free[0], free[1])[2] != maps.occupied_code
         ll = ((-d2 / self.lsigma) * found + (~found) * (NULL_LIKELIHOOD / self.lsigma)).sum(
             axis=-1)
         return score, ll

@@ -35,18 +35,13 @@ from tests.console.browser import (
 
 pytestmark = [pytest.mark.integration, needs_chromium]
 CLICKS = 25
-SEED = 1
-# The robot asks for its pose when N_eff / N falls below r_th. Since the scan score
-# no longer rejects beams just past a wall (docs/slam.md), the arena keeps N_eff
-# at 0.89-0.93 N in this session and the default r_th (0.5) never fires; at 0.92 the
-# first request comes at about 13 s of simulated time.
-R_TH = 0.92
+SEED = 1  # its first pose request comes at about 6 s of simulated time
 WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 
 
 def _scenario() -> Any:
     # Rate 3; the session ends when the person says they are done (or at 150 s).
-    sc = slam_scenario("jisa", sim_seconds=150.0, robot={"r_th": R_TH})
+    sc = slam_scenario("jisa", sim_seconds=150.0)
     return with_console(sc, rate=3.0, done_when=(("supervisor", "slam.finished"),))
 
 
