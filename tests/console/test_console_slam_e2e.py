@@ -35,7 +35,7 @@ from tests.console.browser import (
 
 pytestmark = [pytest.mark.integration, needs_chromium]
 CLICKS = 25
-SEED = 1  # its first pose request comes at about 19 s of simulated time
+SEED = 1  # its first pose request comes at about 6 s of simulated time
 WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 
 
