@@ -75,9 +75,10 @@ def write_stand_in(name: str, directory: Path) -> Path:
     return path
 
 
-def one_run(args: tuple[str, str, int, int]) -> dict[str, Any]:
-    name, path, particles, noise_seed = args
-    res = experiment.run_log(Path(path), particles, None, 0, noise_seed)
+def one_run(args: tuple[str, str, int, int, bool]) -> dict[str, Any]:
+    name, path, particles, noise_seed, climb_free_test = args
+    res = experiment.run_log(Path(path), particles, None, 0, noise_seed,
+                             climb_free_test=climb_free_test)
     fig = dict(res.figures)
     fig["log"] = name
     return fig
@@ -98,6 +99,8 @@ def main() -> None:
     ap.add_argument("--speed", action="store_true",
                     help="also time the loop scenario (set C) at 30 and 100 particles")
     ap.add_argument("--json", type=Path, default=RESULTS / "slam-logs.json")
+    ap.add_argument("--no-climb-free-test", action="store_true",
+                    help="leave the free-cell test out of the hill climb (SlamConfig)")
     a = ap.parse_args()
     names = [n.strip() for n in a.logs.split(",") if n.strip()]
     seeds = [int(s) for s in a.noise_seeds.split(",")]
@@ -112,7 +115,8 @@ def main() -> None:
                 paths[name] = str(p)
             else:
                 paths[name] = str(write_stand_in(name, Path(tmp)))
-        jobs = [(n, paths[n], a.particles, s) for n in paths for s in seeds]
+        jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test)
+                for n in paths for s in seeds]
         if a.jobs > 1:
             with ProcessPoolExecutor(a.jobs) as pool:
                 runs = list(pool.map(one_run, jobs))

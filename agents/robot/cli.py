@@ -66,6 +66,11 @@ def run(
     max_scans: Annotated[int | None, typer.Option(min=1, help="stop after this many scans")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the figures here")] = None,
     map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
+    climb_free_test: Annotated[bool, typer.Option(
+        help="the free-cell test also in the scan matcher's hill climb (the default); "
+             "without it the climb is unbiased and long-range office logs come out about "
+             "twice as accurate, but short-range scanners in bare corridors drift "
+             "(docs/slam.md)")] = True,
 ) -> None:
     """Run the filter on a CARMEN LOG or on a simulated --scenario and print its figures."""
     from rich.console import Console
@@ -101,11 +106,12 @@ def run(
         try:
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
-                                            max_scans, progress)
+                                            max_scans, progress, climb_free_test)
             else:
                 assert scenario is not None
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
-                                                 max_scans, progress)
+                                                 max_scans, progress,
+                                                 climb_free_test=climb_free_test)
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)

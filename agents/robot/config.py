@@ -32,6 +32,10 @@ class SlamConfig:
     ogain: float = 3.0
     lskip: int = 0
     minimum_score: float = 0.0
+    # The free-cell test (the point sqrt(2) cells before a beam's end must not be
+    # occupied) in the hill climb's score too, not only in the weighting; see
+    # scan_matcher and docs/slam.md for what each choice measures.
+    climb_free_test: bool = True
     # Motion model (GMapping: srr, srt, str, stt).
     srr: float = 0.1
     srt: float = 0.2

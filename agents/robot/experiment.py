@@ -50,8 +50,9 @@ class RunResult:
     truth_geometry: GridGeometry | None = None
 
 
-def config_for(particles: int, laser_range: str | None) -> SlamConfig:
-    cfg = SlamConfig(particles=particles)
+def config_for(particles: int, laser_range: str | None, climb_free_test: bool = True
+               ) -> SlamConfig:
+    cfg = SlamConfig(particles=particles, climb_free_test=climb_free_test)
     if laser_range is not None:
         if laser_range not in LASER_RANGE_SETS:
             raise ValueError(f"unknown laser range set {laser_range!r}; choose one of "
@@ -134,7 +135,7 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
 
 def run_log(path: Path, particles: int = 30, laser_range: str | None = None, seed: int = 0,
             noise_seed: int = 0, max_scans: int | None = None,
-            progress: Progress | None = None) -> RunResult:
+            progress: Progress | None = None, climb_free_test: bool = True) -> RunResult:
     from agents.sim.carmen import read_carmen
 
     log = read_carmen(path, noise_seed=noise_seed)
@@ -143,7 +144,7 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
     kept = {id(s) for s in scans}
     events = [e for e in log.events() if e.stamp_ns <= last
               and (not isinstance(e, LaserScan) or id(e) in kept)]
-    cfg = config_for(particles, laser_range)
+    cfg = config_for(particles, laser_range, climb_free_test)
     odom = np.array([s.odom for s in scans])
     slam, est, seconds = run_events(events, len(scans), cfg, seed, odom[0], progress)
     gt = log.ground_truth[: len(scans)] if log.ground_truth is not None else None
@@ -155,12 +156,12 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
 
 def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: int = 0,
                  max_scans: int | None = None, progress: Progress | None = None,
-                 sim: Any | None = None) -> RunResult:
+                 sim: Any | None = None, climb_free_test: bool = True) -> RunResult:
     from agents.sim.scenarios import scenario, simulate
 
     sc = scenario(name)
     run = sim if sim is not None else simulate(sc, laser_range, seed, max_scans=max_scans)
-    cfg = config_for(particles, laser_range)
+    cfg = config_for(particles, laser_range, climb_free_test)
     odom = run.odometry_at_scans
     slam, est, seconds = run_events(run.scans, len(run.scans), cfg, seed, run.ground_truth[0],
                                     progress)

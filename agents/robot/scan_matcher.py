@@ -90,10 +90,12 @@ class KernelField:
     maps: ParticleMaps
     sigma: float
     lsigma: float
+    # The free-cell test also in the hill climb's score (SlamConfig.climb_free_test).
+    climb_free_test: bool = True
 
     @staticmethod
     def of(maps: ParticleMaps, cfg: SlamConfig) -> KernelField:
-        return KernelField(maps, cfg.sigma, cfg.lsigma)
+        return KernelField(maps, cfg.sigma, cfg.lsigma, cfg.climb_free_test)
 
     def rotate(self, theta: FloatArray, beams: Beams) -> Rotated:
         """The beams turned by headings ``theta`` (P, K), in cell units: (P, K, B) each."""
@@ -118,7 +120,7 @@ class KernelField:
         r = self.rotate(poses[..., 2], beams)
         tx, ty = self.translation(poses)
         free = None
-        if with_likelihood and beams.free_xy is not None:
+        if (with_likelihood or self.climb_free_test) and beams.free_xy is not None:
             f = self.rotate(poses[..., 2], Beams(beams.free_xy))
             free = (f.hit_u + tx, f.hit_v + ty)
         return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, with_likelihood, free)
@@ -166,6 +168,11 @@ class KernelField:
             return u, v, code, trow, tcol, row, col
 
         fu, fv, code, trow, tcol, lrow, lcol = lookup(hit_u, hit_v)
+        free_ok = None
+        if free is not None:
+            free_ok = lookup(free[0], free[1])[2] != maps.occupied_code
+            if self.climb_free_test:
+                code *= free_ok  # the test in the score and the likelihood alike
         # np.take on 1-D tables: much cheaper than fancy indexing a (codes, 2) table.
         off_r = np.take(maps.offset_row, code)
         off_c = np.take(maps.offset_col, code)
@@ -194,8 +201,8 @@ class KernelField:
         score = (np.exp(-d2 / self.sigma) * found).sum(axis=-1)
         if not with_likelihood:
             return score, None
-        if free is not None:
-            found &= lookup(free[0], free[1])[2] != maps.occupied_code
+        if free_ok is not None and not self.climb_free_test:
+            found &= free_ok
         ll = ((-d2 / self.lsigma) * found + (~found) * (NULL_LIKELIHOOD / self.lsigma)).sum(
             axis=-1)
         return score, ll
@@ -237,7 +244,13 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     current = poses.copy()
     rot = field.rotate(current[:, None, 2], beams)
     tx, ty = field.translation(current[:, None, :])
-    current_score, _ = field.score_points(everyone, rot.hit_u + tx, rot.hit_v + ty)
+    # With the free-cell test in the score the free points climb along (same moves).
+    free_beams = Beams(beams.free_xy) if (
+        field.climb_free_test and beams.free_xy is not None) else None
+    rot_free = None if free_beams is None else field.rotate(current[:, None, 2], free_beams)
+    current_score, _ = field.score_points(
+        everyone, rot.hit_u + tx, rot.hit_v + ty,
+        free=None if rot_free is None else (rot_free.hit_u + tx, rot_free.hit_v + ty))
     current_score = current_score[:, 0]
     best_score = np.full(n, -np.inf)
     ldelta = np.full(n, cfg.lstep)
@@ -255,8 +268,13 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
         candidates = current[a][:, None, :] + _MOVES[None, :, :] * step[:, None, :]
         turned = field.rotate(candidates[:, 4:, 2], beams)
         tx, ty = field.translation(candidates)
+        turned_free = None
+        free = None
+        if free_beams is not None and rot_free is not None:
+            turned_free = field.rotate(candidates[:, 4:, 2], free_beams)
+            free = _candidate_points(rot_free.take(a), turned_free, tx, ty)
         scores, _ = field.score_points(everyone[a], *_candidate_points(
-            rot.take(a), turned, tx, ty))
+            rot.take(a), turned, tx, ty), free=free)
         pick = np.argmax(scores, axis=1)
         top = scores[np.arange(len(a)), pick]
         better = top > current_score[a]
@@ -269,6 +287,11 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
             k = pick[took] - 4
             for name in ("hit_u", "hit_v"):
                 getattr(rot, name)[a[took], 0] = getattr(src, name)[np.arange(len(took)), k]
+            if rot_free is not None and turned_free is not None:
+                src = turned_free.take(took)
+                for name in ("hit_u", "hit_v"):
+                    getattr(rot_free, name)[a[took], 0] = getattr(src, name)[
+                        np.arange(len(took)), k]
         active[a] = (current_score[a] > best_score[a]) | (refinement[a] < cfg.iterations)
     current[:, 2] = (current[:, 2] + np.pi) % (2 * np.pi) - np.pi
     return current, current_score

@@ -17,21 +17,24 @@ from agents.sim.lidar import Lidar
 from agents.sim.scenarios import arena, simulate
 
 
-def _mapped_filter(pose: np.ndarray) -> tuple[RBPF, Lidar]:
+def _mapped_filter(pose: np.ndarray, climb_free_test: bool = True) -> tuple[RBPF, Lidar]:
     world = arena().world
     lidar = Lidar(max_range=10.1, range_noise_std=0.0)
-    slam = RBPF(SlamConfig(particles=1), seed=0, initial_pose=tuple(pose))
+    slam = RBPF(SlamConfig(particles=1, climb_free_test=climb_free_test), seed=0,
+                initial_pose=tuple(pose))
     ranges = lidar.scan(world, pose, np.random.default_rng(0))
     slam.step(LaserScan(0, ranges, lidar.angles, pose))
     return slam, lidar
 
 
-def test_scan_matching_recovers_a_known_offset() -> None:
+@pytest.mark.parametrize(("climb_free_test", "floor"), [(True, 0.65), (False, 0.8)])
+def test_scan_matching_recovers_a_known_offset(climb_free_test: bool, floor: float) -> None:
     """From 20 starts up to 12 cm and 3 degrees off (seeded), the hill climb finds the
     pose of a scan taken 0.3 m on in a one-scan map; a hill climb can stop on a local
-    maximum, so most (not all) starts must get there."""
+    maximum, so most (not all) starts must get there (14 of 20 with the free-cell test
+    in the climb, 18 without)."""
     true_pose = np.array([4.0, 2.5, 0.3])
-    slam, lidar = _mapped_filter(true_pose)
+    slam, lidar = _mapped_filter(true_pose, climb_free_test)
     world = arena().world
     moved = true_pose + np.array([0.3, 0.1, 0.05])
     ranges = lidar.scan(world, moved, np.random.default_rng(1))
@@ -41,7 +44,7 @@ def test_scan_matching_recovers_a_known_offset() -> None:
                         beams, slam.config, particles=np.zeros(20, dtype=np.int64))
     err = np.hypot(*(found[:, :2] - moved[:2]).T)
     recovered = (err < 0.03) & (np.abs(found[:, 2] - moved[2]) < 0.015)
-    assert recovered.mean() >= 0.8
+    assert recovered.mean() >= floor
     assert np.median(err) < 0.025
     assert np.median(np.hypot(*offsets[:, :2].T)) > 0.08  # it really had to move
 
@@ -108,15 +111,19 @@ def test_pose_injection_draws_around_the_human_pose_and_rescores() -> None:
         PoseCorrection(6, mu, -np.eye(3))
 
 
-def test_hill_climb_from_the_true_pose_is_not_pulled_back() -> None:
-    """In a map built from the true poses, the climb started at the true pose stays.
+@pytest.mark.parametrize("climb_free_test", [True, False])
+def test_hill_climb_from_the_true_pose_without_the_free_test_is_not_pulled_back(
+        climb_free_test: bool) -> None:
+    """In a map built from the true poses, the climb started at the true pose stays
+    when the score has no free-cell test.
 
-    The score once rejected beams ending just beyond a wall (a free-cell test) but
-    not those ending as far short of it, which dragged every climb 3 cm backwards
-    per scan with a forward-looking scanner (docs/slam.md).
+    With the test in the score (the default), beams ending just beyond a wall are
+    rejected but not those ending as far short of it, which drags every climb about
+    3 cm backwards per scan with a forward-looking scanner (docs/slam.md): measured
+    here too, so that the trade-off the default makes stays visible.
     """
     run = simulate(arena(), "C", seed=0).subsampled(0.75)
-    cfg = SlamConfig(particles=1)
+    cfg = SlamConfig(particles=1, climb_free_test=climb_free_test)
     slam = RBPF(cfg, seed=0, initial_pose=tuple(run.ground_truth[0]))
     along = []
     for k, (scan, truth) in enumerate(zip(run.scans, run.ground_truth, strict=True)):
@@ -128,6 +135,9 @@ def test_hill_climb_from_the_true_pose_is_not_pulled_back() -> None:
         slam.poses[:] = truth
         slam._register(scan)
     assert len(along) > 40
+    if climb_free_test:
+        assert float(np.mean(along)) < -0.015
+        return
     assert abs(float(np.mean(along))) < 0.01
     assert float(np.mean(np.abs(along))) < 0.02
 
