@@ -15,6 +15,7 @@ import typer
 
 from agents.puzzle import cli as puzzle_cli
 from agents.robot import cli as slam_cli
+from agents.runtime.outputs import unwritable
 
 app = typer.Typer(
     name="jisa",
@@ -116,18 +117,9 @@ def _unreadable(recording: Path, exc: Exception) -> typer.Exit:
 
 def _output_file(path: Path, flag: str) -> None:
     """Fail before the work, not after it, when an output file cannot be written."""
-    if path.is_dir():
-        raise _fail(f"{flag} {path} is a directory; give a file name")
-    if not path.parent.is_dir():
-        raise _fail(f"{flag} {path}: no such directory {path.parent}")
-    existed = path.exists()
-    try:
-        with open(path, "ab"):
-            pass
-    except OSError as exc:
-        raise _fail(f"{flag} {path}: cannot write it ({exc.strerror})") from None
-    if not existed:
-        path.unlink()
+    reason = unwritable(path, flag)
+    if reason is not None:
+        raise _fail(reason)
 
 
 def _output_dir(path: Path, flag: str) -> None:

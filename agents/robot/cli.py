@@ -33,23 +33,17 @@ def _write_json(path: Path, payload: Any) -> None:
 
 def _check_output(path: Path, flag: str, image: bool = False) -> None:
     """Refuse an output that cannot be written before the run, not after it."""
-    if path.is_dir():
-        raise _fail(f"{flag} {path} is a directory; give a file name")
-    if image:
+    from agents.runtime.outputs import unwritable
+
+    if image and not path.is_dir():
         import cv2
 
         if not cv2.haveImageWriter(str(path)):
             raise _fail(f"{flag} {path}: no image format for the extension "
                         f"{path.suffix or '(none)'}; use .png")
-    existed = path.exists()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "ab"):
-            pass
-    except OSError as exc:
-        raise _fail(f"{flag} {path}: cannot write it ({exc.strerror})") from None
-    if not existed:
-        path.unlink()
+    reason = unwritable(path, flag, make_parent=True)
+    if reason is not None:
+        raise _fail(reason)
 
 
 @app.command("run")
