@@ -297,26 +297,6 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     return current, current_score
 
 
-#: Headings tried by ``best_heading``: this many per side, evenly within ``span``.
-HEADING_STEPS = 8
-
-
-def best_heading(field: KernelField, poses: FloatArray, beams: Beams, span: float
-                 ) -> FloatArray:
-    """Each pose (N, 3) turned to its best-scoring heading within ``+-span`` (2 *
-    ``HEADING_STEPS`` + 1 headings, position kept): one gather for all particles."""
-    turns = np.linspace(-span, span, 2 * HEADING_STEPS + 1)
-    candidates = np.repeat(poses[:, None, :], len(turns), axis=1)
-    candidates[:, :, 2] += turns[None, :]
-    scores, _ = field.evaluate(np.arange(poses.shape[0], dtype=np.int64), candidates, beams)
-    # ties keep the draw's own heading (the middle candidate) rather than the first
-    order = np.argsort(np.abs(turns), kind="stable")
-    pick = order[np.argmax(scores[:, order], axis=1)]
-    out: FloatArray = candidates[np.arange(poses.shape[0]), pick]
-    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return out
-
-
 def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[FloatArray,
                                                                            FloatArray]:
     """(score, log-likelihood) of each particle's pose (N, 3) in its own map."""
