@@ -115,9 +115,10 @@ def _unreadable(recording: Path, exc: Exception) -> typer.Exit:
                  f"one): {exc}")
 
 
-def _output_file(path: Path, flag: str) -> None:
-    """Fail before the work, not after it, when an output file cannot be written."""
-    reason = unwritable(path, flag)
+def _output_file(path: Path, flag: str, make_parent: bool = False) -> None:
+    """Fail before the work, not after it, when an output file cannot be written
+    (``make_parent``: the command creates the file's directory itself)."""
+    reason = unwritable(path, flag, make_parent)
     if reason is not None:
         raise _fail(reason)
 
@@ -372,7 +373,7 @@ def record(
             raise _fail(f"--metadata {metadata} is not JSON: {exc}") from None
         if not isinstance(meta, dict):
             raise _fail(f"--metadata {metadata} must hold a JSON object")
-    _output_file(out, "--out")
+    _output_file(out, "--out", make_parent=True)  # the recorder makes its directory
     if stats is not None:
         _output_file(stats, "--stats")
     _stack_dumps_on_sigusr1()

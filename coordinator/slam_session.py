@@ -104,13 +104,13 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
 def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
           ) -> np.ndarray[Any, Any] | None:
     """The last grid of a layer, in the shared geometry `g`."""
-    from .map_merger import apply_delta, paste
+    from .map_merger import paste
 
     grid, src = None, None
     for e in events:
         b = e.body
         if isinstance(b, SlamMapDelta) and e.source == source and b.layer == layer:
-            grid = apply_delta(grid, b.keyframe, b.rows, b.cols, b.index, b.values)
+            grid = b.fold(grid)
             src = GridGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
     return None if grid is None or src is None else paste(grid, src, g)
 

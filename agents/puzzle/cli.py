@@ -91,6 +91,15 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
     return result
 
 
+def _check_json(path: Path | None) -> None:
+    """Refuse a --json that cannot be written before the work, not after it."""
+    from agents.runtime.outputs import unwritable
+
+    reason = None if path is None else unwritable(path, "--json")
+    if reason is not None:
+        raise _fail(reason)
+
+
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     try:
         path.write_text(json.dumps(data, indent=1) + "\n")
@@ -114,6 +123,7 @@ def solve(
 ) -> None:
     """Solve one puzzle autonomously and print its accuracy."""
     size = _parse_resize(resize)
+    _check_json(json_path)
     if out is not None:
         from agents.puzzle.errors import PuzzleInputError
         from agents.puzzle.io import check_writable_image
@@ -167,6 +177,7 @@ def bench(
     from agents.puzzle.runs import MODES
     from agents.runtime.tables import print_table
 
+    _check_json(json_path)
     sources = list(images or [])
     if skimage:
         sources += [SKIMAGE_PREFIX + n for n in SKIMAGE_PHOTOGRAPHS]

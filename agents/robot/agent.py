@@ -17,7 +17,9 @@ Theory of operation.
   into the maps (the paper's augmented pose). After an answer, `cooldown_updates`
   full updates pass before the next request. A `robot.correct_pose` intervention
   does the same correction unasked, at any time (with nothing held: see
-  `agents.robot.rbpf`).
+  `agents.robot.rbpf`). Only the `r_th` test holds the update; a request raised by
+  `spread_th` comes after its scan is in the maps, so an edit of it is applied as an
+  unasked correction is.
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
   map from the coordinator (the robot's own map until one arrives) with
   `agents.robot.planner`. A goal with no valid path sends a `help.request` (task
@@ -76,7 +78,7 @@ from bus_schema.slam import (
     SlamTrajectory,
     pose_of,
 )
-from coordinator.map_merger import apply_delta, delta_event, paste
+from coordinator.map_merger import delta_event, paste
 
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
@@ -208,8 +210,7 @@ class RobotAgent:
         if isinstance(b, SlamMapDelta):
             if b.layer == "global" and env.source == COORDINATOR:
                 try:
-                    state.global_map = apply_delta(state.global_map, b.keyframe, b.rows, b.cols,
-                                                   b.index, b.values)
+                    state.global_map = b.fold(state.global_map)
                 except ValueError as exc:
                     return state, [_error(env, str(exc))]
             return state, ()
@@ -337,7 +338,7 @@ class RobotAgent:
     def _outputs(self, state: RobotState, outs: Sequence[PoseEstimate | MapDelta]
                  ) -> list[Event]:
         """The events of a correction or an approval (a held update resolved)."""
-        scan = state.slam.scans - 1
+        scan = state.scan_ids[-1] if state.scan_ids else 0  # the world's id of the last scan
         return [self._pose_event(state, scan, o) if isinstance(o, PoseEstimate)
                 else self._map_event(state, o) for o in outs]
 
@@ -356,8 +357,10 @@ class RobotAgent:
             if isinstance(b, HelpResponse) and b.decision == "edit":
                 e = b.edit if isinstance(b.edit, dict) else {}
                 out = self._correct(state, env, e.get("x"), e.get("y"), e.get("theta"))
-                state.counts["pose_edited" if not any(isinstance(o, Error) for o in out)
-                             else "pose_edit_rejected"] += 1
+                rejected = any(isinstance(o, Error) for o in out)
+                state.counts["pose_edit_rejected" if rejected else "pose_edited"] += 1
+                if rejected:  # an unusable pose keeps the estimate: the held update goes on
+                    out += self._outputs(state, state.slam.step(PoseApproval(env.stamp_ns)))
             else:
                 state.counts["pose_kept"] += 1
                 out = self._outputs(state, state.slam.step(PoseApproval(env.stamp_ns)))

@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.robot.agent import geometry_of
-from agents.robot.grid import GridGeometry, trace_rays
+from agents.robot.grid import GridGeometry
 from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
@@ -65,7 +65,6 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import CorrectPose, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
-from coordinator.map_merger import apply_delta
 
 from .sim import SimSupervisor, SimSupervisorState
 
@@ -75,15 +74,7 @@ FloatArray = NDArray[np.float64]
 
 def truth_cells(config: Mapping[str, Any], g: GridGeometry) -> NDArray[np.bool_]:
     """The true floor plan (every obstacle face, every height, glass) in grid `g`."""
-    world = scenario(str(config.get("scenario", "arena"))).world
-    grid = np.zeros((g.rows, g.cols), dtype=bool)
-    seg = np.concatenate([ob.edges() for ob in world.obstacles])
-    start, end = g.to_cells(seg[:, 0, :]), g.to_cells(seg[:, 1, :])
-    cols, rows, _ = trace_rays(start, end)
-    cols, rows = np.r_[cols, end[:, 0]], np.r_[rows, end[:, 1]]
-    ok = (rows >= 0) & (rows < g.rows) & (cols >= 0) & (cols < g.cols)
-    grid[rows[ok], cols[ok]] = True
-    return grid
+    return scenario(str(config.get("scenario", "arena"))).world.faces_in(g)
 
 
 @dataclass
@@ -198,8 +189,7 @@ class SlamSupervisor:
             return state, self._check_pose(state, env, b)
         if isinstance(b, SlamMapDelta):
             if b.layer == "global":
-                state.global_map = apply_delta(state.global_map, b.keyframe, b.rows, b.cols,
-                                               b.index, b.values)
+                state.global_map = b.fold(state.global_map)
             return state, ()
         if isinstance(b, SlamFinished):
             if env.source != state.agent_id:

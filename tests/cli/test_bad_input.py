@@ -109,6 +109,8 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
     (["bench", "bus", "--rtt-samples", "-1"], "--rtt-samples >= 0"),
     (["bench", "bus", "--out", "{file}"], "exists and is not a directory"),
     (["bench", "bus", "--json", "{dir}"], "is a directory"),
+    (["puzzle", "solve", "skimage:astronaut", "--json", "{dir}"], "is a directory"),
+    (["bench", "puzzle", "--skimage", "--json", "{file}/x.json"], "no such directory"),
     (["agent", "echo", "--id", "a", "--session", "s", "--connect", "host:7447"],
      "is not a Zenoh endpoint"),
     (["view", "--live", "s", "--connect", "garbage", "-o", "{dir}/l.rrd"],
@@ -181,3 +183,12 @@ def test_replay_verify_of_a_cut_recording_passes_with_a_note(files: dict[str, Pa
     res = runner.invoke(app, ["replay", str(tmp_path / "copy.mcap"), "--verify"])
     assert "ends early" in res.stderr
     assert res.exit_code == 0, res.output
+
+
+def test_an_output_whose_directory_the_command_makes_is_not_refused(tmp_path: Path) -> None:
+    from agents.runtime.outputs import unwritable
+
+    new = tmp_path / "new" / "r.mcap"
+    assert unwritable(new, "--out") is not None  # its directory is not there
+    assert unwritable(new, "--out", make_parent=True) is None
+    assert new.parent.is_dir() and not new.exists()  # probed, not left behind
