@@ -95,6 +95,8 @@ def test_bad_pose_answers_and_interventions_are_rejected() -> None:
     out = robot("coordinator", HelpResponse(req.request_id, "edit", "supervisor",
                                             edit={"x": "a", "y": 0, "theta": 0}))
     assert any(isinstance(o, Error) for o in out)
+    # an unusable pose keeps the estimate: the held update goes on, not left held
+    assert any(isinstance(o, SlamPose) for o in out) and not robot.state.slam.held
     out = robot("coordinator", Intervention("i0", "robot", CorrectPose(float("nan"), 0.0, 0.0)))
     assert isinstance(out[0], Error) and "not finite" in out[0].reason
     out = robot("coordinator", Intervention("i1", "robot", CorrectPose(500.0, 0.0, 0.0)))
