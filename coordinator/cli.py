@@ -24,8 +24,10 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",  # docstrings flow as paragraphs
 )
-bench_app = typer.Typer(help="Benchmarks: print a table and write JSON.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks: print a table and write JSON.", no_args_is_help=True,
+                        rich_markup_mode="markdown")
 app.add_typer(bench_app, name="bench")
 app.add_typer(puzzle_cli.app, name="puzzle", help="Jigsaw-puzzle solver (autonomous).")
 app.add_typer(slam_cli.app, name="slam", help="Grid SLAM (RBPF) on logs and simulated worlds.")
@@ -171,7 +173,7 @@ def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
     out: Annotated[Path | None, typer.Option(help="Output directory (default "
-                                             "runs/<session-id>).")] = None,
+                                             "runs/`<session-id>`).")] = None,
     seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
     session_id: Annotated[str | None, typer.Option(help="Session id (default derived from "
                                                    "scenario, seed and time).")] = None,
@@ -351,7 +353,7 @@ def console(
 
 @app.command()
 def record(
-    session: Annotated[str, typer.Option(help="Session id: records jisa/<session>/**.")],
+    session: Annotated[str, typer.Option(help="Session id: records `jisa/<session>/**`.")],
     out: Annotated[Path, typer.Option(help="MCAP file to write.")],
     metadata: Annotated[Path | None, typer.Option(help="JSON file for the session "
                                                   "metadata record.")] = None,
@@ -451,7 +453,7 @@ def replay(
                                                 "recorded outputs and run a live instance "
                                                 "against the recorded inputs.")] = None,
     session: Annotated[str | None, typer.Option(help="With --publish: session id to publish "
-                                                "under (default <recorded>-replay).")] = None,
+                                                "under (default `<recorded>-replay`).")] = None,
     connect: Connect = None,
     listen: Listen = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")

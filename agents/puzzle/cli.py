@@ -16,7 +16,8 @@ from typing import Annotated, Any
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, help="Jigsaw-puzzle agent: solve puzzles autonomously.")
+app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
+                  help="Jigsaw-puzzle agent: solve puzzles autonomously.")
 
 SKIMAGE_PREFIX = "skimage:"
 

@@ -12,7 +12,8 @@ from typing import Annotated, Any
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, help="Robot SLAM: GMapping-style RBPF on logs and "
+app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
+                  help="Robot SLAM: GMapping-style RBPF on logs and "
                   "simulated worlds.")
 
 FREIBURG = "freiburg-101-corrected.log.gz"
