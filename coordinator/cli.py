@@ -201,7 +201,6 @@ def launch(
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
-    from agents.runtime.envelope_names import validate_session_id
     from coordinator.launcher import Launcher, default_session_id
     from coordinator.scenarios import DEFAULT_SCENARIO, SCENARIOS, get_scenario
 
@@ -237,11 +236,7 @@ def launch(
         raise _fail(f"--sim-seconds must be > 0, not {sim_seconds:g}")
     if rate is not None and not rate >= 0:
         raise _fail(f"--rate must be >= 0 (0 = as fast as possible), not {rate:g}")
-    sid = session_id or default_session_id(name, seed)
-    try:
-        validate_session_id(sid)
-    except ValueError as exc:
-        raise _fail(str(exc)) from None
+    sid = _session_id(session_id or default_session_id(name, seed), "--session-id")
     out_dir = out or Path("runs") / sid
     _output_dir(out_dir, "--out")
     _sigterm_interrupts()
@@ -285,12 +280,12 @@ def agent(
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
-    from agents.runtime.envelope_names import validate_agent_id, validate_session_id
+    from agents.runtime.envelope_names import validate_agent_id
     from agents.runtime.shell import ShellConfig, run_agent
 
+    _session_id(session)
     try:
         validate_agent_id(id)
-        validate_session_id(session)
         cfg = json.loads(config)
         if not isinstance(cfg, dict):
             raise ValueError("--config must be a JSON object")
@@ -325,13 +320,13 @@ def console(
 ) -> None:
     """A supervisor agent whose decisions come from a person: serves the supervisor
     console web page and prints its URL."""
-    from agents.runtime.envelope_names import validate_agent_id, validate_session_id
+    from agents.runtime.envelope_names import validate_agent_id
     from agents.runtime.shell import ShellConfig, run_agent
     from agents.supervisor.console.reducer import ConsoleSupervisor
 
+    _session_id(session)
     try:
         validate_agent_id(id)
-        validate_session_id(session)
     except ValueError as exc:
         raise _fail(str(exc)) from None
     if not 0 <= port <= 65535:
