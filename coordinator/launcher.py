@@ -13,6 +13,7 @@ non-zero.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -430,30 +431,26 @@ class Launcher:
 
     def _summary(self, ok: bool, reason: str, mcap_path: Path, sim_ns: int,
                  wall_s: float) -> dict[str, Any]:
-        from recorder.reader import NotMcapError, scan
+        from recorder.reader import NotMcapError, envelopes, scan
 
         stats_path = self.out_dir / "recorder-stats.json"
         rec_stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
         by_kind: Counter[str] = Counter()
         complete = False
-        readable = False
+        raw = None
         if mcap_path.exists():
-            try:  # a recorder that died at once may leave an empty file
+            # a recorder that died at once may leave an empty file
+            with contextlib.suppress(NotMcapError):
                 raw = scan(mcap_path)
-                readable = True
-            except NotMcapError:
-                raw = None
             if raw is not None:
                 complete = raw.complete
                 kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
                 for m in raw.messages:
                     by_kind[kinds.get(m.channel_id, "?")] += 1
         extra: dict[str, Any] = {}
-        if self.scenario.summarize is not None and readable:
-            from recorder.reader import read_envelopes
-
+        if self.scenario.summarize is not None and raw is not None:
             try:
-                extra = self.scenario.summarize(read_envelopes(mcap_path))
+                extra = self.scenario.summarize(envelopes(raw))
             except Exception as exc:  # a summary must not lose the session's other figures
                 extra = {"summary_error": f"{type(exc).__name__}: {exc}"}
         return {

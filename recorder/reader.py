@@ -99,5 +99,10 @@ def iter_recorded(path: str | Path) -> Iterator[Recorded]:
         )
 
 
+def envelopes(raw: RawRecords) -> list[Envelope]:
+    """The decoded events of records already scanned, in file order."""
+    return [decode(msg.data) for msg in raw.messages]
+
+
 def read_envelopes(path: str | Path) -> list[Envelope]:
-    return [r.envelope for r in iter_recorded(path)]
+    return envelopes(scan(path))

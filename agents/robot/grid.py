@@ -384,9 +384,7 @@ class ParticleMaps:
         k = int(np.abs(self._offsets).max()) if len(self._offsets) else 0
         if k == 0:
             return
-        rr, cc = np.meshgrid(np.arange(r0, r0 + rows), np.arange(c0, c0 + cols), indexing="ij")
-        band = ((rr < r0 + k) | (rr >= r0 + rows - k) | (cc < c0 + k) | (cc >= c0 + cols - k))
-        br, bc = rr[band].astype(np.int64), cc[band].astype(np.int64)
+        br, bc = _border_band(r0, c0, rows, cols, k)
         n = self.n
         p = np.repeat(np.arange(n, dtype=np.int64), len(br))
         br, bc = np.tile(br, n), np.tile(bc, n)
@@ -576,3 +574,19 @@ def occupancy_from_logodds(lo: NDArray[np.float32], occ_threshold: float = 0.0) 
     out[lo < 0] = FREE
     out[(lo > occ_threshold)] = OCCUPIED
     return out
+
+
+def _border_band(r0: int, c0: int, rows: int, cols: int, k: int) -> tuple[IntArray, IntArray]:
+    """Cells of the ``rows`` x ``cols`` block at (r0, c0) within ``k`` of its edge, each
+    once: the top and bottom strips in full, the left and right strips between them."""
+    k_r, k_c = min(k, rows), min(k, cols)
+    top = np.arange(r0, r0 + k_r)
+    bottom = np.arange(max(r0 + k_r, r0 + rows - k_r), r0 + rows)
+    middle = np.arange(r0 + k_r, max(r0 + k_r, r0 + rows - k_r))
+    sides = np.concatenate([np.arange(c0, c0 + k_c),
+                            np.arange(max(c0 + k_c, c0 + cols - k_c), c0 + cols)])
+    full_rows = np.concatenate([top, bottom])
+    all_cols = np.arange(c0, c0 + cols)
+    br = np.concatenate([np.repeat(full_rows, cols), np.repeat(middle, len(sides))])
+    bc = np.concatenate([np.tile(all_cols, len(full_rows)), np.tile(sides, len(middle))])
+    return br.astype(np.int64), bc.astype(np.int64)

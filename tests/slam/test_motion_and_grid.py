@@ -4,9 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.robot.config import SlamConfig
-from agents.robot.grid import FREE, OCCUPIED, UNKNOWN, GridGeometry, ParticleMaps, trace_rays
+from agents.robot.grid import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    GridGeometry,
+    ParticleMaps,
+    _border_band,
+    trace_rays,
+)
 from agents.robot.motion_model import compose, draw_from_motion, relative_motion
 from agents.robot.rbpf import n_eff
 
@@ -156,3 +166,16 @@ def test_occupancy_of_tiled_maps_matches_the_log_odds(threshold: float) -> None:
         expected[data > maps.occ_threshold] = OCCUPIED
         assert np.array_equal(maps.occupancy(particle), expected)
     assert np.array_equal(maps.layer("data", 1).reshape(-1), raw)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(-6, 6), st.integers(-6, 6), st.integers(1, 14), st.integers(1, 14),
+       st.integers(1, 8))
+def test_border_band_is_the_cells_within_k_of_the_edge(r0: int, c0: int, rows: int,
+                                                       cols: int, k: int) -> None:
+    br, bc = _border_band(r0, c0, rows, cols, k)
+    got = list(zip(br.tolist(), bc.tolist(), strict=True))
+    assert len(got) == len(set(got))  # each cell once
+    want = {(r, c) for r in range(r0, r0 + rows) for c in range(c0, c0 + cols)
+            if min(r - r0, r0 + rows - 1 - r, c - c0, c0 + cols - 1 - c) < k}
+    assert set(got) == want
