@@ -59,32 +59,85 @@ def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
     return out
 
 
+#: Interaction counts of every puzzle row, present when they are 0 too.
+COUNT_KEYS = ("requests", "merge_requests", "trim_requests", "approved", "declined",
+              "timed_out", "trim_edits", "deleted_pieces", "deletions", "interventions")
+
+
+def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
+                       ) -> dict[str, dict[str, Any]]:
+    """Per puzzle agent, what the recording shows of its interactions with the supervisor.
+
+    - `requests` (`merge_requests` + `trim_requests`): the agent's `help.request`s;
+    - `approved`, `declined`, `trim_edits`: the supervisor's answers the coordinator
+      passed on and the agent took (an answer the agent rejected with an `error`, such
+      as a trim frame out of bounds, is not counted);
+    - `timed_out`: requests closed by their no-response strategy (`help.timeout` with a
+      decision; a re-request is not a close);
+    - `deleted_pieces` (in `deletions` interventions): pieces the agent took out of its
+      clusters on the supervisor's word; `interventions`: every intervention it took;
+    - `supervisor_busy_s`: simulated seconds the supervisor spent on its requests, from
+      each offer (the coordinator forwarding the request) to the supervisor's answer.
+    """
+    from bus_schema.events import Error
+    from bus_schema.interventions import DeletePieces
+
+    rejected = {(e.source, tuple(e.body.rejected_id)) for e in events
+                if isinstance(e.body, Error) and e.body.rejected_id}
+    per: dict[str, Counter[str]] = {a: Counter() for a in agents}
+    busy_ns: Counter[str] = Counter()
+    requester: dict[str, str] = {}
+    task: dict[str, str] = {}
+    offered_ns: dict[str, int] = {}
+    for e in events:
+        b = e.body
+        if isinstance(b, HelpRequest):
+            if e.source in per:
+                requester[b.request_id], task[b.request_id] = e.source, b.task
+                kind = "trim_requests" if b.task == "trim_approval" else "merge_requests"
+                per[e.source]["requests"] += 1
+                per[e.source][kind] += 1
+            elif e.source == "coordinator":
+                offered_ns[b.request_id] = e.stamp_ns
+            continue
+        if isinstance(b, (HelpResponse, HelpTimeout)) and b.request_id in requester:
+            agent = requester[b.request_id]
+            if e.source != "coordinator":  # the supervisor's own answer
+                if b.request_id in offered_ns:
+                    busy_ns[agent] += e.stamp_ns - offered_ns[b.request_id]
+                continue
+            if (agent, e.id) in rejected:
+                continue
+            if isinstance(b, HelpTimeout):
+                if b.outcome != "rerequest":
+                    per[agent]["timed_out"] += 1
+            elif b.decision == "edit":
+                per[agent]["trim_edits" if task[b.request_id] == "trim_approval"
+                           else "edits"] += 1
+            else:
+                per[agent]["approved" if b.decision == "approve" else "declined"] += 1
+        elif isinstance(b, Intervention) and e.source == "coordinator" and b.target in per \
+                and (b.target, e.id) not in rejected:
+            per[b.target]["interventions"] += 1
+            if isinstance(b.body, DeletePieces):
+                per[b.target]["deletions"] += 1
+                per[b.target]["deleted_pieces"] += len(set(b.body.pieces))
+    return {a: {**{k: 0 for k in COUNT_KEYS}, **dict(per[a]),
+                "supervisor_busy_s": busy_ns[a] / 1e9} for a in agents}
+
+
 def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
     from agents.puzzle.metrics import accuracy, appearance_direct, to_placement, upright_pieces
 
     truths = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTruth)}
     tasks = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTask)}
     solved = {e.source: e.body for e in events if isinstance(e.body, PuzzleSolved)}
-    requester: dict[str, str] = {}
-    per: dict[str, Counter[str]] = {a: Counter() for a in truths}
-    for e in events:
-        b = e.body
-        if isinstance(b, HelpRequest) and e.source in per:
-            requester[b.request_id] = e.source
-            per[e.source][f"requests:{b.task}"] += 1
-        elif isinstance(b, HelpResponse) and e.source == "coordinator" and \
-                b.request_id in requester:
-            per[requester[b.request_id]][b.decision] += 1
-        elif isinstance(b, HelpTimeout) and b.request_id in requester:
-            per[requester[b.request_id]]["timeouts"] += 1
-        elif isinstance(b, Intervention) and e.source == "coordinator" and b.target in per:
-            per[b.target]["interventions"] += 1
+    counts = interaction_counts(events, sorted(truths))
     puzzles = {}
     for agent, truth in sorted(truths.items()):
-        # The counts a reader looks for are there when they are 0 too.
-        row: dict[str, Any] = {"pieces": len(truth.origin), "rows": truth.rows,
-                               "cols": truth.cols, "approve": 0, "decline": 0, "timeouts": 0,
-                               "interventions": 0, **dict(per[agent])}
+        row: dict[str, Any] = {"image": tasks[agent].name if agent in tasks else None,
+                               "pieces": len(truth.origin), "rows": truth.rows,
+                               "cols": truth.cols, **counts[agent]}
         sol = solved.get(agent)
         if sol is not None:
             piece, q = to_placement(sol.grid, sol.turns, truth.origin, truth.turns)
@@ -102,7 +155,9 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
     done = [p for p in puzzles.values() if p["direct"] is not None]
     return {"puzzles": puzzles, "solved": len(done), "mean_direct":
             float(np.mean([p["direct"] for p in done])) if done else None,
-            "mean_neighbor": float(np.mean([p["neighbor"] for p in done])) if done else None}
+            "mean_neighbor": float(np.mean([p["neighbor"] for p in done])) if done else None,
+            "perfect": sum(bool(p["perfect"]) for p in puzzles.values()),
+            "supervisor_busy_s": sum(p["supervisor_busy_s"] for p in puzzles.values())}
 
 
 def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
@@ -152,7 +207,5 @@ def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mod
     if row["direct"] is None:  # not solved within the simulated time: say so, score 0
         row.update(direct=0.0, neighbor=0.0, perfect=False, unsolved=True,
                    direct_appearance=0.0)
-    requests = sum(v for k, v in row.items() if k.startswith("requests:"))
-    return {**row, "seconds": seconds, "sim_seconds": res.sim_ns / 1e9, "requests": requests,
-            "interventions": row.get("interventions", 0), "timeouts": row.get("timeouts", 0),
-            "declines": row.get("decline", 0), "piece_size": piece_size}
+    return {**row, "seconds": seconds, "sim_seconds": res.sim_ns / 1e9,
+            "piece_size": piece_size}

@@ -18,7 +18,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -226,7 +226,14 @@ def output_digests(events: Iterable[Envelope]) -> dict[str, str]:
         for e in sorted(evs, key=lambda e: e.seq):
             if isinstance(e.body, AgentBye):
                 h.update(e.body.state_digest.encode())
-            elif not is_shell_output(e):
+            elif is_shell_output(e):
+                continue
+            elif isinstance(e.body, Error):
+                # Which envelope was rejected is named by its key (with the session id)
+                # and sequence number (which heartbeats advance as wall time allows):
+                # neither repeats across runs, so the digest keeps only what and why.
+                h.update(canonical_bytes(replace(e.body, rejected_key="", rejected_id=None)))
+            else:
                 h.update(canonical_bytes(e.body))
         out[source] = h.hexdigest()[:16]
     return out

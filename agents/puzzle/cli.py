@@ -20,6 +20,10 @@ app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                   help="Jigsaw-puzzle agent: solve puzzles autonomously.")
 
 SKIMAGE_PREFIX = "skimage:"
+#: Per-puzzle interaction figures of the sc and jisa modes (means in the table and the
+#: JSON summary; `coordinator.puzzle_session.interaction_counts` defines them).
+INTERACTION_COUNTS = ("requests", "approved", "declined", "timed_out", "deleted_pieces",
+                      "trim_edits", "supervisor_busy_s")
 
 
 @app.callback()
@@ -206,7 +210,7 @@ def bench(
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
     for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "look-alike",
-                "seconds", "requests", "declines", "timeouts", "interventions"):
+                "seconds", *(k.replace("_", " ") for k in INTERACTION_COUNTS)):
         left = col in ("mode", "image")
         table.add_column(col, justify="left" if left else "right", no_wrap=left)
     for m in modes:
@@ -223,7 +227,7 @@ def bench(
                 f"{statistics.fmean(r['direct_appearance'] for r in rs):.1%}",
                 f"{statistics.median(r['seconds'] for r in rs):.2f}",
                 *[f"{statistics.fmean(r.get(k, 0) for r in rs):.1f}"
-                  for k in ("requests", "declines", "timeouts", "interventions")],
+                  for k in INTERACTION_COUNTS],
             )
         summary[m] = {
             "direct": statistics.fmean(r["direct"] for r in mine),
@@ -234,8 +238,7 @@ def bench(
             "perfect_appearance": sum(r["direct_appearance"] == 1.0 for r in mine),
             "runs": len(mine),
             "seconds": statistics.median(r["seconds"] for r in mine),
-            **{k: statistics.fmean(r.get(k, 0) for r in mine)
-               for k in ("requests", "declines", "timeouts", "interventions")},
+            **{k: statistics.fmean(r.get(k, 0) for r in mine) for k in INTERACTION_COUNTS},
         }
         s = summary[m]
         table.add_row(
@@ -247,7 +250,7 @@ def bench(
             f"{s['perfect']}/{s['runs']}",
             f"{s['direct_appearance']:.1%}",
             f"{s['seconds']:.2f}",
-            *[f"{s[k]:.1f}" for k in ("requests", "declines", "timeouts", "interventions")],
+            *[f"{s[k]:.1f}" for k in INTERACTION_COUNTS],
             end_section=True,
         )
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -2,18 +2,26 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from coordinator.puzzle_session import puzzle_summary
+import pytest
+
+from coordinator.puzzle_session import COUNT_KEYS, puzzle_summary
 from recorder.reader import read_envelopes
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "puzzle-session.mcap"
 
 
 def test_every_puzzle_row_has_its_counts_even_when_they_are_zero() -> None:
-    """summary.json: a script reading row["interventions"] must not get a KeyError for
+    """summary.json: a script reading row["deleted_pieces"] must not get a KeyError for
     a puzzle nobody intervened on."""
     summary = puzzle_summary(read_envelopes(GOLDEN))
     assert summary["puzzles"]
     for row in summary["puzzles"].values():
-        for key in ("approve", "decline", "timeouts", "interventions"):
+        for key in COUNT_KEYS:
             assert isinstance(row[key], int) and row[key] >= 0
-    assert sum(row["interventions"] for row in summary["puzzles"].values()) == 0
+        # every request the agent made was closed exactly once
+        assert row["requests"] == row["merge_requests"] + row["trim_requests"] == \
+            row["approved"] + row["declined"] + row["timed_out"] + row["trim_edits"]
+        assert row["supervisor_busy_s"] > 0
+    assert sum(row["deleted_pieces"] for row in summary["puzzles"].values()) == 0
+    assert summary["supervisor_busy_s"] == pytest.approx(
+        sum(row["supervisor_busy_s"] for row in summary["puzzles"].values()))

@@ -35,7 +35,7 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
     kinds = Counter((e.source, e.kind) for e in events)
     for p in ("puzzle1", "puzzle2"):
         asked = kinds[(p, "help.request")]
-        assert asked >= 2 and summary["puzzles"][p]["requests:merge_approval"] >= 1
+        assert asked >= 2 and summary["puzzles"][p]["merge_requests"] >= 1
     # every request offered, and every one closed by a response or a time-out
     asked = {e.body.request_id for e in events if e.kind == "help.request"  # type: ignore[attr-defined]
              and e.source.startswith("puzzle")}
@@ -67,7 +67,42 @@ def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -
     assert summary["solved"] == 2
     for p in ("puzzle1", "puzzle2"):
         row = summary["puzzles"][p]
-        asked = sum(v for k, v in row.items() if k.startswith("requests:"))
-        assert asked >= 1 and row["timeouts"] == asked
-        assert row["approve"] == row["decline"] == 0
+        asked = row["requests"]
+        assert asked >= 1 and row["timed_out"] == asked
+        assert row["approved"] == row["declined"] == 0 and row["supervisor_busy_s"] == 0
     assert any(e.kind == "help.timeout" for e in events)
+
+
+def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
+        tmp_path: Path) -> None:
+    """A supervisor that misjudges 30 % of the merges: it declines right ones (the agent
+    undoes them) and approves wrong ones, then deletes the misplaced pieces it sees (they
+    become singletons and reconnect). Both puzzles still come out whole, the recording
+    holds every request, answer, time-out and deletion, and the summary counts them."""
+    agent = {"sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
+    supervisor = {"sa_interval_s": 1.0, "error_p": 0.3}
+    summary, events = _launch(tmp_path, "err", agent=agent, supervisor=supervisor)
+    assert summary["solved"] == 2 and summary["requests_open_at_end"] == []
+    by_agent = Counter(e.source for e in events if e.kind == "help.request")
+    closed = Counter(e.kind for e in events if e.source == "coordinator"
+                     and e.kind in ("help.response", "help.timeout"))
+    routed = [e for e in events if e.kind == "intervention" and e.source == "coordinator"]
+    for p in ("puzzle1", "puzzle2"):
+        row = summary["puzzles"][p]
+        assert row["perfect"], p
+        assert row["requests"] == by_agent[p]
+        assert row["requests"] == row["approved"] + row["declined"] + row["timed_out"] + \
+            row["trim_edits"]
+    rows = summary["puzzles"].values()
+    assert sum(r["declined"] for r in rows) > 0 and sum(r["deletions"] for r in rows) > 0
+    assert sum(r["approved"] + r["declined"] + r["trim_edits"] for r in rows) == \
+        closed["help.response"]
+    assert sum(r["timed_out"] for r in rows) == closed["help.timeout"]
+    # a deletion the agent could not apply any more (its cluster merged on meanwhile)
+    # is rejected with an error event, and not counted
+    refused = {tuple(e.body.rejected_id) for e in events if e.kind == "error"  # type: ignore[attr-defined]
+               and e.source.startswith("puzzle")}
+    assert sum(r["deletions"] for r in rows) == sum(e.id not in refused for e in routed)
+    assert summary["supervisor_busy_s"] > 0
+    sc = puzzle_scenario("jisa", SMALL, agent=agent, supervisor=supervisor)
+    assert output_digests(run_in_process(sc, 3).events) == output_digests(events)
