@@ -198,9 +198,23 @@ def launch(
     supervisor: Annotated[str, typer.Option(help="sim: the scenario's simulated supervisor; "
                                             "console: a person in the browser (prints the "
                                             "URL; rate 1 unless --rate).")] = "sim",
+    image: Annotated[list[str] | None, typer.Option(
+        "--image", help="Puzzle scenarios (puzzle, puzzle-sc, puzzle-autonomous, full): a "
+        "photograph for a puzzle agent, a file or skimage:NAME, fitted to 672x504 (432 "
+        "pieces of 28 px, as in the paper); repeatable, one agent each (default "
+        "skimage:chelsea and skimage:coffee).")] = None,
+    agents: Annotated[int | None, typer.Option(
+        help="Puzzle scenarios: the number of puzzle agents, dealt the images in turn "
+        "(default one per image).")] = None,
+    mode: Annotated[str | None, typer.Option(
+        help="Puzzle scenarios: autonomous (no requests), sc (the supervisor answers "
+        "requests) or jisa (requests and interventions); default the scenario's.")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
-    processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json."""
+    processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
+
+    `jisa launch --scenario puzzle --image A.jpg --image B.png --mode sc` runs a puzzle
+    agent per image, the coordinator, the simulated supervisor and the recorder."""
     from coordinator.launcher import Launcher, default_session_id
     from coordinator.scenarios import DEFAULT_SCENARIO, SCENARIOS, get_scenario
 
@@ -217,9 +231,17 @@ def launch(
     if supervisor == "console" and rate is None:
         rate = 1.0  # a person answers in real time
     try:
-        sc = get_scenario(name).with_overrides(sim_seconds, rate)
+        sc = get_scenario(name)
     except KeyError as exc:
         raise _fail(str(exc.args[0])) from None
+    if image or agents is not None or mode is not None:
+        from coordinator.puzzle_session import scenario_with_puzzles
+
+        try:
+            sc = scenario_with_puzzles(name, image, agents, mode)
+        except ValueError as exc:
+            raise _fail(str(exc)) from None
+    sc = sc.with_overrides(sim_seconds, rate)
     if supervisor == "console":
         import dataclasses
 

@@ -178,6 +178,58 @@ def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
     )
 
 
+#: The scenarios whose puzzle agents `jisa launch --image/--agents/--mode` may replace,
+#: with the mode each runs them in by default.
+PUZZLE_SCENARIO_MODES = {"puzzle": "jisa", "puzzle-sc": "sc", "puzzle-autonomous": "autonomous",
+                         "full": "jisa"}
+
+
+def puzzle_specs(images: Sequence[str] | None, agents: int | None) -> tuple[PuzzleSpec, ...]:
+    """K puzzle agents `puzzle1..puzzleK` dealt the images in turn (the default pair,
+    chelsea and coffee, without `images`); K defaults to one agent per image. Every
+    image is checked here, so a bad one is reported before any process starts."""
+    from agents.puzzle.errors import PuzzleInputError
+
+    sources = list(images) if images else [s.image for s in DEFAULT_PUZZLES]
+    k = len(sources) if agents is None else agents
+    if k < 1:
+        raise ValueError(f"--agents must be at least 1, not {k}")
+    if images and len(images) > k:
+        raise ValueError(f"{len(images)} images for {k} puzzle agent(s): give at most one "
+                         "image per agent, or more --agents")
+    specs = tuple(PuzzleSpec(f"puzzle{i + 1}", sources[i % len(sources)]) for i in range(k))
+    for spec in {s.image: s for s in specs}.values():
+        try:
+            load_spec_image(spec)
+        except PuzzleInputError as exc:
+            raise ValueError(str(exc)) from None
+    return specs
+
+
+def scenario_with_puzzles(name: str, images: Sequence[str] | None = None,
+                          agents: int | None = None, mode: str | None = None) -> Scenario:
+    """Scenario `name` (one of `PUZZLE_SCENARIO_MODES`) with its puzzle agents as asked:
+    `puzzle_specs(images, agents)`, run in `mode` (default the scenario's). The full
+    scenario's puzzles run in jisa mode only (they share its supervisor with the SLAM
+    agents)."""
+    from agents.puzzle.runs import MODES
+
+    if name not in PUZZLE_SCENARIO_MODES:
+        raise ValueError(f"scenario {name!r} has no puzzle agents: --image, --agents and "
+                         f"--mode apply to {', '.join(PUZZLE_SCENARIO_MODES)}")
+    if mode is not None and mode not in MODES:
+        raise ValueError(f"--mode must be one of {', '.join(MODES)}, not {mode!r}")
+    if name == "full" and mode not in (None, "jisa"):
+        raise ValueError("the full scenario runs its puzzles in jisa mode; for "
+                         f"{mode} use --scenario puzzle --mode {mode}")
+    specs = puzzle_specs(images, agents)
+    if name == "full":
+        from .slam_session import full_scenario
+
+        return full_scenario(specs)
+    return puzzle_scenario(mode or PUZZLE_SCENARIO_MODES[name], specs)
+
+
 def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mode: str,
                     name: str = "image", supervisor: dict[str, Any] | None = None
                     ) -> dict[str, Any]:

@@ -124,6 +124,15 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
     (["console", "--session", "s", "--port", "70000"], "--port must be 0-65535"),
     (["agent", "echo", "--id", "a", "--session", "s", "--heartbeat-s", "0"],
      "--heartbeat-s must be > 0"),
+    (["launch", "--scenario", "slam", "--image", "skimage:chelsea"], "has no puzzle agents"),
+    (["launch", "--scenario", "puzzle", "--image", "{dir}/nope.png"], "no such file"),
+    (["launch", "--scenario", "puzzle", "--image", "{file}"], "not an image"),
+    (["launch", "--scenario", "puzzle", "--image", "skimage:nope"], "unknown scikit-image"),
+    (["launch", "--scenario", "puzzle", "--agents", "0"], "--agents must be at least 1"),
+    (["launch", "--scenario", "puzzle", "--agents", "1", "--image", "skimage:chelsea",
+      "--image", "skimage:coffee"], "2 images for 1 puzzle agent"),
+    (["launch", "--scenario", "puzzle", "--mode", "manual"], "--mode must be one of"),
+    (["launch", "--mode", "sc"], "the full scenario runs its puzzles in jisa mode"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
                                             message: str) -> None:

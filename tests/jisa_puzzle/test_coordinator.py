@@ -127,3 +127,25 @@ def test_interventions_are_routed_by_target_kind() -> None:
     edit = Intervention("i5", "coordinator", SetCells(np.zeros((1, 2), np.int32), True))
     assert f("supervisor", edit, 5) == []  # kept for the map mergers
     assert len(f.state.map_edits) == 1
+
+
+def test_launch_puzzle_options_deal_the_images_to_k_agents() -> None:
+    """`jisa launch --scenario puzzle --image A --image B --agents 3 --mode sc`: three
+    puzzle agents in sc mode, dealt A, B, A; the coordinator and supervisor as always."""
+    from coordinator.puzzle_session import scenario_with_puzzles
+
+    sc = scenario_with_puzzles("puzzle", ["skimage:chelsea", "skimage:coffee"], 3, "sc")
+    puzzles = [a for a in sc.agents if a.kind == "puzzle"]
+    assert [a.agent_id for a in puzzles] == ["puzzle1", "puzzle2", "puzzle3"]
+    assert {a.config["mode"] for a in puzzles} == {"sc"}
+    assert {a.kind for a in sc.agents} == {"puzzle", "coordinator", "sim-supervisor"}
+    tasks = [e for e in sc.initial_events(0) if e.KIND == "puzzle.task"]
+    assert [t.name for t in tasks] == ["skimage:chelsea", "skimage:coffee",  # type: ignore[attr-defined]
+                                       "skimage:chelsea"]
+    assert sc.done_when == tuple((a.agent_id, "puzzle.solved") for a in puzzles)
+    # agents on the same image get their own shuffles
+    first, third = tasks[0].pieces, tasks[2].pieces  # type: ignore[attr-defined]
+    assert first.shape == third.shape and not (first == third).all()
+    full = scenario_with_puzzles("full", ["skimage:coffee"])
+    assert [a.agent_id for a in full.agents if a.kind == "puzzle"] == ["puzzle1"]
+    assert any(a.kind == "robot" for a in full.agents)
