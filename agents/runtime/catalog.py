@@ -22,6 +22,7 @@ AGENT_KINDS: dict[str, str] = {
     "arhmd": "agents.arhmd.agent:HeadsetAgent",
     "slam-coordinator": "coordinator.slam_coordinator:SlamCoordinator",
     "slam-supervisor": "agents.supervisor.slam_sim:SlamSupervisor",
+    "scripted": "agents.supervisor.scripted:ScriptedSupervisor",
 }
 
 

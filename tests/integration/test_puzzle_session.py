@@ -4,17 +4,20 @@ run of the same seed."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from rich.console import Console
 
+from bus_schema import Envelope, canonical_bytes
 from coordinator.inprocess import run_in_process
 from coordinator.launcher import Launcher
-from coordinator.puzzle_session import puzzle_scenario
+from coordinator.puzzle_session import COUNT_KEYS, puzzle_scenario
+from coordinator.scenarios import AgentPlan, Scenario
 from recorder.reader import read_envelopes
-from recorder.replay import output_digests, verify
+from recorder.replay import is_shell_output, output_digests, verify
 from tests.jisa_puzzle.helpers import SMALL
 
 pytestmark = pytest.mark.integration
@@ -105,4 +108,67 @@ def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
     assert sum(r["deletions"] for r in rows) == sum(e.id not in refused for e in routed)
     assert summary["supervisor_busy_s"] > 0
     sc = puzzle_scenario("jisa", SMALL, agent=agent, supervisor=supervisor)
+    assert output_digests(run_in_process(sc, 3).events) == output_digests(events)
+
+
+def _with_script(script: list[dict[str, object]]) -> Scenario:
+    """The small session plus a scripted supervisor `script` whose events the
+    coordinator routes like the simulated supervisor's."""
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0},
+                         supervisor={"sa_interval_s": 1.0})
+    agents = [dataclasses.replace(a, config={**a.config, "supervisors": ["supervisor",
+                                                                          "script"]})
+              if a.kind == "coordinator" else a for a in sc.agents]
+    return dataclasses.replace(sc, agents=(*agents, AgentPlan("script", "scripted",
+                                                               {"script": script})))
+
+
+def _outputs(events: list[Envelope], drop: tuple[str, ...]) -> dict[str, list[bytes]]:
+    out: dict[str, list[bytes]] = {}
+    for e in events:
+        if e.kind not in drop and not is_shell_output(e) and e.source not in (
+                "script", "launcher"):
+            out.setdefault(e.source, []).append(canonical_bytes(e.body))
+    return out
+
+
+def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
+        tmp_path: Path) -> None:
+    """A scripted supervisor sends, through the coordinator, a decision of the wrong type
+    (edit for a merge), a response to an answered request, one to an unknown request,
+    and a deletion of a piece that is not in the named cluster. Each becomes an `error`
+    event saying why, and every agent goes on exactly as in the same session without
+    them (same outputs, same counts)."""
+    script = [
+        {"at_s": 0.5, "kind": "help.response",  # puzzle1-1 is offered at 0.1 s, answered at 1.7 s
+         "body": {"request_id": "puzzle1-1", "decision": "edit"}},
+        {"at_s": 5.0, "kind": "help.response",
+         "body": {"request_id": "puzzle1-1", "decision": "decline"}},
+        {"at_s": 5.0, "kind": "help.response",
+         "body": {"request_id": "puzzle1-999", "decision": "approve"}},
+        {"at_s": 5.0, "kind": "intervention",
+         "body": {"intervention_id": "script-1", "target": "puzzle1",
+                  "body": {"type": "puzzle.delete_pieces", "cluster": 0,
+                           "pieces": [100000]}}},
+    ]
+    sc = _with_script(script)
+    result = Launcher(sc, 3, tmp_path / "bad", "bad", console=Console(quiet=True)).run()
+    assert result.ok, result.reason
+    events = read_envelopes(tmp_path / "bad" / "session.mcap")
+    errors = sorted((e.source, e.body.reason) for e in events  # type: ignore[attr-defined]
+                    if e.kind == "error")
+    assert len(errors) == 4, errors
+    (c1, r1), (c2, r2), (c3, r3), (a4, r4) = errors
+    assert (c1, c2, c3, a4) == ("coordinator", "coordinator", "coordinator", "puzzle1")
+    assert "takes approve or decline, not edit" in r1
+    assert "no request 'puzzle1-999'" in r2
+    assert "'puzzle1-1' was already answered" in r3
+    assert "pieces [100000] are not in cluster 0" in r4
+    clean = run_in_process(_with_script([]), 3).events
+    assert _outputs(events, ("error", "agent.bye", "intervention")) == \
+        _outputs(clean, ("error", "agent.bye", "intervention"))
+    assert sc.summarize is not None
+    mine, theirs = result.summary["puzzles"], sc.summarize(clean)["puzzles"]
+    assert {p: {k: mine[p][k] for k in COUNT_KEYS} for p in mine} == \
+        {p: {k: theirs[p][k] for k in COUNT_KEYS} for p in theirs}
     assert output_digests(run_in_process(sc, 3).events) == output_digests(events)
