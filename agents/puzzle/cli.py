@@ -164,7 +164,8 @@ def bench(
     piece_size: PieceSize = 28,
     seeds: Annotated[int, typer.Option(help="Seeds per image (0..K-1).")] = 1,
     mode: Annotated[list[str] | None, typer.Option(
-        help="autonomous (default), sc or jisa; repeatable, to compare them")] = None,
+        help="autonomous (default), sc or jisa; repeatable or comma-separated "
+        "(autonomous,sc,jisa), to compare them")] = None,
     skimage: Annotated[bool, typer.Option(help="Add all scikit-image photographs.")] = False,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
     resize: Annotated[
@@ -190,7 +191,8 @@ def bench(
         raise _fail("give at least one IMAGE or --skimage")
     if seeds < 1:
         raise _fail(f"--seeds must be at least 1, got {seeds}")
-    modes = mode or ["autonomous"]
+    # repeatable, and each value may be a comma-separated list: --mode autonomous,sc,jisa
+    modes = [m for value in (mode or ["autonomous"]) for m in value.split(",") if m]
     for m in modes:
         if m not in MODES:
             raise _fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
