@@ -258,7 +258,18 @@ def launch(
         raise _fail(f"--sim-seconds must be > 0, not {sim_seconds:g}")
     if rate is not None and not rate >= 0:
         raise _fail(f"--rate must be >= 0 (0 = as fast as possible), not {rate:g}")
-    sid = _session_id(session_id or default_session_id(name, seed), "--session-id")
+    if session_id is not None:
+        sid = _session_id(session_id, "--session-id")
+    else:
+        from agents.runtime.envelope_names import validate_session_id
+
+        # named after the scenario that runs (with --mode, e.g. puzzle-sc)
+        sid = default_session_id(sc.name, seed)
+        try:
+            validate_session_id(sid)
+        except ValueError:
+            raise _fail("the session id made from the scenario and --seed is too long: "
+                        "give a shorter one with --session-id") from None
     out_dir = out or Path("runs") / sid
     _output_dir(out_dir, "--out")
     _sigterm_interrupts()

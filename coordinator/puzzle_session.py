@@ -61,23 +61,41 @@ def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
 
 #: Interaction counts of every puzzle row, present when they are 0 too.
 COUNT_KEYS = ("requests", "merge_requests", "trim_requests", "approved", "declined",
-              "timed_out", "trim_edits", "deleted_pieces", "deletions", "interventions")
+              "timed_out", "trim_edits", "open", "rejected_answers", "deleted_pieces",
+              "deletions", "interventions")
+
+
+def _union_ns(spans: Sequence[tuple[int, int]]) -> int:
+    """Length of the union of the time spans (overlaps counted once)."""
+    total, end = 0, None
+    for a, b in sorted(spans):
+        if end is None or a > end:
+            total, end = total + (b - a), b
+        elif b > end:
+            total, end = total + (b - end), b
+    return total
 
 
 def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
-                       ) -> dict[str, dict[str, Any]]:
-    """Per puzzle agent, what the recording shows of its interactions with the supervisor.
+                       ) -> tuple[dict[str, dict[str, Any]], float]:
+    """Per puzzle agent, what the recording shows of its interactions with the
+    supervisor, and the supervisor's busy time over all of them.
 
-    - `requests` (`merge_requests` + `trim_requests`): the agent's `help.request`s;
-    - `approved`, `declined`, `trim_edits`: the supervisor's answers the coordinator
-      passed on and the agent took (an answer the agent rejected with an `error`, such
-      as a trim frame out of bounds, is not counted);
-    - `timed_out`: requests closed by their no-response strategy (`help.timeout` with a
-      decision; a re-request is not a close);
-    - `deleted_pieces` (in `deletions` interventions): pieces the agent took out of its
-      clusters on the supervisor's word; `interventions`: every intervention it took;
-    - `supervisor_busy_s`: simulated seconds the supervisor spent on its requests, from
-      each offer (the coordinator forwarding the request) to the supervisor's answer.
+    Every request is closed once, by the coordinator: it passes on the supervisor's
+    answer (`approved`, `declined`, `trim_edits`) or applies the no-response strategy
+    (`timed_out`: a `help.timeout` with a decision; a re-request keeps it open); what is
+    not closed when the recording ends is `open`. So `requests` (= `merge_requests` +
+    `trim_requests`) = `approved` + `declined` + `timed_out` + `trim_edits` + `open`.
+    Answers the coordinator refuses (late, duplicate, of the wrong type, from someone
+    who is not a supervisor) close nothing and count nowhere; `rejected_answers` are
+    closes the agent itself then refused with an `error` (a trim frame out of bounds).
+    `deleted_pieces` (in `deletions`) and `interventions` count the interventions the
+    coordinator routed to the agent and the agent applied.
+
+    `supervisor_busy_s`: simulated seconds during which a request of the agent was
+    before the supervisor, from its first offer (the coordinator forwarding it) to its
+    close, or to the end of the recording while open. The second value is the same over
+    all agents, overlapping offers counted once.
     """
     from bus_schema.events import Error
     from bus_schema.interventions import DeletePieces
@@ -85,10 +103,12 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
     rejected = {(e.source, tuple(e.body.rejected_id)) for e in events
                 if isinstance(e.body, Error) and e.body.rejected_id}
     per: dict[str, Counter[str]] = {a: Counter() for a in agents}
-    busy_ns: Counter[str] = Counter()
     requester: dict[str, str] = {}
     task: dict[str, str] = {}
-    offered_ns: dict[str, int] = {}
+    first_offer: dict[str, int] = {}
+    spans: dict[str, list[tuple[int, int]]] = {a: [] for a in agents}
+    closed: set[str] = set()
+    end_ns = max((e.stamp_ns for e in events), default=0)
     for e in events:
         b = e.body
         if isinstance(b, HelpRequest):
@@ -97,33 +117,40 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
                 kind = "trim_requests" if b.task == "trim_approval" else "merge_requests"
                 per[e.source]["requests"] += 1
                 per[e.source][kind] += 1
-            elif e.source == "coordinator":
-                offered_ns[b.request_id] = e.stamp_ns
+            elif e.source == "coordinator" and b.request_id in requester:
+                first_offer.setdefault(b.request_id, e.stamp_ns)
             continue
-        if isinstance(b, (HelpResponse, HelpTimeout)) and b.request_id in requester:
-            agent = requester[b.request_id]
-            if e.source != "coordinator":  # the supervisor's own answer
-                if b.request_id in offered_ns:
-                    busy_ns[agent] += e.stamp_ns - offered_ns[b.request_id]
-                continue
-            if (agent, e.id) in rejected:
-                continue
+        if isinstance(b, HelpResponse | HelpTimeout) and b.request_id in requester \
+                and e.source == "coordinator":
+            rid = b.request_id
+            agent = requester[rid]
             if isinstance(b, HelpTimeout):
-                if b.outcome != "rerequest":
-                    per[agent]["timed_out"] += 1
+                if b.outcome == "rerequest":
+                    continue
+                per[agent]["timed_out"] += 1
             elif b.decision == "edit":
-                per[agent]["trim_edits" if task[b.request_id] == "trim_approval"
-                           else "edits"] += 1
+                per[agent]["trim_edits" if task[rid] == "trim_approval" else "edits"] += 1
             else:
                 per[agent]["approved" if b.decision == "approve" else "declined"] += 1
+            closed.add(rid)
+            if rid in first_offer:
+                spans[agent].append((first_offer[rid], e.stamp_ns))
+            if (agent, e.id) in rejected:
+                per[agent]["rejected_answers"] += 1
         elif isinstance(b, Intervention) and e.source == "coordinator" and b.target in per \
                 and (b.target, e.id) not in rejected:
             per[b.target]["interventions"] += 1
             if isinstance(b.body, DeletePieces):
                 per[b.target]["deletions"] += 1
                 per[b.target]["deleted_pieces"] += len(set(b.body.pieces))
-    return {a: {**{k: 0 for k in COUNT_KEYS}, **dict(per[a]),
-                "supervisor_busy_s": busy_ns[a] / 1e9} for a in agents}
+    for rid, agent in requester.items():
+        if rid not in closed:
+            per[agent]["open"] += 1
+            if rid in first_offer:
+                spans[agent].append((first_offer[rid], end_ns))
+    rows = {a: {**{k: 0 for k in COUNT_KEYS}, **dict(per[a]),
+                "supervisor_busy_s": _union_ns(spans[a]) / 1e9} for a in agents}
+    return rows, _union_ns([s for a in agents for s in spans[a]]) / 1e9
 
 
 def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
@@ -132,7 +159,7 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
     truths = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTruth)}
     tasks = {e.body.target: e.body for e in events if isinstance(e.body, PuzzleTask)}
     solved = {e.source: e.body for e in events if isinstance(e.body, PuzzleSolved)}
-    counts = interaction_counts(events, sorted(truths))
+    counts, busy_s = interaction_counts(events, sorted(truths))
     puzzles = {}
     for agent, truth in sorted(truths.items()):
         row: dict[str, Any] = {"image": tasks[agent].name if agent in tasks else None,
@@ -157,7 +184,7 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
             float(np.mean([p["direct"] for p in done])) if done else None,
             "mean_neighbor": float(np.mean([p["neighbor"] for p in done])) if done else None,
             "perfect": sum(bool(p["perfect"]) for p in puzzles.values()),
-            "supervisor_busy_s": sum(p["supervisor_busy_s"] for p in puzzles.values())}
+            "supervisor_busy_s": busy_s}
 
 
 def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,

@@ -212,12 +212,22 @@ def verify(path: str | Path, only: set[str] | None = None) -> VerifyReport:
 def output_digests(events: Iterable[Envelope]) -> dict[str, str]:
     """Per agent, a digest of every reducer output in sequence order (canonical bytes,
     so independent of envelopes, sessions and wall times) and of its final state. Two
-    runs with the same seed must give the same digests."""
+    runs with the same seed must give the same digests.
+
+    An `error` names the envelope it rejected by key (with the session id) and sequence
+    number (which heartbeats advance as wall time allows); the digest takes it as the
+    key without the session and the envelope's place among its source's reducer
+    outputs, which do repeat across runs."""
     import hashlib
 
+    events = list(events)
     per: dict[str, list[Envelope]] = {}
     for e in events:
         per.setdefault(e.source, []).append(e)
+    place: dict[EventId, int] = {}
+    for evs in per.values():
+        outputs = [e for e in sorted(evs, key=lambda e: e.seq) if not is_shell_output(e)]
+        place.update((e.id, i) for i, e in enumerate(outputs))
     out = {}
     for source, evs in sorted(per.items()):
         if not any(isinstance(e.body, AgentHello) for e in evs):
@@ -229,11 +239,19 @@ def output_digests(events: Iterable[Envelope]) -> dict[str, str]:
             elif is_shell_output(e):
                 continue
             elif isinstance(e.body, Error):
-                # Which envelope was rejected is named by its key (with the session id)
-                # and sequence number (which heartbeats advance as wall time allows):
-                # neither repeats across runs, so the digest keeps only what and why.
-                h.update(canonical_bytes(replace(e.body, rejected_key="", rejected_id=None)))
+                h.update(canonical_bytes(_portable_error(e.body, place)))
             else:
                 h.update(canonical_bytes(e.body))
         out[source] = h.hexdigest()[:16]
     return out
+
+
+def _portable_error(err: Error, place: dict[EventId, int]) -> Error:
+    """`err` with its reference to the rejected envelope made run-independent."""
+    key = err.rejected_key.split("/", 2)[-1] if err.rejected_key.startswith("jisa/") \
+        else err.rejected_key
+    ref = None
+    if err.rejected_id is not None:
+        rid = (str(err.rejected_id[0]), int(err.rejected_id[1]))
+        ref = (rid[0], place.get(rid, -1))
+    return replace(err, rejected_key=key, rejected_id=ref)

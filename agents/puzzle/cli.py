@@ -207,7 +207,9 @@ def bench(
                 for seed in range(seeds):
                     progress.update(task, description=f"{source} seed {seed}")
                     record, _, _ = _run(source, piece_size, seed, size, m)
-                    results.append({"image": source, "seed": seed, "mode": m, **record})
+                    # an autonomous run asks nothing: its counts are zeros, not absent
+                    results.append({"image": source, "seed": seed, "mode": m,
+                                    **dict.fromkeys(INTERACTION_COUNTS, 0), **record})
                     progress.advance(task)
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")

@@ -53,6 +53,9 @@ def fit_to(image: NDArray[Any], width: int, height: int) -> NDArray[Any]:
     import cv2
 
     h, w = image.shape[:2]
+    if min(h * width // height, w * height // width, h, w) < 1:
+        raise PuzzleInputError(f"an image of {w}x{h} px is too small to crop to "
+                               f"{width}:{height}")
     if w * height > h * width:
         new_w = h * width // height
         x0 = (w - new_w) // 2

@@ -12,10 +12,11 @@ in its wire form (`jisa inspect` and `docs/events.md` show the fields), e.g.::
      "body": {"intervention_id": "s-1", "target": "puzzle1",
               "body": {"type": "puzzle.delete_pieces", "cluster": 7, "pieces": [40]}}}
 
-Each entry is checked when the agent starts (an unknown kind or a bad field is refused
-with the entry's index); entries go out at the first clock tick at or after `at_s`, in
-script order. For `help.response` and `intervention` a missing `responder` is filled
-with the agent's id.
+Only `help.response` and `intervention` entries are allowed (what a supervisor sends);
+their `responder` is the agent's own id (filled in when missing, refused when it names
+someone else). Each entry is checked when the agent starts (a bad one is refused with
+its index); each goes out at the first clock tick at or after its `at_s`, entries with
+the same time in script order.
 """
 
 from __future__ import annotations
@@ -25,9 +26,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bus_schema import REGISTRY, Envelope, Event
+from bus_schema import Envelope, Event
 from bus_schema.codec import dataclass_converter
 from bus_schema.events import Clock, HelpResponse, Intervention
+
+#: What a script may send: what a supervisor sends.
+SCRIPTABLE: dict[str, type[Event]] = {HelpResponse.KIND: HelpResponse,
+                                      Intervention.KIND: Intervention}
 
 
 @dataclass
@@ -50,18 +55,22 @@ def parse_script(entries: Any, agent_id: str) -> list[tuple[int, Event]]:
         if isinstance(at_s, bool) or not isinstance(at_s, int | float) or not at_s >= 0:
             raise ValueError(f"{where}.at_s must be a number of seconds >= 0, not {at_s!r}")
         kind = entry["kind"]
-        if kind not in REGISTRY.kinds:
-            raise ValueError(f"{where}.kind {kind!r} is not an event kind")
-        cls = REGISTRY.kinds[kind]
-        body = dict(entry["body"]) if isinstance(entry["body"], dict) else entry["body"]
-        if cls in (HelpResponse, Intervention) and isinstance(body, dict):
-            body.setdefault("responder", agent_id)
+        cls = SCRIPTABLE.get(kind)
+        if cls is None:
+            raise ValueError(f"{where}.kind must be one of {', '.join(SCRIPTABLE)}, not "
+                             f"{kind!r}")
+        if not isinstance(entry["body"], dict):
+            raise ValueError(f"{where}.body must be a map of the event's fields")
+        body = {"responder": agent_id, **entry["body"]}
+        if body["responder"] != agent_id:
+            raise ValueError(f"{where}.body.responder must be this agent ({agent_id!r}), "
+                             f"not {body['responder']!r}")
         try:
             event = dataclass_converter(cls)[1](body, kind)
         except Exception as exc:  # the codec's FieldError and friends
             raise ValueError(f"{where}: {exc}") from None
         out.append((round(float(at_s) * 1e9), event))
-    return out
+    return sorted(out, key=lambda entry: entry[0])  # stable: ties keep script order
 
 
 class ScriptedSupervisor:

@@ -33,6 +33,10 @@ def files(tmp_path: Path) -> dict[str, Path]:
     cut.write_bytes(GOLDEN.read_bytes()[: GOLDEN.stat().st_size // 2])
     a_file = tmp_path / "a-file"
     a_file.write_text("x")
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "tiny.png"), np.zeros((1, 1), np.uint8))
     return {"text": text, "empty": empty, "cut": cut, "dir": tmp_path, "file": a_file,
             "missing": tmp_path / "nope.mcap"}
 
@@ -133,6 +137,8 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
       "--image", "skimage:coffee"], "2 images for 1 puzzle agent"),
     (["launch", "--scenario", "puzzle", "--mode", "manual"], "--mode must be one of"),
     (["launch", "--mode", "sc"], "the full scenario runs its puzzles in jisa mode"),
+    (["launch", "--scenario", "puzzle", "--image", "{dir}/tiny.png"], "too small to crop"),
+    (["launch", "--scenario", "puzzle", "--seed", "1" * 60], "give a shorter one with"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],
                                             message: str) -> None:

@@ -72,7 +72,8 @@ def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -
         row = summary["puzzles"][p]
         asked = row["requests"]
         assert asked >= 1 and row["timed_out"] == asked
-        assert row["approved"] == row["declined"] == 0 and row["supervisor_busy_s"] == 0
+        assert row["approved"] == row["declined"] == row["open"] == 0
+        assert row["supervisor_busy_s"] > 0  # each request was before it until its time-out
     assert any(e.kind == "help.timeout" for e in events)
 
 
@@ -95,7 +96,7 @@ def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
         assert row["perfect"], p
         assert row["requests"] == by_agent[p]
         assert row["requests"] == row["approved"] + row["declined"] + row["timed_out"] + \
-            row["trim_edits"]
+            row["trim_edits"] + row["open"]
     rows = summary["puzzles"].values()
     assert sum(r["declined"] for r in rows) > 0 and sum(r["deletions"] for r in rows) > 0
     assert sum(r["approved"] + r["declined"] + r["trim_edits"] for r in rows) == \
@@ -169,6 +170,7 @@ def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
         _outputs(clean, ("error", "agent.bye", "intervention"))
     assert sc.summarize is not None
     mine, theirs = result.summary["puzzles"], sc.summarize(clean)["puzzles"]
-    assert {p: {k: mine[p][k] for k in COUNT_KEYS} for p in mine} == \
-        {p: {k: theirs[p][k] for k in COUNT_KEYS} for p in theirs}
+    keys = (*COUNT_KEYS, "supervisor_busy_s")
+    assert {p: {k: mine[p][k] for k in keys} for p in mine} == \
+        {p: {k: theirs[p][k] for k in keys} for p in theirs}
     assert output_digests(run_in_process(sc, 3).events) == output_digests(events)

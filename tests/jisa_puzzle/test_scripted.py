@@ -28,18 +28,28 @@ def test_entries_go_out_in_order_at_their_time() -> None:
     agent = ScriptedSupervisor()
     state = agent.init("me", {"script": SCRIPT}, 0)
     assert _tick(agent, state, 0.4) == []
-    assert _tick(agent, state, 0.9) == []  # script order: the first entry is due at 1 s
-    out = _tick(agent, state, 1.0)
-    assert out == [HelpResponse("p-1", "approve", "me"),
-                   Intervention("i", "p", DeletePieces(2, (3,)), "me")]
+    assert _tick(agent, state, 0.9) == [Intervention("i", "p", DeletePieces(2, (3,)), "me")]
+    assert _tick(agent, state, 1.0) == [HelpResponse("p-1", "approve", "me")]
     assert _tick(agent, state, 5.0) == []
+
+
+def test_entries_due_at_one_tick_go_out_in_script_order() -> None:
+    agent = ScriptedSupervisor()
+    script = [{**SCRIPT[0], "at_s": 0.5}, SCRIPT[1]]
+    state = agent.init("me", {"script": script}, 0)
+    assert [e.KIND for e in _tick(agent, state, 2.0)] == ["help.response",  # type: ignore[attr-defined]
+                                                          "intervention"]
 
 
 @pytest.mark.parametrize(("script", "message"), [
     ({"at_s": 1}, "must be a list"),
     ([{"at_s": 1, "kind": "help.response"}], "script[0] must have exactly"),
     ([{"at_s": -1, "kind": "help.response", "body": {}}], "script[0].at_s"),
-    ([{"at_s": 1, "kind": "no.such", "body": {}}], "is not an event kind"),
+    ([{"at_s": 1, "kind": "no.such", "body": {}}], "kind must be one of"),
+    ([{"at_s": 1, "kind": "session.end", "body": {}}], "kind must be one of"),
+    ([{"at_s": 1, "kind": "help.response",
+       "body": {"request_id": "x", "decision": "approve", "responder": "boss"}}],
+     "responder must be this agent"),
     ([{"at_s": 1, "kind": "help.response", "body": {"request_id": "x"}}], "script[0]:"),
     ([{"at_s": 1, "kind": "help.response",
        "body": {"request_id": "x", "decision": "maybe"}}], "script[0]:"),
