@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
@@ -108,6 +109,7 @@ def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
         for task, c in sorted(d.requests.items()):
             r.add_row(task, ", ".join(f"{o}: {n}" for o, n in sorted(c.items())))
         print_table(r, console)
+    _puzzle_table(events, console)
     console.print(f"interventions: {dict(d.interventions) or 'none'}; gaps: {len(d.gaps)}; "
                   f"errors: {len(d.errors)}; simulated time {d.last_stamp_ns / 1e9:.2f} s")
     for err in d.errors[:10]:
@@ -120,3 +122,27 @@ def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
         console.print(f"state written to {out}")
     return 0
+
+
+def _puzzle_table(events: list[Any], console: Console) -> None:
+    """Per puzzle of the recording (up to --at): accuracy once solved, next to its
+    interaction counts, as `summary.json` has them."""
+    from bus_schema.puzzle import PuzzleTruth
+    from coordinator.puzzle_session import puzzle_summary
+
+    if not any(isinstance(e.body, PuzzleTruth) for e in events):
+        return
+    rows = puzzle_summary(events)["puzzles"]
+    t = Table(title="puzzles")
+    cols = ("direct", "neighbor", "requests", "approved", "declined", "timed_out",
+            "trim_edits", "open", "deleted_pieces", "supervisor_busy_s")
+    for col in ("puzzle", "image", *(c.replace("_", " ") for c in cols)):
+        t.add_column(col, justify="left" if col in ("puzzle", "image") else "right")
+    for agent, row in sorted(rows.items()):
+        cells = []
+        for c in cols:
+            v = row.get(c)
+            cells.append("-" if v is None else f"{v:.1%}" if c in ("direct", "neighbor")
+                         else f"{v:.1f}" if isinstance(v, float) else str(v))
+        t.add_row(agent, str(row.get("image") or ""), *cells)
+    print_table(t, console)

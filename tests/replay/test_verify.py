@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -94,9 +95,15 @@ def test_inspect_folds_the_golden_puzzle_session(tmp_path: Path) -> None:
     assert set(summary["puzzles"]) == {"puzzle1", "puzzle2"}
     assert (tmp_path / "puzzle1-largest-cluster.png").stat().st_size > 1000
     full = tmp_path / "end"
-    subprocess.run(cli_command("inspect", str(GOLDEN / "puzzle-session.mcap"), "--out",
-                               str(full)), check=True, capture_output=True, timeout=120)
+    done = subprocess.run(cli_command("inspect", str(GOLDEN / "puzzle-session.mcap"), "--out",
+                                      str(full)), check=True, capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "COLUMNS": "200"})
     assert (full / "puzzle2-solved.png").exists()
+    # the per-puzzle table: accuracy next to the counts, as in summary.json
+    row = next(line for line in done.stdout.splitlines() if "skimage:coffee" in line)
+    cells = [c.strip() for c in row.strip("│ ").split("│")]
+    assert cells[:4] == ["puzzle2", "skimage:coffee", "100.0%", "100.0%"]
+    assert cells[4] == "13" and cells[9] == "0"  # 13 requests, none open
     assert json.loads((full / "summary.json").read_text())["puzzles"]["puzzle2"]["solved"]
 
 
