@@ -12,6 +12,7 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py                      # all logs, noise seeds 0,1,2
     python benchmarks/slam_logs.py --logs loop-180 --noise-seeds 0 --jobs 2
     python benchmarks/slam_logs.py --speed              # + loop set C speed, 30/100 particles
+    python benchmarks/slam_logs.py --set unbiased_refine=true --set refine_scale=0.25
 
 Prints one row per log (mean over noise seeds, worst seed in brackets) and writes
 every run's figures to ``benchmarks/results/slam-logs.json`` (``--json``).
@@ -75,19 +76,19 @@ def write_stand_in(name: str, directory: Path) -> Path:
     return path
 
 
-def one_run(args: tuple[str, str, int, int, bool]) -> dict[str, Any]:
-    name, path, particles, noise_seed, climb_free_test = args
+def one_run(args: tuple[str, str, int, int, bool, dict[str, Any]]) -> dict[str, Any]:
+    name, path, particles, noise_seed, climb_free_test, options = args
     res = experiment.run_log(Path(path), particles, None, 0, noise_seed,
-                             climb_free_test=climb_free_test)
+                             climb_free_test=climb_free_test, options=options)
     fig = dict(res.figures)
     fig["log"] = name
     return fig
 
 
-def speed(particles: int) -> list[float]:
+def speed(particles: int, options: dict[str, Any] | None = None) -> list[float]:
     """updates/s of the loop scenario, set C, 180 beams, seeds 0, 1, 2 (the issue's)."""
-    return [experiment.run_scenario("loop", particles, "C", s).figures["updates_per_s"]
-            for s in range(3)]
+    return [experiment.run_scenario("loop", particles, "C", s, options=options).figures[
+        "updates_per_s"] for s in range(3)]
 
 
 def main() -> None:
@@ -101,7 +102,13 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=RESULTS / "slam-logs.json")
     ap.add_argument("--no-climb-free-test", action="store_true",
                     help="leave the free-cell test out of the hill climb (SlamConfig)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="another SlamConfig field, e.g. unbiased_refine=true (repeatable)")
     a = ap.parse_args()
+    options: dict[str, Any] = {}
+    for item in a.set:
+        key, _, value = item.partition("=")
+        options[key.strip()] = json.loads(value)
     names = [n.strip() for n in a.logs.split(",") if n.strip()]
     seeds = [int(s) for s in a.noise_seeds.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,7 +122,7 @@ def main() -> None:
                 paths[name] = str(p)
             else:
                 paths[name] = str(write_stand_in(name, Path(tmp)))
-        jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test)
+        jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test, options)
                 for n in paths for s in seeds]
         if a.jobs > 1:
             with ProcessPoolExecutor(a.jobs) as pool:
@@ -142,14 +149,14 @@ def main() -> None:
               f"{mean('rpe10_rot_deg'):>9.2f} {mean('odom_ate_rmse_m'):>8.2f} "
               f"{mean('odom_rpe10_trans_m'):>10.3f} "
               f"{statistics.median(float(r['updates_per_s']) for r in rs):>6.1f}")
-    out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds,
+    out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds, "options": options,
                            "stand_ins": {n: vars(STAND_INS[n]) for n in paths
                                          if n in STAND_INS},
                            "runs": runs}
     if a.speed:
         out["speed_updates_per_s"] = {}
         for n in (30, 100):
-            ups = speed(n)
+            ups = speed(n, options)
             out["speed_updates_per_s"][str(n)] = {"runs": ups, "median": statistics.median(ups)}
             print(f"loop set C, {n} particles: updates/s {ups}, median {statistics.median(ups)}")
     a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -36,6 +36,24 @@ class SlamConfig:
     # occupied) in the hill climb's score too, not only in the weighting; see
     # scan_matcher and docs/slam.md for what each choice measures.
     climb_free_test: bool = True
+    # With climb_free_test: weight each particle at the pose of that climb, then climb
+    # on from there without the test and keep that pose (the test's pull backwards
+    # removed from the pose, not from the weight); between full updates the scans are
+    # matched without the test. See rbpf.RBPF._climb.
+    unbiased_refine: bool = False
+    # The second climb's first steps as a fraction of lstep / astep (a power of 1/2; it
+    # halves them fewer times, to the same last step): cheaper when the first climb
+    # has already found the pose to within a few centimetres.
+    refine_scale: float = 1.0
+    # The second climb (and the scans between full updates) with the symmetric
+    # free-cell test instead of none.
+    refine_symmetric: bool = False
+    # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
+    # the free point's cell moved by the same offset is not occupied (the nearest
+    # passing cell is taken), in the climb and the likelihood alike; climb_free_test
+    # False keeps it out of the climb. Needs kernel_size <= 1 (ParticleMaps keeps a
+    # 3 x 3 occupancy mask per cell for it). See scan_matcher.
+    symmetric_free_test: bool = False
     # Motion model (GMapping: srr, srt, str, stt).
     srr: float = 0.1
     srt: float = 0.2
@@ -88,6 +106,11 @@ class SlamConfig:
         if not (math.isfinite(self.occ_threshold) and self.occ_threshold >= 0):
             # Below 0 unknown space (log-odds 0) would count as occupied.
             raise ValueError("occ_threshold must be >= 0")
+        if not (0.0 < self.refine_scale <= 1.0
+                and math.log2(self.refine_scale) == round(math.log2(self.refine_scale))):
+            raise ValueError("refine_scale must be a power of 1/2 in (0, 1]")
+        if (self.symmetric_free_test or self.refine_symmetric) and self.kernel_size > 1:
+            raise ValueError("symmetric_free_test needs kernel_size <= 1")
         if self.xmin >= self.xmax or self.ymin >= self.ymax:
             raise ValueError("map extent must have xmin < xmax and ymin < ymax")
 

@@ -10,7 +10,7 @@ import math
 import os
 import resource
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,9 +50,10 @@ class RunResult:
     truth_geometry: GridGeometry | None = None
 
 
-def config_for(particles: int, laser_range: str | None, climb_free_test: bool = True
-               ) -> SlamConfig:
-    cfg = SlamConfig(particles=particles, climb_free_test=climb_free_test)
+def config_for(particles: int, laser_range: str | None, climb_free_test: bool = True,
+               options: Mapping[str, Any] | None = None) -> SlamConfig:
+    """The configuration of a run; ``options`` are further SlamConfig fields."""
+    cfg = SlamConfig(particles=particles, climb_free_test=climb_free_test, **(options or {}))
     if laser_range is not None:
         if laser_range not in LASER_RANGE_SETS:
             raise ValueError(f"unknown laser range set {laser_range!r}; choose one of "
@@ -135,7 +136,8 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
 
 def run_log(path: Path, particles: int = 30, laser_range: str | None = None, seed: int = 0,
             noise_seed: int = 0, max_scans: int | None = None,
-            progress: Progress | None = None, climb_free_test: bool = True) -> RunResult:
+            progress: Progress | None = None, climb_free_test: bool = True,
+            options: Mapping[str, Any] | None = None) -> RunResult:
     from agents.sim.carmen import read_carmen
 
     log = read_carmen(path, noise_seed=noise_seed)
@@ -144,7 +146,7 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
     kept = {id(s) for s in scans}
     events = [e for e in log.events() if e.stamp_ns <= last
               and (not isinstance(e, LaserScan) or id(e) in kept)]
-    cfg = config_for(particles, laser_range, climb_free_test)
+    cfg = config_for(particles, laser_range, climb_free_test, options)
     odom = np.array([s.odom for s in scans])
     slam, est, seconds = run_events(events, len(scans), cfg, seed, odom[0], progress)
     gt = log.ground_truth[: len(scans)] if log.ground_truth is not None else None
@@ -156,12 +158,13 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
 
 def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: int = 0,
                  max_scans: int | None = None, progress: Progress | None = None,
-                 sim: Any | None = None, climb_free_test: bool = True) -> RunResult:
+                 sim: Any | None = None, climb_free_test: bool = True,
+                 options: Mapping[str, Any] | None = None) -> RunResult:
     from agents.sim.scenarios import scenario, simulate
 
     sc = scenario(name)
     run = sim if sim is not None else simulate(sc, laser_range, seed, max_scans=max_scans)
-    cfg = config_for(particles, laser_range, climb_free_test)
+    cfg = config_for(particles, laser_range, climb_free_test, options)
     odom = run.odometry_at_scans
     slam, est, seconds = run_events(run.scans, len(run.scans), cfg, seed, run.ground_truth[0],
                                     progress)

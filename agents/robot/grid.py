@@ -139,8 +139,9 @@ TILE_SHIFT = 5
 EMPTY_TILE = 0
 _NEVER_PRIVATE = np.iinfo(np.int64).max // 2  # tile 0's reference count: always shared
 LAYERS = ("data", "field", "mean", "hits")
-_LAYER_INIT = {"data": 0, "field": 0, "mean": CENTRE_MEAN, "hits": 0}
-_LAYER_DTYPE = {"data": np.int16, "field": np.uint8, "mean": np.uint16, "hits": np.uint8}
+_LAYER_INIT = {"data": 0, "field": 0, "mean": CENTRE_MEAN, "hits": 0, "nmask": 0}
+_LAYER_DTYPE = {"data": np.int16, "field": np.uint8, "mean": np.uint16, "hits": np.uint8,
+                "nmask": np.uint16}
 
 
 class ParticleMaps:
@@ -163,10 +164,16 @@ class ParticleMaps:
     ``occupied_code`` when the cell itself is occupied. Scan matching reads it with one
     gather per beam instead of searching the kernel; after every map update only
     the cells around cells whose occupancy flipped are recomputed.
+
+    With ``neighbour_mask`` a fifth layer ``nmask`` (``uint16``, kernel_size <= 1) keeps
+    per cell which of its kernel cells are occupied: bit ``code - 1`` for the offset
+    ``offset_lut[code]``, so the field is the bit length of the mask. The symmetric
+    free-cell test (scan_matcher) reads it.
     """
 
     def __init__(self, n: int, geometry: GridGeometry, kernel_size: int = 1,
-                 occ_threshold: float = 0.0, tile_shift: int = TILE_SHIFT) -> None:
+                 occ_threshold: float = 0.0, tile_shift: int = TILE_SHIFT,
+                 neighbour_mask: bool = False) -> None:
         self.geometry = geometry
         self.tile_shift = int(tile_shift)
         self.tile = 1 << self.tile_shift
@@ -185,6 +192,11 @@ class ParticleMaps:
         # see MEAN_LEVELS) and its hit count (capped).
         self.mean = np.full((capacity, t * t), CENTRE_MEAN, dtype=np.uint16)
         self.hits = np.zeros((capacity, t * t), dtype=np.uint8)
+        self.layers: tuple[str, ...] = LAYERS + (("nmask",) if neighbour_mask else ())
+        if neighbour_mask:
+            if kernel_size > 1:
+                raise ValueError("neighbour_mask needs kernel_size <= 1 (16 bits)")
+            self.nmask = np.zeros((capacity, t * t), dtype=np.uint16)
         self.refcount = np.zeros(capacity, dtype=np.int64)
         self.refcount[EMPTY_TILE] = _NEVER_PRIVATE
         # Free tiles, used as a stack (popped from the end: lowest ids first).
@@ -225,7 +237,7 @@ class ParticleMaps:
     @property
     def nbytes(self) -> int:
         """Bytes held by the tile pools and the table (the maps' memory)."""
-        return int(sum(getattr(self, name).nbytes for name in LAYERS) + self.table.nbytes
+        return int(sum(getattr(self, name).nbytes for name in self.layers) + self.table.nbytes
                    + self.refcount.nbytes)
 
     def layer(self, name: str, particle: int) -> NDArray[np.generic]:
@@ -290,7 +302,7 @@ class ParticleMaps:
             new = max(old + old // 2, old + k - len(self._free) + 64)
             if new * self.tile * self.tile >= 2**31:
                 raise MemoryError(f"tile pool of {new} tiles exceeds 2**31 cells")
-            for name in LAYERS:
+            for name in self.layers:
                 # In place (realloc): no second copy of the pools at the peak. Nothing
                 # keeps a view of a pool between calls, so the reference check is moot.
                 arr = getattr(self, name)
@@ -325,7 +337,7 @@ class ParticleMaps:
         if not len(keys):
             return
         new = self._alloc(len(keys))
-        for name in LAYERS:
+        for name in self.layers:
             arr = getattr(self, name)
             arr[new] = arr[tiles]
         self.refcount[new] = 1
@@ -514,9 +526,12 @@ class ParticleMaps:
         self._unshare(np.flatnonzero(marks))
         table = self.table.reshape(-1)
         field = self.field.reshape(-1)
+        nmask = self.nmask.reshape(-1) if "nmask" in self.layers else None
         for (p, xr, xc), value in zip(per_offset, self._offset_code, strict=True):
             idx = self._pool_index(np.take(table, self._tile_keys(p, xr, xc)), xr, xc)
             field[idx] = np.maximum(np.take(field, idx), value)
+            if nmask is not None:
+                nmask[idx] = np.take(nmask, idx) | np.uint16(1 << (int(value) - 1))
 
     def _add_hits(self, idx: Index, level: NDArray[np.int32]) -> None:
         """Fold hit points (quantised, (K, 2) col/row levels) into the cells' means.
@@ -561,14 +576,20 @@ class ParticleMaps:
         table = self.table.reshape(-1)
         flat = self.data.reshape(-1)
         code = np.zeros(len(affected), dtype=np.uint8)
+        with_mask = "nmask" in self.layers
+        mask = np.zeros(len(affected), dtype=np.uint16)
         for (dr, dc), value in zip(self._offsets, self._offset_code, strict=True):
             nr, nc = ar + dr, ac + dc
             inside = (nr >= r0) & (nr < r1) & (nc >= c0) & (nc < c1)
             idx = self._pool_index(table[self._tile_keys(ap, nr, nc)], nr, nc)
             occ = inside & (flat[idx] > self.occ_threshold)
             np.maximum(code, np.where(occ, value, 0).astype(np.uint8), out=code)
+            if with_mask:
+                mask |= occ.astype(np.uint16) << np.uint16(int(value) - 1)
         idx = self._pool_index(table[self._tile_keys(ap, ar, ac)], ar, ac)
         self.field.reshape(-1)[idx] = code
+        if with_mask:
+            self.nmask.reshape(-1)[idx] = mask
 
 
 def occupancy_from_logodds(lo: NDArray[np.float32], occ_threshold: float = 0.0) -> NDArray[np.int8]:

@@ -62,6 +62,7 @@ resets them. ``n_eff = 1 / sum(w_i**2)`` on the normalised weights.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -167,7 +168,9 @@ class RBPF:
         self.n_eff = float(n)
         geometry = GridGeometry.covering(start[0] + cfg.xmin, start[1] + cfg.ymin,
                                          start[0] + cfg.xmax, start[1] + cfg.ymax, cfg.delta)
-        self.maps = ParticleMaps(n, geometry, cfg.kernel_size, cfg.occ_threshold)
+        self.maps = ParticleMaps(n, geometry, cfg.kernel_size, cfg.occ_threshold,
+                                 neighbour_mask=cfg.symmetric_free_test
+                                 or cfg.refine_symmetric)
         self.memory = _Memory()
         # Trajectory tree (GMapping's TNode): one node per particle per scan, with its
         # parent; resampling only re-points ``node_of``. ``update_poses`` are the
@@ -316,7 +319,7 @@ class RBPF:
         if not first and len(beams.hit_xy) > 0:
             m.updates += 1
             field_ = self._field(self.poses, beams)
-            matched, score = optimize(field_, self.poses, beams, cfg)
+            matched, score, judged = self._climb(field_, self.poses, beams)
             accept = score > cfg.minimum_score
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
@@ -330,7 +333,9 @@ class RBPF:
                 self.log_weights = np.zeros(cfg.particles)
                 self.weight_sums = np.zeros(cfg.particles)
             self.poses[accept] = matched[accept]
-            _, ll = likelihood(field_, self.poses, beams)
+            if judged is not None:
+                judged = np.where(accept[:, None], judged, self.poses)
+            _, ll = likelihood(field_, self.poses if judged is None else judged, beams)
             self.log_weights += ll
             self.weight_sums += ll
             if scan.ask_below > 0 and n_eff(self.weights()) < scan.ask_below * cfg.particles:
@@ -367,14 +372,16 @@ class RBPF:
             drawn = self._draw(correction)
             field_ = self._field(drawn, h.beams)
             before = mahalanobis2(drawn, correction.mu, correction.sigma)
-            matched, score = optimize(field_, drawn, h.beams, cfg)
+            matched, score, judged = self._climb(field_, drawn, h.beams)
             # The match refines the supervisor's pose within its uncertainty: a climb
             # that leaves it (into a drifted stretch of the map, or onto an aliased
             # feature) is what the supervisor has just said is wrong.
             accept = (score > cfg.minimum_score) & (
                 mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2)
             drawn[accept] = matched[accept]
-            _, ll = likelihood(field_, drawn, h.beams)
+            if judged is not None:
+                judged = np.where(accept[:, None], judged, drawn)
+            _, ll = likelihood(field_, drawn if judged is None else judged, h.beams)
             # Importance weight of the target p(z | x, m) N(x; mu, Sigma) under the
             # proposal "draw, then match": the scan likelihood times the prior's ratio
             # at the matched and the drawn pose, so a particle whose map agrees with
@@ -444,11 +451,42 @@ class RBPF:
         beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
         if len(beams.hit_xy) == 0:
             return between
-        matched, score = optimize(KernelField.of(self.maps, cfg), between, beams, cfg)
+        field_ = KernelField.of(self.maps, cfg)
+        if cfg.unbiased_refine:
+            field_ = self._refine_field(field_)  # no weight here: only the pose counts
+        matched, score = optimize(field_, between, beams, cfg)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
         return between
+
+    def _climb(self, field_: KernelField, poses: FloatArray, beams: Beams
+               ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """Scan-match every particle: (matched poses, their scores, the poses to weight
+        them at; None: the matched poses).
+
+        GMapping weights a particle by the likelihood at the pose its climb found, so
+        the climb should maximise what the weight is judged by, the free-cell test
+        included. With ``unbiased_refine`` (and the test in the climb) the weight is
+        judged there, and a second climb from there without the test (which pulls
+        every climb back, see scan_matcher) gives the pose.
+        """
+        cfg = self.config
+        matched, score = optimize(field_, poses, beams, cfg)
+        if not (field_.climb_free_test and cfg.unbiased_refine):
+            return matched, score, None
+        halvings = round(-math.log2(cfg.refine_scale))
+        fine = cfg if not halvings else cfg.replace(
+            lstep=cfg.lstep * cfg.refine_scale, astep=cfg.astep * cfg.refine_scale,
+            iterations=max(cfg.iterations - halvings, 0))
+        refined, _ = optimize(self._refine_field(field_), matched, beams, fine)
+        return refined, score, matched
+
+    def _refine_field(self, field_: KernelField) -> KernelField:
+        """The score of the second climb: no free-cell test, or the symmetric one."""
+        if self.config.refine_symmetric:
+            return field_.with_symmetric_test()
+        return field_.without_free_test()
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
         return KernelField.of(self.maps, self.config)

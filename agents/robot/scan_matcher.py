@@ -21,6 +21,15 @@ particles on the simulated loop stayed so even that the one consistent at the lo
 closure was not picked (worse revisit errors). So the climb costs one field gather
 per beam and candidate, and only the weighting (once per particle) two.
 
+Two variants, options measured but not the default (docs/slam.md, "Free-cell test
+variants"): ``symmetric`` (``SlamConfig.symmetric_free_test``) tests as GMapping's score
+loop does, per kernel offset: the cell at that offset from the end point must be
+occupied and the free point's cell moved by the same offset not occupied; the nearest
+passing cell counts. It reads a 3 x 3 occupancy mask per cell (``ParticleMaps.nmask``)
+at the end and the free point, so it costs the same two gathers as the one-point test.
+The two-stage climb (``SlamConfig.unbiased_refine``, ``rbpf.RBPF._climb``) climbs with
+the one-point test, weights there, and climbs on without it for the pose.
+
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
 
@@ -40,7 +49,7 @@ particle that has converged drops out of the batch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,6 +65,9 @@ FREE_CELL_RATIO = float(np.sqrt(2.0))
 _PACKED = np.arange(65536)
 _MEAN_X = ((_PACKED >> 8) + 0.5) / MEAN_LEVELS
 _MEAN_Y = ((_PACKED & 0xFF) + 0.5) / MEAN_LEVELS
+
+# Bit length of a 9-bit kernel mask (ParticleMaps.nmask): the code of its nearest cell.
+_BIT_LENGTH = np.array([int(m).bit_length() for m in range(512)], dtype=np.uint8)
 
 _MOVES = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
@@ -92,10 +104,23 @@ class KernelField:
     lsigma: float
     # The free-cell test also in the hill climb's score (SlamConfig.climb_free_test).
     climb_free_test: bool = True
+    # GMapping's per-offset free-cell test (SlamConfig.symmetric_free_test): a kernel
+    # cell counts only if the free point's cell moved by its offset is not occupied.
+    symmetric: bool = False
 
     @staticmethod
     def of(maps: ParticleMaps, cfg: SlamConfig) -> KernelField:
-        return KernelField(maps, cfg.sigma, cfg.lsigma, cfg.climb_free_test)
+        return KernelField(maps, cfg.sigma, cfg.lsigma, cfg.climb_free_test,
+                           cfg.symmetric_free_test)
+
+    def without_free_test(self) -> KernelField:
+        """The same field, its climb's score without the free-cell test."""
+        return replace(self, climb_free_test=False)
+
+    def with_symmetric_test(self) -> KernelField:
+        """The same field, climbing and weighting with the symmetric free-cell test
+        (the maps must keep the kernel mask)."""
+        return replace(self, climb_free_test=True, symmetric=True)
 
     def rotate(self, theta: FloatArray, beams: Beams) -> Rotated:
         """The beams turned by headings ``theta`` (P, K), in cell units: (P, K, B) each."""
@@ -137,12 +162,14 @@ class KernelField:
         base = (particles.astype(np.int32) * tile_rows).reshape(
             (-1,) + (1,) * (hit_u.ndim - 1))
         table = maps.table.reshape(-1)
-        field = maps.field.reshape(-1)
+        symmetric = self.symmetric and free is not None
+        field = (maps.nmask if symmetric else maps.field).reshape(-1)
 
         def lookup(u: FloatArray, v: FloatArray) -> tuple[
-                FloatArray, FloatArray, NDArray[np.uint8], NDArray[np.int32],
-                NDArray[np.int32], NDArray[np.int32], NDArray[np.int32]]:
-            """Fractional position in the cell, field code, tile row/col, row/col in it."""
+                FloatArray, FloatArray, NDArray[np.uint8] | NDArray[np.uint16],
+                NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32]]:
+            """Fractional position in the cell, field code (the kernel mask when
+            symmetric), tile row/col, row/col in it."""
             cu, cv = np.floor(u), np.floor(v)
             # Tile-grid cell; a clipped tile position outside the map is the empty tile
             # (ParticleMaps keeps a ring of it), so no inside test is needed. int32 is
@@ -169,7 +196,12 @@ class KernelField:
 
         fu, fv, code, trow, tcol, lrow, lcol = lookup(hit_u, hit_v)
         free_ok = None
-        if free is not None:
+        if symmetric:
+            assert free is not None
+            # Kernel cells occupied around the end point whose counterpart around the
+            # free point is not occupied; the nearest of them.
+            code = np.take(_BIT_LENGTH, code & ~lookup(free[0], free[1])[2])
+        elif free is not None:
             free_ok = lookup(free[0], free[1])[2] != maps.occupied_code
             if self.climb_free_test:
                 code *= free_ok  # the test in the score and the likelihood alike
