@@ -63,9 +63,14 @@ def run(
     map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
     climb_free_test: Annotated[bool, typer.Option(
         help="the free-cell test also in the scan matcher's hill climb (the default); "
-             "without it the climb is unbiased and long-range office logs come out about "
-             "twice as accurate, but short-range scanners in bare corridors drift "
-             "(docs/slam.md)")] = True,
+             "without it (and without the second climb) short-range scanners in bare "
+             "corridors drift (docs/slam.md)")] = True,
+    two_stage: Annotated[bool, typer.Option(
+        "--two-stage/--single-stage",
+        help="weight each particle at the climb with the free-cell test, then keep the "
+             "pose of a second, finer climb without it (the default: that test pulls "
+             "the pose back; about half the error on the shared office log, 20-24% "
+             "slower); --single-stage is the filter of earlier rounds")] = True,
 ) -> None:
     """Run the filter on a CARMEN LOG or on a simulated --scenario and print its figures."""
     from rich.console import Console
@@ -101,12 +106,14 @@ def run(
         try:
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
-                                            max_scans, progress, climb_free_test)
+                                            max_scans, progress, climb_free_test,
+                                            options={"unbiased_refine": two_stage})
             else:
                 assert scenario is not None
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
                                                  max_scans, progress,
-                                                 climb_free_test=climb_free_test)
+                                                 climb_free_test=climb_free_test,
+                                                 options={"unbiased_refine": two_stage})
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)

@@ -39,12 +39,14 @@ class SlamConfig:
     # With climb_free_test: weight each particle at the pose of that climb, then climb
     # on from there without the test and keep that pose (the test's pull backwards
     # removed from the pose, not from the weight); between full updates the scans are
-    # matched without the test. See rbpf.RBPF._climb.
-    unbiased_refine: bool = False
+    # matched without the test. See rbpf.RBPF._climb. On by default (docs/slam.md,
+    # "This round"): half the error on the shared office log, the same loop grid over
+    # six seeds, 20-24% slower; False is the single-stage filter of earlier rounds.
+    unbiased_refine: bool = True
     # The second climb's first steps as a fraction of lstep / astep (a power of 1/2; it
     # halves them fewer times, to the same last step): cheaper when the first climb
     # has already found the pose to within a few centimetres.
-    refine_scale: float = 1.0
+    refine_scale: float = 0.25
     # The second climb (and the scans between full updates) with the symmetric
     # free-cell test instead of none.
     refine_symmetric: bool = False

@@ -35,7 +35,7 @@ from tests.console.browser import (
 
 pytestmark = [pytest.mark.integration, needs_chromium]
 CLICKS = 25
-SEED = 1  # its first pose request comes at about 6 s of simulated time
+SEED = 1  # its first requests come at about 30 s of simulated time (10 s at rate 3)
 WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 
 
@@ -108,7 +108,19 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
 
         # The robot's pose request: drag the pose where the robot really is (what the
         # person sees in the room), toward its heading, and send it.
-        page.wait_for_selector(".request.head[data-task=pose_estimation]", timeout=40_000)
+        # A map_area request may come first (the robot found no path to a goal and has
+        # moved on; the coordinator offers one request at a time): acknowledge it, as the
+        # person would, and the pose request is offered next.
+        page.wait_for_selector(".request.head[data-task=pose_estimation], "
+                               ".request.head[data-task=map_area]", timeout=40_000)
+        acked = []
+        if page.get_attribute(".request.head", "data-task") == "map_area":
+            acked.append((page.get_attribute(".request.head", "data-request-id"), "approve"))
+            n = results()
+            page.click(".request.head button.approve")
+            assert result_after(n)["ok"]
+            page.wait_for_selector(".request.head[data-task=pose_estimation]",
+                                   timeout=40_000)
         rid = page.get_attribute(".request.head", "data-request-id")
         assert rid
         page.click("#fit")
@@ -203,8 +215,8 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
     assert hello.body.agent_kind == "console"  # type: ignore[attr-defined]
     # the pose response: the console's, routed by the coordinator, as drawn
     mine = [e for e in events if isinstance(e.body, HelpResponse) and e.source == "supervisor"]
-    assert [(e.body.request_id, e.body.decision) for e in mine] == [(rid, "edit")]  # type: ignore[attr-defined]
-    resp = mine[0].body
+    assert [(e.body.request_id, e.body.decision) for e in mine] == [*acked, (rid, "edit")]  # type: ignore[attr-defined]
+    resp = mine[-1].body
     assert isinstance(resp, HelpResponse) and resp.responder == "supervisor"
     assert resp.edit == {"x": round(drawn["x"], 4), "y": round(drawn["y"], 4),
                          "theta": round(math.remainder(drawn["theta"], 2 * math.pi), 5)}

@@ -67,12 +67,13 @@ def test_symmetric_free_test_pulls_the_climb_back_less() -> None:
 ])
 def test_two_stage_climb_moves_the_poses_and_keeps_the_estimate(options: dict[str, Any]
                                                                 ) -> None:
-    """The two-stage climb gives other poses than the default on the same run, about
-    as close to the truth (arena, 8 particles, 80 scans)."""
+    """The two-stage climb gives other poses than the single-stage filter on the same
+    run, about as close to the truth (arena, 8 particles, 80 scans)."""
     run = simulate(arena(), "C", seed=0, max_scans=80)
     ends = {}
-    for name, cfg in (("base", SlamConfig(particles=8)),
-                      ("two", SlamConfig(particles=8, **options))):
+    single = SlamConfig(particles=8, unbiased_refine=False, refine_scale=1.0)
+    for name, cfg in (("base", single),
+                      ("two", single.replace(**options))):
         slam = RBPF(cfg, seed=3, initial_pose=tuple(run.ground_truth[0]))
         for scan in run.scans:
             slam.step(scan)
