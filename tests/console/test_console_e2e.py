@@ -91,8 +91,14 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         page.mouse.click(cell["x"], cell["y"])
         page.wait_for_selector(f".puzzle[data-target={target}] button.delete:has-text('(1)')")
         page.click(f".puzzle[data-target={target}] button.delete")
-        page.wait_for_function("() => document.getElementById('lines').textContent"
-                               ".includes('routed to')", timeout=10_000)
+        try:
+            page.wait_for_function("() => document.getElementById('lines').textContent"
+                                   ".includes('routed to')", timeout=10_000)
+        except sync_api.TimeoutError:  # say what the page saw instead
+            pytest.fail("the deletion was not routed; banner: "
+                        f"{page.text_content('#banner')!r}; last results: "
+                        f"{page.evaluate('window.jisaResults.slice(-3)')}; last sent: "
+                        f"{page.evaluate('window.jisaClicks.slice(-2)')}")
         page.screenshot(path=str(shots / "console-merge.png"))
         page.click(f".request[data-request-id='{target_req}'] button.decline")
         # the rest: approve merges with the keyboard, approve the trim frames
