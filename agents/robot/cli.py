@@ -71,6 +71,13 @@ def run(
              "pose of a second, finer climb without it (the default: that test pulls "
              "the pose back; about half the error on the shared office log, 20-24% "
              "slower); --single-stage is the filter of earlier rounds")] = True,
+    log_kind: Annotated[str, typer.Option(
+        help="auto | corrected | raw. A corrected log's poses are the ground truth and "
+             "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
+             "is used as logged, with no ground truth. auto: corrected when every scan's "
+             "odometry field equals its pose field (FLASER logs; a ROBOTLASER1 log whose "
+             "laser pose is offset from the robot pose reads as raw: say corrected)")
+    ] = "auto",
 ) -> None:
     """Run the filter on a CARMEN LOG or on a simulated --scenario and print its figures."""
     from rich.console import Console
@@ -83,6 +90,10 @@ def run(
         raise _fail("give either a LOG file or --scenario NAME (not both)")
     if laser_range is not None and laser_range not in ("A", "B", "C"):
         raise _fail(f"--laser-range must be A, B or C, not {laser_range!r}")
+    if log_kind not in ("auto", "corrected", "raw"):
+        raise _fail(f"--log-kind must be auto, corrected or raw, not {log_kind!r}")
+    if log is None and log_kind != "auto":
+        raise _fail("--log-kind applies to a LOG, not to a --scenario")
     if seed < 0 or noise_seed < 0:
         raise _fail("--seed and --noise-seed must be >= 0")
     if log is not None and log.is_dir():
@@ -107,7 +118,9 @@ def run(
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
-                                            options={"unbiased_refine": two_stage})
+                                            options={"unbiased_refine": two_stage},
+                                            corrected={"auto": None, "corrected": True,
+                                                       "raw": False}[log_kind])
             else:
                 assert scenario is not None
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,

@@ -137,10 +137,13 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
 def run_log(path: Path, particles: int = 30, laser_range: str | None = None, seed: int = 0,
             noise_seed: int = 0, max_scans: int | None = None,
             progress: Progress | None = None, climb_free_test: bool = True,
-            options: Mapping[str, Any] | None = None) -> RunResult:
+            options: Mapping[str, Any] | None = None, corrected: bool | None = None
+            ) -> RunResult:
+    """The filter over a CARMEN log; `corrected` None tells a corrected log by its
+    fields (`agents.sim.carmen`), True / False says which it is."""
     from agents.sim.carmen import read_carmen
 
-    log = read_carmen(path, noise_seed=noise_seed)
+    log = read_carmen(path, noise_seed=noise_seed, corrected=corrected)
     scans = log.scans[:max_scans] if max_scans else log.scans
     last = scans[-1].stamp_ns
     kept = {id(s) for s in scans}
@@ -151,7 +154,7 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
     slam, est, seconds = run_events(events, len(scans), cfg, seed, odom[0], progress)
     gt = log.ground_truth[: len(scans)] if log.ground_truth is not None else None
     fig = {"source": path.name, "beams": log.beams, "noise_seed": noise_seed, "seed": seed,
-           "laser_range": laser_range}
+           "laser_range": laser_range, "corrected": log.corrected}
     fig.update(_figures(slam, est, seconds, gt, odom))
     return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est)
 

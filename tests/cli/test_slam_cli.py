@@ -54,3 +54,34 @@ def test_a_file_that_is_no_carmen_log_is_named_in_one_line(tmp_path: Path) -> No
     assert res.exit_code == 2
     assert res.stderr.strip().splitlines() == [
         f"error: {notes}: the log has no laser scans (FLASER or ROBOTLASER1 lines)"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["slam", "run", "--scenario", "arena", "--log-kind", "raw"], "applies to a LOG"),
+    (["slam", "run", "{dir}/x.log", "--log-kind", "optimised"], "auto, corrected or raw"),
+])
+def test_a_bad_log_kind_is_refused(tmp_path: Path, args: list[str], message: str) -> None:
+    res = runner.invoke(app, [a.format(dir=tmp_path) for a in args])
+    assert res.exit_code == 2 and message in res.stderr, res.output
+
+
+def test_the_log_kind_decides_ground_truth_and_odometry(tmp_path: Path) -> None:
+    from agents.sim.scenarios import scenario, simulate
+
+    run = simulate(scenario("arena"), "C", seed=0, max_scans=30).subsampled(0.3)
+    log = tmp_path / "arena.log"
+    log.write_text("\n".join(run.carmen_lines(corrected=True)) + "\n")
+    figures = {}
+    for kind in ("auto", "corrected", "raw"):
+        out = tmp_path / f"{kind}.json"
+        res = runner.invoke(app, ["slam", "run", str(log), "--particles", "3",
+                                  "--log-kind", kind, "--json", str(out)])
+        assert res.exit_code == 0, res.output
+        figures[kind] = json.loads(out.read_text())
+    # Both pose fields hold the truth: auto reads it as corrected, like saying so.
+    assert figures["auto"]["corrected"] is figures["corrected"]["corrected"] is True
+    assert figures["auto"]["ate_rmse_m"] == figures["corrected"]["ate_rmse_m"]
+    assert figures["auto"]["odom_ate_rmse_m"] > 0  # synthesised, noisy odometry
+    # Raw: the logged poses are the odometry, and there is no ground truth to score.
+    assert figures["raw"]["corrected"] is False
+    assert "ate_rmse_m" not in figures["raw"] and figures["raw"]["scans"] == len(run.scans)
