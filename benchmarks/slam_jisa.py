@@ -4,6 +4,7 @@ requests and the time to a complete map, side by side.
 
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
+    python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
 """
 
 from __future__ import annotations
@@ -24,12 +25,16 @@ def main() -> None:
     ap.add_argument("--modes", default="autonomous,jisa")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--single-stage", action="store_true",
+                    help="the robot's filter without the second climb (earlier rounds)")
     a = ap.parse_args()
+    robot = {"filter": {"unbiased_refine": False}} if a.single_stage else None
     rows = []
     for st in a.sets.split(","):
         for mode in a.modes.split(","):
             for seed in (int(x) for x in a.seeds.split(",")):
-                r = run(a.world, mode, st[0], int(st[1:]), seed)
+                r = run(a.world, mode, st[0], int(st[1:]), seed, robot=robot)
+                r["single_stage"] = a.single_stage
                 rows.append(r)
                 print(json.dumps({k: r[k] for k in (
                     "world", "mode", "set", "seed", "success", "robot_map_f1",

@@ -12,7 +12,7 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py                      # all logs, noise seeds 0,1,2
     python benchmarks/slam_logs.py --logs loop-180 --noise-seeds 0 --jobs 2
     python benchmarks/slam_logs.py --speed              # + loop set C speed, 30/100 particles
-    python benchmarks/slam_logs.py --set unbiased_refine=true --set refine_scale=0.25
+    python benchmarks/slam_logs.py --set unbiased_refine=false   # the single-stage filter
 
 Prints one row per log (mean over noise seeds, worst seed in brackets) and writes
 every run's figures to ``benchmarks/results/slam-logs.json`` (``--json``).

@@ -262,15 +262,17 @@ def full_scenario(seed_specs: Any = None) -> Scenario:
 
 
 def run_slam_session(world: str, mode: str, laser: str, particles: int, seed: int,
-                     sim_seconds: float = 900.0) -> dict[str, Any]:
+                     sim_seconds: float = 900.0,
+                     robot: dict[str, Any] | None = None) -> dict[str, Any]:
     """One SLAM session in-process (the same reducers, shells and lockstep rounds as
-    `jisa launch`, without Zenoh): the summary plus simulated and wall time."""
+    `jisa launch`, without Zenoh): the summary plus simulated and wall time. `robot`:
+    further robot agent config (e.g. `{"filter": {"unbiased_refine": False}}`)."""
     import time
 
     from .inprocess import run_in_process
 
     sc = slam_scenario(mode, particles=particles, laser_range=laser, world=world,
-                       sim_seconds=sim_seconds)
+                       sim_seconds=sim_seconds, robot=robot)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
     wall = time.perf_counter() - t0

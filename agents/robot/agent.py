@@ -32,6 +32,9 @@ Theory of operation.
 - `teleop: true`: the operator drives (the world follows the scenario's path); the
   robot only stops it while a pose request is open (`slam.cmd` reason
   `awaiting pose`, then `resume`).
+- `filter`: further SlamConfig fields for the RBPF, e.g. `{"unbiased_refine": false}`
+  for the single-stage filter (the particles, the laser range and the grid stay the
+  agent's own keys).
 
 - **Result.** On finishing (after the last goal, or when the world says the
   tele-operated path is driven) the robot publishes `slam.trajectory`, the best
@@ -148,6 +151,20 @@ def _error(env: Envelope, reason: str) -> Error:
                  rejected_key=env.key, rejected_id=env.id)
 
 
+def _with_filter_options(cfg: SlamConfig, options: Any) -> SlamConfig:
+    """`cfg` with the config's `filter` entries (further SlamConfig fields, e.g.
+    `unbiased_refine`); the grid and the laser range stay the agent's own."""
+    if not isinstance(options, Mapping):
+        raise ValueError(f"filter must be a mapping of SlamConfig fields, not {options!r}")
+    own = {"particles", "max_urange", "max_range", "delta", "xmin", "ymin", "xmax", "ymax"}
+    known = set(SlamConfig.__dataclass_fields__) - own
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"filter: unknown or not settable field(s) {unknown}; settable: "
+                         f"{', '.join(sorted(known))}")
+    return cfg.replace(**options)
+
+
 class RobotAgent:
     kind = "robot"
     wants_clock = False
@@ -163,6 +180,7 @@ class RobotAgent:
                          max_range=mrange, delta=g.delta,
                          xmin=g.x0 - start[0], ymin=g.y0 - start[1],
                          xmax=g.xmax - g.delta - start[0], ymax=g.ymax - g.delta - start[1])
+        cfg = _with_filter_options(cfg, config.get("filter", {}))
         sig = np.asarray(config.get("correction_sigma", (0.05, 0.05, math.radians(2.0))),
                          dtype=np.float64)
         return RobotState(

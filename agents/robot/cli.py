@@ -63,8 +63,9 @@ def run(
     map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
     climb_free_test: Annotated[bool, typer.Option(
         help="the free-cell test also in the scan matcher's hill climb (the default); "
-             "without it (and without the second climb) short-range scanners in bare "
-             "corridors drift (docs/slam.md)")] = True,
+             "without it short-range scanners in bare corridors drift (docs/slam.md); "
+             "--no-climb-free-test also turns the second climb of --two-stage off, "
+             "as it only refines a climb made with the test")] = True,
     two_stage: Annotated[bool, typer.Option(
         "--two-stage/--single-stage",
         help="weight each particle at the climb with the free-cell test, then keep the "
@@ -147,7 +148,7 @@ def run(
 
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
-                 json_out: Path) -> None:
+                 json_out: Path, two_stage: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -184,7 +185,9 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                 for m in modes:
                     for seed in range(seeds):
                         progress.update(task, description=f"{m} {laser}{n} seed {seed}")
-                        rows.append(run_slam_session(world, m, laser, n, seed))
+                        rows.append(run_slam_session(
+                            world, m, laser, n, seed,
+                            robot=None if two_stage else {"filter": {"unbiased_refine": False}}))
                         progress.advance(task)
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
@@ -227,10 +230,14 @@ def bench(
         help="Compare session modes instead, e.g. autonomous,jisa: whole collaborative "
         "SLAM sessions (robot, headset, supervisor, coordinator) in-process on the "
         "parameter sets; prints success rate, map F1 and mapping time side by side")] = None,
+    two_stage: Annotated[bool, typer.Option(
+        "--two-stage/--single-stage",
+        help="the filter as `jisa slam run` has it (the default), or the single-stage "
+             "filter of earlier rounds, for every run of the benchmark")] = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
-        _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out)
+        _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -258,12 +265,13 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
+    options = {"unbiased_refine": two_stage}
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):
             sim = simulate(sc, rs, seed)
             for n in counts:
-                res = experiment.run_scenario(scenario, n, rs, seed, sim=sim)
+                res = experiment.run_scenario(scenario, n, rs, seed, sim=sim, options=options)
                 runs.append(res.figures)
                 console.log(f"{scenario} set {rs} N={n} seed {seed}: "
                             f"ATE {res.figures['ate_rmse_m']:.3f} m, "
@@ -272,7 +280,8 @@ def bench(
     speed: dict[str, float] = {}
     sim_c = {seed: simulate(sc, "C", seed) for seed in range(3)}
     for n in speed_counts:
-        ups = [experiment.run_scenario(scenario, n, "C", s, sim=sim_c[s]).figures[
+        ups = [experiment.run_scenario(scenario, n, "C", s, sim=sim_c[s],
+                                       options=options).figures[
             "updates_per_s"] for s in range(3)]
         speed[str(n)] = statistics.median(ups)
         console.log(f"speed N={n}: updates/s {ups} median {speed[str(n)]}")
@@ -288,7 +297,8 @@ def bench(
                 def progress(done: int, total: int, task: TaskID = task) -> None:
                     bar.update(task, completed=done, total=total)
 
-                res = experiment.run_log(log_path, 30, None, 0, noise_seed, None, progress)
+                res = experiment.run_log(log_path, 30, None, 0, noise_seed, None, progress,
+                                         options=options)
             logs.append(res.figures)
             console.log(f"{log_path.name} noise seed {noise_seed}: ATE "
                         f"{res.figures['ate_rmse_m']:.3f} m, RPE10 "

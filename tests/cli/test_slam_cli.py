@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -65,23 +66,33 @@ def test_a_bad_log_kind_is_refused(tmp_path: Path, args: list[str], message: str
     assert res.exit_code == 2 and message in res.stderr, res.output
 
 
+def _figures(log: Path, kind: str) -> dict[str, Any]:
+    out = log.with_suffix(f".{kind}.json")
+    res = runner.invoke(app, ["slam", "run", str(log), "--particles", "3", "--log-kind", kind,
+                              "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    return json.loads(out.read_text())  # type: ignore[no-any-return]
+
+
 def test_the_log_kind_decides_ground_truth_and_odometry(tmp_path: Path) -> None:
     from agents.sim.scenarios import scenario, simulate
 
     run = simulate(scenario("arena"), "C", seed=0, max_scans=30).subsampled(0.3)
-    log = tmp_path / "arena.log"
-    log.write_text("\n".join(run.carmen_lines(corrected=True)) + "\n")
-    figures = {}
-    for kind in ("auto", "corrected", "raw"):
-        out = tmp_path / f"{kind}.json"
-        res = runner.invoke(app, ["slam", "run", str(log), "--particles", "3",
-                                  "--log-kind", kind, "--json", str(out)])
-        assert res.exit_code == 0, res.output
-        figures[kind] = json.loads(out.read_text())
-    # Both pose fields hold the truth: auto reads it as corrected, like saying so.
-    assert figures["auto"]["corrected"] is figures["corrected"]["corrected"] is True
-    assert figures["auto"]["ate_rmse_m"] == figures["corrected"]["ate_rmse_m"]
-    assert figures["auto"]["odom_ate_rmse_m"] > 0  # synthesised, noisy odometry
+    # Truth in both pose fields (as corrected logs are): auto reads it as corrected.
+    same = tmp_path / "same.log"
+    same.write_text("\n".join(run.carmen_lines(corrected=True)) + "\n")
+    auto, corrected, raw = (_figures(same, k) for k in ("auto", "corrected", "raw"))
+    assert auto["corrected"] is corrected["corrected"] is True
+    assert auto["ate_rmse_m"] == corrected["ate_rmse_m"]
+    assert auto["odom_ate_rmse_m"] > 0  # synthesised, noisy odometry
     # Raw: the logged poses are the odometry, and there is no ground truth to score.
-    assert figures["raw"]["corrected"] is False
-    assert "ate_rmse_m" not in figures["raw"] and figures["raw"]["scans"] == len(run.scans)
+    assert raw["corrected"] is False
+    assert "ate_rmse_m" not in raw and raw["scans"] == len(run.scans)
+    # Truth in the pose field, the drive's odometry in the other (as a ROBOTLASER1 log's
+    # laser pose is offset from its robot pose): auto reads it as raw, and only
+    # --log-kind corrected scores it against the truth.
+    differ = tmp_path / "differ.log"
+    differ.write_text("\n".join(run.carmen_lines(corrected=False)) + "\n")
+    auto, corrected = _figures(differ, "auto"), _figures(differ, "corrected")
+    assert auto["corrected"] is False and "ate_rmse_m" not in auto
+    assert corrected["corrected"] is True and corrected["ate_rmse_m"] >= 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 
 from agents.arhmd.agent import HeadsetAgent
 from agents.robot.agent import RobotAgent
@@ -361,3 +362,16 @@ def test_mahalanobis_wraps_the_heading() -> None:
     d2 = mahalanobis2(np.array([[0.1, 0.0, np.pi - 0.05], [0.0, 0.0, 0.0]]),
                       np.array([0.0, 0.0, -np.pi + 0.05]), sigma)
     assert np.allclose(d2, [2.0, (np.pi - 0.05) ** 2 / 0.01])
+
+
+def test_the_robot_config_chooses_the_filter_and_refuses_unknown_fields() -> None:
+    base = {"geometry": G, "start": [1.0, 1.0, 0.0], "particles": 4}
+    default = RobotAgent().init("robot", base, 1).slam.config
+    single = RobotAgent().init("robot", {**base, "filter": {"unbiased_refine": False}},
+                               1).slam.config
+    assert default.unbiased_refine and not single.unbiased_refine
+    assert single.replace(unbiased_refine=True) == default  # nothing else changed
+    with pytest.raises(ValueError, match=r"unknown or not settable.*'particles'"):
+        RobotAgent().init("robot", {**base, "filter": {"particles": 9}}, 1)
+    with pytest.raises(ValueError, match=r"unknown or not settable.*'refine'"):
+        RobotAgent().init("robot", {**base, "filter": {"refine": 1}}, 1)

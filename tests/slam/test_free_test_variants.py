@@ -1,5 +1,6 @@
 """Options that change the free-cell test: the symmetric (per-offset) test and the
-two-stage climb. Their defaults keep the filter bit for bit (test_filter digests)."""
+two-stage climb (on by default since it halved the error on the shared office log),
+measured here against the single-stage filter of earlier rounds."""
 
 from __future__ import annotations
 
