@@ -117,7 +117,9 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
                 kind = "trim_requests" if b.task == "trim_approval" else "merge_requests"
                 per[e.source]["requests"] += 1
                 per[e.source][kind] += 1
-            elif e.source == "coordinator" and b.request_id in requester:
+            elif e.source == "coordinator":
+                # Recorded in order of arrival at the recorder: the small offer (by
+                # reference) may come in before the large request it offers.
                 first_offer.setdefault(b.request_id, e.stamp_ns)
             continue
         if isinstance(b, HelpResponse | HelpTimeout) and b.request_id in requester \
