@@ -8,6 +8,7 @@ self-confidence metric, its value and threshold, and a no-response strategy; an
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -199,9 +200,16 @@ class TimerFired(Event):
 class HelpRequest(Event):
     """An SC-based request for assistance (paper: SC-Interaction handler).
 
-    `requester` is the agent that needs help (the coordinator forwards the request under
-    its own source); `payload` and `arrays` carry what the supervisor needs to judge
-    (e.g. the temporary cluster image and the two responsible pieces)."""
+    `requester` is the agent that needs help; `payload` and `arrays` carry what the
+    supervisor needs to judge (e.g. the temporary cluster image and the two responsible
+    pieces). The coordinator offers the request to the supervisor under its own source
+    *by reference* (`offer_of`): the same fields without `payload` and `arrays`, enough
+    to order the offers and run the time-outs. Whoever judges or shows the request
+    subscribes `jisa/<session>/*/help_request` and takes those from the requester's own
+    `help.request` with the same `request_id` (`OriginalRequests`), which is always
+    published before the offer; so the large arrays travel and are recorded once. An
+    offer whose original never arrived is rejected with an `error` (stage `reducer`,
+    type `MissingOriginal`)."""
 
     request_id: str
     requester: str
@@ -254,6 +262,63 @@ class Intervention(Event):
 
 #: The JISA coordinator's agent id: requesters and supervisors hear it, not each other.
 COORDINATOR = "coordinator"
+
+
+def offer_of(request: HelpRequest) -> HelpRequest:
+    """The coordinator's offer of `request` to the supervisor: the request by reference,
+    every field but `payload` and `arrays` (who asked, the task, the SC figures, the
+    no-response strategy and time-out, blocking, the default decision)."""
+    return dataclasses.replace(request, payload={}, arrays={})
+
+
+@dataclass
+class OriginalRequests:
+    """The agents' own `help.request`s by request id, for whoever receives the
+    coordinator's offers (by reference) and needs their `payload` and `arrays`.
+
+    Subscribe `jisa/<session>/*/help_request` (the agents' requests and the
+    coordinator's offers), `keep` every request, `resolve` each offer (the original, or
+    the `error` event that rejects the offer when the original never arrived) and
+    `forget` a request once it is closed. A reducer that holds one has the originals in
+    its recorded inputs, so replay resolves the same offers the same way."""
+
+    requests: dict[str, HelpRequest] = field(default_factory=dict)
+
+    def keep(self, env: Any) -> None:
+        """Remember an agent's own request (`env` an `Envelope` of a `help.request`
+        from its requester; the coordinator rejects any other, so is this)."""
+        req = env.body
+        if isinstance(req, HelpRequest) and env.source == req.requester:
+            self.requests[req.request_id] = req
+
+    def resolve(self, env: Any) -> HelpRequest | Error:
+        """The original of the coordinator's offer `env`, or the `error` (stage
+        `reducer`, type `MissingOriginal`) that rejects the offer."""
+        offer = env.body
+        assert isinstance(offer, HelpRequest)
+        original = self.requests.get(offer.request_id)
+        if original is not None and original.requester == offer.requester:
+            return original
+        return rejection(env, f"offer of request {offer.request_id!r} from "
+                              f"{offer.requester!r} without its original: no help.request "
+                              f"{offer.request_id!r} from {offer.requester!r} was received "
+                              "before it (the offer carries no payload or arrays)",
+                         error_type="MissingOriginal")
+
+    def take(self, env: Any) -> HelpRequest | Error:
+        """`resolve`, then `forget` the original unless it may be offered again (strategy
+        `rerequest`): for a consumer that handles each offer once and does not follow the
+        request to its close."""
+        original = self.resolve(env)
+        if isinstance(original, HelpRequest) and original.no_response_strategy != "rerequest":
+            self.forget(original.request_id)
+        return original
+
+    def forget(self, request_id: str) -> None:
+        self.requests.pop(request_id, None)
+
+    def __len__(self) -> int:
+        return len(self.requests)
 
 
 def routed_to_agents(session: str) -> tuple[str, str, str]:

@@ -1,6 +1,6 @@
 """The JISA coordinator (JISAC) as a reducer: the SC-interaction handler (help requests
-from any number of agents, offered to the supervisor in priority order, no-response
-strategies on simulated-time timers) and the SA-interaction handler (interventions
+from any number of agents, offered to the supervisor in priority order and by reference,
+no-response strategies on simulated-time timers) and the SA-interaction handler (interventions
 validated and routed to the agent that owns their target).
 
 Everything it rejects becomes an `error` event (stage `route`) naming the offending
@@ -28,6 +28,7 @@ from bus_schema.events import (
     TimerCancel,
     TimerFired,
     TimerSet,
+    offer_of,
     rejection,
 )
 
@@ -117,7 +118,9 @@ class Coordinator:
                                  f"{env.source!r}")]
         if state.table.knows(req.request_id):
             return [_reject(env, f"request id {req.request_id!r} was already used")]
-        state.table.add(req, env.stamp_ns)
+        # Kept and offered by reference: the payload and arrays stay in the agent's own
+        # request, which the supervisor receives too (`bus_schema.events.offer_of`).
+        state.table.add(offer_of(req), env.stamp_ns)
         state.counts[f"requests:{req.task}"] += 1
         out: list[Event] = []
         due = state.table.deadline(req.request_id, env.stamp_ns)

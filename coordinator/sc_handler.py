@@ -34,6 +34,7 @@ class RequestState(Enum):
 @dataclass
 class PendingRequest:
     request: HelpRequest
+    """What is offered: the request by reference (`bus_schema.events.offer_of`)."""
     arrived_ns: int
     state: RequestState = RequestState.QUEUED
     offers: int = 0

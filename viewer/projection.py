@@ -100,6 +100,8 @@ def _request(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, HelpRequest)
     if e.source == "coordinator":
+        # Offered by reference (no payload or arrays): the review below is drawn from the
+        # agent's own request, which may come before or after this in recording order.
         _text(rec, f"offered to the supervisor: {b.request_id} ({b.task})", "DEBUG")
         return
     st.requests[b.request_id] = b

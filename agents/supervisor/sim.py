@@ -4,6 +4,10 @@ latency, sometimes not at all, sometimes wrongly, and intervenes now and then fr
 what it sees. Everything is in simulated time and seeded, so sessions with it run
 unattended and reproducibly.
 
+The coordinator offers requests by reference: the supervisor judges the requesting
+agent's own `help.request` (its payload and arrays), which it also subscribes to; an
+offer whose original never arrived is rejected with an `error` event.
+
 Behaviour (config keys, defaults):
 - `latency_mean_s` (2.0) and `latency_min_s` (0.5): an answer comes
   `latency_min_s + Exp(latency_mean_s - latency_min_s)` after the offer;
@@ -30,10 +34,12 @@ import numpy as np
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     COORDINATOR,
+    Error,
     HelpRequest,
     HelpResponse,
     HelpTimeout,
     Intervention,
+    OriginalRequests,
     TimerFired,
     TimerSet,
 )
@@ -65,6 +71,9 @@ class SimSupervisorState:
     truths: dict[str, Truth] = field(default_factory=dict)
     pieces: dict[str, Any] = field(default_factory=dict)
     planned: dict[str, Planned] = field(default_factory=dict)
+    originals: OriginalRequests = field(default_factory=OriginalRequests)
+    """The agents' own requests not yet offered; a `rerequest` one is kept (it may be
+    offered again and this supervisor does not hear when its answer closes it)."""
     next_sa_ns: dict[str, int] = field(default_factory=dict)
     sa_done: Counter[str] = field(default_factory=Counter)
     interventions: int = 0
@@ -94,7 +103,8 @@ class SimSupervisor:
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
         return (
-            key_expr(session, COORDINATOR, HelpRequest.STREAM),
+            # The coordinator's offers and the agents' own requests (their arrays).
+            key_expr(session, "*", HelpRequest.STREAM),
             key_expr(session, COORDINATOR, HelpTimeout.STREAM),
             key_expr(session, "*", PuzzleTruth.STREAM),
             key_expr(session, "*", PuzzleTask.STREAM),
@@ -102,7 +112,8 @@ class SimSupervisor:
         )
 
     def digest(self, state: SimSupervisorState) -> str:
-        text = repr((sorted(state.planned), state.interventions, sorted(state.counts.items()),
+        text = repr((sorted(state.planned), sorted(state.originals.requests),
+                     state.interventions, sorted(state.counts.items()),
                      state.rng.bit_generator.state["state"]))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -120,10 +131,18 @@ class SimSupervisor:
                 if pieces is not None else Truth(b.rows, b.cols, b.origin, b.turns))
             return state, ()
         if isinstance(b, HelpRequest):
-            return state, self._offered(state, env, b)
+            if env.source != COORDINATOR:
+                state.originals.keep(env)
+                return state, ()
+            original = state.originals.take(env)
+            if isinstance(original, Error):
+                state.counts["missing_original"] += 1
+                return state, (original,)
+            return state, self._offered(state, env, original)
         if isinstance(b, HelpTimeout):
             if b.outcome != "rerequest":
                 state.planned.pop(b.request_id, None)
+                state.originals.forget(b.request_id)
             return state, ()
         if isinstance(b, TimerFired) and b.timer_id.startswith("answer:"):
             planned = state.planned.pop(b.timer_id[len("answer:"):], None)

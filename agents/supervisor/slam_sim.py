@@ -2,7 +2,8 @@
 plan, carries the headset, answers the robot's and the headset's requests after a
 latency, and edits the global map from what it sees. It also serves puzzle agents: any
 other request or event goes to the puzzle supervisor (`agents.supervisor.sim`), so one
-supervisor can serve a mixed session.
+supervisor can serve a mixed session. Like that one it judges the requesting agent's own
+`help.request` of each offer (the coordinator offers by reference).
 
 Behaviour (config keys, defaults), all in simulated time and seeded:
 - latency: `latency_min_s` (0.5) + Exp(`latency_mean_s` (2.0) - min) after the offer;
@@ -56,10 +57,12 @@ from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     COORDINATOR,
+    Error,
     HelpRequest,
     HelpResponse,
     HelpTimeout,
     Intervention,
+    OriginalRequests,
     TimerFired,
     TimerSet,
 )
@@ -115,6 +118,8 @@ class SlamSupervisorState:
     walking: tuple[FloatArray, str | None] | None = None
     paused_for: str | None = None
     planned: dict[str, HelpResponse] = field(default_factory=dict)
+    originals: OriginalRequests = field(default_factory=OriginalRequests)
+    """The robot's and the headset's own requests not yet offered."""
     map_area_done: bool = False
     next_sa_ns: int = 0
     clean_looks: int = 0
@@ -170,7 +175,8 @@ class SlamSupervisor:
                 key_expr(session, "*", SlamFinished.STREAM))
 
     def digest(self, state: SlamSupervisorState) -> str:
-        text = repr((sorted(state.planned), state.interventions, sorted(state.counts.items()),
+        text = repr((sorted(state.planned), sorted(state.originals.requests),
+                     state.interventions, sorted(state.counts.items()),
                      state.rng.bit_generator.state["state"], self.puzzle.digest(state.puzzle)))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -196,7 +202,14 @@ class SlamSupervisor:
                 state.robot_finished = True
             return state, ()
         if isinstance(b, HelpRequest) and b.task in SLAM_TASKS:
-            return state, self._offered(state, env, b)
+            if env.source != COORDINATOR:
+                state.originals.keep(env)
+                return state, ()
+            original = state.originals.take(env)
+            if isinstance(original, Error):
+                state.counts["missing_original"] += 1
+                return state, (original,)
+            return state, self._offered(state, env, original)
         if isinstance(b, HelpTimeout) and b.request_id in state.planned:
             state.planned.pop(b.request_id, None)
             return state, ()

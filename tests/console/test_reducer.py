@@ -12,7 +12,14 @@ from agents.supervisor.console.protocol import Delete, ProtocolError, Respond, p
 from agents.supervisor.console.reducer import ConsoleState, ConsoleSupervisor
 from agents.supervisor.console.view import ImageCache, snapshot
 from bus_schema import Envelope, Event
-from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.events import (
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+    offer_of,
+)
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask
 
@@ -29,6 +36,11 @@ class Feed:
         self.t = at if at is not None else self.t + 1_000_000
         self.state, out = self.r.step(self.state, Envelope("s", source, self.seq, self.t, body))
         assert list(out) == []
+
+    def offer(self, req: HelpRequest, at: int | None = None) -> None:
+        """The agent's own request, then the coordinator's offer of it (by reference)."""
+        self.send(req, req.requester, at)
+        self.send(offer_of(req))
 
     def act(self, action: Respond | Delete) -> tuple[list[Event], str | None]:
         self.state, out, why = self.r.act(self.state, action, self.t)
@@ -58,7 +70,7 @@ def _puzzle(f: Feed, phase: str = "assembling") -> None:
 def test_offered_request_is_answered_once() -> None:
     f = Feed()
     f.send(_merge(), "puzzle1", at=1_000_000_000)
-    f.send(_merge(), at=3_000_000_000)
+    f.send(offer_of(_merge()), at=3_000_000_000)
     o = f.state.pending["puzzle1-1"]
     assert o.deadline_ns == 11_000_000_000  # the no-response clock starts at arrival
     out, why = f.act(Respond("puzzle1-1", "approve"))
@@ -71,9 +83,25 @@ def test_offered_request_is_answered_once() -> None:
     assert out == [] and why is not None and "already answered approve" in why
 
 
+def test_an_offer_shows_the_agents_own_request_and_needs_it() -> None:
+    f = Feed()
+    f.offer(_merge())
+    o = f.state.pending["puzzle1-1"]
+    assert o.request.arrays["layout"].shape == (2, 4) and o.request.payload["pieces"] == [0, 1]
+    f.send(HelpResponse("puzzle1-1", "approve", "supervisor"))
+    assert not f.state.originals  # closed: dropped
+    f.seq += 1
+    f.state, out = f.r.step(f.state, Envelope("s", "coordinator", f.seq, f.t,
+                                              offer_of(_merge("puzzle1-9"))))
+    [err] = out
+    assert isinstance(err, Error) and err.error_type == "MissingOriginal"
+    assert err.rejected_id == ("coordinator", f.seq)
+    assert "puzzle1-9" not in f.state.pending and f.state.log[-1]["level"] == "error"
+
+
 def test_a_decision_after_the_time_out_changes_nothing() -> None:
     f = Feed()
-    f.send(_merge())
+    f.offer(_merge())
     f.send(HelpTimeout("puzzle1-1", "timeout_default", "approve"))
     before = f.r.digest(f.state)
     out, why = f.act(Respond("puzzle1-1", "decline"))
@@ -85,8 +113,8 @@ def test_a_decision_after_the_time_out_changes_nothing() -> None:
 
 def test_decisions_must_fit_the_task() -> None:
     f = Feed()
-    f.send(_merge())
-    f.send(_trim())
+    f.offer(_merge())
+    f.offer(_trim())
     assert f.act(Respond("puzzle1-1", "edit", {"y": 0, "x": 0, "turns": 0}))[0] == []
     assert f.act(Respond("puzzle1-2", "decline"))[0] == []
     out, why = f.act(Respond("puzzle1-2", "edit", {"y": 1, "x": 0, "turns": 1}))
@@ -125,9 +153,9 @@ def test_errors_addressed_to_the_console_are_logged() -> None:
 def test_snapshot_lists_requests_in_priority_order_with_countdowns() -> None:
     f = Feed()
     _puzzle(f, "awaiting_merge")
-    f.send(_merge("puzzle1-1"), at=2_000_000_000)
-    f.send(HelpRequest(**{**_merge("puzzle2-1", "puzzle2").__dict__, "blocking": False}),
-           at=1_000_000_000)
+    f.offer(_merge("puzzle1-1"), at=2_000_000_000)
+    f.offer(HelpRequest(**{**_merge("puzzle2-1", "puzzle2").__dict__, "blocking": False}),
+            at=1_000_000_000)
     snap = snapshot(f.state, 4_000_000_000, ImageCache())
     json.dumps(snap)
     assert [r["request_id"] for r in snap["pending"]] == ["puzzle1-1", "puzzle2-1"]

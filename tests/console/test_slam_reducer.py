@@ -29,6 +29,7 @@ from bus_schema.events import (
     HelpTimeout,
     Intervention,
     SessionStart,
+    offer_of,
 )
 from bus_schema.interventions import DrawLine, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamTruth
@@ -90,7 +91,7 @@ def test_the_global_map_is_folded_from_keyframes_and_deltas() -> None:
 def test_pose_answers_approve_or_correct_inside_the_map() -> None:
     f = _with_map()
     f.send(_pose_request(), "robot")
-    f.send(_pose_request())
+    f.send(offer_of(_pose_request()))
     assert f.act(Respond("robot-1", "decline")) == (
         [], "a pose_estimation request takes approve or edit, not decline")
     out, why = f.act(Respond("robot-1", "edit", {"y": 1, "x": 1, "turns": 0}))
@@ -110,10 +111,13 @@ def test_relocalisation_is_confirmed_or_placed_and_a_timed_out_one_refused() -> 
     f = _with_map()
     req = HelpRequest("arhmd-1", "arhmd", "hmd_relocalize", "tracking", 0.0, 1.0, "wait", 0,
                       False, payload={"last_pose": [-1.0, -1.5, 0.0]})
-    f.send(req)
+    f.send(req, "arhmd")
+    f.send(offer_of(req))
     assert f.act(Respond("arhmd-1", "approve"))[0] == [
         HelpResponse("arhmd-1", "approve", "supervisor")]
-    f.send(HelpRequest(**{**req.__dict__, "request_id": "arhmd-2"}))
+    req2 = HelpRequest(**{**req.__dict__, "request_id": "arhmd-2"})
+    f.send(req2, "arhmd")
+    f.send(offer_of(req2))
     f.send(HelpTimeout("arhmd-2", "timeout_default", "approve"))
     out, why = f.act(Respond("arhmd-2", "edit", {"x": -1.0, "y": -1.5, "theta": 0.0}))
     assert out == [] and why is not None and "timed out" in why

@@ -60,6 +60,20 @@ def test_blocking_requests_are_offered_first_one_at_a_time() -> None:
     assert f.state.table.queue_order() == ["p3-1", "p2-1"]
 
 
+def test_requests_are_offered_by_reference() -> None:
+    """The offer keeps what orders the offers and runs the time-outs, not the payload or
+    the arrays: those the supervisor takes from the agent's own request."""
+    f = Feed()
+    big = HelpRequest(**{**req("p1-1", "p1", strategy="rerequest", timeout_s=2).__dict__,
+                         "payload": {"pieces": [3, 4]},
+                         "arrays": {"image": np.zeros((64, 64, 3), np.uint8)}})
+    timer, offer = f("p1", big, 0)
+    assert isinstance(timer, TimerSet) and isinstance(offer, HelpRequest)
+    assert offer == HelpRequest(**{**big.__dict__, "payload": {}, "arrays": {}})
+    again = f("coordinator", TimerFired(timer.timer_id, timer.due_ns), timer.due_ns)
+    assert [o for o in again if isinstance(o, HelpRequest)] == [offer]  # re-offered alike
+
+
 def test_timeout_default_decides_and_offers_the_next() -> None:
     f = Feed()
     [timer, _offer] = f("p1", req("p1-1", "p1", timeout_s=5), 0)

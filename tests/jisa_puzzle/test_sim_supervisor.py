@@ -1,4 +1,5 @@
-"""The simulated supervisor's review of the whole assembly when asked for the trim frame."""
+"""The simulated supervisor's review of the whole assembly when asked for the trim frame,
+and how it takes the arrays of an offer (by reference) from the agent's own request."""
 
 from __future__ import annotations
 
@@ -7,7 +8,15 @@ import numpy as np
 from agents.puzzle.pieces import make_puzzle
 from agents.supervisor.sim import SimSupervisor, SimSupervisorState
 from bus_schema import Envelope, Event
-from bus_schema.events import HelpRequest, Intervention, TimerSet
+from bus_schema.events import (
+    Error,
+    HelpRequest,
+    HelpResponse,
+    Intervention,
+    TimerFired,
+    TimerSet,
+    offer_of,
+)
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleTask, PuzzleTruth
 
@@ -37,7 +46,11 @@ def _trim_request(layout: np.ndarray) -> HelpRequest:
 
 
 def _offer(sup: SimSupervisor, state: SimSupervisorState, layout: np.ndarray) -> list[Event]:
-    _, out = sup.step(state, Envelope("s", "coordinator", 2, 10, _trim_request(layout)))
+    """The agent's request, then the coordinator's offer of it (by reference)."""
+    req = _trim_request(layout)
+    _, out = sup.step(state, Envelope("s", "puzzle1", 0, 5, req))
+    assert not out
+    _, out = sup.step(state, Envelope("s", "coordinator", 2, 10, offer_of(req)))
     return list(out)
 
 
@@ -64,3 +77,33 @@ def test_nothing_to_delete_when_the_misplaced_piece_lies_outside_the_image() -> 
     swapped = layout.copy()
     swapped[[10, 15], 1:3] = layout[[15, 10], 1:3]
     assert not [o for o in _offer(sup, state, swapped) if isinstance(o, Intervention)]
+
+
+def test_the_offer_is_judged_from_the_agents_own_request() -> None:
+    sup, state, layout = _supervisor(sa_review=False)
+    offer = offer_of(_trim_request(layout))
+    assert not offer.arrays and not offer.payload
+    out = _offer(sup, state, layout)
+    [timer] = [o for o in out if isinstance(o, TimerSet)]
+    assert not state.originals  # offered once: the original is dropped
+    _, out = sup.step(state, Envelope("s", "supervisor", 0, 20,
+                                      TimerFired(timer.timer_id, timer.due_ns, "answer")))
+    [resp] = out
+    assert isinstance(resp, HelpResponse) and resp.decision == "approve"  # the true frame
+
+
+def test_an_offer_without_its_original_is_rejected_with_an_error() -> None:
+    sup, state, layout = _supervisor()
+    before = sup.digest(state)
+    _, out = sup.step(state, Envelope("s", "coordinator", 2, 10,
+                                      offer_of(_trim_request(layout))))
+    [err] = out
+    assert isinstance(err, Error) and err.error_type == "MissingOriginal"
+    assert err.rejected_id == ("coordinator", 2) and "puzzle1-7" in err.reason
+    assert not state.planned and state.counts["missing_original"] == 1
+    assert sup.digest(state) != before  # counted, nothing else
+    # The original from someone else than its requester is not taken for it.
+    req = _trim_request(layout)
+    state, _ = sup.step(state, Envelope("s", "puzzle2", 0, 11, req))
+    _, out = sup.step(state, Envelope("s", "coordinator", 3, 12, offer_of(req)))
+    assert [type(o) for o in out] == [Error]

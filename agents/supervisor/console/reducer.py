@@ -33,6 +33,7 @@ from bus_schema.events import (
     HelpResponse,
     HelpTimeout,
     Intervention,
+    OriginalRequests,
     SessionStart,
     routed_to_agents,
 )
@@ -75,6 +76,7 @@ PARTICLES_SHOWN = 500
 @dataclass
 class Offered:
     request: HelpRequest
+    """The requesting agent's own request (the coordinator offers it by reference)."""
     arrived_ns: int  # when the request reached the coordinator (its priority order)
     deadline_ns: int
     """When the coordinator applies the no-response strategy (-1: never)."""
@@ -143,6 +145,8 @@ class AgentView:
 class ConsoleState:
     agent_id: str
     arrived: dict[str, int] = field(default_factory=dict)
+    originals: OriginalRequests = field(default_factory=OriginalRequests)
+    """The agents' own requests (payload, arrays) until the coordinator closes them."""
     pending: dict[str, Offered] = field(default_factory=dict)
     answered: dict[str, str] = field(default_factory=dict)
     """Decisions sent and not yet confirmed by the coordinator."""
@@ -221,11 +225,17 @@ class ConsoleSupervisor:
         elif isinstance(b, HelpRequest):
             if env.source != COORDINATOR:
                 state.arrived.setdefault(b.request_id, env.stamp_ns)
+                if b.request_id not in state.closed:
+                    state.originals.keep(env)
             elif b.request_id not in state.closed:
+                original = state.originals.resolve(env)
+                if isinstance(original, Error):
+                    _log(state, env.stamp_ns, "error", original.reason)
+                    return state, (original,)
                 start = state.arrived.get(b.request_id, env.stamp_ns)
                 again = b.request_id in state.pending
                 state.pending[b.request_id] = Offered(
-                    b, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
+                    original, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
                 _log(state, env.stamp_ns, "request",
                      f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
                      f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
@@ -233,6 +243,7 @@ class ConsoleSupervisor:
                      f"offered: {b.request_id} ({b.task} from {b.requester})")
         elif isinstance(b, HelpResponse) and env.source == COORDINATOR:
             state.pending.pop(b.request_id, None)
+            state.originals.forget(b.request_id)
             state.answered.pop(b.request_id, None)
             state.closed[b.request_id] = f"answered {b.decision} by {b.responder}"
             _log(state, env.stamp_ns, "response",
@@ -243,6 +254,7 @@ class ConsoleSupervisor:
                 offered.deadline_ns = env.stamp_ns + offered.request.timeout_ns
             else:
                 state.pending.pop(b.request_id, None)
+                state.originals.forget(b.request_id)
                 state.answered.pop(b.request_id, None)
                 state.closed[b.request_id] = f"timed out ({b.strategy}: {b.outcome})"
             _log(state, env.stamp_ns, "timeout",
