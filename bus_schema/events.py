@@ -285,8 +285,8 @@ class OriginalRequests:
     requests: dict[str, HelpRequest] = field(default_factory=dict)
 
     def keep(self, env: Any) -> None:
-        """Remember an agent's own request (`env` an `Envelope` of a `help.request`
-        from its requester; the coordinator rejects any other, so is this)."""
+        """Remember an agent's own request (`env` an `Envelope` of a `help.request`),
+        only from its requester: the coordinator refuses any other, and so does this."""
         req = env.body
         if isinstance(req, HelpRequest) and env.source == req.requester:
             self.requests[req.request_id] = req
