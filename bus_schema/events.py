@@ -207,9 +207,10 @@ class HelpRequest(Event):
     to order the offers and run the time-outs. Whoever judges or shows the request
     subscribes `jisa/<session>/*/help_request` and takes those from the requester's own
     `help.request` with the same `request_id` (`OriginalRequests`), which is always
-    published before the offer; so the large arrays travel and are recorded once. An
-    offer whose original never arrived is rejected with an `error` (stage `reducer`,
-    type `MissingOriginal`)."""
+    published before the offer; so the large arrays travel and are recorded once. The
+    simulated supervisors reject an offer whose original never arrived with an `error`
+    (stage `reducer`, type `MissingOriginal`); the console holds it until the original
+    arrives (outside lockstep the offer can overtake it)."""
 
     request_id: str
     requester: str

@@ -83,20 +83,29 @@ def test_offered_request_is_answered_once() -> None:
     assert out == [] and why is not None and "already answered approve" in why
 
 
-def test_an_offer_shows_the_agents_own_request_and_needs_it() -> None:
+def test_an_offer_shows_the_agents_own_request_and_waits_for_it() -> None:
     f = Feed()
     f.offer(_merge())
     o = f.state.pending["puzzle1-1"]
     assert o.request.arrays["layout"].shape == (2, 4) and o.request.payload["pieces"] == [0, 1]
     f.send(HelpResponse("puzzle1-1", "approve", "supervisor"))
     assert not f.state.originals  # closed: dropped
+    # Not in lockstep, an offer can overtake the request it refers to: it is held, with
+    # no error, and shown when the request arrives.
     f.seq += 1
     f.state, out = f.r.step(f.state, Envelope("s", "coordinator", f.seq, f.t,
                                               offer_of(_merge("puzzle1-9"))))
-    [err] = out
-    assert isinstance(err, Error) and err.error_type == "MissingOriginal"
-    assert err.rejected_id == ("coordinator", f.seq)
-    assert "puzzle1-9" not in f.state.pending and f.state.log[-1]["level"] == "error"
+    assert out == () and "puzzle1-9" not in f.state.pending
+    assert "shown when the request itself arrives" in f.state.log[-1]["text"]
+    f.send(_merge("puzzle1-9"), "puzzle1")
+    assert f.state.pending["puzzle1-9"].request.payload["pieces"] == [0, 1]
+    assert not f.state.early_offers
+    # A held offer whose request is closed first is dropped with it.
+    f.seq += 1
+    f.state, out = f.r.step(f.state, Envelope("s", "coordinator", f.seq, f.t,
+                                              offer_of(_merge("puzzle1-10"))))
+    f.send(HelpTimeout("puzzle1-10", "timeout_default", "approve"))
+    assert not f.state.early_offers and "puzzle1-10" not in f.state.pending
 
 
 def test_a_decision_after_the_time_out_changes_nothing() -> None:

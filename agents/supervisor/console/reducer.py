@@ -147,6 +147,8 @@ class ConsoleState:
     arrived: dict[str, int] = field(default_factory=dict)
     originals: OriginalRequests = field(default_factory=OriginalRequests)
     """The agents' own requests (payload, arrays) until the coordinator closes them."""
+    early_offers: dict[str, Envelope] = field(default_factory=dict)
+    """Offers that came before the request they refer to (a console not in lockstep)."""
     pending: dict[str, Offered] = field(default_factory=dict)
     answered: dict[str, str] = field(default_factory=dict)
     """Decisions sent and not yet confirmed by the coordinator."""
@@ -214,6 +216,29 @@ class ConsoleSupervisor:
 
     # ------------------------------------------------------------ what the bus says
 
+    @staticmethod
+    def _offer(state: ConsoleState, env: Envelope, now_ns: int) -> None:
+        """The coordinator's offer `env` on the page, with the agent's own request. A
+        console that joined without lockstep can get the offer before the request it
+        refers to (they come from two publishers): it holds the offer until then."""
+        b = env.body
+        assert isinstance(b, HelpRequest)
+        original = state.originals.resolve(env)
+        if isinstance(original, Error):
+            state.early_offers[b.request_id] = env
+            _log(state, now_ns, "request", f"offered: {b.request_id} ({b.task} from "
+                 f"{b.requester}), shown when the request itself arrives")
+            return
+        start = state.arrived.get(b.request_id, env.stamp_ns)
+        again = b.request_id in state.pending
+        state.pending[b.request_id] = Offered(
+            original, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
+        _log(state, now_ns, "request",
+             f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
+             f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
+             if b.task == "merge_approval" else
+             f"offered: {b.request_id} ({b.task} from {b.requester})")
+
     def step(self, state: ConsoleState, env: Envelope) -> tuple[ConsoleState, Sequence[Event]]:
         b = env.body
         if isinstance(b, AgentHello | AgentHeartbeat | AgentBye | SessionStart):
@@ -227,22 +252,14 @@ class ConsoleSupervisor:
                 state.arrived.setdefault(b.request_id, env.stamp_ns)
                 if b.request_id not in state.closed:
                     state.originals.keep(env)
+                    early = state.early_offers.pop(b.request_id, None)
+                    if early is not None:
+                        self._offer(state, early, env.stamp_ns)
             elif b.request_id not in state.closed:
-                original = state.originals.resolve(env)
-                if isinstance(original, Error):
-                    _log(state, env.stamp_ns, "error", original.reason)
-                    return state, (original,)
-                start = state.arrived.get(b.request_id, env.stamp_ns)
-                again = b.request_id in state.pending
-                state.pending[b.request_id] = Offered(
-                    original, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
-                _log(state, env.stamp_ns, "request",
-                     f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
-                     f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
-                     if b.task == "merge_approval" else
-                     f"offered: {b.request_id} ({b.task} from {b.requester})")
+                self._offer(state, env, env.stamp_ns)
         elif isinstance(b, HelpResponse) and env.source == COORDINATOR:
             state.pending.pop(b.request_id, None)
+            state.early_offers.pop(b.request_id, None)
             state.originals.forget(b.request_id)
             state.answered.pop(b.request_id, None)
             state.closed[b.request_id] = f"answered {b.decision} by {b.responder}"
@@ -254,6 +271,7 @@ class ConsoleSupervisor:
                 offered.deadline_ns = env.stamp_ns + offered.request.timeout_ns
             else:
                 state.pending.pop(b.request_id, None)
+                state.early_offers.pop(b.request_id, None)
                 state.originals.forget(b.request_id)
                 state.answered.pop(b.request_id, None)
                 state.closed[b.request_id] = f"timed out ({b.strategy}: {b.outcome})"
