@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +24,9 @@ from agents.robot.events import LaserScan, Odometry, PoseEstimate
 from agents.robot.grid import GridGeometry
 from agents.robot.rbpf import RBPF
 from agents.robot.render import occupancy_image
+
+if TYPE_CHECKING:
+    from agents.sim.carmen import CarmenLog
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -148,6 +151,16 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
     from agents.sim.carmen import read_carmen
 
     log = read_carmen(path, noise_seed=noise_seed, corrected=corrected)
+    return run_carmen(log, path.name, particles, laser_range, seed, noise_seed, max_scans,
+                      progress, climb_free_test, options)
+
+
+def run_carmen(log: CarmenLog, source: str, particles: int = 30,
+               laser_range: str | None = None, seed: int = 0, noise_seed: int = 0,
+               max_scans: int | None = None, progress: Progress | None = None,
+               climb_free_test: bool = True, options: Mapping[str, Any] | None = None
+               ) -> RunResult:
+    """The filter over a parsed log (`agents.sim.carmen.build_log`) named `source`."""
     scans = log.scans[:max_scans] if max_scans else log.scans
     last = scans[-1].stamp_ns
     kept = {id(s) for s in scans}
@@ -157,7 +170,7 @@ def run_log(path: Path, particles: int = 30, laser_range: str | None = None, see
     odom = np.array([s.odom for s in scans])
     slam, est, seconds = run_events(events, len(scans), cfg, seed, odom[0], progress)
     gt = log.ground_truth[: len(scans)] if log.ground_truth is not None else None
-    fig = {"source": path.name, "beams": log.beams, "noise_seed": noise_seed, "seed": seed,
+    fig = {"source": source, "beams": log.beams, "noise_seed": noise_seed, "seed": seed,
            "laser_range": laser_range, "corrected": log.corrected}
     fig.update(_figures(slam, est, seconds, gt, odom))
     return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est)
