@@ -28,6 +28,11 @@ def _kinds(path: Path) -> Counter[tuple[str, str]]:
     return Counter((r.envelope.source, r.envelope.kind) for r in iter_recorded(path))
 
 
+# Alone it takes 13-16 s. In 2 of 4 full-suite runs on the 2-core machine the recorder
+# then took in the burst at about 600 events/s for minutes (182,482 of 200,006 after
+# 300 s, none lost, none out of order), cause not yet found; the wait is for progress
+# (run_bench stops on a 30 s stall), so this only lets a slow run finish.
+@pytest.mark.timeout(900)
 def test_burst_of_200k_events_across_processes_loses_nothing(tmp_path: Path) -> None:
     result = run_bench(events=200_000, publishers=2, size=100, rtt_samples=20, out=tmp_path)
     assert result["lost"] == 0 and result["gaps"] == 0
