@@ -315,6 +315,14 @@ class OriginalRequests:
             self.forget(original.request_id)
         return original
 
+    def receive(self, env: Any) -> HelpRequest | Error | None:
+        """Either half of a request as a supervisor sees it: an agent's own request is
+        kept (None); the coordinator's offer gives its original (`take`) or the error."""
+        if env.source != COORDINATOR:
+            self.keep(env)
+            return None
+        return self.take(env)
+
     def forget(self, request_id: str) -> None:
         self.requests.pop(request_id, None)
 

@@ -54,6 +54,20 @@ class Planned:
     response: HelpResponse
 
 
+def request_to_judge(originals: OriginalRequests, counts: Counter[str], env: Envelope
+                     ) -> HelpRequest | tuple[Event, ...]:
+    """For a `help.request` envelope: the original to judge when it is the coordinator's
+    offer; else what to publish instead: nothing for an agent's own request (kept for
+    its offer), the `error` for an offer whose original never came (counted)."""
+    got = originals.receive(env)
+    if got is None:
+        return ()
+    if isinstance(got, Error):
+        counts["missing_original"] += 1
+        return (got,)
+    return got
+
+
 @dataclass
 class SimSupervisorState:
     agent_id: str
@@ -131,14 +145,9 @@ class SimSupervisor:
                 if pieces is not None else Truth(b.rows, b.cols, b.origin, b.turns))
             return state, ()
         if isinstance(b, HelpRequest):
-            if env.source != COORDINATOR:
-                state.originals.keep(env)
-                return state, ()
-            original = state.originals.take(env)
-            if isinstance(original, Error):
-                state.counts["missing_original"] += 1
-                return state, (original,)
-            return state, self._offered(state, env, original)
+            got = request_to_judge(state.originals, state.counts, env)
+            return state, (self._offered(state, env, got) if isinstance(got, HelpRequest)
+                           else got)
         if isinstance(b, HelpTimeout):
             if b.outcome != "rerequest":
                 state.planned.pop(b.request_id, None)

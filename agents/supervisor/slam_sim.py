@@ -57,7 +57,6 @@ from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     COORDINATOR,
-    Error,
     HelpRequest,
     HelpResponse,
     HelpTimeout,
@@ -69,7 +68,7 @@ from bus_schema.events import (
 from bus_schema.interventions import CorrectPose, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
 
-from .sim import SimSupervisor, SimSupervisorState
+from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
 SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
 FloatArray = NDArray[np.float64]
@@ -202,14 +201,9 @@ class SlamSupervisor:
                 state.robot_finished = True
             return state, ()
         if isinstance(b, HelpRequest) and b.task in SLAM_TASKS:
-            if env.source != COORDINATOR:
-                state.originals.keep(env)
-                return state, ()
-            original = state.originals.take(env)
-            if isinstance(original, Error):
-                state.counts["missing_original"] += 1
-                return state, (original,)
-            return state, self._offered(state, env, original)
+            got = request_to_judge(state.originals, state.counts, env)
+            return state, (self._offered(state, env, got) if isinstance(got, HelpRequest)
+                           else got)
         if isinstance(b, HelpTimeout) and b.request_id in state.planned:
             state.planned.pop(b.request_id, None)
             return state, ()
