@@ -266,8 +266,11 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
     # the coordinator acted on the edits: its global map has them
     errors = [e for e in events if e.kind == "error"]
     assert errors == [], [e.body for e in errors]
+    # (A map delta stamped after the edit may still come from inputs the coordinator
+    # took before it in that round: look for the first one that shows it.)
     grid = None
     before_free = None
+    freed_in = None
     free_ns = ivs[-3].stamp_ns
     for e in events:
         if isinstance(e.body, SlamMapDelta) and e.source == "coordinator":
@@ -275,11 +278,13 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
                 before_free = grid
             b = e.body
             grid = apply_delta(grid, b.keyframe, b.rows, b.cols, b.index, b.values)
-            if before_free is not None:
+            if before_free is not None and (grid[r0:r1 + 1, c0:c1 + 1] == 0).all():
+                freed_in = e.stamp_ns
                 break
     assert grid is not None and before_free is not None
     assert (before_free[r0:r1 + 1, c0:c1 + 1] == 100).any()
-    assert (grid[r0:r1 + 1, c0:c1 + 1] == 0).all()
+    assert freed_in is not None, "no global map after the edit has the region free"
+    assert freed_in - free_ns < 2_000_000_000  # within two simulated seconds
     assert all(grid[r, c] == 100 for r, c in toggled)
 
     # click to recorded (the recorder's receive time), on this machine's wall clock
