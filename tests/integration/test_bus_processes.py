@@ -58,7 +58,7 @@ def test_burst_of_20k_events_across_processes_loses_nothing(tmp_path: Path) -> N
     _burst(tmp_path, 20_000)
 
 
-# A 200k burst (30 MB) sometimes stalls in the Zenoh routing hop: about 1 run in 4 on
+# A 200k burst (30 MB) sometimes stalls in the Zenoh routing hop: 4 of 9 runs on
 # the 2-core machine (zenoh 1.10.2, the newest), the recorder then took in the last
 # few thousand events at about one per second, with nothing lost, the recorder idle
 # and no bytes queued in the sockets, so they must have sat in the hub process.
