@@ -15,7 +15,6 @@ every run's figures to ``benchmarks/results/slam-probes.json`` (``--json``).
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -27,7 +26,7 @@ from rich.table import Table
 
 from agents.robot import experiment
 from agents.runtime.tables import print_table
-from agents.sim.carmen import build_log, parse_lines
+from agents.sim.carmen import LaserRecord, build_log, read_records
 from agents.sim.log_probes import PROBES
 
 FREIBURG = "freiburg-101-corrected.log.gz"
@@ -35,17 +34,14 @@ RESULTS = Path(__file__).resolve().parent / "results"
 TARGET_ATE_M, TARGET_RPE10_M = 0.15, 0.10
 
 
-def one_run(args: tuple[str, str, int, int, dict[str, Any]]) -> dict[str, Any]:
-    path, probe_name, particles, noise_seed, options = args
-    p = Path(path)
-    opener = gzip.open if p.suffix == ".gz" else open
-    with opener(p, "rt", encoding="utf-8", errors="replace") as f:
-        lasers, _ = parse_lines(f, source=p.name)
+def one_run(args: tuple[str, list[LaserRecord], str, int, int, dict[str, Any]]
+            ) -> dict[str, Any]:
+    name, lasers, probe_name, particles, noise_seed, options = args
     probe = PROBES[probe_name]
     rng = np.random.default_rng(np.random.SeedSequence([noise_seed, 7]))
     log = build_log(probe.transform(lasers, rng), [], noise_seed=noise_seed, corrected=True,
                     noise=probe.noise)
-    res = experiment.run_carmen(log, p.name, particles, None, 0, noise_seed, options=options)
+    res = experiment.run_carmen(log, name, particles, None, 0, noise_seed, options=options)
     fig = dict(res.figures)
     fig["probe"] = probe_name
     fig["meets_targets"] = (fig["ate_rmse_m"] <= TARGET_ATE_M
@@ -79,12 +75,11 @@ def main() -> None:
         options = {k.strip(): json.loads(v) for k, _, v in (s.partition("=") for s in a.set)}
     except ValueError as exc:
         sys.exit(f"error: --noise-seeds takes integers, --set FIELD=JSON ({exc})")
-    with (gzip.open if log.suffix == ".gz" else open)(log, "rt", encoding="utf-8",
-                                                      errors="replace") as f:
-        if not build_log(*parse_lines(f, source=log.name)).corrected:
-            sys.exit(f"error: {log.name} is not a corrected log (its pose and odometry "
-                     "fields differ): the probes need its poses as ground truth")
-    jobs = [(str(log), p, a.particles, s, options) for p in probes for s in seeds]
+    lasers, odoms = read_records(log)  # read once; each run transforms its own copy
+    if not build_log(lasers, odoms).corrected:
+        sys.exit(f"error: {log.name} is not a corrected log (its pose and odometry "
+                 "fields differ): the probes need its poses as ground truth")
+    jobs = [(log.name, lasers, p, a.particles, s, options) for p in probes for s in seeds]
     if a.jobs > 1:
         with ProcessPoolExecutor(a.jobs) as pool:
             runs = list(pool.map(one_run, jobs))
@@ -92,7 +87,7 @@ def main() -> None:
         runs = []
         for j in jobs:
             runs.append(one_run(j))
-            print(f"{j[1]} noise seed {j[3]}: ATE {runs[-1]['ate_rmse_m']:.3f} m", flush=True)
+            print(f"{j[2]} noise seed {j[4]}: ATE {runs[-1]['ate_rmse_m']:.3f} m", flush=True)
     table = Table(title=f"robustness probes on {log.name}, {a.particles} particles")
     for col in ("probe", "noise seed", "beams", "scans", "ATE m", "RPE10 m", "odom ATE m",
                 "success", "targets met"):

@@ -280,13 +280,18 @@ def _monotone(seconds: list[float]) -> list[int]:
     return out
 
 
-def read_carmen(path: str | Path, *, noise_seed: int = 0, corrected: bool | None = None,
-                noise: OdometryNoise | None = None) -> CarmenLog:
-    """Read a CARMEN log (``.gz`` or plain) and prepare its events."""
+def read_records(path: str | Path) -> tuple[list[LaserRecord], list[OdomRecord]]:
+    """The laser and odometry records of a CARMEN log (``.gz`` or plain)."""
     p = Path(path)
     opener = gzip.open if p.suffix == ".gz" else open
     with opener(p, "rt", encoding="utf-8", errors="replace") as f:
-        lasers, odoms = parse_lines(f, source=p.name)
+        return parse_lines(f, source=p.name)
+
+
+def read_carmen(path: str | Path, *, noise_seed: int = 0, corrected: bool | None = None,
+                noise: OdometryNoise | None = None) -> CarmenLog:
+    """Read a CARMEN log (``.gz`` or plain) and prepare its events."""
+    lasers, odoms = read_records(path)
     return build_log(lasers, odoms, noise_seed=noise_seed, corrected=corrected, noise=noise)
 
 

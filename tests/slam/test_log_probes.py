@@ -72,10 +72,18 @@ def test_scan_order_probes_keep_time_increasing_and_poses_with_their_scans() -> 
 
 def test_every_probe_gives_a_corrected_log_that_plays() -> None:
     recs = _records()
+    before = [(r.ranges.copy(), r.angles.copy(), r.stamp_s) for r in recs]
     for name, probe in PROBES.items():
-        log = build_log(probe.transform(recs, np.random.default_rng(0)), [], corrected=True,
-                        noise=probe.noise)
-        assert log.corrected and log.ground_truth is not None, name
-        assert len(log.scans) == len(log.ground_truth) > 0, name
+        probed = probe.transform(recs, np.random.default_rng(0))
+        log = build_log(probed, [], corrected=True, noise=probe.noise)
+        # The ground truth is the probed scans' own poses, one per scan.
+        assert log.ground_truth is not None, name
+        np.testing.assert_array_equal(log.ground_truth, [r.pose for r in probed], name)
+        assert len(log.scans) == len(probed) > 0, name
+    # The probes share one parsed log: none may change it.
+    for r, (ranges, angles, stamp) in zip(recs, before, strict=True):
+        np.testing.assert_array_equal(r.ranges, ranges)
+        np.testing.assert_array_equal(r.angles, angles)
+        assert r.stamp_s == stamp
     assert PROBES["odometry-2x"].noise == OdometryNoise(0.1, 0.02, 0.1, math.radians(0.4))
     assert len(combined(recs, np.random.default_rng(0))[0].ranges) == 180
