@@ -200,6 +200,14 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         n = results()
         page.click("#mapper-off")
         assert result_after(n)["ok"]
+        # The headset publishes its map in a round after the switch reaches it, and the
+        # page does not see the headset's own map: wait for the coordinator to route the
+        # switch, then give the session a few simulated seconds before finishing (it
+        # ended first in one full run under load).
+        page.wait_for_function("() => state.log.filter(l => l.text.includes("
+                               "'routed to arhmd: headset.mapper')).length >= 2",
+                               timeout=20_000)
+        page.wait_for_timeout(2_000)
         clicks = page.evaluate("window.jisaClicks")
         stats = page.evaluate("window.jisaMapStats")
         n = results()
