@@ -50,6 +50,16 @@ class SlamConfig:
     # The second climb (and the scans between full updates) with the symmetric
     # free-cell test instead of none.
     refine_symmetric: bool = False
+    # The climb also starts from the pose odometry alone predicts (the particle's pose
+    # at the last full update moved by the odometry since), and the better of the two
+    # matches is kept: the drawn pose can lie outside the one-cell kernel's capture
+    # range (about +-0.1 m; GMapping's motion noise draws 0.1 m and 0.2 rad per metre).
+    # See rbpf.RBPF._climb and docs/slam.md ("This round").
+    climb_from_odometry: bool = True
+    # Each match's translation fused with its motion prior along the pose's own axes
+    # (scan_matcher.fuse_motion_prior): along a direction the scan leaves flat the
+    # odometry decides, not the drawn noise.
+    fuse_motion_prior: bool = True
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test

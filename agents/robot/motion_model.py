@@ -57,12 +57,18 @@ def draw_from_motion(
     """Sample each particle's new pose given the odometry step ``odom_old -> odom_new``."""
     delta = relative_motion(np.asarray(odom_old, dtype=np.float64),
                             np.asarray(odom_new, dtype=np.float64))
-    dx, dy, dth = abs(delta[0]), abs(delta[1]), abs(delta[2])
+    noise = rng.standard_normal((poses.shape[0], 3)) * motion_sigma(delta, srr, srt, str_, stt)
+    return compose(poses, delta[None, :] + noise)
+
+
+def motion_sigma(delta: FloatArray, srr: float, srt: float, str_: float, stt: float
+                 ) -> FloatArray:
+    """Standard deviations (x, y, theta) of the noise on an odometry step ``delta``
+    (its own frame; the module docstring's formulas)."""
+    dx, dy, dth = abs(float(delta[0])), abs(float(delta[1])), abs(float(delta[2]))
     sxy = 0.3 * srr
-    sigma = np.array([
+    return np.array([
         srr * dx + str_ * dth + sxy * dy,
         srr * dy + str_ * dth + sxy * dx,
         stt * dth + srt * float(np.hypot(dx, dy)),
     ])
-    noise = rng.standard_normal((poses.shape[0], 3)) * sigma
-    return compose(poses, delta[None, :] + noise)

@@ -80,8 +80,20 @@ from agents.robot.events import (
     as_pose,
 )
 from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
-from agents.robot.motion_model import compose, draw_from_motion, relative_motion, wrap_angle
-from agents.robot.scan_matcher import Beams, KernelField, likelihood, optimize
+from agents.robot.motion_model import (
+    compose,
+    draw_from_motion,
+    motion_sigma,
+    relative_motion,
+    wrap_angle,
+)
+from agents.robot.scan_matcher import (
+    Beams,
+    KernelField,
+    fuse_motion_prior,
+    likelihood,
+    optimize,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -319,8 +331,12 @@ class RBPF:
         if not first and len(beams.hit_xy) > 0:
             m.updates += 1
             field_ = self._field(self.poses, beams)
-            matched, score, judged = self._climb(field_, self.poses, beams)
+            predicted = self._predicted()
+            matched, score, judged = self._climb(
+                field_, self.poses, beams, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
+            if cfg.fuse_motion_prior:
+                matched = self._fuse_prior(field_, matched, beams, predicted)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
                 # correction's ellipse (moved by the odometry since), and weighted
@@ -455,12 +471,15 @@ class RBPF:
         if cfg.unbiased_refine:
             field_ = self._refine_field(field_)  # no weight here: only the pose counts
         matched, score = optimize(field_, between, beams, cfg)
+        if cfg.fuse_motion_prior:
+            matched = self._fuse_prior(field_, matched, beams, between)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
         return between
 
-    def _climb(self, field_: KernelField, poses: FloatArray, beams: Beams
+    def _climb(self, field_: KernelField, poses: FloatArray, beams: Beams,
+               second: FloatArray | None = None,
                ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """Scan-match every particle: (matched poses, their scores, the poses to weight
         them at; None: the matched poses).
@@ -470,9 +489,20 @@ class RBPF:
         included. With ``unbiased_refine`` (and the test in the climb) the weight is
         judged there, and a second climb from there without the test (which pulls
         every climb back, see scan_matcher) gives the pose.
+
+        ``second`` (``climb_from_odometry``): each particle's climb starts from this
+        pose as well, and the higher-scoring of the two matches goes on. The motion
+        model's draw is what keeps the particles diverse, but GMapping's noise puts it
+        0.1 m and 0.2 rad per metre from the odometry, often outside the one-cell
+        kernel's capture range; the odometry's own prediction is usually inside it.
         """
         cfg = self.config
         matched, score = optimize(field_, poses, beams, cfg)
+        if second is not None:
+            other, other_score = optimize(field_, second, beams, cfg)
+            better = other_score > score
+            matched[better] = other[better]
+            score = np.where(better, other_score, score)
         if not (field_.climb_free_test and cfg.unbiased_refine):
             return matched, score, None
         halvings = round(-math.log2(cfg.refine_scale))
@@ -481,6 +511,25 @@ class RBPF:
             iterations=max(cfg.iterations - halvings, 0))
         refined, _ = optimize(self._refine_field(field_), matched, beams, fine)
         return refined, score, matched
+
+    def _predicted(self) -> FloatArray:
+        """Every particle's pose at the last full update moved by the odometry since:
+        the mean of its motion prior."""
+        m = self.memory
+        assert m.update_odom is not None and m.last_odom is not None
+        return compose(self.update_poses, relative_motion(m.update_odom, m.last_odom))
+
+    def _fuse_prior(self, field_: KernelField, matched: FloatArray, beams: Beams,
+                    predicted: FloatArray) -> FloatArray:
+        """``matched`` fused with the motion prior N(predicted, the motion model's
+        sigma for the odometry since the last full update)."""
+        m, cfg = self.memory, self.config
+        assert m.update_odom is not None and m.last_odom is not None
+        sigma = motion_sigma(relative_motion(m.update_odom, m.last_odom), cfg.srr, cfg.srt,
+                             cfg.str, cfg.stt)
+        return fuse_motion_prior(field_, matched, predicted,
+                                 np.broadcast_to(sigma[:2], (len(matched), 2)), beams,
+                                 cfg.delta)
 
     def _refine_field(self, field_: KernelField) -> KernelField:
         """The score of the second climb: no free-cell test, or the symmetric one."""

@@ -336,3 +336,46 @@ def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[Flo
     score, ll = field.evaluate(everyone, poses[:, None, :], beams, with_likelihood=True)
     assert ll is not None
     return score[:, 0], ll[:, 0]
+
+
+def fuse_motion_prior(field: KernelField, matched: FloatArray, predicted: FloatArray,
+                      prior_std: FloatArray, beams: Beams, step: float) -> FloatArray:
+    """Translation of each matched pose (N, 3) fused with its motion prior.
+
+    The scan's log-likelihood (without the free-cell test) is read at the match and
+    ``+-step`` along the matched pose's own forward and lateral axes and fitted by a
+    parabola along each: where it curves down it is a Gaussian of precision ``h``
+    about its vertex (kept within ``step`` of the match). The fused offset along each
+    axis is the precision-weighted mean of that vertex and of the motion prior's mean
+    ``predicted`` (the pose odometry alone predicts, standard deviation ``prior_std``
+    (N, 2) along the same axes): the mode of the product of the two, GMapping's
+    Gaussian proposal (Grisetti et al. 2007) reduced to the two axes. Along an axis
+    the scan leaves flat (a corridor longer than the scanner's range) the odometry
+    decides; along one it pins down, the scan (the parabola's vertex, which on the
+    one-cell kernel's stepped likelihood can lie up to a cell from the climb's
+    maximum: measured, the vertex gave lower errors on the simulated loop logs than
+    the climb's own maximum, docs/slam.md). The heading stays the match's.
+    """
+    n = matched.shape[0]
+    th = matched[:, 2]
+    axes = np.stack([np.stack([np.cos(th), np.sin(th)], 1),
+                     np.stack([-np.sin(th), np.cos(th)], 1)], 1)  # (N, 2 axes, 2)
+    stencil = np.repeat(matched[:, None, :], 5, axis=1)
+    for k in range(2):
+        stencil[:, 1 + 2 * k, :2] += step * axes[:, k]
+        stencil[:, 2 + 2 * k, :2] -= step * axes[:, k]
+    everyone = np.arange(n, dtype=np.int64)
+    _, ll = field.without_free_test().evaluate(everyone, stencil, Beams(beams.hit_xy),
+                                               with_likelihood=True)
+    assert ll is not None
+    centre, plus, minus = ll[:, 0:1], ll[:, 1::2], ll[:, 2::2]
+    # (N, 2) precision along each axis; none where the scan does not curve down.
+    h = np.maximum((2.0 * centre - plus - minus) / (step * step), 0.0)
+    vertex = np.clip(np.divide((plus - minus) / (2.0 * step), h, out=np.zeros_like(h),
+                               where=h > 0), -step, step)
+    toward = np.einsum("nkj,nj->nk", axes, predicted[:, :2] - matched[:, :2])
+    prior_prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
+    offset = (h * vertex + prior_prec * toward) / (h + prior_prec)
+    out = matched.copy()
+    out[:, :2] += np.einsum("nk,nkj->nj", offset, axes)
+    return out

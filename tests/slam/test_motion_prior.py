@@ -1,0 +1,97 @@
+"""The match's two helpers from the motion prior: the climb also started from the
+odometry's prediction, and the translation fused with the prior along the axes the
+scan leaves flat."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.robot.config import SlamConfig
+from agents.robot.events import LaserScan
+from agents.robot.rbpf import RBPF
+from agents.robot.scan_matcher import Beams, KernelField, fuse_motion_prior
+from agents.sim.lidar import Lidar
+from agents.sim.scenarios import arena
+from agents.sim.world import World, box, wall
+
+LIDAR = Lidar(max_range=10.1, range_noise_std=0.0)
+
+
+def _mapped(world: World, path: np.ndarray, scan_at: np.ndarray) -> tuple[RBPF, Beams]:
+    """A one-particle filter whose map holds noiseless scans from the poses of
+    ``path`` (drawn at those poses, no matching), and the beams of a scan at
+    ``scan_at``."""
+    slam = RBPF(SlamConfig(particles=1), seed=0, initial_pose=tuple(path[0]))
+    for k, pose in enumerate(path):
+        slam.poses[:] = pose
+        slam._register(LaserScan(k, LIDAR.scan(world, pose, np.random.default_rng(k)),
+                                 LIDAR.angles, pose))
+    ranges = LIDAR.scan(world, scan_at, np.random.default_rng(len(path)))
+    return slam, Beams.from_scan(ranges, LIDAR.angles, slam.config)
+
+
+def _fuse(slam: RBPF, beams: Beams, matched: np.ndarray, predicted: np.ndarray,
+          std: float = 0.1) -> np.ndarray:
+    return fuse_motion_prior(KernelField.of(slam.maps, slam.config), matched[None, :],
+                             predicted[None, :], np.full((1, 2), std), beams,
+                             slam.config.delta)[0]
+
+
+def test_along_a_corridor_the_odometry_decides_and_across_it_the_scan() -> None:
+    """In a corridor longer than the scanner's range a match 0.2 m on along it fits the
+    scan as well as the truth: the fused pose takes the prediction's position along
+    the corridor. Across it the walls pin the pose: a prediction 0.15 m to the side
+    moves the fused pose by under a centimetre."""
+    corridor = World((wall(-40.0, 1.2, 40.0, 1.2), wall(-40.0, -1.2, 40.0, -1.2)), "corridor")
+    truth = np.array([0.0, 0.0, 0.0])
+    path = np.array([[x, 0.0, 0.0] for x in np.arange(-4.0, 4.01, 0.1)])
+    slam, beams = _mapped(corridor, path, truth)
+    fused = _fuse(slam, beams, truth + np.array([0.2, 0.0, 0.0]),
+                  truth + np.array([0.03, 0.0, 0.0]))
+    assert abs(fused[0] - 0.03) < 0.01
+    assert fused[2] == 0.0
+    agreed = _fuse(slam, beams, truth, truth)
+    aside = _fuse(slam, beams, truth, truth + np.array([0.0, 0.15, 0.0]))
+    assert abs(aside[1] - agreed[1]) < 0.01
+    assert abs(agreed[1]) <= slam.config.delta  # the parabola's vertex: within a cell
+
+
+def test_in_a_room_the_scan_keeps_its_match() -> None:
+    """Where the scan pins both axes (a room with a box in it), a prediction 0.2 m off
+    moves the fused pose by under a centimetre from where a prediction at the match
+    puts it, and that is within a cell of the match."""
+    room = World((wall(-3.0, -2.0, 3.0, -2.0), wall(3.0, -2.0, 3.0, 2.0),
+                  wall(3.0, 2.0, -3.0, 2.0), wall(-3.0, 2.0, -3.0, -2.0),
+                  box(1.0, 0.5, 1.4, 0.9)), "room")
+    truth = np.array([-0.5, -0.3, 0.4])
+    slam, beams = _mapped(room, truth[None, :], truth)
+    agreed = _fuse(slam, beams, truth, truth)
+    off = _fuse(slam, beams, truth, truth + np.array([0.2, -0.2, 0.0]))
+    assert np.hypot(*(off[:2] - agreed[:2])) < 0.01
+    assert np.hypot(*(agreed[:2] - truth[:2])) <= slam.config.delta
+
+
+def _matched_after_one_move(climb_from_odometry: bool) -> np.ndarray:
+    """Every particle's pose after a full update 0.6 m on in the arena, with exact
+    odometry: the motion model's draw is GMapping's (0.06 m, 0.12 rad here)."""
+    world = arena().world
+    p0, p1 = np.array([4.0, 2.5, 0.3]), np.array([5.0, 2.9, 0.45])
+    cfg = SlamConfig(particles=30, climb_from_odometry=climb_from_odometry,
+                     fuse_motion_prior=False)
+    slam = RBPF(cfg, seed=4, initial_pose=tuple(p0))
+    for k, pose in enumerate((p0, p1)):
+        ranges = LIDAR.scan(world, pose, np.random.default_rng(k))
+        slam.step(LaserScan(k, ranges, LIDAR.angles, pose))
+    assert slam.updates == 1
+    return np.hypot(*(slam.update_poses[:, :2] - p1[:2]).T) + np.abs(
+        slam.update_poses[:, 2] - p1[2]) * 5.0
+
+
+def test_the_climb_from_the_odometry_catches_draws_outside_the_capture_range() -> None:
+    """Drawn 0.12 rad off, some climbs end on a local maximum; started from the
+    odometry's prediction too, every particle ends within a few centimetres (and a
+    fraction of a degree) of the pose."""
+    drawn_only = _matched_after_one_move(False)
+    both = _matched_after_one_move(True)
+    assert np.count_nonzero(drawn_only > 0.1) >= 5
+    assert np.all(both < 0.06)
