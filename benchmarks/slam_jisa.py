@@ -5,6 +5,7 @@ requests and the time to a complete map, side by side.
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
     python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior  # previous round
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
+from agents.robot.cli import filter_options
 from coordinator.slam_session import run_slam_session
 
 run = run_slam_session
@@ -27,14 +29,20 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--single-stage", action="store_true",
                     help="the robot's filter without the second climb (earlier rounds)")
+    ap.add_argument("--no-motion-prior", action="store_true",
+                    help="the robot's climb from the drawn pose only, not fused with the "
+                         "motion prior (the previous round)")
     a = ap.parse_args()
-    robot = {"filter": {"unbiased_refine": False}} if a.single_stage else None
+    robot = None
+    if a.single_stage or a.no_motion_prior:
+        robot = {"filter": filter_options(not a.single_stage, not a.no_motion_prior)}
     rows = []
     for st in a.sets.split(","):
         for mode in a.modes.split(","):
             for seed in (int(x) for x in a.seeds.split(",")):
                 r = run(a.world, mode, st[0], int(st[1:]), seed, robot=robot)
                 r["single_stage"] = a.single_stage
+                r["motion_prior"] = not a.no_motion_prior
                 rows.append(r)
                 print(json.dumps({k: r[k] for k in (
                     "world", "mode", "set", "seed", "success", "robot_map_f1",

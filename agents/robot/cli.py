@@ -72,6 +72,12 @@ def run(
              "pose of a second, finer climb without it (the default: that test pulls "
              "the pose back; about half the error on the shared office log, 20-24% "
              "slower); --single-stage is the filter of earlier rounds")] = True,
+    motion_prior: Annotated[bool, typer.Option(
+        "--motion-prior/--no-motion-prior",
+        help="start each climb from the odometry's prediction as well as from the drawn "
+             "pose, and fuse the match with the motion prior where the scan leaves it "
+             "flat (the default; docs/slam.md); --no-motion-prior is the filter of the "
+             "previous round")] = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -119,7 +125,7 @@ def run(
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
-                                            options={"unbiased_refine": two_stage},
+                                            options=filter_options(two_stage, motion_prior),
                                             corrected={"auto": None, "corrected": True,
                                                        "raw": False}[log_kind])
             else:
@@ -127,7 +133,8 @@ def run(
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
                                                  max_scans, progress,
                                                  climb_free_test=climb_free_test,
-                                                 options={"unbiased_refine": two_stage})
+                                                 options=filter_options(two_stage,
+                                                                        motion_prior))
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)
@@ -147,8 +154,14 @@ def run(
             raise _fail(str(exc)) from None
 
 
+def filter_options(two_stage: bool = True, motion_prior: bool = True) -> dict[str, bool]:
+    """The SlamConfig fields the filter flags of `jisa slam run` / `jisa bench slam` set."""
+    return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
+            "fuse_motion_prior": motion_prior}
+
+
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
-                 json_out: Path, two_stage: bool = True) -> None:
+                 json_out: Path, two_stage: bool = True, motion_prior: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -187,7 +200,8 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                         progress.update(task, description=f"{m} {laser}{n} seed {seed}")
                         rows.append(run_slam_session(
                             world, m, laser, n, seed,
-                            robot=None if two_stage else {"filter": {"unbiased_refine": False}}))
+                            robot=None if two_stage and motion_prior else {
+                                "filter": filter_options(two_stage, motion_prior)}))
                         progress.advance(task)
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
@@ -234,10 +248,15 @@ def bench(
         "--two-stage/--single-stage",
         help="the filter as `jisa slam run` has it (the default), or the single-stage "
              "filter of earlier rounds, for every run of the benchmark")] = True,
+    motion_prior: Annotated[bool, typer.Option(
+        "--motion-prior/--no-motion-prior",
+        help="the match helped by the motion prior as `jisa slam run` has it (the "
+             "default), or the filter of the previous round, for every run")] = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
-        _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage)
+        _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
+                     motion_prior)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -265,7 +284,7 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
-    options = {"unbiased_refine": two_stage}
+    options = filter_options(two_stage, motion_prior)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

@@ -96,3 +96,19 @@ def test_the_log_kind_decides_ground_truth_and_odometry(tmp_path: Path) -> None:
     auto, corrected = _figures(differ, "auto"), _figures(differ, "corrected")
     assert auto["corrected"] is False and "ate_rmse_m" not in auto
     assert corrected["corrected"] is True and corrected["ate_rmse_m"] >= 0
+
+
+@pytest.mark.parametrize(("flags", "expected"), [
+    ([], {"unbiased_refine": True, "climb_from_odometry": True, "fuse_motion_prior": True}),
+    (["--no-motion-prior"], {"climb_from_odometry": False, "fuse_motion_prior": False}),
+    (["--single-stage"], {"unbiased_refine": False, "climb_from_odometry": True}),
+])
+def test_the_filter_flags_are_recorded_in_the_figures(tmp_path: Path, flags: list[str],
+                                                      expected: dict[str, bool]) -> None:
+    """Which filter ran is in the figures (the defaults changed between rounds)."""
+    out = tmp_path / "f.json"
+    res = runner.invoke(app, ["slam", "run", "--scenario", "arena", "--particles", "3",
+                              "--max-scans", "8", "--json", str(out), *flags])
+    assert res.exit_code == 0, res.output
+    figures = json.loads(out.read_text())
+    assert {k: figures[k] for k in expected} == expected
