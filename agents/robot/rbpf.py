@@ -497,12 +497,18 @@ class RBPF:
         kernel's capture range; the odometry's own prediction is usually inside it.
         """
         cfg = self.config
-        matched, score = optimize(field_, poses, beams, cfg)
-        if second is not None:
-            other, other_score = optimize(field_, second, beams, cfg)
-            better = other_score > score
-            matched[better] = other[better]
-            score = np.where(better, other_score, score)
+        if second is None:
+            matched, score = optimize(field_, poses, beams, cfg)
+        else:
+            # Both starts of every particle climb in one batch (rows n.. are the second
+            # starts, in the same particles' maps).
+            n = len(poses)
+            every = np.arange(n, dtype=np.int64)
+            both, both_score = optimize(field_, np.concatenate([poses, second]), beams, cfg,
+                                        np.concatenate([every, every]))
+            better = both_score[n:] > both_score[:n]
+            matched = np.where(better[:, None], both[n:], both[:n])
+            score = np.where(better, both_score[n:], both_score[:n])
         if not (field_.climb_free_test and cfg.unbiased_refine):
             return matched, score, None
         halvings = round(-math.log2(cfg.refine_scale))
