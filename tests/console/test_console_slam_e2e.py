@@ -183,6 +183,8 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         assert not page.evaluate("state.pending.some(r => r.task === 'pose_estimation')")
         page.click("button.tool[data-tool=pose]")
         seen2 = page.evaluate("state.slam.seen_robot")
+        # The robot may have driven out of the Region I view: zoom from the whole map.
+        page.click("#fit")
         _zoom_at(page, f"window.jisaMapPoint({seen2[0]}, {seen2[1]})", -300)
         th = seen2[2] + math.radians(3)
         start = page.evaluate(f"window.jisaMapPoint({seen2[0]}, {seen2[1]})")
@@ -202,12 +204,15 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
         assert result_after(n)["ok"]
         # The headset publishes its map in a round after the switch reaches it, and the
         # page does not see the headset's own map: wait for the coordinator to route the
-        # switch, then give the session a few simulated seconds before finishing (it
-        # ended first in one full run under load).
+        # switch, then until the headset itself has been heard from two simulated
+        # seconds later (a fixed wall-clock wait was too short when the machine was
+        # slow).
         page.wait_for_function("() => state.log.filter(l => l.text.includes("
                                "'routed to arhmd: headset.mapper')).length >= 2",
                                timeout=20_000)
-        page.wait_for_timeout(2_000)
+        routed_s = page.evaluate("state.now_s")
+        page.wait_for_function("(t) => state.agents.some(a => a.id === 'arhmd' && "
+                               "a.last_s > t)", arg=routed_s + 2.0, timeout=60_000)
         clicks = page.evaluate("window.jisaClicks")
         stats = page.evaluate("window.jisaMapStats")
         n = results()
