@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.robot.cli import filter_options
+from agents.robot.experiment import filter_options
 from coordinator.slam_session import run_slam_session
 
 run = run_slam_session

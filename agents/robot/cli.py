@@ -125,7 +125,8 @@ def run(
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
-                                            options=filter_options(two_stage, motion_prior),
+                                            options=experiment.filter_options(two_stage,
+                                                                               motion_prior),
                                             corrected={"auto": None, "corrected": True,
                                                        "raw": False}[log_kind])
             else:
@@ -133,8 +134,8 @@ def run(
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
                                                  max_scans, progress,
                                                  climb_free_test=climb_free_test,
-                                                 options=filter_options(two_stage,
-                                                                        motion_prior))
+                                                 options=experiment.filter_options(
+                                                     two_stage, motion_prior))
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)
@@ -154,12 +155,6 @@ def run(
             raise _fail(str(exc)) from None
 
 
-def filter_options(two_stage: bool = True, motion_prior: bool = True) -> dict[str, bool]:
-    """The SlamConfig fields the filter flags of `jisa slam run` / `jisa bench slam` set."""
-    return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
-            "fuse_motion_prior": motion_prior}
-
-
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
                  json_out: Path, two_stage: bool = True, motion_prior: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
@@ -170,6 +165,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     from rich.progress import Progress
     from rich.table import Table
 
+    from agents.robot.experiment import filter_options
     from agents.runtime.tables import print_table
     from coordinator.slam_session import run_slam_session
 
@@ -284,7 +280,7 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
-    options = filter_options(two_stage, motion_prior)
+    options = experiment.filter_options(two_stage, motion_prior)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

@@ -66,6 +66,13 @@ def config_for(particles: int, laser_range: str | None, climb_free_test: bool = 
     return cfg
 
 
+def filter_options(two_stage: bool = True, motion_prior: bool = True) -> dict[str, bool]:
+    """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`) of
+    `jisa slam run`, `jisa bench slam` and the benchmarks set."""
+    return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
+            "fuse_motion_prior": motion_prior}
+
+
 def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 

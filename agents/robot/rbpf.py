@@ -316,10 +316,9 @@ class RBPF:
         m.scans += 1
         due = m.moved_linear >= cfg.linear_update or m.moved_angular >= cfg.angular_update
         if not first and not due:
-            assert m.update_odom is not None and m.last_odom is not None
-            since = relative_motion(m.update_odom, m.last_odom)
+            since = self._since_update()
             between = compose(self.update_poses, since)
-            self._record(self._check_odometry(between, scan))
+            self._record(self._check_odometry(between, since, scan))
             if m.held is not None:
                 m.held.nodes.append((self.node_of.copy(), since))
             return [self.estimate(scan.stamp_ns, False, False)]
@@ -331,12 +330,13 @@ class RBPF:
         if not first and len(beams.hit_xy) > 0:
             m.updates += 1
             field_ = self._field(self.poses, beams)
-            predicted = self._predicted()
+            since = self._since_update()
+            predicted = compose(self.update_poses, since)  # the motion prior's mean
             matched, score, judged = self._climb(
                 field_, self.poses, beams, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
             if cfg.fuse_motion_prior:
-                matched = self._fuse_prior(field_, matched, beams, predicted)
+                matched = self._fuse_prior(field_, matched, beams, predicted, since)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
                 # correction's ellipse (moved by the odometry since), and weighted
@@ -447,11 +447,12 @@ class RBPF:
         return [self.estimate(event.stamp_ns, False, False, corrected=True)]
 
     # ----------------------------------------------------------------- helpers
-    def _check_odometry(self, between: FloatArray, scan: LaserScan) -> FloatArray:
+    def _check_odometry(self, between: FloatArray, since: FloatArray, scan: LaserScan
+                        ) -> FloatArray:
         """Poses at a scan between full updates: odometry, scan-corrected if far apart.
 
         ``between`` (N, 3) is every particle's pose at the last full update moved by
-        the odometry since (GMapping's map->odom correction). GMapping skips such
+        the odometry since (``since``; GMapping's map->odom correction). GMapping skips such
         scans because they nearly repeat the previous one; that holds when scans
         come much closer together than ``linear_update`` / ``angular_update``. When
         this scan is at least ``BETWEEN_MATCH_FRACTION`` of either away from the
@@ -472,7 +473,7 @@ class RBPF:
             field_ = self._refine_field(field_)  # no weight here: only the pose counts
         matched, score = optimize(field_, between, beams, cfg)
         if cfg.fuse_motion_prior:
-            matched = self._fuse_prior(field_, matched, beams, between)
+            matched = self._fuse_prior(field_, matched, beams, between, since)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
@@ -518,21 +519,18 @@ class RBPF:
         refined, _ = optimize(self._refine_field(field_), matched, beams, fine)
         return refined, score, matched
 
-    def _predicted(self) -> FloatArray:
-        """Every particle's pose at the last full update moved by the odometry since:
-        the mean of its motion prior."""
+    def _since_update(self) -> FloatArray:
+        """The odometry since the last full update (or correction), in its frame."""
         m = self.memory
         assert m.update_odom is not None and m.last_odom is not None
-        return compose(self.update_poses, relative_motion(m.update_odom, m.last_odom))
+        return relative_motion(m.update_odom, m.last_odom)
 
     def _fuse_prior(self, field_: KernelField, matched: FloatArray, beams: Beams,
-                    predicted: FloatArray) -> FloatArray:
+                    predicted: FloatArray, since: FloatArray) -> FloatArray:
         """``matched`` fused with the motion prior N(predicted, the motion model's
-        sigma for the odometry since the last full update)."""
-        m, cfg = self.memory, self.config
-        assert m.update_odom is not None and m.last_odom is not None
-        sigma = motion_sigma(relative_motion(m.update_odom, m.last_odom), cfg.srr, cfg.srt,
-                             cfg.str, cfg.stt)
+        sigma for the odometry ``since`` the last full update)."""
+        cfg = self.config
+        sigma = motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)
         return fuse_motion_prior(field_, matched, predicted,
                                  np.broadcast_to(sigma[:2], (len(matched), 2)), beams,
                                  cfg.delta)

@@ -365,8 +365,8 @@ def fuse_motion_prior(field: KernelField, matched: FloatArray, predicted: FloatA
         stencil[:, 1 + 2 * k, :2] += step * axes[:, k]
         stencil[:, 2 + 2 * k, :2] -= step * axes[:, k]
     everyone = np.arange(n, dtype=np.int64)
-    _, ll = field.without_free_test().evaluate(everyone, stencil, Beams(beams.hit_xy),
-                                               with_likelihood=True)
+    # Beams without free points: the likelihood without the free-cell test.
+    _, ll = field.evaluate(everyone, stencil, Beams(beams.hit_xy), with_likelihood=True)
     assert ll is not None
     centre, plus, minus = ll[:, 0:1], ll[:, 1::2], ll[:, 2::2]
     # (N, 2) precision along each axis; none where the scan does not curve down.
