@@ -53,13 +53,16 @@ def test_along_a_corridor_the_odometry_decides_and_across_it_the_scan() -> None:
     agreed = _fuse(slam, beams, truth, truth)
     aside = _fuse(slam, beams, truth, truth + np.array([0.0, 0.15, 0.0]))
     assert abs(aside[1] - agreed[1]) < 0.01
-    assert abs(agreed[1]) <= slam.config.delta  # the parabola's vertex: within a cell
+    # The parabola's vertex across the corridor (the walls lie on cell edges): 2.5 cm
+    # from the match. (Not "within a cell": the vertex is clipped to that, so it could
+    # not fail.)
+    assert abs(agreed[1]) < 0.03
 
 
 def test_in_a_room_the_scan_keeps_its_match() -> None:
     """Where the scan pins both axes (a room with a box in it), a prediction 0.2 m off
     moves the fused pose by under a centimetre from where a prediction at the match
-    puts it, and that is within a cell of the match."""
+    puts it, and that is within a centimetre of the truth."""
     room = World((wall(-3.0, -2.0, 3.0, -2.0), wall(3.0, -2.0, 3.0, 2.0),
                   wall(3.0, 2.0, -3.0, 2.0), wall(-3.0, 2.0, -3.0, -2.0),
                   box(1.0, 0.5, 1.4, 0.9)), "room")
@@ -68,12 +71,13 @@ def test_in_a_room_the_scan_keeps_its_match() -> None:
     agreed = _fuse(slam, beams, truth, truth)
     off = _fuse(slam, beams, truth, truth + np.array([0.2, -0.2, 0.0]))
     assert np.hypot(*(off[:2] - agreed[:2])) < 0.01
-    assert np.hypot(*(agreed[:2] - truth[:2])) <= slam.config.delta
+    assert np.hypot(*(agreed[:2] - truth[:2])) < 0.01
 
 
 def _matched_after_one_move(climb_from_odometry: bool) -> np.ndarray:
-    """Every particle's pose after a full update 0.6 m on in the arena, with exact
-    odometry: the motion model's draw is GMapping's (0.06 m, 0.12 rad here)."""
+    """Every particle's distance from the pose after a full update 1.08 m on in the
+    arena, with exact odometry (metres, plus 5 m per radian of heading error): the
+    motion model's draw is GMapping's, sigma 0.11 m and 0.25 rad here."""
     world = arena().world
     p0, p1 = np.array([4.0, 2.5, 0.3]), np.array([5.0, 2.9, 0.45])
     cfg = SlamConfig(particles=30, climb_from_odometry=climb_from_odometry,
@@ -88,9 +92,9 @@ def _matched_after_one_move(climb_from_odometry: bool) -> np.ndarray:
 
 
 def test_the_climb_from_the_odometry_catches_draws_outside_the_capture_range() -> None:
-    """Drawn 0.12 rad off, some climbs end on a local maximum; started from the
-    odometry's prediction too, every particle ends within a few centimetres (and a
-    fraction of a degree) of the pose."""
+    """Drawn that far off, a third of the climbs end on a local maximum (10 of 30
+    more than 0.1 off); started from the odometry's prediction too, every particle
+    ends within 6 cm (or a fraction of a degree) of the pose."""
     drawn_only = _matched_after_one_move(False)
     both = _matched_after_one_move(True)
     assert np.count_nonzero(drawn_only > 0.1) >= 5
