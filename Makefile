@@ -12,11 +12,14 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# After installing, the SLAM kernels are compiled once into numba's cache.
 setup: $(BIN)/python
 	$(BIN)/pip install --quiet -e .
+	$(BIN)/python -m agents.robot.precompile
 
 setup-dev: $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/python -m agents.robot.precompile
 
 launch: setup
 	$(BIN)/jisa launch

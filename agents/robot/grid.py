@@ -18,17 +18,19 @@ between particles:
   write it at once the first keeps it;
 - growing the grid only pads the tile tables with the empty tile.
 
-Scan matching and map updates still index every particle's map in one numpy
-gather/scatter: cell ``(row, col)`` of particle ``p`` is pool cell
+Scan matching and map updates index every particle's map the same way: cell
+``(row, col)`` of particle ``p`` is pool cell
 ``table[p, row >> s, col >> s] * T * T + (row & (T - 1)) * T + (col & (T - 1))``
 (tile-grid coordinates, see ``ParticleMaps``).
 
-Ray casting (``trace_rays``) enumerates the cells of every beam at once with an
-integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
+Ray casting (``trace_rays``, compiled in ``ray_kernel``) walks the cells of every
+beam with an integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
 ``start + floor(t * d / n + 1/2)``), the same cells a Bresenham traversal visits.
 A scan changes each cell at most once: hit cells get ``+l_occ``, cells only
-traversed get ``+l_free`` (both clamped to ``[l_min, l_max]``). The loop over the
-kernel offsets in ``_refresh_field`` runs over the (2k+1)^2 offsets, not cells.
+traversed get ``+l_free`` (both clamped to ``[l_min, l_max]``). Copy on write, the
+kernel field and the mean hit positions stay numpy (they touch far fewer cells).
+The loop over the kernel offsets in ``_refresh_field`` runs over the (2k+1)^2
+offsets, not cells.
 
 Row index = y, column index = x; cell ``(row, col)`` covers
 ``[x0 + col*delta, x0 + (col+1)*delta) x [y0 + row*delta, ...)``.
@@ -39,10 +41,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from agents.robot.ray_kernel import touch_tiles, trace, traced_cells, update_cells
 
 IntArray = NDArray[np.int64]
 #: Cell and tile indices: int64, or int32 where the arithmetic is known to fit.
@@ -117,20 +121,13 @@ def trace_rays(start: IntArray, end: IntArray, labels: Index | None = None,
     cell, in ray order; ``ray`` says which ray a cell belongs to (``labels[ray]`` when
     ``labels`` is given). ``cols`` and ``rows`` have type ``dtype``.
     """
-    d = end - start
-    n = np.maximum(np.abs(d[:, 0]), np.abs(d[:, 1]))
-    total = int(n.sum())
-    ray = cast(Index, np.repeat(np.arange(len(n), dtype=np.int64) if labels is None
-                                else labels, n))
-    first = np.cumsum(n) - n
-    t = (np.arange(total, dtype=np.int64) - np.repeat(first, n)).astype(np.float64)
-    safe = np.maximum(n, 1).astype(np.float64)
-    # floor(start + 1/2 + t*d/n): rounds halves up like the integer DDA would.
-    sc = np.repeat(start[:, 0] + 0.5, n)
-    sr = np.repeat(start[:, 1] + 0.5, n)
-    cols: Index = np.floor(sc + t * np.repeat(d[:, 0] / safe, n)).astype(dtype)
-    rows: Index = np.floor(sr + t * np.repeat(d[:, 1] / safe, n)).astype(dtype)
-    return cols, rows, ray
+    start = np.ascontiguousarray(start, dtype=np.int64).reshape(-1, 2)
+    end = np.ascontiguousarray(end, dtype=np.int64).reshape(-1, 2)
+    lab = np.arange(len(start), dtype=np.int64) if labels is None else np.ascontiguousarray(
+        labels, dtype=np.int64)
+    cols, rows, ray = trace(start, end, lab)
+    out_ray: Index = ray if labels is None else ray.astype(np.asarray(labels).dtype, copy=False)
+    return cols.astype(dtype, copy=False), rows.astype(dtype, copy=False), out_ray
 
 
 # Tiles: TILE_SHIFT = 5 means 32 x 32 cells per tile.
@@ -444,39 +441,39 @@ class ParticleMaps:
         All cells must lie inside the grid (call ``ensure_contains`` first).
         """
         n, b = is_hit.shape
-        starts = np.repeat(cell_start, b, axis=0)
-        ends = cell_end.reshape(-1, 2)
+        starts = np.ascontiguousarray(np.repeat(cell_start, b, axis=0), dtype=np.int64)
+        ends = np.ascontiguousarray(cell_end.reshape(-1, 2), dtype=np.int64)
         end_part = np.repeat(np.arange(n, dtype=np.int32), b)
+        labels = end_part.astype(np.int64)
+        geo = np.array([self.row_off, self.col_off, self.tile_shift, self.tile_rows,
+                        self.tile_cols], dtype=np.int64)
         # Cells in int32 (the tile grid and the pool stay below 2**31, see _alloc).
-        cols, rows, part = trace_rays(starts, ends, end_part, np.int32)
-        rows += self.row_off
-        cols += self.col_off
         erows = (ends[:, 1] + self.row_off).astype(np.int32)
         ecols = (ends[:, 0] + self.col_off).astype(np.int32)
-        free_keys = self._tile_keys(part, rows, cols)
-        end_keys = self._tile_keys(end_part, erows, ecols)
         # Copy on write: every tile this scan writes becomes private first.
         touched = np.zeros(self.table.size, dtype=bool)
-        touched[free_keys] = True
-        touched[end_keys] = True
+        touch_tiles(starts, ends, labels, geo, touched)
         self._unshare(np.flatnonzero(touched))
         table = self.table.reshape(-1)
-        trace_idx = self._pool_index(np.take(table, free_keys), rows, cols)
-        end_idx = self._pool_index(np.take(table, end_keys), erows, ecols)
+        part, rows, cols, trace_idx = traced_cells(starts, ends, labels, geo, table)
+        end_keys = self._tile_keys(end_part, erows, ecols)
+        end_idx: IntArray = np.asarray(
+            self._pool_index(np.take(table, end_keys).astype(np.int64), erows, ecols),
+            dtype=np.int64)
         # The end cell of a max-range beam is free space too.
         miss = ~is_hit.reshape(-1)
         free_idx = np.concatenate([trace_idx, end_idx[miss]])
         hit_idx = end_idx[~miss]
         lo, hi = round(l_min * LOGODDS_SCALE), round(l_max * LOGODDS_SCALE)
-        flat = self.data.reshape(-1)
-        before_free = np.take(flat, free_idx)
-        before_hit = np.take(flat, hit_idx)
-        # Fancy-index assignment writes a duplicated index once: one update per scan;
-        # hits are written last, so a cell both traversed and hit counts as a hit.
-        new_free = np.clip(before_free.astype(np.int32) + round(l_free * LOGODDS_SCALE), lo, hi)
-        new_hit = np.clip(before_hit.astype(np.int32) + round(l_occ * LOGODDS_SCALE), lo, hi)
-        flat[free_idx] = new_free
-        flat[hit_idx] = new_hit
+        # One update per cell per scan; hits are written last, so a cell both traversed
+        # and hit counts as a hit (ray_kernel.update_cells). A hit only raises a cell,
+        # so ``gained`` is exact. A free update only lowers a cell; ``lost`` may also
+        # flag a cell that a hit raised again (then its neighbours are recomputed for
+        # nothing, still correctly).
+        gained, lost = update_cells(self.data.reshape(-1), free_idx, hit_idx,
+                                       round(l_free * LOGODDS_SCALE),
+                                       round(l_occ * LOGODDS_SCALE), lo, hi,
+                                       self.occ_threshold)
         if end_xy is not None and len(hit_idx):
             g = self.geometry
             pts = end_xy.reshape(-1, 2)[~miss]
@@ -485,13 +482,6 @@ class ParticleMaps:
                               (pts[:, 1] - g.y0) / g.delta - cells[:, 1]], axis=1)
             self._add_hits(hit_idx, np.clip(np.floor(level * MEAN_LEVELS), 0,
                                             MEAN_LEVELS - 1).astype(np.int32))
-        # Occupancy flips. A hit only raises a cell and hits are written last, so
-        # ``new_hit`` is the final value of a hit cell: ``gained`` is exact. A free
-        # update only lowers a cell; ``lost`` may also flag a cell that a hit raised
-        # again (then its neighbours are recomputed for nothing, still correctly).
-        thr = self.occ_threshold
-        gained = (new_hit > thr) & ~(before_hit > thr)
-        lost = (before_free > thr) & ~(new_free > thr)
         if gained.any():
             hp, hr, hc = end_part[~miss], erows[~miss], ecols[~miss]
             self._field_gain(hp[gained], hr[gained], hc[gained])

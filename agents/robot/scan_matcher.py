@@ -43,8 +43,11 @@ and ``d`` is measured to the mean hit position of that occupied cell
 
 Optimisation (``ScanMatcher::optimize``): hill climbing over the six moves
 +-lstep in x, y and +-astep in theta; when no move improves the score the steps
-are halved, up to ``iterations`` times. All particles climb in lock step; a
-particle that has converged drops out of the batch.
+are halved, up to ``iterations`` times. Each particle climbs on its own.
+
+The per-beam arithmetic and the climb run compiled (``match_kernel``, numba), the
+particles shared among one thread per core; this module decides what is scored
+(which beams, which free-cell test, which poses) and the kernels evaluate it.
 """
 
 from __future__ import annotations
@@ -55,23 +58,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.robot.config import SlamConfig
-from agents.robot.grid import MEAN_LEVELS, GridGeometry, ParticleMaps
+from agents.robot.grid import GridGeometry, ParticleMaps
+from agents.robot.match_kernel import (
+    FREE_LIKELIHOOD,
+    FREE_NONE,
+    FREE_SCORE,
+    FREE_SYMMETRIC,
+    Maps,
+    by_rows,
+    climb,
+    evaluate_poses,
+)
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
 FREE_CELL_RATIO = float(np.sqrt(2.0))
 
-# Packed mean hit position (see grid.MEAN_LEVELS) -> position in the cell, in cells.
-_PACKED = np.arange(65536)
-_MEAN_X = ((_PACKED >> 8) + 0.5) / MEAN_LEVELS
-_MEAN_Y = ((_PACKED & 0xFF) + 0.5) / MEAN_LEVELS
-
 # Bit length of a 9-bit kernel mask (ParticleMaps.nmask): the code of its nearest cell.
 _BIT_LENGTH = np.array([int(m).bit_length() for m in range(512)], dtype=np.uint8)
 
-_MOVES = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
-)
 
 
 @dataclass(frozen=True)
@@ -122,18 +127,26 @@ class KernelField:
         (the maps must keep the kernel mask)."""
         return replace(self, climb_free_test=True, symmetric=True)
 
-    def rotate(self, theta: FloatArray, beams: Beams) -> Rotated:
-        """The beams turned by headings ``theta`` (P, K), in cell units: (P, K, B) each."""
-        d = self.maps.geometry.delta
-        c, s = np.cos(theta)[..., None], np.sin(theta)[..., None]
-        px, py = beams.hit_xy[:, 0] / d, beams.hit_xy[:, 1] / d
-        return Rotated(c * px - s * py, s * px + c * py)
+    def mode(self, with_likelihood: bool, beams: Beams) -> int:
+        """How the free points enter (``match_kernel.FREE_*``): in the climb's score
+        only with ``climb_free_test``, in the likelihood always (when the beams have
+        them)."""
+        if beams.free_xy is None or not (with_likelihood or self.climb_free_test):
+            return FREE_NONE
+        if self.symmetric:
+            return FREE_SYMMETRIC
+        return FREE_SCORE if self.climb_free_test else FREE_LIKELIHOOD
 
-    def translation(self, poses: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Positions (..., 3) in cell units from the grid origin, shaped (..., 1)."""
-        g = self.maps.geometry
-        return ((poses[..., 0] - g.x0) / g.delta)[..., None], (
-            (poses[..., 1] - g.y0) / g.delta)[..., None]
+    def arrays(self, mode: int) -> Maps:
+        """The maps' flat arrays and constants the kernels read, in their order."""
+        maps = self.maps
+        g: GridGeometry = maps.geometry
+        field = maps.nmask if mode == FREE_SYMMETRIC else maps.field
+        ints = np.array([maps.tile_shift, maps.tile_mask, maps.tile_rows, maps.tile_cols,
+                         maps.row_off, maps.col_off, maps.occupied_code], dtype=np.int64)
+        floats = np.array([g.x0, g.y0, g.delta, self.sigma, self.lsigma, NULL_LIKELIHOOD])
+        return (maps.table.reshape(-1), field.reshape(-1), maps.mean.reshape(-1),
+                maps.offset_row, maps.offset_col, _BIT_LENGTH, ints, floats)
 
     def evaluate(self, particles: NDArray[np.int64], poses: FloatArray, beams: Beams,
                  with_likelihood: bool = False) -> tuple[FloatArray, FloatArray | None]:
@@ -142,191 +155,41 @@ class KernelField:
         ``d`` is the distance from the beam's (continuous) end point to the mean hit
         position of the nearest occupied cell of the kernel.
         """
-        r = self.rotate(poses[..., 2], beams)
-        tx, ty = self.translation(poses)
-        free = None
-        if (with_likelihood or self.climb_free_test) and beams.free_xy is not None:
-            f = self.rotate(poses[..., 2], Beams(beams.free_xy))
-            free = (f.hit_u + tx, f.hit_v + ty)
-        return self.score_points(particles, r.hit_u + tx, r.hit_v + ty, with_likelihood, free)
-
-    def score_points(self, particles: NDArray[np.int64], hit_u: FloatArray, hit_v: FloatArray,
-                     with_likelihood: bool = False,
-                     free: tuple[FloatArray, FloatArray] | None = None,
-                     ) -> tuple[FloatArray, FloatArray | None]:
-        """Score of beam end points (P, C, B) given in cell units (consumed in place)."""
-        maps = self.maps
-        g: GridGeometry = maps.geometry
-        sh, mask = maps.tile_shift, maps.tile_mask
-        tile_rows, tile_cols = maps.tile_rows, maps.tile_cols
-        base = (particles.astype(np.int32) * tile_rows).reshape(
-            (-1,) + (1,) * (hit_u.ndim - 1))
-        table = maps.table.reshape(-1)
-        symmetric = self.symmetric and free is not None
-        field = (maps.nmask if symmetric else maps.field).reshape(-1)
-
-        def lookup(u: FloatArray, v: FloatArray) -> tuple[
-                FloatArray, FloatArray, NDArray[np.uint8] | NDArray[np.uint16],
-                NDArray[np.int32], NDArray[np.int32], NDArray[np.int32], NDArray[np.int32]]:
-            """Fractional position in the cell, field code (the kernel mask when
-            symmetric), tile row/col, row/col in it."""
-            cu, cv = np.floor(u), np.floor(v)
-            # Tile-grid cell; a clipped tile position outside the map is the empty tile
-            # (ParticleMaps keeps a ring of it), so no inside test is needed. int32 is
-            # enough (ParticleMaps caps its pool below 2**31 cells) and halves the traffic.
-            col = cu.astype(np.int32)
-            col += maps.col_off
-            row = cv.astype(np.int32)
-            row += maps.row_off
-            trow = np.clip(row >> sh, 0, tile_rows - 1)
-            tcol = np.clip(col >> sh, 0, tile_cols - 1)
-            row &= mask
-            col &= mask
-            key = base + trow
-            key *= tile_cols
-            key += tcol
-            idx = np.take(table, key)
-            idx <<= 2 * sh
-            idx |= row << sh
-            idx |= col
-            code = np.take(field, idx)
-            u -= cu
-            v -= cv
-            return u, v, code, trow, tcol, row, col
-
-        fu, fv, code, trow, tcol, lrow, lcol = lookup(hit_u, hit_v)
-        free_ok = None
-        if symmetric:
-            assert free is not None
-            # Kernel cells occupied around the end point whose counterpart around the
-            # free point is not occupied; the nearest of them.
-            code = np.take(_BIT_LENGTH, code & ~lookup(free[0], free[1])[2])
-        elif free is not None:
-            free_ok = lookup(free[0], free[1])[2] != maps.occupied_code
-            if self.climb_free_test:
-                code *= free_ok  # the test in the score and the likelihood alike
-        # np.take on 1-D tables: much cheaper than fancy indexing a (codes, 2) table.
-        off_r = np.take(maps.offset_row, code)
-        off_c = np.take(maps.offset_col, code)
-        # The occupied cell's mean hit position. The field only names occupied cells of
-        # the same particle inside the grid (possibly in the next tile: carry the local
-        # row/col over), and code 0 reads offset (0, 0): the index is valid.
-        lrow += off_r
-        lcol += off_c
-        trow += lrow >> sh
-        tcol += lcol >> sh
-        lrow &= mask
-        lcol &= mask
-        trow += base
-        trow *= tile_cols
-        trow += tcol
-        idx = np.take(table, trow)
-        idx <<= 2 * sh
-        idx |= lrow << sh
-        idx |= lcol
-        packed = np.take(maps.mean.reshape(-1), idx)
-        mx, my = np.take(_MEAN_X, packed), np.take(_MEAN_Y, packed)
-        d2 = ((fu - mx - off_c) ** 2 + (fv - my - off_r) ** 2) * (g.delta * g.delta)
-        # Multiplying by the mask equals np.where(found, x, 0) here (x is finite) and is
-        # several times cheaper.
-        found = code > 0
-        score = (np.exp(-d2 / self.sigma) * found).sum(axis=-1)
-        if not with_likelihood:
-            return score, None
-        if free_ok is not None and not self.climb_free_test:
-            found &= free_ok
-        ll = ((-d2 / self.lsigma) * found + (~found) * (NULL_LIKELIHOOD / self.lsigma)).sum(
-            axis=-1)
-        return score, ll
+        shape = poses.shape[:-1]
+        rows = np.ascontiguousarray(poses.reshape(-1, 3), dtype=np.float64)
+        owner = np.ascontiguousarray(np.broadcast_to(
+            np.asarray(particles, dtype=np.int64).reshape((-1,) + (1,) * (len(shape) - 1)),
+            shape).reshape(-1))
+        mode = self.mode(with_likelihood, beams)
+        score, ll = by_rows(evaluate_poses, rows, owner, *_points(self, beams, mode), mode,
+                            with_likelihood, self.arrays(mode))
+        return score.reshape(shape), ll.reshape(shape) if with_likelihood else None
 
 
-@dataclass
-class Rotated:
-    """Beam end points turned by some headings, in cells."""
-
-    hit_u: FloatArray
-    hit_v: FloatArray
-
-    def take(self, rows: NDArray[np.int64]) -> Rotated:
-        return Rotated(self.hit_u[rows], self.hit_v[rows])
-
-
-def _candidate_points(same: Rotated, turned: Rotated, tx: FloatArray, ty: FloatArray,
-                      ) -> tuple[FloatArray, FloatArray]:
-    """End points of the six moves: the four shifts keep the heading (``same``)."""
-    out = []
-    for a, b, t in ((same.hit_u, turned.hit_u, tx), (same.hit_v, turned.hit_v, ty)):
-        pts = np.empty((a.shape[0], 6, a.shape[2]))
-        np.add(a, t[:, :4], out=pts[:, :4])
-        np.add(b, t[:, 4:], out=pts[:, 4:])
-        out.append(pts)
-    return out[0], out[1]
+def _points(field: KernelField, beams: Beams, mode: int) -> tuple[FloatArray, FloatArray]:
+    """The end and free points as the kernels take them: in cells (no free points: a
+    placeholder)."""
+    d = field.maps.geometry.delta
+    hit = np.ascontiguousarray(beams.hit_xy / d, dtype=np.float64)
+    if mode == FREE_NONE or beams.free_xy is None:
+        return hit, np.zeros((0, 2))
+    return hit, np.ascontiguousarray(beams.free_xy / d, dtype=np.float64)
 
 
 def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
              particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:
     """Hill-climb poses (N, 3) of ``particles`` (default: all, in order).
 
-    Returns (best poses, best scores). The four shift moves keep a particle's heading,
-    so the beams turned by the current heading are kept between iterations and only
-    the two turn moves are rotated anew (the same arithmetic as ``evaluate``).
+    Returns (best poses, best scores). Each pose climbs on its own
+    (``match_kernel.climb``), the particles in parallel.
     """
     n = poses.shape[0]
-    everyone = np.arange(n, dtype=np.int64) if particles is None else particles
-    current = poses.copy()
-    rot = field.rotate(current[:, None, 2], beams)
-    tx, ty = field.translation(current[:, None, :])
-    # With the free-cell test in the score the free points climb along (same moves).
-    free_beams = Beams(beams.free_xy) if (
-        field.climb_free_test and beams.free_xy is not None) else None
-    rot_free = None if free_beams is None else field.rotate(current[:, None, 2], free_beams)
-    current_score, _ = field.score_points(
-        everyone, rot.hit_u + tx, rot.hit_v + ty,
-        free=None if rot_free is None else (rot_free.hit_u + tx, rot_free.hit_v + ty))
-    current_score = current_score[:, 0]
-    best_score = np.full(n, -np.inf)
-    ldelta = np.full(n, cfg.lstep)
-    adelta = np.full(n, cfg.astep)
-    refinement = np.zeros(n, dtype=np.int64)
-    active = np.ones(n, dtype=bool)
-    while active.any():
-        a = np.flatnonzero(active)
-        stalled = best_score[a] >= current_score[a]
-        refinement[a[stalled]] += 1
-        ldelta[a[stalled]] *= 0.5
-        adelta[a[stalled]] *= 0.5
-        best_score[a] = current_score[a]
-        step = np.stack([ldelta[a], ldelta[a], adelta[a]], axis=1)
-        candidates = current[a][:, None, :] + _MOVES[None, :, :] * step[:, None, :]
-        turned = field.rotate(candidates[:, 4:, 2], beams)
-        tx, ty = field.translation(candidates)
-        turned_free = None
-        free = None
-        if free_beams is not None and rot_free is not None:
-            turned_free = field.rotate(candidates[:, 4:, 2], free_beams)
-            free = _candidate_points(rot_free.take(a), turned_free, tx, ty)
-        scores, _ = field.score_points(everyone[a], *_candidate_points(
-            rot.take(a), turned, tx, ty), free=free)
-        pick = np.argmax(scores, axis=1)
-        top = scores[np.arange(len(a)), pick]
-        better = top > current_score[a]
-        current[a[better]] = candidates[np.flatnonzero(better), pick[better]]
-        current_score[a[better]] = top[better]
-        # A particle that took a turn move now has that move's rotated beams.
-        took = np.flatnonzero(better & (pick >= 4))
-        if len(took):
-            src = turned.take(took)
-            k = pick[took] - 4
-            for name in ("hit_u", "hit_v"):
-                getattr(rot, name)[a[took], 0] = getattr(src, name)[np.arange(len(took)), k]
-            if rot_free is not None and turned_free is not None:
-                src = turned_free.take(took)
-                for name in ("hit_u", "hit_v"):
-                    getattr(rot_free, name)[a[took], 0] = getattr(src, name)[
-                        np.arange(len(took)), k]
-        active[a] = (current_score[a] > best_score[a]) | (refinement[a] < cfg.iterations)
-    current[:, 2] = (current[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return current, current_score
+    everyone = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
+        particles, dtype=np.int64)
+    mode = field.mode(False, beams)
+    return by_rows(climb, np.ascontiguousarray(poses, dtype=np.float64), everyone,
+                   *_points(field, beams, mode), mode, float(cfg.lstep), float(cfg.astep),
+                   int(cfg.iterations), field.arrays(mode))
 
 
 def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[FloatArray,

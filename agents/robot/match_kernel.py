@@ -1,0 +1,284 @@
+"""Compiled inner loops of the scan matcher (numba): the score of a pose and the climb.
+
+The scan matcher's hot path is a gather per beam, per candidate pose, per particle,
+into the particles' tiled maps (``grid.ParticleMaps``): a chain of about forty numpy
+operations on (particles, 6 moves, beams) arrays per climb step, every one a pass
+over memory. Here the same arithmetic runs one beam at a time in compiled code, and
+each particle's climb runs on its own (no lock step, no temporaries), particles in
+parallel over the cores (each one's climb depends on nothing but its own map, so the
+result does not depend on the number of threads).
+
+What is computed is described in ``scan_matcher``; this module only evaluates it.
+The kernels release the GIL; ``by_rows`` runs one on interleaved shares of the rows
+in a pool of threads, one per core (``JISA_MATCH_THREADS`` overrides).
+
+The arithmetic follows that description operation for operation; only the order
+of the sum over beams, and the exponential's last bit, may differ from a numpy
+evaluation of the same formulas.
+
+Free-cell test modes (``FREE_*``): how the point ``sqrt(2)`` cells before a beam's
+end enters. ``FREE_NONE``: not at all. ``FREE_SCORE``: a beam whose free point is in
+an occupied cell finds nothing (score and likelihood). ``FREE_LIKELIHOOD``: only the
+likelihood applies that test. ``FREE_SYMMETRIC``: GMapping's per-offset test (the
+kernel masks of the end and the free point, ``ParticleMaps.nmask``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from agents.robot.grid import MEAN_LEVELS
+
+FREE_NONE = 0
+FREE_SCORE = 1
+FREE_LIKELIHOOD = 2
+FREE_SYMMETRIC = 3
+
+FloatArray = NDArray[np.float64]
+#: The maps as the kernels read them (``scan_matcher.KernelField.arrays``): flat tile
+#: table, flat field (or kernel masks), flat packed means, the offset of each code
+#: (rows, cols), the code of each kernel mask, and the constants ``ints`` (tile shift,
+#: tile mask, tile rows, tile cols, row offset, col offset, occupied code) and
+#: ``floats`` (x0, y0, cell size, sigma, lsigma, null likelihood).
+Maps = tuple[NDArray[np.int32], NDArray[np.generic], NDArray[np.uint16], NDArray[np.int32],
+             NDArray[np.int32], NDArray[np.uint8], NDArray[np.int64], FloatArray]
+
+
+@njit(cache=True, nogil=True)
+def _code_at(u: float, v: float, base: int, field: NDArray[np.generic],
+             table: NDArray[np.int32], ints: NDArray[np.int64]) -> tuple[int, int, int, int,
+                                                                        int, float, float]:
+    """Field code at point (u, v) (cells) of the particle whose table rows start at
+    ``base``: (code, tile row, tile col, row and col in the tile, fraction u, v)."""
+    sh, mask, tile_rows, tile_cols = ints[0], ints[1], ints[2], ints[3]
+    cu, cv = math.floor(u), math.floor(v)
+    col = cu + ints[5]
+    row = cv + ints[4]
+    # A clipped tile position outside the map is the empty tile (ParticleMaps keeps
+    # a ring of it): no inside test is needed.
+    trow = min(max(row >> sh, 0), tile_rows - 1)
+    tcol = min(max(col >> sh, 0), tile_cols - 1)
+    row &= mask
+    col &= mask
+    tile = int(table[(base + trow) * tile_cols + tcol])
+    code = int(field[(tile << (2 * sh)) | (row << sh) | col])
+    return code, trow, tcol, row, col, u - cu, v - cv
+
+
+@njit(cache=True, nogil=True)
+def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: float,
+           ty: float, particle: int, mode: int, want_ll: bool, maps: Maps,
+           ) -> tuple[float, float]:
+    """(score, log-likelihood) of beams already turned to the pose's heading (``hu``,
+    ``hv``; free points ``qu``, ``qv``; cells) and moved by (``tx``, ``ty``) cells."""
+    table, field, mean, offset_row, offset_col, bit_length, ints, floats = maps
+    sh, mask, tile_rows, tile_cols, occupied = ints[0], ints[1], ints[2], ints[3], ints[6]
+    d, sigma, lsigma, null = floats[2], floats[3], floats[4], floats[5]
+    base = particle * tile_rows
+    score = 0.0
+    ll = 0.0
+    for b in range(hu.shape[0]):
+        code, trow, tcol, lrow, lcol, fu, fv = _code_at(hu[b] + tx, hv[b] + ty, base, field,
+                                                        table, ints)
+        free_ok = True
+        if mode != FREE_NONE:
+            fcode = _code_at(qu[b] + tx, qv[b] + ty, base, field, table, ints)[0]
+            if mode == FREE_SYMMETRIC:
+                code = int(bit_length[code & ~fcode & 0x1FF])
+            else:
+                free_ok = fcode != occupied
+                if mode == FREE_SCORE and not free_ok:
+                    code = 0
+        if code == 0:
+            if want_ll:
+                ll += null / lsigma
+            continue
+        # The occupied cell's mean hit position: the field only names occupied cells of
+        # the same particle inside the grid (possibly in the next tile: carry over).
+        off_r, off_c = int(offset_row[code]), int(offset_col[code])
+        lrow += off_r
+        lcol += off_c
+        trow += lrow >> sh
+        tcol += lcol >> sh
+        lrow &= mask
+        lcol &= mask
+        tile = int(table[(base + trow) * tile_cols + tcol])
+        packed = int(mean[(tile << (2 * sh)) | (lrow << sh) | lcol])
+        ex = fu - ((packed >> 8) + 0.5) / MEAN_LEVELS - off_c
+        ey = fv - ((packed & 0xFF) + 0.5) / MEAN_LEVELS - off_r
+        d2 = (ex * ex + ey * ey) * (d * d)
+        score += math.exp(-d2 / sigma)
+        if want_ll:
+            if mode == FREE_LIKELIHOOD and not free_ok:
+                ll += null / lsigma
+            else:
+                ll += -d2 / lsigma
+    return score, ll
+
+
+@njit(cache=True, nogil=True)
+def _turn(th: float, pu: FloatArray, pv: FloatArray, ou: FloatArray, ov: FloatArray) -> None:
+    """``(ou, ov)`` = points ``(pu, pv)`` turned by ``th``."""
+    c, s = math.cos(th), math.sin(th)
+    for b in range(pu.shape[0]):
+        ou[b] = c * pu[b] - s * pv[b]
+        ov[b] = s * pu[b] + c * pv[b]
+
+
+@njit(cache=True, nogil=True)
+def _shift(x: float, y: float, floats: FloatArray) -> tuple[float, float]:
+    """World position -> cells from the grid's corner."""
+    return (x - floats[0]) / floats[2], (y - floats[1]) / floats[2]
+
+
+@njit(cache=True, nogil=True)
+def evaluate_poses(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray,
+                   free: FloatArray, mode: int, want_ll: bool, maps: Maps,
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Score and log-likelihood of poses (R, 3), row ``r`` in map ``particles[r]``;
+    ``hit``/``free`` (B, 2) beam end and free points in the sensor frame, in cells."""
+    n, nb = poses.shape[0], hit.shape[0]
+    nf = free.shape[0]
+    score = np.empty(n)
+    ll = np.empty(n)
+    for r in range(n):
+        hu, hv = np.empty(nb), np.empty(nb)
+        qu, qv = np.empty(nf), np.empty(nf)
+        _turn(poses[r, 2], hit[:, 0], hit[:, 1], hu, hv)
+        _turn(poses[r, 2], free[:, 0], free[:, 1], qu, qv)
+        tx, ty = _shift(poses[r, 0], poses[r, 1], maps[7])
+        score[r], ll[r] = _score(hu, hv, qu, qv, tx, ty, particles[r], mode, want_ll, maps)
+    return score, ll
+
+
+@njit(cache=True, nogil=True)
+def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free: FloatArray,
+          mode: int, lstep: float, astep: float, iterations: int, maps: Maps,
+          ) -> tuple[FloatArray, FloatArray]:
+    """GMapping's hill climb of every row of ``poses`` (R, 3) in map ``particles[r]``.
+
+    Per row: try the six moves +-lstep in x, y and +-astep in theta; take the best
+    if it beats the current score (the first of equals, in the order +x, -x, +y, -y,
+    +theta, -theta); when none does, halve the steps, up to ``iterations`` times; stop
+    when a halving has not helped after the last one. The four shifts keep the
+    heading, so the beams turned to the current heading are kept until a turn is
+    taken. Returns (poses with wrapped headings, scores).
+    """
+    n, nb, nf = poses.shape[0], hit.shape[0], free.shape[0]
+    floats = maps[7]
+    out = poses.copy()
+    out_score = np.empty(n)
+    for r in range(n):
+        p = particles[r]
+        # Beams at the current heading, and at the two turned candidates.
+        hu, hv, qu, qv = np.empty(nb), np.empty(nb), np.empty(nf), np.empty(nf)
+        turned = np.empty((2, 4, max(nb, nf)))
+        cx, cy, ct = poses[r, 0], poses[r, 1], poses[r, 2]
+        _turn(ct, hit[:, 0], hit[:, 1], hu, hv)
+        _turn(ct, free[:, 0], free[:, 1], qu, qv)
+        tx, ty = _shift(cx, cy, floats)
+        current = _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps)[0]
+        best = -np.inf
+        ldelta, adelta = lstep, astep
+        refinement = 0
+        while True:
+            if best >= current:
+                refinement += 1
+                ldelta *= 0.5
+                adelta *= 0.5
+            best = current
+            top = -np.inf
+            pick = -1
+            for k in range(6):
+                mx, my, mt = cx, cy, ct
+                if k == 0:
+                    mx = cx + ldelta
+                elif k == 1:
+                    mx = cx - ldelta
+                elif k == 2:
+                    my = cy + ldelta
+                elif k == 3:
+                    my = cy - ldelta
+                elif k == 4:
+                    mt = ct + adelta
+                else:
+                    mt = ct - adelta
+                sx, sy = _shift(mx, my, floats)
+                if k < 4:
+                    sc = _score(hu, hv, qu, qv, sx, sy, p, mode, False, maps)[0]
+                else:
+                    t = turned[k - 4]
+                    _turn(mt, hit[:, 0], hit[:, 1], t[0, :nb], t[1, :nb])
+                    _turn(mt, free[:, 0], free[:, 1], t[2, :nf], t[3, :nf])
+                    sc = _score(t[0, :nb], t[1, :nb], t[2, :nf], t[3, :nf], sx, sy, p, mode,
+                                False, maps)[0]
+                if sc > top:
+                    top, pick = sc, k
+            if top > current:
+                current = top
+                if pick == 0:
+                    cx = cx + ldelta
+                elif pick == 1:
+                    cx = cx - ldelta
+                elif pick == 2:
+                    cy = cy + ldelta
+                elif pick == 3:
+                    cy = cy - ldelta
+                else:
+                    ct = ct + adelta if pick == 4 else ct - adelta
+                    t = turned[pick - 4]
+                    for b in range(nb):  # (a loop: slice assignment compiles slowly)
+                        hu[b], hv[b] = t[0, b], t[1, b]
+                    for b in range(nf):
+                        qu[b], qv[b] = t[2, b], t[3, b]
+            if not (current > best or refinement < iterations):
+                break
+        out[r, 0], out[r, 1] = cx, cy
+        out[r, 2] = (ct + np.pi) % (2 * np.pi) - np.pi
+        out_score[r] = current
+    return out, out_score
+
+
+THREADS_ENV = "JISA_MATCH_THREADS"
+#: Fewer rows than this per thread are not worth a hand-over.
+MIN_ROWS_PER_THREAD = 8
+_pool: ThreadPoolExecutor | None = None
+
+
+def threads() -> int:
+    """Threads the kernels run on: ``$JISA_MATCH_THREADS``, else the usable cores."""
+    override = os.environ.get(THREADS_ENV)
+    if override:
+        return max(1, int(override))
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+               else os.cpu_count() or 1)
+
+
+def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatArray,
+            particles: NDArray[np.int64], *args: Any) -> tuple[FloatArray, FloatArray]:
+    """``kernel(poses, particles, *args)`` (rows independent, two arrays out by row),
+    the rows shared out among ``threads()`` threads; the same result as one call."""
+    global _pool
+    n = poses.shape[0]
+    k = min(threads(), n // MIN_ROWS_PER_THREAD)
+    if k <= 1:
+        return kernel(poses, particles, *args)
+    if _pool is None or _pool._max_workers < k:
+        _pool = ThreadPoolExecutor(max_workers=k, thread_name_prefix="match")
+    shares = [np.arange(i, n, k) for i in range(k)]
+    jobs = [_pool.submit(kernel, np.ascontiguousarray(poses[rows]), particles[rows], *args)
+            for rows in shares]
+    parts = [job.result() for job in jobs]
+    out_a = np.empty((n, *parts[0][0].shape[1:]))
+    out_b = np.empty(n)
+    for rows, (a, b) in zip(shares, parts, strict=True):
+        out_a[rows], out_b[rows] = a, b
+    return out_a, out_b
