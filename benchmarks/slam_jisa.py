@@ -5,7 +5,8 @@ requests and the time to a complete map, side by side.
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
     python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
-    python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior  # previous round
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior  # two-stage round
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-fixed-beams   # motion-prior round
 """
 
 from __future__ import annotations
@@ -31,11 +32,14 @@ def main() -> None:
                     help="the robot's filter without the second climb (earlier rounds)")
     ap.add_argument("--no-motion-prior", action="store_true",
                     help="the robot's climb from the drawn pose only, not fused with the "
-                         "motion prior (the previous round)")
+                         "motion prior (the two-stage round)")
+    ap.add_argument("--no-fixed-beams", action="store_true",
+                    help="the robot's second climb on every beam (the motion-prior round)")
     a = ap.parse_args()
     robot = None
-    if a.single_stage or a.no_motion_prior:
-        robot = {"filter": filter_options(not a.single_stage, not a.no_motion_prior)}
+    if a.single_stage or a.no_motion_prior or a.no_fixed_beams:
+        robot = {"filter": filter_options(not a.single_stage, not a.no_motion_prior,
+                                          not a.no_fixed_beams)}
     rows = []
     for st in a.sets.split(","):
         for mode in a.modes.split(","):
@@ -43,6 +47,7 @@ def main() -> None:
                 r = run(a.world, mode, st[0], int(st[1:]), seed, robot=robot)
                 r["single_stage"] = a.single_stage
                 r["motion_prior"] = not a.no_motion_prior
+                r["fixed_beams"] = not a.no_fixed_beams
                 rows.append(r)
                 print(json.dumps({k: r[k] for k in (
                     "world", "mode", "set", "seed", "success", "robot_map_f1",

@@ -77,7 +77,12 @@ def run(
         help="start each climb from the odometry's prediction as well as from the drawn "
              "pose, and fuse the match with the motion prior where the scan leaves it "
              "flat (the default; docs/slam.md); --no-motion-prior is the filter of the "
-             "previous round")] = True,
+             "two-stage round")] = True,
+    fixed_beams: Annotated[bool, typer.Option(
+        "--fixed-beams/--no-fixed-beams",
+        help="the second climb scores only the beams that find an occupied cell where "
+             "the first one ended (the default; docs/slam.md); --no-fixed-beams scores "
+             "every beam, as the motion-prior round did")] = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -125,8 +130,8 @@ def run(
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
-                                            options=experiment.filter_options(two_stage,
-                                                                               motion_prior),
+                                            options=experiment.filter_options(
+                                                two_stage, motion_prior, fixed_beams),
                                             corrected={"auto": None, "corrected": True,
                                                        "raw": False}[log_kind])
             else:
@@ -135,7 +140,7 @@ def run(
                                                  max_scans, progress,
                                                  climb_free_test=climb_free_test,
                                                  options=experiment.filter_options(
-                                                     two_stage, motion_prior))
+                                                     two_stage, motion_prior, fixed_beams))
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)
@@ -156,7 +161,8 @@ def run(
 
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
-                 json_out: Path, two_stage: bool = True, motion_prior: bool = True) -> None:
+                 json_out: Path, two_stage: bool = True, motion_prior: bool = True,
+                 fixed_beams: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -196,8 +202,9 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                         progress.update(task, description=f"{m} {laser}{n} seed {seed}")
                         rows.append(run_slam_session(
                             world, m, laser, n, seed,
-                            robot=None if two_stage and motion_prior else {
-                                "filter": filter_options(two_stage, motion_prior)}))
+                            robot=None if two_stage and motion_prior and fixed_beams else {
+                                "filter": filter_options(two_stage, motion_prior,
+                                                         fixed_beams)}))
                         progress.advance(task)
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
@@ -247,12 +254,16 @@ def bench(
     motion_prior: Annotated[bool, typer.Option(
         "--motion-prior/--no-motion-prior",
         help="the match helped by the motion prior as `jisa slam run` has it (the "
-             "default), or the filter of the previous round, for every run")] = True,
+             "default), or the filter of the two-stage round, for every run")] = True,
+    fixed_beams: Annotated[bool, typer.Option(
+        "--fixed-beams/--no-fixed-beams",
+        help="the second climb on the beams found where the first ended, as `jisa slam "
+             "run` has it (the default), or on every beam (the motion-prior round)")] = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
-                     motion_prior)
+                     motion_prior, fixed_beams)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -280,7 +291,7 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
-    options = experiment.filter_options(two_stage, motion_prior)
+    options = experiment.filter_options(two_stage, motion_prior, fixed_beams)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

@@ -40,7 +40,7 @@ class SlamConfig:
     # on from there without the test and keep that pose (the test's pull backwards
     # removed from the pose, not from the weight); between full updates the scans are
     # matched without the test. See rbpf.RBPF._climb. On by default (docs/slam.md,
-    # "This round"): half the error on the shared office log, the same loop grid over
+    # "Two-stage round"): half the error on the shared office log, the same loop grid over
     # six seeds, 20-24% slower; False is the single-stage filter of earlier rounds.
     unbiased_refine: bool = True
     # The second climb's first steps as a fraction of lstep / astep (a power of 1/2; it
@@ -50,11 +50,17 @@ class SlamConfig:
     # The second climb (and the scans between full updates) with the symmetric
     # free-cell test instead of none.
     refine_symmetric: bool = False
+    # The second climb scores only the beams that find an occupied cell where the first
+    # one ended (correspondences fixed, as ICP fixes them): a beam that finds nothing
+    # there cannot pull the pose towards a cell it reaches only by moving. On by default
+    # (docs/slam.md, "Fixed-beam round"): the simulated loop logs close their loop in
+    # 15 of 18 runs instead of 8; False is the motion-prior round's filter.
+    refine_fixed_beams: bool = True
     # The climb also starts from the pose odometry alone predicts (the particle's pose
     # at the last full update moved by the odometry since), and the better of the two
     # matches is kept: the drawn pose can lie outside the one-cell kernel's capture
     # range (about +-0.1 m; GMapping's motion noise draws 0.1 m and 0.2 rad per metre).
-    # See rbpf.RBPF._climb and docs/slam.md ("This round").
+    # See rbpf.RBPF._climb and docs/slam.md ("Motion-prior round").
     climb_from_odometry: bool = True
     # Each match's translation fused with its motion prior along the pose's own axes
     # (scan_matcher.fuse_motion_prior): along a direction the scan leaves flat the

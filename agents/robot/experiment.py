@@ -66,11 +66,12 @@ def config_for(particles: int, laser_range: str | None, climb_free_test: bool = 
     return cfg
 
 
-def filter_options(two_stage: bool = True, motion_prior: bool = True) -> dict[str, bool]:
-    """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`) of
-    `jisa slam run`, `jisa bench slam` and the benchmarks set."""
+def filter_options(two_stage: bool = True, motion_prior: bool = True,
+                   fixed_beams: bool = True) -> dict[str, bool]:
+    """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`,
+    `--no-fixed-beams`) of `jisa slam run`, `jisa bench slam` and the benchmarks set."""
     return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
-            "fuse_motion_prior": motion_prior}
+            "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams}
 
 
 def _peak_rss_mib() -> float:
@@ -109,6 +110,7 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         "refine_scale": slam.config.refine_scale,
         "climb_from_odometry": slam.config.climb_from_odometry,
         "fuse_motion_prior": slam.config.fuse_motion_prior,
+        "refine_fixed_beams": slam.config.refine_fixed_beams,
         "resamples": slam.memory.resamples,
         "between_matched": slam.memory.between_matched,
         "final_n_eff": round(slam.n_eff, 3),

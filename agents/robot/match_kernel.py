@@ -8,13 +8,11 @@ each particle's climb runs on its own (no lock step, no temporaries), particles 
 parallel over the cores (each one's climb depends on nothing but its own map, so the
 result does not depend on the number of threads).
 
-What is computed is described in ``scan_matcher``; this module only evaluates it.
-The kernels release the GIL; ``by_rows`` runs one on interleaved shares of the rows
-in a pool of threads, one per core (``JISA_MATCH_THREADS`` overrides).
-
-The arithmetic follows that description operation for operation; only the order
-of the sum over beams, and the exponential's last bit, may differ from a numpy
-evaluation of the same formulas.
+What is computed is described in ``scan_matcher``; this module only evaluates it,
+operation for operation as described there (only the order of the sum over beams,
+and the exponential's last bit, may differ from a numpy evaluation of the same
+formulas). The kernels release the GIL; ``by_rows`` runs one on interleaved shares
+of the rows in a pool of threads, one per core (``JISA_MATCH_THREADS`` overrides).
 
 Free-cell test modes (``FREE_*``): how the point ``sqrt(2)`` cells before a beam's
 end enters. ``FREE_NONE``: not at all. ``FREE_SCORE``: a beam whose free point is in
@@ -76,16 +74,22 @@ def _code_at(u: float, v: float, base: int, field: NDArray[np.generic],
 @njit(cache=True, nogil=True)
 def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: float,
            ty: float, particle: int, mode: int, want_ll: bool, maps: Maps,
-           ) -> tuple[float, float]:
+           use: NDArray[np.uint8], record: bool) -> tuple[float, float]:
     """(score, log-likelihood) of beams already turned to the pose's heading (``hu``,
-    ``hv``; free points ``qu``, ``qv``; cells) and moved by (``tx``, ``ty``) cells."""
+    ``hv``; free points ``qu``, ``qv``; cells) and moved by (``tx``, ``ty``) cells.
+
+    ``use`` (B, or empty: every beam): with ``record``, set to which beams find an
+    occupied cell here; without, only those beams are scored."""
     table, field, mean, offset_row, offset_col, bit_length, ints, floats = maps
     sh, mask, tile_rows, tile_cols, occupied = ints[0], ints[1], ints[2], ints[3], ints[6]
     d, sigma, lsigma, null = floats[2], floats[3], floats[4], floats[5]
     base = particle * tile_rows
     score = 0.0
     ll = 0.0
+    restrict = use.shape[0] > 0 and not record
     for b in range(hu.shape[0]):
+        if restrict and use[b] == 0:
+            continue
         code, trow, tcol, lrow, lcol, fu, fv = _code_at(hu[b] + tx, hv[b] + ty, base, field,
                                                         table, ints)
         free_ok = True
@@ -97,6 +101,8 @@ def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: f
                 free_ok = fcode != occupied
                 if mode == FREE_SCORE and not free_ok:
                     code = 0
+        if record and use.shape[0] > 0:
+            use[b] = code > 0
         if code == 0:
             if want_ll:
                 ll += null / lsigma
@@ -155,13 +161,14 @@ def evaluate_poses(poses: FloatArray, particles: NDArray[np.int64], hit: FloatAr
         _turn(poses[r, 2], hit[:, 0], hit[:, 1], hu, hv)
         _turn(poses[r, 2], free[:, 0], free[:, 1], qu, qv)
         tx, ty = _shift(poses[r, 0], poses[r, 1], maps[7])
-        score[r], ll[r] = _score(hu, hv, qu, qv, tx, ty, particles[r], mode, want_ll, maps)
+        score[r], ll[r] = _score(hu, hv, qu, qv, tx, ty, particles[r], mode, want_ll, maps,
+                                 np.empty(0, dtype=np.uint8), False)
     return score, ll
 
 
 @njit(cache=True, nogil=True)
 def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free: FloatArray,
-          mode: int, lstep: float, astep: float, iterations: int, maps: Maps,
+          mode: int, lstep: float, astep: float, iterations: int, fixed: bool, maps: Maps,
           ) -> tuple[FloatArray, FloatArray]:
     """GMapping's hill climb of every row of ``poses`` (R, 3) in map ``particles[r]``.
 
@@ -170,7 +177,8 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
     +theta, -theta); when none does, halve the steps, up to ``iterations`` times; stop
     when a halving has not helped after the last one. The four shifts keep the
     heading, so the beams turned to the current heading are kept until a turn is
-    taken. Returns (poses with wrapped headings, scores).
+    taken. ``fixed``: only the beams that find an occupied cell at the start pose are
+    scored, all along the climb. Returns (poses with wrapped headings, scores).
     """
     n, nb, nf = poses.shape[0], hit.shape[0], free.shape[0]
     floats = maps[7]
@@ -185,7 +193,10 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
         _turn(ct, hit[:, 0], hit[:, 1], hu, hv)
         _turn(ct, free[:, 0], free[:, 1], qu, qv)
         tx, ty = _shift(cx, cy, floats)
-        current = _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps)[0]
+        use = np.ones(nb if fixed else 0, dtype=np.uint8)
+        if fixed:
+            _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps, use, True)
+        current = _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps, use, False)[0]
         best = -np.inf
         ldelta, adelta = lstep, astep
         refinement = 0
@@ -213,13 +224,13 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
                     mt = ct - adelta
                 sx, sy = _shift(mx, my, floats)
                 if k < 4:
-                    sc = _score(hu, hv, qu, qv, sx, sy, p, mode, False, maps)[0]
+                    sc = _score(hu, hv, qu, qv, sx, sy, p, mode, False, maps, use, False)[0]
                 else:
                     t = turned[k - 4]
                     _turn(mt, hit[:, 0], hit[:, 1], t[0, :nb], t[1, :nb])
                     _turn(mt, free[:, 0], free[:, 1], t[2, :nf], t[3, :nf])
                     sc = _score(t[0, :nb], t[1, :nb], t[2, :nf], t[3, :nf], sx, sy, p, mode,
-                                False, maps)[0]
+                                False, maps, use, False)[0]
                 if sc > top:
                     top, pick = sc, k
             if top > current:

@@ -516,7 +516,8 @@ class RBPF:
         fine = cfg if not halvings else cfg.replace(
             lstep=cfg.lstep * cfg.refine_scale, astep=cfg.astep * cfg.refine_scale,
             iterations=max(cfg.iterations - halvings, 0))
-        refined, _ = optimize(self._refine_field(field_), matched, beams, fine)
+        refined, _ = optimize(self._refine_field(field_), matched, beams, fine,
+                              fixed_beams=cfg.refine_fixed_beams)
         return refined, score, matched
 
     def _since_update(self) -> FloatArray:

@@ -177,11 +177,13 @@ def _points(field: KernelField, beams: Beams, mode: int) -> tuple[FloatArray, Fl
 
 
 def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
-             particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:
+             particles: NDArray[np.int64] | None = None, fixed_beams: bool = False,
+             ) -> tuple[FloatArray, FloatArray]:
     """Hill-climb poses (N, 3) of ``particles`` (default: all, in order).
 
     Returns (best poses, best scores). Each pose climbs on its own
-    (``match_kernel.climb``), the particles in parallel.
+    (``match_kernel.climb``), the particles in parallel. ``fixed_beams``: each climb
+    scores only the beams that find an occupied cell at its start.
     """
     n = poses.shape[0]
     everyone = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
@@ -189,7 +191,7 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     mode = field.mode(False, beams)
     return by_rows(climb, np.ascontiguousarray(poses, dtype=np.float64), everyone,
                    *_points(field, beams, mode), mode, float(cfg.lstep), float(cfg.astep),
-                   int(cfg.iterations), field.arrays(mode))
+                   int(cfg.iterations), fixed_beams, field.arrays(mode))
 
 
 def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[FloatArray,

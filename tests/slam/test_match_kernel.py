@@ -188,3 +188,22 @@ def test_a_scan_changes_each_cell_once_and_a_hit_wins() -> None:
     assert data[0, 4] == 85  # traversed by two, hit by one: the hit, on the old value
     assert data[0, 8] == -40 and data[0, 9] == -40  # a max-range end clears
     assert data[0, 10] == 0 and data[1, 2] == 0
+
+
+def test_a_climb_with_fixed_beams_scores_only_the_beams_found_at_its_start() -> None:
+    maps, cfg, pose, beams = _maps(False)
+    field = KernelField.of(maps, cfg).without_free_test()
+    rng = np.random.default_rng(8)
+    for particle in range(3):
+        start = pose + rng.normal(0, [0.04, 0.04, 0.02])
+        single = [Beams(beams.hit_xy[b:b + 1]) for b in range(len(beams.hit_xy))]
+        found = np.array([field.evaluate(np.array([particle]), start[None, None, :], one)[0][0, 0]
+                          > 0 for one in single])
+        assert 0 < found.sum() < len(found)  # some beams find nothing there
+        fixed, fixed_score = optimize(field, start[None, :], beams, cfg,
+                                      np.array([particle]), fixed_beams=True)
+        subset, subset_score = optimize(field, start[None, :], Beams(beams.hit_xy[found]), cfg,
+                                        np.array([particle]))
+        assert np.array_equal(fixed, subset) and np.array_equal(fixed_score, subset_score)
+        every, _ = optimize(field, start[None, :], beams, cfg, np.array([particle]))
+        assert not np.array_equal(every, fixed)  # the beams left out did change the climb
