@@ -46,9 +46,7 @@ def drag(path: Path) -> dict[str, Any]:
     assert log.ground_truth is not None, f"{path} has no ground truth"
     truth = log.ground_truth
     cfg = experiment.config_for(1, None)
-    halvings = round(-math.log2(cfg.refine_scale))
-    fine = cfg.replace(lstep=cfg.lstep * cfg.refine_scale, astep=cfg.astep * cfg.refine_scale,
-                       iterations=max(cfg.iterations - halvings, 0))
+    fine = cfg.refine_steps()
     slam = RBPF(cfg, seed=0, initial_pose=(float(truth[0, 0]), float(truth[0, 1]),
                                            float(truth[0, 2])))
     moves: dict[bool, list[np.ndarray]] = {False: [], True: []}

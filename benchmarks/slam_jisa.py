@@ -5,8 +5,9 @@ requests and the time to a complete map, side by side.
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
     python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
-    python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior  # two-stage round
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-fixed-beams   # motion-prior round
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior --no-fixed-beams
+                                                                  # two-stage round
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main() -> None:
                     help="the robot's filter without the second climb (earlier rounds)")
     ap.add_argument("--no-motion-prior", action="store_true",
                     help="the robot's climb from the drawn pose only, not fused with the "
-                         "motion prior (the two-stage round)")
+                         "motion prior (with --no-fixed-beams: the two-stage round)")
     ap.add_argument("--no-fixed-beams", action="store_true",
                     help="the robot's second climb on every beam (the motion-prior round)")
     a = ap.parse_args()

@@ -76,8 +76,8 @@ def run(
         "--motion-prior/--no-motion-prior",
         help="start each climb from the odometry's prediction as well as from the drawn "
              "pose, and fuse the match with the motion prior where the scan leaves it "
-             "flat (the default; docs/slam.md); --no-motion-prior is the filter of the "
-             "two-stage round")] = True,
+             "flat (the default; docs/slam.md); --no-motion-prior with --no-fixed-beams "
+             "is the filter of the two-stage round")] = True,
     fixed_beams: Annotated[bool, typer.Option(
         "--fixed-beams/--no-fixed-beams",
         help="the second climb scores only the beams that find an occupied cell where "
@@ -254,7 +254,8 @@ def bench(
     motion_prior: Annotated[bool, typer.Option(
         "--motion-prior/--no-motion-prior",
         help="the match helped by the motion prior as `jisa slam run` has it (the "
-             "default), or the filter of the two-stage round, for every run")] = True,
+             "default), or not (with --no-fixed-beams: the two-stage round's filter), "
+             "for every run")] = True,
     fixed_beams: Annotated[bool, typer.Option(
         "--fixed-beams/--no-fixed-beams",
         help="the second climb on the beams found where the first ended, as `jisa slam "

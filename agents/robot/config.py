@@ -135,6 +135,16 @@ class SlamConfig:
     def replace(self, **changes: Any) -> SlamConfig:
         return replace(self, **changes)
 
+    def refine_steps(self) -> SlamConfig:
+        """The second climb's steps (``unbiased_refine``): ``refine_scale`` of lstep and
+        astep, halved that many times fewer, so it ends on the same last step."""
+        halvings = round(-math.log2(self.refine_scale))
+        if not halvings:
+            return self
+        return self.replace(lstep=self.lstep * self.refine_scale,
+                            astep=self.astep * self.refine_scale,
+                            iterations=max(self.iterations - halvings, 0))
+
     def to_dict(self) -> dict[builtins.str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 

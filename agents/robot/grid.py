@@ -23,8 +23,8 @@ Scan matching and map updates index every particle's map the same way: cell
 ``table[p, row >> s, col >> s] * T * T + (row & (T - 1)) * T + (col & (T - 1))``
 (tile-grid coordinates, see ``ParticleMaps``).
 
-Ray casting (``trace_rays``, compiled in ``ray_kernel``) walks the cells of every
-beam with an integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
+Ray casting (compiled in ``ray_kernel``; ``trace_rays`` lists the cells alone) walks
+the cells of every beam with an integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
 ``start + floor(t * d / n + 1/2)``), the same cells a Bresenham traversal visits.
 A scan changes each cell at most once: hit cells get ``+l_occ``, cells only
 traversed get ``+l_free`` (both clamped to ``[l_min, l_max]``). Copy on write, the

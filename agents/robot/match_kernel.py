@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -194,9 +195,9 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
         _turn(ct, free[:, 0], free[:, 1], qu, qv)
         tx, ty = _shift(cx, cy, floats)
         use = np.ones(nb if fixed else 0, dtype=np.uint8)
-        if fixed:
-            _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps, use, True)
-        current = _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps, use, False)[0]
+        # With ``fixed`` the start's score records the beams found there (those not
+        # found add nothing, so it is the restricted score too).
+        current = _score(hu, hv, qu, qv, tx, ty, p, mode, False, maps, use, fixed)[0]
         best = -np.inf
         ldelta, adelta = lstep, astep
         refinement = 0
@@ -261,7 +262,31 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
 THREADS_ENV = "JISA_MATCH_THREADS"
 #: Fewer rows than this per thread are not worth a hand-over.
 MIN_ROWS_PER_THREAD = 8
+# The worker pool (made on first use, grown when more threads are asked for) and its
+# size; a forked child starts without it (its threads are not copied by fork).
 _pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+_pool_lock = threading.Lock()
+
+
+def _forget_pool() -> None:
+    global _pool, _pool_size, _pool_lock
+    _pool, _pool_size, _pool_lock = None, 0, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
+def _workers(k: int) -> ThreadPoolExecutor:
+    """A pool of at least ``k`` threads."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < k:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool, _pool_size = ThreadPoolExecutor(max_workers=k,
+                                                   thread_name_prefix="match"), k
+        return _pool
 
 
 def threads() -> int:
@@ -277,15 +302,13 @@ def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatAr
             particles: NDArray[np.int64], *args: Any) -> tuple[FloatArray, FloatArray]:
     """``kernel(poses, particles, *args)`` (rows independent, two arrays out by row),
     the rows shared out among ``threads()`` threads; the same result as one call."""
-    global _pool
     n = poses.shape[0]
     k = min(threads(), n // MIN_ROWS_PER_THREAD)
     if k <= 1:
         return kernel(poses, particles, *args)
-    if _pool is None or _pool._max_workers < k:
-        _pool = ThreadPoolExecutor(max_workers=k, thread_name_prefix="match")
+    pool = _workers(k)
     shares = [np.arange(i, n, k) for i in range(k)]
-    jobs = [_pool.submit(kernel, np.ascontiguousarray(poses[rows]), particles[rows], *args)
+    jobs = [pool.submit(kernel, np.ascontiguousarray(poses[rows]), particles[rows], *args)
             for rows in shares]
     parts = [job.result() for job in jobs]
     out_a = np.empty((n, *parts[0][0].shape[1:]))

@@ -2,8 +2,8 @@
 
 The scan matcher's and the map update's kernels (``match_kernel``, ``ray_kernel``)
 are compiled on first use and cached next to their sources; compiling them takes
-several seconds, which a fresh checkout would otherwise spend inside its first
-SLAM run or session. ``make setup`` runs this once::
+10-25 s, which a fresh checkout would otherwise spend inside its first SLAM run or
+session. ``make setup`` runs this once::
 
     python -m agents.robot.precompile
 

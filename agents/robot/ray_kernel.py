@@ -2,9 +2,12 @@
 
 The map update walks every cell of every beam of every particle (about half a
 million cells a scan at 30 particles and 180 beams); as numpy passes that was a
-dozen arrays of that length per scan. These loops walk the cells once each, with
-the same integer DDA and the same index arithmetic as ``grid`` describes, so the
-cells, and the maps, are exactly those of the array formulation.
+dozen arrays of that length per scan. Here the rays are walked twice, once to mark
+the tiles to make private (``touch_tiles``) and, after copy on write, once to list
+the cells with their pool index (``traced_cells``), with the same integer DDA and
+the same index arithmetic as ``grid`` describes, so the cells, and the maps, are
+exactly those of the array formulation. ``trace`` lists a ray's cells alone (the
+simulator's and the map merger's ray casting).
 
 Cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps from ``start`` is
 ``floor(start + 1/2 + t * d / n)`` per axis; the ray's own end cell is not one of

@@ -62,7 +62,6 @@ resets them. ``n_eff = 1 / sum(w_i**2)`` on the normalised weights.
 from __future__ import annotations
 
 import hashlib
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -512,11 +511,7 @@ class RBPF:
             score = np.where(better, both_score[n:], both_score[:n])
         if not (field_.climb_free_test and cfg.unbiased_refine):
             return matched, score, None
-        halvings = round(-math.log2(cfg.refine_scale))
-        fine = cfg if not halvings else cfg.replace(
-            lstep=cfg.lstep * cfg.refine_scale, astep=cfg.astep * cfg.refine_scale,
-            iterations=max(cfg.iterations - halvings, 0))
-        refined, _ = optimize(self._refine_field(field_), matched, beams, fine,
+        refined, _ = optimize(self._refine_field(field_), matched, beams, cfg.refine_steps(),
                               fixed_beams=cfg.refine_fixed_beams)
         return refined, score, matched
 

@@ -16,6 +16,7 @@ import pytest
 from agents.robot.config import SlamConfig
 from agents.robot.grid import GridGeometry, ParticleMaps, trace_rays
 from agents.robot.match_kernel import THREADS_ENV
+from agents.robot.ray_kernel import touch_tiles, traced_cells
 from agents.robot.rbpf import RBPF
 from agents.robot.scan_matcher import NULL_LIKELIHOOD, Beams, KernelField, optimize
 from agents.sim.lidar import Lidar
@@ -93,20 +94,24 @@ def _oracle(maps: ParticleMaps, cfg: SlamConfig, particle: int, pose: np.ndarray
 def test_the_compiled_score_is_the_definition(free_test: str) -> None:
     maps, cfg, pose, beams = _maps(free_test == "symmetric")
     field = KernelField.of(maps, cfg)  # the free-cell test in score and likelihood
-    if free_test in ("likelihood", "none"):
-        field = field.without_free_test()  # in the likelihood only; "none": no likelihood
+    if free_test == "likelihood":
+        field = field.without_free_test()  # in the likelihood only
     elif free_test == "symmetric":
         field = field.with_symmetric_test()
+    elif free_test == "none":
+        # Beams without free points: no test at all (the motion-prior fusion's reading).
+        beams_scored = Beams(beams.hit_xy)
     rng = np.random.default_rng(3)
     poses = pose + rng.normal(0, [0.05, 0.05, 0.02], (3, 4, 3))
-    score, ll = field.evaluate(np.arange(3), poses, beams, with_likelihood=free_test != "none")
+    score, ll = field.evaluate(np.arange(3), poses,
+                               beams_scored if free_test == "none" else beams,
+                               with_likelihood=True)
     found = 0
     for p in range(3):
         for k in range(4):
             want_s, want_ll = _oracle(maps, cfg, p, poses[p, k], beams, free_test)
             assert score[p, k] == pytest.approx(want_s, rel=1e-9, abs=1e-9)
-            if ll is not None:
-                assert ll[p, k] == pytest.approx(want_ll, rel=1e-9, abs=1e-9)
+            assert ll is not None and ll[p, k] == pytest.approx(want_ll, rel=1e-9, abs=1e-9)
             found += want_s > 0
     assert found == 12  # the poses overlap the maps: the test compares real scores
 
@@ -165,7 +170,7 @@ def _reference_trace(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np
     return np.array(cols, dtype=np.int64), np.array(rows, dtype=np.int64)
 
 
-def test_traced_cells_are_the_dda_of_the_definition() -> None:
+def test_trace_rays_is_the_dda_of_the_definition() -> None:
     rng = np.random.default_rng(11)
     start = rng.integers(-40, 40, (300, 2))
     end = start + rng.integers(-90, 90, (300, 2))
@@ -207,3 +212,27 @@ def test_a_climb_with_fixed_beams_scores_only_the_beams_found_at_its_start() -> 
         assert np.array_equal(fixed, subset) and np.array_equal(fixed_score, subset_score)
         every, _ = optimize(field, start[None, :], beams, cfg, np.array([particle]))
         assert not np.array_equal(every, fixed)  # the beams left out did change the climb
+
+
+def test_the_map_update_walks_the_cells_of_trace_rays_in_each_particles_tiles() -> None:
+    maps = ParticleMaps(3, GridGeometry(0.0, 0.0, 0.05, 300, 300))
+    rng = np.random.default_rng(12)
+    start = rng.integers(100, 200, (3, 2))
+    end = start[:, None, :] + rng.integers(-90, 90, (3, 40, 2))
+    maps.resample(np.array([0, 0, 1]))  # particles 0 and 1 share tiles until written
+    starts, ends = np.repeat(start, 40, axis=0), end.reshape(-1, 2)
+    labels = np.repeat(np.arange(3), 40)
+    geo = np.array([maps.row_off, maps.col_off, maps.tile_shift, maps.tile_rows,
+                    maps.tile_cols], dtype=np.int64)
+    touched = np.zeros(maps.table.size, dtype=bool)
+    touch_tiles(starts, ends, labels, geo, touched)
+    cols, rows, ray = trace_rays(starts, ends, labels)
+    r_all = np.concatenate([rows, ends[:, 1]]) + maps.row_off
+    c_all = np.concatenate([cols, ends[:, 0]]) + maps.col_off
+    keys = maps._tile_keys(np.concatenate([ray, labels]), r_all, c_all)
+    assert np.array_equal(np.flatnonzero(touched), np.unique(keys))
+    part, trow, tcol, index = traced_cells(starts, ends, labels, geo, maps.table.reshape(-1))
+    assert np.array_equal(part, ray) and np.array_equal(trow, rows + maps.row_off)
+    assert np.array_equal(tcol, cols + maps.col_off)
+    tiles = maps.table.reshape(-1)[maps._tile_keys(ray, trow, tcol)]
+    assert np.array_equal(index, maps._pool_index(tiles.astype(np.int64), trow, tcol))
