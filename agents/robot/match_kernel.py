@@ -147,6 +147,23 @@ def _shift(x: float, y: float, floats: FloatArray) -> tuple[float, float]:
 
 
 @njit(cache=True, nogil=True)
+def _move(x: float, y: float, th: float, k: int, ldelta: float, adelta: float,
+          ) -> tuple[float, float, float]:
+    """The pose after move ``k`` of the climb: +x, -x, +y, -y, +theta, -theta."""
+    if k == 0:
+        return x + ldelta, y, th
+    if k == 1:
+        return x - ldelta, y, th
+    if k == 2:
+        return x, y + ldelta, th
+    if k == 3:
+        return x, y - ldelta, th
+    if k == 4:
+        return x, y, th + adelta
+    return x, y, th - adelta
+
+
+@njit(cache=True, nogil=True)
 def evaluate_poses(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray,
                    free: FloatArray, mode: int, want_ll: bool, maps: Maps,
                    ) -> tuple[FloatArray, FloatArray]:
@@ -210,19 +227,7 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
             top = -np.inf
             pick = -1
             for k in range(6):
-                mx, my, mt = cx, cy, ct
-                if k == 0:
-                    mx = cx + ldelta
-                elif k == 1:
-                    mx = cx - ldelta
-                elif k == 2:
-                    my = cy + ldelta
-                elif k == 3:
-                    my = cy - ldelta
-                elif k == 4:
-                    mt = ct + adelta
-                else:
-                    mt = ct - adelta
+                mx, my, mt = _move(cx, cy, ct, k, ldelta, adelta)
                 sx, sy = _shift(mx, my, floats)
                 if k < 4:
                     sc = _score(hu, hv, qu, qv, sx, sy, p, mode, False, maps, use, False)[0]
@@ -236,16 +241,8 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
                     top, pick = sc, k
             if top > current:
                 current = top
-                if pick == 0:
-                    cx = cx + ldelta
-                elif pick == 1:
-                    cx = cx - ldelta
-                elif pick == 2:
-                    cy = cy + ldelta
-                elif pick == 3:
-                    cy = cy - ldelta
-                else:
-                    ct = ct + adelta if pick == 4 else ct - adelta
+                cx, cy, ct = _move(cx, cy, ct, pick, ldelta, adelta)
+                if pick >= 4:
                     t = turned[pick - 4]
                     for b in range(nb):  # (a loop: slice assignment compiles slowly)
                         hu[b], hv[b] = t[0, b], t[1, b]

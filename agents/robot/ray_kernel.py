@@ -36,12 +36,19 @@ def _steps(start: IntArray, end: IntArray, i: int) -> tuple[int, float, float, f
 
 
 @njit(cache=True, nogil=True)
-def trace(start: IntArray, end: IntArray, labels: IntArray) -> tuple[IntArray, IntArray,
-                                                                     IntArray]:
-    """(cols, rows, label) of every traversed cell of rays ``start[k] -> end[k]``."""
+def _total(start: IntArray, end: IntArray) -> int:
+    """How many cells the rays traverse in all."""
     total = 0
     for i in range(start.shape[0]):
         total += _steps(start, end, i)[0]
+    return total
+
+
+@njit(cache=True, nogil=True)
+def trace(start: IntArray, end: IntArray, labels: IntArray) -> tuple[IntArray, IntArray,
+                                                                     IntArray]:
+    """(cols, rows, label) of every traversed cell of rays ``start[k] -> end[k]``."""
+    total = _total(start, end)
     cols = np.empty(total, dtype=np.int64)
     rows = np.empty(total, dtype=np.int64)
     ray = np.empty(total, dtype=np.int64)
@@ -84,9 +91,7 @@ def traced_cells(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray
     """Every traversed cell: (particle, tile-grid row, tile-grid col, pool index)."""
     row_off, col_off, sh, tile_rows, tile_cols = geo[0], geo[1], geo[2], geo[3], geo[4]
     mask = (1 << sh) - 1
-    total = 0
-    for i in range(start.shape[0]):
-        total += _steps(start, end, i)[0]
+    total = _total(start, end)
     part = np.empty(total, dtype=np.int32)
     rows = np.empty(total, dtype=np.int32)
     cols = np.empty(total, dtype=np.int32)
