@@ -16,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from agents.robot.experiment import filter_options
+from agents.robot.experiment import robot_config
 from coordinator.slam_session import run_slam_session
 
 run = run_slam_session
@@ -37,10 +37,7 @@ def main() -> None:
     ap.add_argument("--no-fixed-beams", action="store_true",
                     help="the robot's second climb on every beam (the motion-prior round)")
     a = ap.parse_args()
-    robot = None
-    if a.single_stage or a.no_motion_prior or a.no_fixed_beams:
-        robot = {"filter": filter_options(not a.single_stage, not a.no_motion_prior,
-                                          not a.no_fixed_beams)}
+    robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams)
     rows = []
     for st in a.sets.split(","):
         for mode in a.modes.split(","):

@@ -47,6 +47,26 @@ def _check_output(path: Path, flag: str, image: bool = False) -> None:
         raise _fail(reason)
 
 
+# The filter flags of `slam run` and `bench slam` (every run of a benchmark alike).
+TwoStage = Annotated[bool, typer.Option(
+    "--two-stage/--single-stage",
+    help="weight each particle at the climb with the free-cell test, then keep the pose "
+         "of a second, finer climb without it (the default: that test pulls the pose "
+         "back; about half the error on the shared office log); --single-stage is the "
+         "filter of earlier rounds")]
+MotionPrior = Annotated[bool, typer.Option(
+    "--motion-prior/--no-motion-prior",
+    help="start each climb from the odometry's prediction as well as from the drawn "
+         "pose, and fuse the match with the motion prior where the scan leaves it flat "
+         "(the default; docs/slam.md); --no-motion-prior with --no-fixed-beams is the "
+         "filter of the two-stage round")]
+FixedBeams = Annotated[bool, typer.Option(
+    "--fixed-beams/--no-fixed-beams",
+    help="the second climb scores only the beams that find an occupied cell where the "
+         "first one ended (the default; docs/slam.md); --no-fixed-beams scores every "
+         "beam, as the motion-prior round did")]
+
+
 @app.command("run")
 def run(
     log: Annotated[Path | None, typer.Argument(help="CARMEN log (plain or .gz)")] = None,
@@ -66,23 +86,9 @@ def run(
              "without it short-range scanners in bare corridors drift (docs/slam.md); "
              "--no-climb-free-test also turns the second climb of --two-stage off, "
              "as it only refines a climb made with the test")] = True,
-    two_stage: Annotated[bool, typer.Option(
-        "--two-stage/--single-stage",
-        help="weight each particle at the climb with the free-cell test, then keep the "
-             "pose of a second, finer climb without it (the default: that test pulls "
-             "the pose back; about half the error on the shared office log, 20-24% "
-             "slower); --single-stage is the filter of earlier rounds")] = True,
-    motion_prior: Annotated[bool, typer.Option(
-        "--motion-prior/--no-motion-prior",
-        help="start each climb from the odometry's prediction as well as from the drawn "
-             "pose, and fuse the match with the motion prior where the scan leaves it "
-             "flat (the default; docs/slam.md); --no-motion-prior with --no-fixed-beams "
-             "is the filter of the two-stage round")] = True,
-    fixed_beams: Annotated[bool, typer.Option(
-        "--fixed-beams/--no-fixed-beams",
-        help="the second climb scores only the beams that find an occupied cell where "
-             "the first one ended (the default; docs/slam.md); --no-fixed-beams scores "
-             "every beam, as the motion-prior round did")] = True,
+    two_stage: TwoStage = True,
+    motion_prior: MotionPrior = True,
+    fixed_beams: FixedBeams = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -171,7 +177,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     from rich.progress import Progress
     from rich.table import Table
 
-    from agents.robot.experiment import filter_options
+    from agents.robot.experiment import robot_config
     from agents.runtime.tables import print_table
     from coordinator.slam_session import run_slam_session
 
@@ -202,9 +208,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                         progress.update(task, description=f"{m} {laser}{n} seed {seed}")
                         rows.append(run_slam_session(
                             world, m, laser, n, seed,
-                            robot=None if two_stage and motion_prior and fixed_beams else {
-                                "filter": filter_options(two_stage, motion_prior,
-                                                         fixed_beams)}))
+                            robot=robot_config(two_stage, motion_prior, fixed_beams)))
                         progress.advance(task)
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
@@ -247,19 +251,9 @@ def bench(
         help="Compare session modes instead, e.g. autonomous,jisa: whole collaborative "
         "SLAM sessions (robot, headset, supervisor, coordinator) in-process on the "
         "parameter sets; prints success rate, map F1 and mapping time side by side")] = None,
-    two_stage: Annotated[bool, typer.Option(
-        "--two-stage/--single-stage",
-        help="the filter as `jisa slam run` has it (the default), or the single-stage "
-             "filter of earlier rounds, for every run of the benchmark")] = True,
-    motion_prior: Annotated[bool, typer.Option(
-        "--motion-prior/--no-motion-prior",
-        help="the match helped by the motion prior as `jisa slam run` has it (the "
-             "default), or not (with --no-fixed-beams: the two-stage round's filter), "
-             "for every run")] = True,
-    fixed_beams: Annotated[bool, typer.Option(
-        "--fixed-beams/--no-fixed-beams",
-        help="the second climb on the beams found where the first ended, as `jisa slam "
-             "run` has it (the default), or on every beam (the motion-prior round)")] = True,
+    two_stage: TwoStage = True,
+    motion_prior: MotionPrior = True,
+    fixed_beams: FixedBeams = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:

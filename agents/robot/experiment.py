@@ -74,6 +74,15 @@ def filter_options(two_stage: bool = True, motion_prior: bool = True,
             "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams}
 
 
+def robot_config(two_stage: bool = True, motion_prior: bool = True,
+                 fixed_beams: bool = True) -> dict[str, Any] | None:
+    """The robot agent's config for a session with these filter flags: None (the
+    agent's defaults, and so the same recorded config as a plain session) when they
+    are the defaults, else the filter's SlamConfig fields under ``filter``."""
+    options = filter_options(two_stage, motion_prior, fixed_beams)
+    return None if options == filter_options() else {"filter": options}
+
+
 def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
