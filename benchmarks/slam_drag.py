@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from slam_logs import FREIBURG, STAND_INS, write_stand_in
 
 from agents.robot import experiment
-from agents.robot.rbpf import RBPF
+from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, optimize
 from agents.sim.carmen import read_carmen
 
@@ -65,7 +65,7 @@ def drag(path: Path) -> dict[str, Any]:
                 dx, dy = found[0, 0] - pose[0], found[0, 1] - pose[1]
                 moves[fixed].append(np.array([c * dx + s * dy, -s * dx + c * dy]))
         # The scan drawn at its true pose (the filter's own map update, one particle).
-        slam._register(scan, pose[None, :].astype(np.float64))
+        draw_scan(slam.maps, scan, pose[None, :].astype(np.float64), cfg)
         last = pose
     out: dict[str, Any] = {"updates": len(moves[False])}
     for fixed, name in ((False, "every_beam"), (True, "fixed_beams")):

@@ -39,7 +39,7 @@ class SlamConfig:
     # With climb_free_test: weight each particle at the pose of that climb, then climb
     # on from there without the test and keep that pose (the test's pull backwards
     # removed from the pose, not from the weight); between full updates the scans are
-    # matched without the test. See rbpf.RBPF._climb. On by default (docs/slam.md,
+    # matched without the test. See scan_matcher.match. On by default (docs/slam.md,
     # "Two-stage round"): half the error on the shared office log, the same loop grid over
     # six seeds, 20-24% slower; False is the single-stage filter of earlier rounds.
     unbiased_refine: bool = True
@@ -60,7 +60,7 @@ class SlamConfig:
     # at the last full update moved by the odometry since), and the better of the two
     # matches is kept: the drawn pose can lie outside the one-cell kernel's capture
     # range (about +-0.1 m; GMapping's motion noise draws 0.1 m and 0.2 rad per metre).
-    # See rbpf.RBPF._climb and docs/slam.md ("Motion-prior round").
+    # See scan_matcher.match and docs/slam.md ("Motion-prior round").
     climb_from_odometry: bool = True
     # Each match's translation fused with its motion prior along the pose's own axes
     # (scan_matcher.fuse_motion_prior): along a direction the scan leaves flat the

@@ -91,6 +91,7 @@ from agents.robot.scan_matcher import (
     KernelField,
     fuse_motion_prior,
     likelihood,
+    match,
     optimize,
 )
 
@@ -123,6 +124,34 @@ def n_eff(weights: FloatArray) -> float:
     w = w / total
     return float(1.0 / np.sum(w * w))
 
+
+
+def draw_scan(maps: ParticleMaps, scan: LaserScan, poses: FloatArray, cfg: SlamConfig
+              ) -> None:
+    """Draw ``scan`` into the map of every particle ``i`` from ``poses[i]`` (the map
+    update: the grid grows to cover the beams, each beam clears the cells it passes
+    and marks its end unless it is longer than ``max_urange``; beams longer than
+    ``max_range`` or invalid are left out)."""
+    r = scan.ranges
+    use = (r > 0) & (r <= cfg.max_range) & np.isfinite(r)
+    r, a = r[use], scan.angles[use]
+    hit = r < cfg.max_urange
+    r = np.minimum(r, cfg.max_urange)
+    p = poses
+    ang = p[:, 2:3] + a[None, :]
+    ex = p[:, 0:1] + r[None, :] * np.cos(ang)
+    ey = p[:, 1:2] + r[None, :] * np.sin(ang)
+    xmin = min(float(ex.min(initial=np.inf)), float(p[:, 0].min()))
+    ymin = min(float(ey.min(initial=np.inf)), float(p[:, 1].min()))
+    xmax = max(float(ex.max(initial=-np.inf)), float(p[:, 0].max()))
+    ymax = max(float(ey.max(initial=-np.inf)), float(p[:, 1].max()))
+    maps.ensure_contains(xmin, ymin, xmax, ymax)
+    g = maps.geometry
+    start = g.to_cells(p[:, :2])
+    end = g.to_cells(np.stack([ex, ey], axis=-1))
+    is_hit = np.broadcast_to(hit[None, :], ex.shape)
+    maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max,
+                   np.stack([ex, ey], axis=-1))
 
 
 @dataclass
@@ -331,8 +360,8 @@ class RBPF:
             field_ = self._field(self.poses, beams)
             since = self._since_update()
             predicted = compose(self.update_poses, since)  # the motion prior's mean
-            matched, score, judged = self._climb(
-                field_, self.poses, beams, predicted if cfg.climb_from_odometry else None)
+            matched, score, judged = match(
+                field_, self.poses, beams, cfg, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
             if cfg.fuse_motion_prior:
                 matched = self._fuse_prior(field_, matched, beams, predicted, since)
@@ -387,7 +416,7 @@ class RBPF:
             drawn = self._draw(correction)
             field_ = self._field(drawn, h.beams)
             before = mahalanobis2(drawn, correction.mu, correction.sigma)
-            matched, score, judged = self._climb(field_, drawn, h.beams)
+            matched, score, judged = match(field_, drawn, h.beams, cfg)
             # The match refines the supervisor's pose within its uncertainty: a climb
             # that leaves it (into a drifted stretch of the map, or onto an aliased
             # feature) is what the supervisor has just said is wrong.
@@ -469,7 +498,7 @@ class RBPF:
             return between
         field_ = KernelField.of(self.maps, cfg)
         if cfg.unbiased_refine:
-            field_ = self._refine_field(field_)  # no weight here: only the pose counts
+            field_ = field_.for_refine(cfg)  # no weight here: only the pose counts
         matched, score = optimize(field_, between, beams, cfg)
         if cfg.fuse_motion_prior:
             matched = self._fuse_prior(field_, matched, beams, between, since)
@@ -477,43 +506,6 @@ class RBPF:
         between[accept] = matched[accept]
         m.between_matched += 1
         return between
-
-    def _climb(self, field_: KernelField, poses: FloatArray, beams: Beams,
-               second: FloatArray | None = None,
-               ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-        """Scan-match every particle: (matched poses, their scores, the poses to weight
-        them at; None: the matched poses).
-
-        GMapping weights a particle by the likelihood at the pose its climb found, so
-        the climb should maximise what the weight is judged by, the free-cell test
-        included. With ``unbiased_refine`` (and the test in the climb) the weight is
-        judged there, and a second climb from there without the test (which pulls
-        every climb back, see scan_matcher) gives the pose.
-
-        ``second`` (``climb_from_odometry``): each particle's climb starts from this
-        pose as well, and the higher-scoring of the two matches goes on. The motion
-        model's draw is what keeps the particles diverse, but GMapping's noise puts it
-        0.1 m and 0.2 rad per metre from the odometry, often outside the one-cell
-        kernel's capture range; the odometry's own prediction is usually inside it.
-        """
-        cfg = self.config
-        if second is None:
-            matched, score = optimize(field_, poses, beams, cfg)
-        else:
-            # Both starts of every particle climb in one batch (rows n.. are the second
-            # starts, in the same particles' maps).
-            n = len(poses)
-            every = np.arange(n, dtype=np.int64)
-            both, both_score = optimize(field_, np.concatenate([poses, second]), beams, cfg,
-                                        np.concatenate([every, every]))
-            better = both_score[n:] > both_score[:n]
-            matched = np.where(better[:, None], both[n:], both[:n])
-            score = np.where(better, both_score[n:], both_score[:n])
-        if not (field_.climb_free_test and cfg.unbiased_refine):
-            return matched, score, None
-        refined, _ = optimize(self._refine_field(field_), matched, beams, cfg.refine_steps(),
-                              fixed_beams=cfg.refine_fixed_beams)
-        return refined, score, matched
 
     def _since_update(self) -> FloatArray:
         """The odometry since the last full update (or correction), in its frame."""
@@ -530,12 +522,6 @@ class RBPF:
         return fuse_motion_prior(field_, matched, predicted,
                                  np.broadcast_to(sigma[:2], (len(matched), 2)), beams,
                                  cfg.delta)
-
-    def _refine_field(self, field_: KernelField) -> KernelField:
-        """The score of the second climb: no free-cell test, or the symmetric one."""
-        if self.config.refine_symmetric:
-            return field_.with_symmetric_test()
-        return field_.without_free_test()
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
         return KernelField.of(self.maps, self.config)
@@ -561,27 +547,7 @@ class RBPF:
 
     def _register(self, scan: LaserScan, poses: FloatArray | None = None) -> None:
         """Draw ``scan`` into every particle's map from ``poses`` (default: now)."""
-        cfg = self.config
-        r = scan.ranges
-        use = (r > 0) & (r <= cfg.max_range) & np.isfinite(r)
-        r, a = r[use], scan.angles[use]
-        hit = r < cfg.max_urange
-        r = np.minimum(r, cfg.max_urange)
-        p = self.poses if poses is None else poses
-        ang = p[:, 2:3] + a[None, :]
-        ex = p[:, 0:1] + r[None, :] * np.cos(ang)
-        ey = p[:, 1:2] + r[None, :] * np.sin(ang)
-        xmin = min(float(ex.min(initial=np.inf)), float(p[:, 0].min()))
-        ymin = min(float(ey.min(initial=np.inf)), float(p[:, 1].min()))
-        xmax = max(float(ex.max(initial=-np.inf)), float(p[:, 0].max()))
-        ymax = max(float(ey.max(initial=-np.inf)), float(p[:, 1].max()))
-        self.maps.ensure_contains(xmin, ymin, xmax, ymax)
-        g = self.maps.geometry
-        start = g.to_cells(p[:, :2])
-        end = g.to_cells(np.stack([ex, ey], axis=-1))
-        is_hit = np.broadcast_to(hit[None, :], ex.shape)
-        self.maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max,
-                            np.stack([ex, ey], axis=-1))
+        draw_scan(self.maps, scan, self.poses if poses is None else poses, self.config)
 
     def _map_delta(self, stamp_ns: int) -> MapDelta:
         m, cfg = self.memory, self.config
@@ -611,6 +577,7 @@ __all__ = [
     "PoseApproval",
     "PoseCorrection",
     "PoseEstimate",
+    "draw_scan",
     "n_eff",
     "occupancy_from_logodds",
 ]

@@ -27,7 +27,7 @@ loop does, per kernel offset: the cell at that offset from the end point must be
 occupied and the free point's cell moved by the same offset not occupied; the nearest
 passing cell counts. It reads a 3 x 3 occupancy mask per cell (``ParticleMaps.nmask``)
 at the end and the free point, so it costs the same two gathers as the one-point test.
-The two-stage climb (``SlamConfig.unbiased_refine``, ``rbpf.RBPF._climb``) climbs with
+The two-stage climb (``SlamConfig.unbiased_refine``, ``match``) climbs with
 the one-point test, weights there, and climbs on without it for the pose.
 
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
@@ -127,6 +127,11 @@ class KernelField:
         (the maps must keep the kernel mask)."""
         return replace(self, climb_free_test=True, symmetric=True)
 
+    def for_refine(self, cfg: SlamConfig) -> KernelField:
+        """The score of the second climb (``SlamConfig.unbiased_refine``): without the
+        free-cell test, or with the symmetric one (``refine_symmetric``)."""
+        return self.with_symmetric_test() if cfg.refine_symmetric else self.without_free_test()
+
     def mode(self, with_likelihood: bool, beams: Beams) -> int:
         """How the free points enter (``match_kernel.FREE_*``): in the climb's score
         only with ``climb_free_test``, in the likelihood always (when the beams have
@@ -192,6 +197,46 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     return by_rows(climb, np.ascontiguousarray(poses, dtype=np.float64), everyone,
                    *_points(field, beams, mode), mode, float(cfg.lstep), float(cfg.astep),
                    int(cfg.iterations), fixed_beams, field.arrays(mode))
+
+
+def match(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
+          second: FloatArray | None = None, particles: NDArray[np.int64] | None = None,
+          ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """The filter's scan match of poses (N, 3) of ``particles`` (default: all, in order):
+    (matched poses, their scores, the poses to weight them at; None: the matched poses).
+
+    GMapping weights a particle by the likelihood at the pose its climb found, so
+    the climb should maximise what the weight is judged by, the free-cell test
+    included. With ``unbiased_refine`` (and the test in the climb) the weight is
+    judged there, and a second climb from there (``KernelField.for_refine``, the steps
+    of ``SlamConfig.refine_steps``, only the beams found at its start with
+    ``refine_fixed_beams``) gives the pose: the test pulls every climb back (module
+    docstring).
+
+    ``second`` (``climb_from_odometry``): each pose's climb starts from this pose as
+    well, and the higher-scoring of the two matches goes on. The motion model's draw
+    is what keeps the particles diverse, but GMapping's noise puts it 0.1 m and 0.2 rad
+    per metre from the odometry, often outside the one-cell kernel's capture range;
+    the odometry's own prediction is usually inside it.
+    """
+    n = len(poses)
+    every = (np.arange(n, dtype=np.int64) if particles is None
+             else np.ascontiguousarray(particles, dtype=np.int64))
+    if second is None:
+        matched, score = optimize(field, poses, beams, cfg, every)
+    else:
+        # Both starts of every pose climb in one batch (rows n.. are the second
+        # starts, in the same particles' maps).
+        both, both_score = optimize(field, np.concatenate([poses, second]), beams, cfg,
+                                    np.concatenate([every, every]))
+        better = both_score[n:] > both_score[:n]
+        matched = np.where(better[:, None], both[n:], both[:n])
+        score = np.where(better, both_score[n:], both_score[:n])
+    if not (field.climb_free_test and cfg.unbiased_refine):
+        return matched, score, None
+    refined, _ = optimize(field.for_refine(cfg), matched, beams, cfg.refine_steps(), every,
+                          fixed_beams=cfg.refine_fixed_beams)
+    return refined, score, matched
 
 
 def likelihood(field: KernelField, poses: FloatArray, beams: Beams) -> tuple[FloatArray,

@@ -10,7 +10,7 @@ import pytest
 from agents.robot import experiment, metrics
 from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseCorrection, PoseEstimate
-from agents.robot.rbpf import RBPF
+from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, optimize
 from agents.sim.carmen import build_log, parse_lines
 from agents.sim.lidar import Lidar
@@ -132,8 +132,7 @@ def test_hill_climb_from_the_true_pose_without_the_free_test_is_not_pulled_back(
             found, _ = optimize(KernelField.of(slam.maps, cfg), truth[None, :], beams, cfg)
             d = found[0, :2] - truth[:2]
             along.append(d[0] * np.cos(truth[2]) + d[1] * np.sin(truth[2]))
-        slam.poses[:] = truth
-        slam._register(scan)
+        draw_scan(slam.maps, scan, truth[None, :], cfg)
     assert len(along) > 40
     if climb_free_test:
         assert float(np.mean(along)) < -0.015

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agents.robot.config import SlamConfig
-from agents.robot.rbpf import RBPF
+from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import _BIT_LENGTH, Beams, KernelField, optimize
 from agents.sim.scenarios import arena, simulate
 
@@ -55,8 +55,7 @@ def test_symmetric_free_test_pulls_the_climb_back_less() -> None:
                 found, _ = optimize(KernelField.of(slam.maps, cfg), truth[None, :], beams, cfg)
                 d = found[0, :2] - truth[:2]
                 along[symmetric].append(d[0] * np.cos(truth[2]) + d[1] * np.sin(truth[2]))
-            slam.poses[:] = truth
-            slam._register(scan)
+            draw_scan(slam.maps, scan, truth[None, :], slam.config)
     assert float(np.mean(along[False])) < -0.015
     assert abs(float(np.mean(along[True]))) < 0.012
 

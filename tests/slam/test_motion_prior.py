@@ -8,7 +8,7 @@ import numpy as np
 
 from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan
-from agents.robot.rbpf import RBPF
+from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, fuse_motion_prior
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import arena
@@ -23,9 +23,8 @@ def _mapped(world: World, path: np.ndarray, scan_at: np.ndarray) -> tuple[RBPF, 
     ``scan_at``."""
     slam = RBPF(SlamConfig(particles=1), seed=0, initial_pose=tuple(path[0]))
     for k, pose in enumerate(path):
-        slam.poses[:] = pose
-        slam._register(LaserScan(k, LIDAR.scan(world, pose, np.random.default_rng(k)),
-                                 LIDAR.angles, pose))
+        draw_scan(slam.maps, LaserScan(k, LIDAR.scan(world, pose, np.random.default_rng(k)),
+                                       LIDAR.angles, pose), pose[None, :], slam.config)
     ranges = LIDAR.scan(world, scan_at, np.random.default_rng(len(path)))
     return slam, Beams.from_scan(ranges, LIDAR.angles, slam.config)
 
