@@ -1,16 +1,24 @@
-"""How far the pose climb moves a pose that is already right: the matcher's bias.
+"""How far the pose climb moves a pose that is already right (the matcher's bias), and
+where the filter's whole match brings a pose that starts off it (its precision).
 
 On each log, one map is built from the ground-truth poses (no filter, no noise), and
-at every scan that would be a full update (1 m or 0.5 rad since the last) the pose
-climb the filter keeps (the second, finer climb without the free-cell test) starts
-from the true pose in the map of the scans before it. A matcher without bias would
-stay put on average; the mean displacement along the robot's heading, per update, is
-the drag that adds up to drift along a corridor. Both ways of scoring the second
-climb are measured: every beam, and only the beams that find an occupied cell where
-the climb starts (``SlamConfig.refine_fixed_beams``).
+at every scan that would be a full update (1 m or 0.5 rad since the last):
+
+- **drag**: the pose climb the filter keeps (the second, finer climb without the
+  free-cell test) starts from the true pose in the map of the scans before it. A
+  matcher without bias would stay put on average; the mean displacement along the
+  robot's heading, per update, is the drag that adds up to drift along a corridor.
+  Both ways of scoring the second climb are measured: every beam, and only the beams
+  that find an occupied cell where the climb starts (``SlamConfig.refine_fixed_beams``).
+- **capture**: the filter's match (``scan_matcher.match``: the climb with the
+  free-cell test, then the second climb) starts from the true pose moved along the
+  heading by each of ``--offsets`` (m), and turned by each of ``--turns`` (degrees).
+  Reported: where it ends along the heading (mean, signed: the match's bias; mean
+  absolute: its precision), and its heading error (mean absolute).
 
     python benchmarks/slam_drag.py                          # loop stand-ins + Freiburg
     python benchmarks/slam_drag.py --logs loop-180 --json out.json
+    python benchmarks/slam_drag.py --set sigma=0.0025       # another SlamConfig
 
 Prints one row per log and writes ``benchmarks/results/slam-drag.json``.
 """
@@ -33,20 +41,32 @@ from slam_logs import FREIBURG, STAND_INS, write_stand_in
 
 from agents.robot import experiment
 from agents.robot.rbpf import RBPF, draw_scan
-from agents.robot.scan_matcher import Beams, KernelField, optimize
+from agents.robot.scan_matcher import Beams, KernelField, match, optimize
 from agents.sim.carmen import read_carmen
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def drag(path: Path) -> dict[str, Any]:
+def _starts(pose: np.ndarray, offsets: list[float], turns: list[float]) -> np.ndarray:
+    """The true pose moved along its heading by each offset (m), then turned by each
+    turn (degrees)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    moved = [[pose[0] + o * c, pose[1] + o * s, pose[2]] for o in offsets]
+    turned = [[pose[0], pose[1], pose[2] + math.radians(t)] for t in turns]
+    return np.array(moved + turned, dtype=np.float64)
+
+
+def drag(path: Path, offsets: list[float], turns: list[float],
+         options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Mean forward / lateral displacement (cm per update) and mean distance of the
-    true-pose climb, every beam against fixed beams."""
+    true-pose climb, every beam against fixed beams; where the filter's match ends
+    from each start off the true pose."""
     log = read_carmen(path, noise_seed=0)
     assert log.ground_truth is not None, f"{path} has no ground truth"
     truth = log.ground_truth
-    cfg = experiment.config_for(1, None)
+    cfg = experiment.config_for(1, None, options=options)
     fine = cfg.refine_steps()
+    ends: list[np.ndarray] = []  # per update: (starts, 2) along-heading m, heading rad
     slam = RBPF(cfg, seed=0, initial_pose=(float(truth[0, 0]), float(truth[0, 1]),
                                            float(truth[0, 2])))
     moves: dict[bool, list[np.ndarray]] = {False: [], True: []}
@@ -59,11 +79,17 @@ def drag(path: Path) -> dict[str, Any]:
                 continue
             beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
             field = KernelField.of(slam.maps, cfg).without_free_test()
+            c, s = math.cos(pose[2]), math.sin(pose[2])
             for fixed in (False, True):
                 found, _ = optimize(field, pose[None, :], beams, fine, fixed_beams=fixed)
-                c, s = math.cos(pose[2]), math.sin(pose[2])
                 dx, dy = found[0, 0] - pose[0], found[0, 1] - pose[1]
                 moves[fixed].append(np.array([c * dx + s * dy, -s * dx + c * dy]))
+            starts = _starts(pose, offsets, turns)
+            found, _, _ = match(KernelField.of(slam.maps, cfg), starts, beams, cfg,
+                                particles=np.zeros(len(starts), dtype=np.int64))
+            ends.append(np.stack([c * (found[:, 0] - pose[0]) + s * (found[:, 1] - pose[1]),
+                                  (found[:, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi],
+                                 axis=1))
         # The scan drawn at its true pose (the filter's own map update, one particle).
         draw_scan(slam.maps, scan, pose[None, :].astype(np.float64), cfg)
         last = pose
@@ -73,6 +99,19 @@ def drag(path: Path) -> dict[str, Any]:
         out[name] = {"forward_cm": round(float(m[:, 0].mean()) * 100, 3),
                      "lateral_cm": round(float(m[:, 1].mean()) * 100, 3),
                      "distance_cm": round(float(np.hypot(m[:, 0], m[:, 1]).mean()) * 100, 3)}
+    e = np.array(ends)  # (updates, starts, 2)
+    out["capture"] = {
+        "along": {f"{o:+.2f}": {"end_mean_cm": round(float(e[:, i, 0].mean()) * 100, 3),
+                                "end_abs_cm": round(float(np.abs(e[:, i, 0]).mean()) * 100, 3)}
+                  for i, o in enumerate(offsets)},
+        "turn": {f"{t:+.1f}": {"end_abs_deg": round(float(np.degrees(np.abs(
+            e[:, len(offsets) + i, 1])).mean()), 3)} for i, t in enumerate(turns)},
+    }
+    near = [f"{o:+.2f}" for o in offsets if abs(o) <= 0.05 + 1e-9]
+    out["capture"]["near_bias_cm"] = round(float(np.mean(
+        [out["capture"]["along"][k]["end_mean_cm"] for k in near])), 3) if near else None
+    out["capture"]["turn_abs_deg"] = round(float(np.degrees(np.abs(
+        e[:, len(offsets):, 1])).mean()), 3) if turns else None
     return out
 
 
@@ -80,7 +119,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--logs", default=",".join([*STAND_INS, "freiburg"]))
     ap.add_argument("--json", type=Path, default=RESULTS / "slam-drag.json")
+    ap.add_argument("--offsets", default="-0.2,-0.1,-0.05,0.05,0.1,0.2",
+                    help="capture: starts moved along the heading by these (m)")
+    ap.add_argument("--turns", default="-2,-1,-0.5,0.5,1,2",
+                    help="capture: starts turned by these (degrees)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a SlamConfig field, e.g. sigma=0.0025 (repeatable)")
     args = ap.parse_args()
+    offsets = [float(v) for v in args.offsets.split(",") if v.strip()]
+    turns = [float(v) for v in args.turns.split(",") if v.strip()]
+    options: dict[str, Any] = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        options[key.strip()] = json.loads(value)
     rows: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in [n.strip() for n in args.logs.split(",") if n.strip()]:
@@ -94,15 +145,21 @@ def main() -> None:
             else:
                 raise SystemExit(f"unknown log {name!r}; choose from "
                                  f"{', '.join([*STAND_INS, 'freiburg'])}")
-            rows[name] = drag(path)
+            rows[name] = drag(path, offsets, turns, options)
             r = rows[name]
+            cap = r["capture"]
             print(f"{name:15} {r['updates']:4d} updates  forward cm/update: every beam "
                   f"{r['every_beam']['forward_cm']:+.2f}, fixed beams "
                   f"{r['fixed_beams']['forward_cm']:+.2f};  mean distance "
-                  f"{r['every_beam']['distance_cm']:.2f} / {r['fixed_beams']['distance_cm']:.2f}",
-                  flush=True)
+                  f"{r['every_beam']['distance_cm']:.2f} / {r['fixed_beams']['distance_cm']:.2f}"
+                  f";  match from off the pose: ends {cap['near_bias_cm']} cm along "
+                  f"(starts within 5 cm), heading error {cap['turn_abs_deg']} deg", flush=True)
+            for key, v in cap["along"].items():
+                print(f"    start {key} m along: ends {v['end_mean_cm']:+.2f} cm "
+                      f"(|.| {v['end_abs_cm']:.2f})")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"logs": rows}, indent=2, sort_keys=True) + "\n")
+    args.json.write_text(json.dumps({"logs": rows, "offsets_m": offsets, "turns_deg": turns,
+                                     "options": options}, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.json}")
 
 
