@@ -36,8 +36,12 @@ def main() -> None:
                          "motion prior (with --no-fixed-beams: the two-stage round)")
     ap.add_argument("--no-fixed-beams", action="store_true",
                     help="the robot's second climb on every beam (the motion-prior round)")
+    ap.add_argument("--no-between-prior", action="store_true",
+                    help="the robot's motion prior from the last full update only (the "
+                         "fixed-beam round)")
     a = ap.parse_args()
-    robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams)
+    robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
+                         not a.no_between_prior)
     rows = []
     for st in a.sets.split(","):
         for mode in a.modes.split(","):
@@ -46,6 +50,7 @@ def main() -> None:
                 r["single_stage"] = a.single_stage
                 r["motion_prior"] = not a.no_motion_prior
                 r["fixed_beams"] = not a.no_fixed_beams
+                r["between_prior"] = not a.no_between_prior
                 rows.append(r)
                 print(json.dumps({k: r[k] for k in (
                     "world", "mode", "set", "seed", "success", "robot_map_f1",

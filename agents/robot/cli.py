@@ -65,6 +65,11 @@ FixedBeams = Annotated[bool, typer.Option(
     help="the second climb scores only the beams that find an occupied cell where the "
          "first one ended (the default; docs/slam.md); --no-fixed-beams scores every "
          "beam, as the motion-prior round did")]
+BetweenPrior = Annotated[bool, typer.Option(
+    "--between-prior/--no-between-prior",
+    help="a full update's motion prior starts from the last scan matched between "
+         "full updates (the default; docs/slam.md); --no-between-prior starts it from "
+         "the last full update, as the fixed-beam round did")]
 
 
 @app.command("run")
@@ -89,6 +94,7 @@ def run(
     two_stage: TwoStage = True,
     motion_prior: MotionPrior = True,
     fixed_beams: FixedBeams = True,
+    between_prior: BetweenPrior = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -122,6 +128,7 @@ def run(
         _check_output(json_out, "--json")
     if map_png is not None:
         _check_output(map_png, "--map", image=True)
+    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior)
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
@@ -136,8 +143,7 @@ def run(
             if log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
-                                            options=experiment.filter_options(
-                                                two_stage, motion_prior, fixed_beams),
+                                            options=options,
                                             corrected={"auto": None, "corrected": True,
                                                        "raw": False}[log_kind])
             else:
@@ -145,8 +151,7 @@ def run(
                 result = experiment.run_scenario(scenario, particles, laser_range or "C", seed,
                                                  max_scans, progress,
                                                  climb_free_test=climb_free_test,
-                                                 options=experiment.filter_options(
-                                                     two_stage, motion_prior, fixed_beams))
+                                                 options=options)
         except (CarmenFormatError, ValueError, OSError, EOFError) as exc:
             # Said after the progress display is gone, and naming the log.
             failure = str(exc)
@@ -168,7 +173,7 @@ def run(
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
                  json_out: Path, two_stage: bool = True, motion_prior: bool = True,
-                 fixed_beams: bool = True) -> None:
+                 fixed_beams: bool = True, between_prior: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -196,6 +201,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     if not sets or any(s not in ("A", "B", "C") for s in sets):
         raise _fail("--laser-ranges takes A, B and/or C")
     _check_output(json_out, "--json")
+    robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior)
     rows = []
     console = Console(stderr=True)
     with Progress(console=console, transient=True, disable=not console.is_terminal
@@ -208,7 +214,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                         progress.update(task, description=f"{m} {laser}{n} seed {seed}")
                         rows.append(run_slam_session(
                             world, m, laser, n, seed,
-                            robot=robot_config(two_stage, motion_prior, fixed_beams)))
+                            robot=robot))
                         progress.advance(task)
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
@@ -254,11 +260,12 @@ def bench(
     two_stage: TwoStage = True,
     motion_prior: MotionPrior = True,
     fixed_beams: FixedBeams = True,
+    between_prior: BetweenPrior = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
-                     motion_prior, fixed_beams)
+                     motion_prior, fixed_beams, between_prior)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -286,7 +293,7 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
-    options = experiment.filter_options(two_stage, motion_prior, fixed_beams)
+    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

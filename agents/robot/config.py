@@ -66,6 +66,15 @@ class SlamConfig:
     # (scan_matcher.fuse_motion_prior): along a direction the scan leaves flat the
     # odometry decides, not the drawn noise.
     fuse_motion_prior: bool = True
+    # The motion prior of a full update (its mean: the odometry's start of the climb
+    # and the fusion's prediction) starts from each particle's pose at the last scan
+    # matched between full updates (rbpf.BETWEEN_MATCH_FRACTION), moved by the odometry
+    # since that scan, with the motion model's sigma for that shorter motion: that
+    # scan's match is information the prior from the last full update throws away. On
+    # by default (docs/slam.md, "Between-scan prior round"); False is the fixed-beam
+    # round's filter. No effect on logs whose scans come closer than half of
+    # linear_update (no scan between updates is matched there).
+    prior_from_between: bool = True
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test

@@ -67,19 +67,22 @@ def config_for(particles: int, laser_range: str | None, climb_free_test: bool = 
 
 
 def filter_options(two_stage: bool = True, motion_prior: bool = True,
-                   fixed_beams: bool = True) -> dict[str, bool]:
+                   fixed_beams: bool = True, between_prior: bool = True) -> dict[str, bool]:
     """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`,
-    `--no-fixed-beams`) of `jisa slam run`, `jisa bench slam` and the benchmarks set."""
+    `--no-fixed-beams`, `--no-between-prior`) of `jisa slam run`, `jisa bench slam` and
+    the benchmarks set."""
     return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
-            "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams}
+            "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams,
+            "prior_from_between": between_prior}
 
 
 def robot_config(two_stage: bool = True, motion_prior: bool = True,
-                 fixed_beams: bool = True) -> dict[str, Any] | None:
+                 fixed_beams: bool = True, between_prior: bool = True
+                 ) -> dict[str, Any] | None:
     """The robot agent's config for a session with these filter flags: None (the
     agent's defaults, and so the same recorded config as a plain session) when they
     are the defaults, else the filter's SlamConfig fields under ``filter``."""
-    options = filter_options(two_stage, motion_prior, fixed_beams)
+    options = filter_options(two_stage, motion_prior, fixed_beams, between_prior)
     return None if options == filter_options() else {"filter": options}
 
 
@@ -120,6 +123,7 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         "climb_from_odometry": slam.config.climb_from_odometry,
         "fuse_motion_prior": slam.config.fuse_motion_prior,
         "refine_fixed_beams": slam.config.refine_fixed_beams,
+        "prior_from_between": slam.config.prior_from_between,
         "resamples": slam.memory.resamples,
         "between_matched": slam.memory.between_matched,
         "final_n_eff": round(slam.n_eff, 3),

@@ -189,6 +189,10 @@ class _Memory:
     #: an unasked correction with nothing held: (mu, Sigma, odometry then), the
     #: prior of the next full update's scan matching
     prior: tuple[FloatArray, FloatArray, FloatArray] | None = None
+    #: every particle's pose at the last scan matched between full updates, and the
+    #: odometry then (``SlamConfig.prior_from_between``); None since the last full
+    #: update, hold or correction
+    between: tuple[FloatArray, FloatArray] | None = None
 
 
 class RBPF:
@@ -358,8 +362,7 @@ class RBPF:
         if not first and len(beams.hit_xy) > 0:
             m.updates += 1
             field_ = self._field(self.poses, beams)
-            since = self._since_update()
-            predicted = compose(self.update_poses, since)  # the motion prior's mean
+            predicted, since = self._motion_prior()
             matched, score, judged = match(
                 field_, self.poses, beams, cfg, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
@@ -387,6 +390,7 @@ class RBPF:
             resampled = self._weigh_and_resample()
         m.last_beams = beams
         self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
+        m.between = None
         self._record(self.poses)
         self._register(scan)
         return [*released, self.estimate(scan.stamp_ns, True, resampled),
@@ -398,6 +402,7 @@ class RBPF:
         self.n_eff = n_eff(self.weights())
         m.last_beams = beams
         self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
+        m.between = None
         self._record(self.poses)
         m.held = _Held(scan, beams, [(self.node_of.copy(), np.zeros(3))])
         m.holds += 1
@@ -442,6 +447,7 @@ class RBPF:
             for ids, since in h.nodes:
                 self._node_pose[ids] = compose(drawn, since)
             self.update_poses = drawn
+            m.between = None
             self.poses = compose(drawn, relative_motion(m.update_odom, m.last_odom))
             self.n_eff = n_eff(self.weights())
         resampled = self._weigh_and_resample()
@@ -472,6 +478,7 @@ class RBPF:
         self.weight_sums = np.zeros(cfg.particles)
         self.n_eff = float(cfg.particles)
         self.update_poses, m.update_odom = self.poses.copy(), m.last_odom
+        m.between = None
         return [self.estimate(event.stamp_ns, False, False, corrected=True)]
 
     # ----------------------------------------------------------------- helpers
@@ -505,7 +512,23 @@ class RBPF:
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
+        assert m.last_odom is not None
+        m.between = (between.copy(), m.last_odom)
         return between
+
+    def _motion_prior(self) -> tuple[FloatArray, FloatArray]:
+        """(mean, odometry it is moved by) of a full update's motion prior: every
+        particle's pose at the last full update moved by the odometry since, or with
+        ``prior_from_between`` its pose at the last scan matched since then, moved by
+        the odometry since that scan."""
+        m = self.memory
+        if self.config.prior_from_between and m.between is not None:
+            assert m.last_odom is not None
+            poses, odom = m.between
+            since = relative_motion(odom, m.last_odom)
+            return compose(poses, since), since
+        since = self._since_update()
+        return compose(self.update_poses, since), since
 
     def _since_update(self) -> FloatArray:
         """The odometry since the last full update (or correction), in its frame."""
@@ -538,6 +561,8 @@ class RBPF:
         idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1).astype(np.int64)
         self.poses = self.poses[idx]
         self.update_poses = self.update_poses[idx]
+        if m.between is not None:
+            m.between = (m.between[0][idx], m.between[1])
         self.node_of = self.node_of[idx]
         self.weight_sums = self.weight_sums[idx]
         self.log_weights = np.zeros(n)

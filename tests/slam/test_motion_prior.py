@@ -11,7 +11,7 @@ from agents.robot.events import LaserScan
 from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, fuse_motion_prior
 from agents.sim.lidar import Lidar
-from agents.sim.scenarios import arena
+from agents.sim.scenarios import arena, scenario
 from agents.sim.world import World, box, wall
 
 LIDAR = Lidar(max_range=10.1, range_noise_std=0.0)
@@ -98,3 +98,31 @@ def test_the_climb_from_the_odometry_catches_draws_outside_the_capture_range() -
     both = _matched_after_one_move(True)
     assert np.count_nonzero(drawn_only > 0.1) >= 5
     assert np.all(both < 0.06)
+
+
+def _corridor_update(prior_from_between: bool) -> float:
+    """Along-track error (m) of a one-particle filter's first full update in the loop
+    world's first corridor: scans 1.1 m apart at the true poses, the odometry 10 %
+    short, so the scan between is 0.99 m on by odometry (a scan between updates,
+    matched) and the update falls due at the next, 0.22 m short."""
+    world = scenario("loop").world
+    lidar = Lidar(beams=180, max_range=80.0, range_noise_std=0.0, no_return=81.91)
+    start = np.array([3.1, 0.0, 0.0])
+    slam = RBPF(SlamConfig(particles=1, prior_from_between=prior_from_between), seed=0,
+                initial_pose=(3.1, 0.0, 0.0))
+    for k in range(3):
+        truth = start + np.array([1.1 * k, 0.0, 0.0])
+        odom = start + np.array([0.99 * k, 0.0, 0.0])
+        slam.step(LaserScan(k, lidar.scan(world, truth, np.random.default_rng(k)),
+                            lidar.angles, odom))
+    assert slam.memory.between_matched == 1 and slam.memory.updates == 1
+    return float(slam.poses[0, 0] - truth[0])
+
+
+def test_the_scan_matched_between_updates_recentres_the_next_motion_prior() -> None:
+    """From the last full update the odometry puts the update 0.22 m short, outside
+    the one-cell kernel's capture range: the climb stays short of the truth. The scan
+    between, 0.11 m short by odometry, is matched; from its pose the prior of the
+    update is 0.11 m short and the match finds the truth."""
+    assert abs(_corridor_update(True)) < 0.03
+    assert _corridor_update(False) < -0.15
