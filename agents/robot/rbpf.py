@@ -45,9 +45,11 @@ Between full updates every particle's pose at the scan is its pose at the last
 full update moved by the odometry since (GMapping's map->odom correction, per
 particle); a scan at least ``BETWEEN_MATCH_FRACTION`` of the update distance or
 angle away from the previous scan is not redundant and is scan-matched too, for
-every particle in its own map (no weighting, no map update). The published pose
-is the best particle's. The particles themselves keep diffusing with the motion
-model for the next proposal.
+every particle in its own map (no weighting, no map update); with
+``prior_from_between`` the next full update's motion prior starts from those
+matched poses (``_motion_prior``). The published pose is the best particle's.
+The particles themselves keep diffusing with the motion model for the next
+proposal.
 
 Trajectory tree (GMapping's ``TNode``): each scan adds one node per particle
 (that pose) pointing at the particle's previous node; resampling re-points
