@@ -72,8 +72,10 @@ class SlamConfig:
     # since that scan, with the motion model's sigma for that shorter motion: that
     # scan's match is information the prior from the last full update throws away. On
     # by default (docs/slam.md, "Between-scan prior round"); False is the fixed-beam
-    # round's filter. No effect on logs whose scans come closer than half of
-    # linear_update (no scan between updates is matched there).
+    # round's filter. No effect where no scan between updates is matched (scans
+    # closer than half of linear_update and angular_update, as in the simulated
+    # sessions), nor without the motion prior (climb_from_odometry and
+    # fuse_motion_prior both off: nothing uses the prior's mean).
     prior_from_between: bool = True
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest

@@ -495,7 +495,9 @@ class RBPF:
         this scan is at least ``BETWEEN_MATCH_FRACTION`` of either away from the
         previous scan (logs recorded at about the update distance), it is not
         redundant: every particle is scan-matched in its own map (no weighting, no
-        map update), as the trajectory of whichever particle ends up best needs it.
+        map update), as the trajectory of whichever particle ends up best needs it,
+        and (``prior_from_between``) the next full update's motion prior starts from
+        the matched poses when every particle's match was accepted.
         """
         m, cfg = self.memory, self.config
         step = m.scan_step
@@ -515,16 +517,20 @@ class RBPF:
         between[accept] = matched[accept]
         m.between_matched += 1
         assert m.last_odom is not None
-        m.between = (between.copy(), m.last_odom)
+        # A rejected match leaves that pose the odometry's: no scan measured it, so
+        # the next prior must not take it with the shorter motion's sigma.
+        m.between = (between.copy(), m.last_odom) if accept.all() else None
         return between
 
     def _motion_prior(self) -> tuple[FloatArray, FloatArray]:
         """(mean, odometry it is moved by) of a full update's motion prior: every
         particle's pose at the last full update moved by the odometry since, or with
         ``prior_from_between`` its pose at the last scan matched since then, moved by
-        the odometry since that scan."""
+        the odometry since that scan. Not after an unasked correction (``prior``):
+        the scans between were matched in maps that still hold the last scan at the
+        pose the supervisor overruled, and the correction is the prior then."""
         m = self.memory
-        if self.config.prior_from_between and m.between is not None:
+        if self.config.prior_from_between and m.between is not None and m.prior is None:
             assert m.last_odom is not None
             poses, odom = m.between
             since = relative_motion(odom, m.last_odom)
@@ -541,7 +547,8 @@ class RBPF:
     def _fuse_prior(self, field_: KernelField, matched: FloatArray, beams: Beams,
                     predicted: FloatArray, since: FloatArray) -> FloatArray:
         """``matched`` fused with the motion prior N(predicted, the motion model's
-        sigma for the odometry ``since`` the last full update)."""
+        sigma for the odometry ``since``: since the last full update, or since the
+        scan between that ``predicted`` starts from)."""
         cfg = self.config
         sigma = motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)
         return fuse_motion_prior(field_, matched, predicted,

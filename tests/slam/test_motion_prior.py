@@ -4,10 +4,13 @@ scan leaves flat."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from agents.robot.config import SlamConfig
-from agents.robot.events import LaserScan
+from agents.robot.events import LaserScan, PoseApproval, PoseCorrection
+from agents.robot.motion_model import compose
 from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, fuse_motion_prior
 from agents.sim.lidar import Lidar
@@ -100,29 +103,99 @@ def test_the_climb_from_the_odometry_catches_draws_outside_the_capture_range() -
     assert np.all(both < 0.06)
 
 
-def _corridor_update(prior_from_between: bool) -> float:
-    """Along-track error (m) of a one-particle filter's first full update in the loop
-    world's first corridor: scans 1.1 m apart at the true poses, the odometry 10 %
-    short, so the scan between is 0.99 m on by odometry (a scan between updates,
-    matched) and the update falls due at the next, 0.22 m short."""
-    world = scenario("loop").world
-    lidar = Lidar(beams=180, max_range=80.0, range_noise_std=0.0, no_return=81.91)
-    start = np.array([3.1, 0.0, 0.0])
-    slam = RBPF(SlamConfig(particles=1, prior_from_between=prior_from_between), seed=0,
+
+@functools.cache
+def _loop_world() -> World:
+    return scenario("loop").world
+
+
+LOOP_LIDAR = Lidar(beams=180, max_range=80.0, range_noise_std=0.0, no_return=81.91)
+
+
+def _corridor_scan(k: int, ask_below: float = 0.0) -> LaserScan:
+    """Scan ``k`` in the loop world's first corridor: the robot 1.1 m on per scan, its
+    odometry 10 % short (0.99 m: just under ``linear_update``, so every other scan is
+    a scan between full updates, matched, and the update falls due at the next)."""
+    truth = np.array([3.1 + 1.1 * k, 0.0, 0.0])
+    odom = np.array([3.1 + 0.99 * k, 0.0, 0.0])
+    return LaserScan(k, LOOP_LIDAR.scan(_loop_world(), truth, np.random.default_rng(k)),
+                     LOOP_LIDAR.angles, odom, ask_below=ask_below)
+
+
+def _corridor_update(prior_from_between: bool, seed: int) -> float:
+    """Along-track error (m) of a one-particle filter's first full update (scan 2,
+    0.22 m short by odometry from the last full update, 0.11 m from the scan between)."""
+    slam = RBPF(SlamConfig(particles=1, prior_from_between=prior_from_between), seed=seed,
                 initial_pose=(3.1, 0.0, 0.0))
     for k in range(3):
-        truth = start + np.array([1.1 * k, 0.0, 0.0])
-        odom = start + np.array([0.99 * k, 0.0, 0.0])
-        slam.step(LaserScan(k, lidar.scan(world, truth, np.random.default_rng(k)),
-                            lidar.angles, odom))
+        slam.step(_corridor_scan(k))
     assert slam.memory.between_matched == 1 and slam.memory.updates == 1
-    return float(slam.poses[0, 0] - truth[0])
+    return float(slam.poses[0, 0] - (3.1 + 2.2))
 
 
 def test_the_scan_matched_between_updates_recentres_the_next_motion_prior() -> None:
     """From the last full update the odometry puts the update 0.22 m short, outside
-    the one-cell kernel's capture range: the climb stays short of the truth. The scan
-    between, 0.11 m short by odometry, is matched; from its pose the prior of the
-    update is 0.11 m short and the match finds the truth."""
-    assert abs(_corridor_update(True)) < 0.03
-    assert _corridor_update(False) < -0.15
+    the one-cell kernel's capture range: the climb mostly stays short of the truth
+    (in a few draws the drawn pose falls near it). The scan between, 0.11 m short by
+    odometry, is matched; from its pose the prior of the update is 0.11 m short and
+    the match finds the truth in every draw."""
+    seeds = range(8)
+    assert all(abs(_corridor_update(True, s)) < 0.03 for s in seeds)
+    assert float(np.mean([_corridor_update(False, s) for s in seeds])) < -0.15
+
+
+def test_the_between_prior_is_dropped_when_the_reference_poses_change_and_follows_resampling(
+) -> None:
+    """The poses at the last scan matched between updates are dropped by every full
+    update, hold and correction (the next prior must start from the new poses), are
+    not used after an unasked correction (matched in maps that still hold the last
+    scan at the overruled pose, so the correction is the prior), and are reordered
+    with the particles when a held update is approved and resampled (scans between a
+    hold and its approval are matched from the held poses)."""
+    slam = RBPF(SlamConfig(particles=5, resample_threshold=1.0), seed=0,
+                initial_pose=(3.1, 0.0, 0.0))
+    m = slam.memory
+    sigma = np.diag([1e-4, 1e-4, 1e-6])
+
+    def correct(k: int) -> None:
+        slam.step(PoseCorrection(k, np.array([3.1 + 1.1 * k, 0.0, 0.0]), sigma))
+
+    slam.step(_corridor_scan(0))
+    slam.step(_corridor_scan(1))
+    assert m.between is not None and m.updates == 0
+    slam.step(_corridor_scan(2))
+    assert m.between is None and m.updates == 1  # a full update
+    slam.step(_corridor_scan(3))
+    assert m.between is not None
+    correct(3)
+    assert m.between is None and m.held is None  # an unasked correction
+    slam.step(_corridor_scan(4))
+    correct(4)  # right after a full update: the next scan is a scan between
+    slam.step(_corridor_scan(5))
+    assert m.between is not None and m.prior is not None
+    mean, _ = slam._motion_prior()
+    np.testing.assert_array_equal(mean, compose(slam.update_poses, slam._since_update()))
+    slam.step(_corridor_scan(6))
+    assert m.prior is None and m.between is None
+    slam.step(_corridor_scan(7))
+    slam.step(_corridor_scan(8, ask_below=1.0))
+    assert m.held is not None and m.between is None  # a hold
+    slam.step(_corridor_scan(9))
+    assert m.between is not None
+    # The particles here descend from one (every update resampled), so their poses
+    # at the scan between are alike: mark them, and weight two of them up, so that
+    # the order after resampling shows.
+    marked = np.arange(15.0).reshape(5, 3)
+    m.between = (marked, m.between[1])
+    slam.log_weights = np.array([0.0, -1e4, 0.0, -1e4, -1e4])
+    nodes, resamples = slam.node_of.copy(), m.resamples
+    slam.step(PoseApproval(9))
+    assert m.resamples == resamples + 1 and m.between is not None
+    order = [int(np.flatnonzero(nodes == node)[0]) for node in slam.node_of]
+    assert sorted(set(order)) == [0, 2]
+    np.testing.assert_array_equal(m.between[0], marked[order])
+    slam.step(_corridor_scan(10, ask_below=1.0))
+    slam.step(_corridor_scan(11))
+    assert m.held is not None and m.between is not None
+    correct(11)
+    assert m.held is None and m.between is None  # a correction that resolves a hold
