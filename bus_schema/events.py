@@ -73,7 +73,8 @@ class AgentBye(Event):
 @event_kind("agent.lost")
 @dataclass(frozen=True)
 class AgentLost(Event):
-    """Written by the recorder when an agent's liveliness ends without `agent.bye`."""
+    """Written by the recorder when an agent's liveliness ends without `agent.bye`
+    (after a grace of 1 s for a bye still on its way, `recorder.node.LOST_GRACE_S`)."""
 
     agent_id: str
     last_seq: int

@@ -146,8 +146,28 @@ class Recorder:
                 self._store.flush()
                 self._write_stats()
                 next_flush = time.monotonic() + self.flush_s
-        # Stopping: take in what is still arriving until the bus is quiet.
+        # Stopping: take in what is still arriving until the bus is quiet, and give an
+        # agent whose token has just vanished its grace for the bye.
         self._drain(quiet_s=0.3)
+        self._await_byes()
+
+    def _await_byes(self) -> None:
+        """Take in events until every agent whose liveliness token vanished has said
+        bye or has been gone for ``LOST_GRACE_S``. The agents stop before the recorder,
+        and an agent's bye can arrive after its token's deletion (they travel
+        separately): without this the bye still on its way at the stop is an
+        ``agent.lost``."""
+        while True:
+            waiting = [t.gone_at for t in self.sources.values()
+                       if t.gone_at is not None and not t.said_bye]
+            left = max(waiting, default=0.0) + LOST_GRACE_S - time.monotonic()
+            if not waiting or left <= 0:
+                return
+            try:
+                item = self._inbox.get(timeout=min(left, 0.05))
+            except queue.Empty:
+                continue
+            self._handle(item)
 
     def _drain(self, quiet_s: float) -> None:
         while True:
