@@ -40,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from slam_logs import FREIBURG, STAND_INS, write_stand_in
 
 from agents.robot import experiment
+from agents.robot.motion_model import relative_motion
 from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, match, optimize
 from agents.sim.carmen import read_carmen
@@ -73,23 +74,19 @@ def drag(path: Path, offsets: list[float], turns: list[float],
     last = None
     for scan, pose in zip(log.scans, truth, strict=True):
         if last is not None:
-            d = pose[:2] - last[:2]
-            turn = abs((pose[2] - last[2] + math.pi) % (2 * math.pi) - math.pi)
-            if math.hypot(*d) < cfg.linear_update and turn < cfg.angular_update:
+            step = relative_motion(last, pose)
+            if (math.hypot(step[0], step[1]) < cfg.linear_update
+                    and abs(step[2]) < cfg.angular_update):
                 continue
             beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
             field = KernelField.of(slam.maps, cfg).without_free_test()
-            c, s = math.cos(pose[2]), math.sin(pose[2])
             for fixed in (False, True):
                 found, _ = optimize(field, pose[None, :], beams, fine, fixed_beams=fixed)
-                dx, dy = found[0, 0] - pose[0], found[0, 1] - pose[1]
-                moves[fixed].append(np.array([c * dx + s * dy, -s * dx + c * dy]))
+                moves[fixed].append(relative_motion(pose, found[0])[:2])
             starts = _starts(pose, offsets, turns)
             found, _, _ = match(KernelField.of(slam.maps, cfg), starts, beams, cfg,
                                 particles=np.zeros(len(starts), dtype=np.int64))
-            ends.append(np.stack([c * (found[:, 0] - pose[0]) + s * (found[:, 1] - pose[1]),
-                                  (found[:, 2] - pose[2] + math.pi) % (2 * math.pi) - math.pi],
-                                 axis=1))
+            ends.append(relative_motion(pose, found)[:, [0, 2]])
         # The scan drawn at its true pose (the filter's own map update, one particle).
         draw_scan(slam.maps, scan, pose[None, :].astype(np.float64), cfg)
         last = pose
@@ -128,10 +125,10 @@ def main() -> None:
     args = ap.parse_args()
     offsets = [float(v) for v in args.offsets.split(",") if v.strip()]
     turns = [float(v) for v in args.turns.split(",") if v.strip()]
-    options: dict[str, Any] = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        options[key.strip()] = json.loads(value)
+    try:
+        options = experiment.set_options(args.set)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
     rows: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in [n.strip() for n in args.logs.split(",") if n.strip()]:

@@ -105,10 +105,10 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="another SlamConfig field, e.g. unbiased_refine=true (repeatable)")
     a = ap.parse_args()
-    options: dict[str, Any] = {}
-    for item in a.set:
-        key, _, value = item.partition("=")
-        options[key.strip()] = json.loads(value)
+    try:
+        options = experiment.set_options(a.set)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
     names = [n.strip() for n in a.logs.split(",") if n.strip()]
     seeds = [int(s) for s in a.noise_seeds.split(",")]
     with tempfile.TemporaryDirectory() as tmp:

@@ -72,9 +72,12 @@ def main() -> None:
         sys.exit(f"error: unknown probe(s) {unknown}; choose among {', '.join(PROBES)}")
     try:
         seeds = [int(s) for s in a.noise_seeds.split(",")]
-        options = {k.strip(): json.loads(v) for k, _, v in (s.partition("=") for s in a.set)}
+    except ValueError:
+        sys.exit(f"error: --noise-seeds takes comma-separated integers, not {a.noise_seeds!r}")
+    try:
+        options = experiment.set_options(a.set)
     except ValueError as exc:
-        sys.exit(f"error: --noise-seeds takes integers, --set FIELD=JSON ({exc})")
+        sys.exit(f"error: {exc}")
     lasers, odoms = read_records(log)  # read once; each run transforms its own copy
     if not build_log(lasers, odoms).corrected:
         sys.exit(f"error: {log.name} is not a corrected log (its pose and odometry "

@@ -6,12 +6,13 @@ reducer; reading the log and timing the run happen here.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import resource
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -64,6 +65,24 @@ def config_for(particles: int, laser_range: str | None, climb_free_test: bool = 
         urange, max_range = LASER_RANGE_SETS[laser_range]
         cfg = cfg.replace(max_urange=urange, max_range=max_range)
     return cfg
+
+
+def set_options(items: Sequence[str]) -> dict[str, Any]:
+    """SlamConfig fields from the benchmarks' repeatable ``--set FIELD=VALUE`` (VALUE is
+    JSON: ``true``, ``0.0025``); ValueError names an item that is not one."""
+    known = {f.name for f in fields(SlamConfig)}
+    options: dict[str, Any] = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or key not in known:
+            raise ValueError(f"--set {item!r}: not FIELD=VALUE with FIELD a SlamConfig field")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise ValueError(f"--set {item!r}: the value is not JSON (true, 0.05, ...)"
+                             ) from None
+    return options
 
 
 def filter_options(two_stage: bool = True, motion_prior: bool = True,

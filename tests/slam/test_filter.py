@@ -157,3 +157,11 @@ def test_shared_log_beats_odometry_by_a_wide_margin(freiburg_log: Path) -> None:
     f = res.figures
     assert f["ate_rmse_m"] < 0.25 * f["odom_ate_rmse_m"]
     assert f["rpe10_trans_m"] < 0.7 * f["odom_rpe10_trans_m"]
+
+
+def test_benchmark_set_options_take_json_config_fields_and_reject_the_rest() -> None:
+    assert experiment.set_options(["sigma=0.0025", " prior_from_between = false"]) == {
+        "sigma": 0.0025, "prior_from_between": False}
+    for bad in ("nosuch=1", "sigma", "sigma=abc"):
+        with pytest.raises(ValueError, match="--set"):
+            experiment.set_options([bad])
