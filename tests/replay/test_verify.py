@@ -7,6 +7,7 @@ import dataclasses
 import json
 import os
 import subprocess
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -135,16 +136,19 @@ def test_same_seed_same_outputs_across_multi_process_sessions(tmp_path: Path) ->
     from recorder.reader import read_envelopes
     from recorder.replay import output_digests
 
-    digests = []
+    digests, kinds = [], []
     for i in range(2):
         out = tmp_path / f"run{i}"
         res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out),
-                                     "--seed", "11",
-                                         "--sim-seconds", "1.5", "--rate", "0"),
+                                         "--seed", "11", "--sim-seconds", "1.5", "--rate", "0"),
                              capture_output=True, text=True, timeout=180)
         assert res.returncode == 0, res.stdout + res.stderr
         events = read_envelopes(out / "session.mcap")
         digests.append(output_digests(events))
+        # What each source published, heartbeats aside (wall-clock paced): says where two
+        # runs part if the digests do (a missing bye, an extra tick).
+        kinds.append(Counter((e.source, e.body.KIND) for e in events
+                             if e.body.KIND != "agent.heartbeat"))
         assert verify(out / "session.mcap").ok
     assert set(digests[0]) == {"load1", "load2", "asker", "supervisor"}
-    assert digests[0] == digests[1]
+    assert digests[0] == digests[1], (kinds[0] - kinds[1], kinds[1] - kinds[0])
