@@ -11,7 +11,9 @@ at every scan that would be a full update (1 m or 0.5 rad since the last):
   Both ways of scoring the second climb are measured: every beam, and only the beams
   that find an occupied cell where the climb starts (``SlamConfig.refine_fixed_beams``).
 - **capture**: the filter's match (``scan_matcher.match``: the climb with the
-  free-cell test, then the second climb) starts from the true pose moved along the
+  free-cell test, then the second climb; with ``SlamConfig.line_refine``, the default,
+  then ``scan_matcher.refine_lines``, as the filter refines every match before fusing
+  it with the motion prior) starts from the true pose moved along the
   heading by each of ``--offsets`` (m), and turned by each of ``--turns`` (degrees).
   Reported: where it ends along the heading (mean, signed: the match's bias; mean
   absolute: its precision), and its heading error (mean absolute).
@@ -42,7 +44,7 @@ from slam_logs import FREIBURG, STAND_INS, write_stand_in
 from agents.robot import experiment
 from agents.robot.motion_model import relative_motion
 from agents.robot.rbpf import RBPF, draw_scan
-from agents.robot.scan_matcher import Beams, KernelField, match, optimize
+from agents.robot.scan_matcher import Beams, KernelField, match, optimize, refine_lines
 from agents.sim.carmen import read_carmen
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -84,8 +86,12 @@ def drag(path: Path, offsets: list[float], turns: list[float],
                 found, _ = optimize(field, pose[None, :], beams, fine, fixed_beams=fixed)
                 moves[fixed].append(relative_motion(pose, found[0])[:2])
             starts = _starts(pose, offsets, turns)
+            owners = np.zeros(len(starts), dtype=np.int64)
             found, _, _ = match(KernelField.of(slam.maps, cfg), starts, beams, cfg,
-                                particles=np.zeros(len(starts), dtype=np.int64))
+                                particles=owners)
+            if cfg.line_refine:  # as the filter refines every match before the fusion
+                found, _ = refine_lines(KernelField.of(slam.maps, cfg), found, beams, cfg,
+                                        owners)
             ends.append(relative_motion(pose, found)[:, [0, 2]])
         # The scan drawn at its true pose (the filter's own map update, one particle).
         draw_scan(slam.maps, scan, pose[None, :].astype(np.float64), cfg)

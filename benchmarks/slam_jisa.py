@@ -4,6 +4,7 @@ requests and the time to a complete map, side by side.
 
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-line-refine  # the round before
     python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-fixed-beams   # motion-prior round
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior --no-fixed-beams
@@ -13,13 +14,21 @@ requests and the time to a complete map, side by side.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from agents.robot.experiment import robot_config
 from coordinator.slam_session import run_slam_session
 
 run = run_slam_session
+
+
+def _session(job: tuple[str, str, str, int, int, dict[str, Any] | None]) -> dict[str, Any]:
+    world, mode, laser, particles, seed, robot = job
+    return run(world, mode, laser, particles, seed, robot=robot)
 
 
 def main() -> None:
@@ -29,6 +38,8 @@ def main() -> None:
     ap.add_argument("--modes", default="autonomous,jisa")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="sessions run in parallel, in order of the rows (timings suffer)")
     ap.add_argument("--single-stage", action="store_true",
                     help="the robot's filter without the second climb (earlier rounds)")
     ap.add_argument("--no-motion-prior", action="store_true",
@@ -39,25 +50,31 @@ def main() -> None:
     ap.add_argument("--no-between-prior", action="store_true",
                     help="the robot's motion prior from the last full update only (the "
                          "fixed-beam round)")
+    ap.add_argument("--no-line-refine", action="store_true",
+                    help="the robot's matches not refined along the scan's normals (the "
+                         "between-scan prior round)")
     a = ap.parse_args()
     robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
-                         not a.no_between_prior)
+                         not a.no_between_prior, not a.no_line_refine)
+    jobs = [(a.world, mode, st[0], int(st[1:]), seed, robot)
+            for st in a.sets.split(",") for mode in a.modes.split(",")
+            for seed in (int(x) for x in a.seeds.split(","))]
     rows = []
-    for st in a.sets.split(","):
-        for mode in a.modes.split(","):
-            for seed in (int(x) for x in a.seeds.split(",")):
-                r = run(a.world, mode, st[0], int(st[1:]), seed, robot=robot)
-                r["single_stage"] = a.single_stage
-                r["motion_prior"] = not a.no_motion_prior
-                r["fixed_beams"] = not a.no_fixed_beams
-                r["between_prior"] = not a.no_between_prior
-                rows.append(r)
-                print(json.dumps({k: r[k] for k in (
-                    "world", "mode", "set", "seed", "success", "robot_map_f1",
-                    "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
-                    "interventions", "sim_seconds", "wall_seconds",
-                    "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",
-                    "online_success", "online_revisit_worst_trans_m")}), flush=True)
+    with ProcessPoolExecutor(a.jobs) if a.jobs > 1 else contextlib.nullcontext() as pool:
+        results = pool.map(_session, jobs) if pool is not None else map(_session, jobs)
+        for r in results:
+            r["single_stage"] = a.single_stage
+            r["motion_prior"] = not a.no_motion_prior
+            r["fixed_beams"] = not a.no_fixed_beams
+            r["between_prior"] = not a.no_between_prior
+            r["line_refine"] = not a.no_line_refine
+            rows.append(r)
+            print(json.dumps({k: r[k] for k in (
+                "world", "mode", "set", "seed", "success", "robot_map_f1",
+                "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
+                "interventions", "sim_seconds", "wall_seconds",
+                "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",
+                "online_success", "online_revisit_worst_trans_m")}), flush=True)
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
 

@@ -13,6 +13,7 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py --logs loop-180 --noise-seeds 0 --jobs 2
     python benchmarks/slam_logs.py --speed              # + loop set C speed, 30/100 particles
     python benchmarks/slam_logs.py --set unbiased_refine=false   # the single-stage filter
+    python benchmarks/slam_logs.py --odometry-noise 0,0,0,0      # perfect odometry
 
 Prints one row per log (mean over noise seeds, worst seed in brackets) and writes
 every run's figures to ``benchmarks/results/slam-logs.json`` (``--json``).
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import math
 import statistics
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -31,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.robot import experiment
+from agents.sim.carmen import OdometryNoise
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import scenario, simulate
 
@@ -76,13 +79,27 @@ def write_stand_in(name: str, directory: Path) -> Path:
     return path
 
 
-def one_run(args: tuple[str, str, int, int, bool, dict[str, Any]]) -> dict[str, Any]:
-    name, path, particles, noise_seed, climb_free_test, options = args
+def one_run(args: tuple[str, str, int, int, bool, dict[str, Any], OdometryNoise | None]
+            ) -> dict[str, Any]:
+    name, path, particles, noise_seed, climb_free_test, options, noise = args
     res = experiment.run_log(Path(path), particles, None, 0, noise_seed,
-                             climb_free_test=climb_free_test, options=options)
+                             climb_free_test=climb_free_test, options=options, noise=noise)
     fig = dict(res.figures)
     fig["log"] = name
     return fig
+
+
+def _noise_model(text: str) -> OdometryNoise:
+    """``G,F,RG,RF`` (``--odometry-noise``); ValueError for anything else."""
+    parts = text.split(",")
+    try:
+        gain, floor, rot_gain, rot_floor_deg = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--odometry-noise {text!r}: four comma-separated numbers, "
+                         "e.g. 0.05,0.01,0.05,0.2") from None
+    if min(gain, floor, rot_gain, rot_floor_deg) < 0:
+        raise ValueError(f"--odometry-noise {text!r}: no negative noise")
+    return OdometryNoise(gain, floor, rot_gain, math.radians(rot_floor_deg))
 
 
 def speed(particles: int, options: dict[str, Any] | None = None) -> list[float]:
@@ -104,9 +121,15 @@ def main() -> None:
                     help="leave the free-cell test out of the hill climb (SlamConfig)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="another SlamConfig field, e.g. unbiased_refine=true (repeatable)")
+    ap.add_argument("--odometry-noise", default=None, metavar="G,F,RG,RF",
+                    help="the synthesised odometry's noise model instead of the issue's "
+                         "(0.05,0.01,0.05,0.2): translation gain and floor (m), rotation "
+                         "gain and floor (degrees); 0,0,0,0 is perfect odometry, which "
+                         "shows what the scan matching alone adds")
     a = ap.parse_args()
     try:
         options = experiment.set_options(a.set)
+        noise = None if a.odometry_noise is None else _noise_model(a.odometry_noise)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     names = [n.strip() for n in a.logs.split(",") if n.strip()]
@@ -122,7 +145,7 @@ def main() -> None:
                 paths[name] = str(p)
             else:
                 paths[name] = str(write_stand_in(name, Path(tmp)))
-        jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test, options)
+        jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test, options, noise)
                 for n in paths for s in seeds]
         if a.jobs > 1:
             with ProcessPoolExecutor(a.jobs) as pool:
@@ -150,6 +173,7 @@ def main() -> None:
               f"{mean('odom_rpe10_trans_m'):>10.3f} "
               f"{statistics.median(float(r['updates_per_s']) for r in rs):>6.1f}")
     out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds, "options": options,
+                           "odometry_noise": None if noise is None else vars(noise),
                            "stand_ins": {n: vars(STAND_INS[n]) for n in paths
                                          if n in STAND_INS},
                            "runs": runs}

@@ -70,6 +70,11 @@ BetweenPrior = Annotated[bool, typer.Option(
     help="a full update's motion prior starts from the last scan matched between "
          "full updates (the default; docs/slam.md); --no-between-prior starts it from "
          "the last full update, as the fixed-beam round did")]
+LineRefine = Annotated[bool, typer.Option(
+    "--line-refine/--no-line-refine",
+    help="refine every match by Gauss-Newton along the scan's own surface normals and "
+         "fuse it with the motion prior by that refinement's information (the default; "
+         "docs/slam.md); --no-line-refine is the between-scan prior round's filter")]
 
 
 @app.command("run")
@@ -95,6 +100,7 @@ def run(
     motion_prior: MotionPrior = True,
     fixed_beams: FixedBeams = True,
     between_prior: BetweenPrior = True,
+    line_refine: LineRefine = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -128,7 +134,8 @@ def run(
         _check_output(json_out, "--json")
     if map_png is not None:
         _check_output(map_png, "--map", image=True)
-    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior)
+    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
+                                          line_refine)
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
@@ -173,7 +180,8 @@ def run(
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
                  json_out: Path, two_stage: bool = True, motion_prior: bool = True,
-                 fixed_beams: bool = True, between_prior: bool = True) -> None:
+                 fixed_beams: bool = True, between_prior: bool = True,
+                 line_refine: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -201,7 +209,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     if not sets or any(s not in ("A", "B", "C") for s in sets):
         raise _fail("--laser-ranges takes A, B and/or C")
     _check_output(json_out, "--json")
-    robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior)
+    robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior, line_refine)
     rows = []
     console = Console(stderr=True)
     with Progress(console=console, transient=True, disable=not console.is_terminal
@@ -261,11 +269,12 @@ def bench(
     motion_prior: MotionPrior = True,
     fixed_beams: FixedBeams = True,
     between_prior: BetweenPrior = True,
+    line_refine: LineRefine = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
-                     motion_prior, fixed_beams, between_prior)
+                     motion_prior, fixed_beams, between_prior, line_refine)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -293,7 +302,8 @@ def bench(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     console = Console()
-    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior)
+    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
+                                          line_refine)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

@@ -77,6 +77,21 @@ class SlamConfig:
     # sessions), nor without the motion prior (climb_from_odometry and
     # fuse_motion_prior both off: nothing uses the prior's mean).
     prior_from_between: bool = True
+    # Each match (full update and scan between) refined by Gauss-Newton, point to line
+    # against its map along the scan's own surface normals, and fused with the motion
+    # prior by that refinement's information instead of the parabola fitted to the
+    # likelihood (scan_matcher.refine_lines, fuse_information; docs/slam.md, "Line
+    # refinement round"). ``line_iterations`` steps (ten did better on the corridor
+    # logs and far worse on the short-range loop grid: docs/slam.md); a beam whose end
+    # is not within ``line_tolerance`` m of the line through its neighbours' ends has no
+    # normal and pulls in both axes with ``line_point_weight``. The scan's
+    # information is taken per its residuals' own spread, at least ``line_sigma_floor``
+    # m (a laser's range noise, about a centimetre).
+    line_refine: bool = True
+    line_iterations: int = 5
+    line_tolerance: float = 0.05
+    line_point_weight: float = 0.3
+    line_sigma_floor: float = 0.01
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test
@@ -121,10 +136,11 @@ class SlamConfig:
         for name in (
             "particles", "sigma", "lstep", "astep", "lsigma", "ogain", "linear_update",
             "angular_update", "max_range", "max_urange", "delta", "l_occ", "l_max",
-            "keyframe_every",
+            "keyframe_every", "line_tolerance", "line_sigma_floor",
         ):
             positive(name)
-        for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations"):
+        for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations",
+                     "line_iterations", "line_point_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")

@@ -27,7 +27,7 @@ from agents.robot.rbpf import RBPF
 from agents.robot.render import occupancy_image
 
 if TYPE_CHECKING:
-    from agents.sim.carmen import CarmenLog
+    from agents.sim.carmen import CarmenLog, OdometryNoise
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -86,22 +86,23 @@ def set_options(items: Sequence[str]) -> dict[str, Any]:
 
 
 def filter_options(two_stage: bool = True, motion_prior: bool = True,
-                   fixed_beams: bool = True, between_prior: bool = True) -> dict[str, bool]:
+                   fixed_beams: bool = True, between_prior: bool = True,
+                   line_refine: bool = True) -> dict[str, bool]:
     """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`,
-    `--no-fixed-beams`, `--no-between-prior`) of `jisa slam run`, `jisa bench slam` and
-    the benchmarks set."""
+    `--no-fixed-beams`, `--no-between-prior`, `--no-line-refine`) of `jisa slam run`,
+    `jisa bench slam` and the benchmarks set."""
     return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
             "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams,
-            "prior_from_between": between_prior}
+            "prior_from_between": between_prior, "line_refine": line_refine}
 
 
 def robot_config(two_stage: bool = True, motion_prior: bool = True,
-                 fixed_beams: bool = True, between_prior: bool = True
-                 ) -> dict[str, Any] | None:
+                 fixed_beams: bool = True, between_prior: bool = True,
+                 line_refine: bool = True) -> dict[str, Any] | None:
     """The robot agent's config for a session with these filter flags: None (the
     agent's defaults, and so the same recorded config as a plain session) when they
     are the defaults, else the filter's SlamConfig fields under ``filter``."""
-    options = filter_options(two_stage, motion_prior, fixed_beams, between_prior)
+    options = filter_options(two_stage, motion_prior, fixed_beams, between_prior, line_refine)
     return None if options == filter_options() else {"filter": options}
 
 
@@ -143,6 +144,7 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         "fuse_motion_prior": slam.config.fuse_motion_prior,
         "refine_fixed_beams": slam.config.refine_fixed_beams,
         "prior_from_between": slam.config.prior_from_between,
+        "line_refine": slam.config.line_refine,
         "resamples": slam.memory.resamples,
         "between_matched": slam.memory.between_matched,
         "final_n_eff": round(slam.n_eff, 3),
@@ -163,12 +165,15 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         ro = metrics.rpe(odom, gt, 10)
         r_online = metrics.rpe(online, gt, 10)
         check = metrics.overlay_check(est, gt)
+        scale, sim2_rmse = metrics.trajectory_scale(est, gt)
         f.update({
             "online_ate_rmse_m": round(metrics.ate_rmse(online, gt), 4),
             "online_rpe10_trans_m": round(r_online.trans_mean_m, 4),
             "online_rpe10_rot_deg": round(r_online.rot_mean_deg, 4),
             "online_success": metrics.success(online, gt),
             "ate_rmse_m": round(metrics.ate_rmse(est, gt), 4),
+            "sim2_scale": round(scale, 5),
+            "sim2_ate_rmse_m": round(sim2_rmse, 4),
             "rpe10_trans_m": round(r.trans_mean_m, 4),
             "rpe10_trans_std_m": round(r.trans_std_m, 4),
             "rpe10_rot_deg": round(r.rot_mean_deg, 4),
@@ -187,13 +192,14 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
 def run_log(path: Path, particles: int = 30, laser_range: str | None = None, seed: int = 0,
             noise_seed: int = 0, max_scans: int | None = None,
             progress: Progress | None = None, climb_free_test: bool = True,
-            options: Mapping[str, Any] | None = None, corrected: bool | None = None
-            ) -> RunResult:
+            options: Mapping[str, Any] | None = None, corrected: bool | None = None,
+            noise: OdometryNoise | None = None) -> RunResult:
     """The filter over a CARMEN log; `corrected` None tells a corrected log by its
-    fields (`agents.sim.carmen`), True / False says which it is."""
+    fields (`agents.sim.carmen`), True / False says which it is; `noise` the model of
+    a corrected log's synthesised odometry (None: the issue's default)."""
     from agents.sim.carmen import read_carmen
 
-    log = read_carmen(path, noise_seed=noise_seed, corrected=corrected)
+    log = read_carmen(path, noise_seed=noise_seed, corrected=corrected, noise=noise)
     return run_carmen(log, path.name, particles, laser_range, seed, noise_seed, max_scans,
                       progress, climb_free_test, options)
 

@@ -313,3 +313,128 @@ def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatAr
     for rows, (a, b) in zip(shares, parts, strict=True):
         out_a[rows], out_b[rows] = a, b
     return out_a, out_b
+
+
+
+@njit(cache=True, nogil=True)
+def _mean_at(cu: int, cv: int, base: int, maps: Maps) -> tuple[float, float]:
+    """Mean hit position (cells from the grid's corner) of cell (``cu``, ``cv``) of the
+    particle whose table rows start at ``base``."""
+    table, _, mean, _, _, _, ints, _ = maps
+    sh, mask, tile_rows, tile_cols = ints[0], ints[1], ints[2], ints[3]
+    col = cu + ints[5]
+    row = cv + ints[4]
+    trow = min(max(row >> sh, 0), tile_rows - 1)
+    tcol = min(max(col >> sh, 0), tile_cols - 1)
+    tile = int(table[(base + trow) * tile_cols + tcol])
+    packed = int(mean[(tile << (2 * sh)) | ((row & mask) << sh) | (col & mask)])
+    return (cu + ((packed >> 8) + 0.5) / MEAN_LEVELS,
+            cv + ((packed & 0xFF) + 0.5) / MEAN_LEVELS)
+
+
+#: Residuals (cells) of the line refinement: left out beyond ``_REACH``, weighted by
+#: Cauchy with scale ``_CAUCHY`` below it.
+_REACH = 1.0
+_CAUCHY = 0.5
+
+
+@njit(cache=True, nogil=True)
+def refine_lines(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray,
+                 normals: FloatArray, point_weight: float, iterations: int, maps: Maps,
+                 ) -> tuple[FloatArray, FloatArray]:
+    """Gauss-Newton refinement of every row of ``poses`` (R, 3) in map ``particles[r]``
+    (``scan_matcher.refine_lines``): each beam whose end finds an occupied cell in the
+    kernel pulls it toward that cell's mean hit position along the beam's surface
+    normal (``normals`` (B, 2), sensor frame: point to line), or, for a beam without
+    one ((0, 0)), in both axes with weight ``point_weight`` (point to point). A
+    residual beyond a cell is left out, the rest weighted by Cauchy (half a cell).
+    Each step solves the 3 x 3 normal equations with Marquardt's damping (and a floor
+    of a millionth of the largest diagonal term: a direction no beam constrains does
+    not move), at most half a cell and 0.01 rad. Returns (R, 12): the pose after
+    ``iterations`` steps and ``J^T W J`` there (row-major 3 x 3, m and rad: the
+    information per unit residual variance), and (R,) the weighted mean squared
+    residual there (m^2; inf when no beam counted)."""
+    n, nb = poses.shape[0], hit.shape[0]
+    floats, ints = maps[7], maps[6]
+    d = floats[2]
+    out = np.zeros((n, 12))
+    spread = np.full(n, np.inf)
+    hu, hv = np.empty(nb), np.empty(nb)
+    h = np.zeros((3, 3))
+    g = np.zeros(3)
+    for r in range(n):
+        base = particles[r] * ints[2]
+        cx, cy = _shift(poses[r, 0], poses[r, 1], floats)
+        ct = poses[r, 2]
+        for it in range(iterations + 1):
+            _turn(ct, hit[:, 0], hit[:, 1], hu, hv)
+            c, s = math.cos(ct), math.sin(ct)
+            h[:, :] = 0.0
+            g[:] = 0.0
+            count = 0
+            sw = swr = 0.0
+            for b in range(nb):
+                eu, ev = hu[b] + cx, hv[b] + cy
+                code = _code_at(eu, ev, base, maps[1], maps[0], ints)[0]
+                if code == 0:
+                    continue
+                mu, mv = _mean_at(math.floor(eu) + int(maps[4][code]),
+                                  math.floor(ev) + int(maps[3][code]), base, maps)
+                ru, rv = eu - mu, ev - mv
+                # The end moves by (1, 0), (0, 1) and, per radian, (-hv, hu).
+                su, sv = normals[b, 0], normals[b, 1]
+                if su != 0.0 or sv != 0.0:
+                    nu, nv = c * su - s * sv, s * su + c * sv
+                    res = nu * ru + nv * rv
+                    if abs(res) > _REACH:
+                        continue
+                    w = 1.0 / (1.0 + (res / _CAUCHY) ** 2)
+                    j2 = -nu * hv[b] + nv * hu[b]
+                    h[0, 0] += w * nu * nu
+                    h[0, 1] += w * nu * nv
+                    h[0, 2] += w * nu * j2
+                    h[1, 1] += w * nv * nv
+                    h[1, 2] += w * nv * j2
+                    h[2, 2] += w * j2 * j2
+                    g[0] += w * nu * res
+                    g[1] += w * nv * res
+                    g[2] += w * j2 * res
+                    sw += w
+                    swr += w * res * res
+                else:
+                    dist2 = ru * ru + rv * rv
+                    if point_weight <= 0.0 or dist2 > _REACH * _REACH:
+                        continue
+                    w = point_weight / (1.0 + dist2 / (_CAUCHY * _CAUCHY))
+                    h[0, 0] += w
+                    h[1, 1] += w
+                    h[0, 2] -= w * hv[b]
+                    h[1, 2] += w * hu[b]
+                    h[2, 2] += w * (hu[b] * hu[b] + hv[b] * hv[b])
+                    g[0] += w * ru
+                    g[1] += w * rv
+                    g[2] += w * (hu[b] * rv - hv[b] * ru)
+                    sw += 2.0 * w
+                    swr += w * dist2
+                count += 1
+            h[1, 0], h[2, 0], h[2, 1] = h[0, 1], h[0, 2], h[1, 2]
+            spread[r] = swr / sw * d * d if sw > 0.0 else np.inf
+            if it == iterations or count < 3:
+                break
+            a = h.copy()
+            floor = 1e-6 * max(h[0, 0], h[1, 1], h[2, 2]) + 1e-12
+            for i in range(3):
+                a[i, i] += 1e-3 * h[i, i] + floor
+            step = np.linalg.solve(a, -g)
+            cx += min(max(step[0], -0.5), 0.5)
+            cy += min(max(step[1], -0.5), 0.5)
+            ct += min(max(step[2], -0.01), 0.01)
+        out[r, 0] = floats[0] + cx * d
+        out[r, 1] = floats[1] + cy * d
+        out[r, 2] = (ct + np.pi) % (2 * np.pi) - np.pi
+        # In m and rad: a residual of r cells is r * d m, a shift of u cells u * d m,
+        # so the translation block keeps its value; the heading's lever arms are cells.
+        for i in range(3):
+            for j in range(3):
+                out[r, 3 + 3 * i + j] = h[i, j] * (d if i == 2 else 1.0) * (d if j == 2 else 1.0)
+    return out, spread

@@ -3,6 +3,10 @@
 - ``ate_rmse``: absolute trajectory error, RMSE of positions after the SE(2)
   alignment (rotation + translation, no scale; Umeyama/Horn least squares) of the
   estimate onto the ground truth.
+- ``trajectory_scale``: the scale of the similarity (Sim(2)) alignment of the
+  estimate onto the ground truth, and the RMSE after it: a trajectory whose every leg
+  comes out short has a scale above 1, and the part of its ATE that is that
+  shortfall is what the Sim(2) RMSE leaves out. A diagnostic: the ATE is the score.
 - ``rpe``: relative pose error between scans k and k+``step`` in the spirit of
   Kümmerle et al. 2009: for each k, the estimated relative motion is compared
   with the true one, ``e = (gt_k^-1 gt_{k+s})^-1 (est_k^-1 est_{k+s})``;
@@ -54,6 +58,24 @@ def align_se2(est: FloatArray, gt: FloatArray) -> tuple[FloatArray, FloatArray]:
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
     r = vt.T @ np.diag([1.0, d]) @ u.T
     return r, mb - r @ ma
+
+
+def trajectory_scale(est: FloatArray, gt: FloatArray) -> tuple[float, float]:
+    """(scale, RMSE m) of the least-squares similarity alignment of the estimate's
+    positions onto the ground truth's (Umeyama 1991)."""
+    if len(est) != len(gt) or len(est) < 2:
+        raise ValueError("estimate and ground truth must have the same length, at least 2")
+    a, b = est[:, :2], gt[:, :2]
+    ca, cb = a - a.mean(axis=0), b - b.mean(axis=0)
+    spread = float(np.sum(ca ** 2))
+    if spread == 0.0:
+        return 1.0, float(np.sqrt(np.mean(np.sum(cb ** 2, axis=1))))
+    u, sv, vt = np.linalg.svd(ca.T @ cb)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, d]) @ u.T
+    scale = float((sv[0] + d * sv[1]) / spread)
+    aligned = scale * ca @ r.T + b.mean(axis=0)
+    return scale, float(np.sqrt(np.mean(np.sum((aligned - b) ** 2, axis=1))))
 
 
 def apply_se2(r: FloatArray, t: FloatArray, poses: FloatArray) -> FloatArray:

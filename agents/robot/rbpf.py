@@ -13,7 +13,9 @@ Inputs:
   propagates the particles with the motion model (paper: pose propagation). Once
   the robot has travelled ``linear_update`` or turned ``angular_update`` since the
   last full update, the full update runs: scan matching of every particle in its
-  own map, importance weighting with the scan likelihood, N_eff, low-variance
+  own map (the climbs, with ``line_refine`` refined along the scan's own surface
+  normals, then fused with the motion prior: ``_fuse_prior``), importance
+  weighting with the scan likelihood, N_eff, low-variance
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
@@ -91,10 +93,12 @@ from agents.robot.motion_model import (
 from agents.robot.scan_matcher import (
     Beams,
     KernelField,
+    fuse_information,
     fuse_motion_prior,
     likelihood,
     match,
     optimize,
+    refine_lines,
 )
 
 FloatArray = NDArray[np.float64]
@@ -370,6 +374,8 @@ class RBPF:
             accept = score > cfg.minimum_score
             if cfg.fuse_motion_prior:
                 matched = self._fuse_prior(field_, matched, beams, predicted, since)
+            elif cfg.line_refine:
+                matched, _ = refine_lines(field_, matched, beams, cfg)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
                 # correction's ellipse (moved by the odometry since), and weighted
@@ -513,6 +519,8 @@ class RBPF:
         matched, score = optimize(field_, between, beams, cfg)
         if cfg.fuse_motion_prior:
             matched = self._fuse_prior(field_, matched, beams, between, since)
+        elif cfg.line_refine:
+            matched, _ = refine_lines(field_, matched, beams, cfg)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
@@ -548,9 +556,15 @@ class RBPF:
                     predicted: FloatArray, since: FloatArray) -> FloatArray:
         """``matched`` fused with the motion prior N(predicted, the motion model's
         sigma for the odometry ``since``: since the last full update, or since the
-        scan between that ``predicted`` starts from)."""
+        scan between that ``predicted`` starts from). With ``line_refine`` first refined
+        along the scan's normals and fused by that refinement's information
+        (``fuse_information``), else by the likelihood's parabola."""
         cfg = self.config
         sigma = motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)
+        if cfg.line_refine:
+            refined, info = refine_lines(field_, matched, beams, cfg)
+            return fuse_information(refined, info, predicted,
+                                    np.broadcast_to(sigma[:2], (len(matched), 2)))
         return fuse_motion_prior(field_, matched, predicted,
                                  np.broadcast_to(sigma[:2], (len(matched), 2)), beams,
                                  cfg.delta)

@@ -30,6 +30,12 @@ at the end and the free point, so it costs the same two gathers as the one-point
 The two-stage climb (``SlamConfig.unbiased_refine``, ``match``) climbs with
 the one-point test, weights there, and climbs on without it for the pose.
 
+Line refinement (``SlamConfig.line_refine``, ``refine_lines``): after the climbs,
+Gauss-Newton steps pull each beam's end toward its matched cell's mean hit position
+along the normal of the surface it hit, taken from the scan itself
+(``scan_normals``); the fusion with the motion prior then uses that refinement's
+information (``fuse_information``) in place of ``fuse_motion_prior``'s parabola.
+
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
 
@@ -69,6 +75,7 @@ from agents.robot.match_kernel import (
     climb,
     evaluate_poses,
 )
+from agents.robot.match_kernel import refine_lines as _refine_lines_kernel
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5
@@ -288,4 +295,95 @@ def fuse_motion_prior(field: KernelField, matched: FloatArray, predicted: FloatA
     offset = (h * vertex + prior_prec * toward) / (h + prior_prec)
     out = matched.copy()
     out[:, :2] += np.einsum("nk,nkj->nj", offset, axes)
+    return out
+
+
+def _across(a: FloatArray, c: FloatArray, b: FloatArray, tolerance: float,
+            ) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Unit normals of the lines through points ``a`` and ``c`` (K, 2), and whether each
+    point ``b`` lies within ``tolerance`` of its line."""
+    t = c - a
+    length = np.hypot(t[:, 0], t[:, 1])
+    ok = length > 1e-9
+    safe = np.where(ok, length, 1.0)
+    off = np.abs(t[:, 0] * (b - a)[:, 1] - t[:, 1] * (b - a)[:, 0]) / safe
+    return np.stack([-t[:, 1], t[:, 0]], axis=1) / safe[:, None], ok & (off <= tolerance)
+
+
+def scan_normals(hit_xy: FloatArray, tolerance: float) -> FloatArray:
+    """Unit normal of the surface at each beam's end point (B, 2), in the sensor frame,
+    from the scan itself: across the line through the two neighbouring end points when
+    the end lies within ``tolerance`` (m) of it; else through the two on one side (the
+    end of a wall before a gap or a corner: the wall it ends); (0, 0) where none fits
+    (an isolated return, a scan of fewer than three)."""
+    out = np.zeros_like(hit_xy)
+    if len(hit_xy) < 3:
+        return out
+    p = hit_xy
+    # Tried in this order, the first that fits wins: centred, from the left, the right.
+    normal, ok = _across(p[:-2], p[2:], p[1:-1], tolerance)
+    out[1:-1][ok] = normal[ok]
+    found = np.zeros(len(p), dtype=bool)
+    found[1:-1] = ok
+    normal, ok = _across(p[:-2], p[1:-1], p[2:], tolerance)  # b = i, line (i-2, i-1)
+    take = ok & ~found[2:]
+    out[2:][take] = normal[take]
+    found[2:] |= take
+    normal, ok = _across(p[1:-1], p[2:], p[:-2], tolerance)  # b = i, line (i+1, i+2)
+    take = ok & ~found[:-2]
+    out[:-2][take] = normal[take]
+    return out
+
+
+def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
+                 particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:
+    """Each pose (N, 3) of ``particles`` (default: all, in order) refined by Gauss-Newton
+    against its map's surfaces (``SlamConfig.line_refine``): (refined poses, the scan's
+    information about each (N, 3, 3), m and rad).
+
+    The climbs score a beam by the distance to the nearest cell's mean hit position
+    through a one-cell kernel: a score flat within a cell and, along a wall, rippled
+    cell by cell, so a long wall pulls the pose along itself at random and the climb
+    stops anywhere on a plateau (along a corridor: about 2-3 cm per update, behind the
+    pose on average, docs/slam.md). Here a beam's residual is taken along the normal of
+    the surface its end point lies on, from the scan itself (``scan_normals``): the
+    side walls of a corridor then say nothing about the position along it, and what
+    does (an end wall, a door's edge) is not drowned out. A beam without a normal (a
+    corner, an isolated return) pulls in both axes with ``line_point_weight``.
+
+    The information is ``J^T W J`` over the residuals' own weighted mean square (at
+    least ``line_sigma_floor`` squared): the scan is trusted as well as it fits. (The
+    likelihood's curvature, ``2 J^T W J / lsigma``, GMapping's inflated beam variance,
+    let biased odometry pull a well-pinned match after it: docs/slam.md.)"""
+    n = poses.shape[0]
+    every = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
+        particles, dtype=np.int64)
+    hit, _ = _points(field, beams, FREE_NONE)
+    normals = np.ascontiguousarray(scan_normals(beams.hit_xy, cfg.line_tolerance))
+    out, spread = by_rows(_refine_lines_kernel, np.ascontiguousarray(poses, dtype=np.float64),
+                          every, hit, normals, float(cfg.line_point_weight),
+                          int(cfg.line_iterations), field.arrays(FREE_NONE))
+    variance = np.maximum(spread, cfg.line_sigma_floor ** 2)
+    return np.ascontiguousarray(out[:, :3]), out[:, 3:].reshape(n, 3, 3) / variance[:, None, None]
+
+
+def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArray,
+                     prior_std: FloatArray) -> FloatArray:
+    """Translation of each matched pose (N, 3) fused with its motion prior: the mode of
+    the product of the scan's Gaussian (mean ``matched``, information the translation
+    block of ``info`` (N, 3, 3), at the matched heading) and the prior's (mean
+    ``predicted``, standard deviations ``prior_std`` (N, 2) along the matched pose's own
+    forward and lateral axes). Where the scan says nothing (a corridor's length) the
+    odometry decides; the heading stays the match's. ``fuse_motion_prior`` with the
+    information of ``refine_lines`` in place of the parabola fitted to the likelihood."""
+    th = matched[:, 2]
+    c, s = np.cos(th), np.sin(th)
+    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
+    prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
+    prior_info = np.einsum("nki,nk,nkj->nij", axes, prec, axes)
+    scan_info = info[:, :2, :2]
+    rhs = (np.einsum("nij,nj->ni", scan_info, matched[:, :2])
+           + np.einsum("nij,nj->ni", prior_info, predicted[:, :2]))
+    out = matched.copy()
+    out[:, :2] = np.linalg.solve(scan_info + prior_info, rhs[..., None])[..., 0]
     return out

@@ -92,7 +92,9 @@ def test_a_scan_close_to_the_previous_one_follows_odometry_between_updates() -> 
 
 def test_trajectory_is_each_particles_own_history_through_resampling() -> None:
     run = simulate(arena(), "C", seed=0, max_scans=120)
-    slam = RBPF(SlamConfig(particles=8), seed=1, initial_pose=tuple(run.ground_truth[0]))
+    # Resampling at any unevenness of the weights: the bookkeeping is what is tested.
+    slam = RBPF(SlamConfig(particles=8, resample_threshold=0.99), seed=1,
+                initial_pose=tuple(run.ground_truth[0]))
     online = []
     checked = 0
     for scan in run.scans:
