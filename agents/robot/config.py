@@ -82,9 +82,10 @@ class SlamConfig:
     # prior by that refinement's information instead of the parabola fitted to the
     # likelihood (scan_matcher.refine_lines, fuse_information; docs/slam.md, "Line
     # refinement round"). ``line_iterations`` steps (ten did better on the corridor
-    # logs and far worse on the short-range loop grid: docs/slam.md); a beam whose end
-    # is not within ``line_tolerance`` m of the line through its neighbours' ends has no
-    # normal and pulls in both axes with ``line_point_weight``. The scan's
+    # logs and far worse on the short-range loop grid: docs/slam.md); a beam's normal is
+    # across the line through its neighbours' ends if its end is within
+    # ``line_tolerance`` m of it, else through the two on one side; a beam with neither
+    # pulls in both axes with ``line_point_weight``. The scan's
     # information is taken per its residuals' own spread, at least ``line_sigma_floor``
     # m (a laser's range noise, about a centimetre).
     line_refine: bool = True

@@ -62,9 +62,12 @@ def align_se2(est: FloatArray, gt: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 def trajectory_scale(est: FloatArray, gt: FloatArray) -> tuple[float, float]:
     """(scale, RMSE m) of the least-squares similarity alignment of the estimate's
-    positions onto the ground truth's (Umeyama 1991)."""
-    if len(est) != len(gt) or len(est) < 2:
-        raise ValueError("estimate and ground truth must have the same length, at least 2")
+    positions onto the ground truth's (Umeyama 1991); (1, 0) for a single pose, as
+    ``ate_rmse`` gives 0 there."""
+    if len(est) != len(gt) or len(est) == 0:
+        raise ValueError("estimate and ground truth must have the same non-zero length")
+    if len(est) < 2:
+        return 1.0, 0.0
     a, b = est[:, :2], gt[:, :2]
     ca, cb = a - a.mean(axis=0), b - b.mean(axis=0)
     spread = float(np.sum(ca ** 2))

@@ -40,8 +40,11 @@ WALK = ((1.5, 0.6), (2.5, 0.6))  # from the headset's start at (0.6, 0.6)
 
 
 def _scenario() -> Any:
-    # Rate 3; the session ends when the person says they are done (or at 150 s).
-    sc = slam_scenario("jisa", sim_seconds=150.0)
+    # Rate 3; the session ends when the person says they are done (or at 150 s). The
+    # robot asks for its pose below N_eff / N = 0.9: with the line refinement its arena
+    # filter stays above the default 0.5 (docs/slam-jisa.md), and this test is about
+    # answering a pose request.
+    sc = slam_scenario("jisa", sim_seconds=150.0, robot={"r_th": 0.9})
     return with_console(sc, rate=3.0, done_when=(("supervisor", "slam.finished"),))
 
 

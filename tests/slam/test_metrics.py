@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from agents.robot.metrics import ate_rmse, trajectory_scale
 
@@ -21,3 +22,10 @@ def test_trajectory_scale_finds_a_shrunk_trajectory() -> None:
 def test_trajectory_scale_of_a_perfect_estimate_is_one() -> None:
     gt = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 2.0, 1.0]])
     assert np.allclose(trajectory_scale(gt, gt), (1.0, 0.0))
+
+
+def test_trajectory_scale_of_one_pose_is_one_and_mismatched_lengths_are_refused() -> None:
+    one = np.array([[1.0, 2.0, 0.0]])
+    assert trajectory_scale(one, one + 1.0) == (1.0, 0.0)
+    with pytest.raises(ValueError, match="same non-zero length"):
+        trajectory_scale(one, np.zeros((2, 3)))
