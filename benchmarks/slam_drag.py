@@ -87,11 +87,10 @@ def drag(path: Path, offsets: list[float], turns: list[float],
                 moves[fixed].append(relative_motion(pose, found[0])[:2])
             starts = _starts(pose, offsets, turns)
             owners = np.zeros(len(starts), dtype=np.int64)
-            found, _, _ = match(KernelField.of(slam.maps, cfg), starts, beams, cfg,
-                                particles=owners)
+            full = KernelField.of(slam.maps, cfg)
+            found, _, _ = match(full, starts, beams, cfg, particles=owners)
             if cfg.line_refine:  # as the filter refines every match before the fusion
-                found, _ = refine_lines(KernelField.of(slam.maps, cfg), found, beams, cfg,
-                                        owners)
+                found, _ = refine_lines(full, found, beams, cfg, owners)
             ends.append(relative_motion(pose, found)[:, [0, 2]])
         # The scan drawn at its true pose (the filter's own map update, one particle).
         draw_scan(slam.maps, scan, pose[None, :].astype(np.float64), cfg)

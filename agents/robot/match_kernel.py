@@ -73,6 +73,28 @@ def _code_at(u: float, v: float, base: int, field: NDArray[np.generic],
 
 
 @njit(cache=True, nogil=True)
+def _matched_mean(code: int, trow: int, tcol: int, lrow: int, lcol: int, base: int,
+                  maps: Maps) -> tuple[float, float, int, int]:
+    """The mean hit position of the occupied cell that field code ``code`` names from
+    the cell (``_code_at``'s tile row and col, row and col in the tile): (col and row
+    within that cell, 0..1; its col and row offset from the first cell). The field
+    only names occupied cells of the same particle inside the grid, possibly in the
+    next tile: carry over."""
+    table, _, mean, offset_row, offset_col, _, ints, _ = maps
+    sh, mask, tile_cols = ints[0], ints[1], ints[3]
+    off_r, off_c = int(offset_row[code]), int(offset_col[code])
+    lrow += off_r
+    lcol += off_c
+    trow += lrow >> sh
+    tcol += lcol >> sh
+    lrow &= mask
+    lcol &= mask
+    tile = int(table[(base + trow) * tile_cols + tcol])
+    packed = int(mean[(tile << (2 * sh)) | (lrow << sh) | lcol])
+    return ((packed >> 8) + 0.5) / MEAN_LEVELS, ((packed & 0xFF) + 0.5) / MEAN_LEVELS, off_c, off_r
+
+
+@njit(cache=True, nogil=True)
 def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: float,
            ty: float, particle: int, mode: int, want_ll: bool, maps: Maps,
            use: NDArray[np.uint8], record: bool) -> tuple[float, float]:
@@ -81,8 +103,8 @@ def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: f
 
     ``use`` (B, or empty: every beam): with ``record``, set to which beams find an
     occupied cell here; without, only those beams are scored."""
-    table, field, mean, offset_row, offset_col, bit_length, ints, floats = maps
-    sh, mask, tile_rows, tile_cols, occupied = ints[0], ints[1], ints[2], ints[3], ints[6]
+    table, field, _, _, _, bit_length, ints, floats = maps
+    tile_rows, occupied = ints[2], ints[6]
     d, sigma, lsigma, null = floats[2], floats[3], floats[4], floats[5]
     base = particle * tile_rows
     score = 0.0
@@ -108,19 +130,9 @@ def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: f
             if want_ll:
                 ll += null / lsigma
             continue
-        # The occupied cell's mean hit position: the field only names occupied cells of
-        # the same particle inside the grid (possibly in the next tile: carry over).
-        off_r, off_c = int(offset_row[code]), int(offset_col[code])
-        lrow += off_r
-        lcol += off_c
-        trow += lrow >> sh
-        tcol += lcol >> sh
-        lrow &= mask
-        lcol &= mask
-        tile = int(table[(base + trow) * tile_cols + tcol])
-        packed = int(mean[(tile << (2 * sh)) | (lrow << sh) | lcol])
-        ex = fu - ((packed >> 8) + 0.5) / MEAN_LEVELS - off_c
-        ey = fv - ((packed & 0xFF) + 0.5) / MEAN_LEVELS - off_r
+        mu, mv, off_c, off_r = _matched_mean(code, trow, tcol, lrow, lcol, base, maps)
+        ex = fu - mu - off_c
+        ey = fv - mv - off_r
         d2 = (ex * ex + ey * ey) * (d * d)
         score += math.exp(-d2 / sigma)
         if want_ll:
@@ -315,23 +327,6 @@ def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatAr
     return out_a, out_b
 
 
-
-@njit(cache=True, nogil=True)
-def _mean_at(cu: int, cv: int, base: int, maps: Maps) -> tuple[float, float]:
-    """Mean hit position (cells from the grid's corner) of cell (``cu``, ``cv``) of the
-    particle whose table rows start at ``base``."""
-    table, _, mean, _, _, _, ints, _ = maps
-    sh, mask, tile_rows, tile_cols = ints[0], ints[1], ints[2], ints[3]
-    col = cu + ints[5]
-    row = cv + ints[4]
-    trow = min(max(row >> sh, 0), tile_rows - 1)
-    tcol = min(max(col >> sh, 0), tile_cols - 1)
-    tile = int(table[(base + trow) * tile_cols + tcol])
-    packed = int(mean[(tile << (2 * sh)) | ((row & mask) << sh) | (col & mask)])
-    return (cu + ((packed >> 8) + 0.5) / MEAN_LEVELS,
-            cv + ((packed & 0xFF) + 0.5) / MEAN_LEVELS)
-
-
 #: Residuals (cells) of the line refinement: left out beyond ``_REACH``, weighted by
 #: Cauchy with scale ``_CAUCHY`` below it.
 _REACH = 1.0
@@ -375,12 +370,13 @@ def refine_lines(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArra
             sw = swr = 0.0
             for b in range(nb):
                 eu, ev = hu[b] + cx, hv[b] + cy
-                code = _code_at(eu, ev, base, maps[1], maps[0], ints)[0]
+                code, trow, tcol, lrow, lcol, _, _ = _code_at(eu, ev, base, maps[1], maps[0],
+                                                              ints)
                 if code == 0:
                     continue
-                mu, mv = _mean_at(math.floor(eu) + int(maps[4][code]),
-                                  math.floor(ev) + int(maps[3][code]), base, maps)
-                ru, rv = eu - mu, ev - mv
+                fu, fv, off_c, off_r = _matched_mean(code, trow, tcol, lrow, lcol, base, maps)
+                ru = eu - ((math.floor(eu) + off_c) + fu)
+                rv = ev - ((math.floor(ev) + off_r) + fv)
                 # The end moves by (1, 0), (0, 1) and, per radian, (-hv, hu).
                 su, sv = normals[b, 0], normals[b, 1]
                 if su != 0.0 or sv != 0.0:

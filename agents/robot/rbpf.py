@@ -14,7 +14,7 @@ Inputs:
   the robot has travelled ``linear_update`` or turned ``angular_update`` since the
   last full update, the full update runs: scan matching of every particle in its
   own map (the climbs, with ``line_refine`` refined along the scan's own surface
-  normals, then fused with the motion prior: ``_fuse_prior``), importance
+  normals, then fused with the motion prior: ``_finish_match``), importance
   weighting with the scan likelihood, N_eff, low-variance
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
@@ -372,10 +372,7 @@ class RBPF:
             matched, score, judged = match(
                 field_, self.poses, beams, cfg, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
-            if cfg.fuse_motion_prior:
-                matched = self._fuse_prior(field_, matched, beams, predicted, since)
-            elif cfg.line_refine:
-                matched, _ = refine_lines(field_, matched, beams, cfg)
+            matched = self._finish_match(field_, matched, beams, predicted, since)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
                 # correction's ellipse (moved by the odometry since), and weighted
@@ -517,10 +514,7 @@ class RBPF:
         if cfg.unbiased_refine:
             field_ = field_.for_refine(cfg)  # no weight here: only the pose counts
         matched, score = optimize(field_, between, beams, cfg)
-        if cfg.fuse_motion_prior:
-            matched = self._fuse_prior(field_, matched, beams, between, since)
-        elif cfg.line_refine:
-            matched, _ = refine_lines(field_, matched, beams, cfg)
+        matched = self._finish_match(field_, matched, beams, between, since)
         accept = score > cfg.minimum_score
         between[accept] = matched[accept]
         m.between_matched += 1
@@ -552,22 +546,25 @@ class RBPF:
         assert m.update_odom is not None and m.last_odom is not None
         return relative_motion(m.update_odom, m.last_odom)
 
-    def _fuse_prior(self, field_: KernelField, matched: FloatArray, beams: Beams,
-                    predicted: FloatArray, since: FloatArray) -> FloatArray:
-        """``matched`` fused with the motion prior N(predicted, the motion model's
-        sigma for the odometry ``since``: since the last full update, or since the
-        scan between that ``predicted`` starts from). With ``line_refine`` first refined
-        along the scan's normals and fused by that refinement's information
-        (``fuse_information``), else by the likelihood's parabola."""
+    def _finish_match(self, field_: KernelField, matched: FloatArray, beams: Beams,
+                      predicted: FloatArray, since: FloatArray) -> FloatArray:
+        """The climbs' ``matched`` poses refined along the scan's normals
+        (``line_refine``) and fused with the motion prior N(predicted, the motion
+        model's sigma for the odometry ``since``: since the last full update, or since
+        the scan between that ``predicted`` starts from) (``fuse_motion_prior``): by
+        the refinement's information (``fuse_information``), or without the refinement
+        by the likelihood's parabola."""
         cfg = self.config
-        sigma = motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)
+        info = None
         if cfg.line_refine:
-            refined, info = refine_lines(field_, matched, beams, cfg)
-            return fuse_information(refined, info, predicted,
-                                    np.broadcast_to(sigma[:2], (len(matched), 2)))
-        return fuse_motion_prior(field_, matched, predicted,
-                                 np.broadcast_to(sigma[:2], (len(matched), 2)), beams,
-                                 cfg.delta)
+            matched, info = refine_lines(field_, matched, beams, cfg)
+        if not cfg.fuse_motion_prior:
+            return matched
+        sigma = np.broadcast_to(
+            motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)[:2], (len(matched), 2))
+        if info is not None:
+            return fuse_information(matched, info, predicted, sigma)
+        return fuse_motion_prior(field_, matched, predicted, sigma, beams, cfg.delta)
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:
         return KernelField.of(self.maps, self.config)
