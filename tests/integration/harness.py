@@ -12,7 +12,7 @@ from typing import Any
 
 from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import OutputPort
-from bus_schema.events import Clock
+from bus_schema.events import Clock, SessionEnd
 from coordinator.launcher import wait_token
 from coordinator.processes import Child, cli_command, free_port, stop_all
 
@@ -28,6 +28,7 @@ class BusHarness:
         self.clock = OutputPort(self.z, session, "launcher")
         self.children: list[Child] = []
         self.now_ns = 0
+        self.closed = False
 
     def spawn(self, name: str, argv: list[str], wait: bool = True) -> Child:
         child = Child(name, argv, self.tmp / "logs" / f"{self.session}-{name}.log")
@@ -64,7 +65,19 @@ class BusHarness:
         stop_all(list(children), timeout_s)
 
     def close(self) -> None:
+        """End the session as the launcher does: `session.end` from the clock, a wait for
+        the agents to stop by themselves, signals only for stragglers, the recorder last.
+        (Signals first left an agent running now and then: in one run of
+        test_publisher_killed_while_others_go_on the survivor ignored three SIGTERMs, was
+        killed after 20 s and recorded as lost: docs/architecture.md.)"""
+        if self.closed:  # the test's own close, then the fixture's
+            return
+        self.closed = True
         agents = [c for c in self.children if "recorder" not in c.name]
+        self.clock.emit(SessionEnd(reason="harness closed", ok=True), self.now_ns)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(c.poll() is None for c in agents):
+            time.sleep(0.02)
         stop_all(agents)
         stop_all(self.children, timeout_s=30.0)
         self.clock.close()
