@@ -87,12 +87,18 @@ class SlamConfig:
     # ``line_tolerance`` m of it, else through the two on one side; a beam with neither
     # pulls in both axes with ``line_point_weight``. The scan's
     # information is taken per its residuals' own spread, at least ``line_sigma_floor``
-    # m (a laser's range noise, about a centimetre).
+    # m (a laser's range noise, about a centimetre). A normal is first taken across
+    # the line through the ends ``line_normal_span`` beams either side, if every end
+    # between fits it (then shorter spans): 2 halves the tilt range noise gives a
+    # two-neighbour normal, and a tilted normal lets the residual along a wall move
+    # the pose along it; 1 is the line-refinement round's filter (docs/slam.md,
+    # "Wide-normal round").
     line_refine: bool = True
     line_iterations: int = 5
     line_tolerance: float = 0.05
     line_point_weight: float = 0.3
     line_sigma_floor: float = 0.01
+    line_normal_span: int = 2
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test
@@ -137,7 +143,7 @@ class SlamConfig:
         for name in (
             "particles", "sigma", "lstep", "astep", "lsigma", "ogain", "linear_update",
             "angular_update", "max_range", "max_urange", "delta", "l_occ", "l_max",
-            "keyframe_every", "line_tolerance", "line_sigma_floor",
+            "keyframe_every", "line_tolerance", "line_sigma_floor", "line_normal_span",
         ):
             positive(name)
         for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations",
@@ -145,6 +151,9 @@ class SlamConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if not isinstance(self.line_normal_span, int):
+            raise ValueError(f"line_normal_span must be a whole number of beams, got "
+                             f"{self.line_normal_span!r}")
         if not 0.0 <= self.resample_threshold <= 1.0:
             raise ValueError("resample_threshold must be in [0, 1]")
         if self.l_free >= 0 or self.l_min >= 0:

@@ -33,8 +33,9 @@ the one-point test, weights there, and climbs on without it for the pose.
 Line refinement (``SlamConfig.line_refine``, ``refine_lines``): after the climbs,
 Gauss-Newton steps pull each beam's end toward its matched cell's mean hit position
 along the normal of the surface it hit, taken from the scan itself
-(``scan_normals``); the fusion with the motion prior then uses that refinement's
-information (``fuse_information``) in place of ``fuse_motion_prior``'s parabola.
+(``scan_normals``, across the longest line of ends that fits, up to
+``line_normal_span`` beams either side); the fusion with the motion prior then uses
+that refinement's information (``fuse_information``) in place of ``fuse_motion_prior``'s parabola.
 
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
@@ -310,21 +311,31 @@ def _across(a: FloatArray, c: FloatArray, b: FloatArray, tolerance: float,
     return np.stack([-t[:, 1], t[:, 0]], axis=1) / safe[:, None], ok & (off <= tolerance)
 
 
-def scan_normals(hit_xy: FloatArray, tolerance: float) -> FloatArray:
+def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatArray:
     """Unit normal of the surface at each beam's end point (B, 2), in the sensor frame,
-    from the scan itself: across the line through the two neighbouring end points when
-    the end lies within ``tolerance`` (m) of it; else through the two on one side (the
-    end of a wall before a gap or a corner: the wall it ends); (0, 0) where none fits
-    (an isolated return, a scan of fewer than three)."""
+    from the scan itself: across the line through the end points ``span`` beams either
+    side when every end point between lies within ``tolerance`` (m) of it, else the
+    same with a shorter span, down to the two neighbours; else through the two on one
+    side (the end of a wall before a gap or a corner: the wall it ends); (0, 0) where
+    none fits (an isolated return, a scan of fewer than three). The longer the line, the
+    less the range noise tilts it: a tilted normal leaks the residual along a wall into
+    the position along it (docs/slam.md, "Wide-normal round")."""
     out = np.zeros_like(hit_xy)
-    if len(hit_xy) < 3:
+    n = len(hit_xy)
+    if n < 3:
         return out
     p = hit_xy
-    # Tried in this order, the first that fits wins: centred, from the left, the right.
-    normal, ok = _across(p[:-2], p[2:], p[1:-1], tolerance)
-    out[1:-1][ok] = normal[ok]
-    found = np.zeros(len(p), dtype=bool)
-    found[1:-1] = ok
+    found = np.zeros(n, dtype=bool)
+    # Tried in this order, the first that fits wins: centred over the longest span that
+    # fits, then from the left, then from the right.
+    for k in range(min(span, (n - 1) // 2), 0, -1):
+        normal, ok = _across(p[:n - 2 * k], p[2 * k:], p[k:n - k], tolerance)
+        for j in range(1, 2 * k):
+            if j != k:
+                ok &= _across(p[:n - 2 * k], p[2 * k:], p[j:n - 2 * k + j], tolerance)[1]
+        take = ok & ~found[k:n - k]
+        out[k:n - k][take] = normal[take]
+        found[k:n - k] |= take
     normal, ok = _across(p[:-2], p[1:-1], p[2:], tolerance)  # b = i, line (i-2, i-1)
     take = ok & ~found[2:]
     out[2:][take] = normal[take]
@@ -359,7 +370,8 @@ def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamC
     every = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
         particles, dtype=np.int64)
     hit, _ = _points(field, beams, FREE_NONE)
-    normals = np.ascontiguousarray(scan_normals(beams.hit_xy, cfg.line_tolerance))
+    normals = np.ascontiguousarray(scan_normals(beams.hit_xy, cfg.line_tolerance,
+                                                 cfg.line_normal_span))
     out, spread = by_rows(_refine_lines_kernel, np.ascontiguousarray(poses, dtype=np.float64),
                           every, hit, normals, float(cfg.line_point_weight),
                           int(cfg.line_iterations), field.arrays(FREE_NONE))

@@ -5,6 +5,7 @@ information."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan, PoseEstimate
@@ -63,6 +64,48 @@ def test_scan_normals_are_across_walls_even_at_their_ends_and_absent_for_isolate
     noisy = np.array([[x, 2.0 + 0.02 * (-1) ** i] for i, x in enumerate(np.linspace(-1, 1, 9))])
     assert np.all(np.abs(scan_normals(noisy, 0.05)[1:-1, 1]) > 0.99)
     assert np.all(scan_normals(noisy, 0.01) == 0.0)
+
+
+def _tilt_rms_deg(normals: np.ndarray) -> float:
+    """RMS angle (degrees) of normals from the y axis (those of a wall y = const)."""
+    tilt = np.degrees(np.arctan2(normals[:, 0], np.abs(normals[:, 1])))
+    return float(np.sqrt(np.mean(tilt ** 2)))
+
+
+def test_a_wider_span_tilts_the_normals_of_a_noisy_wall_less() -> None:
+    """Range noise tilts a normal by about the noise over the line's length: across
+    ends k beams either side, k times less than across the two neighbours."""
+    rng = np.random.default_rng(3)
+    x = np.linspace(-3.0, 3.0, 121)  # 5 cm apart
+    hit = np.stack([x, 2.0 + rng.normal(0.0, 0.01, len(x))], axis=1)
+    inner = slice(4, -4)  # beams that every span up to 4 can centre on
+    tilt = {k: _tilt_rms_deg(scan_normals(hit, 0.05, k)[inner]) for k in (1, 2, 4)}
+    assert tilt[1] / tilt[2] > 1.6 and tilt[2] / tilt[4] > 1.6
+    # Every inner beam of the wall has a unit normal whatever the span.
+    for k in (1, 2, 4):
+        assert np.allclose(np.hypot(*scan_normals(hit, 0.05, k)[inner].T), 1.0)
+
+
+def test_a_wider_span_falls_back_to_shorter_lines_at_corners_and_lone_returns() -> None:
+    """Where the long line does not fit (a corner within the span, a lone return), the
+    normal is the shorter span's: the same normals as span 1 on the corner scene, and
+    none for the isolated returns; a span longer than the scan is no error."""
+    wall_pts = [[x, 2.0] for x in np.linspace(-1.0, 1.5, 6)]
+    side_pts = [[1.5, y] for y in np.linspace(1.6, 0.4, 4)]
+    hit = np.array(wall_pts + side_pts + [[6.0, 0.2], [1.5, 0.0], [1.5, -0.4]])
+    narrow = scan_normals(hit, 0.05, 1)
+    for k in (2, 3, 50):
+        wide = scan_normals(hit, 0.05, k)
+        assert np.allclose(np.abs(wide), np.abs(narrow))
+        assert np.all(wide[10:13] == 0.0)
+    three = np.array([[0.0, 2.0], [0.1, 2.0], [0.2, 2.0]])
+    assert np.allclose(np.abs(scan_normals(three, 0.05, 5)), [0.0, 1.0])
+
+
+def test_the_normal_span_must_be_a_positive_whole_number() -> None:
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match="line_normal_span"):
+            SlamConfig(line_normal_span=bad)
 
 
 def test_recovers_a_known_offset_in_a_room() -> None:
