@@ -79,8 +79,8 @@ def test_a_wider_span_tilts_the_normals_of_a_noisy_wall_less() -> None:
     x = np.linspace(-3.0, 3.0, 121)  # 5 cm apart
     hit = np.stack([x, 2.0 + rng.normal(0.0, 0.01, len(x))], axis=1)
     inner = slice(4, -4)  # beams that every span up to 4 can centre on
-    tilt = {k: _tilt_rms_deg(scan_normals(hit, 0.05, k)[inner]) for k in (1, 2, 4)}
-    assert tilt[1] / tilt[2] > 1.6 and tilt[2] / tilt[4] > 1.6
+    tilt = {k: _tilt_rms_deg(scan_normals(hit, 0.05, k)[inner]) for k in (1, 2, 3, 4)}
+    assert tilt[1] / tilt[2] > 1.6 and tilt[1] / tilt[3] > 2.4 and tilt[2] / tilt[4] > 1.6
     # Every inner beam of the wall has a unit normal whatever the span.
     for k in (1, 2, 4):
         assert np.allclose(np.hypot(*scan_normals(hit, 0.05, k)[inner].T), 1.0)
