@@ -89,16 +89,17 @@ class SlamConfig:
     # information is taken per its residuals' own spread, at least ``line_sigma_floor``
     # m (a laser's range noise, about a centimetre). A normal is first taken across
     # the line through the ends ``line_normal_span`` beams either side, if every end
-    # between fits it (then shorter spans): 3 cuts the tilt range noise gives a
-    # two-neighbour normal to a third, and a tilted normal lets the residual along a
-    # wall move the pose along it; 1 is the line-refinement round's filter
-    # (docs/slam.md, "Wide-normal round").
+    # between fits it (then shorter spans): 2 halves the tilt range noise gives a
+    # two-neighbour normal, and a tilted normal lets the residual along a wall move
+    # the pose along it; 1 is the line-refinement round's filter (3 did better on the
+    # simulated logs and worse on the probes of the real one: docs/slam.md,
+    # "Wide-normal round").
     line_refine: bool = True
     line_iterations: int = 5
     line_tolerance: float = 0.05
     line_point_weight: float = 0.3
     line_sigma_floor: float = 0.01
-    line_normal_span: int = 3
+    line_normal_span: int = 2
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test
