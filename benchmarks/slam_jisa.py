@@ -4,7 +4,9 @@ requests and the time to a complete map, side by side.
 
     python benchmarks/slam_jisa.py --world arena --sets C30 --seeds 0,1,2
     python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100
-    python benchmarks/slam_jisa.py --world loop --sets C5 --no-line-refine  # the round before
+    python benchmarks/slam_jisa.py --world loop --sets C5 --set line_normal_span=1
+                                                  # the line-refinement round (any SlamConfig field)
+    python benchmarks/slam_jisa.py --world loop --sets C5 --no-line-refine  # between-scan prior
     python benchmarks/slam_jisa.py --world loop --sets C5 --single-stage   # earlier filter
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-fixed-beams   # motion-prior round
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior --no-fixed-beams
@@ -20,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from agents.robot.experiment import robot_config
+from agents.robot.experiment import robot_config, set_options
 from coordinator.slam_session import run_slam_session
 
 run = run_slam_session
@@ -53,9 +55,18 @@ def main() -> None:
     ap.add_argument("--no-line-refine", action="store_true",
                     help="the robot's matches not refined along the scan's normals (the "
                          "between-scan prior round)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a further SlamConfig field for the robot's filter, e.g. "
+                         "line_normal_span=1 (repeatable)")
     a = ap.parse_args()
+    try:
+        options = set_options(a.set)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
     robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
                          not a.no_between_prior, not a.no_line_refine)
+    if options:  # further SlamConfig fields for the robot's filter, over the flags'
+        robot = {"filter": {**(robot or {}).get("filter", {}), **options}}
     jobs = [(a.world, mode, st[0], int(st[1:]), seed, robot)
             for st in a.sets.split(",") for mode in a.modes.split(",")
             for seed in (int(x) for x in a.seeds.split(","))]
@@ -68,6 +79,7 @@ def main() -> None:
             r["fixed_beams"] = not a.no_fixed_beams
             r["between_prior"] = not a.no_between_prior
             r["line_refine"] = not a.no_line_refine
+            r["options"] = options
             rows.append(r)
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
