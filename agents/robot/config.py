@@ -100,6 +100,14 @@ class SlamConfig:
     line_point_weight: float = 0.3
     line_sigma_floor: float = 0.01
     line_normal_span: int = 2
+    # The first full update after an unasked correction is matched as a held scan is
+    # when the supervisor corrects it (rbpf.RBPF._resolve): the climbs within the
+    # correction's ellipse, neither refined along the normals nor fused. The maps still
+    # hold the last scans at the pose the supervisor overruled, and the refinement, as
+    # precise as it is, pulls the corrected pose back onto them (docs/slam-jisa.md,
+    # wide-normal round: JISA loop sessions 26/27 against 22/27). True refines and
+    # fuses it like any other match (the line-refinement round's filter).
+    refine_after_correction: bool = False
     # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
     # the free point's cell moved by the same offset is not occupied (the nearest
     # passing cell is taken), in the climb and the likelihood alike; climb_free_test

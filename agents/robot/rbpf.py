@@ -372,7 +372,8 @@ class RBPF:
             matched, score, judged = match(
                 field_, self.poses, beams, cfg, predicted if cfg.climb_from_odometry else None)
             accept = score > cfg.minimum_score
-            matched = self._finish_match(field_, matched, beams, predicted, since)
+            if m.prior is None or cfg.refine_after_correction:
+                matched = self._finish_match(field_, matched, beams, predicted, since)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
                 # correction's ellipse (moved by the odometry since), and weighted

@@ -375,3 +375,44 @@ def test_the_robot_config_chooses_the_filter_and_refuses_unknown_fields() -> Non
         RobotAgent().init("robot", {**base, "filter": {"particles": 9}}, 1)
     with pytest.raises(ValueError, match=r"unknown or not settable.*'refine'"):
         RobotAgent().init("robot", {**base, "filter": {"refine": 1}}, 1)
+
+
+def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined(
+        monkeypatch: Any) -> None:
+    """As a held correction's scan is: the climbs within the correction's ellipse, no
+    line refinement (whose precision pulls the pose back onto the scans the maps hold
+    at the overruled pose) and no fusion; every other full update is refined, and
+    ``refine_after_correction`` restores the refinement there too."""
+    from agents.robot import rbpf as rbpf_module
+    from agents.robot.config import SlamConfig
+    from agents.robot.events import PoseCorrection
+    from agents.robot.rbpf import RBPF
+    from agents.sim.scenarios import arena, simulate
+
+    run = simulate(arena(), "C", seed=0, max_scans=160)
+    real = rbpf_module.refine_lines
+    for refine_after in (False, True):
+        slam = RBPF(SlamConfig(particles=5, refine_after_correction=refine_after), seed=1,
+                    initial_pose=tuple(run.ground_truth[0]))
+        refined_at: list[int] = []  # the filter's full-update count at each refinement
+
+        def spy(*args: Any, _slam: Any = slam, _at: list[int] = refined_at,
+                **kwargs: Any) -> Any:
+            _at.append(_slam.updates)
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(rbpf_module, "refine_lines", spy)
+        for scan in run.scans[:80]:
+            slam.step(scan)
+        assert refined_at and slam.memory.prior is None
+        mu = slam.trajectory()[-1] + np.array([0.05, -0.05, 0.01])
+        slam.step(PoseCorrection(run.scans[79].stamp_ns, mu, np.diag([1e-3, 1e-3, 1e-4])))
+        corrected_at = slam.updates
+        for scan in run.scans[80:]:
+            slam.step(scan)
+            if slam.updates > corrected_at + 1:
+                break
+        assert slam.memory.prior is None and slam.updates > corrected_at + 1
+        # The update right after the correction: refined only with the option.
+        assert ((corrected_at + 1) in refined_at) is refine_after
+        assert (corrected_at + 2) in refined_at  # the next one as always
