@@ -299,16 +299,17 @@ def fuse_motion_prior(field: KernelField, matched: FloatArray, predicted: FloatA
     return out
 
 
-def _across(a: FloatArray, c: FloatArray, b: FloatArray, tolerance: float,
+def _across(a: FloatArray, c: FloatArray, tolerance: float, *points: FloatArray,
             ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Unit normals of the lines through points ``a`` and ``c`` (K, 2), and whether each
-    point ``b`` lies within ``tolerance`` of its line."""
+    """Unit normals of the lines through points ``a`` and ``c`` (K, 2), and whether
+    every one of ``points`` (each (K, 2)) lies within ``tolerance`` of its line."""
     t = c - a
     length = np.hypot(t[:, 0], t[:, 1])
     ok = length > 1e-9
     safe = np.where(ok, length, 1.0)
-    off = np.abs(t[:, 0] * (b - a)[:, 1] - t[:, 1] * (b - a)[:, 0]) / safe
-    return np.stack([-t[:, 1], t[:, 0]], axis=1) / safe[:, None], ok & (off <= tolerance)
+    for b in points:
+        ok &= np.abs(t[:, 0] * (b - a)[:, 1] - t[:, 1] * (b - a)[:, 0]) / safe <= tolerance
+    return np.stack([-t[:, 1], t[:, 0]], axis=1) / safe[:, None], ok
 
 
 def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatArray:
@@ -329,18 +330,16 @@ def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatAr
     # Tried in this order, the first that fits wins: centred over the longest span that
     # fits, then from the left, then from the right.
     for k in range(min(span, (n - 1) // 2), 0, -1):
-        normal, ok = _across(p[:n - 2 * k], p[2 * k:], p[k:n - k], tolerance)
-        for j in range(1, 2 * k):
-            if j != k:
-                ok &= _across(p[:n - 2 * k], p[2 * k:], p[j:n - 2 * k + j], tolerance)[1]
+        between = [p[j:n - 2 * k + j] for j in range(1, 2 * k)]  # the ends within
+        normal, ok = _across(p[:n - 2 * k], p[2 * k:], tolerance, *between)
         take = ok & ~found[k:n - k]
         out[k:n - k][take] = normal[take]
         found[k:n - k] |= take
-    normal, ok = _across(p[:-2], p[1:-1], p[2:], tolerance)  # b = i, line (i-2, i-1)
+    normal, ok = _across(p[:-2], p[1:-1], tolerance, p[2:])  # b = i, line (i-2, i-1)
     take = ok & ~found[2:]
     out[2:][take] = normal[take]
     found[2:] |= take
-    normal, ok = _across(p[1:-1], p[2:], p[:-2], tolerance)  # b = i, line (i+1, i+2)
+    normal, ok = _across(p[1:-1], p[2:], tolerance, p[:-2])  # b = i, line (i+1, i+2)
     take = ok & ~found[:-2]
     out[:-2][take] = normal[take]
     return out
