@@ -19,7 +19,9 @@ Inputs:
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
-  pose is drawn from ``N(mu, Sigma)`` and the weights are reset. With nothing held
+  pose is drawn from ``N(mu, Sigma)`` and the weights are reset (with nothing held,
+  the first particle, the best of equals, takes ``mu`` itself: the pose published
+  until the next full update is the supervisor's). With nothing held
   (an unasked correction) the last scan is already in every map, at the position
   the supervisor overrules, so the scan matching and weighting of the paper's SC
   handler run at the next full update, on a fresh scan, with every match gated to
@@ -478,6 +480,10 @@ class RBPF:
         correction's ellipse (``prior``) and weights them."""
         m, cfg = self.memory, self.config
         self.poses = self._draw(event)
+        # With every weight equal the best particle is the first: it takes the
+        # supervisor's pose itself, so that the pose published until the next full
+        # update is the correction, not one random draw from its uncertainty.
+        self.poses[0] = event.mu
         m.prior = (event.mu, event.sigma,
                    m.last_odom if m.last_odom is not None else np.zeros(3))
         self.log_weights = np.zeros(cfg.particles)

@@ -111,6 +111,33 @@ def test_pose_injection_draws_around_the_human_pose_and_rescores() -> None:
         PoseCorrection(6, mu, -np.eye(3))
 
 
+def test_an_unasked_correction_publishes_the_supervisors_pose_until_the_next_update() -> None:
+    from agents.robot.motion_model import compose, relative_motion
+
+    run = simulate(arena(), "C", seed=0, max_scans=140)
+    slam = RBPF(SlamConfig(particles=20), seed=3, initial_pose=tuple(run.ground_truth[0]))
+    for scan in run.scans[:100]:
+        slam.step(scan)
+    mu = run.ground_truth[99] + np.array([0.08, -0.05, 0.02])
+    sigma = np.diag([0.05**2, 0.05**2, np.radians(2) ** 2])
+    est = slam.step(PoseCorrection(5, mu, sigma))[0]
+    assert isinstance(est, PoseEstimate) and est.corrected
+    # The supervisor's pose itself, not one draw from its uncertainty; the cloud
+    # still spreads over it.
+    np.testing.assert_array_equal(est.pose, mu)
+    assert np.all(np.sqrt(np.diag(est.covariance))[:2] > 0.01)
+    between = 0
+    for scan in run.scans[100:]:
+        out = [o for o in slam.step(scan) if isinstance(o, PoseEstimate)]
+        if out[0].updated:
+            break
+        moved = relative_motion(run.scans[99].odom, scan.odom)
+        np.testing.assert_allclose(out[0].pose, compose(mu[None, :], moved)[0], atol=1e-12)
+        between += 1
+    else:
+        pytest.fail("no full update after the correction")
+    assert between > 0
+
 @pytest.mark.parametrize("climb_free_test", [True, False])
 def test_hill_climb_from_the_true_pose_without_the_free_test_is_not_pulled_back(
         climb_free_test: bool) -> None:
