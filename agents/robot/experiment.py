@@ -56,8 +56,10 @@ class RunResult:
 
 def config_for(particles: int, laser_range: str | None, climb_free_test: bool = True,
                options: Mapping[str, Any] | None = None) -> SlamConfig:
-    """The configuration of a run; ``options`` are further SlamConfig fields."""
-    cfg = SlamConfig(particles=particles, climb_free_test=climb_free_test, **(options or {}))
+    """The configuration of a run; ``options`` are further SlamConfig fields (and win
+    over ``climb_free_test``: ``--set climb_free_test=false`` is the flag's twin)."""
+    cfg = SlamConfig(**{"particles": particles, "climb_free_test": climb_free_test,
+                        **(options or {})})
     if laser_range is not None:
         if laser_range not in LASER_RANGE_SETS:
             raise ValueError(f"unknown laser range set {laser_range!r}; choose one of "

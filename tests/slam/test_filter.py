@@ -192,3 +192,7 @@ def test_benchmark_set_options_take_json_config_fields_and_reject_the_rest() -> 
     for bad in ("nosuch=1", "sigma", "sigma=abc"):
         with pytest.raises(ValueError, match="--set"):
             experiment.set_options([bad])
+    # A field the benchmarks also have a flag for: the --set value wins.
+    options = experiment.set_options(["climb_free_test=false"])
+    assert experiment.config_for(30, None, True, options).climb_free_test is False
+    assert experiment.config_for(30, "A", False).climb_free_test is False
