@@ -62,9 +62,15 @@ MotionPrior = Annotated[bool, typer.Option(
          "filter of the two-stage round")]
 FixedBeams = Annotated[bool, typer.Option(
     "--fixed-beams/--no-fixed-beams",
-    help="the second climb scores only the beams that find an occupied cell where the "
-         "first one ended (the default; docs/slam.md); --no-fixed-beams scores every "
-         "beam, as the motion-prior round did")]
+    help="with --no-from-start: the second climb scores only the beams that find an "
+         "occupied cell where the first one ended (the default); --no-fixed-beams scores "
+         "every beam, as the motion-prior round did")]
+FromStart = Annotated[bool, typer.Option(
+    "--from-start/--no-from-start",
+    help="the second climb (the pose's) starts where the first did, with its steps "
+         "(the default; docs/slam.md); --no-from-start climbs on from the first "
+         "climb's end, as the wide-normal round and every round before did (their "
+         "flags need it too)")]
 BetweenPrior = Annotated[bool, typer.Option(
     "--between-prior/--no-between-prior",
     help="a full update's motion prior starts from the last scan matched between "
@@ -101,6 +107,7 @@ def run(
     fixed_beams: FixedBeams = True,
     between_prior: BetweenPrior = True,
     line_refine: LineRefine = True,
+    from_start: FromStart = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -135,7 +142,7 @@ def run(
     if map_png is not None:
         _check_output(map_png, "--map", image=True)
     options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
-                                          line_refine)
+                                          line_refine, from_start)
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
@@ -181,7 +188,7 @@ def run(
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
                  json_out: Path, two_stage: bool = True, motion_prior: bool = True,
                  fixed_beams: bool = True, between_prior: bool = True,
-                 line_refine: bool = True) -> None:
+                 line_refine: bool = True, from_start: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import json
     import statistics
@@ -209,7 +216,8 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     if not sets or any(s not in ("A", "B", "C") for s in sets):
         raise _fail("--laser-ranges takes A, B and/or C")
     _check_output(json_out, "--json")
-    robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior, line_refine)
+    robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior, line_refine,
+                         from_start)
     rows = []
     console = Console(stderr=True)
     with Progress(console=console, transient=True, disable=not console.is_terminal
@@ -270,11 +278,12 @@ def bench(
     fixed_beams: FixedBeams = True,
     between_prior: BetweenPrior = True,
     line_refine: LineRefine = True,
+    from_start: FromStart = True,
 ) -> None:
     """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
     if mode is not None:
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
-                     motion_prior, fixed_beams, between_prior, line_refine)
+                     motion_prior, fixed_beams, between_prior, line_refine, from_start)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -303,7 +312,7 @@ def bench(
         raise _fail(str(exc)) from None
     console = Console()
     options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
-                                          line_refine)
+                                          line_refine, from_start)
     runs: list[dict[str, Any]] = []
     for rs in sets:
         for seed in range(seeds):

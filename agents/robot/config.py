@@ -37,12 +37,21 @@ class SlamConfig:
     # scan_matcher and docs/slam.md for what each choice measures.
     climb_free_test: bool = True
     # With climb_free_test: weight each particle at the pose of that climb, then climb
-    # on from there without the test and keep that pose (the test's pull backwards
+    # again without the test and keep that pose (the test's pull backwards
     # removed from the pose, not from the weight); between full updates the scans are
     # matched without the test. See scan_matcher.match. On by default (docs/slam.md,
     # "Two-stage round"): half the error on the shared office log, the same loop grid over
     # six seeds, 20-24% slower; False is the single-stage filter of earlier rounds.
     unbiased_refine: bool = True
+    # The second climb starts where the first did (the drawn pose and the odometry's
+    # prediction, the better of the two kept), with the first's steps and every beam,
+    # instead of from the first climb's end: its score is flat within a cell, so from
+    # there it kept the pose the free-cell test had pulled back (about 2.5 cm per update
+    # on the loop logs; the line refinement removed only part of it). On by default
+    # (docs/slam.md, "Start round"): the loop stand-ins meet the ATE target in 54 of 54
+    # runs instead of 51, the match costs one more full climb; False is the wide-normal
+    # round's filter. refine_scale and refine_fixed_beams apply only without it.
+    refine_from_start: bool = True
     # The second climb's first steps as a fraction of lstep / astep (a power of 1/2; it
     # halves them fewer times, to the same last step): cheaper when the first climb
     # has already found the pose to within a few centimetres.

@@ -89,22 +89,24 @@ def set_options(items: Sequence[str]) -> dict[str, Any]:
 
 def filter_options(two_stage: bool = True, motion_prior: bool = True,
                    fixed_beams: bool = True, between_prior: bool = True,
-                   line_refine: bool = True) -> dict[str, bool]:
+                   line_refine: bool = True, from_start: bool = True) -> dict[str, bool]:
     """The SlamConfig fields the filter flags (`--single-stage`, `--no-motion-prior`,
-    `--no-fixed-beams`, `--no-between-prior`, `--no-line-refine`) of `jisa slam run`,
-    `jisa bench slam` and the benchmarks set."""
+    `--no-fixed-beams`, `--no-between-prior`, `--no-line-refine`, `--no-from-start`) of
+    `jisa slam run`, `jisa bench slam` and the benchmarks set."""
     return {"unbiased_refine": two_stage, "climb_from_odometry": motion_prior,
             "fuse_motion_prior": motion_prior, "refine_fixed_beams": fixed_beams,
-            "prior_from_between": between_prior, "line_refine": line_refine}
+            "prior_from_between": between_prior, "line_refine": line_refine,
+            "refine_from_start": from_start}
 
 
 def robot_config(two_stage: bool = True, motion_prior: bool = True,
                  fixed_beams: bool = True, between_prior: bool = True,
-                 line_refine: bool = True) -> dict[str, Any] | None:
+                 line_refine: bool = True, from_start: bool = True) -> dict[str, Any] | None:
     """The robot agent's config for a session with these filter flags: None (the
     agent's defaults, and so the same recorded config as a plain session) when they
     are the defaults, else the filter's SlamConfig fields under ``filter``."""
-    options = filter_options(two_stage, motion_prior, fixed_beams, between_prior, line_refine)
+    options = filter_options(two_stage, motion_prior, fixed_beams, between_prior, line_refine,
+                             from_start)
     return None if options == filter_options() else {"filter": options}
 
 
@@ -141,6 +143,7 @@ def _figures(slam: RBPF, est: FloatArray, seconds: float, gt: FloatArray | None,
         # Which filter ran (the defaults changed between rounds: say it in the figures).
         "climb_free_test": slam.config.climb_free_test,
         "unbiased_refine": slam.config.unbiased_refine,
+        "refine_from_start": slam.config.refine_from_start,
         "refine_scale": slam.config.refine_scale,
         "climb_from_odometry": slam.config.climb_from_odometry,
         "fuse_motion_prior": slam.config.fuse_motion_prior,

@@ -28,7 +28,8 @@ occupied and the free point's cell moved by the same offset not occupied; the ne
 passing cell counts. It reads a 3 x 3 occupancy mask per cell (``ParticleMaps.nmask``)
 at the end and the free point, so it costs the same two gathers as the one-point test.
 The two-stage climb (``SlamConfig.unbiased_refine``, ``match``) climbs with
-the one-point test, weights there, and climbs on without it for the pose.
+the one-point test and weights there; a second climb without it, from the same starts
+(``refine_from_start``), gives the pose.
 
 Line refinement (``SlamConfig.line_refine``, ``refine_lines``): after the climbs,
 Gauss-Newton steps pull each beam's end toward its matched cell's mean hit position
@@ -207,6 +208,23 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
                    int(cfg.iterations), fixed_beams, field.arrays(mode))
 
 
+def _climb_both(field: KernelField, poses: FloatArray, second: FloatArray | None,
+                beams: Beams, cfg: SlamConfig, every: NDArray[np.int64],
+                ) -> tuple[FloatArray, FloatArray]:
+    """Each pose's climb, and with ``second`` also a climb from that pose, the
+    higher-scoring of the two kept: (poses, scores)."""
+    if second is None:
+        return optimize(field, poses, beams, cfg, every)
+    n = len(poses)
+    # Both starts of every pose climb in one batch (rows n.. are the second starts, in
+    # the same particles' maps).
+    both, both_score = optimize(field, np.concatenate([poses, second]), beams, cfg,
+                                np.concatenate([every, every]))
+    better = both_score[n:] > both_score[:n]
+    return (np.where(better[:, None], both[n:], both[:n]),
+            np.where(better, both_score[n:], both_score[:n]))
+
+
 def match(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
           second: FloatArray | None = None, particles: NDArray[np.int64] | None = None,
           ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
@@ -216,10 +234,13 @@ def match(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
     GMapping weights a particle by the likelihood at the pose its climb found, so
     the climb should maximise what the weight is judged by, the free-cell test
     included. With ``unbiased_refine`` (and the test in the climb) the weight is
-    judged there, and a second climb from there (``KernelField.for_refine``, the steps
-    of ``SlamConfig.refine_steps``, only the beams found at its start with
-    ``refine_fixed_beams``) gives the pose: the test pulls every climb back (module
-    docstring).
+    judged there, and a second climb, without the test (``KernelField.for_refine``),
+    gives the pose: the test pulls every climb back (module docstring). With
+    ``refine_from_start`` (the default) the second climb starts where the first did,
+    with its steps, on every beam: it never sees the pose the test pulled back. Without
+    it, from the first climb's end (the steps of ``SlamConfig.refine_steps``, only the
+    beams found at its start with ``refine_fixed_beams``): a score flat within a cell
+    left that pose about 2.5 cm behind on the loop logs (docs/slam.md, "Start round").
 
     ``second`` (``climb_from_odometry``): each pose's climb starts from this pose as
     well, and the higher-scoring of the two matches goes on. The motion model's draw
@@ -230,20 +251,14 @@ def match(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
     n = len(poses)
     every = (np.arange(n, dtype=np.int64) if particles is None
              else np.ascontiguousarray(particles, dtype=np.int64))
-    if second is None:
-        matched, score = optimize(field, poses, beams, cfg, every)
-    else:
-        # Both starts of every pose climb in one batch (rows n.. are the second
-        # starts, in the same particles' maps).
-        both, both_score = optimize(field, np.concatenate([poses, second]), beams, cfg,
-                                    np.concatenate([every, every]))
-        better = both_score[n:] > both_score[:n]
-        matched = np.where(better[:, None], both[n:], both[:n])
-        score = np.where(better, both_score[n:], both_score[:n])
+    matched, score = _climb_both(field, poses, second, beams, cfg, every)
     if not (field.climb_free_test and cfg.unbiased_refine):
         return matched, score, None
-    refined, _ = optimize(field.for_refine(cfg), matched, beams, cfg.refine_steps(), every,
-                          fixed_beams=cfg.refine_fixed_beams)
+    if cfg.refine_from_start:
+        refined, _ = _climb_both(field.for_refine(cfg), poses, second, beams, cfg, every)
+    else:
+        refined, _ = optimize(field.for_refine(cfg), matched, beams, cfg.refine_steps(),
+                              every, fixed_beams=cfg.refine_fixed_beams)
     return refined, score, matched
 
 

@@ -100,7 +100,9 @@ def test_the_log_kind_decides_ground_truth_and_odometry(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("flags", "expected"), [
     ([], {"unbiased_refine": True, "climb_from_odometry": True, "fuse_motion_prior": True,
-          "refine_fixed_beams": True, "prior_from_between": True, "line_refine": True}),
+          "refine_fixed_beams": True, "prior_from_between": True, "line_refine": True,
+          "refine_from_start": True}),
+    (["--no-from-start"], {"refine_from_start": False, "line_refine": True}),
     (["--no-between-prior"], {"prior_from_between": False, "refine_fixed_beams": True}),
     (["--no-line-refine"], {"line_refine": False, "prior_from_between": True}),
     (["--no-motion-prior"], {"climb_from_odometry": False, "fuse_motion_prior": False,

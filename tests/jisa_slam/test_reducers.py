@@ -225,7 +225,9 @@ def test_a_correction_is_not_pulled_back_to_the_overruled_pose() -> None:
 
 def test_a_wide_particle_cloud_asks_even_when_n_eff_is_high() -> None:
     world, robot = _pair(r_th=0.0, spread_th=1e-4, goals=[[8.5, 1.0]])
-    req = next(o for o in _drive(world, robot, 40) if isinstance(o, HelpRequest))
+    # Two full updates: at the first every particle can take the same climb from the
+    # odometry's start in the same map (a cloud of no spread).
+    req = next(o for o in _drive(world, robot, 60) if isinstance(o, HelpRequest))
     assert req.task == "pose_estimation" and req.sc_metric == "pose_spread_m"
     assert req.sc_value > req.sc_threshold == 1e-4
     assert req.payload["spread_m"] == req.sc_value

@@ -90,3 +90,34 @@ def test_refine_scale_is_a_power_of_one_half() -> None:
     for bad in (0.3, 0.0, 2.0):
         with pytest.raises(ValueError):
             SlamConfig(refine_scale=bad)
+
+
+def test_the_pose_climb_from_the_start_is_not_held_back_by_the_free_cell_test() -> None:
+    """In a map built from the true poses of a long-range loop (180 beams, 80 m, 1.5 cm
+    noise, a scan a metre), the filter's match from 5 cm before and after the true
+    pose: with the second climb from the first climb's end it ends 2.5 cm behind on
+    average (the free-cell test pulled the first climb back, and the second finds a
+    score flat within a cell); from where the first started, under 1 cm."""
+    from agents.robot.scan_matcher import match
+    from agents.sim.lidar import Lidar
+    from agents.sim.scenarios import scenario
+
+    lidar = Lidar(beams=180, max_range=80.0, range_noise_std=0.015, no_return=81.91)
+    run = simulate(scenario("loop"), "C", 0, lidar=lidar).subsampled(1.0)
+    along: dict[bool, float] = {}
+    for from_start in (False, True):
+        cfg = SlamConfig(particles=1, refine_from_start=from_start)
+        slam = RBPF(cfg, seed=0, initial_pose=tuple(run.ground_truth[0]))
+        ends: list[float] = []
+        for k, (scan, truth) in enumerate(zip(run.scans, run.ground_truth, strict=True)):
+            if k:
+                beams = Beams.from_scan(scan.ranges, scan.angles, cfg)
+                heading = np.array([np.cos(truth[2]), np.sin(truth[2])])
+                starts = np.array([[*(truth[:2] + o * heading), truth[2]] for o in (-0.05, 0.05)])
+                found, _, _ = match(KernelField.of(slam.maps, cfg), starts, beams, cfg,
+                                    particles=np.zeros(2, dtype=np.int64))
+                ends.extend((found[:, :2] - truth[:2]) @ heading)
+            draw_scan(slam.maps, scan, truth[None, :], cfg)
+        along[from_start] = float(np.mean(ends))
+    assert along[False] < -0.02, along
+    assert -0.013 < along[True] < 0.005, along
