@@ -19,13 +19,13 @@ Inputs:
   resampling when ``N_eff < resample_threshold * N``, and the map update.
 - ``Odometry``: an odometry pose between scans (propagation only).
 - ``PoseCorrection``: a pose given by the supervisor, uncertain: each particle's
-  pose is drawn from ``N(mu, Sigma)`` and the weights are reset (with nothing held,
-  the first particle, the best of equals, takes ``mu`` itself: the pose published
-  until the next full update is the supervisor's). With nothing held
-  (an unasked correction) the last scan is already in every map, at the position
-  the supervisor overrules, so the scan matching and weighting of the paper's SC
-  handler run at the next full update, on a fresh scan, with every match gated to
-  the correction's 99% ellipse (moved by the odometry since).
+  pose is drawn from ``N(mu, Sigma)`` and the weights are reset. With nothing held
+  (an unasked correction) the first particle, the best of equals, takes ``mu`` itself
+  (the pose published until the next full update is the supervisor's); the last
+  scan is already in every map, at the position the supervisor overrules, so the
+  scan matching and weighting of the paper's SC handler run at the next full
+  update, on a fresh scan, with every match gated to the correction's 99% ellipse
+  (moved by the odometry since).
 - Held updates (JISA pose SC): a ``LaserScan`` with ``ask_below`` > 0 whose full
   update leaves ``N_eff / N`` below it stops before resampling: its scan is in no
   map yet and its trajectory nodes are provisional. A ``PoseApproval`` lets the

@@ -138,6 +138,7 @@ def test_an_unasked_correction_publishes_the_supervisors_pose_until_the_next_upd
         pytest.fail("no full update after the correction")
     assert between > 0
 
+
 @pytest.mark.parametrize("climb_free_test", [True, False])
 def test_hill_climb_from_the_true_pose_without_the_free_test_is_not_pulled_back(
         climb_free_test: bool) -> None:

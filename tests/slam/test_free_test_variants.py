@@ -97,7 +97,7 @@ def test_the_pose_climb_from_the_start_is_not_held_back_by_the_free_cell_test() 
     noise, a scan a metre), the filter's match from 5 cm before and after the true
     pose: with the second climb from the first climb's end it ends 2.5 cm behind on
     average (the free-cell test pulled the first climb back, and the second finds a
-    score flat within a cell); from where the first started, under 1 cm."""
+    score flat within a cell); from where the first started, about 1 cm (0.95)."""
     from agents.robot.scan_matcher import match
     from agents.sim.lidar import Lidar
     from agents.sim.scenarios import scenario
