@@ -15,11 +15,11 @@ $(BIN)/python:
 # After installing, the SLAM kernels are compiled once into numba's cache.
 setup: $(BIN)/python
 	$(BIN)/pip install --quiet -e .
-	$(BIN)/python -m agents.robot.precompile
+	$(BIN)/python -m coordinator.session.precompile
 
 setup-dev: $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[dev]'
-	$(BIN)/python -m agents.robot.precompile
+	$(BIN)/python -m coordinator.session.precompile
 
 launch: setup
 	$(BIN)/jisa launch

@@ -86,7 +86,7 @@ def main() -> None:
     if args.only_fetch:
         print("\n".join(str(p) for p in paths))
         return
-    from agents.puzzle.cli import bench
+    from coordinator.cli.puzzle import bench
 
     json_path = None if args.json is None else args.json.resolve()
     # Run in the cache so that the results name the photographs, not where they are

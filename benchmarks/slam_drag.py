@@ -41,11 +41,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from slam_logs import FREIBURG, STAND_INS, write_stand_in
 
-from agents.robot import experiment
 from agents.robot.motion_model import relative_motion
 from agents.robot.rbpf import RBPF, draw_scan
 from agents.robot.scan_matcher import Beams, KernelField, match, optimize, refine_lines
 from agents.sim.carmen import read_carmen
+from coordinator.session import slam_experiment as experiment
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -22,8 +22,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from agents.robot.experiment import robot_config, set_options
-from coordinator.slam_session import run_slam_session
+from coordinator.session.harness import run_slam_session
+from coordinator.session.slam_experiment import robot_config, set_options
 
 run = run_slam_session
 

@@ -32,10 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.robot import experiment
 from agents.sim.carmen import OdometryNoise
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import scenario, simulate
+from coordinator.session import slam_experiment as experiment
 
 FREIBURG = "freiburg-101-corrected.log.gz"
 RESULTS = Path(__file__).resolve().parent / "results"

@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
-from agents.robot import experiment
-from agents.runtime.tables import print_table
 from agents.sim.carmen import LaserRecord, build_log, read_records
 from agents.sim.log_probes import PROBES
+from coordinator.cli.tables import print_table
+from coordinator.session import slam_experiment as experiment
 
 FREIBURG = "freiburg-101-corrected.log.gz"
 RESULTS = Path(__file__).resolve().parent / "results"

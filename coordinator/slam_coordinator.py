@@ -1,10 +1,10 @@
 """The JISA coordinator with the SLAM SA-interaction handler's map mergers.
 
-It is the puzzle coordinator (`coordinator.jisac.Coordinator`: SC handler, SA
-routing) plus the maps: it folds the robot's and the headset's `slam.map_delta`
-streams into their grids, keeps the supervisor's map edits (interventions addressed to
-`coordinator`: `map.set_cells`, `map.draw_line`, `map.free_region`) in an edit layer,
-and runs the two mergers of `coordinator.map_merger`:
+It holds the JISA coordinator (`coordinator.jisac.Coordinator`: SC handler, SA
+routing), which does everything but the maps, and adds the maps: it folds the robot's
+and the headset's `slam.map_delta` streams into their grids, keeps the supervisor's
+map edits (interventions addressed to `coordinator`: `map.set_cells`, `map.draw_line`,
+`map.free_region`) in an edit layer, and runs the two mergers of `coordinator.map_merger`:
 
 - on a headset delta or an edit: the AR map merger (robot + headset + edits), then the
   global merger with the current robot map;
@@ -22,22 +22,15 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from agents.robot.grid import GridGeometry
+from agents.grid.deltas import next_delta
+from agents.grid.edits import edit_cells
+from agents.grid.geometry import Grid, GridGeometry, paste, unknown_grid
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
 from bus_schema.slam import SlamMapDelta
-
-from .jisac import COORDINATOR_ID, Coordinator, CoordinatorState, _reject
-from .map_merger import (
-    Grid,
-    ar_merge,
-    edit_cells,
-    global_merge,
-    next_delta,
-    paste,
-    unknown_grid,
-)
+from coordinator.jisac import COORDINATOR_ID, Coordinator, CoordinatorState, _reject
+from coordinator.map_merger import ar_merge, global_merge
 
 
 @dataclass
@@ -63,14 +56,18 @@ class SlamCoordinatorState:
     maps: MapState
 
 
-class SlamCoordinator(Coordinator):
+class SlamCoordinator:
+    """The JISA coordinator (composed, not inherited: its state is the coordinator's
+    state beside the maps) plus the SA-interaction handler's map mergers."""
+
     kind = "slam-coordinator"
     wants_clock = False
 
-    def init(  # type: ignore[override]
-        self, agent_id: str, config: Mapping[str, Any], seed: int
-    ) -> SlamCoordinatorState:
-        base = super().init(agent_id, config, seed)
+    def __init__(self) -> None:
+        self.jisac = Coordinator()
+
+    def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> SlamCoordinatorState:
+        base = self.jisac.init(agent_id, config, seed)
         g = config["geometry"]
         geom = GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
                             int(g["cols"]))
@@ -83,17 +80,17 @@ class SlamCoordinator(Coordinator):
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
-        base = tuple(super().subscriptions(session, agent_id, config))
+        base = tuple(self.jisac.subscriptions(session, agent_id, config))
         return (*base,
                 key_expr(session, str(config.get("robot", "robot")), SlamMapDelta.STREAM),
                 key_expr(session, str(config.get("headset", "arhmd")), SlamMapDelta.STREAM))
 
-    def digest(self, state: SlamCoordinatorState) -> str:  # type: ignore[override]
-        h = hashlib.sha256(super().digest(state.base).encode())
+    def digest(self, state: SlamCoordinatorState) -> str:
+        h = hashlib.sha256(self.jisac.digest(state.base).encode())
         h.update(state.maps.global_map.tobytes())
         return h.hexdigest()[:16]
 
-    def step(self, state: SlamCoordinatorState, env: Envelope  # type: ignore[override]
+    def step(self, state: SlamCoordinatorState, env: Envelope
              ) -> tuple[SlamCoordinatorState, Sequence[Event]]:
         b, m = env.body, state.maps
         if isinstance(b, SlamMapDelta):
@@ -104,13 +101,13 @@ class SlamCoordinator(Coordinator):
             if isinstance(cells, str):
                 return state, [_reject(env, f"map edit rejected: {cells}")]
             before = len(state.base.map_edits)
-            _, out = super().step(state.base, env)
+            _, out = self.jisac.step(state.base, env)
             if len(state.base.map_edits) == before:
                 return state, out
             index, value = cells
             m.edits.reshape(-1)[index] = value
             return state, [*out, *self._merge(m, ar=True)]
-        _, out = super().step(state.base, env)
+        _, out = self.jisac.step(state.base, env)
         return state, out
 
     def _delta(self, state: SlamCoordinatorState, env: Envelope, d: SlamMapDelta

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.robot.render import occupancy_image
+from agents.grid.render import occupancy_image
 from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose
 

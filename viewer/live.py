@@ -16,8 +16,8 @@ import zenoh
 
 from agents.runtime.bus import BusConfig, liveliness_key, open_session
 from bus_schema import BusSchemaError, decode, session_selector
-
-from .projection import PROJECTORS, ViewState, blueprint, project_one
+from viewer.projection import blueprint, project_one
+from viewer.state import PROJECTORS, ViewState
 
 
 def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | None = None,

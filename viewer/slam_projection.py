@@ -18,14 +18,17 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from agents.robot.render import occupancy_image
+from agents.grid.edits import edit_cells
+from agents.grid.render import occupancy_image
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest, Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
-from coordinator.map_merger import edit_cells
+from viewer import jisa_projection
+from viewer.state import ViewState, chain, projects
 
-from .projection import ViewState, projects
+#: The JISA projectors are registered first: the SLAM ones chain after them.
+_BEFORE = jisa_projection
 
 REDRAW_NS = 1_000_000_000
 TRACK_PIECE = 128
@@ -220,22 +223,8 @@ def _edit(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
                                                             colors=[[255, 0, 255]]))
 
 
-def _chain(kind: type, extra: Any) -> None:
-    """Add `extra` after the projector already registered for `kind`."""
-    from .projection import PROJECTORS
-
-    first = PROJECTORS.get(kind)
-
-    def both(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
-        if first is not None:
-            first(rec, st, e)
-        extra(rec, st, e)
-
-    PROJECTORS[kind] = both
-
-
-_chain(HelpRequest, _n_eff_threshold)
-_chain(Intervention, _edit)
+chain(HelpRequest, _n_eff_threshold)
+chain(Intervention, _edit)
 
 
 def views(state: ViewState) -> list[Any]:

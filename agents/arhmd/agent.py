@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.robot.agent import geometry_of
-from agents.robot.grid import GridGeometry
+from agents.grid.deltas import next_delta
+from agents.grid.geometry import GridGeometry, geometry_of
 from agents.sim.scenarios import scenario
 from agents.sim.world import World
 from bus_schema import Envelope, Event, key_expr
@@ -46,7 +46,6 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import HeadsetMapper
 from bus_schema.slam import SlamTruth
-from coordinator.map_merger import next_delta
 
 FloatArray = NDArray[np.float64]
 

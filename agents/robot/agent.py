@@ -55,9 +55,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.grid.deltas import delta_event
+from agents.grid.geometry import GridGeometry, geometry_of, paste
 from agents.robot.config import LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseApproval, PoseCorrection, PoseEstimate
-from agents.robot.grid import GridGeometry
 from agents.robot.motion_model import wrap_angle
 from agents.robot.planner import PlannerConfig, plan
 from agents.robot.rbpf import RBPF
@@ -81,7 +82,6 @@ from bus_schema.slam import (
     SlamTrajectory,
     pose_of,
 )
-from coordinator.map_merger import delta_event, paste
 
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
@@ -90,12 +90,6 @@ DEFAULT_R_TH = 0.5
 DEFAULT_SPREAD_TH = 0.0
 
 FloatArray = NDArray[np.float64]
-
-
-def geometry_of(config: Mapping[str, Any]) -> GridGeometry:
-    g = config["geometry"]
-    return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
-                        int(g["cols"]))
 
 
 def pose_spread(covariance: Any) -> float:

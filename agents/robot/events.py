@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.robot.grid import GridGeometry
+from agents.grid.geometry import GridGeometry
 
 FloatArray = NDArray[np.float64]
 

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from agents.robot.grid import MEAN_LEVELS
+from agents.robot.particle_maps import MEAN_LEVELS
 
 FREE_NONE = 0
 FREE_SCORE = 1

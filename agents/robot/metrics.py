@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.robot.grid import GridGeometry
+from agents.grid.geometry import GridGeometry
 from agents.robot.motion_model import relative_motion
 
 FloatArray = NDArray[np.float64]

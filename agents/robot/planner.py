@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
 
-from agents.robot.grid import GridGeometry
+from agents.grid.geometry import GridGeometry
 
 FloatArray = NDArray[np.float64]
 

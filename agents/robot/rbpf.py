@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.grid.geometry import GridGeometry
 from agents.robot.config import SlamConfig
 from agents.robot.events import (
     LaserScan,
@@ -84,7 +85,6 @@ from agents.robot.events import (
     PoseEstimate,
     as_pose,
 )
-from agents.robot.grid import GridGeometry, ParticleMaps, occupancy_from_logodds
 from agents.robot.motion_model import (
     compose,
     draw_from_motion,
@@ -92,6 +92,7 @@ from agents.robot.motion_model import (
     relative_motion,
     wrap_angle,
 )
+from agents.robot.particle_maps import ParticleMaps, occupancy_from_logodds
 from agents.robot.scan_matcher import (
     Beams,
     KernelField,

@@ -65,8 +65,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.grid.geometry import GridGeometry
 from agents.robot.config import SlamConfig
-from agents.robot.grid import GridGeometry, ParticleMaps
 from agents.robot.match_kernel import (
     FREE_LIKELIHOOD,
     FREE_NONE,
@@ -78,6 +78,7 @@ from agents.robot.match_kernel import (
     evaluate_poses,
 )
 from agents.robot.match_kernel import refine_lines as _refine_lines_kernel
+from agents.robot.particle_maps import ParticleMaps
 
 FloatArray = NDArray[np.float64]
 NULL_LIKELIHOOD = -0.5

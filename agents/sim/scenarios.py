@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.grid.geometry import GridGeometry
 from agents.robot.config import LASER_RANGE_SETS
 from agents.robot.events import LaserScan
 from agents.sim.carmen import format_flaser
@@ -22,6 +23,12 @@ from agents.sim.robot import DiffDrive, drive
 from agents.sim.world import Obstacle, World, box, wall
 
 FloatArray = NDArray[np.float64]
+
+#: The shared grid of each world: every map of a session (robot, headset, merged,
+#: global) uses it.
+ARENA_GEOMETRY = {"x0": -2.0, "y0": -2.0, "delta": 0.05, "rows": 241, "cols": 801}
+#: The loop's (the loop is driven along its path by the operator).
+LOOP_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 821, "cols": 1121}
 
 LIDAR_HEIGHT = 0.3
 POOR_TEXTURE = 0.05
@@ -188,3 +195,10 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
         if max_scans is not None and len(scans) >= max_scans:
             break
     return SimRun(sc, lidar, scans, np.array(truth))
+
+
+def shared_geometry(world: str) -> GridGeometry:
+    """The shared grid of `world` (``arena`` or ``loop``) as a geometry."""
+    g = ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY
+    return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
+                        int(g["cols"]))

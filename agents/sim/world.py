@@ -22,7 +22,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.robot.grid import GridGeometry, trace_rays
+from agents.grid.geometry import GridGeometry
+from agents.grid.rays import trace_rays
 
 FloatArray = NDArray[np.float64]
 Material = Literal["opaque", "glass"]

@@ -50,8 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.robot.agent import geometry_of
-from agents.robot.grid import GridGeometry
+from agents.grid.geometry import GridGeometry, geometry_of
 from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from coordinator.cli import app
+from coordinator.cli.app import app
 from recorder.reader import NotMcapError, read_envelopes, scan
 from recorder.replay import verify_events
 
@@ -201,7 +201,7 @@ def test_replay_verify_of_a_cut_recording_passes_with_a_note(files: dict[str, Pa
 
 
 def test_an_output_whose_directory_the_command_makes_is_not_refused(tmp_path: Path) -> None:
-    from agents.runtime.outputs import unwritable
+    from coordinator.cli.paths import unwritable
 
     new = tmp_path / "new" / "r.mcap"
     assert unwritable(new, "--out") is not None  # its directory is not there

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from coordinator.puzzle_session import COUNT_KEYS, puzzle_summary
+from recorder.puzzle_summary import COUNT_KEYS, puzzle_summary
 from recorder.reader import read_envelopes
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "puzzle-session.mcap"

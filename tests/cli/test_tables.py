@@ -5,7 +5,7 @@ import io
 from rich.console import Console
 from rich.table import Table
 
-from agents.runtime.tables import print_table
+from coordinator.cli.tables import print_table
 
 CELLS = ["coordinator", "slam-coordinator", "488", "828", "19", "0", "0.070", "1.978"]
 

@@ -15,8 +15,8 @@ import pytest
 from rich.console import Console
 
 from agents.supervisor.console.server import read_url_from_log
-from coordinator.launcher import Launcher, LaunchResult
-from coordinator.scenarios import Scenario
+from coordinator.session.launcher import Launcher, LaunchResult
+from coordinator.session.plan import Scenario
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
-from coordinator.cli import app
+from coordinator.cli.app import app
 
 
 def test_launch_refuses_an_unknown_supervisor() -> None:

@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from coordinator.puzzle_session import puzzle_scenario
+from coordinator.session.puzzle_scenarios import puzzle_scenario
 from recorder.reader import iter_recorded
 from tests.console.browser import (
     ARGS,

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agents.grid.deltas import apply_delta
 from bus_schema.events import HelpResponse, Intervention
 from bus_schema.interventions import CorrectPose, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
-from coordinator.map_merger import apply_delta
-from coordinator.slam_session import slam_scenario
+from coordinator.session.slam_scenarios import slam_scenario
 from recorder.reader import iter_recorded
 from tests.console.browser import (
     ARGS,

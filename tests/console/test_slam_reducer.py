@@ -10,6 +10,7 @@ import struct
 import numpy as np
 import pytest
 
+from agents.grid.deltas import apply_delta
 from agents.supervisor.console.protocol import (
     MapEdit,
     Mapper,
@@ -33,7 +34,6 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import DrawLine, FreeRegion, HeadsetMapper, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamTruth
-from coordinator.map_merger import apply_delta
 
 ROWS, COLS = 20, 30  # x -2..-0.5, y -2..-1 at 0.05 m
 

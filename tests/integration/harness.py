@@ -13,8 +13,8 @@ from typing import Any
 from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import OutputPort
 from bus_schema.events import Clock, SessionEnd
-from coordinator.launcher import wait_token
-from coordinator.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.launcher import wait_token
+from coordinator.session.processes import Child, cli_command, free_port, stop_all
 
 
 class BusHarness:

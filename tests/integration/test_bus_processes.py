@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from bus_schema import decode_header, key_expr
 from bus_schema.events import LoadSample
-from coordinator.processes import cli_command
+from coordinator.session.processes import cli_command
 from recorder.reader import iter_recorded, scan
 
 from .harness import BusHarness
@@ -165,7 +165,7 @@ def test_two_sessions_on_one_bus_do_not_see_each_other(bus: BusHarness, tmp_path
 
 
 def test_router_and_client_mode(tmp_path: Path) -> None:
-    from coordinator.processes import Child, free_port, stop_all
+    from coordinator.session.processes import Child, free_port, stop_all
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = Child("router", cli_command("router", "--listen", endpoint), tmp_path / "r.log")

@@ -13,9 +13,9 @@ import psutil
 import pytest
 from mcap.reader import make_reader
 
-from coordinator.launcher import Launcher
-from coordinator.processes import cli_command
-from coordinator.scenarios import AgentPlan, Scenario
+from coordinator.session.launcher import Launcher
+from coordinator.session.plan import AgentPlan, Scenario
+from coordinator.session.processes import cli_command
 from recorder.reader import iter_recorded
 
 pytestmark = pytest.mark.integration
@@ -97,8 +97,8 @@ def test_launch_through_a_router(tmp_path: Path) -> None:
     instead of to loopback peers."""
     from rich.console import Console
 
-    from coordinator.processes import Child, free_port, stop_all
-    from coordinator.scenarios import get_scenario
+    from coordinator.session.processes import Child, free_port, stop_all
+    from coordinator.session.scenarios import get_scenario
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = Child("router", cli_command("router", "--listen", endpoint), tmp_path / "r.log")

@@ -12,10 +12,11 @@ import pytest
 from rich.console import Console
 
 from bus_schema import Envelope, canonical_bytes
-from coordinator.inprocess import run_in_process
-from coordinator.launcher import Launcher
-from coordinator.puzzle_session import COUNT_KEYS, puzzle_scenario
-from coordinator.scenarios import AgentPlan, Scenario
+from coordinator.session.inprocess import run_in_process
+from coordinator.session.launcher import Launcher
+from coordinator.session.plan import AgentPlan, Scenario
+from coordinator.session.puzzle_scenarios import puzzle_scenario
+from recorder.puzzle_summary import COUNT_KEYS
 from recorder.reader import read_envelopes
 from recorder.replay import is_shell_output, output_digests, verify
 from tests.jisa_puzzle.helpers import SMALL

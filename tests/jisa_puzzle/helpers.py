@@ -5,7 +5,7 @@ from typing import Any
 from agents.puzzle.jisa_agent import PuzzleAgent, PuzzleAgentState
 from bus_schema import Envelope, Event
 from bus_schema.puzzle import PuzzleTask
-from coordinator.puzzle_session import PuzzleSpec, puzzle_events
+from coordinator.session.puzzle_scenarios import PuzzleSpec, puzzle_events
 
 SMALL = (PuzzleSpec("puzzle1", "skimage:chelsea", 28, 224, 168),
          PuzzleSpec("puzzle2", "skimage:coffee", 28, 224, 168))

@@ -146,7 +146,7 @@ def test_interventions_are_routed_by_target_kind() -> None:
 def test_launch_puzzle_options_deal_the_images_to_k_agents() -> None:
     """`jisa launch --scenario puzzle --image A --image B --agents 3 --mode sc`: three
     puzzle agents in sc mode, dealt A, B, A; the coordinator and supervisor as always."""
-    from coordinator.puzzle_session import scenario_with_puzzles
+    from coordinator.session.scenarios import scenario_with_puzzles
 
     sc = scenario_with_puzzles("puzzle", ["skimage:chelsea", "skimage:coffee"], 3, "sc")
     puzzles = [a for a in sc.agents if a.kind == "puzzle"]

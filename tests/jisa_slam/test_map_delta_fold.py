@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.robot.grid import GridGeometry
+from agents.grid.deltas import apply_delta, next_delta
+from agents.grid.geometry import GridGeometry
 from bus_schema.slam import SlamMapDelta, fold_map_delta
-from coordinator.map_merger import apply_delta, next_delta
 
 U, F, X = -1, 0, 100
 NO_INDEX = np.zeros(0, np.int64)

@@ -5,16 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.robot.grid import GridGeometry
+from agents.grid.deltas import apply_delta, changed
+from agents.grid.edits import edit_cells
+from agents.grid.geometry import GridGeometry, paste
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
-from coordinator.map_merger import (
-    apply_delta,
-    ar_merge,
-    changed,
-    edit_cells,
-    global_merge,
-    paste,
-)
+from coordinator.map_merger import ar_merge, global_merge
 
 U, F, X = -1, 0, 100
 

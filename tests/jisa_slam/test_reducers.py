@@ -10,13 +10,13 @@ import pytest
 
 from agents.arhmd.agent import HeadsetAgent
 from agents.robot.agent import RobotAgent
+from agents.sim.scenarios import ARENA_GEOMETRY
 from agents.sim.world_agent import WorldAgent
 from bus_schema import Envelope, Event
 from bus_schema.events import AgentHello, Clock, Error, HelpRequest, HelpResponse, Intervention
 from bus_schema.interventions import CorrectPose, DrawLine, HeadsetMapper, SetCells
 from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan, SlamTruth
 from coordinator.slam_coordinator import SlamCoordinator
-from coordinator.slam_session import ARENA_GEOMETRY
 
 G = ARENA_GEOMETRY
 
@@ -258,7 +258,7 @@ def test_summary_judges_the_final_trajectory_and_reports_the_published_poses() -
     """Published poses follow whichever particle was best at each scan; the result
     judged is the trajectory the robot publishes when it finishes."""
     from bus_schema.slam import SlamTrajectory
-    from coordinator.slam_session import slam_summary
+    from recorder.slam_summary import slam_summary
 
     n = 120
     x = np.linspace(0.0, 1.0, n)  # out and back: scan k and n-1-k are one place

@@ -13,8 +13,8 @@ from rich.console import Console
 
 from bus_schema.events import HelpRequest, HelpResponse, Intervention
 from bus_schema.slam import SlamMapDelta, SlamTruth
-from coordinator.launcher import Launcher
-from coordinator.slam_session import slam_scenario
+from coordinator.session.launcher import Launcher
+from coordinator.session.slam_scenarios import slam_scenario
 from recorder.reader import read_envelopes
 from recorder.replay import verify
 

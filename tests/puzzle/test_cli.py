@@ -9,8 +9,8 @@ import pytest
 from numpy.typing import NDArray
 from typer.testing import CliRunner
 
-from agents.puzzle.cli import app
 from agents.puzzle.metrics import accuracy
+from coordinator.cli.puzzle import app
 
 runner = CliRunner()
 
@@ -87,7 +87,7 @@ def test_bad_input_gives_a_message_and_non_zero_exit(
 
 
 def test_bench_prints_a_table_and_writes_the_summary(photo_png: Path, tmp_path: Path) -> None:
-    from coordinator.cli import app as main_app
+    from coordinator.cli.app import app as main_app
 
     out = tmp_path / "bench.json"
     result = runner.invoke(
@@ -107,7 +107,7 @@ def test_bench_prints_a_table_and_writes_the_summary(photo_png: Path, tmp_path: 
 
 
 def test_bench_rejects_an_unknown_mode(photo_png: Path) -> None:
-    from coordinator.cli import app as main_app
+    from coordinator.cli.app import app as main_app
 
     result = runner.invoke(main_app, ["bench", "puzzle", str(photo_png), "--mode", "shrug"])
     assert result.exit_code == 2

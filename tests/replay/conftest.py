@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from coordinator.processes import cli_command
+from coordinator.session.processes import cli_command
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,7 @@ import pytest
 
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest, LoadSample
-from coordinator.processes import cli_command
+from coordinator.session.processes import cli_command
 from recorder.replay import verify
 
 from .tools import rewrite

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.robot import experiment, metrics
+from agents.robot import metrics
 from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseCorrection, PoseEstimate
 from agents.robot.rbpf import RBPF, draw_scan
@@ -15,6 +15,7 @@ from agents.robot.scan_matcher import Beams, KernelField, optimize
 from agents.sim.carmen import build_log, parse_lines
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import arena, simulate
+from coordinator.session import slam_experiment as experiment
 
 
 def _mapped_filter(pose: np.ndarray, climb_free_test: bool = True) -> tuple[RBPF, Lidar]:

@@ -13,10 +13,12 @@ import math
 import numpy as np
 import pytest
 
+from agents.grid.geometry import GridGeometry
+from agents.grid.rays import trace_rays
 from agents.robot.config import SlamConfig
-from agents.robot.grid import GridGeometry, ParticleMaps, trace_rays
+from agents.robot.map_kernel import touch_tiles, traced_cells
 from agents.robot.match_kernel import THREADS_ENV
-from agents.robot.ray_kernel import touch_tiles, traced_cells
+from agents.robot.particle_maps import ParticleMaps
 from agents.robot.rbpf import RBPF
 from agents.robot.scan_matcher import NULL_LIKELIHOOD, Beams, KernelField, optimize
 from agents.sim.lidar import Lidar

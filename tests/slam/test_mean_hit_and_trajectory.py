@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.grid.geometry import GridGeometry
 from agents.robot import metrics
 from agents.robot.config import SlamConfig
 from agents.robot.events import LaserScan, PoseEstimate
-from agents.robot.grid import GridGeometry, ParticleMaps
+from agents.robot.particle_maps import ParticleMaps
 from agents.robot.rbpf import RBPF
 from agents.robot.scan_matcher import Beams, KernelField
 from agents.sim.lidar import Lidar

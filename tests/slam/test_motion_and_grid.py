@@ -7,17 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agents.grid.geometry import FREE, OCCUPIED, UNKNOWN, GridGeometry
+from agents.grid.rays import trace_rays
 from agents.robot.config import SlamConfig
-from agents.robot.grid import (
-    FREE,
-    OCCUPIED,
-    UNKNOWN,
-    GridGeometry,
-    ParticleMaps,
-    _border_band,
-    trace_rays,
-)
 from agents.robot.motion_model import compose, draw_from_motion, relative_motion
+from agents.robot.particle_maps import ParticleMaps, _border_band
 from agents.robot.rbpf import n_eff
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.robot.render import occupancy_image
+from agents.grid.render import occupancy_image
 
 
 def test_unknown_grey_free_white_occupied_black_row_for_row() -> None:

@@ -8,10 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents.robot.grid import GridGeometry
-from agents.sim.scenarios import scenario
+from agents.grid.geometry import GridGeometry
+from agents.sim.scenarios import ARENA_GEOMETRY, LOOP_GEOMETRY, scenario
 from agents.supervisor.slam_sim import truth_cells
-from coordinator.slam_session import ARENA_GEOMETRY, LOOP_GEOMETRY
 
 
 def test_faces_in_a_covering_grid_is_the_truth_grid_and_a_smaller_grid_cuts_them() -> None:

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from coordinator.launcher import Launcher
-from coordinator.processes import cli_command
-from coordinator.puzzle_session import puzzle_scenario
+from coordinator.session.launcher import Launcher
+from coordinator.session.processes import cli_command
+from coordinator.session.puzzle_scenarios import puzzle_scenario
 from tests.jisa_puzzle.helpers import SMALL
 
 pytestmark = pytest.mark.integration

@@ -16,7 +16,7 @@ from bus_schema.interventions import DrawLine, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose
 from coordinator.slam_coordinator import SlamCoordinator
 from viewer import slam_projection
-from viewer.projection import PROJECTORS, ViewState
+from viewer.state import PROJECTORS, ViewState
 
 ROWS, COLS = 40, 60
 G = {"x0": -1.0, "y0": -2.0, "delta": 0.1, "rows": ROWS, "cols": COLS}

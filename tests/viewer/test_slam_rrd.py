@@ -11,8 +11,8 @@ import pytest
 
 from bus_schema import Envelope, decode_header, encode
 from bus_schema.slam import SlamPose, SlamTrajectory
-from coordinator.inprocess import run_in_process
-from coordinator.slam_session import slam_scenario
+from coordinator.session.inprocess import run_in_process
+from coordinator.session.slam_scenarios import slam_scenario
 from recorder.mcap_store import McapStore
 from viewer.rrd import convert
 

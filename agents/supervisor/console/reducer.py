@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.grid.deltas import apply_delta
+from agents.grid.edits import edit_cells
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     COORDINATOR,
@@ -47,7 +49,6 @@ from bus_schema.interventions import (
 )
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
-from coordinator.map_merger import apply_delta, edit_cells
 
 from .protocol import (
     CorrectPoseAction,

@@ -29,9 +29,9 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
+from agents.grid.deltas import changed
 from agents.runtime.reducer import Reducer
 from agents.runtime.shell import NodeShell, ShellConfig
-from coordinator.map_merger import changed
 
 from .page import INDEX_HTML
 from .protocol import ProtocolError, UiAction, parse_message

@@ -1,6 +1,6 @@
-"""Named scenarios for `jisa launch`: which agents run, with what configuration, what
-the clock source publishes at the start, when the session is over, and how its
-recording is summarised."""
+"""What a session is made of: the agents it runs (`AgentPlan`) and the `Scenario` that
+says how it is driven, ended and summarised. A leaf module: the scenario files, the
+launcher and the in-process runner all import it, and it imports none of them."""
 
 from __future__ import annotations
 
@@ -57,64 +57,3 @@ class Scenario:
 
     def is_done(self, seen: set[tuple[str, str]]) -> bool:
         return bool(self.done_when) and all(p in seen for p in self.done_when)
-
-
-def _load() -> Scenario:
-    return Scenario(
-        name="load",
-        description="backbone load: two traffic sources, an asker and an echo supervisor",
-        agents=(
-            AgentPlan("load1", "load", {"burst": 20, "size": 256}),
-            AgentPlan("load2", "load", {"burst": 20, "size": 256}),
-            AgentPlan("asker", "asker", {"period_s": 0.5}),
-            AgentPlan("supervisor", "echo"),
-        ),
-        sim_seconds=10.0,
-        tick_s=0.05,
-        rate=2.0,
-    )
-
-
-def _puzzle(mode: str) -> Callable[[], Scenario]:
-    def make() -> Scenario:
-        from .puzzle_session import puzzle_scenario
-
-        return puzzle_scenario(mode)
-
-    return make
-
-
-def _slam(mode: str, world: str = "arena") -> Callable[[], Scenario]:
-    def make() -> Scenario:
-        from .slam_session import slam_scenario
-
-        return slam_scenario(mode, world=world)
-
-    return make
-
-
-def _full() -> Scenario:
-    from .slam_session import full_scenario
-
-    return full_scenario()
-
-
-SCENARIOS: dict[str, Callable[[], Scenario]] = {
-    "load": _load,
-    "puzzle": _puzzle("jisa"),
-    "puzzle-sc": _puzzle("sc"),
-    "puzzle-autonomous": _puzzle("autonomous"),
-    "slam": _slam("jisa"),
-    "slam-autonomous": _slam("autonomous"),
-    "slam-loop": _slam("jisa", "loop"),
-    "slam-loop-autonomous": _slam("autonomous", "loop"),
-    "full": _full,
-}
-DEFAULT_SCENARIO = "full"
-
-
-def get_scenario(name: str) -> Scenario:
-    factory = SCENARIOS.get(name)
-    if factory is None:
-        raise KeyError(f"unknown scenario {name!r} (known: {', '.join(sorted(SCENARIOS))})")
-    return factory()

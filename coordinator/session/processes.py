@@ -27,7 +27,7 @@ def _die_with_parent() -> None:
 
 
 def cli_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "coordinator.cli", *args]
+    return [sys.executable, "-m", "coordinator.cli.app", *args]
 
 
 @dataclass

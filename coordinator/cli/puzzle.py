@@ -7,7 +7,6 @@ Heavy imports stay inside the functions so that ``jisa --help`` stays fast.
 
 from __future__ import annotations
 
-import json
 import statistics
 import sys
 import warnings
@@ -16,12 +15,14 @@ from typing import Annotated, Any
 
 import typer
 
+from coordinator.cli.common import fail, output_file, write_json
+
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                   help="Jigsaw-puzzle agent: solve puzzles autonomously.")
 
 SKIMAGE_PREFIX = "skimage:"
 #: Per-puzzle interaction figures of the sc and jisa modes (means in the table and the
-#: JSON summary; `coordinator.puzzle_session.interaction_counts` defines them).
+#: JSON summary; `recorder.puzzle_summary.interaction_counts` defines them).
 INTERACTION_COUNTS = ("requests", "approved", "declined", "timed_out", "deleted_pieces",
                       "trim_edits", "supervisor_busy_s")
 
@@ -29,11 +30,6 @@ INTERACTION_COUNTS = ("requests", "approved", "declined", "timed_out", "deleted_
 @app.callback()
 def _group() -> None:
     """Jigsaw-puzzle agent: solve puzzles autonomously."""
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    typer.echo(f"error: {message}", err=True)
-    return typer.Exit(code=code)
 
 
 def _parse_resize(value: str | None) -> tuple[int, int] | str | None:
@@ -46,9 +42,9 @@ def _parse_resize(value: str | None) -> tuple[int, int] | str | None:
         w_text, h_text = value.lower().split("x")
         w, h = int(w_text), int(h_text)
     except ValueError:
-        raise _fail(f"--resize must look like 672x504 or 'none', got {value!r}") from None
+        raise fail(f"--resize must look like 672x504 or 'none', got {value!r}") from None
     if w < 1 or h < 1:
-        raise _fail(f"--resize must be positive, got {value!r}")
+        raise fail(f"--resize must be positive, got {value!r}")
     return w, h
 
 
@@ -83,7 +79,7 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
             if mode == "autonomous":
                 result = run_puzzle(image, piece_size, seed)
             else:
-                from coordinator.puzzle_session import run_jisa_puzzle
+                from coordinator.session.harness import run_jisa_puzzle
 
                 record = run_jisa_puzzle(image, piece_size, seed, mode, name=source)
                 record.pop("placement", None)
@@ -92,24 +88,18 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
             if issubclass(w.category, UserWarning):
                 typer.echo(f"warning: {source}: {w.message}", err=True)
     except PuzzleInputError as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
     return result
 
 
 def _check_json(path: Path | None) -> None:
     """Refuse a --json that cannot be written before the work, not after it."""
-    from agents.runtime.outputs import unwritable
-
-    reason = None if path is None else unwritable(path, "--json")
-    if reason is not None:
-        raise _fail(reason)
+    if path is not None:
+        output_file(path, "--json")
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    try:
-        path.write_text(json.dumps(data, indent=1) + "\n")
-    except OSError as exc:
-        raise _fail(f"cannot write {path}: {exc.strerror}") from None
+    write_json(path, data, indent=1, sort_keys=False)
 
 
 PieceSize = Annotated[int, typer.Option("--piece-size", "-p", help="Side of a square piece, px.")]
@@ -136,7 +126,7 @@ def solve(
         try:
             check_writable_image(out)
         except PuzzleInputError as exc:
-            raise _fail(str(exc)) from None
+            raise fail(str(exc)) from None
     record, puzzle, solution = _run(image, piece_size, seed, size)
     record = {"image": image, "seed": seed, "mode": "autonomous", **record}
     if out is not None:
@@ -147,7 +137,7 @@ def solve(
         try:
             save_image(out, render_grid(puzzle.pieces, solution.grid, solution.turns))
         except PuzzleInputError as exc:
-            raise _fail(str(exc)) from None
+            raise fail(str(exc)) from None
     if json_path is not None:
         _write_json(json_path, record)
     typer.echo(
@@ -181,21 +171,21 @@ def bench(
 
     from agents.puzzle.images import SKIMAGE_PHOTOGRAPHS
     from agents.puzzle.runs import MODES
-    from agents.runtime.tables import print_table
+    from coordinator.cli.tables import print_table
 
     _check_json(json_path)
     sources = list(images or [])
     if skimage:
         sources += [SKIMAGE_PREFIX + n for n in SKIMAGE_PHOTOGRAPHS]
     if not sources:
-        raise _fail("give at least one IMAGE or --skimage")
+        raise fail("give at least one IMAGE or --skimage")
     if seeds < 1:
-        raise _fail(f"--seeds must be at least 1, got {seeds}")
+        raise fail(f"--seeds must be at least 1, got {seeds}")
     # repeatable, and each value may be a comma-separated list: --mode autonomous,sc,jisa
     modes = [m for value in (mode or ["autonomous"]) for m in value.split(",") if m]
     for m in modes:
         if m not in MODES:
-            raise _fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
+            raise fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
     size = _parse_resize(resize)
     results: list[dict[str, Any]] = []
     console = Console(stderr=True)

@@ -21,10 +21,9 @@ from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import reliable_publisher
 from bus_schema import encode
 from bus_schema.events import AgentHello
-from coordinator.launcher import wait_token
-from coordinator.processes import Child, cli_command, free_port, stop_all
-
-from .reader import iter_recorded
+from coordinator.session.launcher import wait_token
+from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from recorder.reader import iter_recorded
 
 
 def run_publish(path: Path, rate: float, replace: str | None, session: str | None,

@@ -5,7 +5,7 @@ are compiled on first use and cached next to their sources; compiling them takes
 10-25 s, which a fresh checkout would otherwise spend inside its first SLAM run or
 session. ``make setup`` runs this once::
 
-    python -m agents.robot.precompile
+    python -m coordinator.session.precompile
 
 It runs the filter briefly on the simulated arena, with the default free-cell test
 and with the symmetric one (the two kinds of map the kernels read), so every

@@ -4,14 +4,12 @@ The map update walks every cell of every beam of every particle (about half a
 million cells a scan at 30 particles and 180 beams); as numpy passes that was a
 dozen arrays of that length per scan. Here the rays are walked twice, once to mark
 the tiles to make private (``touch_tiles``) and, after copy on write, once to list
-the cells with their pool index (``traced_cells``), with the same integer DDA and
-the same index arithmetic as ``grid`` describes, so the cells, and the maps, are
-exactly those of the array formulation. ``trace`` lists a ray's cells alone (the
-simulator's and the map merger's ray casting).
+the cells with their pool index (``traced_cells``), with the same integer DDA as
+``agents.grid.ray_kernel`` and the same index arithmetic as ``particle_maps``
+describes, so the cells, and the maps, are exactly those of the array formulation.
 
-Cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps from ``start`` is
-``floor(start + 1/2 + t * d / n)`` per axis; the ray's own end cell is not one of
-its traversed cells.
+numba's on-disk cache is keyed on this file: after a change to
+``agents/grid/ray_kernel.py`` alone, clear ``__pycache__`` here too.
 """
 
 from __future__ import annotations
@@ -22,45 +20,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from agents.grid.ray_kernel import ray_cell_count, ray_steps
+
 IntArray = NDArray[np.int64]
-
-
-@njit(cache=True, nogil=True)
-def _steps(start: IntArray, end: IntArray, i: int) -> tuple[int, float, float, float, float]:
-    """Ray ``i``: its number of cells and the DDA's origin and increments."""
-    dc, dr = end[i, 0] - start[i, 0], end[i, 1] - start[i, 1]
-    n = max(abs(dc), abs(dr))
-    safe = float(max(n, 1))
-    # floor(start + 1/2 + t*d/n): rounds halves up like the integer DDA would.
-    return n, start[i, 0] + 0.5, start[i, 1] + 0.5, dc / safe, dr / safe
-
-
-@njit(cache=True, nogil=True)
-def _total(start: IntArray, end: IntArray) -> int:
-    """How many cells the rays traverse in all."""
-    total = 0
-    for i in range(start.shape[0]):
-        total += _steps(start, end, i)[0]
-    return total
-
-
-@njit(cache=True, nogil=True)
-def trace(start: IntArray, end: IntArray, labels: IntArray) -> tuple[IntArray, IntArray,
-                                                                     IntArray]:
-    """(cols, rows, label) of every traversed cell of rays ``start[k] -> end[k]``."""
-    total = _total(start, end)
-    cols = np.empty(total, dtype=np.int64)
-    rows = np.empty(total, dtype=np.int64)
-    ray = np.empty(total, dtype=np.int64)
-    j = 0
-    for i in range(start.shape[0]):
-        n, sc, sr, qc, qr = _steps(start, end, i)
-        for t in range(n):
-            cols[j] = math.floor(sc + t * qc)
-            rows[j] = math.floor(sr + t * qr)
-            ray[j] = labels[i]
-            j += 1
-    return cols, rows, ray
 
 
 @njit(cache=True, nogil=True)
@@ -73,7 +35,7 @@ def touch_tiles(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray,
     """
     row_off, col_off, sh, tile_rows, tile_cols = geo[0], geo[1], geo[2], geo[3], geo[4]
     for i in range(start.shape[0]):
-        n, sc, sr, qc, qr = _steps(start, end, i)
+        n, sc, sr, qc, qr = ray_steps(start, end, i)
         base = labels[i] * tile_rows
         for t in range(n + 1):
             if t < n:
@@ -91,14 +53,14 @@ def traced_cells(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray
     """Every traversed cell: (particle, tile-grid row, tile-grid col, pool index)."""
     row_off, col_off, sh, tile_rows, tile_cols = geo[0], geo[1], geo[2], geo[3], geo[4]
     mask = (1 << sh) - 1
-    total = _total(start, end)
+    total = ray_cell_count(start, end)
     part = np.empty(total, dtype=np.int32)
     rows = np.empty(total, dtype=np.int32)
     cols = np.empty(total, dtype=np.int32)
     index = np.empty(total, dtype=np.int64)
     j = 0
     for i in range(start.shape[0]):
-        n, sc, sr, qc, qr = _steps(start, end, i)
+        n, sc, sr, qc, qr = ray_steps(start, end, i)
         p = labels[i]
         base = p * tile_rows
         for t in range(n):

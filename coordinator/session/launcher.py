@@ -42,10 +42,9 @@ from bus_schema.events import (
     SessionEnd,
     SessionStart,
 )
-
-from .lockstep import next_tick
-from .processes import Child, cli_command, free_port, stop_all
-from .scenarios import Scenario
+from coordinator.session.lockstep import next_tick
+from coordinator.session.plan import Scenario
+from coordinator.session.processes import Child, cli_command, free_port, stop_all
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks

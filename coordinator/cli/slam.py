@@ -12,6 +12,8 @@ from typing import Annotated, Any
 
 import typer
 
+from coordinator.cli.common import fail, output_file, write_json
+
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                   help="Robot SLAM: GMapping-style RBPF on logs and "
                   "simulated worlds.")
@@ -19,32 +21,15 @@ app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
 FREIBURG = "freiburg-101-corrected.log.gz"
 
 
-def _fail(message: str) -> typer.Exit:
-    typer.echo(f"error: {message}", err=True)
-    return typer.Exit(code=2)
-
-
-def _write_json(path: Path, payload: Any) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
-    except OSError as exc:
-        raise _fail(f"cannot write {path}: {exc.strerror}") from None
-
-
 def _check_output(path: Path, flag: str, image: bool = False) -> None:
     """Refuse an output that cannot be written before the run, not after it."""
-    from agents.runtime.outputs import unwritable
-
     if image and not path.is_dir():
         import cv2
 
         if not cv2.haveImageWriter(str(path)):
-            raise _fail(f"{flag} {path}: no image format for the extension "
+            raise fail(f"{flag} {path}: no image format for the extension "
                         f"{path.suffix or '(none)'}; use .png")
-    reason = unwritable(path, flag, make_parent=True)
-    if reason is not None:
-        raise _fail(reason)
+    output_file(path, flag, make_parent=True)
 
 
 # The filter flags of `slam run` and `bench slam` (every run of a benchmark alike).
@@ -120,23 +105,23 @@ def run(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    from agents.robot import experiment
     from agents.sim.carmen import CarmenFormatError
+    from coordinator.session import slam_experiment as experiment
 
     if (log is None) == (scenario is None):
-        raise _fail("give either a LOG file or --scenario NAME (not both)")
+        raise fail("give either a LOG file or --scenario NAME (not both)")
     if laser_range is not None and laser_range not in ("A", "B", "C"):
-        raise _fail(f"--laser-range must be A, B or C, not {laser_range!r}")
+        raise fail(f"--laser-range must be A, B or C, not {laser_range!r}")
     if log_kind not in ("auto", "corrected", "raw"):
-        raise _fail(f"--log-kind must be auto, corrected or raw, not {log_kind!r}")
+        raise fail(f"--log-kind must be auto, corrected or raw, not {log_kind!r}")
     if log is None and log_kind != "auto":
-        raise _fail("--log-kind applies to a LOG, not to a --scenario")
+        raise fail("--log-kind applies to a LOG, not to a --scenario")
     if seed < 0 or noise_seed < 0:
-        raise _fail("--seed and --noise-seed must be >= 0")
+        raise fail("--seed and --noise-seed must be >= 0")
     if log is not None and log.is_dir():
-        raise _fail(f"{log} is a directory; give a CARMEN log file")
+        raise fail(f"{log} is a directory; give a CARMEN log file")
     if log is not None and not log.is_file():
-        raise _fail(f"no such log file: {log}")
+        raise fail(f"no such log file: {log}")
     if json_out is not None:
         _check_output(json_out, "--json")
     if map_png is not None:
@@ -172,17 +157,17 @@ def run(
             if log is not None and log.name not in failure:
                 failure = f"{log}: {failure}"
     if failure:
-        raise _fail(failure)
+        raise fail(failure)
     figures = result.figures
     for key in sorted(figures):
         typer.echo(f"{key:>24}: {figures[key]}")
     if json_out is not None:
-        _write_json(json_out, figures)
+        write_json(json_out, figures)
     if map_png is not None:
         try:
             experiment.render_map(result, map_png)
         except OSError as exc:
-            raise _fail(str(exc)) from None
+            raise fail(str(exc)) from None
 
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
@@ -190,31 +175,30 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                  fixed_beams: bool = True, between_prior: bool = True,
                  line_refine: bool = True, from_start: bool = True) -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
-    import json
     import statistics
 
     from rich.console import Console
     from rich.progress import Progress
     from rich.table import Table
 
-    from agents.robot.experiment import robot_config
-    from agents.runtime.tables import print_table
-    from coordinator.slam_session import run_slam_session
+    from coordinator.cli.tables import print_table
+    from coordinator.session.harness import run_slam_session
+    from coordinator.session.slam_experiment import robot_config
 
     modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
     if not modes or any(m not in ("autonomous", "jisa") for m in modes):
-        raise _fail("--mode takes autonomous and/or jisa, comma-separated")
+        raise fail("--mode takes autonomous and/or jisa, comma-separated")
     if world not in ("arena", "loop"):
-        raise _fail("sessions run on the arena or the loop (--scenario)")
+        raise fail("sessions run on the arena or the loop (--scenario)")
     try:
         counts = [int(p) for p in particles.split(",") if p.strip()]
     except ValueError:
-        raise _fail("--particles takes comma-separated integers") from None
+        raise fail("--particles takes comma-separated integers") from None
     if not counts or any(c < 1 for c in counts):
-        raise _fail("--particles takes positive integers")
+        raise fail("--particles takes positive integers")
     sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
     if not sets or any(s not in ("A", "B", "C") for s in sets):
-        raise _fail("--laser-ranges takes A, B and/or C")
+        raise fail("--laser-ranges takes A, B and/or C")
     _check_output(json_out, "--json")
     robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior, line_refine,
                          from_start)
@@ -289,27 +273,27 @@ def bench(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
     from rich.table import Table
 
-    from agents.robot import experiment
-    from agents.runtime.tables import print_table
     from agents.sim.scenarios import scenario as make_scenario
     from agents.sim.scenarios import simulate
+    from coordinator.cli.tables import print_table
+    from coordinator.session import slam_experiment as experiment
 
     try:
         counts = [int(p) for p in particles.split(",") if p.strip()]
         speed_counts = [int(p) for p in speed_particles.split(",") if p.strip()]
     except ValueError:
-        raise _fail("--particles and --speed-particles take comma-separated integers") from None
+        raise fail("--particles and --speed-particles take comma-separated integers") from None
     sets = [s.strip() for s in laser_ranges.split(",") if s.strip()]
     if (not counts or any(c < 1 for c in counts) or any(c < 1 for c in speed_counts)
             or not sets or any(s not in ("A", "B", "C") for s in sets)):
-        raise _fail("particles must be positive integers and laser ranges among A, B, C")
+        raise fail("particles must be positive integers and laser ranges among A, B, C")
     if log is not None and not log.is_file():
-        raise _fail(f"no such log file: {log}")
+        raise fail(f"no such log file: {log}")
     _check_output(json_out, "--json")
     try:
         sc = make_scenario(scenario)
     except ValueError as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
     console = Console()
     options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                           line_refine, from_start)
@@ -351,7 +335,7 @@ def bench(
                         f"{res.figures['ate_rmse_m']:.3f} m, RPE10 "
                         f"{res.figures['rpe10_trans_m']:.3f} m")
     elif log is not None:
-        raise _fail(f"no such log file: {log}")
+        raise fail(f"no such log file: {log}")
     else:
         console.log(f"shared log not found in {experiment.default_data_dir()}: skipped")
 
@@ -388,7 +372,7 @@ def bench(
         console.print(f"{r['source']} noise seed {r['noise_seed']}: ATE {r['ate_rmse_m']:.3f} m "
                       f"(odometry {r['odom_ate_rmse_m']:.3f} m), RPE10 {r['rpe10_trans_m']:.3f} m "
                       f"/ {r['rpe10_rot_deg']:.2f} deg, {r['updates_per_s']:.1f} updates/s")
-    _write_json(json_out, {"scenario": scenario, "summary": summary, "runs": runs,
+    write_json(json_out, {"scenario": scenario, "summary": summary, "runs": runs,
                            "success_rate": total_ok / max(len(runs), 1),
                            "online_success_rate": online_ok / max(len(runs), 1),
                            "updates_per_s_median": speed, "logs": logs})

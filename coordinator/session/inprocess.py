@@ -17,9 +17,8 @@ from agents.runtime.reducer import agent_seed
 from agents.runtime.shell import NodeShell, ShellConfig
 from bus_schema import Envelope
 from bus_schema.events import Clock, SessionEnd, SessionStart
-
-from .lockstep import next_tick
-from .scenarios import Scenario
+from coordinator.session.lockstep import next_tick
+from coordinator.session.plan import Scenario
 
 LAUNCHER_ID = "launcher"
 

@@ -23,7 +23,7 @@ Scan matching and map updates index every particle's map the same way: cell
 ``table[p, row >> s, col >> s] * T * T + (row & (T - 1)) * T + (col & (T - 1))``
 (tile-grid coordinates, see ``ParticleMaps``).
 
-Ray casting (compiled in ``ray_kernel``; ``trace_rays`` lists the cells alone) walks
+Ray casting (compiled in ``map_kernel``, on the DDA of ``agents.grid.ray_kernel``) walks
 the cells of every beam with an integer DDA (cell ``t`` of a ray of ``n = max(|dx|, |dy|)`` steps is
 ``start + floor(t * d / n + 1/2)``), the same cells a Bresenham traversal visits.
 A scan changes each cell at most once: hit cells get ``+l_occ``, cells only
@@ -38,24 +38,23 @@ Row index = y, column index = x; cell ``(row, col)`` covers
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.robot.ray_kernel import touch_tiles, trace, traced_cells, update_cells
+from agents.grid.geometry import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    FloatArray,
+    GridGeometry,
+    Index,
+    IntArray,
+)
+from agents.robot.map_kernel import touch_tiles, traced_cells, update_cells
 
-IntArray = NDArray[np.int64]
-#: Cell and tile indices: int64, or int32 where the arithmetic is known to fit.
-Index = NDArray[np.int64] | NDArray[np.int32]
-FloatArray = NDArray[np.float64]
-
-UNKNOWN = np.int8(-1)
-FREE = np.int8(0)
-OCCUPIED = np.int8(100)
 # Log-odds are stored as int16 in units of 1/LOGODDS_SCALE.
 LOGODDS_SCALE = 100
 # Mean hit position inside a cell: per axis an integer 0..MEAN_LEVELS-1, the point
@@ -66,68 +65,6 @@ CENTRE_MEAN = (MEAN_LEVELS // 2) * 256 + MEAN_LEVELS // 2
 # The running mean counts at most this many hits, then becomes an exponential average
 # with weight 1 / (HIT_COUNT_CAP + 1) (integer rounding would freeze it beyond).
 HIT_COUNT_CAP = 15
-
-
-@dataclass(frozen=True)
-class GridGeometry:
-    """Where a grid sits in the world: lower-left corner, cell size, rows x cols."""
-
-    x0: float
-    y0: float
-    delta: float
-    rows: int
-    cols: int
-
-    @staticmethod
-    def covering(xmin: float, ymin: float, xmax: float, ymax: float, delta: float) -> GridGeometry:
-        x0 = math.floor(xmin / delta) * delta
-        y0 = math.floor(ymin / delta) * delta
-        cols = math.floor((xmax - x0) / delta) + 1
-        rows = math.floor((ymax - y0) / delta) + 1
-        return GridGeometry(x0, y0, delta, max(rows, 1), max(cols, 1))
-
-    @property
-    def xmax(self) -> float:
-        return self.x0 + self.cols * self.delta
-
-    @property
-    def ymax(self) -> float:
-        return self.y0 + self.rows * self.delta
-
-    def to_cells(self, xy: FloatArray) -> IntArray:
-        """(..., 2) world points -> (..., 2) integer (col, row); may lie outside."""
-        c = np.floor((xy[..., 0] - self.x0) / self.delta)
-        r = np.floor((xy[..., 1] - self.y0) / self.delta)
-        return np.stack([c, r], axis=-1).astype(np.int64)
-
-    def cell_centers(self) -> tuple[FloatArray, FloatArray]:
-        xs = self.x0 + (np.arange(self.cols) + 0.5) * self.delta
-        ys = self.y0 + (np.arange(self.rows) + 0.5) * self.delta
-        return xs.astype(np.float64), ys.astype(np.float64)
-
-    def contains(self, xmin: float, ymin: float, xmax: float, ymax: float) -> bool:
-        return xmin >= self.x0 and ymin >= self.y0 and xmax < self.xmax and ymax < self.ymax
-
-    def offset_of(self, other: GridGeometry) -> tuple[int, int]:
-        """(col, row) of ``other``'s cell (0, 0) inside this grid (same delta)."""
-        return (round((other.x0 - self.x0) / self.delta), round((other.y0 - self.y0) / self.delta))
-
-
-def trace_rays(start: IntArray, end: IntArray, labels: Index | None = None,
-               dtype: type[np.signedinteger] = np.int64) -> tuple[Index, Index, Index]:
-    """Cells traversed by rays ``start[k] -> end[k]`` ((K, 2) (col, row) each).
-
-    Returns ``(cols, rows, ray)`` of every traversed cell *excluding* each ray's end
-    cell, in ray order; ``ray`` says which ray a cell belongs to (``labels[ray]`` when
-    ``labels`` is given). ``cols`` and ``rows`` have type ``dtype``.
-    """
-    start = np.ascontiguousarray(start, dtype=np.int64).reshape(-1, 2)
-    end = np.ascontiguousarray(end, dtype=np.int64).reshape(-1, 2)
-    lab = np.arange(len(start), dtype=np.int64) if labels is None else np.ascontiguousarray(
-        labels, dtype=np.int64)
-    cols, rows, ray = trace(start, end, lab)
-    out_ray: Index = ray if labels is None else ray.astype(np.asarray(labels).dtype, copy=False)
-    return cols.astype(dtype, copy=False), rows.astype(dtype, copy=False), out_ray
 
 
 # Tiles: TILE_SHIFT = 5 means 32 x 32 cells per tile.

@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from agents.grid.geometry import GridGeometry
+from agents.grid.render import occupancy_image
 from agents.robot import metrics
 from agents.robot.config import LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, Odometry, PoseEstimate
-from agents.robot.grid import GridGeometry
 from agents.robot.rbpf import RBPF
-from agents.robot.render import occupancy_image
 
 if TYPE_CHECKING:
     from agents.sim.carmen import CarmenLog, OdometryNoise

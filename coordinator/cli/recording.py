@@ -1,0 +1,295 @@
+"""`jisa recover`, `replay`, `inspect` and `view`: the commands that read a recording.
+The tables and exit codes of `replay --verify` and `inspect` wrap `recorder.replay.verify`
+and `recorder.inspect.digest_session`; heavy imports stay inside the commands."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from bus_schema import BusSchemaError
+from coordinator.cli.common import (
+    Connect,
+    Listen,
+    Mode,
+    bus_config,
+    fail,
+    output_dir,
+    output_file,
+    recording_file,
+    session_id_option,
+    unreadable,
+)
+from coordinator.cli.tables import print_table
+from recorder import puzzle_fold, slam_fold  # noqa: F401 - register their folds
+from recorder.inspect import FOLDS, digest_session
+from recorder.reader import iter_recorded
+from recorder.replay import verify
+
+
+def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
+    console = Console()
+    errors = Console(stderr=True)
+    try:
+        report = verify(path, only)
+    except BusSchemaError as exc:
+        errors.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        return 2
+    if report.unknown:
+        errors.print(f"[red]error:[/red] no agent {', '.join(map(repr, report.unknown))} in the "
+                      f"recording (it holds: {', '.join(report.sources) or 'nothing'})")
+        return 2
+    if report.code_version_mismatch:
+        versions = sorted(set(report.code_version_mismatch.values()))
+        console.print(f"[yellow]note:[/yellow] recorded by code version {', '.join(versions)}; "
+                      f"replaying with the current code. Divergences may come from the change.")
+    t = Table(title=f"replay --verify {path}")
+    for col in ("agent", "kind", "inputs fed", "outputs compared", "checkpoints",
+                "divergences", "replay CPU s", "recorded CPU s"):
+        t.add_column(col, justify="right" if col not in ("agent", "kind") else "left")
+    for a in report.agents:
+        t.add_row(a.agent, a.kind, str(a.inputs_fed), str(a.outputs_compared),
+                  str(a.checkpoints), str(len(a.divergences)) if not a.divergences
+                  else f"[red]{len(a.divergences)}[/red]", f"{a.replay_cpu_s:.3f}",
+                  f"{a.recorded_cpu_s:.3f}")
+    print_table(t, console)
+    for source, why in sorted(report.skipped.items()):
+        console.print(f"  not replayed: {source}: {why}")
+    for a in report.agents:
+        if a.note:
+            console.print(f"  note: {a.agent}: {a.note}")
+    replay_cpu = sum(a.replay_cpu_s for a in report.agents)
+    agents_cpu = sum(a.recorded_cpu_s for a in report.agents)
+    wall = report.session_wall_s
+    console.print(f"replay CPU {replay_cpu:.2f} s; the agents' processes used {agents_cpu:.2f} s;"
+                  f" the session took {wall:.2f} s of wall time (replay / session wall = "
+                  f"{replay_cpu / wall if wall else 0:.2f})")
+    for d in report.divergences:
+        console.print(f"[red]DIVERGENCE[/red] {d.describe()}")
+    if json_out:
+        json_out.write_text(json.dumps({
+            "ok": report.ok, "events": report.events,
+            "session_wall_s": report.session_wall_s, "replay_cpu_s": replay_cpu,
+            "replay_to_session_wall": replay_cpu / wall if wall else None,
+            "agents_cpu_s": agents_cpu,
+            "agents": [{"agent": a.agent, "kind": a.kind, "inputs_fed": a.inputs_fed,
+                        "outputs_compared": a.outputs_compared, "checkpoints": a.checkpoints,
+                        "divergences": [d.describe() for d in a.divergences],
+                        "replay_cpu_s": a.replay_cpu_s, "recorded_cpu_s": a.recorded_cpu_s}
+                       for a in report.agents],
+            "skipped": report.skipped,
+        }, indent=2))
+    if not report.agents:
+        errors.print("[red]nothing to verify:[/red] the recording holds no replayable agent")
+        return 1
+    console.print("[green]no divergence[/green]" if report.ok
+                  else f"[red]{len(report.divergences)} divergence(s)[/red]")
+    return 0 if report.ok else 1
+
+
+def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
+    console = Console()
+    try:
+        events = [r.envelope for r in iter_recorded(path)]
+    except BusSchemaError as exc:
+        Console(stderr=True).print(
+            f"[red]error:[/red] the recording holds an unreadable event: {exc}")
+        return 2
+    if at is not None:
+        events = [e for e in events if e.stamp_ns <= at * 1e9]
+    d = digest_session(events)
+    t = Table(title=f"{path}: agents")
+    for col in ("agent", "kind", "outputs", "ended"):
+        t.add_column(col)
+    for name, a in sorted(d.agents.items()):
+        t.add_row(name, a["kind"], str(a["outputs"]), a["ended"])
+    print_table(t, console)
+    k = Table(title="events by kind")
+    k.add_column("kind")
+    k.add_column("count", justify="right")
+    for kind, n in sorted(d.events_by_kind.items()):
+        k.add_row(kind, str(n))
+    print_table(k, console)
+    if d.requests:
+        r = Table(title="requests by task and outcome")
+        r.add_column("task")
+        r.add_column("outcomes")
+        for task, c in sorted(d.requests.items()):
+            r.add_row(task, ", ".join(f"{o}: {n}" for o, n in sorted(c.items())))
+        print_table(r, console)
+    _puzzle_table(events, console)
+    console.print(f"interventions: {dict(d.interventions) or 'none'}; gaps: {len(d.gaps)}; "
+                  f"errors: {len(d.errors)}; simulated time {d.last_stamp_ns / 1e9:.2f} s")
+    for err in d.errors[:10]:
+        console.print(f"  error from {err['source']} ({err['stage']}): {err['reason']}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        summary = d.to_json()
+        for name, fold in sorted(FOLDS.items()):
+            summary[name] = fold(events, out)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        console.print(f"state written to {out}")
+    return 0
+
+
+def _puzzle_table(events: list[Any], console: Console) -> None:
+    """Per puzzle of the recording (up to --at): accuracy once solved, next to its
+    interaction counts, as `summary.json` has them."""
+    from bus_schema.puzzle import PuzzleTruth
+    from recorder.puzzle_summary import puzzle_summary
+
+    if not any(isinstance(e.body, PuzzleTruth) for e in events):
+        return
+    rows = puzzle_summary(events)["puzzles"]
+    t = Table(title="puzzles")
+    cols = ("direct", "neighbor", "requests", "approved", "declined", "timed_out",
+            "trim_edits", "open", "deleted_pieces", "supervisor_busy_s")
+    for col in ("puzzle", "image", *(c.replace("_", " ") for c in cols)):
+        t.add_column(col, justify="left" if col in ("puzzle", "image") else "right")
+    for agent, row in sorted(rows.items()):
+        cells = []
+        for c in cols:
+            v = row.get(c)
+            cells.append("-" if v is None else f"{v:.1%}" if c in ("direct", "neighbor")
+                         else f"{v:.1f}" if isinstance(v, float) else str(v))
+        t.add_row(agent, str(row.get("image") or ""), *cells)
+    print_table(t, console)
+
+
+def recover(
+    broken: Annotated[Path, typer.Argument(help="An MCAP file whose writer died.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The complete, indexed file to "
+                                      "write.")],
+) -> None:
+    """Turn an unfinished MCAP file into a complete, indexed one."""
+    from recorder.recover import recover as do_recover
+
+    recording_file(broken, note_truncation=False)
+    if out.exists() and out.resolve() == broken.resolve():
+        raise fail("recover writes a new file: the output must differ from the input")
+    output_file(out, "-o")
+    try:
+        report = do_recover(broken, out)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    state = ("was already complete" if report.was_complete
+             else f"ended early ({report.stopped_at}); everything before the cut is kept")
+    typer.echo(f"saved {report.messages} events on {report.channels} channels to {out}; "
+               f"the input {state}")
+
+
+def replay(
+    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    verify: Annotated[bool, typer.Option("--verify", help="Re-run every agent's reducer on "
+                                         "its recorded inputs and compare every output.")
+                      ] = False,
+    agent: Annotated[list[str] | None, typer.Option("--agent", help="Only these agents "
+                                                    "(repeatable).")] = None,
+    publish: Annotated[bool, typer.Option("--publish", help="Re-publish the recorded events "
+                                          "on the bus, like rosbag play.")] = False,
+    rate: Annotated[float, typer.Option(help="With --publish: speed factor over the recorded "
+                                        "times (0 = as fast as possible).")] = 1.0,
+    replace: Annotated[str | None, typer.Option(help="With --publish: drop this agent's "
+                                                "recorded outputs and run a live instance "
+                                                "against the recorded inputs.")] = None,
+    session: Annotated[str | None, typer.Option(help="With --publish: session id to publish "
+                                                "under (default `<recorded>-replay`).")] = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")
+                        ] = None,
+) -> None:
+    """Deterministic replay of a recording: --verify compares byte for byte, --publish
+    plays it back on the bus."""
+    if verify == publish:
+        raise fail("say what to do: --verify or --publish")
+    recording_file(recording)
+    if json_out is not None:
+        output_file(json_out, "--json")
+    if verify:
+        raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out))
+    from coordinator.session.replay_publish import run_publish
+
+    if rate < 0:
+        raise fail("--rate must be >= 0")
+    if session is not None:
+        session_id_option(session)
+    from bus_schema import BusSchemaError
+
+    try:
+        code = run_publish(recording, rate, replace, session, bus_config("peer", connect, listen))
+    except BusSchemaError as exc:
+        raise unreadable(recording, exc) from None
+    raise typer.Exit(code)
+
+
+def inspect(
+    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    at: Annotated[float | None, typer.Option(help="Fold the session up to this simulated "
+                                             "time (seconds; default: the end).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Write the state (PNG images, JSON "
+                                             "summary) to this directory.")] = None,
+) -> None:
+    """Print what a recording contains; with --out, write the state at --at."""
+    recording_file(recording)
+    if at is not None and not at >= 0:
+        raise fail(f"--at must be >= 0 (simulated seconds), not {at:g}")
+    if out is not None:
+        output_dir(out, "--out")
+    raise typer.Exit(run_inspect(recording, at, out))
+
+
+def view(
+    recording: Annotated[Path | None, typer.Argument(help="A session.mcap (not with "
+                                                     "--live).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="The .rrd file to write.")
+                   ] = None,
+    live: Annotated[str | None, typer.Option("--live", help="Project session S live from "
+                                             "the bus instead of a recording.")] = None,
+    url: Annotated[str | None, typer.Option(help="With --live: stream to a running viewer, "
+                                            "e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
+    spawn: Annotated[bool, typer.Option("--spawn", help="With --live: spawn a viewer.")
+                     ] = False,
+    connect: Connect = None,
+    mode: Mode = "peer",
+) -> None:
+    """Convert a recording to a Rerun file with a saved blueprint (open it with
+    `rerun FILE.rrd`), or with --live project a running session as it happens."""
+    import time
+
+    if out is not None and out.suffix != ".rrd":
+        raise fail("the output file must end in .rrd")
+    if out is not None:
+        output_file(out, "-o")
+    if live is not None:
+        from viewer.live import run_live
+
+        if recording is not None:
+            raise fail("--live projects the bus: give no recording")
+        if out is None and url is None and not spawn:
+            raise fail("--live needs somewhere to go: -o FILE.rrd, --url or --spawn")
+        session_id_option(live, "--live")
+        n = run_live(live, bus_config(mode, connect, None), out, url, spawn)
+        typer.echo(f"{n} events projected live", err=True)
+        return
+    from viewer.rrd import convert
+
+    if recording is None:
+        raise fail("give a recording (SESSION.mcap) and -o FILE.rrd, or --live SESSION")
+    if out is None:
+        raise fail("give -o FILE.rrd")
+    recording_file(recording)
+    from bus_schema import BusSchemaError
+
+    t = time.perf_counter()
+    try:
+        n = convert(recording, out)
+    except BusSchemaError as exc:
+        out.unlink(missing_ok=True)
+        raise unreadable(recording, exc) from None
+    typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")

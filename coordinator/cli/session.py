@@ -1,0 +1,321 @@
+"""`jisa launch`, `agent`, `console`, `record` and `router`: the commands that run a
+session or one of its processes. Heavy imports stay inside the commands so that
+`jisa --help` stays fast."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from coordinator.cli.common import (
+    Connect,
+    Listen,
+    Mode,
+    bus_config,
+    check_endpoints,
+    fail,
+    output_dir,
+    output_file,
+    session_id_option,
+)
+
+_BULKY = frozenset({"agents", "recorder", "events_by_kind", "placement", "mcap_complete"})
+
+
+def _brief(summary: Any) -> Any:
+    """The summary without its bulky parts (per-agent exit codes, per-kind counts,
+    placements): what a person wants to read at the end of a session."""
+    if isinstance(summary, dict):
+        return {k: _brief(v) for k, v in summary.items() if k not in _BULKY}
+    return summary
+
+
+def _stack_dumps_on_sigusr1() -> None:
+    """A process that does not stop when asked dumps its threads' stacks to its log on
+    SIGUSR1 (the launcher sends it before SIGKILL), so a hang can be diagnosed."""
+    import faulthandler
+    import signal
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+
+
+def _sigterm_interrupts() -> None:
+    """SIGTERM ends a session like Ctrl-C does: cleanly, with a finished recording."""
+    import signal
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def launch(
+    scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
+                        ] = "",
+    out: Annotated[Path | None, typer.Option(help="Output directory (default "
+                                             "runs/`<session-id>`).")] = None,
+    seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
+    session_id: Annotated[str | None, typer.Option(help="Session id (default derived from "
+                                                   "scenario, seed and time).")] = None,
+    router: Annotated[str | None, typer.Option(help="Connect every process to this Zenoh "
+                                               "router instead of loopback peers.")] = None,
+    sim_seconds: Annotated[float | None, typer.Option(help="Longest simulated duration "
+                                                      "(default: the scenario's; a session "
+                                                      "ends earlier once its work is done)."
+                                                      )] = None,
+    rate: Annotated[float | None, typer.Option(help="Simulated seconds per wall second "
+                                               "(default: the scenario's; 0 = as fast as "
+                                               "possible).")] = None,
+    list_scenarios: Annotated[bool, typer.Option("--list", help="List scenarios and exit.")
+                              ] = False,
+    rrd: Annotated[bool, typer.Option("--rrd", help="Also write DIR/session.rrd (Rerun) at "
+                                      "the end.")] = False,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Stream the session live to a Rerun "
+                                        "viewer (spawned, or --rerun-url).")] = False,
+    rerun_url: Annotated[str | None, typer.Option(help="With --rerun: a running viewer, e.g. "
+                                                  "rerun+http://127.0.0.1:9876/proxy.")
+                         ] = None,
+    supervisor: Annotated[str, typer.Option(help="sim: the scenario's simulated supervisor; "
+                                            "console: a person in the browser (prints the "
+                                            "URL; rate 1 unless --rate).")] = "sim",
+    image: Annotated[list[str] | None, typer.Option(
+        "--image", help="Puzzle scenarios (puzzle, puzzle-sc, puzzle-autonomous, full): a "
+        "photograph for a puzzle agent, a file or skimage:NAME, fitted to 672x504 (432 "
+        "pieces of 28 px, as in the paper); repeatable, one agent each (default "
+        "skimage:chelsea and skimage:coffee).")] = None,
+    agents: Annotated[int | None, typer.Option(
+        help="Puzzle scenarios: the number of puzzle agents, dealt the images in turn "
+        "(default one per image).")] = None,
+    mode: Annotated[str | None, typer.Option(
+        help="Puzzle scenarios: autonomous (no requests), sc (the supervisor answers "
+        "requests) or jisa (requests and interventions); default the scenario's.")] = None,
+) -> None:
+    """Run a full multi-process session: recorder, coordinator and agents as separate
+    processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
+
+    `jisa launch --scenario puzzle --image A.jpg --image B.png --mode sc` runs a puzzle
+    agent per image, the coordinator, the simulated supervisor and the recorder."""
+    from coordinator.session.launcher import Launcher, default_session_id
+    from coordinator.session.scenarios import DEFAULT_SCENARIO, SCENARIOS, get_scenario
+
+    if list_scenarios:
+        width = max(len(n) for n in SCENARIOS)
+        for name in sorted(SCENARIOS):
+            sc = SCENARIOS[name]()
+            default = " (default)" if name == DEFAULT_SCENARIO else ""
+            typer.echo(f"{name:{width}s}  {sc.description}{default}")
+        return
+    name = scenario or DEFAULT_SCENARIO
+    if supervisor not in ("sim", "console"):
+        raise fail(f"--supervisor must be sim or console, not {supervisor!r}")
+    if supervisor == "console" and rate is None:
+        rate = 1.0  # a person answers in real time
+    try:
+        sc = get_scenario(name)
+    except KeyError as exc:
+        raise fail(str(exc.args[0])) from None
+    if image or agents is not None or mode is not None:
+        from coordinator.session.scenarios import scenario_with_puzzles
+
+        try:
+            sc = scenario_with_puzzles(name, image, agents, mode)
+        except ValueError as exc:
+            raise fail(str(exc)) from None
+    sc = sc.with_overrides(sim_seconds, rate)
+    if supervisor == "console":
+        import dataclasses
+
+        if not any(a.agent_id == "supervisor" for a in sc.agents):
+            raise fail(f"scenario {name!r} has no agent 'supervisor' for the console")
+        sc = dataclasses.replace(sc, agents=tuple(
+            dataclasses.replace(a, kind="console", config={}) if a.agent_id == "supervisor"
+            else a for a in sc.agents))
+    if seed < 0:
+        raise fail("--seed must be >= 0")
+    if router is not None:
+        check_endpoints([router], "--router")
+    if sim_seconds is not None and not sim_seconds > 0:
+        raise fail(f"--sim-seconds must be > 0, not {sim_seconds:g}")
+    if rate is not None and not rate >= 0:
+        raise fail(f"--rate must be >= 0 (0 = as fast as possible), not {rate:g}")
+    if session_id is not None:
+        sid = session_id_option(session_id, "--session-id")
+    else:
+        from agents.runtime.envelope_names import validate_session_id
+
+        # named after the scenario that runs (with --mode, e.g. puzzle-sc)
+        sid = default_session_id(sc.name, seed)
+        try:
+            validate_session_id(sid)
+        except ValueError:
+            raise fail("the session id made from the scenario and --seed is too long: "
+                        "give a shorter one with --session-id") from None
+    out_dir = out or Path("runs") / sid
+    output_dir(out_dir, "--out")
+    _sigterm_interrupts()
+    live = None
+    if rerun:
+        live = ["--url", rerun_url] if rerun_url else ["--spawn"]
+    if supervisor == "console":
+        from agents.supervisor.console.server import echo_url_from_log
+
+        echo_url_from_log(out_dir / "logs" / "supervisor.log")
+    from coordinator.session.launcher import LaunchError
+
+    try:
+        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live).run()
+    except LaunchError as exc:
+        raise fail(str(exc)) from None
+    s = result.summary
+    if rrd and (out_dir / "session.mcap").exists():
+        from viewer.rrd import convert
+
+        convert(out_dir / "session.mcap", out_dir / "session.rrd")
+        s["rrd"] = str(out_dir / "session.rrd")
+    typer.echo(json.dumps(_brief(s), indent=2))
+    if not result.ok:
+        raise fail(f"session failed: {result.reason}", code=1)
+
+
+def agent(
+    kind: Annotated[str, typer.Argument(help="Agent kind (load, asker, echo, ...).")],
+    id: Annotated[str, typer.Option("--id", help="Agent id, unique in the session.")],
+    session: Annotated[str, typer.Option(help="Session id.")],
+    seed: Annotated[int, typer.Option(help="The agent's seed.")] = 0,
+    config: Annotated[str, typer.Option(help="Agent configuration as JSON.")] = "{}",
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+    heartbeat_s: Annotated[float, typer.Option(help="Heartbeat period (wall seconds).")] = 1.0,
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
+                                           "source's rounds (deterministic sessions).")] = False,
+) -> None:
+    """Run one agent against a bus (local peers or a remote router)."""
+    from agents.runtime.catalog import UnknownAgentKind, make_reducer
+    from agents.runtime.envelope_names import validate_agent_id
+    from agents.runtime.shell import ShellConfig, run_agent
+
+    session_id_option(session)
+    try:
+        validate_agent_id(id)
+        cfg = json.loads(config)
+        if not isinstance(cfg, dict):
+            raise ValueError("--config must be a JSON object")
+        reducer = make_reducer(kind)
+    except (ValueError, UnknownAgentKind) as exc:
+        raise fail(str(exc)) from None
+    if not heartbeat_s > 0:
+        raise fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
+    bus = bus_config(mode, connect, listen)
+    _stack_dumps_on_sigusr1()
+    run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
+                                   bus=bus, heartbeat_s=heartbeat_s, lockstep=lockstep))
+
+
+def console(
+    session: Annotated[str, typer.Option(help="Session id.")],
+    id: Annotated[str, typer.Option("--id", help="Agent id: one of the coordinator's "
+                                    "supervisors.")] = "supervisor",
+    host: Annotated[str, typer.Option(help="Address of the web page (another than loopback "
+                                      "needs the token in the URL).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port of the web page (0: a free port).")] = 0,
+    token: Annotated[str, typer.Option(help="Token the URL must carry (default: none on "
+                                       "loopback, a random one otherwise).")] = "",
+    seed: Annotated[int, typer.Option(help="The agent's seed.")] = 0,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+    lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
+                                           "source's rounds (sessions of jisa launch).")
+                        ] = False,
+) -> None:
+    """A supervisor agent whose decisions come from a person: serves the supervisor
+    console web page and prints its URL."""
+    from agents.runtime.envelope_names import validate_agent_id
+    from agents.runtime.shell import ShellConfig, run_agent
+    from agents.supervisor.console.reducer import ConsoleSupervisor
+
+    session_id_option(session)
+    try:
+        validate_agent_id(id)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if not 0 <= port <= 65535:
+        raise fail(f"--port must be 0-65535 (0: a free port), not {port}")
+    if port:
+        import socket
+
+        try:  # the web server would find out only after joining the bus, as a traceback
+            with socket.create_server((host, port)):
+                pass
+        except OSError as exc:
+            raise fail(f"cannot serve the console on {host}:{port}: {exc.strerror}") from None
+    cfg = {"host": host, "port": port, **({"token": token} if token else {})}
+    bus = bus_config(mode, connect, listen)
+    _stack_dumps_on_sigusr1()
+    run_agent(ConsoleSupervisor(), ShellConfig(session=session, agent_id=id, seed=seed,
+                                               config=cfg, bus=bus, lockstep=lockstep))
+
+
+def record(
+    session: Annotated[str, typer.Option(help="Session id: records `jisa/<session>/**`.")],
+    out: Annotated[Path, typer.Option(help="MCAP file to write.")],
+    metadata: Annotated[Path | None, typer.Option(help="JSON file for the session "
+                                                  "metadata record.")] = None,
+    stats: Annotated[Path | None, typer.Option(help="Write recorder statistics (JSON) "
+                                               "here.")] = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    mode: Mode = "peer",
+) -> None:
+    """Record every event of a session to MCAP until SIGTERM/SIGINT."""
+    session_id_option(session)
+    meta: dict[str, Any] = {}
+    if metadata is not None:
+        try:
+            meta = json.loads(metadata.read_text())
+        except OSError as exc:
+            raise fail(f"--metadata {metadata}: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise fail(f"--metadata {metadata} is not JSON: {exc}") from None
+        if not isinstance(meta, dict):
+            raise fail(f"--metadata {metadata} must hold a JSON object")
+    output_file(out, "--out", make_parent=True)  # the recorder makes its directory
+    if stats is not None:
+        output_file(stats, "--stats")
+    _stack_dumps_on_sigusr1()
+    from recorder.node import Recorder, run_recorder
+
+    st = run_recorder(Recorder(session, out, bus_config(mode, connect, listen), metadata=meta,
+                               stats_path=stats))
+    typer.echo(json.dumps(st.to_json()), err=True)
+
+
+def router(
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint to listen on "
+                                                     "(repeatable; default tcp/0.0.0.0:7447).")
+                      ] = None,
+) -> None:
+    """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions."""
+    import signal
+    import threading
+
+    import zenoh
+
+    from agents.runtime.bus import BusConfig, open_session
+
+    endpoints = tuple(check_endpoints(listen, "--listen") or ("tcp/0.0.0.0:7447",))
+    try:
+        z = open_session(BusConfig(mode="router", listen=endpoints))
+    except zenoh.ZError as exc:
+        reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
+        raise fail(f"cannot listen on {', '.join(endpoints)}: {reason}") from None
+    typer.echo(f"zenoh router listening on {', '.join(endpoints)}; Ctrl-C to stop", err=True)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    done.wait()
+    z.close()

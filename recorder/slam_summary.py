@@ -1,0 +1,146 @@
+"""The summary of a SLAM session's recording: success, ATE, map F1 of the robot, headset
+and global maps against the true floor plan, requests and interventions (what
+`summary.json` reports). A pure fold of the recorded events."""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents.grid.geometry import GridGeometry, paste
+from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
+from agents.sim.scenarios import scenario, shared_geometry
+from bus_schema import Envelope
+from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
+from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+
+
+def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
+          ) -> np.ndarray[Any, Any] | None:
+    """The last grid of a layer, in the shared geometry `g`."""
+
+    grid, src = None, None
+    for e in events:
+        b = e.body
+        if isinstance(b, SlamMapDelta) and e.source == source and b.layer == layer:
+            grid = b.fold(grid)
+            src = GridGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
+    return None if grid is None or src is None else paste(grid, src, g)
+
+
+def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
+           world: str = "arena",
+           truth: tuple[np.ndarray[Any, Any], GridGeometry] | None = None) -> float | None:
+    """F1 of the occupied cells against the true floor plan (obstacles at every height
+    and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`). `truth`: the
+    world's truth grid and its geometry, when the caller has it already."""
+    if grid is None:
+        return None
+    tgrid, tg = truth if truth is not None else scenario(world).world.truth_grid(0.05)
+    return round(map_scores(grid, g or shared_geometry("arena"), tgrid, tg).f1, 4)
+
+
+def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]:
+
+    poses: dict[int, tuple[float, float, float]] = {}
+    truth: dict[int, tuple[float, float, float]] = {}
+    requests: Counter[str] = Counter()
+    decisions: Counter[str] = Counter()
+    interventions: Counter[str] = Counter()
+    task_of: dict[str, str] = {}
+    errors = 0
+    finished: dict[str, dict[str, Any]] = {}
+    trajectory: SlamTrajectory | None = None
+    # While a pose request is open the robot stands still with the estimate it has
+    # itself flagged as doubtful (and maps nothing): those scans are not scored.
+    waiting: str | None = None
+    held: set[int] = set()
+    for e in events:
+        b = e.body
+        if isinstance(b, SlamPose) and e.source == "robot":
+            if waiting is None or b.corrected:
+                poses[b.scan] = b.pose
+                held.discard(b.scan)
+            else:
+                held.add(b.scan)
+        elif isinstance(b, SlamTruth):
+            truth[b.scan] = b.robot
+        elif isinstance(b, HelpRequest) and e.source != "coordinator":
+            requests[b.task] += 1
+            task_of[b.request_id] = b.task
+            if e.source == "robot" and b.task == "pose_estimation":
+                waiting = b.request_id
+        elif isinstance(b, HelpResponse) and e.source == "coordinator":
+            decisions[f"{task_of.get(b.request_id, '?')}:{b.decision}"] += 1
+            if b.request_id == waiting:
+                waiting = None
+        elif isinstance(b, Intervention) and e.source == "supervisor":
+            interventions[type(b.body).TYPE] += 1
+        elif isinstance(b, Error):
+            errors += 1
+        elif isinstance(b, SlamTrajectory) and e.source == "robot":
+            trajectory = b
+        elif isinstance(b, SlamFinished):
+            finished[e.source] = {"reached": b.reached, "unreachable": b.unreachable}
+
+    def paired(path: dict[int, Any]) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
+        ks = sorted((set(path) & set(truth)) - held)
+        if not ks:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return (np.array([path[k] for k in ks], dtype=np.float64),
+                np.array([truth[k] for k in ks], dtype=np.float64))
+
+    online_est, online_gt = paired(poses)
+    # The SLAM result is the robot's final trajectory (the best particle's own path,
+    # the one its map was built from), as in docs/slam.md; the published poses
+    # (`online_*`) follow whichever particle was best at each scan.
+    if trajectory is not None:
+        est, gt = paired({int(k): p for k, p in zip(trajectory.scans, trajectory.poses,
+                                                      strict=True)})
+    else:
+        est, gt = online_est, online_gt
+    g = shared_geometry(world)
+    tgrid, tg = scenario(world).world.truth_grid(0.05)
+    robot_map = _fold(events, "robot", "robot", g)
+    global_map = _fold(events, "coordinator", "global", g)
+    precision = None
+    if robot_map is not None:
+        precision = map_scores(robot_map, g, tgrid, tg).precision
+    check = overlay_check(est, gt) if len(est) > 1 else None
+    online = overlay_check(online_est, online_gt) if len(online_est) > 1 else None
+    headset_map = _fold(events, "arhmd", "headset", g)
+    robot_headset = None
+    if robot_map is not None and headset_map is not None:
+        from agents.grid.geometry import unknown_grid
+        from coordinator.map_merger import ar_merge
+
+        robot_headset = ar_merge(robot_map, headset_map, unknown_grid(g))
+    answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
+    edited = decisions.get("pose_estimation:edit", 0)
+    return {
+        "success": bool(len(est) > 1 and success(est, gt, precision)),
+        "robot_map_f1": map_f1(robot_map, g, truth=(tgrid, tg)),
+        "global_map_f1": map_f1(global_map, g, truth=(tgrid, tg)),
+        "robot_headset_map_f1": map_f1(robot_headset, g, truth=(tgrid, tg)),
+        "headset_map_f1": map_f1(headset_map, g, truth=(tgrid, tg)),
+        "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
+        "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
+        "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(est) > 1 else None,
+        "judged_on": "trajectory" if trajectory is not None else "published poses",
+        "online_success": bool(len(online_est) > 1
+                               and success(online_est, online_gt, precision)),
+        "online_ate_rmse_m": round(ate_rmse(online_est, online_gt), 4)
+        if len(online_est) > 1 else None,
+        "online_revisit_worst_trans_m": round(online.worst_trans_m, 4) if online else None,
+        "requests": dict(requests),
+        "decisions": dict(decisions),
+        "pose_changed_fraction": round(edited / answered, 4) if answered else None,
+        "interventions": dict(interventions),
+        "errors": errors,
+        "scans": len(est),
+        "scans_waiting_for_pose": len(held),
+        "finished": finished,
+    }
