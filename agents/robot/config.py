@@ -22,7 +22,8 @@ class SlamConfig:
     """
 
     particles: int = 30
-    # Scan matching (GMapping: sigma, kernelSize, lstep, astep, iterations, lsigma, ogain).
+    # Scan matching: GMapping's sigma, kernelSize, lstep, astep, iterations, lsigma,
+    # ogain, lskip, minimumScore, with its defaults.
     sigma: float = 0.05
     kernel_size: int = 1
     lstep: float = 0.05
@@ -32,111 +33,70 @@ class SlamConfig:
     ogain: float = 3.0
     lskip: int = 0
     minimum_score: float = 0.0
+    # The measurements behind the values below: docs/results/NAME.md, NAME in parentheses.
     # The free-cell test (the point sqrt(2) cells before a beam's end must not be
-    # occupied) in the hill climb's score too, not only in the weighting; see
-    # scan_matcher and docs/slam.md for what each choice measures.
+    # occupied) also in the climb's score: it pulls the climb back, but without it
+    # short-range scans drift in bare corridors (slam-office-logs).
     climb_free_test: bool = True
-    # With climb_free_test: weight each particle at the pose of that climb, then climb
-    # again without the test and keep that pose (the test's pull backwards
-    # removed from the pose, not from the weight); between full updates the scans are
-    # matched without the test. See scan_matcher.match. On by default (docs/slam.md,
-    # "Two-stage round"): half the error on the shared office log, the same loop grid over
-    # six seeds, 20-24% slower; False is the single-stage filter of earlier rounds.
+    # Weight each particle at the climb with the free-cell test, keep the pose of a
+    # second climb without it: the test's pull stays out of the pose (slam-two-stage).
     unbiased_refine: bool = True
-    # The second climb starts where the first did (the drawn pose and the odometry's
-    # prediction, the better of the two kept), with the first's steps and every beam,
-    # instead of from the first climb's end: its score is flat within a cell, so from
-    # there it kept the pose the free-cell test had pulled back (about 2.5 cm per update
-    # on the loop logs; the line refinement removed only part of it). On by default
-    # (docs/slam.md, "Start round"): the loop stand-ins meet the ATE target in 54 of 54
-    # runs instead of 51, the match costs one more full climb; False is the wide-normal
-    # round's filter. refine_scale and refine_fixed_beams apply only without it.
+    # The second climb starts where the first did, with its steps and every beam: from
+    # the first's end its flat score keeps the pulled-back pose (slam-start-round).
     refine_from_start: bool = True
-    # The second climb's first steps as a fraction of lstep / astep (a power of 1/2; it
-    # halves them fewer times, to the same last step): cheaper when the first climb
-    # has already found the pose to within a few centimetres.
+    # Without refine_from_start: the second climb's first steps as a fraction of
+    # lstep / astep (a power of 1/2), as the first has nearly found the pose.
     refine_scale: float = 0.25
-    # The second climb (and the scans between full updates) with the symmetric
-    # free-cell test instead of none.
+    # The second climb (and the scans between updates) with the symmetric free-cell
+    # test instead of none: measured, not kept (slam-free-test-variants).
     refine_symmetric: bool = False
-    # The second climb scores only the beams that find an occupied cell where the first
-    # one ended (correspondences fixed, as ICP fixes them): a beam that finds nothing
-    # there cannot pull the pose towards a cell it reaches only by moving. On by default
-    # (docs/slam.md, "Fixed-beam round"): the simulated loop logs close their loop in
-    # 15 of 18 runs instead of 8; False is the motion-prior round's filter.
+    # Without refine_from_start: the second climb scores only the beams found where the
+    # first ended, so unmatched beams cannot drag the pose (slam-fixed-beams).
     refine_fixed_beams: bool = True
-    # The climb also starts from the pose odometry alone predicts (the particle's pose
-    # at the last full update moved by the odometry since), and the better of the two
-    # matches is kept: the drawn pose can lie outside the one-cell kernel's capture
-    # range (about +-0.1 m; GMapping's motion noise draws 0.1 m and 0.2 rad per metre).
-    # See scan_matcher.match and docs/slam.md ("Motion-prior round").
+    # The climb also starts from the odometry's prediction: GMapping's motion noise draws
+    # particles past the one-cell kernel's +-0.1 m capture range (slam-motion-prior).
     climb_from_odometry: bool = True
-    # Each match's translation fused with its motion prior along the pose's own axes
-    # (scan_matcher.fuse_motion_prior): along a direction the scan leaves flat the
-    # odometry decides, not the drawn noise.
+    # Each match's translation fused with the motion prior (GMapping's Gaussian proposal
+    # on two axes): where the scan leaves an axis flat, the odometry decides.
     fuse_motion_prior: bool = True
-    # The motion prior of a full update (its mean: the odometry's start of the climb
-    # and the fusion's prediction) starts from each particle's pose at the last scan
-    # matched between full updates (rbpf.BETWEEN_MATCH_FRACTION), moved by the odometry
-    # since that scan, with the motion model's sigma for that shorter motion: that
-    # scan's match is information the prior from the last full update throws away. On
-    # by default (docs/slam.md, "Between-scan prior round"); False is the fixed-beam
-    # round's filter. No effect where no scan between updates is matched (scans
-    # closer than half of linear_update and angular_update, as in the simulated
-    # sessions), nor without the motion prior (climb_from_odometry and
-    # fuse_motion_prior both off: nothing uses the prior's mean).
+    # A full update's motion prior from the last scan matched between updates, which
+    # has already measured part of the odometry's error (slam-between-scan-prior).
     prior_from_between: bool = True
-    # Each match (full update and scan between) refined by Gauss-Newton, point to line
-    # against its map along the scan's own surface normals, and fused with the motion
-    # prior by that refinement's information instead of the parabola fitted to the
-    # likelihood (scan_matcher.refine_lines, fuse_information; docs/slam.md, "Line
-    # refinement round"). ``line_iterations`` steps (ten did better on the corridor
-    # logs and far worse on the short-range loop grid: docs/slam.md); a beam's normal is
-    # across the line through its neighbours' ends if its end is within
-    # ``line_tolerance`` m of it, else through the two on one side; a beam with neither
-    # pulls in both axes with ``line_point_weight``. The scan's
-    # information is taken per its residuals' own spread, at least ``line_sigma_floor``
-    # m (a laser's range noise, about a centimetre). A normal is first taken across
-    # the line through the ends ``line_normal_span`` beams either side, if every end
-    # between fits it (then shorter spans): 2 halves the tilt range noise gives a
-    # two-neighbour normal, and a tilted normal lets the residual along a wall move
-    # the pose along it; 1 is the line-refinement round's filter (3 did better on the
-    # simulated logs and worse on the probes of the real one: docs/slam.md,
-    # "Wide-normal round").
+    # Each match refined point to line along the scan's own normals and fused by that
+    # refinement's information: the climbs' score ripples along walls (slam-line-refinement).
     line_refine: bool = True
+    # Gauss-Newton steps; more cost the short-range loop grid its loop closures.
     line_iterations: int = 5
+    # m: every end between must lie this close to the line a normal is taken across.
     line_tolerance: float = 0.05
+    # The pull, in both axes, of a beam with no normal (an isolated return).
     line_point_weight: float = 0.3
+    # m: the least residual spread the refinement's information assumes (range noise).
     line_sigma_floor: float = 0.01
+    # Beams either side of the longest normal line tried first: 2 halves the tilt range
+    # noise gives a normal through the two neighbours (slam-wide-normals).
     line_normal_span: int = 2
-    # The first full update after an unasked correction is matched as a held scan is
-    # when the supervisor corrects it (rbpf.RBPF._resolve): the climbs within the
-    # correction's ellipse, neither refined along the normals nor fused. The maps still
-    # hold the last scans at the pose the supervisor overruled, and the refinement, as
-    # precise as it is, pulls the corrected pose back onto them (docs/slam-jisa.md,
-    # wide-normal round: JISA loop sessions 26/27 against 22/27). True refines and
-    # fuses it like any other match (the line-refinement round's filter).
+    # False: the first full update after an unasked correction is matched by the climbs
+    # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
-    # GMapping's free-cell test as its score loop does it: a kernel cell counts only if
-    # the free point's cell moved by the same offset is not occupied (the nearest
-    # passing cell is taken), in the climb and the likelihood alike; climb_free_test
-    # False keeps it out of the climb. Needs kernel_size <= 1 (ParticleMaps keeps a
-    # 3 x 3 occupancy mask per cell for it). See scan_matcher.
+    # GMapping's free-cell test per kernel offset, in climb and weight: measured, not
+    # kept; needs kernel_size <= 1 (slam-free-test-variants).
     symmetric_free_test: bool = False
-    # Motion model (GMapping: srr, srt, str, stt).
+    # Motion model: GMapping's srr, srt, str, stt, with its defaults.
     srr: float = 0.1
     srt: float = 0.2
     str: float = 0.1
     stt: float = 0.2
-    # When to run the full update, and when to resample.
+    # When to run the full update, and when to resample: GMapping's linearUpdate,
+    # angularUpdate, resampleThreshold, with its defaults.
     linear_update: float = 1.0
     angular_update: float = 0.5
     resample_threshold: float = 0.5
-    # Laser: beams longer than max_range are ignored, beams longer than max_urange
-    # (usable range) clear free space up to max_urange but mark no hit.
+    # Laser, GMapping's maxRange / maxUrange: longer beams are ignored / clear free
+    # space up to max_urange but mark no hit.
     max_range: float = 80.0
     max_urange: float = 80.0
-    # Map: resolution ``delta`` and the initial extent (it grows as needed).
+    # Map: GMapping's resolution ``delta``; the initial extent (it grows as needed).
     delta: float = 0.05
     xmin: float = -10.0
     ymin: float = -10.0

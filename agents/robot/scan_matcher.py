@@ -21,12 +21,13 @@ particles on the simulated loop stayed so even that the one consistent at the lo
 closure was not picked (worse revisit errors). So the climb costs one field gather
 per beam and candidate, and only the weighting (once per particle) two.
 
-Two variants, options measured but not the default (docs/slam.md, "Free-cell test
-variants"): ``symmetric`` (``SlamConfig.symmetric_free_test``) tests as GMapping's score
-loop does, per kernel offset: the cell at that offset from the end point must be
-occupied and the free point's cell moved by the same offset not occupied; the nearest
-passing cell counts. It reads a 3 x 3 occupancy mask per cell (``ParticleMaps.nmask``)
-at the end and the free point, so it costs the same two gathers as the one-point test.
+Two variants, options measured but not the default
+(docs/results/slam-free-test-variants.md): ``symmetric``
+(``SlamConfig.symmetric_free_test``) tests as GMapping's score loop does, per kernel
+offset: the cell at that offset from the end point must be occupied and the free
+point's cell moved by the same offset not occupied; the nearest passing cell counts. It
+reads a 3 x 3 occupancy mask per cell (``ParticleMaps.nmask``) at the end and the free
+point, so it costs the same two gathers as the one-point test.
 The two-stage climb (``SlamConfig.unbiased_refine``, ``match``) climbs with
 the one-point test and weights there; a second climb without it, from the same starts
 (``refine_from_start``), gives the pose.
@@ -241,7 +242,7 @@ def match(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
     with its steps, on every beam: it never sees the pose the test pulled back. Without
     it, from the first climb's end (the steps of ``SlamConfig.refine_steps``, only the
     beams found at its start with ``refine_fixed_beams``): a score flat within a cell
-    left that pose about 2.5 cm behind on the loop logs (docs/slam.md, "Start round").
+    left that pose about 2.5 cm behind on the loop logs (docs/results/slam-start-round.md).
 
     ``second`` (``climb_from_odometry``): each pose's climb starts from this pose as
     well, and the higher-scoring of the two matches goes on. The motion model's draw
@@ -336,7 +337,7 @@ def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatAr
     side (the end of a wall before a gap or a corner: the wall it ends); (0, 0) where
     none fits (an isolated return, a scan of fewer than three). The longer the line, the
     less the range noise tilts it: a tilted normal leaks the residual along a wall into
-    the position along it (docs/slam.md, "Wide-normal round")."""
+    the position along it (docs/results/slam-wide-normals.md)."""
     out = np.zeros_like(hit_xy)
     n = len(hit_xy)
     if n < 3:

@@ -1,6 +1,6 @@
 """Degraded versions of a corrected CARMEN log, to ask how the filter would do on
 logs of the same building taken with other hardware or habits (the robustness
-probes of `benchmarks/slam_probes.py`, docs/slam.md "Robustness probes").
+probes of `benchmarks/slam_probes.py`, docs/results/slam-probes.md).
 
 Each probe turns the parsed laser records (`agents.sim.carmen.LaserRecord`) into
 others and may change the odometry noise model; the pose fields (the ground

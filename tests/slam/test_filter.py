@@ -148,8 +148,9 @@ def test_hill_climb_from_the_true_pose_without_the_free_test_is_not_pulled_back(
 
     With the test in the score (the default), beams ending just beyond a wall are
     rejected but not those ending as far short of it, which drags every climb about
-    3 cm backwards per scan with a forward-looking scanner (docs/slam.md): measured
-    here too, so that the trade-off the default makes stays visible.
+    3 cm backwards per scan with a forward-looking scanner
+    (docs/results/slam-office-logs.md): measured here too, so that the trade-off the
+    default makes stays visible.
     """
     run = simulate(arena(), "C", seed=0).subsampled(0.75)
     cfg = SlamConfig(particles=1, climb_free_test=climb_free_test)

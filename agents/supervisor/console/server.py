@@ -1,7 +1,8 @@
 """The console's web server, in the same process as its node shell.
 
-The server (aiohttp, on its own thread with its own event loop) serves one static page,
-PNGs of the views, and a websocket per open tab. A message from a tab is validated
+The server (aiohttp, on its own thread with its own event loop) serves one static page
+(`static/index.html`, with its script and style sheet under `/static/`), PNGs of the
+views, and a websocket per open tab. A message from a tab is validated
 (`protocol.parse_message`; a bad one is answered with an error to that tab and goes no
 further), then handed to the shell thread, which calls the reducer's `act` and publishes
 what it returns through the agent's output port, stamped with the shell's current time,
@@ -12,6 +13,10 @@ only the cells changed since the previous push.
 
 Config keys: `host` (127.0.0.1), `port` (0: a free port), `token` (required in the URL
 when `host` is not a loopback address; generated when not given), `push_s` (0.2).
+The token guards the page, the images and the websocket; the script and the style sheet
+are the same for every console and hold nothing of the session, so they are served
+without it (the page links them by plain relative URLs, and its script adds the token
+from its own URL to everything it asks for).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import secrets
 import sys
 import threading
 import time
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +39,6 @@ from agents.grid.deltas import changed
 from agents.runtime.reducer import Reducer
 from agents.runtime.shell import NodeShell, ShellConfig
 
-from .page import INDEX_HTML
 from .protocol import ProtocolError, UiAction, parse_message
 from .reducer import ConsoleState, ConsoleSupervisor
 from .view import ImageCache, map_delta, map_keyframe, snapshot
@@ -41,6 +46,15 @@ from .view import ImageCache, map_delta, map_keyframe, snapshot
 UI_KEY = "\x00console/ui"
 TICK_KEY = "\x00console/tick"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+STATIC_TYPES = {"index.html": "text/html", "console.js": "text/javascript",
+                "console.css": "text/css"}
+"""The page's files (package data under `static/`) and their content types."""
+
+
+def static_file(name: str) -> bytes:
+    """One of the page's files, read as package data, so that it is found wherever the
+    package is installed (a source tree, an editable install or a wheel)."""
+    return (files("agents.supervisor.console") / "static" / name).read_bytes()
 
 
 class ConsoleShell(NodeShell):
@@ -157,6 +171,8 @@ class WebServer:
         self.map_synced: set[int] = set()
         """Tabs that have the map's keyframe (touched on the web thread only)."""
         self.last_state = ""
+        self.static = {name: static_file(name) for name in STATIC_TYPES}
+        """The page's files, read once: a missing one fails here, not in a tab."""
         self._next_client = 0
         self._loop = asyncio.new_event_loop()
         self._thread: threading.Thread | None = None
@@ -184,6 +200,7 @@ class WebServer:
         asyncio.set_event_loop(loop)
         app = web.Application()
         app.router.add_get("/", self._index)
+        app.router.add_get("/static/{name}", self._static)
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/img/{key}", self._image)
         runner = web.AppRunner(app, shutdown_timeout=1.0)
@@ -223,7 +240,18 @@ class WebServer:
     async def _index(self, request: web.Request) -> web.StreamResponse:
         if not self._allowed(request):
             return web.Response(status=403, text="this console needs ?token=... in its URL")
-        return web.Response(text=INDEX_HTML, content_type="text/html")
+        return self._file("index.html")
+
+    async def _static(self, request: web.Request) -> web.StreamResponse:
+        """The page's script and style sheet (no token: see the module's docstring)."""
+        name = request.match_info["name"]
+        if name == "index.html" or name not in self.static:
+            return web.Response(status=404)
+        return self._file(name)
+
+    def _file(self, name: str) -> web.Response:
+        return web.Response(body=self.static[name], content_type=STATIC_TYPES[name],
+                            charset="utf-8")
 
     async def _image(self, request: web.Request) -> web.StreamResponse:
         if not self._allowed(request):

@@ -1,98 +1,13 @@
-# ruff: noqa: E501 - the page is HTML and JavaScript, not Python
-"""The console page: one static HTML file with its script, no build step (kept in a
-module so that every install ships it).
+// The supervisor console's script, loaded by index.html at the end of its body, as a
+// plain script: no modules, no build step.
+//
+// The global map arrives as binary websocket messages (see `view.map_keyframe`,
+// `view.map_delta`): a keyframe fills an offscreen canvas once, each delta repaints only
+// its changed cells (`putImageData` of their bounding box; cells scattered over a large
+// area are drawn one pixel each instead); the visible canvas draws that image under the
+// current zoom and pan and the layers over it, on the next animation frame after
+// something changed.
 
-The global map arrives as binary websocket messages (see `view.map_keyframe`,
-`view.map_delta`): a keyframe fills an offscreen canvas once, each delta repaints only
-its changed cells (`putImageData` of their bounding box; cells scattered over a large
-area are drawn one pixel each instead); the visible canvas draws that image under the
-current zoom and pan and the layers over it, on the next animation
-frame after something changed."""
-
-INDEX_HTML = r"""<!doctype html>
-<html lang="en">
-<head>
-<meta charset="utf-8">
-<title>JISA supervisor console</title>
-<style>
-  body { font: 14px system-ui, sans-serif; margin: 0; background: #f4f4f2; color: #222; }
-  header { background: #263238; color: #fff; padding: 8px 14px; display: flex; gap: 18px; align-items: baseline; flex-wrap: wrap; }
-  header h1 { font-size: 17px; margin: 0; }
-  #conn.bad { color: #ff8a80; }
-  main { display: grid; grid-template-columns: minmax(330px, 2fr) minmax(420px, 3fr); gap: 12px; padding: 12px; }
-  .col { display: flex; flex-direction: column; gap: 12px; min-width: 0; }
-  section { background: #fff; border-radius: 6px; padding: 10px; box-shadow: 0 1px 2px #0002; }
-  section.hidden { display: none; }
-  h2 { font-size: 15px; margin: 0 0 8px; }
-  .request { border: 1px solid #ccc; border-radius: 5px; padding: 8px; margin-bottom: 8px; }
-  .request.head { border-color: #1565c0; border-width: 2px; }
-  .request .count { font-weight: bold; color: #c62828; }
-  canvas.img { display: block; max-width: 100%; image-rendering: pixelated; background: #111; margin: 6px 0; }
-  button { font-size: 14px; padding: 4px 10px; margin: 2px 6px 2px 0; cursor: pointer; }
-  button.approve { background: #2e7d32; color: #fff; border: 0; border-radius: 3px; }
-  button.decline { background: #c62828; color: #fff; border: 0; border-radius: 3px; }
-  button:disabled { opacity: 0.45; cursor: default; }
-  button.tool.on { background: #1565c0; color: #fff; border: 1px solid #0d47a1; }
-  .puzzle { display: inline-block; vertical-align: top; margin: 0 10px 10px 0; }
-  .puzzle .wrap { overflow: auto; max-width: 560px; max-height: 420px; }
-  #banner { min-height: 22px; padding: 4px 14px; }
-  #banner.error { background: #ffebee; color: #b71c1c; font-weight: bold; }
-  #banner.ok { background: #e8f5e9; color: #1b5e20; }
-  #log { max-height: 220px; overflow: auto; font: 12px ui-monospace, monospace; }
-  #log div.log-error { color: #b71c1c; } #log div.log-you { color: #1565c0; } #log div.log-timeout { color: #e65100; }
-  .muted { color: #777; }
-  kbd { border: 1px solid #aaa; border-radius: 3px; padding: 0 4px; background: #fafafa; }
-  #mapview { display: block; width: 100%; height: 460px; background: #37474f; cursor: crosshair; touch-action: none; }
-  #maptools, #layers { margin: 4px 0; }
-  #layers label { margin-right: 10px; font-size: 13px; }
-  #agents table { border-collapse: collapse; width: 100%; font-size: 13px; }
-  #agents td { padding: 2px 6px; border-bottom: 1px solid #eee; }
-  .st-alive { color: #2e7d32; font-weight: bold; } .st-silent { color: #e65100; font-weight: bold; }
-  .st-gone { color: #777; } .st-planned { color: #999; }
-</style>
-</head>
-<body>
-<header><h1>JISA supervisor console</h1><span id="agent"></span><span>sim time <b id="now">-</b> s</span>
-  <span id="conn" class="bad">connecting…</span>
-  <span class="muted"><kbd>a</kbd> approve · <kbd>d</kbd> decline · <kbd>Enter</kbd> send the pose drawn on the map (first request) · arrows/<kbd>t</kbd> move/turn the trim frame · <kbd>f</kbd> fit the map</span></header>
-<div id="banner" role="alert"></div>
-<main>
-  <div class="col">
-    <section><h2>Pending requests <span id="npending" class="muted"></span></h2><div id="requests"></div></section>
-    <section id="agents"><h2>Agents</h2><div id="agentlist" class="muted">none heard yet</div></section>
-  </div>
-  <div class="col">
-    <section id="slam" class="hidden"><h2>Global map <span id="mapinfo" class="muted"></span></h2>
-      <div id="maptools">
-        <button class="tool on" data-tool="pan" title="drag to pan, wheel to zoom">Pan</button>
-        <button class="tool" data-tool="cell" title="click a cell: occupied, or free if it is occupied">Toggle cell</button>
-        <button class="tool" data-tool="line" title="drag: a line of occupied cells">Line</button>
-        <button class="tool" data-tool="free" title="drag: free every cell of the rectangle">Free region</button>
-        <button class="tool" data-tool="pose" title="pose request: press at the position, drag toward the heading">Pose</button>
-        <button class="tool" data-tool="headset" title="relocalisation request: press where the headset is, drag toward its heading">Headset</button>
-        <button class="tool" data-tool="walk" title="click waypoints where you walk with the headset, then Walk">Route</button>
-        <button id="walk" disabled>Walk</button>
-        <button id="correct" disabled title="robot.correct_pose: send the pose drawn with the Pose tool while no pose request waits">Correct pose (unasked)</button>
-        <button id="mapper-on">Builder on</button><button id="mapper-off">Builder off</button>
-        <button id="fit">Fit</button>
-        <button id="finish" title="slam.finished: your part of the session is done">I am done</button>
-      </div>
-      <div id="layers">
-        <label><input type="checkbox" data-layer="estimate" checked> robot estimate</label>
-        <label><input type="checkbox" data-layer="spread" checked> particle spread (2σ)</label>
-        <label><input type="checkbox" data-layer="particles" checked> particles</label>
-        <label><input type="checkbox" data-layer="seen" checked> robot as seen</label>
-        <label><input type="checkbox" data-layer="headset" checked> headset</label>
-        <label><input type="checkbox" data-layer="edits" checked> your edits</label>
-      </div>
-      <canvas id="mapview"></canvas>
-      <div id="cursor" class="muted">&nbsp;</div>
-    </section>
-    <section id="puzzlesec" class="hidden"><h2>Puzzles</h2><p class="muted">Click pieces of the largest cluster to select them, then delete the selection. ⟲ ⟳ turn the view, − + zoom it.</p><div id="puzzles"></div></section>
-    <section id="log"><h2>Log</h2><div id="lines"></div></section>
-  </div>
-</main>
-<script>
 "use strict";
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
@@ -659,7 +574,3 @@ document.addEventListener("keydown", (ev) => {
 });
 setupMap();
 connect();
-</script>
-</body>
-</html>
-"""
