@@ -32,6 +32,7 @@ from bus_schema.events import (
     rejection,
 )
 
+from .interaction_cost import CostModel
 from .sa_handler import route_error
 from .sc_handler import Closed, RequestTable
 
@@ -61,7 +62,8 @@ class Coordinator:
         return CoordinatorState(
             supervisors=frozenset(config.get("supervisors", ("supervisor",))),
             edit_tasks=frozenset(config.get("edit_tasks", EDIT_TASKS)),
-            table=RequestTable(max_offered=int(config.get("max_offered", 1))),
+            table=RequestTable(max_offered=int(config.get("max_offered", 1)),
+                               cost=CostModel.from_config(config)),
         )
 
     def subscriptions(
@@ -72,8 +74,12 @@ class Coordinator:
             key_expr(session, "launcher", SessionStart.STREAM))
 
     def digest(self, state: CoordinatorState) -> str:
-        text = repr((state.table.queue_order(), sorted(state.table.closed.items()),
-                     sorted(state.counts.items()), len(state.map_edits)))
+        parts: tuple[Any, ...] = (state.table.queue_order(),
+                                  sorted(state.table.closed.items()),
+                                  sorted(state.counts.items()), len(state.map_edits))
+        if state.table.cost.policy != "arrival":  # earlier recordings' digests stay
+            parts += (state.table.cost.summary(),)
+        text = repr(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     # ------------------------------------------------------------ dispatch
@@ -101,9 +107,9 @@ class Coordinator:
             return state, self._intervention(state, env, body)
         return state, ()
 
-    def _offer(self, state: CoordinatorState) -> list[Event]:
+    def _offer(self, state: CoordinatorState, now_ns: int) -> list[Event]:
         out: list[Event] = []
-        for p in state.table.offer_next():
+        for p in state.table.offer_next(now_ns):
             out.append(p.request)
             state.counts["offered"] += 1
         return out
@@ -126,7 +132,7 @@ class Coordinator:
         due = state.table.deadline(req.request_id, env.stamp_ns)
         if due is not None:
             out.append(TimerSet(state.table.timer_id(req.request_id), due, "no-response"))
-        return out + self._offer(state)
+        return out + self._offer(state, env.stamp_ns)
 
     def _response(self, state: CoordinatorState, env: Envelope, resp: HelpResponse
                   ) -> list[Event]:
@@ -140,14 +146,14 @@ class Coordinator:
         task = state.table.pending[rid].request.task
         if resp.decision == "edit" and task not in state.edit_tasks:
             return [_reject(env, f"a {task} request takes approve or decline, not edit")]
-        pending = state.table.close(rid, Closed.ANSWERED)
+        pending = state.table.close(rid, Closed.ANSWERED, env.stamp_ns)
         state.counts[f"{resp.decision}:{task}"] += 1
         out: list[Event] = []
         if pending.request.timeout_ns > 0 and \
                 pending.request.no_response_strategy in ("rerequest", "timeout_default"):
             out.append(TimerCancel(state.table.timer_id(rid)))
         out.append(dataclasses.replace(resp, responder=resp.responder or env.source))
-        return out + self._offer(state)
+        return out + self._offer(state, env.stamp_ns)
 
     def _timeout(self, state: CoordinatorState, env: Envelope, fired: TimerFired
                  ) -> list[Event]:
@@ -168,7 +174,8 @@ class Coordinator:
         state.table.close(rid, Closed.TIMED_OUT)
         outcome = req.default_decision or "approve"
         state.counts[f"timeout:{req.task}"] += 1
-        return [HelpTimeout(rid, req.no_response_strategy, outcome), *self._offer(state)]
+        return [HelpTimeout(rid, req.no_response_strategy, outcome),
+                *self._offer(state, env.stamp_ns)]
 
     # ------------------------------------------------------------ SA handler
 

@@ -4,9 +4,12 @@ offered to a supervisor, and the no-response strategies. No I/O, no clock: time 
 passed in, time-outs come back as timer requests.
 
 Theory of operation. A request arrives from an agent and is queued. At most
-`max_offered` requests are offered to the supervisor at a time, in priority order:
-blocking requests first (the agent is stopped until answered), then by arrival time,
-then by requester and request id (a total order, so two runs offer in the same order).
+`max_offered` requests are offered to the supervisor at a time, in the order of the
+queue policy (`interaction_cost.CostModel`): by the cost of waiting over the expected
+answer time (`cost`), or blocking requests first, then by arrival (`arrival`, the
+order of earlier recordings); ties by arrival, requester and request id (a total
+order, so two runs offer in the same order). When an answer comes, the time from the
+offer to it teaches the model how long the supervisor takes for that task.
 The no-response clock of a request starts when it arrives (it is the agent's time-out,
 whether or not the supervisor was busy). When it runs out:
 
@@ -24,6 +27,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from bus_schema.events import HelpRequest
+from coordinator.interaction_cost import CostModel
 
 
 class RequestState(Enum):
@@ -38,10 +42,8 @@ class PendingRequest:
     arrived_ns: int
     state: RequestState = RequestState.QUEUED
     offers: int = 0
-
-    def priority(self) -> tuple[int, int, str, str]:
-        r = self.request
-        return (0 if r.blocking else 1, self.arrived_ns, r.requester, r.request_id)
+    offered_ns: int | None = None
+    """When it was last offered to the supervisor."""
 
 
 class Closed(Enum):
@@ -52,6 +54,7 @@ class Closed(Enum):
 @dataclass
 class RequestTable:
     max_offered: int = 1
+    cost: CostModel = field(default_factory=CostModel)
     pending: dict[str, PendingRequest] = field(default_factory=dict)
     closed: dict[str, Closed] = field(default_factory=dict)
 
@@ -71,21 +74,31 @@ class RequestTable:
             return None
         return now_ns + r.timeout_ns
 
-    def offer_next(self) -> list[PendingRequest]:
+    def priority(self, p: PendingRequest) -> tuple[float, int, str, str]:
+        r = p.request
+        return self.cost.key(r.task, r.blocking, p.arrived_ns, r.requester, r.request_id)
+
+    def offer_next(self, now_ns: int) -> list[PendingRequest]:
         """Requests to offer now, in priority order, to fill the supervisor's slots."""
         offered = sum(1 for p in self.pending.values() if p.state is RequestState.OFFERED)
         queued = sorted((p for p in self.pending.values() if p.state is RequestState.QUEUED),
-                        key=PendingRequest.priority)
+                        key=self.priority)
         out = queued[: max(0, self.max_offered - offered)]
         for p in out:
             p.state = RequestState.OFFERED
             p.offers += 1
+            p.offered_ns = now_ns
         return out
 
-    def close(self, request_id: str, how: Closed) -> PendingRequest:
+    def close(self, request_id: str, how: Closed, now_ns: int | None = None) -> PendingRequest:
+        """Close a request; an answer at `now_ns` to an offered one teaches the cost
+        model the supervisor's answer time for its task."""
         self.closed[request_id] = how
-        return self.pending.pop(request_id)
+        p = self.pending.pop(request_id)
+        if how is Closed.ANSWERED and now_ns is not None and p.offered_ns is not None:
+            self.cost.service.observe(p.request.task, now_ns - p.offered_ns)
+        return p
 
     def queue_order(self) -> list[str]:
         return [p.request.request_id for p in sorted(self.pending.values(),
-                                                     key=PendingRequest.priority)]
+                                                     key=self.priority)]

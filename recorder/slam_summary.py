@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.grid.geometry import GridGeometry, paste
+from agents.grid.geometry import GridGeometry, paste, unknown_grid
 from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
 from agents.sim.scenarios import scenario, shared_geometry
 from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+from coordinator.map_merger import ar_merge
+from recorder.request_waits import wait_table
 
 
 def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
@@ -114,9 +116,6 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     headset_map = _fold(events, "arhmd", "headset", g)
     robot_headset = None
     if robot_map is not None and headset_map is not None:
-        from agents.grid.geometry import unknown_grid
-        from coordinator.map_merger import ar_merge
-
         robot_headset = ar_merge(robot_map, headset_map, unknown_grid(g))
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
@@ -139,6 +138,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "decisions": dict(decisions),
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,
         "interventions": dict(interventions),
+        "request_waits": wait_table(events, ("robot", "arhmd")),
         "errors": errors,
         "scans": len(est),
         "scans_waiting_for_pose": len(held),

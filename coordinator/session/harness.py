@@ -21,18 +21,21 @@ from recorder.puzzle_summary import puzzle_summary
 
 
 def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mode: str,
-                    name: str = "image", supervisor: dict[str, Any] | None = None
-                    ) -> dict[str, Any]:
+                    name: str = "image", supervisor: dict[str, Any] | None = None,
+                    agent: dict[str, Any] | None = None) -> dict[str, Any]:
     """One puzzle (shuffled from `seed`, as the autonomous benchmark shuffles it) solved
     by a puzzle agent in `mode` with the coordinator and the simulated supervisor, all
-    in one process; the record has the benchmark's keys plus the interaction counts."""
+    in one process; the record has the benchmark's keys plus the interaction counts.
+    `supervisor` and `agent`: further config of the simulated supervisor and of the
+    puzzle agent (e.g. `{"sc_policy": "expected_cost"}`)."""
     puzzle = make_puzzle(image, piece_size, seed)
     pieces = np.clip(np.rint(puzzle.pieces), 0, 255).astype(np.uint8)
     events: list[Event] = [
         PuzzleTask("puzzle1", name, puzzle.rows, puzzle.cols, pieces),
         PuzzleTruth("puzzle1", puzzle.rows, puzzle.cols, puzzle.origin.astype(np.int64),
                     puzzle.turns.astype(np.int64))]
-    base = puzzle_scenario(mode, (PuzzleSpec("puzzle1", name, piece_size),), supervisor)
+    base = puzzle_scenario(mode, (PuzzleSpec("puzzle1", name, piece_size),), supervisor,
+                           agent)
     sc = replace(base, initial_events=lambda s: events, sim_seconds=1e6)
     start = time.perf_counter()
     res = run_in_process(sc, seed)

@@ -50,7 +50,8 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
     common = {"geometry": ARENA_GEOMETRY if arena else LOOP_GEOMETRY}
     goals = ARENA_GOALS
     agents = [
-        AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"]}),
+        AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"],
+                                                      "queue_policy": "cost"}),
         AgentPlan("world", "world", {"scenario": world, "laser_range": laser_range,
                                      "start": list(start), "headset": [0.6, 0.6, 0.0],
                                      "teleop": not arena}),

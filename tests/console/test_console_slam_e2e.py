@@ -9,6 +9,7 @@ and the robot and the coordinator acted on them."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import time
@@ -276,9 +277,19 @@ def test_a_person_supervises_a_slam_session_in_the_browser(tmp_path: Path) -> No
                and e.stamp_ns >= fwd[1].stamp_ns
                and math.hypot(e.body.pose[0] - fix.x, e.body.pose[1] - fix.y) < 0.3
                for e in events), "the robot did not take the unasked correction"
-    assert any(isinstance(e.body, SlamMapDelta) and e.source == "arhmd"
-               and e.stamp_ns >= fwd[2].stamp_ns for e in events), \
-        "the headset published no map when its builder was switched off"
+    # Switched off, the headset publishes what it has not published yet. When its last
+    # update before the switch was itself published (every `publish_every` updates)
+    # there is nothing left: then its last map came after its last move.
+    headset = [e for e in events if isinstance(e.body, SlamMapDelta) and e.source == "arhmd"]
+    assert any(fwd[0].stamp_ns <= e.stamp_ns for e in headset), \
+        "the headset published no map while its builder was on"
+    off_ns = fwd[2].stamp_ns
+    if not any(e.stamp_ns >= off_ns for e in headset):
+        truths = [t for t in events if isinstance(t.body, SlamTruth) and t.stamp_ns < off_ns]
+        moves = [b.stamp_ns for a, b in itertools.pairwise(truths)
+                 if b.body.headset != a.body.headset]  # type: ignore[attr-defined]
+        assert max(e.stamp_ns for e in headset) >= max(moves, default=0), \
+            "the headset published no map when its builder was switched off"
     # the coordinator acted on the edits: its global map has them
     errors = [e for e in events if e.kind == "error"]
     assert errors == [], [e.body for e in errors]
