@@ -7,12 +7,23 @@ normalised MGC: the share a "sure match" cut-off would spare and the wrong merge
 those (they would go through unasked).
 
     python benchmarks/puzzle_sc_calibration.py --seeds 2 --json out.json
+
+With ``--fit``, instead: fit the self-confidence model of agents/puzzle/confidence.py
+(probability that a merge is wrong) on the calibration photographs only
+(``confidence.CALIBRATION_IMAGES``), from the merges the TBR proposes in two runs per
+puzzle (one commits every proposal, as autonomy does; one rejects every wrong proposal,
+as a perfect supervisor would, so the states after declines are seen too), each
+labelled by the ground truth as the simulated supervisor judges a merge; print the
+constants to put into ``confidence.MODEL``:
+
+    python benchmarks/puzzle_sc_calibration.py --fit --seeds 3
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 
@@ -41,11 +52,82 @@ def merges(name: str, seed: int) -> list[tuple[float, bool, float]]:
     return out
 
 
+def labelled_features(name: str, seed: int, oracle: bool
+                      ) -> tuple[list[np.ndarray], list[bool], list[int]]:
+    """Features, wrong-or-not and damage of every merge the TBR proposes on one puzzle
+    (pieces rounded to 8 bits, as a puzzle task carries them). ``oracle``: wrong
+    proposals are rejected instead of committed."""
+    from agents.puzzle.confidence import damage, features
+
+    image = fit_to(skimage_photograph(name), *BENCHMARK_SIZE)
+    pz = make_puzzle(image, 28, seed)
+    pieces8 = np.clip(np.rint(pz.pieces), 0, 255).astype(np.uint8)
+    pieces = pieces8.astype(np.float32)
+    truth = Truth.with_pieces(pz.rows, pz.cols, pz.origin, pz.turns, pieces8)
+    compat = Compatibility.from_pieces(pieces)
+    tbr = TreeReconstruction(compat, frame=(pz.rows, pz.cols), relax_frame=True)
+    ent = piece_entropies(pieces)
+    xs, wrong, dmg = [], [], []
+    while (p := tbr.propose()) is not None:
+        layout = tbr.proposal_layout(p)
+        in_b = {int(q) for q in tbr.layout(p.cluster_b)[:, 0]}
+        part = np.array([int(r[0]) in in_b for r in layout], dtype=np.int8)
+        ok = truth.merge_correct(layout, part)
+        xs.append(features(tbr, compat, ent, p))
+        wrong.append(not ok)
+        dmg.append(damage(tbr, p))
+        if oracle and not ok:
+            tbr.reject(p)
+        else:
+            tbr.commit(p)
+    return xs, wrong, dmg
+
+
+def fit(seeds: int, json_path: str | None) -> None:
+    from agents.puzzle.confidence import CALIBRATION_IMAGES, FEATURES, fit_logistic
+
+    xs: list[np.ndarray] = []
+    ys: list[bool] = []
+    ws: list[float] = []
+    for name in CALIBRATION_IMAGES:
+        for seed in range(seeds):
+            for oracle in (False, True):
+                x, y, _ = labelled_features(name, seed, oracle)
+                xs += x
+                ys += y
+                # Every run weighs the same in all: the hard photograph's thousands of
+                # proposals do not drown the others.
+                ws += [1.0 / len(y)] * len(y)
+                print(f"{name} seed {seed} {'oracle' if oracle else 'autonomous'}: "
+                      f"{len(y)} proposals, {sum(y)} wrong", file=sys.stderr)
+    x_arr, y_arr = np.array(xs), np.array(ys)
+    model = fit_logistic(x_arr, y_arr, weight=np.array(ws) * len(ws))
+    p = np.array([model.p_error(r) for r in x_arr])
+    print(f"{len(y_arr)} proposals ({', '.join(CALIBRATION_IMAGES)}, seeds 0-{seeds - 1}), "
+          f"{int(y_arr.sum())} wrong; mean p_err of the wrong "
+          f"{p[y_arr].mean():.3f}, of the right {p[~y_arr].mean():.3f}")
+    for name, w in zip(FEATURES, model.weights, strict=True):
+        print(f"  {name:14s} {w:+.3f}")
+    r = lambda v: tuple(round(float(a), 4) for a in v)  # noqa: E731
+    print(f"MODEL = ErrorModel(\n    mean={r(model.mean)},\n    scale={r(model.scale)},\n"
+          f"    weights={r(model.weights)},\n    bias={round(model.bias, 4)},\n)")
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump({"proposals": len(y_arr), "wrong": int(y_arr.sum()),
+                       "features": FEATURES, "mean": model.mean, "scale": model.scale,
+                       "weights": model.weights, "bias": model.bias}, f, indent=2)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--fit", action="store_true",
+                    help="fit the self-confidence model on the calibration photographs")
     args = ap.parse_args()
+    if args.fit:
+        fit(args.seeds, args.json)
+        return
     rows = []
     for name in SKIMAGE_PHOTOGRAPHS:
         for seed in range(args.seeds):

@@ -13,6 +13,15 @@ default decision. The agent learns from declines: a single piece (or a pixel-ide
 one) declined `learn_after` times in the same place next to the same piece is not
 proposed there again.
 
+Two asking rules (config `sc_policy`): `entropy`, the paper's (above; the default, so a
+config without the key behaves as before), and `expected_cost`
+(agents/puzzle/confidence.py): the agent predicts the probability `p_err` that the
+merge is wrong from the compatibilities and the reconstruction state and asks iff
+`p_err * damage > ask_cost`, damage being the pieces of the smaller cluster and
+`ask_cost` the price of a request in misplaced pieces. Its requests carry
+`sc_metric` "p_error", `sc_value` p_err and `sc_threshold` the break-even probability
+`ask_cost / damage`.
+
 SA interventions (`jisa` mode's supervisor sends them, any mode accepts them): deleting
 pieces of a cluster turns them into singleton forests that reconnect through their
 edges. A deletion that arrives while a merge or the trim frame awaits its answer is
@@ -49,6 +58,7 @@ from bus_schema.events import (
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 
+from . import confidence
 from .compatibility import Compatibility
 from .entropy import edge_entropy, piece_entropies
 from .pieces import piece_looks
@@ -58,6 +68,7 @@ from .tbr import MergeProposal, TreeReconstruction, turn_coords
 from .trimming import TrimFrame
 
 Mode = Literal["autonomous", "sc", "jisa"]
+ScPolicy = Literal["entropy", "expected_cost"]
 #: (dy, dx, look): a single piece at offset (dy, dx) in the anchor piece's frame, showing
 #: the pixels with look id `look` (see pieces.piece_looks).
 SeamKey = tuple[int, int, int]
@@ -104,6 +115,22 @@ class PuzzleAgentState:
     requests: int = 0
     merges: int = 0
     counts: Counter[str] = field(default_factory=Counter)
+    #: asking rule: "entropy" (the paper's) or "expected_cost" (confidence.py)
+    sc_policy: ScPolicy = "entropy"
+    #: expected_cost: the price of a request, in misplaced pieces
+    ask_cost: float = confidence.DEFAULT_ASK_COST
+    #: expected_cost: a single piece declined this often is not asked about again (0: off)
+    decline_budget: int = 0
+    #: declines received per single piece (with a decline budget or deferral)
+    piece_declines: Counter[int] = field(default_factory=Counter)
+    #: a single piece declined this often next to a larger cluster is deferred: no merge
+    #: of it alone is proposed again, and filling places it at the end (0: off)
+    defer_after: int = 0
+    #: the deferred pieces (while they are alone)
+    deferred_pieces: set[int] = field(default_factory=set)
+    #: expected_cost: damage of a wrong merge of a single piece (None: 1, the smaller
+    #: cluster's size; a wrong piece also takes the cell of the right one)
+    single_damage: float | None = None
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -118,6 +145,12 @@ class PuzzleAgent:
         mode = config.get("mode", "jisa")
         if mode not in ("autonomous", "sc", "jisa"):
             raise ValueError(f"mode must be autonomous, sc or jisa, not {mode!r}")
+        policy = config.get("sc_policy", "entropy")
+        if policy not in ("entropy", "expected_cost"):
+            raise ValueError(f"sc_policy must be entropy or expected_cost, not {policy!r}")
+        ask_cost = float(config.get("ask_cost", confidence.DEFAULT_ASK_COST))
+        if not ask_cost >= 0.0:
+            raise ValueError(f"ask_cost must be a number of pieces >= 0, not {ask_cost!r}")
         return PuzzleAgentState(
             agent_id=agent_id, mode=mode,
             threshold=float(config.get("sc_threshold", DEFAULT_THRESHOLD)),
@@ -126,6 +159,11 @@ class PuzzleAgent:
             max_requests=int(config.get("max_requests", 500)),
             options=SolverOptions(), learn_after=int(config.get("learn_after", LEARN_AFTER)),
             sure_score=float(config.get("sure_score", DEFAULT_SURE_SCORE)),
+            sc_policy=policy, ask_cost=ask_cost,
+            decline_budget=int(config.get("decline_budget", 0)),
+            defer_after=int(config.get("defer_after", 0)),
+            single_damage=None if config.get("single_damage") is None
+            else float(config["single_damage"]),
         )
 
     def subscriptions(
@@ -205,29 +243,84 @@ class PuzzleAgent:
                 tbr.reject(proposal)
                 state.counts["learned_declines"] += 1
                 continue
-            e = proposal.edge
-            sc = min(edge_entropy(ent, e.piece_a, e.side_a), edge_entropy(ent, e.piece_b, e.side_b))
+            if state.deferred_pieces and self._deferred(state, proposal):
+                # A piece the supervisor declined next to a cluster: its other places are
+                # most often look-alike places too; filling will put it in a hole.
+                tbr.reject(proposal)
+                state.counts["deferred_skips"] += 1
+                continue
             # The supervisor's attention is finite: past `max_requests` merge requests
             # the agent goes on alone (documented; a puzzle with no usable
             # compatibility would otherwise ask about every candidate edge).
-            if state.mode != "autonomous" and sc < state.threshold and \
-                    e.score >= state.sure_score and \
+            if state.mode != "autonomous" and \
                     state.counts["merge_requests"] < state.max_requests:
-                state.proposal = proposal
-                state.phase = "awaiting_merge"
-                out.append(self._merge_request(state, proposal, sc))
-                out.append(self._snapshot(state))
-                return out
+                sc = self._self_confidence(state, proposal)
+                if sc is not None:
+                    state.proposal = proposal
+                    state.phase = "awaiting_merge"
+                    out.append(self._merge_request(state, proposal, *sc))
+                    out.append(self._snapshot(state))
+                    return out
             tbr.commit(proposal)
             state.merges += 1
         return out + self._trim(state)
+
+    @staticmethod
+    def _self_confidence(state: PuzzleAgentState, p: MergeProposal
+                         ) -> tuple[str, float, float] | None:
+        """(sc_metric, sc_value, sc_threshold) when the proposal needs the supervisor
+        under the agent's asking rule, else None (commit it alone)."""
+        tbr, ent, compat = state.tbr, state.entropies, state.compat
+        assert tbr is not None and ent is not None and compat is not None
+        e = p.edge
+        if state.sc_policy == "entropy":
+            sc = min(edge_entropy(ent, e.piece_a, e.side_a),
+                     edge_entropy(ent, e.piece_b, e.side_b))
+            if sc < state.threshold and e.score >= state.sure_score:
+                return "glcm_entropy", sc, state.threshold
+            return None
+        p_err = confidence.MODEL.p_error(confidence.features(tbr, compat, ent, p))
+        dmg: float = confidence.damage(tbr, p)
+        single = PuzzleAgent._single_piece(tbr, p)
+        if state.single_damage is not None and single is not None:
+            dmg = state.single_damage
+        if state.decline_budget and single is not None and \
+                state.piece_declines[single] >= state.decline_budget:
+            return None
+        if confidence.should_ask(p_err, dmg, state.ask_cost):
+            return "p_error", p_err, round(confidence.break_even(state.ask_cost, dmg), 6)
+        return None
+
+    @staticmethod
+    def _single_piece(tbr: TreeReconstruction, p: MergeProposal) -> int | None:
+        """The piece of a one-piece cluster the proposal would move, if it moves one."""
+        if tbr.cluster_size(p.moved) != 1:
+            return None
+        return int(tbr.layout(p.moved)[0, 0])
+
+    @staticmethod
+    def _lone_piece(tbr: TreeReconstruction, p: MergeProposal) -> int | None:
+        """The single piece the proposal would join to a larger cluster, if it does."""
+        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
+        if tbr.cluster_size(kept) == 1:
+            return None
+        return PuzzleAgent._single_piece(tbr, p)
+
+    @staticmethod
+    def _deferred(state: PuzzleAgentState, p: MergeProposal) -> bool:
+        """The proposal moves a deferred piece that is still alone (either side, as two
+        single pieces do not tell which one moves)."""
+        tbr = state.tbr
+        assert tbr is not None
+        return any(tbr.cluster_size(c) == 1 and int(tbr.layout(c)[0, 0]) in
+                   state.deferred_pieces for c in (p.cluster_a, p.cluster_b))
 
     def _request_id(self, state: PuzzleAgentState) -> str:
         state.requests += 1
         return f"{state.agent_id}-{state.requests}"
 
-    def _merge_request(self, state: PuzzleAgentState, p: MergeProposal, sc: float
-                       ) -> HelpRequest:
+    def _merge_request(self, state: PuzzleAgentState, p: MergeProposal, metric: str,
+                       value: float, threshold: float) -> HelpRequest:
         assert state.tbr is not None and state.pieces is not None and state.entropies is not None
         layout = state.tbr.proposal_layout(p)
         # Which part of the temporary cluster each piece comes from (0: cluster_a,
@@ -243,7 +336,7 @@ class PuzzleAgent:
         state.counts["merge_requests"] += 1
         return HelpRequest(
             request_id=state.pending, requester=state.agent_id, task="merge_approval",
-            sc_metric="glcm_entropy", sc_value=round(sc, 6), sc_threshold=state.threshold,
+            sc_metric=metric, sc_value=round(value, 6), sc_threshold=threshold,
             no_response_strategy="timeout_default", timeout_ns=state.merge_timeout_ns,
             blocking=True, default_decision="approve",
             payload={"cluster_a": p.cluster_a, "cluster_b": p.cluster_b,
@@ -281,6 +374,15 @@ class PuzzleAgent:
             state.tbr.commit(state.proposal)
             state.merges += 1
         else:
+            if state.decline_budget and \
+                    (single := self._single_piece(state.tbr, state.proposal)) is not None:
+                state.piece_declines[single] += 1
+            if state.defer_after and \
+                    (lone := self._lone_piece(state.tbr, state.proposal)) is not None:
+                if not state.decline_budget:
+                    state.piece_declines[lone] += 1
+                if state.piece_declines[lone] >= state.defer_after:
+                    state.deferred_pieces.add(lone)
             if state.learn_after:
                 self._remember_decline(state, state.proposal)
             state.tbr.reject(state.proposal)
@@ -340,6 +442,8 @@ class PuzzleAgent:
         says anything."""
         for anchor in pieces:
             state.declined.pop(anchor, None)
+            state.piece_declines.pop(anchor, None)
+            state.deferred_pieces.discard(anchor)
 
     # ------------------------------------------------------------ SA: deletions
 
