@@ -262,6 +262,21 @@ class Intervention(Event):
     responder: str = ""
 
 
+@event_kind("supervisor.availability")
+@dataclass(frozen=True)
+class SupervisorAvailability(Event):
+    """Whether a supervisor is there to answer (paper, conclusion: "JISA assumes the
+    human to be available"). From the coordinator: its estimate, from the answers and
+    the silences it has seen, of `supervisor`. From a supervisor: its own word (the
+    console's "step away" and "back"), which the coordinator takes as it is. While the
+    supervisors are away, the coordinator closes what can go on without an answer with
+    its default; asking resumes when one of them answers again."""
+
+    supervisor: str
+    state: Literal["present", "away"]
+    reason: str = ""
+
+
 #: The JISA coordinator's agent id: requesters and supervisors hear it, not each other.
 COORDINATOR = "coordinator"
 

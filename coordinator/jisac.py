@@ -25,6 +25,7 @@ from bus_schema.events import (
     HelpTimeout,
     Intervention,
     SessionStart,
+    SupervisorAvailability,
     TimerCancel,
     TimerFired,
     TimerSet,
@@ -32,6 +33,7 @@ from bus_schema.events import (
     rejection,
 )
 
+from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability
 from .interaction_cost import CostModel
 from .sa_handler import route_error
 from .sc_handler import Closed, RequestTable
@@ -48,6 +50,7 @@ class CoordinatorState:
     kinds: dict[str, str] = field(default_factory=dict)
     counts: Counter[str] = field(default_factory=Counter)
     map_edits: list[Intervention] = field(default_factory=list)
+    presence: Availability = field(default_factory=Availability)
 
 
 def _reject(env: Envelope, reason: str, error_type: str = "RouteError") -> Error:
@@ -64,14 +67,17 @@ class Coordinator:
             edit_tasks=frozenset(config.get("edit_tasks", EDIT_TASKS)),
             table=RequestTable(max_offered=int(config.get("max_offered", 1)),
                                cost=CostModel.from_config(config)),
+            presence=Availability.from_config(config),
         )
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
     ) -> Sequence[str]:
+        own = (key_expr(session, "*", SupervisorAvailability.STREAM),) \
+            if Availability.from_config(config).enabled else ()
         return (*(key_expr(session, "*", s) for s in (
             HelpRequest.STREAM, HelpResponse.STREAM, Intervention.STREAM, AgentHello.STREAM)),
-            key_expr(session, "launcher", SessionStart.STREAM))
+            key_expr(session, "launcher", SessionStart.STREAM), *own)
 
     def digest(self, state: CoordinatorState) -> str:
         parts: tuple[Any, ...] = (state.table.queue_order(),
@@ -79,6 +85,8 @@ class Coordinator:
                                   sorted(state.counts.items()), len(state.map_edits))
         if state.table.cost.policy != "arrival":  # earlier recordings' digests stay
             parts += (state.table.cost.summary(),)
+        if state.presence.enabled:
+            parts += state.presence.digest_part()
         text = repr(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -105,6 +113,8 @@ class Coordinator:
             return state, self._timeout(state, env, body)
         if isinstance(body, Intervention):
             return state, self._intervention(state, env, body)
+        if isinstance(body, SupervisorAvailability) and state.presence.enabled:
+            return state, self._said(state, env, body)
         return state, ()
 
     def _offer(self, state: CoordinatorState, now_ns: int) -> list[Event]:
@@ -112,7 +122,63 @@ class Coordinator:
         for p in state.table.offer_next(now_ns):
             out.append(p.request)
             state.counts["offered"] += 1
+            if state.presence.enabled:
+                patience = state.presence.patience_ns(
+                    state.table.cost.expected_service_s(p.request.task))
+                out.append(TimerSet(f"{TIMER_PREFIX}{p.request.request_id}",
+                                    now_ns + patience, "presence"))
         return out
+
+    # ------------------------------------------------------------ availability
+
+    def _set_away(self, state: CoordinatorState, now_ns: int, reason: str,
+                  who: frozenset[str] | None = None) -> list[Event]:
+        """Take `who` (every supervisor by default) to be away; when all are, close at
+        once what can go on without an answer (`availability` module). The silences
+        that led here were an absence, not a present person's: they do not count."""
+        state.presence.streak = 0
+        out: list[Event] = []
+        for sup in sorted(who if who is not None else state.supervisors):
+            if sup not in state.presence.away:
+                state.presence.away[sup] = reason
+                state.counts["away"] += 1
+                out.append(SupervisorAvailability(sup, "away", reason))
+        return out + self._close_for_absence(state)
+
+    def _set_present(self, state: CoordinatorState, sup: str, reason: str) -> list[Event]:
+        state.presence.seen_present()
+        if state.presence.away.pop(sup, None) is None:
+            return []
+        state.counts["back"] += 1
+        return [SupervisorAvailability(sup, "present", reason)]
+
+    def _close_for_absence(self, state: CoordinatorState) -> list[Event]:
+        if not state.presence.all_away(state.supervisors):
+            return []
+        out: list[Event] = []
+        for rid in state.table.queue_order():
+            req = state.table.pending[rid].request
+            if req.no_response_strategy not in DECIDES_ALONE:
+                continue  # it waits, or its agent goes on meanwhile: as its strategy says
+            state.table.close(rid, Closed.TIMED_OUT)
+            state.counts[f"away_default:{req.task}"] += 1
+            if req.timeout_ns > 0:
+                out.append(TimerCancel(state.table.timer_id(rid)))
+            out.append(HelpTimeout(rid, req.no_response_strategy,
+                                   req.default_decision or "approve"))
+        return out
+
+    def _said(self, state: CoordinatorState, env: Envelope, said: SupervisorAvailability
+              ) -> list[Event]:
+        """A supervisor's own word on its availability (the console's step away)."""
+        if env.source not in state.supervisors or said.supervisor != env.source:
+            return [_reject(env, f"{env.source!r} cannot speak for the availability of "
+                                 f"{said.supervisor!r}")]
+        if said.state == "away":
+            return self._set_away(state, env.stamp_ns, said.reason or "stepped away",
+                                  frozenset((env.source,))) + self._offer(state, env.stamp_ns)
+        return self._set_present(state, env.source, said.reason or "back") + \
+            self._offer(state, env.stamp_ns)
 
     # ------------------------------------------------------------ SC handler
 
@@ -128,6 +194,13 @@ class Coordinator:
         # request, which the supervisor receives too (`bus_schema.events.offer_of`).
         state.table.add(offer_of(req), env.stamp_ns)
         state.counts[f"requests:{req.task}"] += 1
+        if state.presence.enabled and state.presence.all_away(state.supervisors) and \
+                req.no_response_strategy in DECIDES_ALONE:
+            # Nobody to ask: it goes on with its default at once (no time-out was armed).
+            state.table.close(req.request_id, Closed.TIMED_OUT)
+            state.counts[f"away_default:{req.task}"] += 1
+            return [HelpTimeout(req.request_id, req.no_response_strategy,
+                                req.default_decision or "approve")]
         out: list[Event] = []
         due = state.table.deadline(req.request_id, env.stamp_ns)
         if due is not None:
@@ -149,6 +222,9 @@ class Coordinator:
         pending = state.table.close(rid, Closed.ANSWERED, env.stamp_ns)
         state.counts[f"{resp.decision}:{task}"] += 1
         out: list[Event] = []
+        if state.presence.enabled:
+            state.presence.observe_close(answered=True)
+            out += self._set_present(state, env.source, f"answered {rid}")
         if pending.request.timeout_ns > 0 and \
                 pending.request.no_response_strategy in ("rerequest", "timeout_default"):
             out.append(TimerCancel(state.table.timer_id(rid)))
@@ -157,6 +233,8 @@ class Coordinator:
 
     def _timeout(self, state: CoordinatorState, env: Envelope, fired: TimerFired
                  ) -> list[Event]:
+        if fired.timer_id.startswith(TIMER_PREFIX):
+            return self._patience_out(state, env, fired.timer_id[len(TIMER_PREFIX):])
         prefix = "noresponse:"
         if not fired.timer_id.startswith(prefix):
             return []
@@ -174,8 +252,31 @@ class Coordinator:
         state.table.close(rid, Closed.TIMED_OUT)
         outcome = req.default_decision or "approve"
         state.counts[f"timeout:{req.task}"] += 1
-        return [HelpTimeout(rid, req.no_response_strategy, outcome),
-                *self._offer(state, env.stamp_ns)]
+        out: list[Event] = [HelpTimeout(rid, req.no_response_strategy, outcome)]
+        # A silence: the offer was before the supervisor for at least the usual answer
+        # time (one offered just as its time-out fell says nothing).
+        if state.presence.enabled and pending.offered_ns is not None and \
+                not state.presence.all_away(state.supervisors) and \
+                env.stamp_ns - pending.offered_ns >= \
+                state.table.cost.expected_service_s(req.task) * 1e9 and \
+                state.presence.observe_close(answered=False):
+            out += self._set_away(state, env.stamp_ns, f"{state.presence.streak} offers in "
+                                  "a row went unanswered")
+        return out + self._offer(state, env.stamp_ns)
+
+    def _patience_out(self, state: CoordinatorState, env: Envelope, rid: str) -> list[Event]:
+        """An offer's presence timer: still unanswered, the supervisors are away."""
+        pending = state.table.pending.get(rid)
+        if not state.presence.enabled or pending is None or pending.offered_ns is None or \
+                state.presence.all_away(state.supervisors):
+            return []
+        waited = env.stamp_ns - pending.offered_ns
+        if waited < state.presence.patience_ns(
+                state.table.cost.expected_service_s(pending.request.task)):
+            return []  # offered again since: that offer's timer decides
+        return self._set_away(state, env.stamp_ns,
+                              f"no answer to {rid} in {waited / 1e9:.0f} s") + \
+            self._offer(state, env.stamp_ns)
 
     # ------------------------------------------------------------ SA handler
 
@@ -190,8 +291,10 @@ class Coordinator:
         if why is not None:
             return [_reject(env, why)]
         state.counts[f"intervention:{type(iv.body).TYPE}"] += 1
+        back = self._set_present(state, env.source, f"intervened ({iv.intervention_id})") \
+            if state.presence.enabled else []
         routed = dataclasses.replace(iv, responder=iv.responder or env.source)
         if iv.target == COORDINATOR_ID:
             state.map_edits.append(routed)
-            return []
-        return [routed]
+            return [*back]
+        return [*back, routed]

@@ -13,6 +13,7 @@ import numpy as np
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.puzzle import PuzzleSolved, PuzzleTask, PuzzleTruth
+from recorder.availability import availability_summary
 from recorder.request_waits import wait_table
 
 #: Interaction counts of every puzzle row, present when they are 0 too.
@@ -143,4 +144,5 @@ def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:
             "mean_neighbor": float(np.mean([p["neighbor"] for p in done])) if done else None,
             "perfect": sum(bool(p["perfect"]) for p in puzzles.values()),
             "supervisor_busy_s": busy_s,
-            "request_waits": wait_table(events, sorted(truths))}
+            "request_waits": wait_table(events, sorted(truths)),
+            "supervisor_availability": availability_summary(events)}

@@ -17,6 +17,7 @@ from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 from coordinator.map_merger import ar_merge
+from recorder.availability import availability_summary
 from recorder.request_waits import wait_table
 
 
@@ -139,6 +140,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,
         "interventions": dict(interventions),
         "request_waits": wait_table(events, ("robot", "arhmd")),
+        "supervisor_availability": availability_summary(events),
         "errors": errors,
         "scans": len(est),
         "scans_waiting_for_pose": len(held),

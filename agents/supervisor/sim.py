@@ -18,7 +18,16 @@ Behaviour (config keys, defaults):
   `sa_max_interventions` (40) per agent in all (a person gives up at some point);
 - `trim` (true): judge the trim frame (false: approve whatever is proposed);
 - `sa_review` (true, with `sa`): when shown the assembly for the trim frame, delete the
-  pieces misplaced inside the image first (the agent reconnects them and asks again).
+  pieces misplaced inside the image first (the agent reconnects them and asks again);
+- `away` (none): an availability model, `{"every_s": E, "for_s": F, "until_s": U}`: the
+  person leaves the desk now and then, on average every `E` simulated seconds for `F`
+  seconds (exponential gaps and durations, drawn at the start from the agent's seed, in
+  their own stream, up to `U`, default 3600), or `{"spans": [[t0, t1], ...]}` at given
+  times. Away, they answer nothing and intervene nowhere; what was offered meanwhile is
+  answered after they are back. When the coordinator takes them to be away (a
+  `supervisor.availability` of theirs) while they are there, or once they are back
+  after it did, they say they are there, as a person who notices that the agents went on
+  alone would.
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ from bus_schema.events import (
     HelpTimeout,
     Intervention,
     OriginalRequests,
+    SupervisorAvailability,
     TimerFired,
     TimerSet,
 )
@@ -92,6 +102,49 @@ class SimSupervisorState:
     sa_done: Counter[str] = field(default_factory=Counter)
     interventions: int = 0
     counts: Counter[str] = field(default_factory=Counter)
+    away_spans: tuple[tuple[int, int], ...] = ()
+    """When the person is away from the desk (simulated ns, [start, end))."""
+    thought_away: bool = False
+    """The coordinator's last word on this supervisor: taken to be away."""
+
+
+def away_spans(config: Any, seed: int) -> tuple[tuple[int, int], ...]:
+    """The `away` config as sorted spans of simulated ns (see the module docstring)."""
+    if config is None:
+        return ()
+    if not isinstance(config, Mapping):
+        raise ValueError("away must be {every_s, for_s[, until_s]} or {spans: [[t0, t1]...]}")
+    if "spans" in config:
+        spans = []
+        for span in config["spans"]:
+            t0, t1 = (float(v) for v in span)
+            if not 0 <= t0 < t1:
+                raise ValueError(f"away span {span!r} must have 0 <= start < end")
+            spans.append((int(t0 * 1e9), int(t1 * 1e9)))
+        return tuple(sorted(spans))
+    every, length = float(config["every_s"]), float(config["for_s"])
+    until = float(config.get("until_s", 3600.0))
+    if not (every > 0 and length > 0 and until > 0):
+        raise ValueError("away: every_s, for_s and until_s must be > 0")
+    # Its own stream: the answers and judgements draw exactly as without the model.
+    rng = np.random.default_rng([seed, 0x617761])
+    out: list[tuple[int, int]] = []
+    t = 0.0
+    while True:
+        t += float(rng.exponential(every))
+        if t >= until:
+            return tuple(out)
+        end = t + float(rng.exponential(length))
+        out.append((int(t * 1e9), int(end * 1e9)))
+        t = end
+
+
+def away_until(spans: Sequence[tuple[int, int]], t_ns: int) -> int | None:
+    """The end of the absence `t_ns` falls in, or None when the person is there."""
+    for t0, t1 in spans:
+        if t0 <= t_ns < t1:
+            return t1
+    return None
 
 
 class SimSupervisor:
@@ -111,6 +164,7 @@ class SimSupervisor:
             sa_max_interventions=int(config.get("sa_max_interventions", 40)),
             judge_trim=bool(config.get("trim", True)),
             sa_review=bool(config.get("sa_review", True)),
+            away_spans=away_spans(config.get("away"), seed),
         )
 
     def subscriptions(
@@ -120,15 +174,19 @@ class SimSupervisor:
             # The coordinator's offers and the agents' own requests (their arrays).
             key_expr(session, "*", HelpRequest.STREAM),
             key_expr(session, COORDINATOR, HelpTimeout.STREAM),
+            key_expr(session, COORDINATOR, SupervisorAvailability.STREAM),
             key_expr(session, "*", PuzzleTruth.STREAM),
             key_expr(session, "*", PuzzleTask.STREAM),
             key_expr(session, "*", PuzzleClusters.STREAM),
         )
 
     def digest(self, state: SimSupervisorState) -> str:
-        text = repr((sorted(state.planned), sorted(state.originals.requests),
-                     state.interventions, sorted(state.counts.items()),
-                     state.rng.bit_generator.state["state"]))
+        parts: tuple[Any, ...] = (sorted(state.planned), sorted(state.originals.requests),
+                                  state.interventions, sorted(state.counts.items()),
+                                  state.rng.bit_generator.state["state"])
+        if state.away_spans:
+            parts += (state.thought_away,)
+        text = repr(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def step(self, state: SimSupervisorState, env: Envelope
@@ -156,11 +214,29 @@ class SimSupervisor:
         if isinstance(b, TimerFired) and b.timer_id.startswith("answer:"):
             planned = state.planned.pop(b.timer_id[len("answer:"):], None)
             return state, ([planned.response] if planned else [])
+        if isinstance(b, SupervisorAvailability) and b.supervisor == state.agent_id:
+            return state, self._availability(state, env, b)
+        if isinstance(b, TimerFired) and b.timer_id == "back":
+            if not state.thought_away:
+                return state, ()
+            state.thought_away = False
+            state.counts["said_back"] += 1
+            return state, [SupervisorAvailability(state.agent_id, "present", "back")]
         if isinstance(b, PuzzleClusters):
             return state, self._look(state, env, b)
         return state, ()
 
     # ------------------------------------------------------------ SC: answering
+
+    def _availability(self, state: SimSupervisorState, env: Envelope,
+                      said: SupervisorAvailability) -> list[Event]:
+        """The coordinator's estimate of this supervisor: taken to be away, the person
+        says they are there as soon as they are (after their shortest latency)."""
+        state.thought_away = said.state == "away"
+        if not state.thought_away:
+            return []
+        back = away_until(state.away_spans, env.stamp_ns) or env.stamp_ns
+        return [TimerSet("back", back + state.latency_min_ns, "back")]
 
     def _offered(self, state: SimSupervisorState, env: Envelope, req: HelpRequest
                  ) -> list[Event]:
@@ -172,11 +248,16 @@ class SimSupervisor:
         response = self._judge(state, req)
         if response is None:
             return []
-        review = self._review(state, req)
+        # Away from the desk, the person sees the offer when they are back (and then
+        # answers it without the review of a person who watched it come).
+        seen_ns = away_until(state.away_spans, env.stamp_ns) or env.stamp_ns
+        if seen_ns != env.stamp_ns:
+            state.counts["seen_late"] += 1
+        review = self._review(state, req) if seen_ns == env.stamp_ns else []
         latency = state.latency_min_ns + int(state.rng.exponential(state.latency_mean_ns)) \
             if state.latency_mean_ns > 0 else state.latency_min_ns
         state.planned[req.request_id] = Planned(response)
-        return [*review, TimerSet(f"answer:{req.request_id}", env.stamp_ns + latency, "answer")]
+        return [*review, TimerSet(f"answer:{req.request_id}", seen_ns + latency, "answer")]
 
     def _review(self, state: SimSupervisorState, req: HelpRequest) -> list[Event]:
         """Shown the whole assembly for the trim frame, the supervisor also deletes the
@@ -235,6 +316,8 @@ class SimSupervisor:
         truth = state.truths.get(env.source)
         if not state.sa or truth is None or snap.phase not in ("assembling", "awaiting_merge"):
             return []
+        if away_until(state.away_spans, env.stamp_ns) is not None:
+            return []  # away from the desk: nobody looks
         if env.stamp_ns < state.next_sa_ns.get(env.source, 0) or \
                 state.sa_done[env.source] >= state.sa_max_interventions:
             return []

@@ -62,7 +62,8 @@ def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
                     agent: dict[str, Any] | None = None) -> Scenario:
     sup = {"sa": mode == "jisa", "trim": mode == "jisa", **(supervisor or {})}
     agents = [AgentPlan("coordinator", "coordinator", {"supervisors": ["supervisor"],
-                                                       "queue_policy": "cost"})]
+                                                       "queue_policy": "cost",
+                                                       "availability": True})]
     agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode, **(agent or {})}) for s in specs]
     agents += [AgentPlan("supervisor", "sim-supervisor", sup)]
     return Scenario(

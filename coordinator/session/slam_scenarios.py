@@ -51,7 +51,8 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
     goals = ARENA_GOALS
     agents = [
         AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"],
-                                                      "queue_policy": "cost"}),
+                                                      "queue_policy": "cost",
+                                                      "availability": True}),
         AgentPlan("world", "world", {"scenario": world, "laser_range": laser_range,
                                      "start": list(start), "headset": [0.6, 0.6, 0.0],
                                      "teleop": not arena}),

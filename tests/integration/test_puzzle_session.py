@@ -74,7 +74,15 @@ def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -
         asked = row["requests"]
         assert asked >= 1 and row["timed_out"] == asked
         assert row["approved"] == row["declined"] == row["open"] == 0
-        assert row["supervisor_busy_s"] > 0  # each request was before it until its time-out
+    # The first offers waited out their time-outs; then the coordinator took the
+    # supervisor to be away (unanswered offers in a row, or one unanswered past its
+    # patience), said so, and closed the rest with their default at once, unoffered.
+    assert summary["supervisor_busy_s"] > 0
+    away = [e.body for e in events if e.kind == "supervisor.availability"]
+    assert [(b.supervisor, b.state) for b in away] == [("supervisor", "away")]  # type: ignore[attr-defined]
+    assert "unanswered" in away[0].reason or "no answer" in away[0].reason  # type: ignore[attr-defined]
+    offered = sum(1 for e in events if e.kind == "help.request" and e.source == "coordinator")
+    assert 2 <= offered < sum(summary["puzzles"][p]["requests"] for p in ("puzzle1", "puzzle2"))
     assert any(e.kind == "help.timeout" for e in events)
 
 
@@ -109,6 +117,34 @@ def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
                and e.source.startswith("puzzle")}
     assert sum(r["deletions"] for r in rows) == sum(e.id not in refused for e in routed)
     assert summary["supervisor_busy_s"] > 0
+    sc = puzzle_scenario("jisa", SMALL, agent=agent, supervisor=supervisor)
+    assert output_digests(run_in_process(sc, 3).events) == output_digests(events)
+
+
+def test_an_absent_supervisor_is_noticed_and_the_puzzles_go_on(tmp_path: Path) -> None:
+    """The simulated person leaves the desk at 2 s of simulated time for good. The
+    coordinator notices (silences in a row, or an offer unanswered past its patience),
+    says so, and lets the puzzles go on with their defaults at once: they finish.
+    Recorded, verifiable, and the same as in-process. (That asking resumes when the
+    person is back is tested on the reducer, and in the browser.)"""
+    agent = {"sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
+    supervisor = {"away": {"spans": [[2.0, 3600.0]]}, "no_response_p": 0.0, "sa": False}
+    summary, events = _launch(tmp_path, "away", agent=agent, supervisor=supervisor)
+    assert summary["solved"] == 2 and summary["requests_open_at_end"] == []
+    said = [e for e in events if e.kind == "supervisor.availability"
+            and e.source == "coordinator"]
+    assert [e.body.state for e in said] == ["away"]  # type: ignore[attr-defined]
+    away_ns = said[0].stamp_ns
+    assert 2e9 < away_ns < 60e9
+    availability = summary["supervisor_availability"]
+    assert availability["closed_while_away"] > 10
+    assert availability["away"]["supervisor"][0]["end_s"] is None
+    answered = [e.stamp_ns for e in events if e.kind == "help.response"
+                and e.source == "coordinator"]
+    assert answered and all(t < away_ns for t in answered)
+    rows = summary["puzzles"].values()
+    assert sum(r["timed_out"] for r in rows) >= availability["closed_while_away"]
+    assert verify(tmp_path / "away" / "session.mcap").ok
     sc = puzzle_scenario("jisa", SMALL, agent=agent, supervisor=supervisor)
     assert output_digests(run_in_process(sc, 3).events) == output_digests(events)
 
