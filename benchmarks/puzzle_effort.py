@@ -10,13 +10,17 @@ puzzle, and the supervisor's busy time per puzzle. Rules and knobs:
 
 * entropy (the paper's): the GLCM entropy threshold in bits (`sc_threshold`);
 * expected_cost: the price of a request in misplaced pieces (`ask_cost`): ask iff
-  p_err * damage > ask_cost.
+  p_err * damage > ask_cost;
+* expected_cost+frame: the same with `frame_defer` (--frame-defer, default 20): once
+  the TBR has dropped the frame, a merge that would grow a cluster past the frame is
+  set aside instead of asked (agents/puzzle/jisa_agent.py).
 
 Writes a JSON file of every run and of the points, and a PNG of look-alike direct
 accuracy against requests per puzzle (both rules on one plot; sc and jisa panels).
 
     python benchmarks/puzzle_effort.py                    # quick: seed 0, a short sweep
     python benchmarks/puzzle_effort.py --full             # seeds 0-2, the whole sweep
+    python benchmarks/puzzle_effort.py --frame-costs 0.7  # only this point of the new series
 """
 
 from __future__ import annotations
@@ -36,7 +40,10 @@ import numpy as np
 QUICK_THRESHOLDS = (1.5, 2.25, 3.0)
 FULL_THRESHOLDS = (1.0, 1.5, 2.0, 2.25, 2.5, 3.0)
 QUICK_COSTS = (0.1, 0.3, 1.0)
-FULL_COSTS = (0.03, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0)
+FULL_COSTS = (0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 2.0)
+FRAME_POLICY = "expected_cost+frame"
+#: frame_defer of the expected_cost+frame series (overridden by --frame-defer)
+FRAME_DEFER = [20]
 KEYS = ("requests", "approved", "declined", "timed_out", "supervisor_busy_s")
 
 
@@ -51,17 +58,24 @@ def run_one(job: tuple[str, int, str, str, float]) -> dict[str, Any]:
     from coordinator.session.harness import run_jisa_puzzle
 
     name, seed, mode, policy, knob = job
-    agent: dict[str, Any] = {"sc_policy": policy}
+    agent: dict[str, Any] = {"sc_policy": "expected_cost" if policy == FRAME_POLICY
+                             else policy}
     agent["sc_threshold" if policy == "entropy" else "ask_cost"] = knob
+    if policy == FRAME_POLICY:
+        agent["frame_defer"] = FRAME_DEFER[0]
     rec = run_jisa_puzzle(_image(name), 28, seed, mode, name, agent=agent)
     keep = ("direct", "direct_appearance", "perfect", "merges", "seconds", *KEYS)
     return {"image": name, "seed": seed, "mode": mode, "policy": policy, "knob": knob,
             **{k: rec[k] for k in keep}}
 
 
+def _set_defer(frame_defer: int) -> None:
+    FRAME_DEFER[0] = frame_defer
+
+
 def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
-         thresholds: Sequence[float], costs: Sequence[float]
-         ) -> list[tuple[str, int, str, str, float]]:
+         thresholds: Sequence[float], costs: Sequence[float],
+         frame_costs: Sequence[float] = ()) -> list[tuple[str, int, str, str, float]]:
     out: list[tuple[str, int, str, str, float]] = []
     for name in images:
         for seed in range(seeds):
@@ -70,6 +84,7 @@ def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
             for mode in (m for m in modes if m != "autonomous"):
                 out += [(name, seed, mode, "entropy", t) for t in thresholds]
                 out += [(name, seed, mode, "expected_cost", c) for c in costs]
+                out += [(name, seed, mode, FRAME_POLICY, c) for c in frame_costs]
     return out
 
 
@@ -101,14 +116,14 @@ def points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def print_table(pts: list[dict[str, Any]]) -> None:
-    head = (f"{'mode':10s} {'policy':13s} {'knob':>6s} {'direct':>7s} {'look-alike':>10s} "
+    head = (f"{'mode':10s} {'policy':19s} {'knob':>6s} {'direct':>7s} {'look-alike':>10s} "
             f"{'perfect':>7s} {'requests':>8s} {'approved':>8s} {'declined':>8s} "
             f"{'timed out':>9s} {'busy s':>7s}  below autonomous")
     print(head)
     print("-" * len(head))
     for p in pts:
         knob = "" if p["mode"] == "autonomous" else f"{p['knob']:g}"
-        print(f"{p['mode']:10s} {p['policy']:13s} {knob:>6s} {100 * p['direct']:7.2f} "
+        print(f"{p['mode']:10s} {p['policy']:19s} {knob:>6s} {100 * p['direct']:7.2f} "
               f"{100 * p['direct_appearance']:10.2f} {p['perfect']:>3d}/{p['puzzles']:<3d} "
               f"{p['requests']:8.1f} {p['approved']:8.1f} {p['declined']:8.1f} "
               f"{p['timed_out']:9.1f} {p['supervisor_busy_s']:7.1f}  "
@@ -119,7 +134,8 @@ def plot(pts: list[dict[str, Any]], path: Path) -> None:
     """Look-alike direct accuracy against requests per puzzle, one panel per mode."""
     panels = [m for m in ("sc", "jisa") if any(p["mode"] == m for p in pts)]
     auto = [p for p in pts if p["mode"] == "autonomous"]
-    colours = {"entropy": "tab:orange", "expected_cost": "tab:blue"}
+    colours = {"entropy": "tab:orange", "expected_cost": "tab:blue",
+               FRAME_POLICY: "tab:green"}
     try:
         import matplotlib
 
@@ -155,7 +171,8 @@ def _plot_cv2(pts: list[dict[str, Any]], panels: list[str], auto: list[dict[str,
     import cv2
 
     w, h, m = 640, 480, 70
-    colours = {"entropy": (14, 127, 255), "expected_cost": (180, 119, 31)}  # BGR
+    colours = {"entropy": (14, 127, 255), "expected_cost": (180, 119, 31),
+               FRAME_POLICY: (44, 160, 44)}  # BGR
     ys = [100 * p["direct_appearance"] for p in pts]
     y_lo, y_hi = np.floor(min(ys) - 0.5), min(100.0, np.ceil(max(ys) + 0.2)) + 0.2
     x_hi = max(10.0, max(p["requests"] for p in pts) * 1.1)
@@ -204,6 +221,9 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--images", type=int, default=None,
                     help="use the first N evaluation photographs (default: all 4)")
+    ap.add_argument("--calibration", action="store_true",
+                    help="run on the calibration photographs instead (to choose a knob "
+                         "there before reporting it on the evaluation ones)")
     ap.add_argument("--seeds", type=int, default=None,
                     help="seeds 0..K-1 per photograph (default 1; 3 with --full)")
     ap.add_argument("--full", action="store_true",
@@ -215,7 +235,12 @@ def main() -> None:
     ap.add_argument("--costs", default=None,
                     help="ask_cost values in pieces, comma-separated "
                     f"(default {','.join(map(str, QUICK_COSTS))}; full: "
-                    f"{','.join(map(str, FULL_COSTS))})")
+                    f"{','.join(map(str, FULL_COSTS))}; 'none': no such series)")
+    ap.add_argument("--frame-costs", default=None,
+                    help="ask_cost values of the expected_cost+frame series "
+                    "(default: as --costs; 'none': no such series)")
+    ap.add_argument("--frame-defer", type=int, default=FRAME_DEFER[0],
+                    help=f"frame_defer of that series (default {FRAME_DEFER[0]})")
     ap.add_argument("--mode", action="append", default=None,
                     help="autonomous, sc, jisa; repeatable (default all three)")
     ap.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
@@ -224,19 +249,27 @@ def main() -> None:
     args = ap.parse_args()
     from agents.puzzle.confidence import CALIBRATION_IMAGES, EVALUATION_IMAGES
 
-    images = list(EVALUATION_IMAGES[: args.images])
-    assert not set(images) & set(CALIBRATION_IMAGES)
+    if args.calibration:
+        images = list(CALIBRATION_IMAGES[: args.images])
+    else:
+        images = list(EVALUATION_IMAGES[: args.images])
+        assert not set(images) & set(CALIBRATION_IMAGES)
     seeds = args.seeds or (3 if args.full else 1)
     parse = lambda s: tuple(float(v) for v in s.split(",") if v)  # noqa: E731
     thresholds = parse(args.thresholds) if args.thresholds else (
         FULL_THRESHOLDS if args.full else QUICK_THRESHOLDS)
-    costs = parse(args.costs) if args.costs else (FULL_COSTS if args.full else QUICK_COSTS)
+    costs = () if args.costs == "none" else (
+        parse(args.costs) if args.costs else (FULL_COSTS if args.full else QUICK_COSTS))
+    frame_costs = () if args.frame_costs == "none" else (
+        parse(args.frame_costs) if args.frame_costs else costs)
+    FRAME_DEFER[0] = args.frame_defer
     modes = args.mode or ["autonomous", "sc", "jisa"]
-    todo = jobs(images, seeds, modes, thresholds, costs)
+    todo = jobs(images, seeds, modes, thresholds, costs, frame_costs)
     print(f"{len(todo)} puzzles on {', '.join(images)}, seeds 0-{seeds - 1}", file=sys.stderr)
     start = time.perf_counter()
     runs: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=max(1, args.processes)) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, args.processes), initializer=_set_defer,
+                             initargs=(args.frame_defer,)) as pool:
         for k, rec in enumerate(pool.map(run_one, todo), 1):
             runs.append(rec)
             print(f"[{k}/{len(todo)} {time.perf_counter() - start:6.1f} s] {rec['image']} "
@@ -248,6 +281,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({
         "argv": sys.argv[1:], "images": images, "seeds": seeds,
+        "frame_defer": args.frame_defer,
         "calibration_images": list(CALIBRATION_IMAGES), "points": pts, "runs": runs},
         indent=1))
     plot(pts, args.png)

@@ -22,6 +22,17 @@ merge is wrong from the compatibilities and the reconstruction state and asks if
 `sc_metric` "p_error", `sc_value` p_err and `sc_threshold` the break-even probability
 `ask_cost / damage`.
 
+Declines that help (off unless configured; any policy): `frame_defer: K` - once the
+TBR has dropped the frame (relax_frame), a merge that moves at most K pieces and grows
+the other cluster's bounding box past the frame is set aside, neither asked nor
+committed (after a deletion such merges are queued again; left over, filling places
+their pieces). These are the long chains of declines of one look-alike piece outside
+the image. `defer_after: K` - a single piece declined K times next to a larger cluster
+is deferred: its merges are rejected (`defer_to: fill`, filling places it) or put
+aside until no other merge is left (`defer_to: end`). `single_damage`: the damage
+(expected_cost) of a wrong merge of one piece, instead of 1. See
+docs/results/puzzle-confidence.md for what each did.
+
 SA interventions (`jisa` mode's supervisor sends them, any mode accepts them): deleting
 pieces of a cluster turns them into singleton forests that reconnect through their
 edges. A deletion that arrives while a merge or the trim frame awaits its answer is
@@ -128,6 +139,18 @@ class PuzzleAgentState:
     defer_after: int = 0
     #: the deferred pieces (while they are alone)
     deferred_pieces: set[int] = field(default_factory=set)
+    #: where deferred pieces go: "fill" (their merges are rejected; filling places them)
+    #: or "end" (their merges are put aside and proposed again when no other is left)
+    defer_to: str = "fill"
+    #: edges put aside while their piece was deferred (defer_to "end")
+    set_aside: list[int] = field(default_factory=list)
+    #: deferral is over: the merges put aside were queued again
+    endgame: bool = False
+    #: once the TBR has dropped the frame, a cluster of at most this many pieces whose
+    #: merge would grow the other beyond the frame is set aside, not asked (0: off)
+    frame_defer: int = 0
+    #: edges set aside by frame_defer (queued again after a deletion)
+    outside: list[int] = field(default_factory=list)
     #: expected_cost: damage of a wrong merge of a single piece (None: 1, the smaller
     #: cluster's size; a wrong piece also takes the cell of the right one)
     single_damage: float | None = None
@@ -151,6 +174,8 @@ class PuzzleAgent:
         ask_cost = float(config.get("ask_cost", confidence.DEFAULT_ASK_COST))
         if not ask_cost >= 0.0:
             raise ValueError(f"ask_cost must be a number of pieces >= 0, not {ask_cost!r}")
+        if config.get("defer_to", "fill") not in ("fill", "end"):
+            raise ValueError(f"defer_to must be fill or end, not {config['defer_to']!r}")
         return PuzzleAgentState(
             agent_id=agent_id, mode=mode,
             threshold=float(config.get("sc_threshold", DEFAULT_THRESHOLD)),
@@ -162,6 +187,8 @@ class PuzzleAgent:
             sc_policy=policy, ask_cost=ask_cost,
             decline_budget=int(config.get("decline_budget", 0)),
             defer_after=int(config.get("defer_after", 0)),
+            defer_to=str(config.get("defer_to", "fill")),
+            frame_defer=int(config.get("frame_defer", 0)),
             single_damage=None if config.get("single_damage") is None
             else float(config["single_damage"]),
         )
@@ -235,6 +262,16 @@ class PuzzleAgent:
         out: list[Event] = []
         while True:
             proposal = tbr.propose()
+            if proposal is None and state.set_aside:
+                # Everything else is assembled: the deferred pieces' merges come back,
+                # now that most wrong places for them are taken.
+                tbr.requeue(state.set_aside)
+                state.set_aside, state.endgame = [], True
+                # Inside the frame only: the holes, not the outside of the assembly (the
+                # TBR drops the frame again if it blocks every merge).
+                tbr.frame_active = tbr.frame is not None
+                state.deferred_pieces.clear()
+                proposal = tbr.propose()
             if proposal is None:
                 break
             if state.learn_after and state.declined and self._was_declined(state, proposal):
@@ -243,10 +280,19 @@ class PuzzleAgent:
                 tbr.reject(proposal)
                 state.counts["learned_declines"] += 1
                 continue
+            if state.frame_defer and self._outgrows_frame(state, proposal):
+                # Past the frame: a wrong place by construction (or an overhang trimming
+                # would cut); the piece's hole inside the frame is still to come.
+                state.outside.append(tbr.set_aside(proposal))
+                state.counts["outside_frame"] += 1
+                continue
             if state.deferred_pieces and self._deferred(state, proposal):
                 # A piece the supervisor declined next to a cluster: its other places are
                 # most often look-alike places too; filling will put it in a hole.
-                tbr.reject(proposal)
+                if state.defer_to == "end":
+                    state.set_aside.append(tbr.set_aside(proposal))
+                else:
+                    tbr.reject(proposal)
                 state.counts["deferred_skips"] += 1
                 continue
             # The supervisor's attention is finite: past `max_requests` merge requests
@@ -305,6 +351,24 @@ class PuzzleAgent:
         if tbr.cluster_size(kept) == 1:
             return None
         return PuzzleAgent._single_piece(tbr, p)
+
+    @staticmethod
+    def _outgrows_frame(state: PuzzleAgentState, p: MergeProposal) -> bool:
+        """The frame is dropped and the proposal moves a cluster of at most
+        ``frame_defer`` pieces so that the other's bounding box grows past the frame."""
+        tbr, task = state.tbr, state.task
+        assert tbr is not None and task is not None
+        if tbr.frame is None or tbr.frame_active or \
+                tbr.cluster_size(p.moved) > state.frame_defer:
+            return False
+        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
+        before = tbr.layout(kept)[:, 1:3].max(axis=0)
+        after = tbr.proposal_layout(p)[:, 1:3].max(axis=0)
+        if bool(np.all(after == before)):
+            return False  # into the other's bounding box: a hole, not an overhang
+        h, w = int(after[0]) + 1, int(after[1]) + 1
+        r, c = task.rows, task.cols
+        return not ((h <= r and w <= c) or (h <= c and w <= r))
 
     @staticmethod
     def _deferred(state: PuzzleAgentState, p: MergeProposal) -> bool:
@@ -377,7 +441,7 @@ class PuzzleAgent:
             if state.decline_budget and \
                     (single := self._single_piece(state.tbr, state.proposal)) is not None:
                 state.piece_declines[single] += 1
-            if state.defer_after and \
+            if state.defer_after and not state.endgame and \
                     (lone := self._lone_piece(state.tbr, state.proposal)) is not None:
                 if not state.decline_budget:
                     state.piece_declines[lone] += 1
@@ -466,6 +530,10 @@ class PuzzleAgent:
         if outside or not body.pieces:
             return [_error(env, f"pieces {outside or '[]'} are not in cluster {body.cluster}")]
         tbr.delete_pieces(sorted(set(body.pieces)))
+        if state.outside:
+            # The assembly changed shape: what outgrew the frame may fit now.
+            tbr.requeue(state.outside)
+            state.outside = []
         self._forget(state, set(body.pieces))
         state.counts["deleted_pieces"] += len(set(body.pieces))
         state.counts["deletions"] += 1

@@ -503,6 +503,18 @@ class TreeReconstruction:
         self._pending = None
         self._status[proposal.edge.id] = EdgeStatus.DELETED
 
+    def set_aside(self, proposal: MergeProposal) -> int:
+        """Put the proposed merge's edge aside (neither used nor deleted) until
+        :meth:`requeue` queues it again; returns the edge id."""
+        self._check(proposal)
+        self._pending = None
+        self._status[proposal.edge.id] = EdgeStatus.UNUSED
+        return proposal.edge.id
+
+    def requeue(self, edge_ids: list[int]) -> None:
+        """Queue edges put aside again (those still unused; see :meth:`set_aside`)."""
+        self._requeue([e for e in edge_ids if self._status[e] == EdgeStatus.UNUSED])
+
     def undo(self) -> bool:
         """Split the last committed merge again and delete its edge. False if nothing to undo.
 
