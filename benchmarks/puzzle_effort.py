@@ -13,7 +13,7 @@ puzzle, and the supervisor's busy time per puzzle. Rules and knobs:
   p_err * damage > ask_cost;
 * expected_cost+frame: the same with `frame_defer` (--frame-defer, default 20): once
   the TBR has dropped the frame, a merge that would grow a cluster past the frame is
-  set aside instead of asked (agents/puzzle/jisa_agent.py).
+  set aside instead of asked (agents/puzzle/asking.py).
 
 Writes a JSON file of every run and of the points, and a PNG of look-alike direct
 accuracy against requests per puzzle (both rules on one plot; sc and jisa panels).

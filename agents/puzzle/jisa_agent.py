@@ -13,25 +13,23 @@ default decision. The agent learns from declines: a single piece (or a pixel-ide
 one) declined `learn_after` times in the same place next to the same piece is not
 proposed there again.
 
-Two asking rules (config `sc_policy`): `entropy`, the paper's (above; the default, so a
-config without the key behaves as before), and `expected_cost`
-(agents/puzzle/confidence.py): the agent predicts the probability `p_err` that the
-merge is wrong from the compatibilities and the reconstruction state and asks iff
-`p_err * damage > ask_cost`, damage being the pieces of the smaller cluster and
-`ask_cost` the price of a request in misplaced pieces. Its requests carry
-`sc_metric` "p_error", `sc_value` p_err and `sc_threshold` the break-even probability
-`ask_cost / damage`.
+The asking rule (when to ask) is agents/puzzle/asking.py. Two of them (config
+`sc_policy`): `entropy`, the paper's (above; the default, so a config without the key
+behaves as before), and `expected_cost` (agents/puzzle/confidence.py): the agent
+predicts the probability `p_err` that the merge is wrong from the compatibilities and
+the reconstruction state and asks iff `p_err * damage > ask_cost`, damage being the
+pieces of the smaller cluster and `ask_cost` the price of a request in misplaced
+pieces. Its requests carry `sc_metric` "p_error", `sc_value` p_err and `sc_threshold`
+the break-even probability `ask_cost / damage`.
 
 Declines that help (off unless configured; any policy): `frame_defer: K` - once the
 TBR has dropped the frame (relax_frame), a merge that moves at most K pieces and grows
 the other cluster's bounding box past the frame is set aside, neither asked nor
 committed (after a deletion such merges are queued again; left over, filling places
 their pieces). These are the long chains of declines of one look-alike piece outside
-the image. `defer_after: K` - a single piece declined K times next to a larger cluster
-is deferred: its merges are rejected (`defer_to: fill`, filling places it) or put
-aside until no other merge is left (`defer_to: end`). `single_damage`: the damage
-(expected_cost) of a wrong merge of one piece, instead of 1. See
-docs/results/puzzle-confidence.md for what each did.
+the image. See docs/results/puzzle-confidence.md for what it did; the variants measured
+there and not kept (`decline_budget`, `defer_after`, `defer_to`, `single_damage`) are in
+commit 299a20c, and a config naming one of them is refused.
 
 SA interventions (`jisa` mode's supervisor sends them, any mode accepts them): deleting
 pieces of a cluster turns them into singleton forests that reconnect through their
@@ -69,7 +67,9 @@ from bus_schema.events import (
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 
-from . import confidence
+from . import asking
+from .asking import DEFAULT_THRESHOLD as DEFAULT_THRESHOLD  # re-exported (benchmarks)
+from .asking import AskingRule
 from .compatibility import Compatibility
 from .entropy import edge_entropy, piece_entropies
 from .pieces import piece_looks
@@ -79,34 +79,28 @@ from .tbr import MergeProposal, TreeReconstruction, turn_coords
 from .trimming import TrimFrame
 
 Mode = Literal["autonomous", "sc", "jisa"]
-ScPolicy = Literal["entropy", "expected_cost"]
 #: (dy, dx, look): a single piece at offset (dy, dx) in the anchor piece's frame, showing
 #: the pixels with look id `look` (see pieces.piece_looks).
 SeamKey = tuple[int, int, int]
-#: Default SC threshold (bits of GLCM entropy, 16 levels); see docs/puzzle-jisa.md for
-#: the calibration that chose it.
-DEFAULT_THRESHOLD = 2.25
-#: Normalised MGC below which a merge counts as sure whatever its entropy; see the
-#: calibration in docs/puzzle-jisa.md.
-DEFAULT_SURE_SCORE = 0.1
 #: Declines of one arrangement after which the agent stops proposing it (learning from
 #: interaction; 2 so that one mistaken decline does not bar a right placement for good).
 LEARN_AFTER = 2
 MAX_IMAGE_BYTES = 512 * 1024
+#: Config keys of variants measured and not kept (docs/results/puzzle-confidence.md);
+#: a config naming one is refused rather than silently run without it.
+REMOVED_KEYS = ("decline_budget", "defer_after", "defer_to", "single_damage")
 
 
 @dataclass
 class PuzzleAgentState:
     agent_id: str
     mode: Mode
-    threshold: float
+    #: when to ask: policy, threshold, sure_score, ask_cost, frame_defer (asking.py)
+    rule: AskingRule
     merge_timeout_ns: int
     trim_timeout_ns: int
     max_requests: int
     options: SolverOptions
-    #: A merge whose normalised MGC is below this (the best match this many times better
-    #: than the second best) is sure enough to need no request whatever its entropy.
-    sure_score: float = 0.0
     phase: str = "waiting"
     task: PuzzleTask | None = None
     pieces: np.ndarray[Any, Any] | None = None
@@ -126,34 +120,8 @@ class PuzzleAgentState:
     requests: int = 0
     merges: int = 0
     counts: Counter[str] = field(default_factory=Counter)
-    #: asking rule: "entropy" (the paper's) or "expected_cost" (confidence.py)
-    sc_policy: ScPolicy = "entropy"
-    #: expected_cost: the price of a request, in misplaced pieces
-    ask_cost: float = confidence.DEFAULT_ASK_COST
-    #: expected_cost: a single piece declined this often is not asked about again (0: off)
-    decline_budget: int = 0
-    #: declines received per single piece (with a decline budget or deferral)
-    piece_declines: Counter[int] = field(default_factory=Counter)
-    #: a single piece declined this often next to a larger cluster is deferred: no merge
-    #: of it alone is proposed again, and filling places it at the end (0: off)
-    defer_after: int = 0
-    #: the deferred pieces (while they are alone)
-    deferred_pieces: set[int] = field(default_factory=set)
-    #: where deferred pieces go: "fill" (their merges are rejected; filling places them)
-    #: or "end" (their merges are put aside and proposed again when no other is left)
-    defer_to: str = "fill"
-    #: edges put aside while their piece was deferred (defer_to "end")
-    set_aside: list[int] = field(default_factory=list)
-    #: deferral is over: the merges put aside were queued again
-    endgame: bool = False
-    #: once the TBR has dropped the frame, a cluster of at most this many pieces whose
-    #: merge would grow the other beyond the frame is set aside, not asked (0: off)
-    frame_defer: int = 0
     #: edges set aside by frame_defer (queued again after a deletion)
     outside: list[int] = field(default_factory=list)
-    #: expected_cost: damage of a wrong merge of a single piece (None: 1, the smaller
-    #: cluster's size; a wrong piece also takes the cell of the right one)
-    single_damage: float | None = None
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -165,32 +133,20 @@ class PuzzleAgent:
     wants_clock = False
 
     def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> PuzzleAgentState:
+        for key in REMOVED_KEYS:
+            if key in config:
+                raise ValueError(f"{key} was measured and not kept "
+                                 "(docs/results/puzzle-confidence.md); commit 299a20c has it")
         mode = config.get("mode", "jisa")
         if mode not in ("autonomous", "sc", "jisa"):
             raise ValueError(f"mode must be autonomous, sc or jisa, not {mode!r}")
-        policy = config.get("sc_policy", "entropy")
-        if policy not in ("entropy", "expected_cost"):
-            raise ValueError(f"sc_policy must be entropy or expected_cost, not {policy!r}")
-        ask_cost = float(config.get("ask_cost", confidence.DEFAULT_ASK_COST))
-        if not ask_cost >= 0.0:
-            raise ValueError(f"ask_cost must be a number of pieces >= 0, not {ask_cost!r}")
-        if config.get("defer_to", "fill") not in ("fill", "end"):
-            raise ValueError(f"defer_to must be fill or end, not {config['defer_to']!r}")
+        rule = AskingRule.from_config(config)
         return PuzzleAgentState(
-            agent_id=agent_id, mode=mode,
-            threshold=float(config.get("sc_threshold", DEFAULT_THRESHOLD)),
+            agent_id=agent_id, mode=mode, rule=rule,
             merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
             trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
             max_requests=int(config.get("max_requests", 500)),
             options=SolverOptions(), learn_after=int(config.get("learn_after", LEARN_AFTER)),
-            sure_score=float(config.get("sure_score", DEFAULT_SURE_SCORE)),
-            sc_policy=policy, ask_cost=ask_cost,
-            decline_budget=int(config.get("decline_budget", 0)),
-            defer_after=int(config.get("defer_after", 0)),
-            defer_to=str(config.get("defer_to", "fill")),
-            frame_defer=int(config.get("frame_defer", 0)),
-            single_damage=None if config.get("single_damage") is None
-            else float(config["single_damage"]),
         )
 
     def subscriptions(
@@ -257,50 +213,30 @@ class PuzzleAgent:
 
     def _advance(self, state: PuzzleAgentState) -> list[Event]:
         """Run the TBR until a merge needs the supervisor or no merge is left."""
-        tbr, ent = state.tbr, state.entropies
-        assert tbr is not None and ent is not None
+        tbr, ent, compat, task = state.tbr, state.entropies, state.compat, state.task
+        assert tbr is not None and ent is not None and compat is not None and task is not None
+        rule = state.rule
         out: list[Event] = []
-        while True:
-            proposal = tbr.propose()
-            if proposal is None and state.set_aside:
-                # Everything else is assembled: the deferred pieces' merges come back,
-                # now that most wrong places for them are taken.
-                tbr.requeue(state.set_aside)
-                state.set_aside, state.endgame = [], True
-                # Inside the frame only: the holes, not the outside of the assembly (the
-                # TBR drops the frame again if it blocks every merge).
-                tbr.frame_active = tbr.frame is not None
-                state.deferred_pieces.clear()
-                proposal = tbr.propose()
-            if proposal is None:
-                break
+        while (proposal := tbr.propose()) is not None:
             if state.learn_after and state.declined and self._was_declined(state, proposal):
                 # The supervisor declined this very picture (this piece, or a look-alike,
                 # in the same place next to the same piece) `learn_after` times already.
                 tbr.reject(proposal)
                 state.counts["learned_declines"] += 1
                 continue
-            if state.frame_defer and self._outgrows_frame(state, proposal):
+            if rule.frame_defer and asking.outgrows_frame(tbr, proposal, task.rows,
+                                                          task.cols, rule.frame_defer):
                 # Past the frame: a wrong place by construction (or an overhang trimming
                 # would cut); the piece's hole inside the frame is still to come.
                 state.outside.append(tbr.set_aside(proposal))
                 state.counts["outside_frame"] += 1
-                continue
-            if state.deferred_pieces and self._deferred(state, proposal):
-                # A piece the supervisor declined next to a cluster: its other places are
-                # most often look-alike places too; filling will put it in a hole.
-                if state.defer_to == "end":
-                    state.set_aside.append(tbr.set_aside(proposal))
-                else:
-                    tbr.reject(proposal)
-                state.counts["deferred_skips"] += 1
                 continue
             # The supervisor's attention is finite: past `max_requests` merge requests
             # the agent goes on alone (documented; a puzzle with no usable
             # compatibility would otherwise ask about every candidate edge).
             if state.mode != "autonomous" and \
                     state.counts["merge_requests"] < state.max_requests:
-                sc = self._self_confidence(state, proposal)
+                sc = asking.self_confidence(rule, tbr, compat, ent, proposal)
                 if sc is not None:
                     state.proposal = proposal
                     state.phase = "awaiting_merge"
@@ -310,74 +246,6 @@ class PuzzleAgent:
             tbr.commit(proposal)
             state.merges += 1
         return out + self._trim(state)
-
-    @staticmethod
-    def _self_confidence(state: PuzzleAgentState, p: MergeProposal
-                         ) -> tuple[str, float, float] | None:
-        """(sc_metric, sc_value, sc_threshold) when the proposal needs the supervisor
-        under the agent's asking rule, else None (commit it alone)."""
-        tbr, ent, compat = state.tbr, state.entropies, state.compat
-        assert tbr is not None and ent is not None and compat is not None
-        e = p.edge
-        if state.sc_policy == "entropy":
-            sc = min(edge_entropy(ent, e.piece_a, e.side_a),
-                     edge_entropy(ent, e.piece_b, e.side_b))
-            if sc < state.threshold and e.score >= state.sure_score:
-                return "glcm_entropy", sc, state.threshold
-            return None
-        p_err = confidence.MODEL.p_error(confidence.features(tbr, compat, ent, p))
-        dmg: float = confidence.damage(tbr, p)
-        single = PuzzleAgent._single_piece(tbr, p)
-        if state.single_damage is not None and single is not None:
-            dmg = state.single_damage
-        if state.decline_budget and single is not None and \
-                state.piece_declines[single] >= state.decline_budget:
-            return None
-        if confidence.should_ask(p_err, dmg, state.ask_cost):
-            return "p_error", p_err, round(confidence.break_even(state.ask_cost, dmg), 6)
-        return None
-
-    @staticmethod
-    def _single_piece(tbr: TreeReconstruction, p: MergeProposal) -> int | None:
-        """The piece of a one-piece cluster the proposal would move, if it moves one."""
-        if tbr.cluster_size(p.moved) != 1:
-            return None
-        return int(tbr.layout(p.moved)[0, 0])
-
-    @staticmethod
-    def _lone_piece(tbr: TreeReconstruction, p: MergeProposal) -> int | None:
-        """The single piece the proposal would join to a larger cluster, if it does."""
-        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
-        if tbr.cluster_size(kept) == 1:
-            return None
-        return PuzzleAgent._single_piece(tbr, p)
-
-    @staticmethod
-    def _outgrows_frame(state: PuzzleAgentState, p: MergeProposal) -> bool:
-        """The frame is dropped and the proposal moves a cluster of at most
-        ``frame_defer`` pieces so that the other's bounding box grows past the frame."""
-        tbr, task = state.tbr, state.task
-        assert tbr is not None and task is not None
-        if tbr.frame is None or tbr.frame_active or \
-                tbr.cluster_size(p.moved) > state.frame_defer:
-            return False
-        kept = p.cluster_b if p.moved == p.cluster_a else p.cluster_a
-        before = tbr.layout(kept)[:, 1:3].max(axis=0)
-        after = tbr.proposal_layout(p)[:, 1:3].max(axis=0)
-        if bool(np.all(after == before)):
-            return False  # into the other's bounding box: a hole, not an overhang
-        h, w = int(after[0]) + 1, int(after[1]) + 1
-        r, c = task.rows, task.cols
-        return not ((h <= r and w <= c) or (h <= c and w <= r))
-
-    @staticmethod
-    def _deferred(state: PuzzleAgentState, p: MergeProposal) -> bool:
-        """The proposal moves a deferred piece that is still alone (either side, as two
-        single pieces do not tell which one moves)."""
-        tbr = state.tbr
-        assert tbr is not None
-        return any(tbr.cluster_size(c) == 1 and int(tbr.layout(c)[0, 0]) in
-                   state.deferred_pieces for c in (p.cluster_a, p.cluster_b))
 
     def _request_id(self, state: PuzzleAgentState) -> str:
         state.requests += 1
@@ -438,15 +306,6 @@ class PuzzleAgent:
             state.tbr.commit(state.proposal)
             state.merges += 1
         else:
-            if state.decline_budget and \
-                    (single := self._single_piece(state.tbr, state.proposal)) is not None:
-                state.piece_declines[single] += 1
-            if state.defer_after and not state.endgame and \
-                    (lone := self._lone_piece(state.tbr, state.proposal)) is not None:
-                if not state.decline_budget:
-                    state.piece_declines[lone] += 1
-                if state.piece_declines[lone] >= state.defer_after:
-                    state.deferred_pieces.add(lone)
             if state.learn_after:
                 self._remember_decline(state, state.proposal)
             state.tbr.reject(state.proposal)
@@ -506,8 +365,6 @@ class PuzzleAgent:
         says anything."""
         for anchor in pieces:
             state.declined.pop(anchor, None)
-            state.piece_declines.pop(anchor, None)
-            state.deferred_pieces.discard(anchor)
 
     # ------------------------------------------------------------ SA: deletions
 

@@ -172,13 +172,3 @@ def test_bad_policy_config_is_refused() -> None:
         PuzzleAgent().init("puzzle1", {"sc_policy": "sometimes"}, 0)
     with pytest.raises(ValueError, match="ask_cost"):
         PuzzleAgent().init("puzzle1", {"sc_policy": "expected_cost", "ask_cost": -1}, 0)
-
-
-def test_a_decline_budget_stops_asking_about_a_piece_declined_often() -> None:
-    free = _requests(decide="decline", sc_policy="expected_cost", ask_cost=0.01)
-    capped = _requests(decide="decline", sc_policy="expected_cost", ask_cost=0.01,
-                       decline_budget=1)
-    assert len(capped) < len(free)
-    # Without declines the budget changes nothing.
-    assert _requests(sc_policy="expected_cost", ask_cost=0.01) == \
-        _requests(sc_policy="expected_cost", ask_cost=0.01, decline_budget=1)

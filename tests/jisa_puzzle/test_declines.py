@@ -1,6 +1,6 @@
 """Declines that tell the solver something: merges past the frame set aside
-(`frame_defer`), pieces deferred after declines (`defer_after`, `defer_to`), the damage
-of a wrong single piece (`single_damage`), and the TBR's set_aside / requeue."""
+(`frame_defer`) and the TBR's set_aside / requeue; the variants measured and not kept
+are refused."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agents.puzzle import asking
 from agents.puzzle.compatibility import Compatibility
-from agents.puzzle.jisa_agent import PuzzleAgent
+from agents.puzzle.jisa_agent import REMOVED_KEYS, PuzzleAgent
 from agents.puzzle.pieces import make_puzzle
 from agents.puzzle.tbr import EdgeStatus, TreeReconstruction
 from bus_schema.events import HelpRequest, HelpResponse
@@ -51,8 +52,6 @@ def test_outgrowing_the_frame_is_detected_only_once_the_frame_is_dropped() -> No
     tbr, real = _tiny()
     # The agent is told a 2x2 frame: the right 3x4 assembly outgrows it.
     task = PuzzleTask("puzzle1", "tiny", 2, 2, real.pieces)
-    st = PuzzleAgent().init("puzzle1", {"frame_defer": 2}, 0)
-    st.tbr, st.task = tbr, task
     tbr.frame_active = False  # as after relax_frame: clusters may outgrow the image
     seen = set()
     while (p := tbr.propose()) is not None:
@@ -62,10 +61,10 @@ def test_outgrowing_the_frame_is_detected_only_once_the_frame_is_dropped() -> No
         fits = (h <= task.rows and w <= task.cols) or (h <= task.cols and w <= task.rows)
         grows = (h, w) != tuple(before.tolist())
         expected = tbr.cluster_size(p.moved) <= 2 and grows and not fits
-        assert PuzzleAgent._outgrows_frame(st, p) == expected
+        assert asking.outgrows_frame(tbr, p, task.rows, task.cols, 2) == expected
         seen.add(expected)
         tbr.frame_active = True
-        assert not PuzzleAgent._outgrows_frame(st, p)  # within the frame: never
+        assert not asking.outgrows_frame(tbr, p, task.rows, task.cols, 2)  # never inside
         tbr.frame_active = False
         tbr.commit(p)
     assert seen == {True, False}, "the tiny puzzle should grow past its frame sometimes"
@@ -88,12 +87,6 @@ def _drive(mode: str = "sc", decide: str = "decline", **config: Any
     raise AssertionError("never solved")
 
 
-def _parts(r: HelpRequest) -> tuple[int, int]:
-    part = r.arrays["part"]
-    n_b = int(part.sum())
-    return min(n_b, len(part) - n_b), max(n_b, len(part) - n_b)
-
-
 def test_frame_defer_asks_no_overhang_of_a_small_cluster() -> None:
     # Declining everything makes the TBR drop the frame; the merges past it are set aside.
     f, deferring = _drive(sc_policy="expected_cost", ask_cost=0.01, frame_defer=1000)
@@ -112,44 +105,15 @@ def test_frame_defer_asks_no_overhang_of_a_small_cluster() -> None:
     assert g.state.counts["outside_frame"] == 0
 
 
-def test_a_deferred_piece_is_not_asked_about_alone_again() -> None:
-    cfg = dict(sc_policy="expected_cost", ask_cost=0.01)
-    _, free = _drive(**cfg)  # type: ignore[arg-type]
-    f, deferring = _drive(**cfg, defer_after=1)  # type: ignore[arg-type]
-    assert f.state.counts["deferred_skips"] > 0 and len(deferring) < len(free)
-    declined: set[int] = set()
-    for r, _ in deferring:
-        small, large = _parts(r)
-        if small != 1:
-            continue
-        part = r.arrays["part"]
-        lone_part = 1 if int(part.sum()) == 1 else 0
-        lone = int(r.arrays["layout"][list(part).index(lone_part), 0])
-        assert lone not in declined, f"piece {lone} was deferred and asked about again"
-        if large > 1:
-            declined.add(lone)
-    assert declined
-    # Deferral to the end: the same pieces wait, then come back.
-    g, _ = _drive(**cfg, defer_after=1, defer_to="end")  # type: ignore[arg-type]
-    assert g.state.endgame and g.state.counts["deferred_skips"] > 0
-
-
-def test_without_declines_deferral_changes_nothing() -> None:
-    cfg = dict(sc_policy="expected_cost", ask_cost=0.01)
-    plain = [(r.sc_value, r.payload["pieces"]) for r, _ in _drive(decide="approve", **cfg)[1]]
-    assert plain == [(r.sc_value, r.payload["pieces"]) for r, _ in
-                     _drive(decide="approve", defer_after=1, **cfg)[1]]  # type: ignore[arg-type]
-
-
-def test_single_damage_prices_a_wrong_single_piece() -> None:
-    cfg = dict(sc_policy="expected_cost", ask_cost=0.01, single_damage=2)
-    _, reqs = _drive(decide="approve", **cfg)  # type: ignore[arg-type]
-    singles = [r for r, _ in reqs if _parts(r)[0] == 1]
-    assert singles and all(r.sc_threshold == pytest.approx(0.005) for r in singles)
-    assert all(r.sc_threshold == pytest.approx(0.01 / _parts(r)[0])
-               for r, _ in reqs if _parts(r)[0] > 1)
-
-
-def test_bad_defer_config_is_refused() -> None:
-    with pytest.raises(ValueError, match="defer_to"):
-        PuzzleAgent().init("puzzle1", {"defer_to": "later"}, 0)
+def test_a_removed_variant_is_refused_not_ignored() -> None:
+    assert set(REMOVED_KEYS) == {"decline_budget", "defer_after", "defer_to", "single_damage"}
+    for key, value in (("decline_budget", 1), ("defer_after", 0), ("defer_to", "fill"),
+                       ("single_damage", None)):
+        with pytest.raises(ValueError) as err:
+            PuzzleAgent().init("puzzle1", {"sc_policy": "expected_cost", key: value}, 0)
+        assert str(err.value) == (f"{key} was measured and not kept "
+                                  "(docs/results/puzzle-confidence.md); commit 299a20c has it")
+    # The kept keys still go through.
+    st = PuzzleAgent().init("puzzle1", {"sc_policy": "expected_cost", "ask_cost": 0.7,
+                                        "frame_defer": 20, "learn_after": 2}, 0)
+    assert st.rule == asking.AskingRule("expected_cost", ask_cost=0.7, frame_defer=20)
