@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from agents.supervisor.console.protocol import Delete, ProtocolError, Respond, parse_message
+from agents.supervisor.console.protocol import (
+    Delete,
+    ProtocolError,
+    Respond,
+    SetAvailability,
+    UiAction,
+    parse_message,
+)
 from agents.supervisor.console.reducer import ConsoleState, ConsoleSupervisor
 from agents.supervisor.console.view import ImageCache, snapshot
 from bus_schema import Envelope, Event
@@ -18,6 +25,8 @@ from bus_schema.events import (
     HelpResponse,
     HelpTimeout,
     Intervention,
+    SessionStart,
+    SupervisorAvailability,
     offer_of,
 )
 from bus_schema.interventions import DeletePieces
@@ -42,7 +51,7 @@ class Feed:
         self.send(req, req.requester, at)
         self.send(offer_of(req))
 
-    def act(self, action: Respond | Delete) -> tuple[list[Event], str | None]:
+    def act(self, action: UiAction) -> tuple[list[Event], str | None]:
         self.state, out, why = self.r.act(self.state, action, self.t)
         return out, why
 
@@ -189,6 +198,10 @@ def test_snapshot_lists_requests_in_priority_order_with_countdowns() -> None:
     ('{"op": "delete", "target": "p", "cluster": 1, "pieces": []}', "non-empty list"),
     ('{"op": "delete", "target": "p", "cluster": "1", "pieces": [1]}', "'cluster' must be"),
     ("x" * 70_000, "bytes (at most"),
+    ('{"op": "availability"}', "needs exactly 'state'"),
+    ('{"op": "availability", "state": "gone"}', "'state' must be away or present"),
+    ('{"op": "availability", "state": true}', "'state' must be away or present"),
+    ('{"op": "availability", "state": "away", "reason": "lunch"}', "needs exactly 'state'"),
 ])
 def test_malformed_messages_are_refused_with_a_reason(text: str, why: str) -> None:
     with pytest.raises(ProtocolError, match=why.replace("(", r"\(").replace(".", r"\.")):
@@ -203,3 +216,100 @@ def test_well_formed_messages() -> None:
         Respond("r", "edit", {"y": -1, "x": 2, "turns": 3})
     assert parse_message('{"op": "delete", "target": "p", "cluster": 1, "pieces": [3, 2, 3]}'
                          ) == Delete("p", 1, (2, 3))
+    assert parse_message('{"op": "availability", "state": "away"}') == SetAvailability("away")
+    assert parse_message('{"op": "availability", "state": "present"}') == \
+        SetAvailability("present")
+
+
+def test_the_coordinators_estimate_of_this_person_is_kept_and_shown() -> None:
+    f = Feed()
+    snap = snapshot(f.state, 0, ImageCache())
+    assert snap["you"]["state"] == "present" and snap["you"]["said"] is None  # until told
+    f.send(SupervisorAvailability("supervisor", "away", "no answer to puzzle1-1 in 3 s"),
+           at=5_000_000_000)
+    p = f.state.presence["supervisor"]
+    assert (p.state, p.reason, p.since_ns) == ("away", "no answer to puzzle1-1 in 3 s",
+                                               5_000_000_000)
+    assert f.state.log[-1]["level"] == "away"
+    assert "think you are away (no answer to puzzle1-1 in 3 s): they go on alone" in \
+        f.state.log[-1]["text"]
+    snap = snapshot(f.state, 7_000_000_000, ImageCache())
+    assert snap["you"]["state"] == "away" and snap["you"]["for_s"] == 2.0
+    # only the coordinator's word is its estimate; another supervisor's is shown as theirs
+    f.send(SupervisorAvailability("supervisor", "present", "back"), source="supervisor2")
+    assert f.state.presence["supervisor"].state == "away"
+    f.send(SupervisorAvailability("supervisor2", "away", "stepped away"))
+    assert f.state.presence["supervisor2"].state == "away"
+    assert "supervisor2 is away" in f.state.log[-1]["text"]
+    f.send(SupervisorAvailability("supervisor", "present", "answered puzzle1-3"))
+    assert snapshot(f.state, f.t, ImageCache())["you"]["state"] == "present"
+
+
+def test_step_away_and_back_are_events_for_the_coordinator() -> None:
+    f = Feed()
+    out, why = f.act(SetAvailability("present"))
+    assert out == [] and why == "the agents already think you are present: nothing sent"
+    out, why = f.act(SetAvailability("away"))
+    assert why is None
+    assert out == [SupervisorAvailability("supervisor", "away", "stepped away")]
+    # said, not yet taken: the page shows it, and saying it again sends nothing
+    assert snapshot(f.state, f.t, ImageCache())["you"]["said"] == "away"
+    out, why = f.act(SetAvailability("away"))
+    assert out == [] and why == "you already said you are away: nothing sent"
+    f.send(SupervisorAvailability("supervisor", "away", "stepped away"))
+    assert f.state.presence["supervisor"].said is None
+    out, why = f.act(SetAvailability("away"))
+    assert out == [] and why == "the agents already think you are away: nothing sent"
+    out, why = f.act(SetAvailability("present"))
+    assert why is None and out == [SupervisorAvailability("supervisor", "present", "back")]
+    assert [e["text"] for e in f.state.log if e["level"] == "you"] == [
+        "availability: stepped away", "availability: back"]
+
+
+def test_what_the_persons_time_bought_each_agent() -> None:
+    f = Feed()
+    f.send(SessionStart("puzzle", 0, ("coordinator", "puzzle1", "puzzle2", "supervisor"),
+                        {"agent_kinds": {"puzzle1": "puzzle", "puzzle2": "puzzle",
+                                         "supervisor": "console"}}), "launcher")
+    f.send(_merge("puzzle1-1"), "puzzle1", at=1_000_000_000)
+    f.send(offer_of(_merge("puzzle1-1")), at=2_000_000_000)  # reaches the console at 2 s
+    f.t = 5_000_000_000
+    assert f.act(Respond("puzzle1-1", "approve"))[1] is None  # answered at 5 s
+    f.send(HelpResponse("puzzle1-1", "approve", "supervisor"), at=5_100_000_000)
+    # offered again (rerequest) keeps the first offer's time
+    f.send(_merge("puzzle1-2"), "puzzle1", at=6_000_000_000)
+    f.send(offer_of(_merge("puzzle1-2")), at=6_000_000_000)
+    f.send(HelpTimeout("puzzle1-2", "rerequest", "rerequest"), at=7_000_000_000)
+    f.send(offer_of(_merge("puzzle1-2")), at=7_000_000_000)
+    assert f.state.pending["puzzle1-2"].offered_ns == 6_000_000_000
+    f.t = 7_500_000_000
+    assert f.act(Respond("puzzle1-2", "decline"))[1] is None
+    f.send(HelpResponse("puzzle1-2", "decline", "supervisor"), at=7_600_000_000)
+    # another supervisor's answer is not this person's time; a time-out and a request
+    # closed unoffered (the supervisors away) went on without them
+    f.send(_merge("puzzle2-1", "puzzle2"), "puzzle2")
+    f.send(offer_of(_merge("puzzle2-1", "puzzle2")))
+    f.send(HelpResponse("puzzle2-1", "approve", "supervisor2"))
+    f.send(_merge("puzzle2-2", "puzzle2"), "puzzle2")
+    f.send(offer_of(_merge("puzzle2-2", "puzzle2")))
+    f.send(HelpTimeout("puzzle2-2", "timeout_default", "approve"))
+    f.send(_merge("puzzle2-3", "puzzle2"), "puzzle2")
+    f.send(HelpTimeout("puzzle2-3", "timeout_default", "approve"))
+    # a decision the coordinator rejected (timed out meanwhile) counts as not answered
+    f.send(_merge("puzzle1-3"), "puzzle1")
+    f.send(offer_of(_merge("puzzle1-3")))
+    assert f.act(Respond("puzzle1-3", "approve"))[1] is None
+    f.send(HelpTimeout("puzzle1-3", "timeout_default", "approve"))
+    s1, s2 = f.state.served["puzzle1"], f.state.served["puzzle2"]
+    assert (s1.answered, s1.spent_ns, s1.alone) == (2, 3_000_000_000 + 1_500_000_000, 1)
+    assert (s2.answered, s2.spent_ns, s2.alone) == (0, 0, 2)
+    assert not f.state.requesters and not f.state.sent_ns  # nothing open is left behind
+    snap = snapshot(f.state, f.t, ImageCache())
+    json.dumps(snap)
+    rows = {a["id"]: a for a in snap["agents"]}
+    assert (rows["puzzle1"]["answered"], rows["puzzle1"]["spent_s"],
+            rows["puzzle1"]["alone"]) == (2, 4.5, 1)
+    assert (rows["puzzle2"]["answered"], rows["puzzle2"]["alone"]) == (0, 2)
+    assert rows["supervisor"]["availability"]["state"] == "present"
+    assert (snap["you"]["answered"], snap["you"]["spent_s"], snap["you"]["alone"]) == \
+        (2, 4.5, 3)

@@ -16,6 +16,8 @@ Every message is one JSON object with an `op`:
 - `{"op": "correct_pose", "x": X, "y": Y, "theta": T}` (SLAM: correct the robot's pose
   unasked, `robot.correct_pose`)
 - `{"op": "finish"}` (SLAM: the person has done their part, `slam.finished`)
+- `{"op": "availability", "state": "away"|"present"}` (the person steps away or is back:
+  `supervisor.availability` from the console, which the coordinator takes as its word)
 
 Anything else raises `ProtocolError` with a reason the page shows as it is.
 """
@@ -85,7 +87,16 @@ class Finish:
     pass
 
 
-UiAction = Respond | Delete | MapEdit | Mapper | Walk | CorrectPoseAction | Finish
+@dataclass(frozen=True)
+class SetAvailability:
+    """The person steps away (`away`) or is back (`present`)."""
+
+    state: Literal["present", "away"]
+
+
+UiAction = Respond | Delete | MapEdit | Mapper | Walk | CorrectPoseAction | Finish | \
+    SetAvailability
+AVAILABILITY_STATES = ("away", "present")
 MAX_WAYPOINTS = 1000
 MAX_CELLS = 4096
 
@@ -200,5 +211,12 @@ def parse_message(text: str | bytes) -> UiAction:
         if set(msg) != {"op"}:
             raise ProtocolError("finish takes nothing but 'op'")
         return Finish()
+    if op == "availability":
+        if set(msg) != {"op", "state"}:
+            raise ProtocolError("availability needs exactly 'state' (away or present)")
+        state = msg.get("state")
+        if state not in AVAILABILITY_STATES:
+            raise ProtocolError(f"availability: 'state' must be away or present, not {state!r}")
+        return SetAvailability(cast(Literal["present", "away"], state))
     raise ProtocolError(f"unknown op {op!r} (known: respond, delete, map_edit, mapper, walk, "
-                        "correct_pose, finish)")
+                        "correct_pose, finish, availability)")

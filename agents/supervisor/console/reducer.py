@@ -4,7 +4,8 @@ supervisor, but the decisions come from a person.
 `step` consumes what the coordinator offers and tells (help requests, time-outs, routed
 responses and interventions, its errors), what the puzzle agents show (tasks,
 clusters), what the SLAM agents show (the global map's deltas, the robot's estimate,
-where the headset is) and who is alive (hellos, heartbeats, byes); `act` turns one
+where the headset is), who is alive (hellos, heartbeats, byes) and whether the
+coordinator thinks the supervisors are there (`supervisor.availability`); `act` turns one
 action of the person (`protocol.UiAction`) into at most one bus event, or into a
 reason why not. Both are pure: no clock, no I/O. The web server
 (`server.py`) calls `act` on the shell thread and publishes its outputs through the
@@ -37,6 +38,7 @@ from bus_schema.events import (
     Intervention,
     OriginalRequests,
     SessionStart,
+    SupervisorAvailability,
     routed_to_agents,
 )
 from bus_schema.interventions import (
@@ -57,6 +59,7 @@ from .protocol import (
     MapEdit,
     Mapper,
     Respond,
+    SetAvailability,
     UiAction,
     Walk,
 )
@@ -81,6 +84,8 @@ class Offered:
     arrived_ns: int  # when the request reached the coordinator (its priority order)
     deadline_ns: int
     """When the coordinator applies the no-response strategy (-1: never)."""
+    offered_ns: int = 0
+    """When the offer reached this console (its first offer, if offered again)."""
 
 
 @dataclass
@@ -143,6 +148,30 @@ class AgentView:
 
 
 @dataclass
+class Presence:
+    """Whether the coordinator thinks a supervisor is there (`supervisor.availability`;
+    present until it says otherwise)."""
+
+    state: str = "present"
+    reason: str = ""
+    since_ns: int = 0
+    said: str | None = None
+    """This console's own last word (step away, back) while the coordinator has not
+    published an estimate since."""
+
+
+@dataclass
+class Served:
+    """What this person's time bought one agent: its requests they answered, the
+    simulated time from each offer reaching the console to the answer, and its requests
+    closed without them (time-outs, defaults while away)."""
+
+    answered: int = 0
+    spent_ns: int = 0
+    alone: int = 0
+
+
+@dataclass
 class ConsoleState:
     agent_id: str
     arrived: dict[str, int] = field(default_factory=dict)
@@ -158,6 +187,14 @@ class ConsoleState:
     log: list[dict[str, Any]] = field(default_factory=list)
     slam: SlamView = field(default_factory=SlamView)
     agents: dict[str, AgentView] = field(default_factory=dict)
+    presence: dict[str, Presence] = field(default_factory=dict)
+    """The coordinator's estimate of each supervisor it spoke about (this one included)."""
+    served: dict[str, Served] = field(default_factory=dict)
+    """Per requesting agent (`Served`)."""
+    requesters: dict[str, str] = field(default_factory=dict)
+    """Open requests seen (own request or offer) -> their requester."""
+    sent_ns: dict[str, int] = field(default_factory=dict)
+    """When this console sent its answer to an open request."""
     interventions: int = 0
     revision: int = 0
 
@@ -208,11 +245,15 @@ class ConsoleSupervisor:
             key_expr(session, "*", AgentHeartbeat.STREAM),
             key_expr(session, "*", AgentBye.STREAM),
             key_expr(session, "launcher", SessionStart.STREAM),
+            key_expr(session, COORDINATOR, SupervisorAvailability.STREAM),
         )
 
     def digest(self, state: ConsoleState) -> str:
         text = repr((sorted(state.pending), sorted(state.closed.items()),
-                     sorted(state.answered.items()), state.interventions, len(state.log)))
+                     sorted(state.answered.items()), state.interventions, len(state.log),
+                     sorted((k, v.state, v.said) for k, v in state.presence.items()),
+                     sorted((k, v.answered, v.spent_ns, v.alone)
+                            for k, v in state.served.items())))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     # ------------------------------------------------------------ what the bus says
@@ -231,9 +272,12 @@ class ConsoleSupervisor:
                  f"{b.requester}), shown when the request itself arrives")
             return
         start = state.arrived.get(b.request_id, env.stamp_ns)
-        again = b.request_id in state.pending
+        before = state.pending.get(b.request_id)
+        again = before is not None
+        state.requesters[b.request_id] = original.requester
         state.pending[b.request_id] = Offered(
-            original, start, start + b.timeout_ns if b.timeout_ns > 0 else -1)
+            original, start, start + b.timeout_ns if b.timeout_ns > 0 else -1,
+            before.offered_ns if before is not None else now_ns)
         _log(state, now_ns, "request",
              f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
              f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
@@ -253,13 +297,22 @@ class ConsoleSupervisor:
                 state.arrived.setdefault(b.request_id, env.stamp_ns)
                 if b.request_id not in state.closed:
                     state.originals.keep(env)
+                    if env.source == b.requester:
+                        state.requesters.setdefault(b.request_id, b.requester)
                     early = state.early_offers.pop(b.request_id, None)
                     if early is not None:
                         self._offer(state, early, env.stamp_ns)
             elif b.request_id not in state.closed:
                 self._offer(state, env, env.stamp_ns)
         elif isinstance(b, HelpResponse) and env.source == COORDINATOR:
-            state.pending.pop(b.request_id, None)
+            offered = state.pending.pop(b.request_id, None)
+            sent_ns = state.sent_ns.pop(b.request_id, env.stamp_ns)
+            state.requesters.pop(b.request_id, None)
+            if b.responder == state.agent_id and offered is not None:
+                # this person's answer (another supervisor's is not their time)
+                served = state.served.setdefault(offered.request.requester, Served())
+                served.answered += 1
+                served.spent_ns += max(sent_ns - offered.offered_ns, 0)
             state.early_offers.pop(b.request_id, None)
             state.originals.forget(b.request_id)
             state.answered.pop(b.request_id, None)
@@ -271,13 +324,19 @@ class ConsoleSupervisor:
             if b.outcome == "rerequest" and offered is not None:
                 offered.deadline_ns = env.stamp_ns + offered.request.timeout_ns
             else:
+                requester = state.requesters.pop(b.request_id, None)
+                if requester is not None and b.request_id not in state.closed:
+                    state.served.setdefault(requester, Served()).alone += 1
                 state.pending.pop(b.request_id, None)
                 state.early_offers.pop(b.request_id, None)
                 state.originals.forget(b.request_id)
                 state.answered.pop(b.request_id, None)
+                state.sent_ns.pop(b.request_id, None)
                 state.closed[b.request_id] = f"timed out ({b.strategy}: {b.outcome})"
             _log(state, env.stamp_ns, "timeout",
                  f"{b.request_id}: no response, {b.strategy} -> {b.outcome}")
+        elif isinstance(b, SupervisorAvailability) and env.source == COORDINATOR:
+            self._presence(state, env.stamp_ns, b)
         elif isinstance(b, Intervention) and env.source == COORDINATOR:
             _log(state, env.stamp_ns, "intervention",
                  f"{b.intervention_id} routed to {b.target}: {type(b.body).TYPE}")
@@ -302,6 +361,19 @@ class ConsoleSupervisor:
                 _log(state, env.stamp_ns, "info",
                      f"{env.source} solved ({b.merges} merges, {b.requests} requests)")
         return state, ()
+
+    @staticmethod
+    def _presence(state: ConsoleState, stamp_ns: int, b: SupervisorAvailability) -> None:
+        p = state.presence.setdefault(b.supervisor, Presence())
+        p.state, p.reason, p.since_ns, p.said = b.state, b.reason, stamp_ns, None
+        if b.supervisor == state.agent_id:
+            _log(state, stamp_ns, "away" if b.state == "away" else "availability",
+                 f"the agents think you are away ({b.reason}): they go on alone"
+                 if b.state == "away" else
+                 f"the agents think you are present ({b.reason}): they ask you again")
+        else:
+            _log(state, stamp_ns, "availability",
+                 f"the agents think {b.supervisor} is {b.state} ({b.reason})")
 
     @staticmethod
     def _alive(state: ConsoleState, env: Envelope) -> None:
@@ -370,6 +442,7 @@ class ConsoleSupervisor:
             if why is not None:
                 return state, [], why
             state.answered[action.request_id] = action.decision
+            state.sent_ns[action.request_id] = now_ns
             state.revision += 1
             _log(state, now_ns, "you", f"{action.request_id}: {action.decision}"
                  f"{' ' + str(action.edit) if action.edit else ''}")
@@ -399,6 +472,8 @@ class ConsoleSupervisor:
             return state, [SlamWalk(np.asarray(state.slam.walk, dtype=np.float64))], None
         if isinstance(action, CorrectPoseAction):
             return self._correct(state, action, now_ns)
+        if isinstance(action, SetAvailability):
+            return self._availability(state, action, now_ns)
         if isinstance(action, Finish):
             sv = state.slam
             if sv.geometry is None and sv.pose is None:
@@ -474,6 +549,21 @@ class ConsoleSupervisor:
         _log(state, now_ns, "you", f"{iv.intervention_id}: {sv.robot} pose corrected unasked "
              f"to ({body.x:.2f}, {body.y:.2f}, {math.degrees(body.theta):.0f} deg)")
         return state, [iv], None
+
+    @staticmethod
+    def _availability(state: ConsoleState, a: SetAvailability, now_ns: int
+                      ) -> tuple[ConsoleState, list[Event], str | None]:
+        """Step away or be back: the console's own word, for the coordinator."""
+        p = state.presence.setdefault(state.agent_id, Presence())
+        if a.state == (p.said or p.state):
+            return state, [], ("you already said you are " if p.said else
+                               "the agents already think you are ") + \
+                f"{a.state}: nothing sent"
+        p.said = a.state
+        state.revision += 1
+        reason = "stepped away" if a.state == "away" else "back"
+        _log(state, now_ns, "you", f"availability: {reason}")
+        return state, [SupervisorAvailability(state.agent_id, a.state, reason)], None
 
     @staticmethod
     def _intervention(state: ConsoleState, target: str, body: Any) -> Intervention:

@@ -16,7 +16,7 @@ import numpy as np
 
 from agents.puzzle.render import render_layout
 
-from .reducer import ConsoleState, Offered, PuzzleView, SlamView
+from .reducer import ConsoleState, Offered, Presence, PuzzleView, Served, SlamView
 
 CACHE_SIZE = 64
 SILENT_NS = 3_000_000_000
@@ -126,15 +126,29 @@ def _slam(sv: SlamView) -> dict[str, Any] | None:
             "mapper_on": sv.mapper_on, "finished": sv.finished, "walk": sv.walk}
 
 
+def _presence(p: Presence, now_ns: int) -> dict[str, Any]:
+    return {"state": p.state, "reason": p.reason, "since_s": round(p.since_ns / 1e9, 1),
+            "for_s": round(max(now_ns - p.since_ns, 0) / 1e9, 1), "said": p.said}
+
+
+def _served(s: Served | None) -> dict[str, Any]:
+    """What this person's time bought an agent (`reducer.Served`)."""
+    s = s or Served()
+    return {"answered": s.answered, "spent_s": round(s.spent_ns / 1e9, 1),
+            "alone": s.alone}
+
+
 def _agents(state: ConsoleState, now_ns: int, wall_ns: int) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     state_now_s = now_ns / 1e9
     for agent, v in sorted(state.agents.items()):
         status = v.status
+        presence = state.presence.get(agent)
         if agent == state.agent_id:  # its own hello and heartbeats never come back to it
             out.append({"id": agent, "kind": "console", "status": "alive",
                         "detail": "this console", "last_s": round(state_now_s, 1),
-                        "silent_s": None})
+                        "silent_s": None, **_served(state.served.get(agent)),
+                        "availability": _presence(presence or Presence(), now_ns)})
             continue
         if status == "alive" and wall_ns and v.last_wall_ns and \
                 wall_ns - v.last_wall_ns > SILENT_NS:
@@ -142,8 +156,21 @@ def _agents(state: ConsoleState, now_ns: int, wall_ns: int) -> list[dict[str, An
         out.append({"id": agent, "kind": v.kind, "status": status, "detail": v.detail,
                     "last_s": round(v.last_stamp_ns / 1e9, 1),
                     "silent_s": round(max(wall_ns - v.last_wall_ns, 0) / 1e9, 1)
-                    if wall_ns and v.last_wall_ns else None})
+                    if wall_ns and v.last_wall_ns else None,
+                    **_served(state.served.get(agent)),
+                    "availability": None if presence is None else
+                    _presence(presence, now_ns)})
     return out
+
+
+def _you(state: ConsoleState, now_ns: int) -> dict[str, Any]:
+    """This person: the coordinator's estimate of them, and what their time bought in
+    all (`answered`, `spent_s`, `alone` summed over the agents)."""
+    served = state.served.values()
+    return {**_presence(state.presence.get(state.agent_id) or Presence(), now_ns),
+            "answered": sum(s.answered for s in served),
+            "spent_s": round(sum(s.spent_ns for s in served) / 1e9, 1),
+            "alone": sum(s.alone for s in served)}
 
 
 def snapshot(state: ConsoleState, now_ns: int, images: ImageCache, wall_ns: int = 0
@@ -158,5 +185,6 @@ def snapshot(state: ConsoleState, now_ns: int, images: ImageCache, wall_ns: int 
         "puzzles": [_puzzle(v, images) for _, v in sorted(state.puzzles.items())],
         "slam": _slam(state.slam),
         "agents": _agents(state, now_ns, wall_ns),
+        "you": _you(state, now_ns),
         "log": state.log[-200:],
     }

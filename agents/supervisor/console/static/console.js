@@ -532,15 +532,44 @@ window.jisaCellCenter = (target, index) => {
   return {x: r.left + cx * k, y: r.top + cy * k, piece: p.cells[index][0]};
 };
 
-// ------------------------------------------------------------------ agents, log
+// ------------------------------------------------------------------ you, agents, log
+// The coordinator's estimate of this person (`state.you`), and the toggle: what the
+// person says (step away, back) goes to the coordinator as `supervisor.availability`.
+function believed(you) { return you.said || you.state; }
+function renderPresence() {
+  const you = state.you, bar = document.getElementById("presence");
+  if (!you) return;
+  const away = you.state === "away";
+  bar.className = away ? "away" : "present";
+  bar.dataset.state = you.state;
+  document.getElementById("presence-text").textContent = (away
+    ? "The agents think you are away (" + you.reason + ") — they go on alone"
+    : "The agents think you are present" + (you.reason ? " (" + you.reason + ")" : "") + ": they ask you")
+    + (you.said && you.said !== you.state ? " · you said " + (you.said === "away" ? "you step away" : "you are back") + ", waiting for the coordinator" : "");
+  const toggle = document.getElementById("presence-toggle");
+  toggle.textContent = believed(you) === "away" ? "I'm back" : "Step away";
+  toggle.dataset.next = believed(you) === "away" ? "present" : "away";
+}
+document.getElementById("presence-toggle").onclick = () => {
+  if (!state || !state.you) { banner(false, "not connected to the session yet: nothing sent"); return; }
+  send({op: "availability", state: believed(state.you) === "away" ? "present" : "away"});
+};
 function renderAgents() {
-  const box = document.getElementById("agentlist");
+  const box = document.getElementById("agentlist"), you = state.you;
+  if (you) document.getElementById("yourtime").textContent = "· your time: " + you.answered + " answered in " + you.spent_s.toFixed(1) + " s" + (you.alone ? " · " + you.alone + " went on without you" : "");
   if (!state.agents.length) return;
+  const head = el("tr", {}, ...[["agent", ""], ["kind", ""], ["status", "alive, silent or gone; for a supervisor, whether the agents think it is present"],
+    ["by you", "its requests you answered"], ["your time", "simulated seconds from each offer reaching you to your answer, summed"],
+    ["alone", "its requests that went on without you (time-outs, defaults while you were away)"], ["", ""]].map(([t, title]) => el("th", {title}, t)));
   const rows = state.agents.map(a => el("tr", {"data-agent": a.id},
     el("td", {}, el("b", {}, a.id)), el("td", {class: "muted"}, a.kind),
-    el("td", {class: "st-" + a.status}, a.status + (a.status === "silent" ? " " + a.silent_s + " s" : "")),
+    el("td", {class: "status st-" + a.status}, a.status + (a.status === "silent" ? " " + a.silent_s + " s" : ""),
+      ...(a.availability ? [" · ", el("span", {class: "av-" + a.availability.state, title: a.availability.reason}, a.availability.state)] : [])),
+    el("td", {class: "num answered"}, a.answered ? String(a.answered) : "–"),
+    el("td", {class: "num spent"}, a.answered ? a.spent_s.toFixed(1) + " s" : "–"),
+    el("td", {class: "num alone"}, a.alone ? String(a.alone) : "–"),
     el("td", {class: "muted"}, a.detail)));
-  box.replaceChildren(el("table", {}, ...rows));
+  box.replaceChildren(el("table", {}, head, ...rows));
   box.className = "";
 }
 function renderLog() {
@@ -551,7 +580,7 @@ function render() {
   if (!state) return;
   document.getElementById("agent").textContent = "as " + state.agent;
   document.getElementById("now").textContent = state.now_s.toFixed(1);
-  renderRequests(); renderSlam(); renderPuzzles(); renderAgents(); renderLog();
+  renderPresence(); renderRequests(); renderSlam(); renderPuzzles(); renderAgents(); renderLog();
 }
 document.addEventListener("keydown", (ev) => {
   if (ev.target.tagName === "INPUT") return;
