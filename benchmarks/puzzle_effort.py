@@ -57,15 +57,19 @@ def run_one(job: tuple[str, int, str, str, float]) -> dict[str, Any]:
     """One puzzle: (image, seed, mode, policy, knob) -> the harness record."""
     from coordinator.session.harness import run_jisa_puzzle
 
-    name, seed, mode, policy, knob = job
+    name, seed, mode, series, knob = job
+    learn = series.endswith(LEARN)
+    policy = series.removesuffix(LEARN)
     agent: dict[str, Any] = {"sc_policy": "expected_cost" if policy == FRAME_POLICY
                              else policy}
     agent["sc_threshold" if policy == "entropy" else "ask_cost"] = knob
     if policy == FRAME_POLICY:
         agent["frame_defer"] = FRAME_DEFER[0]
+    if learn:
+        agent["learn_from_answers"] = True
     rec = run_jisa_puzzle(_image(name), 28, seed, mode, name, agent=agent)
     keep = ("direct", "direct_appearance", "perfect", "merges", "seconds", *KEYS)
-    return {"image": name, "seed": seed, "mode": mode, "policy": policy, "knob": knob,
+    return {"image": name, "seed": seed, "mode": mode, "policy": series, "knob": knob,
             **{k: rec[k] for k in keep}}
 
 
@@ -73,9 +77,13 @@ def _set_defer(frame_defer: int) -> None:
     FRAME_DEFER[0] = frame_defer
 
 
+LEARN = "+learn"
+
+
 def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
          thresholds: Sequence[float], costs: Sequence[float],
-         frame_costs: Sequence[float] = ()) -> list[tuple[str, int, str, str, float]]:
+         frame_costs: Sequence[float] = (), learn: bool = False
+         ) -> list[tuple[str, int, str, str, float]]:
     out: list[tuple[str, int, str, str, float]] = []
     for name in images:
         for seed in range(seeds):
@@ -85,6 +93,9 @@ def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
                 out += [(name, seed, mode, "entropy", t) for t in thresholds]
                 out += [(name, seed, mode, "expected_cost", c) for c in costs]
                 out += [(name, seed, mode, FRAME_POLICY, c) for c in frame_costs]
+                if learn:  # the same series, learning from the answers
+                    out += [(name, seed, mode, "entropy" + LEARN, t) for t in thresholds]
+                    out += [(name, seed, mode, FRAME_POLICY + LEARN, c) for c in frame_costs]
     return out
 
 
@@ -135,7 +146,8 @@ def plot(pts: list[dict[str, Any]], path: Path) -> None:
     panels = [m for m in ("sc", "jisa") if any(p["mode"] == m for p in pts)]
     auto = [p for p in pts if p["mode"] == "autonomous"]
     colours = {"entropy": "tab:orange", "expected_cost": "tab:blue",
-               FRAME_POLICY: "tab:green"}
+               FRAME_POLICY: "tab:green", "entropy" + LEARN: "tab:red",
+               FRAME_POLICY + LEARN: "tab:purple"}
     try:
         import matplotlib
 
@@ -172,7 +184,8 @@ def _plot_cv2(pts: list[dict[str, Any]], panels: list[str], auto: list[dict[str,
 
     w, h, m = 640, 480, 70
     colours = {"entropy": (14, 127, 255), "expected_cost": (180, 119, 31),
-               FRAME_POLICY: (44, 160, 44)}  # BGR
+               FRAME_POLICY: (44, 160, 44), "entropy" + LEARN: (40, 39, 214),
+               FRAME_POLICY + LEARN: (189, 103, 148)}  # BGR
     ys = [100 * p["direct_appearance"] for p in pts]
     y_lo, y_hi = np.floor(min(ys) - 0.5), min(100.0, np.ceil(max(ys) + 0.2)) + 0.2
     x_hi = max(10.0, max(p["requests"] for p in pts) * 1.1)
@@ -243,6 +256,9 @@ def main() -> None:
                     help=f"frame_defer of that series (default {FRAME_DEFER[0]})")
     ap.add_argument("--mode", action="append", default=None,
                     help="autonomous, sc, jisa; repeatable (default all three)")
+    ap.add_argument("--learn", action="store_true",
+                    help="also run the entropy and expected_cost+frame series learning from "
+                         "the answers (learn_from_answers), as series NAME+learn")
     ap.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/puzzle-effort.json"))
     ap.add_argument("--png", type=Path, default=Path("benchmarks/results/puzzle-effort.png"))
@@ -264,7 +280,7 @@ def main() -> None:
         parse(args.frame_costs) if args.frame_costs else costs)
     FRAME_DEFER[0] = args.frame_defer
     modes = args.mode or ["autonomous", "sc", "jisa"]
-    todo = jobs(images, seeds, modes, thresholds, costs, frame_costs)
+    todo = jobs(images, seeds, modes, thresholds, costs, frame_costs, args.learn)
     print(f"{len(todo)} puzzles on {', '.join(images)}, seeds 0-{seeds - 1}", file=sys.stderr)
     start = time.perf_counter()
     runs: list[dict[str, Any]] = []

@@ -84,6 +84,7 @@ def main() -> None:
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
                 "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
+                "supervisor_busy_s_per_mapping_min",
                 "interventions", "sim_seconds", "wall_seconds",
                 "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",
                 "online_success", "online_revisit_worst_trans_m")}), flush=True)

@@ -14,23 +14,12 @@ from bus_schema import Envelope
 from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.puzzle import PuzzleSolved, PuzzleTask, PuzzleTruth
 from recorder.availability import availability_summary
-from recorder.request_waits import wait_table
+from recorder.request_waits import union_ns, wait_table
 
 #: Interaction counts of every puzzle row, present when they are 0 too.
 COUNT_KEYS = ("requests", "merge_requests", "trim_requests", "approved", "declined",
               "timed_out", "trim_edits", "open", "rejected_answers", "deleted_pieces",
               "deletions", "interventions")
-
-
-def _union_ns(spans: Sequence[tuple[int, int]]) -> int:
-    """Length of the union of the time spans (overlaps counted once)."""
-    total, end = 0, None
-    for a, b in sorted(spans):
-        if end is None or a > end:
-            total, end = total + (b - a), b
-        elif b > end:
-            total, end = total + (b - end), b
-    return total
 
 
 def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
@@ -108,8 +97,8 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
             if rid in first_offer:
                 spans[agent].append((first_offer[rid], end_ns))
     rows = {a: {**{k: 0 for k in COUNT_KEYS}, **dict(per[a]),
-                "supervisor_busy_s": _union_ns(spans[a]) / 1e9} for a in agents}
-    return rows, _union_ns([s for a in agents for s in spans[a]]) / 1e9
+                "supervisor_busy_s": union_ns(spans[a]) / 1e9} for a in agents}
+    return rows, union_ns([s for a in agents for s in spans[a]]) / 1e9
 
 
 def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:

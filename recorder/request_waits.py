@@ -19,6 +19,41 @@ from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout
 COORDINATOR = "coordinator"
 
 
+def union_ns(spans: Sequence[tuple[int, int]]) -> int:
+    """Length of the union of the time spans (overlaps counted once)."""
+    total, end = 0, None
+    for a, b in sorted(spans):
+        if end is None or a > end:
+            total, end = total + (b - a), b
+        elif b > end:
+            total, end = total + (b - end), b
+    return total
+
+
+
+def supervisor_busy_s(events: Sequence[Envelope], requesters: Sequence[str]) -> float:
+    """Simulated seconds during which a request of one of `requesters` was before the
+    supervisor: from the coordinator's first offer to its close (or the end), the
+    union over the requests (overlaps counted once)."""
+    offered: dict[str, int] = {}
+    spans: list[tuple[int, int]] = []
+    mine: set[str] = set()
+    end_ns = max((e.stamp_ns for e in events), default=0)
+    for e in events:
+        b = e.body
+        if isinstance(b, HelpRequest):
+            if e.source in requesters:
+                mine.add(b.request_id)
+            elif e.source == COORDINATOR and b.request_id in mine:
+                offered.setdefault(b.request_id, e.stamp_ns)
+        elif e.source == COORDINATOR and isinstance(b, HelpResponse | HelpTimeout) and \
+                b.request_id in offered and not (isinstance(b, HelpTimeout)
+                                                 and b.outcome == "rerequest"):
+            spans.append((offered.pop(b.request_id), e.stamp_ns))
+    spans += [(t0, end_ns) for t0 in offered.values()]
+    return union_ns(spans) / 1e9
+
+
 def request_waits(events: Sequence[Envelope]) -> dict[tuple[str, str], list[float]]:
     """(requester, task) -> the waits of its requests, in order of arrival."""
     start: dict[str, tuple[str, str, int]] = {}

@@ -18,7 +18,7 @@ from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 from coordinator.map_merger import ar_merge
 from recorder.availability import availability_summary
-from recorder.request_waits import wait_table
+from recorder.request_waits import supervisor_busy_s, wait_table
 
 
 def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
@@ -118,6 +118,11 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     robot_headset = None
     if robot_map is not None and headset_map is not None:
         robot_headset = ar_merge(robot_map, headset_map, unknown_grid(g))
+    # The supervisor's time for the SLAM agents, per minute of mapping (first to last
+    # scan the robot published a pose for).
+    busy = supervisor_busy_s(events, ("robot", "arhmd"))
+    stamps = [e.stamp_ns for e in events if isinstance(e.body, SlamPose) and e.source == "robot"]
+    mapped_s = (max(stamps) - min(stamps)) / 1e9 if stamps else 0.0
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
     return {
@@ -140,6 +145,9 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,
         "interventions": dict(interventions),
         "request_waits": wait_table(events, ("robot", "arhmd")),
+        "supervisor_busy_s": round(busy, 3),
+        "supervisor_busy_s_per_mapping_min": round(busy / (mapped_s / 60), 3)
+        if mapped_s > 0 else None,
         "supervisor_availability": availability_summary(events),
         "errors": errors,
         "scans": len(est),

@@ -11,6 +11,12 @@ MGC at least `sure_score`); `expected_cost` (agents/puzzle/confidence.py): ask i
 damage the pieces of the smaller cluster, `ask_cost` the price of a request in misplaced
 pieces.
 
+Learning from answers (`learn_from_answers`; agents/interaction/profile.py): with the
+profile of the supervisor's answers to merge requests, the entropy rule's threshold is
+scaled by `min(1, change_rate / PRIOR_RATE)` (a person who approves nearly everything
+is asked about less and less), and the expected-cost rule's `p_err` by the profile's
+calibration (the declines that came over the declines it predicted).
+
 `frame_defer: K` (any policy; 0: off): once the TBR has dropped the frame, a merge that
 moves at most K pieces and grows the other cluster's bounding box past the frame is set
 aside, neither asked nor committed (:func:`outgrows_frame`). See
@@ -24,6 +30,8 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+
+from agents.interaction.profile import PRIOR_RATE, AnswerProfile
 
 from . import confidence
 from .compatibility import Compatibility
@@ -70,19 +78,28 @@ class AskingRule:
                    ask_cost=ask_cost, frame_defer=int(config.get("frame_defer", 0)))
 
 
+MERGE_TASK = "merge_approval"
+
+
 def self_confidence(rule: AskingRule, tbr: TreeReconstruction, compat: Compatibility,
-                    entropies: np.ndarray[Any, Any], p: MergeProposal
+                    entropies: np.ndarray[Any, Any], p: MergeProposal,
+                    learned: AnswerProfile | None = None
                     ) -> tuple[str, float, float] | None:
     """(sc_metric, sc_value, sc_threshold) when the proposal needs the supervisor under
-    the rule, else None (commit it alone)."""
+    the rule, else None (commit it alone). `learned`: the supervisor's answer profile
+    when the agent learns from answers."""
     e = p.edge
     if rule.policy == "entropy":
         sc = min(edge_entropy(entropies, e.piece_a, e.side_a),
                  edge_entropy(entropies, e.piece_b, e.side_b))
-        if sc < rule.threshold and e.score >= rule.sure_score:
-            return "glcm_entropy", sc, rule.threshold
+        threshold = rule.threshold if learned is None else rule.threshold * min(
+            1.0, learned.change_rate(MERGE_TASK) / PRIOR_RATE)
+        if sc < threshold and e.score >= rule.sure_score:
+            return "glcm_entropy", sc, round(threshold, 6)
         return None
     p_err = confidence.MODEL.p_error(confidence.features(tbr, compat, entropies, p))
+    if learned is not None:
+        p_err = min(1.0, p_err * learned.calibration(MERGE_TASK))
     dmg = confidence.damage(tbr, p)
     if confidence.should_ask(p_err, dmg, rule.ask_cost):
         return "p_error", p_err, round(confidence.break_even(rule.ask_cost, dmg), 6)

@@ -54,6 +54,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from agents.interaction.profile import AnswerProfile, ProfileError
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     Error,
@@ -122,6 +123,11 @@ class PuzzleAgentState:
     counts: Counter[str] = field(default_factory=Counter)
     #: edges set aside by frame_defer (queued again after a deletion)
     outside: list[int] = field(default_factory=list)
+    #: learning from answers: the supervisor's answer profile, from the config's
+    #: `profile` and updated with every answer (None: the agent does not learn)
+    learned: AnswerProfile | None = None
+    #: the pending request's own probability that the answer changes its choice
+    asked_p: float | None = None
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -141,12 +147,20 @@ class PuzzleAgent:
         if mode not in ("autonomous", "sc", "jisa"):
             raise ValueError(f"mode must be autonomous, sc or jisa, not {mode!r}")
         rule = AskingRule.from_config(config)
+        learned = None
+        if config.get("learn_from_answers", False):
+            try:
+                learned = AnswerProfile.from_json(config["profile"]) if "profile" in config \
+                    else AnswerProfile()
+            except ProfileError as exc:
+                raise ValueError(f"profile: {exc}") from None
         return PuzzleAgentState(
             agent_id=agent_id, mode=mode, rule=rule,
             merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
             trim_timeout_ns=int(float(config.get("trim_timeout_s", 30.0)) * 1e9),
             max_requests=int(config.get("max_requests", 500)),
             options=SolverOptions(), learn_after=int(config.get("learn_after", LEARN_AFTER)),
+            learned=learned,
         )
 
     def subscriptions(
@@ -161,6 +175,8 @@ class PuzzleAgent:
         h = hashlib.sha256(f"{state.phase}:{state.pending}:{state.requests}".encode())
         if state.tbr is not None:
             h.update(state.tbr.digest().encode())
+        if state.learned is not None:
+            h.update(repr(state.learned.digest_part()).encode())
         return h.hexdigest()[:16]
 
     # ------------------------------------------------------------ dispatch
@@ -236,7 +252,7 @@ class PuzzleAgent:
             # compatibility would otherwise ask about every candidate edge).
             if state.mode != "autonomous" and \
                     state.counts["merge_requests"] < state.max_requests:
-                sc = asking.self_confidence(rule, tbr, compat, ent, proposal)
+                sc = asking.self_confidence(rule, tbr, compat, ent, proposal, state.learned)
                 if sc is not None:
                     state.proposal = proposal
                     state.phase = "awaiting_merge"
@@ -268,7 +284,8 @@ class PuzzleAgent:
         state.counts["merge_requests"] += 1
         return HelpRequest(
             request_id=state.pending, requester=state.agent_id, task="merge_approval",
-            sc_metric=metric, sc_value=round(value, 6), sc_threshold=threshold,
+            sc_metric=metric, sc_value=self._remember_p(state, metric, value),
+            sc_threshold=threshold,
             no_response_strategy="timeout_default", timeout_ns=state.merge_timeout_ns,
             blocking=True, default_decision="approve",
             payload={"cluster_a": p.cluster_a, "cluster_b": p.cluster_b,
@@ -278,6 +295,15 @@ class PuzzleAgent:
                                  round(edge_entropy(state.entropies, e.piece_b, e.side_b), 6)]},
             arrays={"layout": layout.astype(np.int32), "part": part, "image": image},
         )
+
+    @staticmethod
+    def _remember_p(state: PuzzleAgentState, metric: str, value: float) -> float:
+        """The request's SC value; a probability of error is kept to learn from the
+        answer (as the recorded request has it, so the profile folded from the
+        recording agrees)."""
+        v = round(value, 6)
+        state.asked_p = v if metric == "p_error" else None
+        return v
 
     # ------------------------------------------------------------ answers
 
@@ -293,6 +319,11 @@ class PuzzleAgent:
             state.counts["timeouts"] += 1
         else:
             state.counts[f"{body.decision}s"] += 1
+            if state.learned is not None:  # a time-out teaches nothing of the person
+                # Changed: what the agent would have done alone (approve) was not done.
+                state.learned.update(
+                    "merge_approval" if state.phase == "awaiting_merge" else "trim_approval",
+                    changed=decision in ("decline", "edit"), predicted=state.asked_p)
         if state.phase == "awaiting_merge":
             return self._merge_answer(state, env, decision)
         return self._trim_answer(state, env, body, decision)
@@ -412,6 +443,7 @@ class PuzzleAgent:
         state.pending = self._request_id(state)
         state.phase = "awaiting_trim"
         state.counts["trim_requests"] += 1
+        state.asked_p = None
         image = render_layout(state.pieces, main)
         while image.nbytes > MAX_IMAGE_BYTES:
             image = image[::2, ::2]

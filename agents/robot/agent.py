@@ -138,6 +138,9 @@ class RobotState:
     #: the world's id of every scan the filter has consumed, in order
     scan_ids: list[int] = field(default_factory=list)
     world: str = "world"
+    #: How long a pose request waits for an answer before the robot goes on with its
+    #: own estimate (0: it waits, as in the paper)
+    pose_timeout_ns: int = 0
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -194,7 +197,8 @@ class RobotAgent:
             teleop=bool(config.get("teleop", False)),
             world=str(config.get("world", "world")),
             speed=float(config.get("speed", 0.5)), turn_rate=float(config.get("turn_rate", 0.8)),
-            pose=start.copy())
+            pose=start.copy(),
+            pose_timeout_ns=int(float(config.get("pose_timeout_s", 0.0)) * 1e9))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -322,7 +326,11 @@ class RobotAgent:
         events.append(HelpRequest(
             request_id=state.pending, requester=state.agent_id, task="pose_estimation",
             sc_metric=metric, sc_value=round(float(value), 6), sc_threshold=threshold,
-            no_response_strategy="wait", timeout_ns=0, blocking=True,
+            # Without an answer: wait (the paper's), or after `pose_timeout_s` go on with the
+            # filter's own estimate (approve), at once when the supervisor is away.
+            no_response_strategy="timeout_default" if state.pose_timeout_ns > 0 else "wait",
+            timeout_ns=state.pose_timeout_ns, blocking=True,
+            default_decision="approve" if state.pose_timeout_ns > 0 else None,
             payload={"pose": [round(float(v), 6) for v in o.pose],
                      "mean": [round(float(v), 6) for v in o.mean],
                      "n_eff": round(float(o.n_eff), 6), "particles": n, "scan": scan,

@@ -89,6 +89,10 @@ def launch(
     agents: Annotated[int | None, typer.Option(
         help="Puzzle scenarios: the number of puzzle agents, dealt the images in turn "
         "(default one per image).")] = None,
+    profile: Annotated[Path | None, typer.Option(
+        help="A supervisor's answer profile (JSON): the puzzle agents start from what it "
+        "says of the supervisor's answers and learn on; written back, updated, at the end "
+        "(created if missing).")] = None,
     mode: Annotated[str | None, typer.Option(
         help="Puzzle scenarios: autonomous (no requests), sc (the supervisor answers "
         "requests) or jisa (requests and interventions); default the scenario's.")] = None,
@@ -155,6 +159,17 @@ def launch(
                         "give a shorter one with --session-id") from None
     out_dir = out or Path("runs") / sid
     output_dir(out_dir, "--out")
+    start = None
+    if profile is not None:
+        from agents.interaction.profile import ProfileError
+        from coordinator.session.profiles import start_profile, with_profile
+
+        try:
+            start = start_profile(profile)
+        except ProfileError as exc:
+            raise fail(f"--profile {exc}") from None
+        output_file(profile, "--profile")
+        sc = with_profile(sc, start)
     _sigterm_interrupts()
     live = None
     if rerun:
@@ -170,6 +185,16 @@ def launch(
     except LaunchError as exc:
         raise fail(str(exc)) from None
     s = result.summary
+    if profile is not None and start is not None and (out_dir / "session.mcap").exists():
+        from coordinator.session.profiles import write_learned
+
+        try:
+            learned = write_learned(out_dir / "session.mcap", start, profile)
+        except OSError as exc:
+            raise fail(f"--profile {profile}: cannot write it ({exc.strerror})", code=1) \
+                from None
+        s["profile"] = {"file": str(profile),
+                        "answers": {t: round(v.asked, 3) for t, v in learned.tasks.items()}}
     if rrd and (out_dir / "session.mcap").exists():
         from viewer.rrd import convert
 

@@ -57,6 +57,13 @@ def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
     return out
 
 
+#: How the puzzle agents of a new session ask (agents/puzzle/asking.py): by expected
+#: cost, with the ask_cost chosen on the calibration photographs, and the merges past
+#: a dropped frame set aside (docs/results/puzzle-confidence.md). An agent config that
+#: names its own `sc_policy` (e.g. the paper's "entropy") overrides it.
+ASKING = {"sc_policy": "expected_cost", "ask_cost": 0.7, "frame_defer": 20}
+
+
 def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
                     supervisor: dict[str, Any] | None = None,
                     agent: dict[str, Any] | None = None) -> Scenario:
@@ -64,7 +71,8 @@ def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
     agents = [AgentPlan("coordinator", "coordinator", {"supervisors": ["supervisor"],
                                                        "queue_policy": "cost",
                                                        "availability": True})]
-    agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode, **(agent or {})}) for s in specs]
+    agents += [AgentPlan(s.agent_id, "puzzle", {"mode": mode, **ASKING, **(agent or {})})
+               for s in specs]
     agents += [AgentPlan("supervisor", "sim-supervisor", sup)]
     return Scenario(
         name=f"puzzle-{mode}" if mode != "jisa" else "puzzle",

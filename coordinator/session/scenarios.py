@@ -11,6 +11,7 @@ from agents.puzzle.runs import MODES
 from bus_schema import Envelope
 from coordinator.session.plan import AgentPlan, Scenario
 from coordinator.session.puzzle_scenarios import (
+    ASKING,
     DEFAULT_PUZZLES,
     PUZZLE_SCENARIO_MODES,
     puzzle_events,
@@ -65,7 +66,7 @@ def full_scenario(seed_specs: Any = None) -> Scenario:
     specs = seed_specs or DEFAULT_PUZZLES
     slam = slam_scenario("jisa")
     agents = list(slam.agents)
-    agents[1:1] = [AgentPlan(s.agent_id, "puzzle", {"mode": "jisa"}) for s in specs]
+    agents[1:1] = [AgentPlan(s.agent_id, "puzzle", {"mode": "jisa", **ASKING}) for s in specs]
 
     def summarize(events: list[Envelope]) -> dict[str, Any]:
         return {"slam": slam_summary(events), "puzzle": puzzle_summary(events)}

@@ -59,7 +59,8 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
         AgentPlan("robot", "robot", {**common, "mode": mode, "start": list(start),
                                      "particles": particles, "laser_range": laser_range,
                                      "goals": [list(g) for g in goals] if arena else [],
-                                     "teleop": not arena, **(robot or {})}),
+                                     "teleop": not arena, "pose_timeout_s": 60.0,
+                                     **(robot or {})}),
     ]
     # The robot finishes after its last goal, or (tele-operated) when the world says
     # the path is driven; it publishes its trajectory first.

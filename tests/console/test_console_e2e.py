@@ -31,8 +31,9 @@ pytestmark = [pytest.mark.integration, needs_chromium]
 def _scenario() -> Any:
     # Every merge asks (threshold above the entropy maximum), two per puzzle, then the
     # trim frame; time-outs long enough for a test that is slow to start.
-    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 9.0, "max_requests": 2,
-                                               "merge_timeout_s": 60, "trim_timeout_s": 60})
+    sc = puzzle_scenario("jisa", SMALL, agent={
+        "sc_policy": "entropy", "sc_threshold": 9.0, "max_requests": 2,
+        "merge_timeout_s": 60, "trim_timeout_s": 60})
     return with_console(sc, rate=1.0, sim_seconds=120.0)
 
 

@@ -32,7 +32,7 @@ def _launch(tmp_path: Path, name: str, **kw: object) -> tuple[dict, list]:  # ty
 
 
 def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
-    summary, events = _launch(tmp_path, "pz", agent={"sc_threshold": 3.0},
+    summary, events = _launch(tmp_path, "pz", agent={"sc_policy": "entropy", "sc_threshold": 3.0},
                               supervisor={"sa_interval_s": 1.0})
     assert summary["solved"] == 2 and summary["reason"] == "done"
     assert summary["requests_open_at_end"] == []
@@ -55,7 +55,7 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
              and e.source == "coordinator"]
     assert {"puzzle1", "puzzle2"} <= set(order)
     assert verify(tmp_path / "pz" / "session.mcap").ok
-    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0},
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0},
                          supervisor={"sa_interval_s": 1.0})
     inproc = run_in_process(sc, 3)
     assert output_digests(inproc.events) == output_digests(events)
@@ -66,7 +66,8 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
 
 
 def test_unanswered_requests_time_out_and_the_puzzle_completes(tmp_path: Path) -> None:
-    summary, events = _launch(tmp_path, "silent", agent={"sc_threshold": 3.0},
+    summary, events = _launch(tmp_path, "silent",
+                              agent={"sc_policy": "entropy", "sc_threshold": 3.0},
                               supervisor={"no_response_p": 1.0, "sa": False})
     assert summary["solved"] == 2
     for p in ("puzzle1", "puzzle2"):
@@ -92,7 +93,7 @@ def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
     undoes them) and approves wrong ones, then deletes the misplaced pieces it sees (they
     become singletons and reconnect). Both puzzles still come out whole, the recording
     holds every request, answer, time-out and deletion, and the summary counts them."""
-    agent = {"sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
+    agent = {"sc_policy": "entropy", "sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
     supervisor = {"sa_interval_s": 1.0, "error_p": 0.3}
     summary, events = _launch(tmp_path, "err", agent=agent, supervisor=supervisor)
     assert summary["solved"] == 2 and summary["requests_open_at_end"] == []
@@ -127,7 +128,7 @@ def test_an_absent_supervisor_is_noticed_and_the_puzzles_go_on(tmp_path: Path) -
     says so, and lets the puzzles go on with their defaults at once: they finish.
     Recorded, verifiable, and the same as in-process. (That asking resumes when the
     person is back is tested on the reducer, and in the browser.)"""
-    agent = {"sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
+    agent = {"sc_policy": "entropy", "sc_threshold": 9.0, "sure_score": 0.0}  # every merge asks
     supervisor = {"away": {"spans": [[2.0, 3600.0]]}, "no_response_p": 0.0, "sa": False}
     summary, events = _launch(tmp_path, "away", agent=agent, supervisor=supervisor)
     assert summary["solved"] == 2 and summary["requests_open_at_end"] == []
@@ -152,7 +153,7 @@ def test_an_absent_supervisor_is_noticed_and_the_puzzles_go_on(tmp_path: Path) -
 def _with_script(script: list[dict[str, object]]) -> Scenario:
     """The small session plus a scripted supervisor `script` whose events the
     coordinator routes like the simulated supervisor's."""
-    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0},
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0},
                          supervisor={"sa_interval_s": 1.0})
     agents = [dataclasses.replace(a, config={**a.config, "supervisors": ["supervisor",
                                                                           "script"]})

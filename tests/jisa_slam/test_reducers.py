@@ -13,7 +13,15 @@ from agents.robot.agent import RobotAgent
 from agents.sim.scenarios import ARENA_GEOMETRY
 from agents.sim.world_agent import WorldAgent
 from bus_schema import Envelope, Event
-from bus_schema.events import AgentHello, Clock, Error, HelpRequest, HelpResponse, Intervention
+from bus_schema.events import (
+    AgentHello,
+    Clock,
+    Error,
+    HelpRequest,
+    HelpResponse,
+    HelpTimeout,
+    Intervention,
+)
 from bus_schema.interventions import CorrectPose, DrawLine, HeadsetMapper, SetCells
 from bus_schema.slam import SlamCmd, SlamFinished, SlamMapDelta, SlamPose, SlamScan, SlamTruth
 from coordinator.slam_coordinator import SlamCoordinator
@@ -88,6 +96,22 @@ def test_low_n_eff_stops_the_robot_until_the_supervisor_answers() -> None:
     assert np.hypot(*(np.array(corrected[0].pose[:2]) - truth[:2])) < 0.3
     assert any(isinstance(o, SlamCmd) and (o.v, o.w) != (0.0, 0.0)
                for o in out + _drive(world, robot, 3))  # it drives on
+
+
+def test_with_a_pose_timeout_the_robot_goes_on_alone_when_nobody_answers() -> None:
+    """`pose_timeout_s`: the request says so (time-out default approve), and the
+    coordinator's time-out (or its closing for an absent supervisor) resumes the robot
+    with its own estimate."""
+    world, robot = _pair(r_th=1.01, goals=[[8.5, 1.0]], pose_timeout_s=60.0)
+    outs = _drive(world, robot, 40)
+    req = next(o for o in outs if isinstance(o, HelpRequest))
+    assert (req.no_response_strategy, req.timeout_ns, req.default_decision) == \
+        ("timeout_default", 60_000_000_000, "approve")
+    assert robot.state.slam.held
+    out = robot("coordinator", HelpTimeout(req.request_id, "timeout_default", "approve"))
+    assert not robot.state.slam.held and robot.state.counts["pose_kept"] == 1
+    assert any(isinstance(o, SlamCmd) and (o.v, o.w) != (0.0, 0.0)
+               for o in out + _drive(world, robot, 3))
 
 
 def test_bad_pose_answers_and_interventions_are_rejected() -> None:

@@ -27,7 +27,7 @@ def _rerun_cli() -> str:
 @pytest.fixture(scope="module")
 def puzzle_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("viewer")
-    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0})
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0})
     assert Launcher(sc, 1, out, "viewer1", console=Console(quiet=True)).run().ok
     return out / "session.mcap"
 
@@ -70,7 +70,7 @@ def test_live_projection_of_a_running_session(tmp_path: Path) -> None:
     import rerun.chunk as rc
 
     live = tmp_path / "live.rrd"
-    sc = puzzle_scenario("jisa", SMALL, agent={"sc_threshold": 3.0})
+    sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0})
     result = Launcher(sc, 1, tmp_path / "run", "live1", console=Console(quiet=True),
                       live_view=["-o", str(live)]).run()
     assert result.ok, result.reason

@@ -1,0 +1,41 @@
+"""A supervisor's answer profile carried across sessions (`jisa launch --profile FILE`):
+handed to the agents that learn from answers as part of their config (so
+`agent.hello` records it and replay rebuilds them with it), and written back after the
+session, updated with every answer the recording holds (`recorder.profile_fold`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from agents.interaction.profile import AnswerProfile, read_profile, write_profile
+from coordinator.session.plan import Scenario
+from recorder.profile_fold import learned_profile
+from recorder.reader import read_envelopes
+
+#: Agent kinds that learn from the supervisor's answers.
+LEARNING_KINDS = frozenset({"puzzle"})
+
+
+def start_profile(path: Path) -> AnswerProfile:
+    """The profile in `path`, or a new one named after the file when there is none
+    yet; `ProfileError` for a file that cannot be used."""
+    if not path.exists():
+        return AnswerProfile(supervisor=path.stem or "supervisor")
+    return read_profile(path)
+
+
+def with_profile(sc: Scenario, profile: AnswerProfile) -> Scenario:
+    """`sc` with `profile` as the starting profile of every agent that learns."""
+    agents = tuple(
+        dataclasses.replace(a, config={**a.config, "profile": profile.to_json(),
+                                       "learn_from_answers": True})
+        if a.kind in LEARNING_KINDS else a for a in sc.agents)
+    return dataclasses.replace(sc, agents=agents)
+
+
+def write_learned(recording: Path, start: AnswerProfile, path: Path) -> AnswerProfile:
+    """Fold the recording's answers into `start` and write the result to `path`."""
+    learned = learned_profile(read_envelopes(recording), start)
+    write_profile(path, learned)
+    return learned

@@ -1,0 +1,44 @@
+"""The supervisor's answer profile after a session: the starting profile updated with
+every answer of the recording, in recorded order (`agents.interaction.profile`). What
+`jisa launch --profile FILE` writes back, so the next session starts from it."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+from agents.interaction.profile import AnswerProfile
+from bus_schema import Envelope
+from bus_schema.events import HelpRequest, HelpResponse
+
+COORDINATOR = "coordinator"
+
+
+def changed_default(request: HelpRequest, decision: str) -> bool:
+    """Whether an answer changed what the requester would have done alone."""
+    if decision == "edit":
+        return True
+    return decision != (request.default_decision or "approve")
+
+
+def predicted_change(request: HelpRequest) -> float | None:
+    """The requester's own probability that the answer changes its choice, where its
+    rule gives one (the puzzle agent's `p_error`)."""
+    return float(request.sc_value) if request.sc_metric == "p_error" else None
+
+
+def learned_profile(events: Sequence[Envelope], start: AnswerProfile) -> AnswerProfile:
+    """`start` updated with each answer the coordinator passed on, in recorded order
+    (the profile is of the person who supervised the session, whatever their agent id;
+    `start.supervisor` names them)."""
+    out = copy.deepcopy(start)
+    asked: dict[str, HelpRequest] = {}
+    for e in events:
+        b = e.body
+        if isinstance(b, HelpRequest) and e.source != COORDINATOR:
+            asked.setdefault(b.request_id, b)
+        elif isinstance(b, HelpResponse) and e.source == COORDINATOR and \
+                b.request_id in asked:
+            req = asked.pop(b.request_id)
+            out.update(req.task, changed_default(req, b.decision), predicted_change(req))
+    return out

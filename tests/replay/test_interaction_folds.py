@@ -1,0 +1,113 @@
+"""Folds of a recording about the supervisor's time: waits, busy time, absences, and
+the answer profile written back after a session."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agents.interaction.profile import (
+    AnswerProfile,
+    ProfileError,
+    read_profile,
+    write_profile,
+)
+from bus_schema import Envelope
+from bus_schema.events import HelpResponse, HelpTimeout, SupervisorAvailability
+from recorder.availability import availability_summary
+from recorder.profile_fold import learned_profile
+from recorder.request_waits import supervisor_busy_s, union_ns, wait_table
+from tests.jisa_puzzle.test_coordinator import req
+
+S = 1_000_000_000
+
+
+class Log:
+    def __init__(self) -> None:
+        self.events: list[Envelope] = []
+        self.seq: dict[str, int] = {}
+
+    def __call__(self, source: str, t_s: float, body: Any) -> None:
+        seq = self.seq.get(source, 0)
+        self.seq[source] = seq + 1
+        self.events.append(Envelope("s", source, seq, int(t_s * S), body))
+
+
+def _session() -> Log:
+    log = Log()
+    a = req("p1-1", "p1")
+    b = req("robot-1", "robot", task="pose_estimation", strategy="wait")
+    log("p1", 0, a)
+    log("coordinator", 0, a)
+    log("robot", 1, b)
+    log("coordinator", 2, HelpResponse("p1-1", "decline", "supervisor"))
+    log("coordinator", 2, b)
+    log("coordinator", 5, HelpResponse("robot-1", "approve", "supervisor"))
+    log("coordinator", 6, SupervisorAvailability("supervisor", "away", "silences"))
+    c = req("p1-2", "p1")
+    log("p1", 7, c)
+    log("coordinator", 7, HelpTimeout("p1-2", "timeout_default", "approve"))
+    log("coordinator", 9, SupervisorAvailability("supervisor", "present", "back"))
+    return log
+
+
+def test_waits_busy_time_and_absences() -> None:
+    events = _session().events
+    waits = wait_table(events)
+    assert waits["p1:merge_approval"] == {"requests": 2, "median_wait_s": 1.0,
+                                          "max_wait_s": 2.0}
+    assert waits["robot:pose_estimation"]["median_wait_s"] == 4.0
+    assert supervisor_busy_s(events, ("robot",)) == 3.0  # offered at 2, answered at 5
+    assert supervisor_busy_s(events, ("p1", "robot")) == 5.0
+    assert union_ns([(0, 2), (1, 3), (5, 6)]) == 4
+    av = availability_summary(events)
+    assert av["away_s"] == 3.0 and av["closed_while_away"] == 1
+    assert av["away"]["supervisor"] == [{"start_s": 6.0, "end_s": 9.0, "reason": "silences",
+                                         "back": "back"}]
+
+
+def test_the_profile_learns_the_answers_in_recorded_order() -> None:
+    events = _session().events
+    start = AnswerProfile("alice")
+    learned = learned_profile(events, start)
+    assert start.tasks == {}  # the start is not touched
+    merge, pose = learned.tasks["merge_approval"], learned.tasks["pose_estimation"]
+    assert (merge.asked, merge.changed) == (1.0, 1.0)  # a decline changes the default
+    assert (pose.asked, pose.changed) == (1.0, 0.0)  # time-outs teach nothing
+    again = learned_profile(events, learned)
+    assert again.tasks["merge_approval"].asked == pytest.approx(1 + learned.forget)
+
+
+def test_a_person_who_approves_everything_has_a_falling_change_rate() -> None:
+    p = AnswerProfile()
+    assert p.change_rate("merge_approval") == 0.5 and p.calibration("merge_approval") == 1
+    for _ in range(40):
+        p.update("merge_approval", changed=False, predicted=0.3)
+    assert p.change_rate("merge_approval") < 0.1
+    assert p.calibration("merge_approval") < 0.3  # it predicted declines that never came
+
+
+def test_the_profile_file_round_trips_and_bad_ones_are_refused(tmp_path: Path) -> None:
+    p = AnswerProfile("alice")
+    p.update("merge_approval", changed=True, predicted=0.4)
+    f = tmp_path / "alice.json"
+    write_profile(f, p)
+    assert read_profile(f) == p
+    for text, says in [
+        ("{", "not JSON"),
+        ("[]", "a profile is a JSON object"),
+        (json.dumps({"jisa_profile": 2, "supervisor": "a"}), "written by another version"),
+        (json.dumps({"jisa_profile": 1}), "names no supervisor"),
+        (json.dumps({"jisa_profile": 1, "supervisor": "a", "forget": 0}), "forget must be"),
+        (json.dumps({"jisa_profile": 1, "supervisor": "a",
+                     "tasks": {"m": {"asked": -1}}}), "asked must be a number >= 0"),
+        (json.dumps({"jisa_profile": 1, "supervisor": "a",
+                     "tasks": {"m": {"asked": 1, "changed": 2}}}), "more answers changed"),
+    ]:
+        f.write_text(text)
+        with pytest.raises(ProfileError, match=says) as exc:
+            read_profile(f)
+        assert "\n" not in str(exc.value) and str(f) in str(exc.value)
