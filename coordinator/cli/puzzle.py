@@ -65,7 +65,7 @@ def _load(source: str, resize: tuple[int, int] | str | None) -> Any:
 
 
 def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None,
-         mode: str = "autonomous") -> Any:
+         mode: str = "autonomous", agent: dict[str, Any] | None = None) -> Any:
     """Load and solve one puzzle, with input errors and warnings turned into messages.
     The sc and jisa modes run the puzzle agent with the JISA coordinator and the
     simulated supervisor in one process (the same reducers as a multi-process session)."""
@@ -81,7 +81,8 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
             else:
                 from coordinator.session.harness import run_jisa_puzzle
 
-                record = run_jisa_puzzle(image, piece_size, seed, mode, name=source)
+                record = run_jisa_puzzle(image, piece_size, seed, mode, name=source,
+                                         agent=agent)
                 record.pop("placement", None)
                 result = (record, None, None)  # type: ignore[assignment]
         for w in caught:
@@ -90,6 +91,31 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
     except PuzzleInputError as exc:
         raise fail(str(exc)) from None
     return result
+
+
+def _asking(policy: str, ask_cost: float | None, threshold: float | None, learn: bool
+            ) -> dict[str, Any]:
+    """The puzzle agents' asking config from the bench's flags (new sessions' rule with
+    the flags' changes)."""
+    from coordinator.session.puzzle_scenarios import ASKING
+
+    if policy not in ("expected_cost", "entropy"):
+        raise fail(f"--policy must be expected_cost or entropy, not {policy!r}")
+    if ask_cost is not None and policy != "expected_cost":
+        raise fail("--ask-cost applies to --policy expected_cost")
+    if threshold is not None and policy != "entropy":
+        raise fail("--threshold applies to --policy entropy")
+    if ask_cost is not None and not ask_cost >= 0:
+        raise fail(f"--ask-cost must be >= 0, not {ask_cost:g}")
+    agent: dict[str, Any] = dict(ASKING) if policy == "expected_cost" else \
+        {"sc_policy": "entropy"}
+    if ask_cost is not None:
+        agent["ask_cost"] = ask_cost
+    if threshold is not None:
+        agent["sc_threshold"] = threshold
+    if learn:
+        agent["learn_from_answers"] = True
+    return agent
 
 
 def _check_json(path: Path | None) -> None:
@@ -161,8 +187,23 @@ def bench(
     resize: Annotated[
         str | None, typer.Option(help="WxH, or 'none' (default: 672x504 for skimage:)")
     ] = None,
+    policy: Annotated[str, typer.Option(
+        help="sc and jisa modes: when the puzzle agent asks: expected_cost (new sessions') "
+        "or entropy (the paper's)")] = "expected_cost",
+    ask_cost: Annotated[float | None, typer.Option(
+        help="expected_cost: the price of a request in misplaced pieces (default: new "
+        "sessions' 0.7)")] = None,
+    threshold: Annotated[float | None, typer.Option(
+        help="entropy: the GLCM entropy threshold in bits (default 2.25)")] = None,
+    learn: Annotated[bool, typer.Option(
+        help="sc and jisa modes: the agent learns from the supervisor's answers")] = False,
 ) -> None:
-    """Solve many puzzles; print a table per image and the mean; optionally write JSON."""
+    """Solve many puzzles; print a table per image and the mean; optionally write JSON.
+
+    The sc and jisa modes report the supervisor's effort next to the accuracy (requests,
+    approvals, declines, time-outs, busy seconds). The curve of accuracy against
+    requests over a sweep of both rules' knobs is `python benchmarks/puzzle_effort.py`
+    (JSON and PNG)."""
     import resource
 
     from rich.console import Console
@@ -187,6 +228,7 @@ def bench(
         if m not in MODES:
             raise fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
     size = _parse_resize(resize)
+    agent = _asking(policy, ask_cost, threshold, learn)
     results: list[dict[str, Any]] = []
     console = Console(stderr=True)
     with Progress(console=console, transient=True, disable=not console.is_terminal
@@ -196,7 +238,7 @@ def bench(
             for m in modes:
                 for seed in range(seeds):
                     progress.update(task, description=f"{source} seed {seed}")
-                    record, _, _ = _run(source, piece_size, seed, size, m)
+                    record, _, _ = _run(source, piece_size, seed, size, m, agent)
                     # an autonomous run asks nothing: its counts are zeros, not absent
                     results.append({"image": source, "seed": seed, "mode": m,
                                     **dict.fromkeys(INTERACTION_COUNTS, 0), **record})
@@ -257,6 +299,7 @@ def bench(
                 "results": results,
                 "summary": summary,
                 "peak_rss_mib": peak_mib,
+                "asking": agent,
                 "argv": sys.argv[1:],
             },
         )
