@@ -20,6 +20,9 @@ from coordinator.map_merger import ar_merge
 from recorder.availability import availability_summary
 from recorder.request_waits import supervisor_busy_s, wait_table
 
+#: The agents whose requests are the SLAM session's (the robot and the headset).
+SLAM_AGENTS = ("robot", "arhmd")
+
 
 def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
           ) -> np.ndarray[Any, Any] | None:
@@ -71,7 +74,8 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
                 held.add(b.scan)
         elif isinstance(b, SlamTruth):
             truth[b.scan] = b.robot
-        elif isinstance(b, HelpRequest) and e.source != "coordinator":
+        elif isinstance(b, HelpRequest) and e.source in SLAM_AGENTS:
+            # The SLAM agents' own requests (a full session's puzzles ask too).
             requests[b.task] += 1
             task_of[b.request_id] = b.task
             if e.source == "robot" and b.task == "pose_estimation":
@@ -120,7 +124,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         robot_headset = ar_merge(robot_map, headset_map, unknown_grid(g))
     # The supervisor's time for the SLAM agents, per minute of mapping (first to last
     # scan the robot published a pose for).
-    busy = supervisor_busy_s(events, ("robot", "arhmd"))
+    busy = supervisor_busy_s(events, SLAM_AGENTS)
     stamps = [e.stamp_ns for e in events if isinstance(e.body, SlamPose) and e.source == "robot"]
     mapped_s = (max(stamps) - min(stamps)) / 1e9 if stamps else 0.0
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
@@ -144,7 +148,7 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "decisions": dict(decisions),
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,
         "interventions": dict(interventions),
-        "request_waits": wait_table(events, ("robot", "arhmd")),
+        "request_waits": wait_table(events, SLAM_AGENTS),
         "supervisor_busy_s": round(busy, 3),
         "supervisor_busy_s_per_mapping_min": round(busy / (mapped_s / 60), 3)
         if mapped_s > 0 else None,

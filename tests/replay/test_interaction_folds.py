@@ -111,3 +111,17 @@ def test_the_profile_file_round_trips_and_bad_ones_are_refused(tmp_path: Path) -
         with pytest.raises(ProfileError, match=says) as exc:
             read_profile(f)
         assert "\n" not in str(exc.value) and str(f) in str(exc.value)
+
+
+def test_the_slam_summary_counts_only_the_slam_agents_requests() -> None:
+    """In the full session the puzzles ask too: their requests are not the robot's."""
+    from recorder.slam_summary import slam_summary
+
+    log = Log()
+    log("puzzle1", 0, req("puzzle1-1", "puzzle1"))
+    log("robot", 1, req("robot-1", "robot", task="map_area", blocking=False,
+                        strategy="hold_and_continue"))
+    log("arhmd", 2, req("arhmd-1", "arhmd", task="hmd_relocalize", strategy="wait"))
+    s = slam_summary(log.events)
+    assert s["requests"] == {"map_area": 1, "hmd_relocalize": 1}
+    assert set(s["request_waits"]) == {"robot:map_area", "arhmd:hmd_relocalize"}
