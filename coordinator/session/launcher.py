@@ -188,7 +188,22 @@ def _wait_exit(children: list[Child], timeout_s: float) -> None:
 
 
 def default_session_id(scenario: str, seed: int) -> str:
-    return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}"
+    """Scenario, seed, time and a random suffix: two sessions started in the same second
+    on one router must not share an id (they would hear each other's events)."""
+    import secrets
+
+    return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(3)}"
+
+
+def running_agents(z: zenoh.Session, session: str, timeout_s: float = 1.0) -> list[str]:
+    """The agents whose liveliness tokens the bus already carries for `session`."""
+    names = set()
+    for reply in z.liveliness().get(session_selector(session), timeout=timeout_s):
+        if reply.ok is not None:
+            parts = str(reply.ok.key_expr).split("/")
+            if len(parts) >= 3:
+                names.add(parts[2])
+    return sorted(names)
 
 
 class Launcher:
@@ -258,6 +273,13 @@ class Launcher:
         except zenoh.ZError as exc:
             where = self.router or hub
             raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
+        if self.router:  # a shared bus: the session id must be free on it
+            taken = running_agents(z, self.session)
+            if taken:
+                z.close()
+                raise LaunchError(f"session {self.session!r} is already running on "
+                                  f"{self.router} (agents {', '.join(taken)}): give another "
+                                  "--session-id")
         sub = z.declare_subscriber(session_selector(self.session), self.watch.on_sample)
         live = z.liveliness().declare_subscriber(
             session_selector(self.session), self.watch.on_liveliness, history=True)

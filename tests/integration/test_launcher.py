@@ -126,3 +126,28 @@ def _wait_port(port: int, timeout_s: float = 20.0) -> None:
                 return
         time.sleep(0.05)
     raise AssertionError(f"nothing listens on port {port}")
+
+
+def test_a_session_id_already_on_the_router_is_refused(tmp_path: Path) -> None:
+    """Two sessions with one id on one router would hear each other's events (and end on
+    each other's session.end): the second launcher refuses to start, naming who is
+    there; default ids differ even when started in the same second."""
+    from agents.runtime.bus import BusConfig, liveliness_key, open_session
+    from coordinator.session.launcher import LaunchError, default_session_id
+    from coordinator.session.processes import free_port
+
+    assert default_session_id("load", 0) != default_session_id("load", 0)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session(BusConfig(mode="router", listen=(endpoint,)))
+    other = open_session(BusConfig(mode="client", connect=(endpoint,)))
+    try:
+        token = other.liveliness().declare_token(liveliness_key("taken", "robot"))
+        sc = Scenario("tiny", "one echo supervisor", (AgentPlan("supervisor", "echo"),),
+                      sim_seconds=1.0)
+        with pytest.raises(LaunchError, match="'taken' is already running .* robot"):
+            Launcher(sc, 0, tmp_path / "run", "taken", router=endpoint).run()
+        assert not (tmp_path / "run" / "session.mcap").exists()
+        token.undeclare()
+    finally:
+        other.close()
+        router.close()
