@@ -2,13 +2,18 @@
 #   make launch   set up .venv and run a full multi-process JISA session (default scenario)
 #   make test     set up .venv with the dev tools and run the test suite
 #   make lint     ruff and mypy --strict, as every change must pass them
-PYTHON ?= python3.11
+# The first Python >= 3.11 on the PATH (override: make test PYTHON=/path/to/python).
+PYTHON ?= $(shell for p in python3.11 python3.12 python3.13 python3; do \
+	command -v $$p >/dev/null 2>&1 && \
+	$$p -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null && \
+	{ echo $$p; break; }; done)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
 .PHONY: setup setup-dev launch test lint
 
 $(BIN)/python:
+	@test -n "$(PYTHON)" || { echo "error: no Python >= 3.11 on the PATH (give PYTHON=...)" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 

@@ -7,6 +7,7 @@ function, turn the result into output and an exit code. No module imports this o
 from __future__ import annotations
 
 import sys
+from typing import Annotated
 
 import typer
 
@@ -17,7 +18,7 @@ app = typer.Typer(
     help="Joint-Initiative Supervised Autonomy: launch multi-agent sessions on a Zenoh bus, "
     "record them to MCAP, replay and inspect them.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion for the user's shell
     pretty_exceptions_enable=False,
     rich_markup_mode="markdown",  # docstrings flow as paragraphs
 )
@@ -35,6 +36,31 @@ for command in (session.launch, session.agent, session.console, session.record,
                 recording.view):
     app.command()(command)
 app.command("bench-publisher", hidden=True)(bench.bench_publisher)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib import metadata
+
+        from agents.runtime.version import code_version
+
+        try:
+            version = metadata.version("jisa")
+        except metadata.PackageNotFoundError:
+            version = "unknown (not installed)"
+        typer.echo(f"jisa {version} (code {code_version()})")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="Print the version (and the hash of the code that agent.hello records) and "
+        "exit.")] = False,
+) -> None:
+    """Joint-Initiative Supervised Autonomy: launch multi-agent sessions on a Zenoh bus,
+    record them to MCAP, replay and inspect them."""
 
 
 def main() -> None:
