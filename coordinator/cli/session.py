@@ -89,6 +89,9 @@ def launch(
     agents: Annotated[int | None, typer.Option(
         help="Puzzle scenarios: the number of puzzle agents, dealt the images in turn "
         "(default one per image).")] = None,
+    print_summary: Annotated[bool, typer.Option(
+        "--print-summary", help="Also print the summary (without its bulky parts) as JSON; "
+        "it is always in DIR/summary.json.")] = False,
     profile: Annotated[Path | None, typer.Option(
         help="A supervisor's answer profile (JSON): the puzzle agents start from what it "
         "says of the supervisor's answers and learn on; written back, updated, at the end "
@@ -200,9 +203,36 @@ def launch(
 
         convert(out_dir / "session.mcap", out_dir / "session.rrd")
         s["rrd"] = str(out_dir / "session.rrd")
-    typer.echo(json.dumps(_brief(s), indent=2))
+    if print_summary:
+        typer.echo(json.dumps(_brief(s), indent=2))
+    typer.echo(_verdict(s, out_dir, result.ok, result.reason))
     if not result.ok:
         raise fail(f"session failed: {result.reason}", code=1)
+
+
+def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
+    """The end of `jisa launch`: one line that says how it went, the headline figures,
+    and the next commands."""
+    parts = [f"{'ok' if ok else 'FAILED'}: {s.get('scenario', 'session')} ({reason}) in "
+             f"{s.get('wall_seconds', 0):.1f} s"]
+    puzzle = s.get("puzzle", s if "puzzles" in s else None)
+    if isinstance(puzzle, dict) and puzzle.get("puzzles"):
+        rows = puzzle["puzzles"].values()
+        direct = [r["direct"] for r in rows if r.get("direct") is not None]
+        parts.append(f"puzzles {len(direct)}/{len(rows)} solved, "
+                     + (f"{100 * sum(direct) / len(direct):.1f} % direct, " if direct else "")
+                     + f"{sum(r['requests'] for r in rows)} requests")
+    slam = s.get("slam", s if "robot_map_f1" in s else None)
+    if isinstance(slam, dict) and "success" in slam:
+        parts.append(f"SLAM {'success' if slam['success'] else 'not a success'}, global map "
+                     f"F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m")
+    mcap = out_dir / "session.mcap"
+    return "; ".join(parts) + (
+        f"\nsummary: {out_dir / 'summary.json'}\nnext:\n"
+        f"  jisa replay {mcap} --verify\n"
+        f"  jisa inspect {mcap} --out {out_dir / 'state'}\n"
+        f"  jisa view {mcap} -o {out_dir / 'session.rrd'}   "
+        "(then: rerun --web-viewer FILE.rrd, or rerun rrd verify FILE.rrd)")
 
 
 def agent(

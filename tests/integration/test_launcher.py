@@ -28,6 +28,10 @@ def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
                                      "--sim-seconds", "2", "--session-id", "e2e"),
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
+    # one line of verdict, then where the summary is and what to do next
+    verdict = res.stdout.strip().splitlines()
+    assert verdict[0].startswith("ok: load (") and "next:" in verdict
+    assert any(f"jisa replay {out / 'session.mcap'} --verify" in line for line in verdict)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] and summary["mcap_complete"] and summary["seed"] == 3
     assert summary["recorder"]["gaps"] == 0 and summary["recorder"]["lost_agents"] == []
