@@ -67,3 +67,15 @@ def fit_to(image: NDArray[Any], width: int, height: int) -> NDArray[Any]:
     return np.asarray(
         cv2.resize(np.ascontiguousarray(image), (width, height), interpolation=cv2.INTER_AREA)
     )
+
+
+def fit_for_puzzle(image: NDArray[Any], width: int, height: int, piece_size: int
+                   ) -> NDArray[Any]:
+    """`fit_to` for an image to be cut into pieces of `piece_size` px: an image that
+    does not make a puzzle at its own size (fewer than 2x2 pieces) is refused with the
+    message the solver gives, rather than blown up into one."""
+    from agents.puzzle.pieces import grid_shape
+
+    h, w = image.shape[:2]
+    grid_shape(h, w, piece_size)
+    return fit_to(image, width, height)

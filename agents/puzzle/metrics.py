@@ -66,6 +66,24 @@ def _global_rotations(piece: IntArray, turns: IntArray
             yield p, (np.rot90(turns, g) + g) % 4, truth
 
 
+def best_rotation(piece: IntArray, turns: IntArray) -> int:
+    """The quarter turns (counter-clockwise, as `np.rot90`) that bring a solution into
+    the photograph's own orientation: the global rotation under which the most pieces
+    sit where they belong (the solver itself knows the picture only up to a turn)."""
+    best, score = 0, -1.0
+    rows, cols = piece.shape
+    truth = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
+    for g in (0, 1, 2, 3):
+        p = np.rot90(piece, g)
+        if p.shape != truth.shape:
+            continue
+        t = (np.rot90(turns, g) + g) % 4
+        s = float(np.mean((p == truth) & (t == 0)))
+        if s > score:
+            best, score = g, s
+    return best
+
+
 def direct_comparison(piece: IntArray, turns: IntArray) -> float:
     return max((float(np.mean((p == truth) & (t == 0)))
                 for p, t, truth in _global_rotations(piece, turns)), default=0.0)

@@ -1,7 +1,8 @@
 """`jisa puzzle solve` and `jisa bench puzzle`: thin shells over the puzzle library.
 
 An IMAGE is a file path or ``skimage:NAME`` for a photograph shipped with
-scikit-image (those are brought to 672x504 unless ``--resize none``).
+scikit-image; both are brought to 672x504 (432 pieces of 28 px), as sessions bring
+them, unless ``--resize WxH`` or ``--resize none``.
 Heavy imports stay inside the functions so that ``jisa --help`` stays fast.
 """
 
@@ -13,6 +14,7 @@ import warnings
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 
 from coordinator.cli.common import fail, output_file, write_json
@@ -48,8 +50,8 @@ def _parse_resize(value: str | None) -> tuple[int, int] | str | None:
     return w, h
 
 
-def _load(source: str, resize: tuple[int, int] | str | None) -> Any:
-    from agents.puzzle.images import BENCHMARK_SIZE, fit_to, skimage_photograph
+def _load(source: str, resize: tuple[int, int] | str | None, piece_size: int = 28) -> Any:
+    from agents.puzzle.images import BENCHMARK_SIZE, fit_for_puzzle, skimage_photograph
     from agents.puzzle.io import load_image
 
     image: Any
@@ -58,9 +60,10 @@ def _load(source: str, resize: tuple[int, int] | str | None) -> Any:
         size = BENCHMARK_SIZE if resize == "default" else resize
     else:
         image = load_image(source)
-        size = None if resize == "default" else resize
+        size = BENCHMARK_SIZE if resize == "default" else resize
     if isinstance(size, tuple):
-        image = fit_to(image, size[0], size[1])
+        # as sessions do: a file too small to make a puzzle is refused, not blown up
+        image = fit_for_puzzle(image, size[0], size[1], piece_size)
     return image
 
 
@@ -75,7 +78,7 @@ def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str 
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            image = _load(source, resize)
+            image = _load(source, resize, piece_size)
             if mode == "autonomous":
                 result = run_puzzle(image, piece_size, seed)
             else:
@@ -139,10 +142,11 @@ def solve(
     out: Annotated[Path | None, typer.Option(help="Write the solved image here.")] = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
     resize: Annotated[
-        str | None, typer.Option(help="WxH, or 'none' (default: 672x504 for skimage:)")
+        str | None, typer.Option(help="WxH, or 'none' (default: 672x504, as sessions)")
     ] = None,
 ) -> None:
-    """Solve one puzzle autonomously and print its accuracy."""
+    """Solve one puzzle autonomously and print its accuracy; --out writes the solution
+    in the photograph's orientation."""
     size = _parse_resize(resize)
     _check_json(json_path)
     if out is not None:
@@ -158,12 +162,20 @@ def solve(
     if out is not None:
         from agents.puzzle.errors import PuzzleInputError
         from agents.puzzle.io import save_image
+        from agents.puzzle.metrics import best_rotation, to_placement
         from agents.puzzle.render import render_grid
 
+        # The command cut the puzzle, so it knows the photograph's orientation; the
+        # solver knows its picture only up to a quarter (or half) turn.
+        piece, q = to_placement(solution.grid, solution.turns, puzzle.origin, puzzle.turns)
+        quarter = best_rotation(piece, q)
+        image_out = np.rot90(render_grid(puzzle.pieces, solution.grid, solution.turns),
+                             quarter)
         try:
-            save_image(out, render_grid(puzzle.pieces, solution.grid, solution.turns))
+            save_image(out, np.ascontiguousarray(image_out))
         except PuzzleInputError as exc:
             raise fail(str(exc)) from None
+        record["written_turned"] = quarter
     if json_path is not None:
         _write_json(json_path, record)
     typer.echo(
@@ -171,6 +183,11 @@ def solve(
         f"direct {record['direct']:.1%}, neighbor {record['neighbor']:.1%}, "
         f"perfect {record['perfect']}, {record['seconds']:.2f} s"
     )
+    if out is not None:
+        turned = record["written_turned"]
+        typer.echo(f"wrote {out} in the photograph's orientation"
+                   + (f" (the solver's picture turned {turned * 90} degrees: on its own it "
+                      "knows the picture only up to a quarter or half turn)" if turned else ""))
 
 
 def bench(

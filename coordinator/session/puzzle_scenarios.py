@@ -32,7 +32,7 @@ DEFAULT_PUZZLES = (PuzzleSpec("puzzle1", "skimage:chelsea"),
 
 
 def load_spec_image(spec: PuzzleSpec) -> np.ndarray[Any, Any]:
-    from agents.puzzle.images import fit_to, skimage_photograph
+    from agents.puzzle.images import fit_for_puzzle, skimage_photograph
     from agents.puzzle.io import load_image
 
     image: np.ndarray[Any, Any]
@@ -40,7 +40,7 @@ def load_spec_image(spec: PuzzleSpec) -> np.ndarray[Any, Any]:
         image = skimage_photograph(spec.image.split(":", 1)[1])
     else:
         image = load_image(spec.image)
-    return fit_to(np.asarray(image), spec.width, spec.height)
+    return fit_for_puzzle(np.asarray(image), spec.width, spec.height, spec.piece_size)
 
 
 def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:

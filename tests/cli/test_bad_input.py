@@ -143,7 +143,9 @@ def test_a_cut_recording_is_read_with_a_note(files: dict[str, Path], tmp_path: P
       "--image", "skimage:coffee"], "2 images for 1 puzzle agent"),
     (["launch", "--scenario", "puzzle", "--mode", "manual"], "--mode must be one of"),
     (["launch", "--mode", "sc"], "the full scenario runs its puzzles in jisa mode"),
-    (["launch", "--scenario", "puzzle", "--image", "{dir}/tiny.png"], "too small to crop"),
+    # the solver's own message: not blown up into a puzzle
+    (["launch", "--scenario", "puzzle", "--image", "{dir}/tiny.png"],
+     "at least 2x2 pieces are needed"),
     (["launch", "--scenario", "puzzle", "--seed", "1" * 60], "give a shorter one with"),
 ])
 def test_bad_arguments_fail_before_the_work(files: dict[str, Path], args: list[str],

@@ -26,7 +26,8 @@ def test_solve_writes_json_that_can_be_rescored(photo_png: Path, tmp_path: Path)
     out_json, out_png = tmp_path / "r.json", tmp_path / "solved.png"
     result = runner.invoke(
         app,
-        ["solve", str(photo_png), "--seed", "3", "--json", str(out_json), "--out", str(out_png)],
+        ["solve", str(photo_png), "--seed", "3", "--json", str(out_json), "--out", str(out_png),
+         "--resize", "none"],
     )
     assert result.exit_code == 0, result.output
     data = json.loads(out_json.read_text())
@@ -44,7 +45,7 @@ def test_solve_writes_json_that_can_be_rescored(photo_png: Path, tmp_path: Path)
 def test_a_cropped_image_warns_on_stderr(tmp_path: Path, photo: NDArray[np.uint8]) -> None:
     path = tmp_path / "odd.png"
     cv2.imwrite(str(path), photo[:100, :130])
-    result = runner.invoke(app, ["solve", str(path), "--piece-size", "20"])
+    result = runner.invoke(app, ["solve", str(path), "--piece-size", "20", "--resize", "none"])
     assert result.exit_code == 0
     assert "cropped to 120x100" in result.stderr
 
@@ -91,7 +92,8 @@ def test_bench_prints_a_table_and_writes_the_summary(photo_png: Path, tmp_path: 
 
     out = tmp_path / "bench.json"
     result = runner.invoke(
-        main_app, ["bench", "puzzle", str(photo_png), "--seeds", "2", "--json", str(out)]
+        main_app, ["bench", "puzzle", str(photo_png), "--seeds", "2", "--json", str(out),
+                   "--resize", "none"]
     )
     assert result.exit_code == 0, result.output
     assert "mean" in result.stdout
@@ -118,12 +120,12 @@ def test_bench_rejects_an_unknown_mode(photo_png: Path) -> None:
 def test_sixteen_bit_and_grey_files_are_read(tmp_path: Path, photo: NDArray[np.uint8]) -> None:
     deep = tmp_path / "deep.tif"
     cv2.imwrite(str(deep), cv2.cvtColor(photo, cv2.COLOR_RGB2BGR).astype(np.uint16) * 257)
-    result = runner.invoke(app, ["solve", str(deep), "--seed", "1"])
+    result = runner.invoke(app, ["solve", str(deep), "--seed", "1", "--resize", "none"])
     assert result.exit_code == 0, result.output
     assert "48 pieces (6x8)" in result.stdout and "perfect True" in result.stdout
     grey = tmp_path / "grey.jpg"
     cv2.imwrite(str(grey), cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY))
-    result = runner.invoke(app, ["solve", str(grey)])
+    result = runner.invoke(app, ["solve", str(grey), "--resize", "none"])
     assert result.exit_code == 0 and "48 pieces (6x8)" in result.stdout
 
 
@@ -133,3 +135,31 @@ def test_a_puzzle_too_big_for_memory_is_refused(tmp_path: Path) -> None:
     result = runner.invoke(app, ["solve", str(big), "--piece-size", "2"])  # a million pieces
     assert result.exit_code == 2
     assert "GiB" in result.stderr
+
+
+def test_a_file_is_fitted_as_sessions_fit_it_and_solved_in_its_own_orientation(
+        tmp_path: Path) -> None:
+    """The same photograph as a file and as skimage:NAME makes the same 432-piece puzzle
+    (sessions fit files to 672x504 too), and --out writes the solution the way the
+    photograph stands, whatever quarter turn the solver's own picture has."""
+    from agents.puzzle.images import fit_to, skimage_photograph
+
+    photo = skimage_photograph("astronaut")
+    path = tmp_path / "astronaut.png"
+    cv2.imwrite(str(path), cv2.cvtColor(photo, cv2.COLOR_RGB2BGR))
+    out = tmp_path / "solved.png"
+    result = runner.invoke(app, ["solve", str(path), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "432 pieces (18x24)" in result.stdout
+    assert "in the photograph's orientation" in result.stdout
+    fitted = fit_to(photo, 672, 504).astype(np.float64)
+    solved = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB).astype(np.float64)
+    assert solved.shape == fitted.shape
+    upright = float(np.abs(solved - fitted).mean())
+    assert upright < 10 and upright < float(np.abs(np.rot90(solved, 2) - fitted).mean()) / 4
+    same = runner.invoke(app, ["solve", "skimage:astronaut"])
+
+    def figures(line: str) -> str:  # "NAME: 432 pieces ..., perfect X, T s" minus NAME, T
+        return line.rsplit(":", 1)[1].rsplit(",", 1)[0]
+
+    assert figures(same.stdout.splitlines()[0]) == figures(result.stdout.splitlines()[0])
