@@ -213,7 +213,7 @@ def launch(
 def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
     """The end of `jisa launch`: one line that says how it went, the headline figures,
     and the next commands."""
-    parts = [f"{'ok' if ok else 'FAILED'}: {s.get('scenario', 'session')} ({reason}) in "
+    parts = [f"\n{'ok' if ok else 'FAILED'}: {s.get('scenario', 'session')} ({reason}) in "
              f"{s.get('wall_seconds', 0):.1f} s"]
     puzzle = s.get("puzzle", s if "puzzles" in s else None)
     if isinstance(puzzle, dict) and puzzle.get("puzzles"):
@@ -274,11 +274,16 @@ def console(
     session: Annotated[str, typer.Option(help="Session id.")],
     id: Annotated[str, typer.Option("--id", help="Agent id: one of the coordinator's "
                                     "supervisors.")] = "supervisor",
-    host: Annotated[str, typer.Option(help="Address of the web page (another than loopback "
-                                      "needs the token in the URL).")] = "127.0.0.1",
+    host: Annotated[str, typer.Option(help="Address of the web page: loopback serves HTTP; "
+                                      "any other (e.g. 0.0.0.0) HTTPS with a self-signed "
+                                      "certificate whose SHA-256 fingerprint is printed "
+                                      "with the URL.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port of the web page (0: a free port).")] = 0,
-    token: Annotated[str, typer.Option(help="Token the URL must carry (default: none on "
-                                       "loopback, a random one otherwise).")] = "",
+    token: Annotated[str, typer.Option(help="Token the URL must carry (default: a random "
+                                       "one, printed in the URL).")] = "",
+    allow_host: Annotated[list[str] | None, typer.Option(
+        "--allow-host", help="Another name the page is reached by (e.g. a DNS alias of "
+        "this machine); repeatable. Requests naming any other host are refused.")] = None,
     seed: Annotated[int, typer.Option(help="The agent's seed.")] = 0,
     connect: Connect = None,
     listen: Listen = None,
@@ -288,7 +293,8 @@ def console(
                         ] = False,
 ) -> None:
     """A supervisor agent whose decisions come from a person: serves the supervisor
-    console web page and prints its URL."""
+    console web page and prints its URL (with the session's token, and off loopback
+    the certificate's fingerprint)."""
     from agents.runtime.envelope_names import validate_agent_id
     from agents.runtime.shell import ShellConfig, run_agent
     from agents.supervisor.console.reducer import ConsoleSupervisor
@@ -300,6 +306,8 @@ def console(
         raise fail(str(exc)) from None
     if not 0 <= port <= 65535:
         raise fail(f"--port must be 0-65535 (0: a free port), not {port}")
+    if token and not token.isascii():
+        raise fail("--token must be ASCII")
     if port:
         import socket
 
@@ -308,7 +316,9 @@ def console(
                 pass
         except OSError as exc:
             raise fail(f"cannot serve the console on {host}:{port}: {exc.strerror}") from None
-    cfg = {"host": host, "port": port, **({"token": token} if token else {})}
+    cfg: dict[str, Any] = {"host": host, "port": port, **({"token": token} if token else {})}
+    if allow_host:
+        cfg["hosts"] = list(allow_host)
     bus = bus_config(mode, connect, listen)
     _stack_dumps_on_sigusr1()
     run_agent(ConsoleSupervisor(), ShellConfig(session=session, agent_id=id, seed=seed,
@@ -349,12 +359,20 @@ def record(
     typer.echo(json.dumps(st.to_json()), err=True)
 
 
+ROUTER_LISTEN = "tcp/127.0.0.1:7447"
+"""Where `jisa router` listens unless told: loopback only."""
+
+
 def router(
-    listen: Annotated[list[str] | None, typer.Option("--listen", help="Endpoint to listen on "
-                                                     "(repeatable; default tcp/0.0.0.0:7447).")
-                      ] = None,
+    listen: Annotated[list[str] | None, typer.Option(
+        "--listen", help=f"Endpoint to listen on (repeatable; default {ROUTER_LISTEN}, this "
+        "machine only). For other machines to connect, listen beyond loopback, e.g. "
+        "--listen tcp/0.0.0.0:7447 (every interface) or tcp/ADDRESS:7447; the bus is "
+        "neither authenticated nor encrypted, so only on a network you trust.")] = None,
 ) -> None:
-    """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions."""
+    """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions. It
+    listens on loopback unless --listen says otherwise: for other machines' processes to
+    connect, give it an endpoint beyond loopback (`--listen tcp/0.0.0.0:7447`)."""
     import signal
     import threading
 
@@ -362,7 +380,7 @@ def router(
 
     from agents.runtime.bus import BusConfig, open_session
 
-    endpoints = tuple(check_endpoints(listen, "--listen") or ("tcp/0.0.0.0:7447",))
+    endpoints = tuple(check_endpoints(listen, "--listen") or (ROUTER_LISTEN,))
     try:
         z = open_session(BusConfig(mode="router", listen=endpoints))
     except zenoh.ZError as exc:

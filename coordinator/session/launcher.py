@@ -248,14 +248,22 @@ class Launcher:
             missing = sorted(names - self.watch.alive)
         return f"not alive after {self.start_timeout_s:.0f} s: {', '.join(missing)}"
 
-    def _table(self, sim_s: float) -> Table:
+    def _table(self, sim_s: float, ended: str | None = None) -> Table:
+        """The live box. `ended`: the session's end reason, once it has one (the
+        scenario's limit is then no progress figure: a session that finished its work
+        early is complete)."""
         t = Table(title=f"session {self.session} ({self.scenario.name})", show_header=False)
         with self.watch.lock:
             alive = sorted(self.watch.alive)
-            t.add_row("agents alive", f"{len(alive)}: {', '.join(alive)}")
+            t.add_row("agents alive", f"{len(alive)}: {', '.join(alive)}" if alive
+                      else "none yet (starting)" if ended is None else "none (stopped)")
             t.add_row("events on the bus", str(self.watch.events))
             t.add_row("pending requests", str(len(self.watch.pending)))
-        t.add_row("simulated time", f"{sim_s:.1f} / {self.scenario.sim_seconds:.1f} s")
+        if ended is None:
+            t.add_row("simulated time", f"{sim_s:.1f} s (at most "
+                      f"{self.scenario.sim_seconds:.0f} s; ends when its work is done)")
+        else:
+            t.add_row("simulated time", f"{sim_s:.1f} s: ended ({ended})")
         return t
 
     # ------------------------------------------------------------ the session
@@ -347,7 +355,7 @@ class Launcher:
                         ok, reason, sim_ns = False, "interrupted (SIGINT/SIGTERM)", self.sim_ns
 
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
-                display.update(self._table(sim_ns / 1e9))
+                display.update(self._table(sim_ns / 1e9, reason))
                 # Agents stop by themselves on session.end; signals only for stragglers
                 # (a signal that lands while a process finalises kills it outright).
                 _wait_exit(agents, 10.0)
@@ -368,7 +376,7 @@ class Launcher:
                 ok, reason = False, f"{c.name} did not stop cleanly: {c.describe_death()}"
         summary = self._summary(ok, reason, mcap_path, sim_ns, time.monotonic() - t0)
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        return LaunchResult(ok, reason, self.out_dir, summary)
+        return LaunchResult(summary["ok"], summary["reason"], self.out_dir, summary)
 
     def _drive_clock(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
         sc = self.scenario
@@ -452,7 +460,7 @@ class Launcher:
 
     def _summary(self, ok: bool, reason: str, mcap_path: Path, sim_ns: int,
                  wall_s: float) -> dict[str, Any]:
-        from recorder.reader import NotMcapError, envelopes, scan
+        from recorder.reader import NotMcapError, envelopes, recording_problems, scan
 
         stats_path = self.out_dir / "recorder-stats.json"
         rec_stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
@@ -474,10 +482,15 @@ class Launcher:
                 extra = self.scenario.summarize(envelopes(raw))
             except Exception as exc:  # a summary must not lose the session's other figures
                 extra = {"summary_error": f"{type(exc).__name__}: {exc}"}
+        # A session whose recording holds invalid (quarantined) or lost events is not ok.
+        problems = recording_problems(raw, rec_stats)
+        if ok and problems:
+            ok, reason = False, "; ".join(problems)
         return {
             **extra,
             "session": self.session, "scenario": self.scenario.name, "seed": self.seed,
             "ok": ok, "reason": reason, "mcap": str(mcap_path), "mcap_complete": complete,
+            "recording_problems": problems,
             "sim_seconds": sim_ns / 1e9, "wall_seconds": round(wall_s, 3),
             "agents": {c.name: {"exit_code": c.exit_code} for c in self.children},
             "recorder": rec_stats, "events_by_kind": dict(sorted(by_kind.items())),
