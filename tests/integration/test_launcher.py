@@ -66,11 +66,11 @@ def test_an_interrupted_session_ends_where_its_clock_was(tmp_path: Path,
     class Interrupted(Launcher):
         fired = False
 
-        def _table(self, sim_s: float) -> Any:
+        def _table(self, sim_s: float, ended: str | None = None) -> Any:
             if sim_s >= 1.0 and not self.fired:
                 self.fired = True
                 raise KeyboardInterrupt
-            return super()._table(sim_s)
+            return super()._table(sim_s, ended)
 
     sc = Scenario("ctrl-c", "interrupted", (AgentPlan("load1", "load", {"burst": 2}),), 60.0,
                   rate=20.0, lockstep=lockstep)
