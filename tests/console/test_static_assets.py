@@ -90,8 +90,8 @@ def test_the_server_serves_the_page_and_its_files() -> None:
     shell = ConsoleShell(ConsoleSupervisor(), ShellConfig("s", "supervisor", 0, config={}))
     shell.web.start()
     try:
-        base = shell.web.url
-        expected = {base: ("text/html", "index.html"),
+        base = shell.web.url.split("?")[0]
+        expected = {shell.web.url: ("text/html", "index.html"),
                     base + "static/console.js": ("text/javascript", "console.js"),
                     base + "static/console.css": ("text/css", "console.css")}
         for url, (ctype, name) in expected.items():
@@ -109,15 +109,14 @@ def test_the_server_serves_the_page_and_its_files() -> None:
 
 
 def test_the_token_guards_the_page_not_its_script_and_style() -> None:
-    """Off loopback the page needs the token; the script and the style sheet, the same
-    for every console, are linked without it and served without it."""
-    shell = ConsoleShell(ConsoleSupervisor(),
-                         ShellConfig("s", "supervisor", 0, config={"host": "0.0.0.0"}))
+    """The page needs the token (on loopback too); the script and the style sheet, the
+    same for every console, are linked without it and served without it."""
+    shell = ConsoleShell(ConsoleSupervisor(), ShellConfig("s", "supervisor", 0, config={}))
     shell.web.start()
     try:
-        local = shell.web.url.replace("0.0.0.0", "127.0.0.1")
-        bare = local.split("?")[0]
-        assert asyncio.run(_fetch(local))[0] == 200
+        url = shell.web.url
+        bare = url.split("?")[0]
+        assert asyncio.run(_fetch(url))[0] == 200
         assert asyncio.run(_fetch(bare))[0] == 403
         for name in ("console.js", "console.css"):
             assert asyncio.run(_fetch(bare + "static/" + name))[0] == 200

@@ -148,7 +148,7 @@ def test_a_session_id_already_on_the_router_is_refused(tmp_path: Path) -> None:
         token = other.liveliness().declare_token(liveliness_key("taken", "robot"))
         sc = Scenario("tiny", "one echo supervisor", (AgentPlan("supervisor", "echo"),),
                       sim_seconds=1.0)
-        with pytest.raises(LaunchError, match="'taken' is already running .* robot"):
+        with pytest.raises(LaunchError, match=r"'taken' is already running .* robot"):
             Launcher(sc, 0, tmp_path / "run", "taken", router=endpoint).run()
         assert not (tmp_path / "run" / "session.mcap").exists()
         token.undeclare()

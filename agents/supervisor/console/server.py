@@ -11,12 +11,23 @@ shell thread when something changed (at most every `push_s`), and the global map
 binary messages: a keyframe when the tab connects (or the grid changes shape), then
 only the cells changed since the previous push.
 
-Config keys: `host` (127.0.0.1), `port` (0: a free port), `token` (required in the URL
-when `host` is not a loopback address; generated when not given), `push_s` (0.2).
-The token guards the page, the images and the websocket; the script and the style sheet
-are the same for every console and hold nothing of the session, so they are served
-without it (the page links them by plain relative URLs, and its script adds the token
-from its own URL to everything it asks for).
+Config keys: `host` (127.0.0.1), `port` (0: a free port), `token` (the session's token,
+required in the URL; generated when not given), `push_s` (0.2), `hosts` (more names the
+console answers to, e.g. a DNS alias of the machine), `tls` (true: HTTPS on loopback too;
+beyond loopback it is always HTTPS), `cert_dir` (where the self-signed certificate is
+kept; default the user's config directory).
+
+Every request is checked (`security.py`): its `Host` must be one the console answers to
+(DNS rebinding), its `Origin`, when it has one, one of the console's own origins (a page
+of another site cannot drive the console), and it must carry the token. The token guards
+the page, the images and the websocket; the script and the style sheet are the same for
+every console and hold nothing of the session, so they are served without it (the page
+links them by plain relative URLs, and its script adds the token from its own URL to
+everything it asks for). The refusals are 403s with a one-line reason.
+
+Beyond loopback the console serves HTTPS, with a self-signed certificate made on first
+use; the line that gives its URL also gives the certificate's SHA-256 fingerprint, for
+the person to compare with the one the browser shows.
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ import time
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from aiohttp import WSMsgType, web
 
@@ -41,11 +53,19 @@ from agents.runtime.shell import NodeShell, ShellConfig
 
 from .protocol import ProtocolError, UiAction, parse_message
 from .reducer import ConsoleState, ConsoleSupervisor
+from .security import (
+    Certificate,
+    Gate,
+    certificate,
+    default_cert_dir,
+    is_loopback,
+    served_names,
+    url_host,
+)
 from .view import ImageCache, map_delta, map_keyframe, snapshot
 
 UI_KEY = "\x00console/ui"
 TICK_KEY = "\x00console/tick"
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
 STATIC_TYPES = {"index.html": "text/html", "console.js": "text/javascript",
                 "console.css": "text/css"}
 """The page's files (package data under `static/`) and their content types."""
@@ -64,11 +84,15 @@ class ConsoleShell(NodeShell):
         self.console = reducer
         c = cfg.config
         host = str(c.get("host", "127.0.0.1"))
-        token = str(c.get("token", "") or "")
-        if host not in LOOPBACK and not token:
-            token = secrets.token_urlsafe(16)
-        self.web = WebServer(self, host, int(c.get("port", 0)), token or None,
-                             float(c.get("push_s", 0.2)))
+        token = str(c.get("token", "") or "") or secrets.token_urlsafe(16)
+        hosts = c.get("hosts", ())
+        tls = bool(c.get("tls", False)) or not is_loopback(host)
+        cert_dir = Path(str(c["cert_dir"])) if c.get("cert_dir") else default_cert_dir()
+        self.web = WebServer(self, host, int(c.get("port", 0)), token,
+                             float(c.get("push_s", 0.2)),
+                             hosts=tuple(str(h) for h in ([hosts] if isinstance(hosts, str)
+                                                          else hosts)),
+                             cert_dir=cert_dir if tls else None)
         self.images = ImageCache()
         self._actions: queue.SimpleQueue[tuple[int, UiAction]] = queue.SimpleQueue()
         self._last_text = ""
@@ -78,7 +102,7 @@ class ConsoleShell(NodeShell):
 
     def run(self) -> None:
         self.web.start()
-        print(f"{self.cfg.agent_id}: console at {self.web.url}", flush=True)
+        print(self.web.announcement(self.cfg.agent_id), flush=True)
         try:
             super().run()
         finally:
@@ -162,10 +186,21 @@ class ConsoleShell(NodeShell):
 
 
 class WebServer:
-    def __init__(self, shell: ConsoleShell, host: str, port: int, token: str | None,
-                 push_s: float) -> None:
+    def __init__(self, shell: ConsoleShell, host: str, port: int, token: str,
+                 push_s: float, hosts: tuple[str, ...] = (),
+                 cert_dir: Path | None = None) -> None:
+        """`cert_dir`: serve HTTPS, with the certificate kept there (None: HTTP)."""
+        if not token:
+            raise ValueError("the console needs a token")
         self.shell, self.host, self.port, self.token, self.push_s = \
             shell, host, port, token, push_s
+        self.names = served_names(host, hosts)
+        """The names the console answers to (`Host`, and `Origin` with its scheme)."""
+        self.cert_dir = cert_dir
+        self.cert: Certificate | None = None
+        self.gate: Gate | None = None
+        self.refused: set[str] = set()
+        """The reasons requests were refused for (each one is logged once)."""
         self.url = ""
         self.clients: dict[int, web.WebSocketResponse] = {}
         self.map_synced: set[int] = set()
@@ -198,23 +233,28 @@ class WebServer:
     def _run(self) -> None:
         loop = self._loop
         asyncio.set_event_loop(loop)
-        app = web.Application()
+        app = web.Application(middlewares=[self._guard])
         app.router.add_get("/", self._index)
-        app.router.add_get("/static/{name}", self._static)
+        app.router.add_get("/static/{name}", self._static, name="static")
         app.router.add_get("/ws", self._ws)
         app.router.add_get("/img/{key}", self._image)
         runner = web.AppRunner(app, shutdown_timeout=1.0)
         try:
+            if self.cert_dir is not None:
+                self.cert = certificate(self.cert_dir, self.host, self.names)
             loop.run_until_complete(runner.setup())
-            site = web.TCPSite(runner, self.host, self.port)
+            site = web.TCPSite(runner, self.host, self.port,
+                               ssl_context=self.cert.context() if self.cert else None)
             loop.run_until_complete(site.start())
             port = runner.addresses[0][1]
         except BaseException as exc:
             self._error = exc
             self._ready.set()
             return
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        self.url = f"http://{host}:{port}/" + (f"?token={self.token}" if self.token else "")
+        scheme = "https" if self.cert else "http"
+        self.gate = Gate(scheme, port, self.names)
+        self.url = (f"{scheme}://{url_host(self.host)}:{port}/"
+                    f"?token={quote(self.token, safe='')}")
         ticker = loop.create_task(self._ticker())
         self._ready.set()
         try:
@@ -230,17 +270,52 @@ class WebServer:
             self.shell.tick()
             await asyncio.sleep(self.push_s)
 
+    def announcement(self, agent_id: str) -> str:
+        """The line the console prints (to its log): `<agent>: console at URL`, and the
+        certificate's fingerprint when it serves HTTPS (`read_console_from_log`)."""
+        line = f"{agent_id}: console at {self.url}"
+        if self.cert is not None:
+            line += f" {FINGERPRINT_MARK}{self.cert.fingerprint}"
+        return line
+
     # ------------------------------------------------------------ HTTP
 
-    def _allowed(self, request: web.Request) -> bool:
-        if self.token is None:
-            return True
-        return hmac.compare_digest(request.query.get("token", ""), self.token)
+    def refusal(self, request: web.Request) -> str | None:
+        """Why a request is refused (see the module's docstring), or None."""
+        gate = self.gate
+        if gate is None:
+            return "the console is starting"
+        host = request.headers.get("Host")
+        if not gate.host_ok(host):
+            return f"this console does not answer to Host {host!r}"
+        origin = request.headers.get("Origin")
+        if origin is not None and not gate.origin_ok(origin):
+            return f"Origin {origin!r} is not one of this console's origins"
+        if request.match_info.route.name == "static":
+            return None
+        given = request.query.get("token", "").encode("utf-8", "replace")
+        if not hmac.compare_digest(given, self.token.encode("utf-8")):
+            return "this console needs its token: open the URL it printed (?token=...)"
+        return None
+
+    @web.middleware
+    async def _guard(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        why = self.refusal(request)
+        if why is not None:
+            if why not in self.refused and len(self.refused) < 100:  # each reason once
+                self.refused.add(why)
+                print(f"console: refused a request: {why}", file=sys.stderr, flush=True)
+            return web.Response(status=403, text=why + "\n")
+        response: web.StreamResponse = await handler(request)
+        return response
 
     async def _index(self, request: web.Request) -> web.StreamResponse:
-        if not self._allowed(request):
-            return web.Response(status=403, text="this console needs ?token=... in its URL")
-        return self._file("index.html")
+        page = self._file("index.html")
+        # the URL holds the token: no referrer, no cache, no framing by another page
+        page.headers.update({"Referrer-Policy": "no-referrer", "Cache-Control": "no-store",
+                             "X-Frame-Options": "DENY",
+                             "Content-Security-Policy": "frame-ancestors 'none'"})
+        return page
 
     async def _static(self, request: web.Request) -> web.StreamResponse:
         """The page's script and style sheet (no token: see the module's docstring)."""
@@ -254,17 +329,13 @@ class WebServer:
                             charset="utf-8")
 
     async def _image(self, request: web.Request) -> web.StreamResponse:
-        if not self._allowed(request):
-            return web.Response(status=403)
         png = self.shell.images.get(request.match_info["key"])
         if png is None:
             return web.Response(status=404)
         return web.Response(body=png, content_type="image/png",
-                            headers={"Cache-Control": "max-age=3600"})
+                            headers={"Cache-Control": "private, max-age=3600"})
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
-        if not self._allowed(request):
-            return web.Response(status=403)
         ws = web.WebSocketResponse(max_msg_size=1 << 20, heartbeat=20.0, compress=False)
         await ws.prepare(request)
         client = self._next_client = self._next_client + 1
@@ -339,27 +410,46 @@ class WebServer:
             self._loop.call_soon_threadsafe(fn)
 
 
-def read_url_from_log(log: Path) -> str | None:
-    """The console's URL, once its log says it (`<agent>: console at URL`)."""
+FINGERPRINT_MARK = "certificate SHA-256 "
+
+
+def read_console_from_log(log: Path) -> tuple[str, str | None] | None:
+    """The console's URL and its certificate's fingerprint (None over HTTP), once its
+    log says them (`<agent>: console at URL [certificate SHA-256 FP]`)."""
     try:
         text = log.read_text(errors="replace")
     except OSError:
         return None
     for line in text.splitlines():
         if ": console at " in line:
-            return line.split(": console at ", 1)[1].strip()
+            rest = line.split(": console at ", 1)[1].strip()
+            url, _, fp = rest.partition(" " + FINGERPRINT_MARK)
+            if url:
+                return url.strip(), fp.strip() or None
     return None
 
 
+def read_url_from_log(log: Path) -> str | None:
+    """The console's URL, once its log says it."""
+    found = read_console_from_log(log)
+    return found[0] if found else None
+
+
 def echo_url_from_log(log: Path, timeout_s: float = 60.0) -> threading.Thread:
-    """Print the console's URL (to stderr) as soon as its log has it, from a thread."""
+    """Print the console's URL (to stderr) as soon as its log has it, and the
+    fingerprint of its certificate when it serves HTTPS, from a thread."""
 
     def watch() -> None:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            url = read_url_from_log(log)
-            if url:
+            found = read_console_from_log(log)
+            if found:
+                url, fp = found
                 print(f"supervisor console: {url}", file=sys.stderr, flush=True)
+                if fp:
+                    print(f"  self-signed {FINGERPRINT_MARK}{fp}\n"
+                          "  (check that the browser shows this fingerprint before you go "
+                          "on)", file=sys.stderr, flush=True)
                 return
             time.sleep(0.1)
 
