@@ -1,8 +1,11 @@
 """The recorder process: subscribes `jisa/<session>/**`, writes every event to MCAP.
 
 Theory of operation. The Zenoh callback only queues `(key, bytes, receive time)`; one
-writer thread decodes the envelope header (the body is stored as received, byte for
-byte), checks per-source sequence numbers, and appends to the MCAP store. Every
+writer thread decodes and validates each message in full with the bus codec (what is
+stored is still the bytes as received), checks per-source sequence numbers, and appends
+to the MCAP store. A message whose envelope or body does not decode goes to the
+quarantine channel with the reason (readers skip it; `RecorderStats.quarantined` counts
+it); one with a valid envelope still counts in its source's sequence numbers. Every
 `flush_s` it finishes the current chunk and flushes the file, which bounds what a
 `kill -9` can lose. Liveliness tokens tell it when an agent vanishes without
 `agent.bye`: that is written as an `agent.lost` event. Its own events (`gap`,
@@ -26,7 +29,16 @@ import zenoh
 
 from agents.runtime.bus import BusConfig, liveliness_key, open_session, recorder_presence_key
 from agents.runtime.ports import OutputPort
-from bus_schema import BusSchemaError, Envelope, Event, decode_header, encode, session_selector
+from bus_schema import (
+    BusSchemaError,
+    Envelope,
+    Event,
+    Header,
+    decode,
+    decode_header,
+    encode,
+    session_selector,
+)
 from bus_schema.events import AgentBye, AgentLost, Gap
 
 from .mcap_store import McapStore
@@ -49,13 +61,19 @@ class SourceTrack:
 class RecorderStats:
     recorded: int = 0
     invalid: int = 0
+    """Messages rejected: envelope or body invalid (each is quarantined)."""
+    invalid_body: int = 0
+    """Of those, the ones with a valid envelope and an invalid body."""
+    quarantined: int = 0
     gaps: int = 0
     missing: int = 0
     reordered: int = 0
     lost_agents: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
-        return {"recorded": self.recorded, "invalid": self.invalid, "gaps": self.gaps,
+        return {"recorded": self.recorded, "invalid": self.invalid,
+                "invalid_body": self.invalid_body, "quarantined": self.quarantined,
+                "gaps": self.gaps,
                 "missing": self.missing, "reordered": self.reordered,
                 "lost_agents": list(self.lost_agents)}
 
@@ -186,10 +204,34 @@ class Recorder:
         assert self._store is not None
         try:
             header = decode_header(data)
-        except BusSchemaError:
-            # Not ours to judge further: the consuming agents publish the error events.
-            self.stats.invalid += 1
+        except BusSchemaError as exc:
+            # The consuming agents publish the error events; the recorder keeps the bytes.
+            self._quarantine(key, data, f"envelope: {_reason(exc)}", log_ns)
             return
+        try:
+            decode(data)
+        except BusSchemaError as exc:
+            body_error: BusSchemaError | None = exc
+        else:
+            body_error = None
+        self._track(header, log_ns)  # before the event: a `gap` precedes what follows it
+        if body_error is not None:
+            self.stats.invalid_body += 1
+            self._quarantine(key, data, f"body of {header.kind} from {header.source} seq "
+                             f"{header.seq}: {_reason(body_error)}", log_ns, header.wall_ns)
+            return
+        self._store.write(key, header, data, log_ns)
+        self.stats.recorded += 1
+
+    def _quarantine(self, key: str, data: bytes, reason: str, log_ns: int,
+                    wall_ns: int = 0) -> None:
+        assert self._store is not None
+        self.stats.invalid += 1
+        self._store.quarantine(key, data, reason, log_ns, wall_ns)
+        self.stats.quarantined += 1
+
+    def _track(self, header: Header, log_ns: int) -> None:
+        """Sequence numbers (a missing range becomes a `gap`), byes and the time."""
         track = self.sources.setdefault(header.source, SourceTrack())
         if header.seq > track.next_seq:
             self._write_own(Gap(header.source, track.next_seq, header.seq - 1), log_ns)
@@ -202,8 +244,6 @@ class Recorder:
         if header.kind == AgentBye.KIND:
             track.said_bye = True
         self._now_ns = max(self._now_ns, header.stamp_ns)
-        self._store.write(key, header, data, log_ns)
-        self.stats.recorded += 1
 
     def _liveliness(self, key: str, state: str) -> None:
         parts = key.split("/")
@@ -237,6 +277,10 @@ class Recorder:
             tmp = self.stats_path.with_suffix(".tmp")
             tmp.write_text(json.dumps(self.stats.to_json()))
             tmp.replace(self.stats_path)
+
+
+def _reason(exc: BusSchemaError) -> str:
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 def _ignore(sample: zenoh.Sample) -> None:

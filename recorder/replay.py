@@ -28,7 +28,7 @@ from bus_schema import Envelope, EventId, canonical_bytes
 from bus_schema.codec import unpackb
 from bus_schema.events import AgentBye, AgentHeartbeat, AgentHello, Error, TimerFired
 
-from .reader import iter_recorded
+from .reader import DamagedRecording, DamageReport, Recording, read_recording
 
 SHELL_KINDS = frozenset({AgentHello.KIND, AgentHeartbeat.KIND, AgentBye.KIND, TimerFired.KIND})
 
@@ -80,6 +80,8 @@ class VerifyReport:
     """Agents asked for (`only`) that the recording does not hold."""
     sources: list[str] = field(default_factory=list)
     """Every source in the recording."""
+    damage: DamageReport = field(default_factory=DamageReport)
+    """What of the recording could not be read (replayed only with `allow_damaged`)."""
 
     @property
     def ok(self) -> bool:
@@ -170,7 +172,12 @@ def replay_agent(hello: Envelope, outputs: Sequence[Envelope],
 
 
 def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
-                  only: set[str] | None = None) -> VerifyReport:
+                  only: set[str] | None = None, damaged: set[str] | None = None
+                  ) -> VerifyReport:
+    """Replay every agent of `events`. `damaged` (a damaged recording read anyway): the
+    sources that lost events to the damage; those agents, and every agent that consumed
+    an event the file lost, are not replayed (said in `skipped`), since their outputs
+    cannot be checked."""
     events = list(events)
     index = {e.id: e for e in events}
     by_source: dict[str, list[Envelope]] = {}
@@ -196,6 +203,12 @@ def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
             # not something its inputs determine.
             skipped[source] = f"a {hello.body.agent_kind} agent: its outputs come from a person"
             continue
+        if damaged is not None and source in damaged:
+            skipped[source] = "some of its events are in the damaged part of the recording"
+            continue
+        if damaged is not None and any(c not in index for e in outs for c in e.causes):
+            skipped[source] = "it consumed events that are in the damaged part of the recording"
+            continue
         if hello.body.code_version != current:
             mismatch[source] = hello.body.code_version
         agents.append(replay_agent(hello, [e for e in outs if e.seq > hello.seq], index))
@@ -203,10 +216,37 @@ def verify_events(events: Iterable[Envelope], wall_span_s: float = 0.0,
                         sorted(by_source))
 
 
-def verify(path: str | Path, only: set[str] | None = None) -> VerifyReport:
-    recs = list(iter_recorded(path))
+def verify_recording(rec: Recording, only: set[str] | None = None) -> VerifyReport:
+    """Replay what of a recording could be read; the report carries its damage."""
+    recs = rec.events
     span = (recs[-1].log_time_ns - recs[0].log_time_ns) / 1e9 if recs else 0.0
-    return verify_events([r.envelope for r in recs], span, only)
+    report = verify_events([r.envelope for r in recs], span, only,
+                           damaged_sources(rec.damage, {r.envelope.source for r in recs})
+                           if rec.damage.damaged else None)
+    report.damage = rec.damage
+    return report
+
+
+def damaged_sources(damage: DamageReport, sources: set[str]) -> set[str]:
+    """The sources that lost events to the damage, from the lost channels' key
+    expressions (`jisa/<session>/<source>/<stream>`); every source when the damage does
+    not say which channels it cost."""
+    topics = [t for c in damage.chunks for t in c.topics] + [u.topic for u in damage.unreadable]
+    unknown = any(not c.topics for c in damage.chunks) or damage.unaccounted \
+        or any(not t.startswith("jisa/") for t in topics)
+    if unknown:
+        return set(sources)
+    return {t.split("/")[2] for t in topics if len(t.split("/")) >= 4}
+
+
+def verify(path: str | Path, only: set[str] | None = None,
+           allow_damaged: bool = False) -> VerifyReport:
+    """Replay a recording. Raises `DamagedRecording` for a damaged one unless
+    `allow_damaged` (then what is readable is replayed)."""
+    rec = read_recording(path)
+    if rec.damage.damaged and not allow_damaged:
+        raise DamagedRecording(path, rec.damage)
+    return verify_recording(rec, only)
 
 
 def output_digests(events: Iterable[Envelope]) -> dict[str, str]:

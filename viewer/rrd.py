@@ -2,18 +2,32 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import rerun as rr
 
-from recorder.reader import iter_recorded
+from bus_schema import Envelope
+from recorder.reader import DamagedRecording, read_recording
 
 from .projection import blueprint, layout_of, project
 
 
-def convert(mcap: str | Path, out: str | Path, application_id: str = "jisa") -> int:
-    """Write `out` (.rrd); returns how many events were projected."""
-    events = [r.envelope for r in iter_recorded(mcap)]
+def convert(mcap: str | Path, out: str | Path, application_id: str = "jisa",
+            allow_damaged: bool = False) -> int:
+    """Write `out` (.rrd); returns how many events were projected. Raises
+    `DamagedRecording` for a damaged recording unless `allow_damaged` (then what is
+    readable is projected)."""
+    rec = read_recording(mcap)
+    if rec.damage.damaged and not allow_damaged:
+        raise DamagedRecording(mcap, rec.damage)
+    return convert_events(rec.envelopes, out, application_id)
+
+
+def convert_events(events: Sequence[Envelope], out: str | Path,
+                   application_id: str = "jisa") -> int:
+    """Write the events to `out` (.rrd); returns how many were projected."""
+    events = list(events)
     session = events[0].session if events else "empty"
     rec = rr.RecordingStream(application_id, recording_id=session)
     rec.save(str(out), default_blueprint=blueprint(layout_of(events)))

@@ -1,6 +1,11 @@
 """`jisa recover`, `replay`, `inspect` and `view`: the commands that read a recording.
 The tables and exit codes of `replay --verify` and `inspect` wrap `recorder.replay.verify`
-and `recorder.inspect.digest_session`; heavy imports stay inside the commands."""
+and `recorder.inspect.digest_session`; heavy imports stay inside the commands.
+
+What they read goes through `read_checked`: a damaged or partly unreadable recording is
+refused (exit 1, one line naming the damage) unless `--allow-damaged`; a recording cut
+short (its recorder was killed) is read up to the cut with a note, and quarantined
+messages are skipped with a note."""
 
 from __future__ import annotations
 
@@ -28,18 +33,46 @@ from coordinator.cli.common import (
 from coordinator.cli.tables import print_table
 from recorder import puzzle_fold, slam_fold  # noqa: F401 - register their folds
 from recorder.inspect import FOLDS, digest_session
-from recorder.reader import iter_recorded
-from recorder.replay import verify
+from recorder.reader import Recording, read_recording
+from recorder.replay import verify_recording
+
+AllowDamaged = Annotated[bool, typer.Option(
+    "--allow-damaged", help="Read what is readable of a damaged recording instead of "
+    "refusing it (the damage is noted).")]
 
 
-def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
+def _note(message: str) -> None:
+    typer.secho(f"note: {message}", fg=typer.colors.YELLOW, err=True)
+
+
+def read_checked(path: Path, allow_damaged: bool) -> Recording:
+    """The recording's readable events, or exit: 2 for a file that is not a jisa
+    recording, 1 for a damaged one (unless `allow_damaged`)."""
+    try:
+        rec = read_recording(path)
+    except BusSchemaError as exc:
+        raise unreadable(path, exc) from None
+    d = rec.damage
+    if not d.complete:
+        _note(f"{path} ends early (its recorder did not finish it); reading up to its last "
+              f"complete chunk. `jisa recover {path} -o FIXED.mcap` writes a complete copy.")
+    if d.quarantined:
+        _note(f"{d.quarantined} quarantined message(s) skipped (the recorder rejected them; "
+              f"first: {d.quarantine_reasons[0]})")
+    if d.damaged:
+        if not allow_damaged:
+            raise fail(f"{path} is damaged: {d.describe()} (--allow-damaged reads the rest; "
+                       f"`jisa recover` saves the undamaged chunks)", code=1)
+        _note(f"{path} is damaged: {d.describe()}; going on with the {len(rec.events)} "
+              "readable event(s)")
+    return rec
+
+
+def run_verify(path: Path, only: set[str] | None, json_out: Path | None,
+               allow_damaged: bool = False) -> int:
     console = Console()
     errors = Console(stderr=True)
-    try:
-        report = verify(path, only)
-    except BusSchemaError as exc:
-        errors.print(f"[red]error:[/red] the recording holds an unreadable event: {exc}")
-        return 2
+    report = verify_recording(read_checked(path, allow_damaged), only)
     if report.unknown:
         errors.print(f"[red]error:[/red] no agent {', '.join(map(repr, report.unknown))} in the "
                       f"recording (it holds: {', '.join(report.sources) or 'nothing'})")
@@ -82,24 +115,22 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None) -> int:
                         "divergences": [d.describe() for d in a.divergences],
                         "replay_cpu_s": a.replay_cpu_s, "recorded_cpu_s": a.recorded_cpu_s}
                        for a in report.agents],
-            "skipped": report.skipped,
+            "skipped": report.skipped, "recording": report.damage.to_json(),
         }, indent=2))
     if not report.agents:
         errors.print("[red]nothing to verify:[/red] the recording holds no replayable agent")
         return 1
-    console.print("[green]no divergence[/green]" if report.ok
-                  else f"[red]{len(report.divergences)} divergence(s)[/red]")
+    partial = " in what is readable of the damaged recording" if report.damage.damaged else ""
+    console.print(f"[green]no divergence[/green]{partial}" if report.ok
+                  else f"[red]{len(report.divergences)} divergence(s)[/red]{partial}")
     return 0 if report.ok else 1
 
 
-def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
+def run_inspect(path: Path, at: float | None, out: Path | None,
+                allow_damaged: bool = False) -> int:
     console = Console()
-    try:
-        events = [r.envelope for r in iter_recorded(path)]
-    except BusSchemaError as exc:
-        Console(stderr=True).print(
-            f"[red]error:[/red] the recording holds an unreadable event: {exc}")
-        return 2
+    rec = read_checked(path, allow_damaged)
+    events = rec.envelopes
     if at is not None:
         events = [e for e in events if e.stamp_ns <= at * 1e9]
     d = digest_session(events)
@@ -124,12 +155,16 @@ def run_inspect(path: Path, at: float | None, out: Path | None) -> int:
         print_table(r, console)
     _puzzle_table(events, console)
     console.print(f"interventions: {dict(d.interventions) or 'none'}; gaps: {len(d.gaps)}; "
-                  f"errors: {len(d.errors)}; simulated time {d.last_stamp_ns / 1e9:.2f} s")
+                  f"errors: {len(d.errors)}; quarantined: {rec.damage.quarantined}; "
+                  f"simulated time {d.last_stamp_ns / 1e9:.2f} s")
+    if rec.damage.damaged:
+        console.print(f"[red]damaged:[/red] {rec.damage.describe()}")
     for err in d.errors[:10]:
         console.print(f"  error from {err['source']} ({err['stage']}): {err['reason']}")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         summary = d.to_json()
+        summary["recording"] = rec.damage.to_json()
         for name, fold in sorted(FOLDS.items()):
             summary[name] = fold(events, out)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -181,6 +216,8 @@ def recover(
              else f"ended early ({report.stopped_at}); everything before the cut is kept")
     typer.echo(f"saved {report.messages} events on {report.channels} channels to {out}; "
                f"the input {state}")
+    if report.damage.damaged:
+        typer.echo(f"skipped what is damaged: {report.damage.describe()}")
 
 
 def replay(
@@ -203,16 +240,18 @@ def replay(
     listen: Listen = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")
                         ] = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Deterministic replay of a recording: --verify compares byte for byte, --publish
     plays it back on the bus."""
     if verify == publish:
         raise fail("say what to do: --verify or --publish")
-    recording_file(recording)
+    recording_file(recording, note_truncation=False)
     if json_out is not None:
         output_file(json_out, "--json")
     if verify:
-        raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out))
+        raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out,
+                                    allow_damaged))
     from coordinator.session.replay_publish import run_publish
 
     if rate < 0:
@@ -234,14 +273,15 @@ def inspect(
                                              "time (seconds; default: the end).")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the state (PNG images, JSON "
                                              "summary) to this directory.")] = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Print what a recording contains; with --out, write the state at --at."""
-    recording_file(recording)
+    recording_file(recording, note_truncation=False)
     if at is not None and not at >= 0:
         raise fail(f"--at must be >= 0 (simulated seconds), not {at:g}")
     if out is not None:
         output_dir(out, "--out")
-    raise typer.Exit(run_inspect(recording, at, out))
+    raise typer.Exit(run_inspect(recording, at, out, allow_damaged))
 
 
 def view(
@@ -257,6 +297,7 @@ def view(
                      ] = False,
     connect: Connect = None,
     mode: Mode = "peer",
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Convert a recording to a Rerun file with a saved blueprint (open it with
     `rerun FILE.rrd`), or with --live project a running session as it happens."""
@@ -277,19 +318,14 @@ def view(
         n = run_live(live, bus_config(mode, connect, None), out, url, spawn)
         typer.echo(f"{n} events projected live", err=True)
         return
-    from viewer.rrd import convert
+    from viewer.rrd import convert_events
 
     if recording is None:
         raise fail("give a recording (SESSION.mcap) and -o FILE.rrd, or --live SESSION")
     if out is None:
         raise fail("give -o FILE.rrd")
-    recording_file(recording)
-    from bus_schema import BusSchemaError
+    recording_file(recording, note_truncation=False)
 
     t = time.perf_counter()
-    try:
-        n = convert(recording, out)
-    except BusSchemaError as exc:
-        out.unlink(missing_ok=True)
-        raise unreadable(recording, exc) from None
+    n = convert_events(read_checked(recording, allow_damaged).envelopes, out)
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
