@@ -31,7 +31,13 @@ ToWire = Callable[[Any], Any]
 FromWire = Callable[[Any, str], Any]
 
 MAX_JSON_DEPTH = 32
-DEFAULT_MAX_MESSAGE_BYTES = 64 << 20
+DEFAULT_MAX_MESSAGE_BYTES = 16 << 20
+"""The largest message a consumer takes by default (16 MiB; 64 MiB before the bounded
+intake, which let a few hundred large junk messages fill an agent's memory). Measured,
+the largest legitimate messages are a map keyframe of the loop world (821 x 1121
+cells), 0.92 MB, and a puzzle agent's help request with its cluster image, 0.11 MB;
+the largest a SLAM agent can send on the loop world is a delta that lists every cell
+(9 bytes a cell), 8.3 MB, too close to 8 MiB for that to be the limit."""
 
 
 def _fail(path: str, expected: str, value: object) -> FieldError:
@@ -359,12 +365,18 @@ def packb(value: Any) -> bytes:
     return msgpack.packb(value, use_bin_type=True)  # type: ignore[no-any-return]
 
 
+def check_size(size: int, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> None:
+    """Refuse a message by its size alone, before a byte of it is parsed (or, for a node
+    shell, copied out of the transport)."""
+    if size > max_bytes:
+        raise MessageTooLarge(size, max_bytes)
+
+
 def unpackb(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Any:
     """Unpack with every length bounded by the message size and ext types refused."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise MalformedMessage(f"expected bytes, got {type(data).__name__}")
-    if len(data) > max_bytes:
-        raise MessageTooLarge(len(data), max_bytes)
+    check_size(len(data), max_bytes)
     n = len(data)
     try:
         return msgpack.unpackb(
@@ -386,3 +398,47 @@ def unpackb(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Any:
         raise MalformedMessage("nested too deeply") from None
     except Exception as exc:  # msgpack raises several unrelated types
         raise MalformedMessage(f"{type(exc).__name__}: {exc}") from None
+
+
+def head_bytes(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
+               skip: str = "body") -> bytes:
+    """The message re-encoded with the value under `skip` replaced by an empty map, read
+    without building that value (msgpack skips over it): the cheap way to learn a
+    message's header (`decode_header` of the result) when its body is not wanted, e.g.
+    to count a message that is dropped unread."""
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise MalformedMessage(f"expected bytes, got {type(data).__name__}")
+    check_size(len(data), max_bytes)
+    n = len(data)
+    unpacker = msgpack.Unpacker(
+        raw=False,
+        use_list=True,
+        strict_map_key=True,
+        ext_hook=_refuse_ext,
+        timestamp=0,
+        max_buffer_size=max(n, 1),
+        max_str_len=n,
+        max_bin_len=n,
+        max_array_len=n,
+        max_map_len=n // 2 + 1,
+        max_ext_len=0,
+    )
+    try:
+        unpacker.feed(data)
+        head: dict[Any, Any] = {}
+        for _ in range(unpacker.read_map_header()):
+            key = unpacker.unpack()
+            if key == skip:
+                unpacker.skip()
+                head[key] = {}
+            else:
+                head[key] = unpacker.unpack()
+        if unpacker.tell() != n:
+            raise MalformedMessage("extra bytes after the message")
+    except MalformedMessage:
+        raise
+    except RecursionError:
+        raise MalformedMessage("nested too deeply") from None
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise MalformedMessage(f"{type(exc).__name__}: {exc}") from None
+    return packb(head)

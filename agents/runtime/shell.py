@@ -8,6 +8,12 @@ clock reaches them, sends heartbeats with the state digest, and on SIGTERM/SIGIN
 finishes cleanly: the inputs already received are processed, `agent.bye` closes the
 causes log, the session is closed. A rejected input is published as an `error` event;
 the reducer state is untouched and the process keeps running.
+
+Intake is bounded (`intake.py`, docs/architecture.md "Bounded intake"): a message over
+`max_message_bytes` is refused by its length, the inbox holds a limited number of
+messages and bytes (the session's known sources wait for room, others are dropped), and
+the decode-stage `error` events are limited to one a second per source and cause, each
+saying how many rejections it stands for.
 """
 
 from __future__ import annotations
@@ -16,14 +22,23 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
 import zenoh
 
-from bus_schema import BusSchemaError, Envelope, decode, decode_header, key_expr
+from bus_schema import (
+    DEFAULT_MAX_MESSAGE_BYTES,
+    BusSchemaError,
+    Envelope,
+    MessageTooLarge,
+    decode,
+    decode_header,
+    key_expr,
+)
+from bus_schema.codec import head_bytes
 from bus_schema.events import (
     AgentBye,
     AgentHeartbeat,
@@ -38,6 +53,7 @@ from bus_schema.events import (
 )
 
 from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder
+from .intake import ErrorLimiter, Inbox, key_source
 from .ports import OutputPort
 from .reducer import Reducer
 from .timers import TimerTable
@@ -53,9 +69,26 @@ class ShellConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     heartbeat_s: float = 1.0
     wait_for_recorder_s: float = 10.0
-    max_message_bytes: int = 64 << 20
+    max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
+    """Larger inputs are refused by their length, unread. In lockstep sessions keep it at
+    least the codec's default: the clock source counts what that admits."""
     lockstep: bool = False
     clock_source: str = "launcher"
+    inbox_messages: int = 1024
+    """Capacity of the inbox's lane for the session's known sources, in messages..."""
+    inbox_bytes: int = 64 << 20
+    """... and in bytes; when full, the Zenoh callback waits for room (back-pressure)."""
+    inbox_wait_s: float = 2.0
+    """How long a known source's message waits for room before it is taken in over the
+    limit (counted in `overflows`). Well under Zenoh's 5 s after which a publisher
+    blocked by congestion control closes its link."""
+    stranger_messages: int = 256
+    """Capacity of the lane for sources not known to the session, in messages..."""
+    stranger_bytes: int = 16 << 20
+    """... and in bytes; when full, their messages are dropped unread and counted."""
+    error_interval_s: float = 1.0
+    """At most one decode-stage `error` event per source and cause per this many wall
+    seconds (0: one per rejection)."""
 
 
 class NodeShell:
@@ -67,7 +100,17 @@ class NodeShell:
         self.now_ns = 0
         self.inputs_consumed = 0
         self.rejected = 0
-        self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._inbox = Inbox(cfg.inbox_messages, cfg.inbox_bytes, cfg.stranger_messages,
+                            cfg.stranger_bytes, cfg.inbox_wait_s)
+        self.errors = ErrorLimiter(cfg.error_interval_s)
+        self.known: set[str] = {cfg.clock_source}
+        """Sources whose messages are never dropped (they wait for room instead): the
+        clock source, agents alive on the session, sources the reducer subscribes by
+        name, any that sent a valid message, any a lockstep marker expects."""
+        self.dropped = 0
+        self.refused = 0
+        self._dropped_counts: dict[str, int] = {}
+        self._dropped_lock = threading.Lock()
         self._stop = threading.Event()
         self._z: zenoh.Session | None = None
         self.port: OutputPort | None = None
@@ -131,6 +174,9 @@ class NodeShell:
     def finish(self, reason: str = "stopped") -> None:
         assert self.port is not None
         self.flush_buffer()
+        self.take_refusals()
+        for error in self.errors.due(everything=True):
+            self.port.emit(error, self.now_ns)
         self.port.emit(self._bye(reason), self.now_ns)
 
     def run(self) -> None:
@@ -144,7 +190,13 @@ class NodeShell:
         port = OutputPort(z, cfg.session, cfg.agent_id)
         sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
         subs = []
+        alive = None
         try:
+            for key in self.input_keys():
+                if "*" not in (src := key_source(key)):
+                    self.known.add(src)
+            alive = z.liveliness().declare_subscriber(
+                liveliness_key(cfg.session, "*"), self._on_alive, history=True)
             for key in self.input_keys():
                 subs.append(z.declare_subscriber(key, self._on_sample))
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
@@ -154,8 +206,11 @@ class NodeShell:
             self._loop()
             self.finish()
         finally:
+            self._inbox.close()  # release callbacks waiting for room
             for sub in subs:
                 sub.undeclare()
+            if alive is not None:
+                alive.undeclare()
             port.close()
             sync_port.close()
             token.undeclare()
@@ -175,8 +230,77 @@ class NodeShell:
     # ------------------------------------------------------------ input path
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on a Zenoh thread: hand the bytes over, nothing else.
-        self._inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+        # Runs on a Zenoh thread: admit (or wait, drop, refuse) by the key and the
+        # length alone; decoding is the shell thread's.
+        payload = sample.payload
+        self.offer(str(sample.key_expr), len(payload), payload.to_bytes)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.known.add(key_source(str(sample.key_expr)))
+
+    def offer(self, key: str, size: int, load: Callable[[], bytes]) -> str:
+        """The intake policy for one message of `size` bytes, `load` copying it out of
+        the transport (see `Inbox.offer`); returns what became of it."""
+        status = self._inbox.offer(key, size, load, key_source(key) in self.known,
+                                   self.cfg.max_message_bytes)
+        if status == "dropped" and self.cfg.lockstep:
+            self._count_dropped(load())
+        return status
+
+    def _count_dropped(self, data: bytes) -> None:
+        """A lockstep marker counts every well-formed event the clock source saw: one
+        dropped unread still counts for its source, or the round would wait for it."""
+        try:
+            h = decode_header(head_bytes(data, self.cfg.max_message_bytes))
+        except BusSchemaError:
+            return
+        if h.source != self.cfg.agent_id and h.kind not in (Clock.KIND, AgentHello.KIND):
+            with self._dropped_lock:
+                self._dropped_counts[h.source] = self._dropped_counts.get(h.source, 0) + 1
+
+    def take_refusals(self) -> bool:
+        """Publish (rate-limited) what the intake dropped or refused, and count it.
+        Returns whether a lockstep count changed."""
+        assert self.port is not None
+        for source, r in self._inbox.take_refusals().items():
+            if r.dropped:
+                self.dropped += r.dropped
+                self.rejected += r.dropped
+                self._reject(source, Error(
+                    stage="decode", error_type="InboxFull", rejected_key=r.key,
+                    reason="dropped unread: the inbox lane for sources not known to the "
+                           "session was full"), r.dropped)
+            if r.oversized:
+                self.refused += r.oversized
+                self.rejected += r.oversized
+                self._reject(source, Error(
+                    stage="decode", error_type=MessageTooLarge.__name__, rejected_key=r.key,
+                    reason=f"{MessageTooLarge(r.last_size, self.cfg.max_message_bytes)}; "
+                           "refused unread"), r.oversized)
+        with self._dropped_lock:
+            counted, self._dropped_counts = self._dropped_counts, {}
+        for source, n in counted.items():
+            self.counts[source] = self.counts.get(source, 0) + n
+            self.received += n
+        return bool(counted)
+
+    def _reject(self, source: str, error: Error, count: int = 1) -> None:
+        assert self.port is not None
+        event = self.errors.offer(source, error, count)
+        if event is not None:
+            self.port.emit(event, self.now_ns)
+
+    def _intake_reports(self) -> None:
+        """The shell thread's share of the intake between two inputs."""
+        assert self.port is not None
+        before = self.port.published
+        if self.take_refusals() and self.cfg.lockstep:
+            self._maybe_run_round()
+        for error in self.errors.due():
+            self.port.emit(error, self.now_ns)
+        if self.cfg.lockstep and self.port.published != before and self._inbox.empty():
+            self.report_sync()
 
     def _loop(self) -> None:
         next_heartbeat = time.monotonic() + self.cfg.heartbeat_s
@@ -184,6 +308,7 @@ class NodeShell:
             if self._stop.is_set():
                 # What had arrived when the stop came is processed; nothing after it,
                 # or a busy bus would keep the agent from ever stopping.
+                self._inbox.close()
                 for _ in range(self._inbox.qsize()):
                     self.handle(*self._inbox.get_nowait())
                 return
@@ -195,6 +320,7 @@ class NodeShell:
                 self.handle(key, data)
                 if self.cfg.lockstep and self._inbox.empty():
                     self.report_sync()
+            self._intake_reports()
             if time.monotonic() >= next_heartbeat:
                 next_heartbeat += self.cfg.heartbeat_s
                 self.heartbeat()
@@ -222,12 +348,12 @@ class NodeShell:
             self.rejected += 1
             self.received += 1
             self._count_undecodable(data)
-            self.port.emit(
-                Error(stage="decode", error_type=type(exc).__name__, reason=str(exc),
-                      rejected_key=key),
-                self.now_ns,
-            )
+            self._reject(key_source(key), Error(
+                stage="decode", error_type=type(exc).__name__, reason=str(exc),
+                rejected_key=key))
             return
+        if (src := key_source(key)) and src not in self.known:
+            self.known.add(src)  # it speaks the schema: from now on it waits, not drops
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
         if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
@@ -240,6 +366,8 @@ class NodeShell:
                 self.counts[env.source] = self.counts.get(env.source, 0) + 1
         if self.cfg.lockstep:
             if is_clock and env.source == self.cfg.clock_source:
+                assert isinstance(env.body, Clock)
+                self.known.update(env.body.expect.get(self.cfg.agent_id, {}))
                 self._pending_marker = env
             elif not is_clock:
                 self._buffer.append(env)

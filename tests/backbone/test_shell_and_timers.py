@@ -12,9 +12,11 @@ from bus_schema import Envelope, decode, encode
 from bus_schema.events import Clock, Error, HelpRequest, HelpResponse, TimerFired, TimerSet
 
 
-def _shell(reducer: Any, agent_id: str = "sup") -> tuple[NodeShell, list[Envelope]]:
+def _shell(reducer: Any, agent_id: str = "sup", error_interval_s: float = 1.0
+           ) -> tuple[NodeShell, list[Envelope]]:
     out: list[Envelope] = []
-    shell = NodeShell(reducer, ShellConfig(session="s1", agent_id=agent_id, seed=1))
+    shell = NodeShell(reducer, ShellConfig(session="s1", agent_id=agent_id, seed=1,
+                                           error_interval_s=error_interval_s))
     shell.state = reducer.init(agent_id, {}, 1)
     shell.port = OutputPort(None, "s1", agent_id, on_emit=lambda env, data: out.append(env))
     return shell, out
@@ -36,7 +38,7 @@ def test_outputs_carry_causes_in_consumption_order() -> None:
 
 
 def test_rejected_input_publishes_error_and_keeps_state() -> None:
-    shell, out = _shell(EchoSupervisor())
+    shell, out = _shell(EchoSupervisor(), error_interval_s=0)  # one error per rejection
     before = shell.reducer.digest(shell.state)
     shell.handle("jisa/s1/x/help_request", b"\x93\x01\x02")
     shell.handle("jisa/s1/x/help_request", _req(1, "a")[:-3])

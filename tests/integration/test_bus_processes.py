@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
 import subprocess
 import threading
 import time
@@ -14,8 +16,9 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from bus_schema import decode_header, key_expr
-from bus_schema.events import LoadSample
+from agents.runtime.bus import BusConfig, open_session, reliable_publisher
+from bus_schema import DEFAULT_MAX_MESSAGE_BYTES, decode, decode_header, key_expr
+from bus_schema.events import Error, LoadSample
 from coordinator.session.processes import cli_command
 from recorder.reader import iter_recorded, scan
 
@@ -205,3 +208,74 @@ def test_bad_bytes_on_the_bus_become_error_events(bus: BusHarness, tmp_path: Pat
     stats = json.loads(out.with_suffix(".stats.json").read_text())
     assert stats["invalid"] == 2
     assert all(decode_header(r.data) for r in iter_recorded(out))
+
+
+def _stands_for(reason: str) -> int:
+    m = re.search(r"and (\d+) more rejected", reason)
+    return 1 + int(m.group(1)) if m else 1
+
+
+def test_junk_flood_is_bounded_in_memory_and_in_error_events(bus: BusHarness) -> None:
+    """50k junk messages, 300 of 2 MiB and 3 over the size limit from a forged source,
+    published by a session of their own while the agent is not yet taking anything out
+    of its inbox (it waits for a recorder that never comes): before the bounded intake
+    the agent held every byte (709 MB measured) and published an error per message."""
+    import psutil
+
+    agent = bus.agent("echo", "supervisor")
+    assert agent.proc is not None
+    proc = psutil.Process(agent.proc.pid)
+    errors: list[bytes] = []
+    sub = bus.z.declare_subscriber(key_expr(bus.session, "supervisor", "error"),
+                                   lambda sample: errors.append(sample.payload.to_bytes()))
+    rss_start = peak = proc.memory_info().rss
+    watching = threading.Event()
+
+    def watch() -> None:
+        nonlocal peak
+        while not watching.is_set():
+            with contextlib.suppress(psutil.Error):
+                peak = max(peak, proc.memory_info().rss)
+            time.sleep(0.01)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    forger = open_session(BusConfig(connect=(bus.hub,)))
+    try:
+        pub = reliable_publisher(forger, key_expr(bus.session, "intruder", "help_request"))
+        deadline = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.01)
+        for i in range(50_000):
+            pub.put(b"\xc1junk %d" % i)
+        big = b"\xc1" + bytes(2 << 20)
+        for _ in range(300):
+            pub.put(big)
+        huge = b"\xc1" + bytes(DEFAULT_MAX_MESSAGE_BYTES)
+        for _ in range(3):
+            pub.put(huge)
+        time.sleep(1.0)
+        pub.undeclare()
+    finally:
+        forger.close()
+    # The agent starts once its wait for the recorder is over (10 s), then takes in
+    # what its inbox kept; the session's end flushes what its errors still hold back.
+    deadline = time.monotonic() + 30
+    while not errors and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.5)
+    bus.close()
+    watching.set()
+    watcher.join(5)
+    sub.undeclare()
+    bodies = [decode(e).body for e in errors]
+    assert all(isinstance(b, Error) and b.stage == "decode" for b in bodies)
+    reasons = [b.reason for b in bodies]  # type: ignore[attr-defined]
+    assert 2 <= len(bodies) <= 40, len(bodies)  # 50,303 before
+    assert sum(map(_stands_for, reasons)) == 50_303  # every rejection is accounted for
+    too_large = [r for r in reasons if "exceeds the limit" in r]
+    assert too_large and "refused unread" in too_large[0]
+    assert {b.error_type for b in bodies} >= {"MalformedMessage", "MessageTooLarge",  # type: ignore[attr-defined]
+                                               "InboxFull"}
+    grown = (peak - rss_start) >> 20
+    assert grown < 200, f"the agent grew by {grown} MiB"
