@@ -70,7 +70,9 @@ LineRefine = Annotated[bool, typer.Option(
 
 @app.command("run")
 def run(
-    log: Annotated[Path | None, typer.Argument(help="CARMEN log (plain or .gz)")] = None,
+    log: Annotated[Path | None, typer.Argument(
+        help="CARMEN log (plain or .gz), or a ROS 2 bag: a rosbag2 directory (with "
+             "metadata.yaml) or a single .mcap or .db3 file")] = None,
     scenario: Annotated[str | None, typer.Option(help="simulated world: arena | loop")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
                          ] = 30,
@@ -82,6 +84,17 @@ def run(
     max_scans: Annotated[int | None, typer.Option(min=1, help="stop after this many scans")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the figures here")] = None,
     map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
+    map_out: Annotated[Path | None, typer.Option(
+        "--map-out", help="write the robot's map into this directory as nav2 map_server's "
+                          "map.pgm + map.yaml")] = None,
+    scan_topic: Annotated[str | None, typer.Option(
+        help="ROS 2 bag: the sensor_msgs/msg/LaserScan topic (default /scan)")] = None,
+    odom_topic: Annotated[str | None, typer.Option(
+        help="ROS 2 bag: the nav_msgs/msg/Odometry topic, matched to each scan by time "
+             "(default /odom)")] = None,
+    truth_topic: Annotated[str | None, typer.Option(
+        help="ROS 2 bag: a ground-truth topic (nav_msgs/msg/Odometry or "
+             "geometry_msgs/msg/PoseStamped); with it the figures hold ATE and RPE")] = None,
     climb_free_test: Annotated[bool, typer.Option(
         help="the free-cell test also in the scan matcher's hill climb (the default); "
              "without it short-range scanners in bare corridors drift (docs/slam.md); "
@@ -101,11 +114,13 @@ def run(
              "laser pose is offset from the robot pose reads as raw: say corrected)")
     ] = "auto",
 ) -> None:
-    """Run the filter on a CARMEN LOG or on a simulated --scenario and print its figures."""
+    """Run the filter on a CARMEN LOG, a ROS 2 bag or a simulated --scenario and print its
+    figures."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from agents.sim.carmen import CarmenFormatError
+    from agents.sim.rosbag import RosbagError, RosbagLog, is_rosbag
     from coordinator.session import slam_experiment as experiment
 
     if (log is None) == (scenario is None):
@@ -118,14 +133,42 @@ def run(
         raise fail("--log-kind applies to a LOG, not to a --scenario")
     if seed < 0 or noise_seed < 0:
         raise fail("--seed and --noise-seed must be >= 0")
-    if log is not None and log.is_dir():
-        raise fail(f"{log} is a directory; give a CARMEN log file")
-    if log is not None and not log.is_file():
+    if log is not None and not log.exists():
         raise fail(f"no such log file: {log}")
+    bag = log is not None and is_rosbag(log)
+    if log is not None and log.is_dir() and not bag:
+        raise fail(f"{log} is a directory; give a CARMEN log file or a ROS 2 bag (a rosbag2 "
+                   "directory with metadata.yaml, or a .mcap or .db3 file)")
+    topics = {"--scan-topic": scan_topic, "--odom-topic": odom_topic,
+              "--truth-topic": truth_topic}
+    given = [flag for flag, value in topics.items() if value is not None]
+    if given and not bag:
+        raise fail(f"{', '.join(given)}: for a ROS 2 bag, not for a "
+                   f"{'CARMEN log' if log is not None else '--scenario'}")
+    if bag and log_kind != "auto":
+        raise fail("--log-kind applies to a CARMEN log, not to a ROS 2 bag")
+    for flag, value in topics.items():
+        if value is not None and not value.strip():
+            raise fail(f"{flag} must name a topic")
     if json_out is not None:
         _check_output(json_out, "--json")
     if map_png is not None:
         _check_output(map_png, "--map", image=True)
+    if map_out is not None:
+        if map_out.exists() and not map_out.is_dir():
+            raise fail(f"--map-out {map_out} exists and is not a directory")
+        for name in ("map.pgm", "map.yaml"):
+            _check_output(map_out / name, "--map-out")
+    recording: RosbagLog | None = None
+    if bag:
+        assert log is not None
+        try:
+            # Read before the run: a bad bag is one line and exit 2, not a traceback.
+            recording = experiment.read_bag(log, scan_topic, odom_topic, truth_topic)
+        except RosbagError as exc:
+            raise fail(str(exc)) from None
+        for note in recording.notes:
+            typer.secho(f"note: {log}: {note}", fg=typer.colors.YELLOW, err=True)
     options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                           line_refine, from_start)
     console = Console(stderr=True)
@@ -139,7 +182,12 @@ def run(
             bar.update(task, completed=done, total=total)
 
         try:
-            if log is not None:
+            if recording is not None:
+                assert log is not None
+                result = experiment.run_rosbag(recording, log.name, particles, laser_range,
+                                               seed, max_scans, progress, climb_free_test,
+                                               options=options)
+            elif log is not None:
                 result = experiment.run_log(log, particles, laser_range, seed, noise_seed,
                                             max_scans, progress, climb_free_test,
                                             options=options,
@@ -168,6 +216,12 @@ def run(
             experiment.render_map(result, map_png)
         except OSError as exc:
             raise fail(str(exc)) from None
+    if map_out is not None:
+        try:
+            yml, _ = experiment.write_nav2_map(result, map_out)
+        except OSError as exc:
+            raise fail(f"--map-out {map_out}: {exc}") from None
+        typer.echo(f"wrote {yml} and its image (nav2 map_server)", err=True)
 
 
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,

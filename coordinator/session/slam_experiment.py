@@ -28,6 +28,7 @@ from agents.robot.rbpf import RBPF
 
 if TYPE_CHECKING:
     from agents.sim.carmen import CarmenLog, OdometryNoise
+    from agents.sim.rosbag import RosbagLog
 
 FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
@@ -228,6 +229,46 @@ def run_carmen(log: CarmenLog, source: str, particles: int = 30,
            "laser_range": laser_range, "corrected": log.corrected}
     fig.update(_figures(slam, est, seconds, gt, odom))
     return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est)
+
+
+def read_bag(path: Path, scan_topic: str | None = None, odom_topic: str | None = None,
+             truth_topic: str | None = None) -> RosbagLog:
+    """A rosbag2 recording's events (`agents.sim.rosbag`; RosbagError names its fault);
+    topics None are the defaults (/scan, /odom, no ground truth)."""
+    from agents.sim import rosbag
+
+    return rosbag.read_rosbag(path, scan_topic=scan_topic or rosbag.DEFAULT_SCAN_TOPIC,
+                              odom_topic=odom_topic or rosbag.DEFAULT_ODOM_TOPIC,
+                              truth_topic=truth_topic)
+
+
+def run_rosbag(bag: RosbagLog, source: str, particles: int = 30,
+               laser_range: str | None = None, seed: int = 0, max_scans: int | None = None,
+               progress: Progress | None = None, climb_free_test: bool = True,
+               options: Mapping[str, Any] | None = None) -> RunResult:
+    """The filter over a read rosbag2 recording (`read_bag`) named `source`: the CARMEN
+    run on the same events, with the bag's topics and laser offset in the figures."""
+    result = run_carmen(bag.log, source, particles, laser_range, seed, 0, max_scans, progress,
+                        climb_free_test, options)
+    fig = result.figures
+    # A bag's odometry is recorded, not synthesised: no noise seed, no CARMEN log kind.
+    fig.pop("noise_seed", None)
+    fig.pop("corrected", None)
+    fig.update({
+        "format": "rosbag2", "scan_topic": bag.scan_topic, "odom_topic": bag.odom_topic,
+        "truth_topic": bag.truth_topic, "laser_frame": bag.laser_frame,
+        "base_frame": bag.base_frame,
+        "laser_offset": [round(float(v), 6) for v in bag.laser_offset],
+        "laser_offset_source": bag.offset_source,
+    })
+    return result
+
+
+def write_nav2_map(result: RunResult, directory: Path) -> tuple[Path, Path]:
+    """The run's map (the best particle's) as nav2 map_server's map.yaml + map.pgm."""
+    from agents.grid.nav2 import write_map
+
+    return write_map(directory, result.occupancy, result.geometry)
 
 
 def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: int = 0,

@@ -1,0 +1,392 @@
+"""ROS 2 bag player: ``sensor_msgs/msg/LaserScan`` and ``nav_msgs/msg/Odometry`` in, the
+CARMEN player's events out (``agents.sim.carmen.CarmenLog``), so that the filter and the
+metrics run on a rosbag2 recording unchanged.
+
+A recording is a rosbag2 directory (with ``metadata.yaml``) or a single ``.mcap`` or
+``.db3`` storage file; the messages are read with the ``rosbags`` library.
+
+What the player makes of the messages:
+
+- **Stamps** are the messages' header stamps (the time of the measurement), or the
+  bag's receive time where a header stamp is zero. Stamps going backwards on a topic
+  are an error.
+- **Scans**: beam ``i`` at ``angle_min + i * angle_increment`` (double precision from
+  the message's float32 fields); ranges as recorded (float32 values), except that a
+  reading below ``range_min`` becomes ``nan`` (invalid) and one above ``range_max``
+  ``inf`` (no return), as REP 117 reads them; the filter skips both. A scan with no
+  ranges is an error.
+- **Odometry** is matched to each scan by time: the odometry pose at the scan's stamp,
+  interpolated between the two odometry messages around it (linear in x and y, along
+  the shorter arc in theta; an odometry message at the scan's very stamp is taken as it
+  is). Scans before the first or after the last odometry message are dropped (and
+  counted in ``RosbagLog.notes``). As in GMapping's ROS node, odometry reaches the
+  filter only through the scans (``CarmenLog.odometry`` stays empty).
+- **Ground truth** (optional, ``truth_topic``: ``nav_msgs/msg/Odometry`` or
+  ``geometry_msgs/msg/PoseStamped``) is matched to the scans the same way; scans outside
+  its time span are dropped as well. With it the run's figures hold ATE and RPE, as a
+  corrected CARMEN log's do.
+- **The laser's offset** from the robot base (the odometry's ``child_frame_id``) comes
+  from ``/tf_static`` when it holds a chain of transforms from the base to the scans'
+  ``frame_id``; otherwise it is taken as zero and a note says so. The filter tracks the
+  laser's pose, as a CARMEN log's FLASER pose is the laser's: odometry and ground truth
+  are the base poses moved by that offset (with a zero offset they are used exactly as
+  read). A laser that is not level with the base (rolled or pitched more than
+  ``MAX_TILT_DEG``) is an error: its beams do not lie in the plane the filter maps.
+
+Every fault of the recording (not a rosbag2 recording, a topic missing or of the wrong
+type, an empty scan, time going backwards, no scan within the odometry's span) is a
+``RosbagError`` with a one-line message naming the recording.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.robot.events import LaserScan
+from agents.robot.motion_model import compose, wrap_angle
+from agents.sim.carmen import CarmenLog
+
+FloatArray = NDArray[np.float64]
+
+SCAN_TYPE = "sensor_msgs/msg/LaserScan"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+TRUTH_TYPES = (ODOM_TYPE, POSE_TYPE)
+DEFAULT_SCAN_TOPIC = "/scan"
+DEFAULT_ODOM_TOPIC = "/odom"
+TF_STATIC_TOPIC = "/tf_static"
+#: Storage files the player opens on their own (a directory needs ``metadata.yaml``).
+STORAGE_SUFFIXES = (".mcap", ".db3")
+#: The most a laser may be rolled or pitched against the base.
+MAX_TILT_DEG = 5.0
+
+
+class RosbagError(ValueError):
+    """A recording the player cannot turn into a run (one line, naming the recording)."""
+
+
+def is_rosbag(path: Path) -> bool:
+    """Whether ``path`` looks like a rosbag2 recording: a directory with
+    ``metadata.yaml`` or an ``.mcap`` / ``.db3`` file."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    return path.suffix in STORAGE_SUFFIXES
+
+
+@dataclass(frozen=True)
+class RosbagLog:
+    """A read recording: the events (as the CARMEN player's), where they came from."""
+
+    log: CarmenLog
+    scan_topic: str
+    odom_topic: str
+    truth_topic: str | None
+    laser_frame: str
+    base_frame: str
+    #: base -> laser (x, y, yaw); zeros when ``/tf_static`` does not give it
+    laser_offset: FloatArray
+    #: where the offset came from: ``/tf_static``, ``same frame`` or ``none``
+    offset_source: str
+    #: what the reader did that the user should know (dropped scans, a zero offset)
+    notes: list[str] = field(default_factory=list)
+
+
+def quaternion_of_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about z."""
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+def yaw_of_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """The heading (rotation about z) of a quaternion, in (-pi, pi]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _rotation(x: float, y: float, z: float, w: float) -> FloatArray:
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if n == 0 or not math.isfinite(n):
+        raise ValueError("a transform's rotation is not a quaternion")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ], dtype=np.float64)
+
+
+def _stamp_ns(msg: Any, bag_ns: int) -> int:
+    s = msg.header.stamp
+    ns = int(s.sec) * 1_000_000_000 + int(s.nanosec)
+    return ns if ns != 0 else int(bag_ns)
+
+
+def _frame(name: str) -> str:
+    return name.lstrip("/")
+
+
+def _pose2d(pose: Any) -> tuple[float, float, float]:
+    q = pose.orientation
+    return (float(pose.position.x), float(pose.position.y),
+            yaw_of_quaternion(float(q.x), float(q.y), float(q.z), float(q.w)))
+
+
+@dataclass(frozen=True)
+class _Scan:
+    stamp_ns: int
+    ranges: FloatArray
+    angles: FloatArray
+    frame: str
+
+
+def _scan_of(msg: Any, stamp_ns: int, index: int, where: str) -> _Scan:
+    raw = np.asarray(msg.ranges, dtype=np.float32)
+    if raw.size == 0:
+        raise RosbagError(f"{where}: scan {index} (stamp {stamp_ns} ns) has no ranges")
+    inc = float(np.float32(msg.angle_increment))
+    a0 = float(np.float32(msg.angle_min))
+    if not (math.isfinite(inc) and math.isfinite(a0)) or (raw.size > 1 and inc == 0):
+        raise RosbagError(f"{where}: scan {index} (stamp {stamp_ns} ns) has no beam geometry "
+                          f"(angle_min {a0}, angle_increment {inc})")
+    ranges = raw.astype(np.float64)
+    rmin, rmax = float(np.float32(msg.range_min)), float(np.float32(msg.range_max))
+    with np.errstate(invalid="ignore"):
+        if math.isfinite(rmin) and rmin > 0:
+            ranges[ranges < rmin] = math.nan
+        if math.isfinite(rmax) and rmax > 0:
+            ranges[ranges > rmax] = math.inf
+    angles = a0 + np.arange(raw.size, dtype=np.float64) * inc
+    return _Scan(stamp_ns, ranges, angles, _frame(str(msg.header.frame_id)))
+
+
+def interpolate_poses(stamps: Sequence[int], poses: FloatArray, at: Sequence[int]
+                      ) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Poses (K, 3) at the times ``at`` from poses at sorted ``stamps`` (ns): linear in x,
+    y, along the shorter arc in theta; a pose at the very time is taken as it is. Returns
+    the poses and which times lie within ``stamps`` (the others are nan)."""
+    t = np.asarray(stamps, dtype=np.int64)
+    q = np.asarray(at, dtype=np.int64)
+    out = np.full((len(q), 3), math.nan)
+    inside = np.zeros(len(q), dtype=np.bool_)
+    if len(t) == 0:
+        return out, inside
+    for k, tk in enumerate(q):
+        hi = int(np.searchsorted(t, tk, side="right")) - 1  # last stamp <= tk
+        if hi < 0:
+            continue
+        if t[hi] == tk:
+            out[k] = poses[hi]
+            inside[k] = True
+            continue
+        if hi + 1 >= len(t):
+            continue
+        f = float(tk - t[hi]) / float(t[hi + 1] - t[hi])
+        p0, p1 = poses[hi], poses[hi + 1]
+        out[k, :2] = p0[:2] + f * (p1[:2] - p0[:2])
+        out[k, 2] = float(wrap_angle(p0[2] + f * float(wrap_angle(p1[2] - p0[2]))))
+        inside[k] = True
+    return out, inside
+
+
+def _laser_offset(transforms: list[tuple[str, str, FloatArray, FloatArray]], base: str,
+                  laser: str, where: str) -> FloatArray | None:
+    """base -> laser (x, y, yaw) through the static transforms (parent, child, t, R), or
+    None when they do not connect the two frames."""
+    if base == laser:
+        return np.zeros(3)
+    # Each frame's parent: walk both frames up to the root and meet.
+    parent = {child: (par, t, r) for par, child, t, r in transforms}
+
+    def chain(frame: str) -> list[tuple[str, FloatArray, FloatArray]]:
+        """root -> frame as a pose of each ancestor: [(ancestor, t, R)], frame first."""
+        out: list[tuple[str, FloatArray, FloatArray]] = [(frame, np.zeros(3), np.eye(3))]
+        seen = {frame}
+        while frame in parent:
+            par, t, r = parent[frame]
+            if par in seen:
+                break
+            seen.add(par)
+            # pose of the original frame in `par` = (t, R) o (pose in `frame`)
+            _, t0, r0 = out[-1]
+            out.append((par, t + r @ t0, r @ r0))
+            frame = par
+        return out
+
+    up_laser, up_base = chain(laser), chain(base)
+    base_in = {name: (t, r) for name, t, r in up_base}
+    for name, t_l, r_l in up_laser:
+        if name in base_in:
+            t_b, r_b = base_in[name]
+            # laser in base = inverse(base in common) o (laser in common)
+            r = r_b.T @ r_l
+            t = r_b.T @ (t_l - t_b)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(r[2, 2])))))
+            if tilt > MAX_TILT_DEG:
+                raise RosbagError(
+                    f"{where}: the laser frame {laser!r} is tilted {tilt:.1f} deg against "
+                    f"the base frame {base!r} in {TF_STATIC_TOPIC} (at most {MAX_TILT_DEG:g} "
+                    "deg: the filter maps a level scan)")
+            return np.array([t[0], t[1], math.atan2(r[1, 0], r[0, 0])])
+    return None
+
+
+def _topic_list(topics: dict[str, Any]) -> str:
+    return ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items())) or \
+        "no topics at all"
+
+
+def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
+                odom_topic: str = DEFAULT_ODOM_TOPIC, truth_topic: str | None = None
+                ) -> RosbagLog:
+    """Read a rosbag2 recording (directory, ``.mcap`` or ``.db3``) and prepare its events."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    p = Path(path)
+    where = str(p)
+    if not p.exists():
+        raise RosbagError(f"{where}: no such recording")
+    if not is_rosbag(p):
+        raise RosbagError(f"{where}: not a rosbag2 recording (a directory with metadata.yaml, "
+                          f"or a {' or '.join(STORAGE_SUFFIXES)} file)")
+    try:
+        with AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            return _read(reader, where, scan_topic, odom_topic, truth_topic)
+    except RosbagError:
+        raise
+    except Exception as exc:  # rosbags' own errors: a damaged or foreign file
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise RosbagError(f"{where}: cannot read the recording: {text}") from None
+
+
+def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
+          truth_topic: str | None) -> RosbagLog:
+    topics: dict[str, Any] = reader.topics
+    wanted: list[tuple[str, tuple[str, ...], str]] = [
+        (scan_topic, (SCAN_TYPE,), "--scan-topic"),
+        (odom_topic, (ODOM_TYPE,), "--odom-topic")]
+    if truth_topic is not None:
+        wanted.append((truth_topic, TRUTH_TYPES, "--truth-topic"))
+    for topic, types, flag in wanted:
+        if topic not in topics:
+            raise RosbagError(f"{where}: no topic {topic} ({flag}); the bag has "
+                              f"{_topic_list(topics)}")
+        if topics[topic].msgtype not in types:
+            raise RosbagError(f"{where}: topic {topic} is {topics[topic].msgtype}, not "
+                              f"{' or '.join(types)} ({flag})")
+    by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t, _, _ in wanted}
+    static: list[Any] = []
+    conns = [c for c in reader.connections if c.topic in by_topic
+             or (c.topic == TF_STATIC_TOPIC and c.msgtype == TF_TYPE)]
+    for conn, bag_ns, raw in reader.messages(connections=conns):
+        msg = reader.deserialize(raw, conn.msgtype)
+        if conn.topic == TF_STATIC_TOPIC:
+            static.append(msg)
+        else:
+            by_topic[conn.topic].append((int(bag_ns), msg))
+
+    scans: list[_Scan] = []
+    last = -1
+    for k, (bag_ns, msg) in enumerate(by_topic[scan_topic]):
+        stamp = _stamp_ns(msg, bag_ns)
+        if stamp < last:
+            raise RosbagError(f"{where}: time goes backwards on {scan_topic}: scan {k} is "
+                              f"stamped {stamp} ns, after a scan stamped {last} ns")
+        last = stamp
+        scans.append(_scan_of(msg, stamp, k, where))
+    if not scans:
+        raise RosbagError(f"{where}: topic {scan_topic} has no messages")
+
+    odom_stamps, odom_poses, base = _poses(by_topic[odom_topic], odom_topic, where)
+    base = _frame(base) or "base_link"
+    laser = scans[0].frame
+    notes: list[str] = []
+
+    transforms = []
+    for msg in static:
+        for tr in msg.transforms:
+            q = tr.transform.rotation
+            try:
+                rot = _rotation(float(q.x), float(q.y), float(q.z), float(q.w))
+            except ValueError:
+                continue
+            v = tr.transform.translation
+            transforms.append((_frame(str(tr.header.frame_id)), _frame(str(tr.child_frame_id)),
+                               np.array([float(v.x), float(v.y), float(v.z)]), rot))
+    found = _laser_offset(transforms, base, laser, where) if laser else None
+    offset = found if found is not None else np.zeros(3)
+    if laser == base:
+        source = "same frame"
+    elif found is None:
+        source = "none"
+        notes.append(f"no {TF_STATIC_TOPIC} transform from the base frame {base!r} to the laser "
+                     f"frame {laser!r}: the laser's offset is taken as zero" if laser else
+                     "the scans name no frame: the laser's offset is taken as zero")
+    else:
+        source = TF_STATIC_TOPIC
+
+    stamps = [s.stamp_ns for s in scans]
+    odom, inside = interpolate_poses(odom_stamps, odom_poses, stamps)
+    if not inside.any():
+        raise RosbagError(
+            f"{where}: no scan on {scan_topic} lies within the time span of {odom_topic} "
+            f"(scans {stamps[0]}..{stamps[-1]} ns, odometry {odom_stamps[0]}.."
+            f"{odom_stamps[-1]} ns)")
+    dropped = int(np.count_nonzero(~inside))
+    if dropped:
+        notes.append(f"{dropped} scan(s) outside the time span of {odom_topic} dropped")
+    truth: FloatArray | None = None
+    if truth_topic is not None:
+        t_stamps, t_poses, _ = _poses(by_topic[truth_topic], truth_topic, where)
+        truth, t_inside = interpolate_poses(t_stamps, t_poses, stamps)
+        outside = int(np.count_nonzero(inside & ~t_inside))
+        if outside:
+            notes.append(f"{outside} scan(s) outside the time span of {truth_topic} dropped")
+        inside &= t_inside
+        if not inside.any():
+            raise RosbagError(f"{where}: no scan lies within the time spans of both "
+                              f"{odom_topic} and {truth_topic}")
+    keep = np.flatnonzero(inside)
+    moved = bool(np.any(offset != 0))
+    odom = odom[keep]
+    if moved:
+        odom = compose(odom, offset)
+    if truth is not None:
+        truth = truth[keep]
+        if moved:
+            truth = compose(truth, offset)
+    events = [LaserScan(scans[i].stamp_ns, scans[i].ranges, scans[i].angles, odom[j])
+              for j, i in enumerate(keep)]
+    log = CarmenLog(events, [], truth, False, len(scans[keep[0]].ranges))
+    return RosbagLog(log, scan_topic, odom_topic, truth_topic, laser, base, offset, source,
+                     notes)
+
+
+def _poses(items: list[tuple[int, Any]], topic: str, where: str
+           ) -> tuple[list[int], FloatArray, str]:
+    """Stamps, (x, y, yaw) poses and the child frame of an Odometry / PoseStamped topic."""
+    stamps: list[int] = []
+    poses: list[tuple[float, float, float]] = []
+    child = ""
+    for k, (bag_ns, msg) in enumerate(items):
+        stamp = _stamp_ns(msg, bag_ns)
+        if stamps and stamp < stamps[-1]:
+            raise RosbagError(f"{where}: time goes backwards on {topic}: message {k} is "
+                              f"stamped {stamp} ns, after one stamped {stamps[-1]} ns")
+        pose = msg.pose.pose if hasattr(msg, "child_frame_id") else msg.pose
+        xyt = _pose2d(pose)
+        if not all(math.isfinite(v) for v in xyt):
+            raise RosbagError(f"{where}: message {k} on {topic} has a non-finite pose")
+        if not child and hasattr(msg, "child_frame_id"):
+            child = str(msg.child_frame_id)
+        stamps.append(stamp)
+        poses.append(xyt)
+    if not stamps:
+        raise RosbagError(f"{where}: topic {topic} has no messages")
+    return stamps, np.array(poses, dtype=np.float64).reshape(-1, 3), child

@@ -1,0 +1,427 @@
+"""The ROS 2 bag player: the shared CARMEN log converted to a rosbag2 recording gives the
+filter the same scans and the same run; bad bags are refused with one line, before the
+run."""
+
+from __future__ import annotations
+
+import math
+import sqlite3
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from typer.testing import CliRunner
+
+from agents.robot.events import LaserScan
+from agents.robot.motion_model import compose
+from agents.sim.carmen import CarmenLog, read_carmen
+from agents.sim.rosbag import (
+    RosbagError,
+    is_rosbag,
+    quaternion_of_yaw,
+    read_rosbag,
+    yaw_of_quaternion,
+)
+from coordinator.cli.app import app
+from coordinator.session import slam_experiment as experiment
+from tests.slam.conftest import FREIBURG, slam_data_dir
+
+TS = get_typestore(Stores.ROS2_HUMBLE)
+T = TS.types
+runner = CliRunner()
+
+#: Particles and scans of the comparison runs: the shared log has 292 scans in all.
+PARTICLES = 10
+SCANS = 300
+
+
+# ------------------------------------------------------------------ writing bags
+def _time(ns: int) -> Any:
+    return T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _header(ns: int, frame: str) -> Any:
+    return T["std_msgs/msg/Header"](stamp=_time(ns), frame_id=frame)
+
+
+def _pose_msg(pose: Sequence[float]) -> Any:
+    qx, qy, qz, qw = quaternion_of_yaw(float(pose[2]))
+    return T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(pose[0]), y=float(pose[1]), z=0.0),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
+
+
+def scan_msg(ns: int, ranges: np.ndarray, angle_min: float, increment: float,
+             frame: str = "laser", range_max: float = 100.0) -> Any:
+    n = len(ranges)
+    return T["sensor_msgs/msg/LaserScan"](
+        header=_header(ns, frame), angle_min=float(np.float32(angle_min)),
+        angle_max=float(np.float32(angle_min + (n - 1) * increment)),
+        angle_increment=float(np.float32(increment)), time_increment=0.0, scan_time=0.0,
+        range_min=0.0, range_max=range_max, ranges=np.asarray(ranges, dtype=np.float32),
+        intensities=np.zeros(0, dtype=np.float32))
+
+
+def odom_msg(ns: int, pose: Sequence[float], child: str = "base_link") -> Any:
+    cov = np.zeros(36)
+    v = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+    return T["nav_msgs/msg/Odometry"](
+        header=_header(ns, "odom"), child_frame_id=child,
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=_pose_msg(pose), covariance=cov),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=T["geometry_msgs/msg/Twist"](linear=v, angular=v), covariance=cov))
+
+
+def pose_stamped_msg(ns: int, pose: Sequence[float]) -> Any:
+    return T["geometry_msgs/msg/PoseStamped"](header=_header(ns, "map"), pose=_pose_msg(pose))
+
+
+def tf_static_msg(links: Iterable[tuple[str, str, Sequence[float]]]) -> Any:
+    """(parent, child, (x, y, z, yaw)) transforms."""
+    out = []
+    for parent, child, (x, y, z, yaw) in links:
+        qx, qy, qz, qw = quaternion_of_yaw(yaw)
+        out.append(T["geometry_msgs/msg/TransformStamped"](
+            header=_header(0, parent), child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))))
+    return T["tf2_msgs/msg/TFMessage"](transforms=out)
+
+
+@dataclass
+class Topic:
+    name: str
+    msgtype: str
+    messages: list[tuple[int, Any]]  # (receive time ns, message)
+
+
+def write_bag(path: Path, topics: Sequence[Topic],
+              storage: StoragePlugin = StoragePlugin.MCAP) -> Path:
+    """A rosbag2 directory at `path`, the messages in receive-time order."""
+    with Writer(path, version=9, storage_plugin=storage) as writer:
+        conns = {t.name: writer.add_connection(t.name, t.msgtype, typestore=TS) for t in topics}
+        items = sorted(((ns, k, t.name, m) for t in topics for k, (ns, m) in
+                        enumerate(t.messages)), key=lambda i: (i[0], i[1]))
+        for ns, _, name, msg in items:
+            writer.write(conns[name], ns, TS.serialize_cdr(msg, dict(
+                (t.name, t.msgtype) for t in topics)[name]))
+    return path
+
+
+def bag_of_log(log: CarmenLog, path: Path, storage: StoragePlugin = StoragePlugin.MCAP,
+               tf_static: bool = True) -> Path:
+    """The CARMEN player's events as a rosbag2 recording: each scan on /scan, its odometry
+    (the synthesised odometry `jisa slam run` gives a corrected log) on /odom at the
+    scan's stamp, the log's poses on /truth, a zero base -> laser offset on /tf_static."""
+    assert log.ground_truth is not None
+    scans, odom, truth = [], [], []
+    for s, gt in zip(log.scans, log.ground_truth, strict=True):
+        scans.append((s.stamp_ns, scan_msg(s.stamp_ns, s.ranges, float(s.angles[0]),
+                                           float(s.angles[1] - s.angles[0]))))
+        odom.append((s.stamp_ns, odom_msg(s.stamp_ns, s.odom)))
+        truth.append((s.stamp_ns, pose_stamped_msg(s.stamp_ns, gt)))
+    topics = [Topic("/scan", "sensor_msgs/msg/LaserScan", scans),
+              Topic("/odom", "nav_msgs/msg/Odometry", odom),
+              Topic("/truth", "geometry_msgs/msg/PoseStamped", truth)]
+    if tf_static:
+        topics.append(Topic("/tf_static", "tf2_msgs/msg/TFMessage",
+                            [(0, tf_static_msg([("base_link", "laser", (0, 0, 0, 0))]))]))
+    return write_bag(path, topics, storage)
+
+
+def as_ros_messages_hold_it(log: CarmenLog) -> CarmenLog:
+    """The log as a LaserScan and an Odometry message can carry it: ranges and the beam
+    geometry (angle_min, angle_increment) in float32, headings through a quaternion."""
+    def heading(p: np.ndarray) -> np.ndarray:
+        return np.array([p[0], p[1], yaw_of_quaternion(*quaternion_of_yaw(float(p[2])))])
+
+    scans = []
+    for s in log.scans:
+        a0, inc = np.float32(s.angles[0]), np.float32(s.angles[1] - s.angles[0])
+        angles = float(a0) + np.arange(len(s.angles), dtype=np.float64) * float(inc)
+        scans.append(LaserScan(s.stamp_ns, s.ranges.astype(np.float32).astype(np.float64),
+                               angles, heading(s.odom)))
+    assert log.ground_truth is not None
+    truth = np.array([heading(p) for p in log.ground_truth])
+    return CarmenLog(scans, [], truth, log.corrected, log.beams)
+
+
+# ------------------------------------------------------------------ the shared log
+@pytest.fixture(scope="module")
+def freiburg(tmp_path_factory: pytest.TempPathFactory) -> tuple[CarmenLog, Path]:
+    path = slam_data_dir() / FREIBURG
+    if not path.exists():
+        pytest.skip(f"shared laser log {FREIBURG} not found in {slam_data_dir()} "
+                    "(set JISA_SLAM_DATA to its directory)")
+    log = read_carmen(path, noise_seed=0)  # the odometry `jisa slam run LOG` synthesises
+    log = CarmenLog(log.scans[:SCANS], [], None if log.ground_truth is None else
+                    log.ground_truth[:SCANS], log.corrected, log.beams)
+    return log, bag_of_log(log, tmp_path_factory.mktemp("bag") / "freiburg")
+
+
+def test_the_conversion_keeps_what_the_filter_sees(freiburg: tuple[CarmenLog, Path]) -> None:
+    log, bag_dir = freiburg
+    mcap = next(bag_dir.glob("*.mcap"))
+    for path in (bag_dir, mcap):
+        assert is_rosbag(path)
+        bag = read_rosbag(path, truth_topic="/truth")
+        assert bag.offset_source == "/tf_static" and not np.any(bag.laser_offset)
+        assert bag.notes == []
+        got, ros = bag.log, as_ros_messages_hold_it(log)
+        assert len(got.scans) == len(log.scans) and got.beams == log.beams == 360
+        assert got.odometry == [] and got.ground_truth is not None
+        for a, b, c in zip(got.scans, ros.scans, log.scans, strict=True):
+            # Exactly what the messages can hold ...
+            assert a.stamp_ns == b.stamp_ns == c.stamp_ns
+            assert np.array_equal(a.ranges, b.ranges, equal_nan=True)
+            assert np.array_equal(a.angles, b.angles)
+            assert np.array_equal(a.odom, b.odom)
+            # ... which is the CARMEN log's to float32's and a quaternion's precision.
+            assert np.array_equal(np.isinf(a.ranges), np.isinf(c.ranges))
+            fin = np.isfinite(c.ranges)
+            assert np.allclose(a.ranges[fin], c.ranges[fin], rtol=2**-24, atol=0)
+            assert np.max(np.abs(a.angles - c.angles)) < 1e-7
+            assert np.array_equal(a.odom[:2], c.odom[:2])
+            assert abs(math.remainder(a.odom[2] - c.odom[2], 2 * math.pi)) < 1e-12
+        assert np.array_equal(got.ground_truth, ros.ground_truth)
+
+
+def test_the_bag_and_the_log_give_the_same_run(freiburg: tuple[CarmenLog, Path]) -> None:
+    """Same seeds, same trajectory (equal poses), same ATE, bit for bit, against the log
+    as the messages carry it (`as_ros_messages_hold_it`).
+
+    Against the log's own float64 values the run is not bit-equal: float32 ranges move a
+    beam's end by up to 6e-8 of its range (5 um at 80 m) and the beam angles by 4e-8 rad,
+    and the filter's scan matching amplifies such differences (a climb's step taken or
+    not, another particle resampled). The ATE stays within 0.3 mm of the log's (seeds
+    0, 1, 3 measured); the test allows 5 mm."""
+    log, bag_dir = freiburg
+    bag = experiment.read_bag(bag_dir, truth_topic="/truth")
+    from_bag = experiment.run_rosbag(bag, bag_dir.name, PARTICLES, seed=3)
+    from_log = experiment.run_carmen(as_ros_messages_hold_it(log), "freiburg", PARTICLES,
+                                     seed=3)
+    assert np.array_equal(from_bag.estimate, from_log.estimate)
+    assert from_bag.figures["digest"] == from_log.figures["digest"]
+    assert np.array_equal(from_bag.occupancy, from_log.occupancy)
+    assert from_bag.geometry == from_log.geometry
+    for key in ("ate_rmse_m", "rpe10_trans_m", "rpe10_rot_deg", "online_ate_rmse_m",
+                "odom_ate_rmse_m", "scans", "updates", "success"):
+        assert from_bag.figures[key] == from_log.figures[key], key
+    assert from_bag.figures["scans"] == len(log.scans)
+    assert from_bag.figures["ate_rmse_m"] < 0.1
+    assert from_bag.figures["format"] == "rosbag2"
+    assert from_bag.figures["laser_offset_source"] == "/tf_static"
+    as_logged = experiment.run_carmen(log, "freiburg", PARTICLES, seed=3)
+    assert abs(as_logged.figures["ate_rmse_m"] - from_bag.figures["ate_rmse_m"]) < 0.005
+
+
+# ------------------------------------------------------------------ small bags
+ANGLE_MIN, INC, BEAMS = -math.pi / 2, math.pi / 180, 181
+
+
+def _ranges(value: float = 3.0, n: int = BEAMS) -> np.ndarray:
+    return np.full(n, value)
+
+
+def small_bag(path: Path, *, scans: Sequence[tuple[int, np.ndarray]] | None = None,
+              odom: Sequence[tuple[int, Sequence[float]]] | None = None,
+              odom_type: str = "nav_msgs/msg/Odometry", extra: Sequence[Topic] = (),
+              storage: StoragePlugin = StoragePlugin.MCAP, frame: str = "laser") -> Path:
+    s = 1_000_000_000
+    scans = scans if scans is not None else [(k * s // 2 + s, _ranges(3.0 + 0.1 * k))
+                                             for k in range(6)]
+    odom = odom if odom is not None else [(k * s // 4 + s, (0.05 * k, 0.0, 0.01 * k))
+                                          for k in range(13)]
+    make = odom_msg if odom_type == "nav_msgs/msg/Odometry" else pose_stamped_msg
+    topics = [Topic("/scan", "sensor_msgs/msg/LaserScan", _received(
+                    [(ns, scan_msg(ns, r, ANGLE_MIN, INC, frame)) for ns, r in scans])),
+              Topic("/odom", odom_type, _received([(ns, make(ns, p)) for ns, p in odom])),
+              *extra]
+    return write_bag(path, topics, storage)
+
+
+def _received(messages: list[tuple[int, Any]]) -> list[tuple[int, Any]]:
+    """Receive times in the order given (a header stamp may go backwards, the bag's time
+    does not)."""
+    out, last = [], -1
+    for ns, msg in messages:
+        last = max(ns, last + 1)
+        out.append((last, msg))
+    return out
+
+
+def test_odometry_is_interpolated_to_each_scan_and_scans_outside_are_dropped(
+        tmp_path: Path) -> None:
+    s = 1_000_000_000
+    bag = small_bag(tmp_path / "b", scans=[(s // 2, _ranges()), (s + s // 4, _ranges()),
+                                           (2 * s, _ranges()), (4 * s, _ranges())],
+                    odom=[(s, (0.0, 0.0, 3.0)), (2 * s, (1.0, 2.0, -3.0))])
+    out = read_rosbag(bag)
+    poses = np.array([e.odom for e in out.log.scans])
+    assert [e.stamp_ns for e in out.log.scans] == [s + s // 4, 2 * s]
+    # a quarter of the way, theta along the shorter arc (through pi)
+    step = math.remainder(-3.0 - 3.0, 2 * math.pi)
+    assert np.allclose(poses[0], [0.25, 0.5, math.remainder(3.0 + 0.25 * step, 2 * math.pi)])
+    assert np.allclose(poses[1], [1.0, 2.0, -3.0])
+    assert any("2 scan(s) outside the time span of /odom dropped" in n for n in out.notes)
+    # no /tf_static: the laser sits on the base, and the user is told
+    assert out.offset_source == "none" and not np.any(out.laser_offset)
+    assert any("offset is taken as zero" in n for n in out.notes)
+    scan = out.log.scans[0]
+    assert np.allclose(scan.angles[[0, -1]], [-math.pi / 2, math.pi / 2], atol=1e-6)
+    assert out.log.beams == BEAMS and out.log.ground_truth is None
+
+
+def test_the_laser_offset_comes_from_tf_static(tmp_path: Path) -> None:
+    tf = Topic("/tf_static", "tf2_msgs/msg/TFMessage", [(0, tf_static_msg([
+        ("base_link", "mount", (0.1, 0.05, 0.3, 0.2)),
+        ("mount", "laser", (0.2, 0.0, 0.1, -0.1)),
+        ("base_link", "camera", (0.0, 0.0, 0.5, 0.0))]))])
+    truth = Topic("/gt", "nav_msgs/msg/Odometry",
+                  [(ns, odom_msg(ns, (0.5, 0.0, 0.0))) for ns in (0, 10_000_000_000)])
+    bag = small_bag(tmp_path / "b", extra=[tf, truth])
+    plain = read_rosbag(small_bag(tmp_path / "plain", extra=[truth]), truth_topic="/gt")
+    out = read_rosbag(bag, truth_topic="/gt")
+    expected = compose(np.array([0.1, 0.05, 0.2]), np.array([0.2, 0.0, -0.1]))
+    assert out.offset_source == "/tf_static" and out.notes == []
+    assert np.allclose(out.laser_offset, expected)
+    # the filter tracks the laser: the base's odometry and truth moved by the offset
+    base = np.array([s.odom for s in plain.log.scans])
+    assert np.allclose([s.odom for s in out.log.scans], compose(base, expected))
+    assert out.log.ground_truth is not None
+    assert np.allclose(out.log.ground_truth, compose(np.array([0.5, 0.0, 0.0]), expected))
+    # the scans are the base's own frame: no offset, no note
+    same = read_rosbag(small_bag(tmp_path / "same", frame="base_link"))
+    assert same.offset_source == "same frame" and same.notes == []
+
+
+def test_a_tilted_laser_is_refused(tmp_path: Path) -> None:
+    q = T["geometry_msgs/msg/Quaternion"](x=math.sin(0.25), y=0.0, z=0.0, w=math.cos(0.25))
+    tr = T["geometry_msgs/msg/TransformStamped"](
+        header=_header(0, "base_link"), child_frame_id="laser",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.2), rotation=q))
+    tf = Topic("/tf_static", "tf2_msgs/msg/TFMessage",
+               [(0, T["tf2_msgs/msg/TFMessage"](transforms=[tr]))])
+    with pytest.raises(RosbagError, match=r"tilted 28\.6 deg"):
+        read_rosbag(small_bag(tmp_path / "b", extra=[tf]))
+
+
+def test_db3_and_mcap_files_are_read_on_their_own(tmp_path: Path) -> None:
+    for storage, suffix in ((StoragePlugin.SQLITE3, ".db3"), (StoragePlugin.MCAP, ".mcap")):
+        d = small_bag(tmp_path / suffix[1:], storage=storage)
+        (f,) = d.glob(f"*{suffix}")
+        a, b = read_rosbag(d), read_rosbag(f)
+        assert len(a.log.scans) == len(b.log.scans) == 6
+        assert all(np.array_equal(x.odom, y.odom) for x, y in zip(a.log.scans, b.log.scans,
+                                                                     strict=True))
+
+
+def test_a_bag_runs_from_the_command_line_and_writes_a_nav2_map(tmp_path: Path) -> None:
+    truth = Topic("/gt", "geometry_msgs/msg/PoseStamped",
+                  [(ns, pose_stamped_msg(ns, (0.05 * k, 0.0, 0.01 * k)))
+                   for k, ns in enumerate(range(1_000_000_000, 4_250_000_000, 250_000_000))])
+    bag = small_bag(tmp_path / "b", extra=[truth])
+    out, maps = tmp_path / "f.json", tmp_path / "maps"
+    res = runner.invoke(app, ["slam", "run", str(bag), "--particles", "3", "--truth-topic",
+                              "/gt", "--json", str(out), "--map-out", str(maps)])
+    assert res.exit_code == 0, res.output
+    import json
+
+    from agents.grid.nav2 import read_map
+
+    figures = json.loads(out.read_text())
+    assert figures["scans"] == 6 and figures["format"] == "rosbag2"
+    assert figures["truth_topic"] == "/gt" and "ate_rmse_m" in figures
+    assert "offset is taken as zero" in res.stderr
+    grid, geometry = read_map(maps / "map.yaml")
+    assert (maps / "map.pgm").is_file() and (grid == 100).any() and (grid == 0).any()
+    assert geometry.delta == 0.05
+
+
+# ------------------------------------------------------------------ bad bags
+def _garbage(path: Path) -> Path:
+    path.write_bytes(b"\x89MCAP0\r\nnot really")
+    return path
+
+
+def _broken_sqlite(path: Path) -> Path:
+    sqlite3.connect(path).close()
+    return path
+
+
+S = 1_000_000_000
+BAD_BAGS: list[tuple[str, Any, str]] = [
+    ("missing odometry", lambda p: write_bag(p, [Topic("/scan", "sensor_msgs/msg/LaserScan", [
+        (S, scan_msg(S, _ranges(), ANGLE_MIN, INC))])]),
+     "b: no topic /odom (--odom-topic); the bag has /scan (sensor_msgs/msg/LaserScan)"),
+    ("odometry of the wrong type", lambda p: small_bag(p, odom_type=
+                                                       "geometry_msgs/msg/PoseStamped"),
+     "b: topic /odom is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry "
+     "(--odom-topic)"),
+    ("an empty scan", lambda p: small_bag(p, scans=[(S, _ranges()), (2 * S, _ranges(n=0))]),
+     "b: scan 1 (stamp 2000000000 ns) has no ranges"),
+    ("scans going backwards", lambda p: small_bag(p, scans=[(2 * S, _ranges()),
+                                                            (S, _ranges())]),
+     "b: time goes backwards on /scan: scan 1 is stamped 1000000000 ns, after a scan "
+     "stamped 2000000000 ns"),
+    ("odometry going backwards", lambda p: small_bag(p, odom=[(S, (0, 0, 0)),
+                                                              (3 * S, (1, 0, 0)),
+                                                              (2 * S, (2, 0, 0))]),
+     "b: time goes backwards on /odom: message 2 is stamped 2000000000 ns, after one stamped "
+     "3000000000 ns"),
+    ("no scan within the odometry", lambda p: small_bag(p, odom=[(10 * S, (0, 0, 0)),
+                                                                 (11 * S, (1, 0, 0))]),
+     "b: no scan on /scan lies within the time span of /odom"),
+    ("not a bag at all", lambda p: _garbage(p.with_suffix(".mcap")),
+     "b.mcap: cannot read the recording"),
+    ("an empty database", lambda p: _broken_sqlite(p.with_suffix(".db3")),
+     "b.db3: cannot read the recording"),
+]
+
+
+@pytest.mark.parametrize(("make", "message"), [(m, msg) for _, m, msg in BAD_BAGS],
+                         ids=[name for name, _, _ in BAD_BAGS])
+def test_a_bad_bag_is_one_line_and_exit_2_before_the_run(tmp_path: Path, make: Any,
+                                                         message: str) -> None:
+    path = make(tmp_path / "b")
+    res = runner.invoke(app, ["slam", "run", str(path), "--particles", "2"])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert res.stdout == ""  # no figures: the filter never ran
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--truth-topic", "/odom_wrong"], "no topic /odom_wrong (--truth-topic); the bag has "
+                                       "/odom (nav_msgs/msg/Odometry), /scan"),
+    (["--truth-topic", "/scan"], "topic /scan is sensor_msgs/msg/LaserScan, not "
+                                 "nav_msgs/msg/Odometry or geometry_msgs/msg/PoseStamped"),
+    (["--scan-topic", "/laser"], "no topic /laser (--scan-topic)"),
+    (["--log-kind", "raw"], "--log-kind applies to a CARMEN log"),
+    (["--scan-topic", " "], "--scan-topic must name a topic"),
+])
+def test_bad_topic_options_are_refused(tmp_path: Path, args: list[str], message: str) -> None:
+    bag = small_bag(tmp_path / "b")
+    res = runner.invoke(app, ["slam", "run", str(bag), *args])
+    assert res.exit_code == 2 and message in res.stderr, res.output
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_topic_options_need_a_bag(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["slam", "run", "--scenario", "arena", "--scan-topic", "/s"])
+    assert res.exit_code == 2 and "--scan-topic: for a ROS 2 bag" in res.stderr
+    log = tmp_path / "x.log"
+    log.write_text("x\n")
+    res = runner.invoke(app, ["slam", "run", str(log), "--truth-topic", "/t"])
+    assert res.exit_code == 2 and "not for a CARMEN log" in res.stderr
+    d = tmp_path / "d"
+    d.mkdir()
+    res = runner.invoke(app, ["slam", "run", str(d)])
+    assert res.exit_code == 2 and "a rosbag2 directory with metadata.yaml" in res.stderr
