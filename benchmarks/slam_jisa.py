@@ -58,6 +58,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a further SlamConfig field for the robot's filter, e.g. "
                          "line_normal_span=1 (repeatable)")
+    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
+                    help="a robot agent config key (JSON value), e.g. degenerate_travel_m=10 "
+                         "(repeatable)")
     a = ap.parse_args()
     try:
         options = set_options(a.set)
@@ -67,6 +70,14 @@ def main() -> None:
                          not a.no_between_prior, not a.no_line_refine)
     if options:  # further SlamConfig fields for the robot's filter, over the flags'
         robot = {"filter": {**(robot or {}).get("filter", {}), **options}}
+    for item in a.robot:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"error: --robot takes KEY=VALUE, not {item!r}")
+        try:
+            robot = {**(robot or {}), key: json.loads(value)}
+        except json.JSONDecodeError:
+            raise SystemExit(f"error: --robot {key}: {value!r} is not a JSON value") from None
     jobs = [(a.world, mode, st[0], int(st[1:]), seed, robot)
             for st in a.sets.split(",") for mode in a.modes.split(",")
             for seed in (int(x) for x in a.seeds.split(","))]
@@ -80,10 +91,12 @@ def main() -> None:
             r["between_prior"] = not a.no_between_prior
             r["line_refine"] = not a.no_line_refine
             r["options"] = options
+            r["robot_config"] = {k: v for k, v in (robot or {}).items() if k != "filter"}
             rows.append(r)
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
                 "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
+                "robot_config",
                 "supervisor_busy_s_per_mapping_min",
                 "interventions", "sim_seconds", "wall_seconds",
                 "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",

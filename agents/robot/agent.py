@@ -141,6 +141,16 @@ class RobotState:
     #: How long a pose request waits for an answer before the robot goes on with its
     #: own estimate (0: it waits, as in the paper)
     pose_timeout_ns: int = 0
+    #: A second SC (the paper's future work: SC metrics other than N_eff): metres the
+    #: robot may travel on degenerate matches (``scan_matcher.degeneracy`` below
+    #: ``degeneracy_ratio``: a corridor that pins it across, not along) before it asks
+    #: for its pose, before the drift along it grows (0: off)
+    degenerate_travel_m: float = 0.0
+    degeneracy_ratio: float = 0.1
+    #: metres travelled on degenerate matches since the last answer
+    degenerate_m: float = 0.0
+    #: the pose of the last full update (for the distance travelled since)
+    last_update_pose: FloatArray | None = None
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -198,7 +208,9 @@ class RobotAgent:
             world=str(config.get("world", "world")),
             speed=float(config.get("speed", 0.5)), turn_rate=float(config.get("turn_rate", 0.8)),
             pose=start.copy(),
-            pose_timeout_ns=int(float(config.get("pose_timeout_s", 0.0)) * 1e9))
+            pose_timeout_ns=int(float(config.get("pose_timeout_s", 0.0)) * 1e9),
+            degenerate_travel_m=float(config.get("degenerate_travel_m", 0.0)),
+            degeneracy_ratio=float(config.get("degeneracy_ratio", 0.1)))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -264,6 +276,7 @@ class RobotAgent:
                 events.append(self._pose_event(state, scan.scan, o))
                 if o.updated and not o.corrected:
                     state.updates_since_answer += 1
+                    self._degenerate_travel(state, o)
                     asked = self._pose_sc(state, o, scan.scan, events)
             elif isinstance(o, MapDelta):
                 events.append(self._map_event(state, o))
@@ -298,6 +311,19 @@ class RobotAgent:
         return delta_event("robot", d.seq, d.keyframe, d.geometry, d.index, d.values)
 
     @staticmethod
+    def _degenerate_travel(state: RobotState, o: PoseEstimate) -> None:
+        """Add the distance since the last full update when this update's match was
+        degenerate (only while the second SC is on)."""
+        if state.degenerate_travel_m <= 0:
+            return
+        pose = np.asarray(o.pose, dtype=np.float64)
+        d = state.slam.memory.match_degeneracy
+        if state.last_update_pose is not None and d is not None and \
+                d < state.degeneracy_ratio:
+            state.degenerate_m += float(np.hypot(*(pose[:2] - state.last_update_pose[:2])))
+        state.last_update_pose = pose.copy()
+
+    @staticmethod
     def _may_ask(state: RobotState, ahead: int = 0) -> bool:
         """A pose request may follow the full update `ahead` updates from now."""
         return state.mode == "jisa" and state.phase == "driving" and \
@@ -315,6 +341,9 @@ class RobotAgent:
             metric, value, threshold = "n_eff_ratio", ratio, state.r_th
         elif 0.0 < state.spread_th < spread:
             metric, value, threshold = "pose_spread_m", spread, state.spread_th
+        elif 0.0 < state.degenerate_travel_m < state.degenerate_m:
+            metric, value = "degenerate_travel_m", state.degenerate_m
+            threshold = state.degenerate_travel_m
         else:
             return False
         state.requests += 1
@@ -373,6 +402,7 @@ class RobotAgent:
             state.pending = None
             state.phase = "driving"
             state.updates_since_answer = 0
+            state.degenerate_m = 0.0
             out: list[Event] = []
             if isinstance(b, HelpResponse) and b.decision == "edit":
                 e = b.edit if isinstance(b.edit, dict) else {}

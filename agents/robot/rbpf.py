@@ -96,6 +96,7 @@ from agents.robot.particle_maps import ParticleMaps, occupancy_from_logodds
 from agents.robot.scan_matcher import (
     Beams,
     KernelField,
+    degeneracy,
     fuse_information,
     fuse_motion_prior,
     likelihood,
@@ -202,6 +203,8 @@ class _Memory:
     #: odometry then (``SlamConfig.prior_from_between``); None since the last full
     #: update, hold or correction
     between: tuple[FloatArray, FloatArray] | None = None
+    #: ``scan_matcher.degeneracy`` of the last refined match (None before one)
+    match_degeneracy: float | None = None
 
 
 class RBPF:
@@ -566,6 +569,7 @@ class RBPF:
         info = None
         if cfg.line_refine:
             matched, info = refine_lines(field_, matched, beams, cfg)
+            self.memory.match_degeneracy = degeneracy(info)
         if not cfg.fuse_motion_prior:
             return matched
         sigma = np.broadcast_to(

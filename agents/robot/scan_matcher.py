@@ -415,3 +415,13 @@ def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArra
     out = matched.copy()
     out[:, :2] = np.linalg.solve(scan_info + prior_info, rhs[..., None])[..., 0]
     return out
+
+
+def degeneracy(info: FloatArray) -> float:
+    """How well a scan match pins the position, from the refinement's information
+    (N, 3, 3) of every particle: the smaller over the larger eigenvalue of the mean
+    translational block. Near 1 the scan constrains every direction; near 0 it
+    constrains one only (a long corridor: across, not along)."""
+    block = np.asarray(info, dtype=np.float64)[:, :2, :2].mean(axis=0)
+    low, high = np.linalg.eigvalsh(0.5 * (block + block.T))
+    return float(max(low, 0.0) / high) if high > 0 else 0.0

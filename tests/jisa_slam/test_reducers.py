@@ -442,3 +442,35 @@ def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined
         # The update right after the correction: refined only with the option.
         assert ((corrected_at + 1) in refined_at) is refine_after
         assert (corrected_at + 2) in refined_at  # the next one as always
+
+
+def test_degeneracy_is_low_where_a_match_pins_only_one_direction() -> None:
+    from agents.robot.scan_matcher import degeneracy
+
+    corridor = np.array([[[1.0, 0.0, 0.0], [0.0, 100.0, 0.0], [0.0, 0.0, 5.0]]] * 3)
+    room = np.array([[[50.0, 0.0, 0.0], [0.0, 50.0, 0.0], [0.0, 0.0, 5.0]]])
+    assert degeneracy(corridor) == pytest.approx(0.01)
+    assert degeneracy(room) == pytest.approx(1.0)
+    assert degeneracy(np.zeros((2, 3, 3))) == 0.0
+
+
+def test_a_robot_in_a_long_corridor_asks_before_its_drift_grows() -> None:
+    """The second SC: metres travelled on degenerate matches; with it off, the same drive
+    asks nothing (N_eff never falls below 0)."""
+    from agents.sim.world_agent import start_pose
+
+    def drive(**extra: Any) -> list[Event]:
+        start = list(start_pose("loop"))
+        world = Feed(WorldAgent(), "world", {"scenario": "loop", "start": start,
+                                             "teleop": True})
+        robot = Feed(RobotAgent(), "robot", {"geometry": {"x0": -3.0, "y0": -3.0,
+                                                          "delta": 0.05, "rows": 821,
+                                                          "cols": 1121},
+                                             "start": start, "particles": 8,
+                                             "teleop": True, "r_th": 0.0, **extra})
+        return _drive(world, robot, 300)
+
+    asked = [o for o in drive(degenerate_travel_m=2.0) if isinstance(o, HelpRequest)]
+    assert asked and asked[0].sc_metric == "degenerate_travel_m"
+    assert asked[0].sc_value > asked[0].sc_threshold == 2.0
+    assert not [o for o in drive() if isinstance(o, HelpRequest)]
