@@ -63,8 +63,9 @@ def run_one(job: tuple[str, int, str, str, float]) -> dict[str, Any]:
     agent: dict[str, Any] = {"sc_policy": "expected_cost" if policy == FRAME_POLICY
                              else policy}
     agent["sc_threshold" if policy == "entropy" else "ask_cost"] = knob
-    if policy == FRAME_POLICY:
-        agent["frame_defer"] = FRAME_DEFER[0]
+    # Stated for every series: new sessions' defaults (puzzle_scenarios.ASKING) would
+    # otherwise set frame_defer under the other rules too.
+    agent["frame_defer"] = FRAME_DEFER[0] if policy == FRAME_POLICY else 0
     if learn:
         agent["learn_from_answers"] = True
     rec = run_jisa_puzzle(_image(name), 28, seed, mode, name, agent=agent)

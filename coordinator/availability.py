@@ -27,7 +27,6 @@ supervisor of two does not stop the other's requests.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -61,6 +60,8 @@ class Availability:
     unanswered; the silences of a streak count here once an answer ends it."""
     streak: int = 0
     """Unanswered offers in a row, so far."""
+    since_ns: int = 0
+    """When the supervisors were last taken back (patience counts from then too)."""
 
     @staticmethod
     def from_config(config: Mapping[str, Any]) -> Availability:
@@ -104,9 +105,16 @@ class Availability:
         return (PRIOR_SILENT + self.silent_offers) / (PRIOR_OFFERS + self.closed_offers)
 
     def silences_for_away(self) -> int:
-        """Unanswered offers in a row after which the supervisors count as away."""
+        """Unanswered offers in a row after which the supervisors count as away: the
+        least k with q^k <= away_belief, at least 2. Counted by multiplying (exactly
+        rounded, so every machine counts alike; a relative 1e-9 absorbs the rounding of
+        q^k itself, so that q = 0.1 and 0.001 give 3)."""
         q = min(self.silent_share(), 0.99)
-        return max(2, math.ceil(math.log(self.away_belief) / math.log(q)))
+        k, p = 1, q
+        while p > self.away_belief * (1 + 1e-9):
+            p *= q
+            k += 1
+        return max(2, k)
 
     def patience_ns(self, expected_answer_s: float) -> int:
         """How long an offer may go unanswered before the supervisors count as away."""
@@ -117,4 +125,4 @@ class Availability:
 
     def digest_part(self) -> tuple[Any, ...]:
         return (tuple(sorted(self.away.items())), self.closed_offers, self.silent_offers,
-                self.streak)
+                self.streak, self.since_ns)

@@ -36,7 +36,7 @@ from bus_schema.events import (
 from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability
 from .interaction_cost import CostModel
 from .sa_handler import route_error
-from .sc_handler import Closed, RequestTable
+from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
 
 COORDINATOR_ID = "coordinator"
 EDIT_TASKS = ("trim_approval", "pose_estimation", "hmd_relocalize")
@@ -85,8 +85,8 @@ class Coordinator:
                                   sorted(state.counts.items()), len(state.map_edits))
         if state.table.cost.policy != "arrival":  # earlier recordings' digests stay
             parts += (state.table.cost.summary(),)
-        if state.presence.enabled:
-            parts += state.presence.digest_part()
+        if state.presence.enabled:  # its patience follows the learned answer times too
+            parts += (*state.presence.digest_part(), state.table.cost.summary())
         text = repr(parts)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -123,10 +123,7 @@ class Coordinator:
             out.append(p.request)
             state.counts["offered"] += 1
             if state.presence.enabled:
-                patience = state.presence.patience_ns(
-                    state.table.cost.expected_service_s(p.request.task))
-                out.append(TimerSet(f"{TIMER_PREFIX}{p.request.request_id}",
-                                    now_ns + patience, "presence"))
+                out.append(self._presence_timer(state, p, now_ns))
         return out
 
     # ------------------------------------------------------------ availability
@@ -145,12 +142,36 @@ class Coordinator:
                 out.append(SupervisorAvailability(sup, "away", reason))
         return out + self._close_for_absence(state)
 
-    def _set_present(self, state: CoordinatorState, sup: str, reason: str) -> list[Event]:
+    def _set_present(self, state: CoordinatorState, sup: str, reason: str, now_ns: int
+                     ) -> list[Event]:
+        """`sup` showed they are there. Back from away, the requests already before the
+        supervisors get their patience afresh from now (their timers may have fired, or
+        would fire, for an absence that is over)."""
         state.presence.seen_present()
         if state.presence.away.pop(sup, None) is None:
             return []
         state.counts["back"] += 1
-        return [SupervisorAvailability(sup, "present", reason)]
+        state.presence.since_ns = now_ns
+        out: list[Event] = [SupervisorAvailability(sup, "present", reason)]
+        for p in state.table.pending.values():
+            if p.offered_ns is not None and p.state is RequestState.OFFERED:
+                out.append(self._presence_timer(state, p, now_ns))
+        return out
+
+    @staticmethod
+    def _presence_timer(state: CoordinatorState, p: PendingRequest, from_ns: int
+                        ) -> TimerSet:
+        patience = state.presence.patience_ns(state.table.cost.expected_service_s(
+            p.request.task))
+        return TimerSet(f"{TIMER_PREFIX}{p.request.request_id}", from_ns + patience,
+                        "presence")
+
+    @staticmethod
+    def _cancel_presence(state: CoordinatorState, p: PendingRequest) -> list[Event]:
+        """A closed request's presence timer, if it had one."""
+        if not state.presence.enabled or p.offered_ns is None:
+            return []
+        return [TimerCancel(f"{TIMER_PREFIX}{p.request.request_id}")]
 
     def _close_for_absence(self, state: CoordinatorState) -> list[Event]:
         if not state.presence.all_away(state.supervisors):
@@ -160,8 +181,9 @@ class Coordinator:
             req = state.table.pending[rid].request
             if req.no_response_strategy not in DECIDES_ALONE:
                 continue  # it waits, or its agent goes on meanwhile: as its strategy says
-            state.table.close(rid, Closed.TIMED_OUT)
+            closed = state.table.close(rid, Closed.TIMED_OUT)
             state.counts[f"away_default:{req.task}"] += 1
+            out += self._cancel_presence(state, closed)
             if req.timeout_ns > 0:
                 out.append(TimerCancel(state.table.timer_id(rid)))
             out.append(HelpTimeout(rid, req.no_response_strategy,
@@ -177,7 +199,7 @@ class Coordinator:
         if said.state == "away":
             return self._set_away(state, env.stamp_ns, said.reason or "stepped away",
                                   frozenset((env.source,))) + self._offer(state, env.stamp_ns)
-        return self._set_present(state, env.source, said.reason or "back") + \
+        return self._set_present(state, env.source, said.reason or "back", env.stamp_ns) + \
             self._offer(state, env.stamp_ns)
 
     # ------------------------------------------------------------ SC handler
@@ -215,7 +237,11 @@ class Coordinator:
         if rid not in state.table.pending:
             how = state.table.closed.get(rid)
             why = f"request {rid!r} was already {how.value}" if how else f"no request {rid!r}"
-            return [_reject(env, f"response rejected: {why}")]
+            # A late answer is still a person at the desk: present again, asking resumes.
+            back = self._set_present(state, env.source, f"answered {rid} late",
+                                     env.stamp_ns) if state.presence.enabled and how else []
+            return [*back, _reject(env, f"response rejected: {why}"),
+                    *(self._offer(state, env.stamp_ns) if back else [])]
         task = state.table.pending[rid].request.task
         if resp.decision == "edit" and task not in state.edit_tasks:
             return [_reject(env, f"a {task} request takes approve or decline, not edit")]
@@ -224,7 +250,8 @@ class Coordinator:
         out: list[Event] = []
         if state.presence.enabled:
             state.presence.observe_close(answered=True)
-            out += self._set_present(state, env.source, f"answered {rid}")
+            out += self._cancel_presence(state, pending)
+            out += self._set_present(state, env.source, f"answered {rid}", env.stamp_ns)
         if pending.request.timeout_ns > 0 and \
                 pending.request.no_response_strategy in ("rerequest", "timeout_default"):
             out.append(TimerCancel(state.table.timer_id(rid)))
@@ -252,7 +279,8 @@ class Coordinator:
         state.table.close(rid, Closed.TIMED_OUT)
         outcome = req.default_decision or "approve"
         state.counts[f"timeout:{req.task}"] += 1
-        out: list[Event] = [HelpTimeout(rid, req.no_response_strategy, outcome)]
+        out: list[Event] = [*self._cancel_presence(state, pending),
+                            HelpTimeout(rid, req.no_response_strategy, outcome)]
         # A silence: the offer was before the supervisor for at least the usual answer
         # time (one offered just as its time-out fell says nothing).
         if state.presence.enabled and pending.offered_ns is not None and \
@@ -270,10 +298,14 @@ class Coordinator:
         if not state.presence.enabled or pending is None or pending.offered_ns is None or \
                 state.presence.all_away(state.supervisors):
             return []
-        waited = env.stamp_ns - pending.offered_ns
-        if waited < state.presence.patience_ns(
-                state.table.cost.expected_service_s(pending.request.task)):
-            return []  # offered again since: that offer's timer decides
+        # Patience counts from the offer, or from the supervisors' return if later; the
+        # learned answer time may have grown since the timer was set.
+        start = max(pending.offered_ns, state.presence.since_ns)
+        due = start + state.presence.patience_ns(
+            state.table.cost.expected_service_s(pending.request.task))
+        if env.stamp_ns < due:
+            return [TimerSet(f"{TIMER_PREFIX}{rid}", due, "presence")]
+        waited = env.stamp_ns - start
         return self._set_away(state, env.stamp_ns,
                               f"no answer to {rid} in {waited / 1e9:.0f} s") + \
             self._offer(state, env.stamp_ns)
@@ -291,8 +323,8 @@ class Coordinator:
         if why is not None:
             return [_reject(env, why)]
         state.counts[f"intervention:{type(iv.body).TYPE}"] += 1
-        back = self._set_present(state, env.source, f"intervened ({iv.intervention_id})") \
-            if state.presence.enabled else []
+        back = self._set_present(state, env.source, f"intervened ({iv.intervention_id})",
+                                 env.stamp_ns) if state.presence.enabled else []
         routed = dataclasses.replace(iv, responder=iv.responder or env.source)
         if iv.target == COORDINATOR_ID:
             state.map_edits.append(routed)

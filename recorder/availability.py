@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from bus_schema import Envelope
-from bus_schema.events import HelpTimeout, SupervisorAvailability
+from bus_schema.events import AgentHello, HelpTimeout, SupervisorAvailability
 
 COORDINATOR = "coordinator"
 
@@ -32,20 +32,30 @@ def away_spans(events: Sequence[Envelope]) -> dict[str, list[dict[str, Any]]]:
 
 
 def availability_summary(events: Sequence[Envelope]) -> dict[str, Any]:
-    """For summary.json: the absences, their total length, and how many requests the
-    coordinator closed with their default because nobody was there."""
+    """For summary.json: the absences, how long the supervisors (all of them: the team
+    the coordinator asks) were away, and how many requests the coordinator closed with
+    their default because nobody was there."""
     spans = away_spans(events)
-    end_s = max((e.stamp_ns for e in events), default=0) / 1e9
-    away_s = sum((s["end_s"] if s["end_s"] is not None else end_s) - s["start_s"]
-                 for ss in spans.values() for s in ss)
+    end_ns = max((e.stamp_ns for e in events), default=0)
+    team = next((frozenset(e.body.config.get("supervisors", ("supervisor",)))
+                 for e in events if e.source == COORDINATOR
+                 and isinstance(e.body, AgentHello) and isinstance(e.body.config, dict)),
+                frozenset({"supervisor"}))
     away: set[str] = set()
-    closed = 0
+    closed, team_away_ns, since = 0, 0, None
     for e in events:
         b = e.body
         if e.source != COORDINATOR:
             continue
         if isinstance(b, SupervisorAvailability):
             (away.add if b.state == "away" else away.discard)(b.supervisor)
-        elif isinstance(b, HelpTimeout) and away and b.outcome != "rerequest":
+            if team <= away and since is None:
+                since = e.stamp_ns
+            elif not team <= away and since is not None:
+                team_away_ns, since = team_away_ns + e.stamp_ns - since, None
+        elif isinstance(b, HelpTimeout) and team <= away and b.outcome != "rerequest":
             closed += 1
-    return {"away": spans, "away_s": round(away_s, 3), "closed_while_away": closed}
+    if since is not None:
+        team_away_ns += end_ns - since
+    return {"away": spans, "away_s": round(team_away_ns / 1e9, 3),
+            "closed_while_away": closed}

@@ -5,11 +5,11 @@ every answer of the recording, in recorded order (`agents.interaction.profile`).
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 from agents.interaction.profile import AnswerProfile
 from bus_schema import Envelope
-from bus_schema.events import HelpRequest, HelpResponse
+from bus_schema.events import AgentHello, HelpRequest, HelpResponse
 
 COORDINATOR = "coordinator"
 
@@ -27,15 +27,21 @@ def predicted_change(request: HelpRequest) -> float | None:
     return float(request.sc_value) if request.sc_metric == "p_error" else None
 
 
-def learned_profile(events: Sequence[Envelope], start: AnswerProfile) -> AnswerProfile:
+def learned_profile(events: Sequence[Envelope], start: AnswerProfile,
+                    kinds: Collection[str] | None = None) -> AnswerProfile:
     """`start` updated with each answer the coordinator passed on, in recorded order
     (the profile is of the person who supervised the session, whatever their agent id;
-    `start.supervisor` names them)."""
+    `start.supervisor` names them). `kinds`: only the requests of agents of these kinds
+    (those that learn: what they will start from next time is what they learn from)."""
     out = copy.deepcopy(start)
     asked: dict[str, HelpRequest] = {}
+    kind_of: dict[str, str] = {}
     for e in events:
         b = e.body
-        if isinstance(b, HelpRequest) and e.source != COORDINATOR:
+        if isinstance(b, AgentHello):
+            kind_of[e.source] = b.agent_kind
+        elif isinstance(b, HelpRequest) and e.source != COORDINATOR and \
+                (kinds is None or kind_of.get(e.source) in kinds):
             asked.setdefault(b.request_id, b)
         elif isinstance(b, HelpResponse) and e.source == COORDINATOR and \
                 b.request_id in asked:

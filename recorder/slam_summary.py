@@ -14,7 +14,7 @@ from agents.grid.geometry import GridGeometry, paste, unknown_grid
 from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
 from agents.sim.scenarios import scenario, shared_geometry
 from bus_schema import Envelope
-from bus_schema.events import Error, HelpRequest, HelpResponse, Intervention
+from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 from coordinator.map_merger import ar_merge
 from recorder.availability import availability_summary
@@ -84,6 +84,9 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
             decisions[f"{task_of.get(b.request_id, '?')}:{b.decision}"] += 1
             if b.request_id == waiting:
                 waiting = None
+        elif isinstance(b, HelpTimeout) and e.source == "coordinator" and \
+                b.outcome != "rerequest" and b.request_id == waiting:
+            waiting = None  # closed without an answer: the robot went on alone
         elif isinstance(b, Intervention) and e.source == "supervisor":
             interventions[type(b.body).TYPE] += 1
         elif isinstance(b, Error):

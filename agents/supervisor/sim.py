@@ -121,7 +121,7 @@ def away_spans(config: Any, seed: int) -> tuple[tuple[int, int], ...]:
             if not 0 <= t0 < t1:
                 raise ValueError(f"away span {span!r} must have 0 <= start < end")
             spans.append((int(t0 * 1e9), int(t1 * 1e9)))
-        return tuple(sorted(spans))
+        return _merged(spans)
     every, length = float(config["every_s"]), float(config["for_s"])
     until = float(config.get("until_s", 3600.0))
     if not (every > 0 and length > 0 and until > 0):
@@ -137,6 +137,17 @@ def away_spans(config: Any, seed: int) -> tuple[tuple[int, int], ...]:
         end = t + float(rng.exponential(length))
         out.append((int(t * 1e9), int(end * 1e9)))
         t = end
+
+
+def _merged(spans: Sequence[tuple[int, int]]) -> tuple[tuple[int, int], ...]:
+    """Overlapping or touching spans as one: an absence ends when the last one does."""
+    out: list[tuple[int, int]] = []
+    for t0, t1 in sorted(spans):
+        if out and t0 <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], t1))
+        else:
+            out.append((t0, t1))
+    return tuple(out)
 
 
 def away_until(spans: Sequence[tuple[int, int]], t_ns: int) -> int | None:

@@ -189,6 +189,7 @@ def launch(
         raise fail(str(exc)) from None
     s = result.summary
     if profile is not None and start is not None and (out_dir / "session.mcap").exists():
+        from bus_schema import BusSchemaError
         from coordinator.session.profiles import write_learned
 
         try:
@@ -196,6 +197,9 @@ def launch(
         except OSError as exc:
             raise fail(f"--profile {profile}: cannot write it ({exc.strerror})", code=1) \
                 from None
+        except BusSchemaError as exc:
+            raise fail(f"--profile {profile} not updated: the recording cannot be read "
+                       f"whole ({exc})", code=1) from None
         s["profile"] = {"file": str(profile),
                         "answers": {t: round(v.asked, 3) for t, v in learned.tasks.items()}}
     if rrd and (out_dir / "session.mcap").exists():

@@ -36,6 +36,6 @@ def with_profile(sc: Scenario, profile: AnswerProfile) -> Scenario:
 
 def write_learned(recording: Path, start: AnswerProfile, path: Path) -> AnswerProfile:
     """Fold the recording's answers into `start` and write the result to `path`."""
-    learned = learned_profile(read_envelopes(recording), start)
+    learned = learned_profile(read_envelopes(recording), start, LEARNING_KINDS)
     write_profile(path, learned)
     return learned

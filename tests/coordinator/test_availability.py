@@ -207,3 +207,42 @@ def test_an_intervention_ends_a_run_of_silences() -> None:
         if i == 1:
             f("supervisor", Intervention("iv1", "p1", DeletePieces(0, (1,))), t + 11 * S)
     assert f.state.presence.streak == 2 and f.state.presence.silent_offers == 2
+
+
+def test_a_late_answer_brings_the_supervisor_back_and_timers_restart_from_then() -> None:
+    f = Feed(availability=True, absent_after_s=20.0)
+    f("robot", req("robot-1", "robot", task="pose_estimation", strategy="wait"), 0)
+    f("p1", req("p1-1", "p1", timeout_s=60), S)
+    out = _fire(f, "presence:robot-1", 20 * S)
+    assert [o.state for o in out if isinstance(o, SupervisorAvailability)] == ["away"]
+    # the person answers the merge that was closed for their absence: still a person
+    out = f("supervisor", HelpResponse("p1-1", "approve", "supervisor"), 22 * S)
+    assert [o.state for o in out if isinstance(o, SupervisorAvailability)] == ["present"]
+    assert any(isinstance(o, Error) and "already" in o.reason for o in out)
+    # the robot's request, still before them, gets its patience afresh from the return
+    rearmed = [o for o in out if isinstance(o, TimerSet) and o.timer_id == "presence:robot-1"]
+    assert rearmed and rearmed[0].due_ns == 42 * S
+    # and its old timer, had it been due before, re-arms instead of taking them away
+    assert [o.due_ns for o in _fire(f, "presence:robot-1", 30 * S)
+            if isinstance(o, TimerSet)] == [42 * S]
+
+
+def test_closed_requests_cancel_their_presence_timers() -> None:
+    from bus_schema.events import TimerCancel
+
+    f = Feed(availability=True)
+    f("p1", req("p1-1", "p1"), 0)
+    out = f("supervisor", HelpResponse("p1-1", "approve", "supervisor"), S)
+    assert "presence:p1-1" in [o.timer_id for o in out if isinstance(o, TimerCancel)]
+
+
+def test_the_silence_count_is_exact_at_the_prior() -> None:
+    a = Availability(enabled=True)
+    assert a.silences_for_away() == 3  # 0.1^3 = 0.001: not rounded up to 4
+    assert Availability(enabled=True, away_belief=0.0009).silences_for_away() == 4
+
+
+def test_overlapping_absences_are_one() -> None:
+    spans = away_spans({"spans": [[10, 30], [20, 40], [50, 60]]}, 0)
+    assert spans == ((10 * S, 40 * S), (50 * S, 60 * S))
+    assert away_until(spans, 25 * S) == 40 * S

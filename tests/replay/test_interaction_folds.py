@@ -125,3 +125,14 @@ def test_the_slam_summary_counts_only_the_slam_agents_requests() -> None:
     s = slam_summary(log.events)
     assert s["requests"] == {"map_area": 1, "hmd_relocalize": 1}
     assert set(s["request_waits"]) == {"robot:map_area", "arhmd:hmd_relocalize"}
+
+
+def test_the_profile_written_back_holds_what_the_learning_agents_learn_from() -> None:
+    from bus_schema.events import AgentHello
+
+    log = _session()
+    log.events.insert(0, Envelope("s", "p1", 99, 0, AgentHello("p1", "puzzle", {}, 0, "v")))
+    log.events.insert(0, Envelope("s", "robot", 99, 0, AgentHello("robot", "robot", {}, 0,
+                                                                  "v")))
+    learned = learned_profile(log.events, AnswerProfile("alice"), kinds={"puzzle"})
+    assert set(learned.tasks) == {"merge_approval"}  # not the robot's pose request
