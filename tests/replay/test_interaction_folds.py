@@ -136,3 +136,26 @@ def test_the_profile_written_back_holds_what_the_learning_agents_learn_from() ->
                                                                   "v")))
     learned = learned_profile(log.events, AnswerProfile("alice"), kinds={"puzzle"})
     assert set(learned.tasks) == {"merge_approval"}  # not the robot's pose request
+
+
+def test_a_pose_request_closed_without_an_answer_ends_the_robots_wait() -> None:
+    """The robot goes on with its own estimate when its pose request times out (or is
+    closed for the supervisor's absence): its scans after that are scored again."""
+    import numpy as np
+
+    from bus_schema.slam import SlamPose, SlamTruth
+    from recorder.slam_summary import slam_summary
+
+    log = Log()
+    pose_req = req("robot-1", "robot", task="pose_estimation")
+    for k in range(10):
+        p = (0.1 * k, 0.0, 0.0)
+        log("world", k, SlamTruth(k, p, (0.0, 0.0, 0.0)))
+        log("robot", k, SlamPose(k, p, p, np.zeros((3, 3)), 10.0, True))
+        if k == 3:
+            log("robot", k, pose_req)
+        if k == 5:
+            log("coordinator", k, HelpTimeout("robot-1", "timeout_default", "approve"))
+    s = slam_summary(log.events)
+    assert s["scans_waiting_for_pose"] == 2  # scans 4 and 5, while it waited
+    assert s["scans"] == 8
