@@ -28,6 +28,7 @@ from typing import Any
 import zenoh
 
 from agents.runtime.bus import BusConfig, liveliness_key, open_session, recorder_presence_key
+from agents.runtime.intake import key_source
 from agents.runtime.ports import OutputPort
 from bus_schema import (
     BusSchemaError,
@@ -207,6 +208,11 @@ class Recorder:
         except BusSchemaError as exc:
             # The consuming agents publish the error events; the recorder keeps the bytes.
             self._quarantine(key, data, f"envelope: {_reason(exc)}", log_ns)
+            return
+        if (owner := key_source(key)) and header.source != owner:
+            # Not who it says it is: kept aside, and out of that source's sequence.
+            self._quarantine(key, data, f"envelope from {header.source!r} published on "
+                             f"{owner!r}'s key", log_ns, header.wall_ns)
             return
         try:
             decode(data)

@@ -344,6 +344,11 @@ class NodeShell:
             env = decode(data, self.cfg.max_message_bytes)
             if env.session != self.cfg.session:
                 raise BusSchemaError(f"event of session {env.session!r} on this session's bus")
+            if (owner := key_source(key)) and env.source != owner:
+                # The key says who published (access control can make it unforgeable);
+                # an envelope that names someone else is not believed.
+                raise BusSchemaError(f"event from {env.source!r} published on "
+                                     f"{owner!r}'s key {key}")
         except BusSchemaError as exc:
             self.rejected += 1
             self.received += 1

@@ -219,3 +219,17 @@ def test_flips_anywhere_are_never_silent(tmp_path: Path) -> None:
         bad.write_bytes(bytes(copy))
         got = read_recording(bad)
         assert got.damage.damaged or [r.data for r in got.events] == whole, trial
+
+
+def test_an_envelope_on_someone_elses_key_is_quarantined(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    rec = Recorder("s1", out, BusConfig())
+    hello = Envelope("s1", "a", 0, 0, AgentHello("a", "load", {}, 0, "v"))
+    sample = Envelope("s1", "a", 1, 1, LoadSample(1, bytes(8)))
+    with open(out, "wb") as f:
+        rec._store = store = McapStore(f)
+        rec._handle((hello.key, encode(hello), time.time_ns()))
+        rec._handle(("jisa/s1/mallory/load_sample", encode(sample), time.time_ns()))
+        store.finish()
+    assert rec.stats.quarantined == 1
+    assert rec.sources["a"].next_seq == 1  # the forged seq 1 is not a's

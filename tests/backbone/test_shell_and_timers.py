@@ -137,3 +137,16 @@ def test_lockstep_feeds_a_round_in_stamp_source_seq_order() -> None:
     assert all(e.stamp_ns == 6 for e in out)  # outputs carry the marker time
     shell.handle("k", encode(Envelope("s1", "launcher", 1, 7, Clock(round=1))))
     assert out[-1].body.request_id == "late"  # type: ignore[attr-defined]
+
+
+def test_an_envelope_that_names_another_source_than_its_key_is_not_believed() -> None:
+    """A peer that publishes on its own key but signs as the supervisor (or on the
+    supervisor's key as someone else) is refused with one line; the state is kept."""
+    shell, out = _shell(EchoSupervisor(), error_interval_s=0)
+    forged = _req(1, "a")  # source "asker"
+    shell.handle("jisa/s1/mallory/help_request", forged)
+    assert [type(e.body) for e in out] == [Error]
+    assert "from 'asker' published on 'mallory'" in out[0].body.reason  # type: ignore[attr-defined]
+    assert shell.inputs_consumed == 0
+    shell.handle("jisa/s1/asker/help_request", forged)  # on its own key: believed
+    assert isinstance(out[-1].body, HelpResponse)
