@@ -133,20 +133,29 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
     edited = decisions.get("pose_estimation:edit", 0)
     return {
-        "success": bool(len(est) > 1 and success(est, gt, precision)),
+        # A run the robot did not finish (its session interrupted, or out of time) is no
+        # success, whatever its poses so far: its map is not complete.
+        "success": bool(len(est) > 1 and "robot" in finished
+                        and success(est, gt, precision)),
+        "robot_finished": "robot" in finished,
         "robot_map_f1": map_f1(robot_map, g, truth=(tgrid, tg)),
         "global_map_f1": map_f1(global_map, g, truth=(tgrid, tg)),
         "robot_headset_map_f1": map_f1(robot_headset, g, truth=(tgrid, tg)),
         "headset_map_f1": map_f1(headset_map, g, truth=(tgrid, tg)),
-        "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check else None,
-        "revisit_worst_rot_deg": round(check.worst_rot_deg, 3) if check else None,
+        "revisits": check.revisits if check else 0,
+        # None, not 0, where the path revisits nothing: there is nothing to compare
+        "revisit_worst_trans_m": round(check.worst_trans_m, 4)
+        if check and check.revisits else None,
+        "revisit_worst_rot_deg": round(check.worst_rot_deg, 3)
+        if check and check.revisits else None,
         "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(est) > 1 else None,
         "judged_on": "trajectory" if trajectory is not None else "published poses",
         "online_success": bool(len(online_est) > 1
                                and success(online_est, online_gt, precision)),
         "online_ate_rmse_m": round(ate_rmse(online_est, online_gt), 4)
         if len(online_est) > 1 else None,
-        "online_revisit_worst_trans_m": round(online.worst_trans_m, 4) if online else None,
+        "online_revisit_worst_trans_m": round(online.worst_trans_m, 4)
+        if online and online.revisits else None,
         "requests": dict(requests),
         "decisions": dict(decisions),
         "pose_changed_fraction": round(edited / answered, 4) if answered else None,

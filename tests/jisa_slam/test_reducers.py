@@ -297,11 +297,15 @@ def test_summary_judges_the_final_trajectory_and_reports_the_published_poses() -
             k, tuple(published), tuple(published), cov, 4.0, True)))
     events.append(Envelope("s", "robot", n, n, SlamTrajectory(
         np.arange(n, dtype=np.int64), truth + np.array([0.01, 0.01, 0.0]))))
+    # a run the robot did not finish is no success, however good its poses so far
+    assert not slam_summary(events, world="loop")["success"]
+    events.append(Envelope("s", "robot", n + 1, n, SlamFinished(1, 0)))
     s = slam_summary(events, world="loop")
-    assert s["judged_on"] == "trajectory"
+    assert s["judged_on"] == "trajectory" and s["robot_finished"]
     assert s["success"] and s["revisit_worst_trans_m"] < 1e-6
     assert not s["online_success"] and s["online_revisit_worst_trans_m"] > 0.4
-    s = slam_summary(events[:-1], world="loop")  # no trajectory: the published poses
+    s = slam_summary([e for e in events if not isinstance(e.body, SlamTrajectory)],
+                     world="loop")  # no trajectory: the published poses
     assert s["judged_on"] == "published poses" and not s["success"]
 
 
