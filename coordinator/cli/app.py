@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from coordinator.cli import bench, puzzle, recording, session, slam
+from coordinator.cli import bench, export, puzzle, recording, session, slam
 
 app = typer.Typer(
     name="jisa",
@@ -33,7 +33,7 @@ bench_app.command("bus")(bench.bench_bus)
 
 for command in (session.launch, session.agent, session.console, session.record,
                 recording.recover, session.router, recording.replay, recording.inspect,
-                recording.view):
+                recording.view, recording.info, export.export):
     app.command()(command)
 app.command("bench-publisher", hidden=True)(bench.bench_publisher)
 

@@ -1,11 +1,19 @@
-"""`jisa recover`, `replay`, `inspect` and `view`: the commands that read a recording.
+"""`jisa info`, `recover`, `replay`, `inspect` and `view`: the commands that read a
+recording.
 The tables and exit codes of `replay --verify` and `inspect` wrap `recorder.replay.verify`
 and `recorder.inspect.digest_session`; heavy imports stay inside the commands.
 
 What they read goes through `read_checked`: a damaged or partly unreadable recording is
 refused (exit 1, one line naming the damage) unless `--allow-damaged`; a recording cut
 short (its recorder was killed) is read up to the cut with a note, and quarantined
-messages are skipped with a note."""
+messages are skipped with a note. A recording that holds no event at all (cut before its
+first chunk) is refused (exit 1). `info` reads any MCAP file and never refuses damage:
+it names it and exits 1.
+
+Outputs are checked before the work (`_out_dir`, `_out_file`): beyond what
+`common.output_dir` and `common.output_file` check, a directory on a virtual file
+system (/proc, /sys, /dev) or a device given as a directory is refused, and so is a new
+file there."""
 
 from __future__ import annotations
 
@@ -24,7 +32,6 @@ from coordinator.cli.common import (
     Mode,
     bus_config,
     fail,
-    output_dir,
     output_file,
     recording_file,
     session_id_option,
@@ -45,6 +52,76 @@ def _note(message: str) -> None:
     typer.secho(f"note: {message}", fg=typer.colors.YELLOW, err=True)
 
 
+_VIRTUAL_FS = frozenset({
+    "proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs", "tracefs",
+    "securityfs", "pstore", "bpf", "configfs", "fusectl", "mqueue", "efivarfs",
+    "binfmt_misc", "autofs", "hugetlbfs", "rpc_pipefs", "nsfs", "selinuxfs"})
+"""File systems that hold no files of ours: the kernel's views (what /proc, /sys and
+/dev are)."""
+
+
+def _virtual_fs(path: Path) -> str | None:
+    """'MOUNT is a virtual file system (TYPE)' when `path` would land on one, else None
+    (also where the mount table cannot be read)."""
+    try:
+        with open("/proc/self/mounts", encoding="utf-8") as f:
+            mounts = [line.split()[1:3] for line in f if len(line.split()) >= 3]
+    except OSError:
+        return None
+    target = path.absolute().resolve()
+    best: tuple[Path, str] | None = None
+    for point, fstype in mounts:
+        mp = Path(point.replace("\\040", " "))
+        if (target == mp or mp in target.parents) and \
+                (best is None or len(mp.parts) > len(best[0].parts)):
+            best = (mp, fstype)
+    if best is None or best[1] not in _VIRTUAL_FS:
+        return None
+    return f"{best[0]} is a virtual file system ({best[1]}), not storage"
+
+
+def _out_dir(path: Path, flag: str) -> None:
+    """An output directory, checked (and made) before the work."""
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        mode = None
+    if mode is not None and not stat.S_ISDIR(mode) and not stat.S_ISREG(mode):
+        raise fail(f"{flag} {path}: cannot write there: it is a device or a special file, "
+                   "not a directory")
+    if mode is not None and not stat.S_ISDIR(mode):
+        raise fail(f"{flag} {path} exists and is not a directory")
+    virtual = _virtual_fs(path)
+    if virtual is not None:
+        raise fail(f"{flag} {path}: cannot write there: {virtual}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".jisa-write-probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise fail(f"{flag} {path}: cannot write there: {exc.strerror}") from None
+
+
+def _out_file(path: Path, flag: str, make_parent: bool = False) -> None:
+    """An output file, checked before the work; an existing device (/dev/null,
+    /dev/stdout) is accepted, a new file on a virtual file system is not."""
+    if not path.exists() and not path.is_symlink():
+        virtual = _virtual_fs(path)
+        if virtual is not None:
+            raise fail(f"{flag} {path}: cannot write there: {virtual}")
+    output_file(path, flag, make_parent)
+
+
+def _write_text(path: Path, text: str) -> None:
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise fail(f"cannot write {path}: {exc.strerror}", code=1) from None
+
+
 def read_checked(path: Path, allow_damaged: bool) -> Recording:
     """The recording's readable events, or exit: 2 for a file that is not a jisa
     recording, 1 for a damaged one (unless `allow_damaged`)."""
@@ -53,6 +130,10 @@ def read_checked(path: Path, allow_damaged: bool) -> Recording:
     except BusSchemaError as exc:
         raise unreadable(path, exc) from None
     d = rec.damage
+    if not rec.events:
+        why = f" (it ends early: {d.cut})" if not d.complete else \
+            f" (what it held is damaged: {d.describe()})" if d.damaged else ""
+        raise fail(f"{path} holds no event{why}: nothing to read", code=1)
     if not d.complete:
         _note(f"{path} ends early (its recorder did not finish it); reading up to its last "
               f"complete chunk. `jisa recover {path} -o FIXED.mcap` writes a complete copy.")
@@ -207,7 +288,7 @@ def recover(
     recording_file(broken, note_truncation=False)
     if out.exists() and out.resolve() == broken.resolve():
         raise fail("recover writes a new file: the output must differ from the input")
-    output_file(out, "-o")
+    _out_file(out, "-o")
     try:
         report = do_recover(broken, out)
     except ValueError as exc:
@@ -220,6 +301,16 @@ def recover(
         typer.echo(f"skipped what is damaged: {report.damage.describe()}")
 
 
+def _topic_globs(topics: str | None) -> list[str]:
+    if topics is None:
+        return []
+    globs = [g.strip() for g in topics.split(",")]
+    if not all(globs):
+        raise fail(f"--topics {topics!r}: give GLOB[,GLOB], e.g. 'slam.*' or 'robot/*' "
+                   "(no empty globs)")
+    return globs
+
+
 def replay(
     recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
     verify: Annotated[bool, typer.Option("--verify", help="Re-run every agent's reducer on "
@@ -228,7 +319,8 @@ def replay(
     agent: Annotated[list[str] | None, typer.Option("--agent", help="Only these agents "
                                                     "(repeatable).")] = None,
     publish: Annotated[bool, typer.Option("--publish", help="Re-publish the recorded events "
-                                          "on the bus, like rosbag play.")] = False,
+                                          "on the bus, like rosbag play; the first line says "
+                                          "where, and how to watch it.")] = False,
     rate: Annotated[float, typer.Option(help="With --publish: speed factor over the recorded "
                                         "times (0 = as fast as possible).")] = 1.0,
     replace: Annotated[str | None, typer.Option(help="With --publish: drop this agent's "
@@ -236,32 +328,61 @@ def replay(
                                                 "against the recorded inputs.")] = None,
     session: Annotated[str | None, typer.Option(help="With --publish: session id to publish "
                                                 "under (default `<recorded>-replay`).")] = None,
+    loop: Annotated[bool, typer.Option("--loop", help="With --publish: play it again from "
+                                       "the start, pass after pass, until Ctrl-C (a consumer "
+                                       "that joins late gets the start on the next pass).")
+                    ] = False,
+    topics: Annotated[str | None, typer.Option(
+        "--topics", metavar="GLOB[,GLOB]", help="With --publish: only the events whose kind "
+        "(`slam.*`), source (`robot`), `source/kind` (`robot/*`) or key expression matches; "
+        "session.start and agent.hello are always published.")] = None,
+    start: Annotated[float | None, typer.Option(
+        "--start", metavar="S", help="With --publish: begin at simulated second S (earlier "
+        "events are skipped, except session.start and agent.hello, sent first).")] = None,
     connect: Connect = None,
     listen: Listen = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")
-                        ] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="With --verify: write the "
+                                                  "report here.")] = None,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Deterministic replay of a recording: --verify compares byte for byte, --publish
-    plays it back on the bus."""
+    plays it back on the bus (watch it with `jisa view --live SESSION --connect
+    ENDPOINT`, as its first line says)."""
     if verify == publish:
         raise fail("say what to do: --verify or --publish")
     recording_file(recording, note_truncation=False)
-    if json_out is not None:
-        output_file(json_out, "--json")
     if verify:
+        for given, flag in ((loop, "--loop"), (topics is not None, "--topics"),
+                            (start is not None, "--start"), (replace is not None, "--replace")):
+            if given:
+                raise fail(f"{flag} applies to --publish, not --verify")
+        if json_out is not None:
+            _out_file(json_out, "--json")
         raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out,
                                     allow_damaged))
-    from coordinator.session.replay_publish import run_publish
+    from coordinator.session.replay_publish import PlanError, plan, run_publish
 
-    if rate < 0:
+    if json_out is not None:
+        raise fail("--json applies to --verify (--publish writes no report)")
+    if not rate >= 0:
         raise fail("--rate must be >= 0")
+    if start is not None and not 0 <= start < float("inf"):
+        raise fail(f"--start must be >= 0 (simulated seconds), not {start:g}")
+    if loop and replace is not None:
+        raise fail("--loop cannot be used with --replace: the live agent would see its "
+                   "inputs again on every pass")
+    globs = _topic_globs(topics)
     if session is not None:
         session_id_option(session)
-    from bus_schema import BusSchemaError
-
+    bus = bus_config("peer", connect, listen)
+    rec = read_checked(recording, allow_damaged)
     try:
-        code = run_publish(recording, rate, replace, session, bus_config("peer", connect, listen))
+        plan(rec.events, replace, globs, start or 0.0)
+    except PlanError as exc:
+        raise fail(str(exc)) from None
+    try:
+        code = run_publish(rec.events, rate, replace, session, bus, topics=globs,
+                           start_s=start or 0.0, loop=loop, log_dir=recording.parent)
     except BusSchemaError as exc:
         raise unreadable(recording, exc) from None
     raise typer.Exit(code)
@@ -271,16 +392,17 @@ def inspect(
     recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
     at: Annotated[float | None, typer.Option(help="Fold the session up to this simulated "
                                              "time (seconds; default: the end).")] = None,
-    out: Annotated[Path | None, typer.Option(help="Write the state (PNG images, JSON "
-                                             "summary) to this directory.")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the state (PNG "
+                                             "images, JSON summary) to this directory.")
+                   ] = None,
     allow_damaged: AllowDamaged = False,
 ) -> None:
-    """Print what a recording contains; with --out, write the state at --at."""
+    """Print what a recording contains; with -o/--out, write the state at --at."""
     recording_file(recording, note_truncation=False)
     if at is not None and not at >= 0:
         raise fail(f"--at must be >= 0 (simulated seconds), not {at:g}")
     if out is not None:
-        output_dir(out, "--out")
+        _out_dir(out, "--out")
     raise typer.Exit(run_inspect(recording, at, out, allow_damaged))
 
 
@@ -306,7 +428,7 @@ def view(
     if out is not None and out.suffix != ".rrd":
         raise fail("the output file must end in .rrd")
     if out is not None:
-        output_file(out, "-o")
+        _out_file(out, "-o")
     if live is not None:
         from viewer.live import run_live
 
@@ -329,3 +451,104 @@ def view(
     t = time.perf_counter()
     n = convert_events(read_checked(recording, allow_damaged).envelopes, out)
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
+
+
+def _size(n: int) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1024  # type: ignore[assignment]
+    raise AssertionError
+
+
+def run_info(path: Path, json_out: Path | None) -> int:
+    """The info screen; 0, or 1 for a damaged recording or one that holds nothing."""
+    import datetime
+
+    from recorder.info import recording_info
+    from recorder.reader import NotMcapError
+
+    console = Console(highlight=False, soft_wrap=True)
+    try:
+        info = recording_info(path)
+    except NotMcapError as exc:
+        raise fail(str(exc)) from None
+    d = info.damage
+    index = "indexed" if info.indexed else "[yellow]not indexed[/yellow] (counted record by " \
+        "record)"
+    chunks = f"{info.chunks} chunk(s)" + (f" ({', '.join(info.compression)})"
+                                         if info.compression else "")
+    console.print(f"[bold]{path}[/bold]: {_size(info.size_bytes)}, {chunks}, {index}"
+                  + (f", profile {info.profile}" if info.profile else ""))
+    about = [f"scenario {info.scenario}"] if info.scenario is not None else []
+    if info.seed is not None:
+        about.append(f"seed {info.seed}")
+    if info.code_version:
+        about.append(f"code {info.code_version}")
+    console.print(f"session {info.session or '(unknown)'}"
+                  + (f" ({', '.join(about)})" if about else ""))
+    times = []
+    if info.sim_duration_s is not None:
+        times.append(f"simulated {info.sim_start_s:.2f}-{info.sim_end_s:.2f} s "
+                     f"({info.sim_duration_s:.2f} s)")
+    if info.wall_duration_s is not None and info.wall_start_ns is not None:
+        began = datetime.datetime.fromtimestamp(info.wall_start_ns / 1e9, datetime.UTC)
+        times.append(f"wall {info.wall_duration_s:.2f} s from {began:%Y-%m-%d %H:%M:%S} UTC")
+    if times:
+        console.print("; ".join(times))
+    readable = sum(c.readable for c in info.channels)
+    console.print(f"{info.messages} message(s) on {len(info.channels)} channel(s): "
+                  f"{info.events} event(s), {info.quarantined} quarantined"
+                  + (f"; {readable} readable" if readable != info.messages else ""))
+    if info.agents:
+        t = Table(title="agents")
+        t.add_column("agent")
+        t.add_column("kind")
+        t.add_column("events", justify="right")
+        for a in info.agents:
+            t.add_row(a.id, a.kind, str(a.events))
+        print_table(t, console)
+    prefixes = {c.topic.split("/", 2)[1] for c in info.channels if c.source}
+    prefix = f"jisa/{prefixes.pop()}/" if len(prefixes) == 1 else ""
+    if info.channels:
+        damaged = d.damaged or any(c.readable != c.messages for c in info.channels)
+        t = Table(title=f"channels (topics{' under ' + prefix if prefix else ''})")
+        for col in ("topic", "messages", *(("readable",) if damaged else ()), "encoding",
+                    "schema"):
+            t.add_column(col, justify="right" if col in ("messages", "readable") else "left")
+        for c in info.channels:
+            topic = c.topic[len(prefix):] if prefix and c.topic.startswith(prefix) else c.topic
+            cell = (str(c.readable) if c.readable == c.messages
+                    else f"[red]{c.readable}[/red]",) if damaged else ()
+            t.add_row(topic, str(c.messages), *cell, c.encoding, c.schema)
+        print_table(t, console)
+    for reason in info.quarantine_reasons[:3]:
+        console.print(f"  quarantined: {reason}")
+    if not d.complete:
+        console.print(f"[yellow]cut short:[/yellow] {d.cut} (its recorder did not finish "
+                      f"it); `jisa recover {path} -o FIXED.mcap` writes a complete copy")
+    elif not info.indexed:
+        console.print("[yellow]note:[/yellow] the summary section is missing or damaged; "
+                      "counted record by record")
+    if d.damaged:
+        console.print(f"[red]damaged:[/red] {d.describe()}")
+    if not info.messages:
+        console.print("[red]empty:[/red] the file holds no message")
+    if json_out is not None:
+        _write_text(json_out, json.dumps(info.to_json(), indent=2) + "\n")
+        console.print(f"written to {json_out}")
+    return 1 if d.damaged or not info.messages else 0
+
+
+def info(
+    recording: Annotated[Path, typer.Argument(help="An MCAP recording (session.mcap).")],
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the same as JSON "
+                                                  "here.")] = None,
+) -> None:
+    """What a recording holds, like `mcap info`: size, compression and chunks, session and
+    scenario, simulated and wall duration, agents, every channel with its message count,
+    encoding and schema, quarantined messages and damage (exit 1 if damaged)."""
+    recording_file(recording, note_truncation=False)
+    if json_out is not None:
+        _out_file(json_out, "--json")
+    raise typer.Exit(run_info(recording, json_out))
