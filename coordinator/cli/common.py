@@ -27,6 +27,14 @@ Listen = Annotated[
 Mode = Annotated[str, typer.Option("--mode", help="Zenoh mode: peer (default) or client "
                                    "(to reach a router).")]
 
+ZenohConfig = Annotated[
+    Path | None,
+    typer.Option("--zenoh-config", envvar="ZENOH_CONFIG",
+                 help="A Zenoh configuration file (JSON5), e.g. with TLS, "
+                 "transport/auth/usrpwd or access_control; --mode, --connect and --listen "
+                 "are written over it."),
+]
+
 
 def fail(message: str, code: int = 2) -> typer.Exit:
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
@@ -55,17 +63,44 @@ def session_id_option(session: str, flag: str = "--session") -> str:
     return session
 
 
-def bus_config(mode: str, connect: list[str] | None, listen: list[str] | None) -> Any:
-    from agents.runtime.bus import BusConfig
+def bus_config(mode: str, connect: list[str] | None, listen: list[str] | None,
+               zenoh_config: Path | None = None, *, router: bool = False) -> Any:
+    """The bus settings of a command. `zenoh_config` (else the ZENOH_CONFIG environment
+    variable) names a user's Zenoh file; a child of `jisa launch` also gets its
+    credentials overlay (see `agents.runtime.bus.CREDENTIALS_ENV`). A file that Zenoh
+    cannot read fails here, in one line. `router`: the settings of `jisa router` (mode
+    router, listening only)."""
+    import os
+
+    import zenoh
+
+    from agents.runtime.bus import CREDENTIALS_ENV, BusConfig
+    from agents.runtime.bus import zenoh_config as build
 
     check_endpoints(connect, "--connect")
     check_endpoints(listen, "--listen")
-    if mode not in ("peer", "client"):
+    if router:
+        mode = "router"
+    elif mode not in ("peer", "client"):
         raise fail(f"--mode must be peer or client, not {mode!r}")
     if mode == "client" and not connect:
         raise fail("--mode client needs --connect ENDPOINT (a router)")
-    return BusConfig(mode=mode, listen=tuple(listen or ("tcp/127.0.0.1:0",)),  # type: ignore[arg-type]
-                     connect=tuple(connect or ()))
+    if zenoh_config is None and os.environ.get("ZENOH_CONFIG"):
+        zenoh_config = Path(os.environ["ZENOH_CONFIG"])
+    if zenoh_config is not None and not zenoh_config.is_file():
+        raise fail(f"--zenoh-config {zenoh_config}: no such file")
+    creds = os.environ.get(CREDENTIALS_ENV)
+    cfg = BusConfig(mode=mode, listen=tuple(listen or ("tcp/127.0.0.1:0",)),  # type: ignore[arg-type]
+                    connect=tuple(connect or ()),
+                    config_file=None if zenoh_config is None else str(zenoh_config),
+                    overlays=(creds,) if creds else ())
+    try:
+        build(cfg)
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        where = f"--zenoh-config {zenoh_config}" if zenoh_config is not None else "the bus"
+        reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
+        raise fail(f"{where}: {reason}") from None
+    return cfg
 
 
 def recording_file(path: Path, *, note_truncation: bool = True) -> None:

@@ -30,6 +30,7 @@ from coordinator.cli.common import (
     Connect,
     Listen,
     Mode,
+    ZenohConfig,
     bus_config,
     fail,
     output_file,
@@ -344,6 +345,7 @@ def replay(
     json_out: Annotated[Path | None, typer.Option("--json", help="With --verify: write the "
                                                   "report here.")] = None,
     allow_damaged: AllowDamaged = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Deterministic replay of a recording: --verify compares byte for byte, --publish
     plays it back on the bus (watch it with `jisa view --live SESSION --connect
@@ -374,7 +376,7 @@ def replay(
     globs = _topic_globs(topics)
     if session is not None:
         session_id_option(session)
-    bus = bus_config("peer", connect, listen)
+    bus = bus_config("peer", connect, listen, zenoh_config)
     rec = read_checked(recording, allow_damaged)
     try:
         plan(rec.events, replace, globs, start or 0.0)
@@ -420,6 +422,7 @@ def view(
     connect: Connect = None,
     mode: Mode = "peer",
     allow_damaged: AllowDamaged = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Convert a recording to a Rerun file with a saved blueprint (open it with
     `rerun FILE.rrd`), or with --live project a running session as it happens."""
@@ -437,7 +440,8 @@ def view(
         if out is None and url is None and not spawn:
             raise fail("--live needs somewhere to go: -o FILE.rrd, --url or --spawn")
         session_id_option(live, "--live")
-        n = run_live(live, bus_config(mode, connect, None), out, url, spawn)
+        n = run_live(live, bus_config(mode, connect, None, zenoh_config), out, url,
+                     spawn)
         typer.echo(f"{n} events projected live", err=True)
         return
     from viewer.rrd import convert_events

@@ -14,6 +14,7 @@ from coordinator.cli.common import (
     Connect,
     Listen,
     Mode,
+    ZenohConfig,
     bus_config,
     check_endpoints,
     fail,
@@ -99,6 +100,10 @@ def launch(
     mode: Annotated[str | None, typer.Option(
         help="Puzzle scenarios: autonomous (no requests), sc (the supervisor answers "
         "requests) or jisa (requests and interventions); default the scenario's.")] = None,
+    secure: Annotated[bool, typer.Option(
+        "--secure", help="Authenticate every process and enforce who may publish what (the "
+        "session's own router; not with --router).")] = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
@@ -184,7 +189,8 @@ def launch(
     from coordinator.session.launcher import LaunchError
 
     try:
-        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live).run()
+        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
+                          secure=secure, zenoh_config=zenoh_config).run()
     except LaunchError as exc:
         raise fail(str(exc)) from None
     s = result.summary
@@ -251,6 +257,7 @@ def agent(
     heartbeat_s: Annotated[float, typer.Option(help="Heartbeat period (wall seconds).")] = 1.0,
     lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
                                            "source's rounds (deterministic sessions).")] = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
@@ -268,7 +275,7 @@ def agent(
         raise fail(str(exc)) from None
     if not heartbeat_s > 0:
         raise fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
-    bus = bus_config(mode, connect, listen)
+    bus = bus_config(mode, connect, listen, zenoh_config)
     _stack_dumps_on_sigusr1()
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
                                    bus=bus, heartbeat_s=heartbeat_s, lockstep=lockstep))
@@ -295,6 +302,7 @@ def console(
     lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
                                            "source's rounds (sessions of jisa launch).")
                         ] = False,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """A supervisor agent whose decisions come from a person: serves the supervisor
     console web page and prints its URL (with the session's token, and off loopback
@@ -323,7 +331,7 @@ def console(
     cfg: dict[str, Any] = {"host": host, "port": port, **({"token": token} if token else {})}
     if allow_host:
         cfg["hosts"] = list(allow_host)
-    bus = bus_config(mode, connect, listen)
+    bus = bus_config(mode, connect, listen, zenoh_config)
     _stack_dumps_on_sigusr1()
     run_agent(ConsoleSupervisor(), ShellConfig(session=session, agent_id=id, seed=seed,
                                                config=cfg, bus=bus, lockstep=lockstep))
@@ -339,6 +347,7 @@ def record(
     connect: Connect = None,
     listen: Listen = None,
     mode: Mode = "peer",
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Record every event of a session to MCAP until SIGTERM/SIGINT."""
     session_id_option(session)
@@ -358,7 +367,8 @@ def record(
     _stack_dumps_on_sigusr1()
     from recorder.node import Recorder, run_recorder
 
-    st = run_recorder(Recorder(session, out, bus_config(mode, connect, listen), metadata=meta,
+    st = run_recorder(Recorder(session, out, bus_config(mode, connect, listen, zenoh_config),
+                                      metadata=meta,
                                stats_path=stats))
     typer.echo(json.dumps(st.to_json()), err=True)
 
@@ -373,6 +383,7 @@ def router(
         "machine only). For other machines to connect, listen beyond loopback, e.g. "
         "--listen tcp/0.0.0.0:7447 (every interface) or tcp/ADDRESS:7447; the bus is "
         "neither authenticated nor encrypted, so only on a network you trust.")] = None,
+    zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run a Zenoh router (zenoh-python in router mode) for multi-host sessions. It
     listens on loopback unless --listen says otherwise: for other machines' processes to
@@ -382,11 +393,12 @@ def router(
 
     import zenoh
 
-    from agents.runtime.bus import BusConfig, open_session
+    from agents.runtime.bus import open_session
 
     endpoints = tuple(check_endpoints(listen, "--listen") or (ROUTER_LISTEN,))
     try:
-        z = open_session(BusConfig(mode="router", listen=endpoints))
+        z = open_session(bus_config("router", None, list(endpoints), zenoh_config,
+                                    router=True))
     except zenoh.ZError as exc:
         reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
         raise fail(f"cannot listen on {', '.join(endpoints)}: {reason}") from None

@@ -9,12 +9,21 @@ simulated duration is over, publishes `session.end`, stops the agents (SIGTERM, 
 says `agent.bye`), then the recorder (which finishes the file). If a child fails to
 start or dies, it says which and why, still ends the session cleanly, and exits
 non-zero.
+
+`secure`: the hub is a Zenoh router requiring a user and password, every child is its
+client with credentials of its own (a 0600 file in a private temporary directory, named
+by an environment variable, removed at the end), and the router's access control rules
+say who may publish what (see `agents.runtime.bus.session_access_control`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
+import secrets
+import shutil
+import tempfile
 import threading
 import time
 from collections import Counter
@@ -27,7 +36,13 @@ from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
-from agents.runtime.bus import BusConfig, liveliness_key, open_session
+from agents.runtime.bus import (
+    CREDENTIALS_ENV,
+    BusConfig,
+    liveliness_key,
+    open_session,
+    session_access_control,
+)
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
 from agents.runtime.version import code_version
@@ -50,6 +65,11 @@ LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
 RECORDER_ID = "recorder"
 VIEWER_ID = "viewer"
+RESPONDER_KINDS = frozenset({"coordinator", "slam-coordinator", "echo", "sim-supervisor",
+                             "slam-supervisor", "console", "scripted"})
+"""Agent kinds that answer requests or intervene: on a secure bus, only they may publish
+help responses, time-outs and interventions (besides the ids a coordinator's config
+names as its `supervisors`)."""
 
 
 class LaunchError(RuntimeError):
@@ -209,7 +229,8 @@ def running_agents(z: zenoh.Session, session: str, timeout_s: float = 1.0) -> li
 class Launcher:
     def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
                  router: str | None = None, console: Console | None = None,
-                 start_timeout_s: float = 30.0, live_view: list[str] | None = None) -> None:
+                 start_timeout_s: float = 30.0, live_view: list[str] | None = None,
+                 secure: bool = False, zenoh_config: Path | None = None) -> None:
         self.scenario = scenario
         self.seed = seed
         self.out_dir = out_dir
@@ -224,12 +245,60 @@ class Launcher:
         self.live_view = live_view
         """Extra arguments of a `jisa view --live` child (e.g. ["--url", URL] or
         ["-o", FILE]); None: no live viewer."""
+        self.secure = secure
+        self.zenoh_config = zenoh_config
+        """A user's Zenoh file for the hub and (through ZENOH_CONFIG) every child."""
+        self.hub = ""
+        """The endpoint the session's own bus listens on (once `run` has chosen it)."""
+        self.bus_files: dict[str, Path] = {}
+        """`secure`: the hub's overlay ("hub") and each process's credentials file, while
+        the session runs."""
+
+    # ------------------------------------------------------------ the bus
+
+    def _responders(self) -> set[str]:
+        named = {str(s) for a in self.scenario.agents
+                 for s in (a.config.get("supervisors") or ())}
+        return {a.agent_id for a in self.scenario.agents
+                if a.kind in RESPONDER_KINDS or a.agent_id in named}
+
+    def _write_bus_files(self, processes: list[str]) -> Path:
+        """One user and random password per process, the router's password file and
+        access control rules; returns the private directory that holds them."""
+        reserved = {LAUNCHER_ID, RECORDER_ID, VIEWER_ID}
+        clash = sorted(reserved & {a.agent_id for a in self.scenario.agents})
+        if clash:
+            raise LaunchError(f"agent id {', '.join(clash)} is the launcher's own (a secure "
+                              "bus gives every process its own identity): rename it")
+        where = Path(tempfile.mkdtemp(prefix="jisa-bus-"))  # mode 0700
+        passwords = {name: secrets.token_urlsafe(24) for name in processes}
+        users = where / "users.txt"
+        _private_file(users, "".join(f"{u}:{p}\n" for u, p in passwords.items()))
+        responders = self._responders()
+        acl = session_access_control(self.session, {n: n in responders for n in processes})
+        self.bus_files["hub"] = where / "hub.json"
+        _private_file(self.bus_files["hub"], json.dumps({
+            "transport": {"auth": {"usrpwd": {"dictionary_file": str(users)}}},
+            "access_control": acl}, indent=1))
+        for name, password in passwords.items():
+            self.bus_files[name] = where / f"{name}.json"
+            _private_file(self.bus_files[name], json.dumps(
+                {"transport": {"auth": {"usrpwd": {"user": name, "password": password}}}}))
+        return where
+
+    def _child_env(self, name: str) -> dict[str, str]:
+        env = {} if self.zenoh_config is None else {"ZENOH_CONFIG": str(self.zenoh_config)}
+        if name in self.bus_files:
+            env[CREDENTIALS_ENV] = str(self.bus_files[name])
+        return env
 
     # ------------------------------------------------------------ helpers
 
     def _child_bus_args(self, hub: str) -> list[str]:
         if self.router:
             return ["--mode", "client", "--connect", self.router]
+        if self.secure:  # clients of the hub's router: no peer-to-peer link bypasses it
+            return ["--mode", "client", "--connect", hub]
         return ["--connect", hub]
 
     def _wait_alive(self, names: set[str], children: list[Child]) -> str | None:
@@ -273,14 +342,39 @@ class Launcher:
         mcap_path = self.out_dir / "session.mcap"
         logs = self.out_dir / "logs"
         t0 = time.monotonic()
-        hub = f"tcp/127.0.0.1:{free_port()}"
-        bus = (BusConfig(mode="client", connect=(self.router,)) if self.router
-               else BusConfig(listen=(hub,)))
+        hub = self.hub = f"tcp/127.0.0.1:{free_port()}"
+        user_file = None if self.zenoh_config is None else str(self.zenoh_config)
+        bus_dir = None
+        if self.secure:
+            if self.router:
+                raise LaunchError("a secure session runs its own router: it cannot use "
+                                  "--router (that router's own configuration decides who "
+                                  "may publish)")
+            names = [RECORDER_ID, *([VIEWER_ID] if self.live_view is not None else []),
+                     *(a.agent_id for a in self.scenario.agents)]
+            bus_dir = self._write_bus_files(names)
+            bus = BusConfig(mode="router", listen=(hub,), config_file=user_file,
+                            overlays=(str(self.bus_files["hub"]),))
+        elif self.router:
+            bus = BusConfig(mode="client", connect=(self.router,), config_file=user_file)
+        else:
+            bus = BusConfig(listen=(hub,), config_file=user_file)
         try:
             z = open_session(bus)
         except zenoh.ZError as exc:
+            if bus_dir is not None:
+                shutil.rmtree(bus_dir, ignore_errors=True)
             where = self.router or hub
             raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
+        try:
+            return self._run(z, hub, t0, mcap_path, logs)
+        finally:
+            if bus_dir is not None:
+                shutil.rmtree(bus_dir, ignore_errors=True)
+                self.bus_files.clear()
+
+    def _run(self, z: zenoh.Session, hub: str, t0: float, mcap_path: Path,
+             logs: Path) -> LaunchResult:
         if self.router:  # a shared bus: the session id must be free on it
             taken = running_agents(z, self.session)
             if taken:
@@ -308,14 +402,14 @@ class Launcher:
         recorder = Child(RECORDER_ID, cli_command(
             "record", "--session", self.session, "--out", str(mcap_path),
             "--metadata", str(meta_path), "--stats", str(self.out_dir / "recorder-stats.json"),
-            *self._child_bus_args(hub)), logs / "recorder.log")
+            *self._child_bus_args(hub)), logs / "recorder.log", env=self._child_env(RECORDER_ID))
         agents = [
             Child(a.agent_id, cli_command(
                 "agent", a.kind, "--id", a.agent_id, "--session", self.session,
                 "--seed", str(agent_seed(self.seed, a.agent_id)),
                 "--config", json.dumps(a.config),
                 *(["--lockstep"] if self.scenario.lockstep else []), *self._child_bus_args(hub)),
-                logs / f"{a.agent_id}.log")
+                logs / f"{a.agent_id}.log", env=self._child_env(a.agent_id))
             for a in self.scenario.agents
         ]
         self.children = [recorder, *agents]
@@ -327,7 +421,8 @@ class Launcher:
                 if why is None and self.live_view is not None:
                     viewer = Child(VIEWER_ID, cli_command(
                         "view", "--live", self.session, *self.live_view,
-                        *self._child_bus_args(hub)), logs / "viewer.log")
+                        *self._child_bus_args(hub)), logs / "viewer.log",
+                        env=self._child_env(VIEWER_ID))
                     self.children.append(viewer)
                     viewer.start()
                     why = self._wait_alive({VIEWER_ID}, [viewer])
@@ -497,6 +592,13 @@ class Launcher:
             "requests_open_at_end": sorted(self.watch.pending),
             "events_recorded": sum(by_kind.values()),
         }
+
+
+def _private_file(path: Path, text: str) -> None:
+    """Write a file only its owner can read (it holds passwords)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
 
 
 def _package_versions() -> dict[str, str]:

@@ -39,6 +39,9 @@ class Child:
     exit_code: int | None = None
     stopped_by_us: bool = False
     started_ns: int = field(default_factory=time.monotonic_ns)
+    env: dict[str, str] = field(default_factory=dict)
+    """Environment variables added to the launcher's (e.g. the path of the child's bus
+    credentials: a file, so that no password is in its argument list)."""
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -47,7 +50,7 @@ class Child:
             self.proc = subprocess.Popen(
                 self.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env={**os.environ, **self.env, "PYTHONUNBUFFERED": "1"},
             )
         finally:
             log.close()
