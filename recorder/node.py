@@ -15,9 +15,11 @@ SIGTERM it drains what has arrived, then finishes the file (summary and index).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -70,13 +72,15 @@ class RecorderStats:
     missing: int = 0
     reordered: int = 0
     lost_agents: list[str] = field(default_factory=list)
+    error: str = ""
+    """Why the recorder stopped writing before the end (a full disk, say); empty if not."""
 
     def to_json(self) -> dict[str, Any]:
         return {"recorded": self.recorded, "invalid": self.invalid,
                 "invalid_body": self.invalid_body, "quarantined": self.quarantined,
                 "gaps": self.gaps,
                 "missing": self.missing, "reordered": self.reordered,
-                "lost_agents": list(self.lost_agents)}
+                "lost_agents": list(self.lost_agents), "error": self.error}
 
 
 class Recorder:
@@ -138,16 +142,25 @@ class Recorder:
                 ready.set()
             try:
                 self._loop()
+            except OSError as exc:
+                # A full disk or a vanished volume: stop writing, say so in one line; the
+                # chunks already written are kept (`jisa recover` completes the file).
+                self.stats.error = f"cannot write {self.out}: {exc.strerror or exc}; " \
+                    f"recording stopped after {self.stats.recorded} events"
+                print(f"recorder: {self.stats.error}", file=sys.stderr, flush=True)
             finally:
                 token.undeclare()
                 presence.undeclare()
                 sub.undeclare()
                 live.undeclare()
-                self._drain(quiet_s=0.0)
-                self._check_lost(float("inf"))
-                store.finish()
+                if not self.stats.error:
+                    self._drain(quiet_s=0.0)
+                    self._check_lost(float("inf"))
+                with contextlib.suppress(OSError):
+                    store.finish()
                 z.close()
-        self._write_stats()
+        with contextlib.suppress(OSError):
+            self._write_stats()
         return self.stats
 
     def _loop(self) -> None:

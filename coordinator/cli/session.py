@@ -192,6 +192,7 @@ def launch(
         result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
                           secure=secure, zenoh_config=zenoh_config).run()
     except LaunchError as exc:
+        typer.echo("", err=True)  # off a terminal the live box ends without a newline
         raise fail(str(exc)) from None
     s = result.summary
     if profile is not None and start is not None and (out_dir / "session.mcap").exists():
@@ -371,6 +372,8 @@ def record(
                                       metadata=meta,
                                stats_path=stats))
     typer.echo(json.dumps(st.to_json()), err=True)
+    if st.error:
+        raise fail(st.error, code=1)
 
 
 ROUTER_LISTEN = "tcp/127.0.0.1:7447"

@@ -398,7 +398,11 @@ class Launcher:
             "code_version": code_version(), "packages": _package_versions(),
         }
         meta_path = self.out_dir / "session-config.json"
-        meta_path.write_text(json.dumps(meta, indent=2))
+        try:
+            meta_path.write_text(json.dumps(meta, indent=2))
+        except OSError as exc:
+            z.close()
+            raise LaunchError(f"cannot write {meta_path}: {exc.strerror or exc}") from None
         recorder = Child(RECORDER_ID, cli_command(
             "record", "--session", self.session, "--out", str(mcap_path),
             "--metadata", str(meta_path), "--stats", str(self.out_dir / "recorder-stats.json"),
@@ -470,7 +474,7 @@ class Launcher:
             elif c.exit_code not in (0, None) and c.stopped_by_us and ok:
                 ok, reason = False, f"{c.name} did not stop cleanly: {c.describe_death()}"
         summary = self._summary(ok, reason, mcap_path, sim_ns, time.monotonic() - t0)
-        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        _write_summary(self.out_dir / "summary.json", summary)
         return LaunchResult(summary["ok"], summary["reason"], self.out_dir, summary)
 
     def _drive_clock(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
@@ -623,3 +627,18 @@ def wait_token(z: zenoh.Session, session: str, agent: str, timeout_s: float) -> 
             return True
         time.sleep(0.05)
     return False
+
+
+def _write_summary(path: Path, summary: dict[str, Any]) -> None:
+    """Write the summary whole or not at all (never a 0-byte summary.json): a full disk
+    is one line, naming how the session itself ended."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(summary, indent=2))
+        tmp.replace(path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise LaunchError(f"cannot write {path}: {exc.strerror or exc} (the session "
+                          f"ended: {summary.get('reason')}; the recording is "
+                          f"{path.parent / 'session.mcap'})") from None
