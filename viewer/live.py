@@ -1,13 +1,20 @@
 """Live projection: subscribe to a session on the bus and project every event onto
 Rerun as it arrives — streamed to a running viewer (`--url`), to a viewer this process
 spawns (`--spawn`), and/or to an .rrd file. The same projectors as `jisa view`; the
-blueprint is re-sent whenever a new puzzle or SLAM agent appears."""
+blueprint is re-sent whenever a new puzzle or SLAM agent appears.
+
+The application id names the layout (`ViewState.application_id`), and a Rerun stream
+gets it when it is made, so the events are held until the layout is known: at
+`session.start` (which names every agent's kind; a viewer the launcher starts is
+subscribed before it), or, for a viewer that joins a running session, `SETTLE_S` after
+the first puzzle or SLAM event, and at the latest `WAIT_S` after the first event."""
 
 from __future__ import annotations
 
 import queue
 import signal
 import threading
+import time
 from pathlib import Path
 from types import FrameType
 
@@ -15,23 +22,65 @@ import rerun as rr
 import zenoh
 
 from agents.runtime.bus import BusConfig, liveliness_key, open_session
-from bus_schema import BusSchemaError, decode, session_selector
-from viewer.projection import blueprint, project_one
+from bus_schema import BusSchemaError, Envelope, decode, session_selector
+from bus_schema.events import SessionStart
+from bus_schema.puzzle import PuzzleClusters, PuzzleTask
+from viewer.projection import blueprint, note_layout, project_one
 from viewer.state import PROJECTORS, ViewState
+
+SETTLE_S = 2.0
+"""A late viewer's wait, after the first puzzle or SLAM event, for the others."""
+WAIT_S = 10.0
+"""The longest wait for `session.start`, from the first event."""
+
+
+class _Pending:
+    """Events held until the layout, and so the application id, is known."""
+
+    def __init__(self) -> None:
+        self.events: list[Envelope] = []
+        self.layout = ViewState()
+        self.started = False
+        self.first: float | None = None
+        self.first_domain: float | None = None
+
+    def add(self, env: Envelope, now: float) -> None:
+        note_layout(self.layout, env)
+        if type(env.body) in PROJECTORS:
+            self.events.append(env)
+        self.started |= isinstance(env.body, SessionStart)
+        self.first = now if self.first is None else self.first
+        if self.first_domain is None and (self.layout.slam or isinstance(
+                env.body, PuzzleTask | PuzzleClusters)):
+            self.first_domain = now
+
+    def ready(self, now: float) -> bool:
+        return self.started or (
+            self.first_domain is not None and now - self.first_domain >= SETTLE_S) or (
+            self.first is not None and now - self.first >= WAIT_S)
 
 
 def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | None = None,
-             spawn: bool = False, viewer_id: str = "viewer") -> int:
-    rec = rr.RecordingStream("jisa", recording_id=session)
-    sinks: list[object] = []
-    if out is not None:
-        sinks.append(rr.FileSink(str(out)))
-    if url is not None:
-        sinks.append(rr.GrpcSink(url))
-    if sinks:
-        rec.set_sinks(*sinks)  # type: ignore[arg-type]
-    if spawn:
-        rec.spawn()
+             spawn: bool = False, viewer_id: str = "viewer",
+             application_id: str | None = None) -> int:
+    """Project session `session` live; returns how many events were projected.
+    `application_id` overrides the layout's."""
+
+    def open_stream(app_id: str) -> rr.RecordingStream:
+        rec = rr.RecordingStream(app_id, recording_id=session)
+        sinks: list[object] = []
+        if out is not None:
+            sinks.append(rr.FileSink(str(out)))
+        if url is not None:
+            sinks.append(rr.GrpcSink(url))
+        if sinks:
+            rec.set_sinks(*sinks)  # type: ignore[arg-type]
+        if spawn:
+            rec.spawn()
+        return rec
+
+    rec = open_stream(application_id) if application_id else None
+    pending = _Pending()
     inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
     stop = threading.Event()
 
@@ -43,33 +92,53 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+    st = ViewState()
+    shown: tuple[object, ...] = ()
+    n = 0
+
+    def show(stream: rr.RecordingStream, env: Envelope) -> None:
+        nonlocal n, shown
+        project_one(stream, st, env, n)
+        n += 1
+        layout = (tuple(st.puzzles), tuple(sorted(set(st.agents.values()))), st.slam)
+        if layout != shown:
+            shown = layout
+            stream.send_blueprint(blueprint(st))
+
+    def release() -> rr.RecordingStream:
+        stream = open_stream(pending.layout.application_id())
+        for env in pending.events:
+            show(stream, env)
+        pending.events.clear()
+        return stream
+
     z = open_session(bus)
     sub = z.declare_subscriber(session_selector(session), on_sample)
     token = z.liveliness().declare_token(liveliness_key(session, viewer_id))
-    st = ViewState()
-    shown: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
-    n = 0
     try:
         while not (stop.is_set() and inbox.empty()):
             try:
                 data = inbox.get(timeout=0.1)
             except queue.Empty:
+                if rec is None and pending.ready(time.monotonic()):
+                    rec = release()
                 continue
             try:
                 env = decode(data)
             except BusSchemaError:
                 continue
-            if type(env.body) in PROJECTORS:
-                project_one(rec, st, env, n)
-                n += 1
-            layout = (tuple(st.puzzles), tuple(sorted(set(st.agents.values()))))
-            if layout != shown:
-                shown = layout
-                rec.send_blueprint(blueprint(st))
+            if rec is None:
+                pending.add(env, time.monotonic())
+                if pending.ready(time.monotonic()):
+                    rec = release()
+            elif type(env.body) in PROJECTORS:
+                show(rec, env)
     finally:
         token.undeclare()
         sub.undeclare()
         z.close()
+        if rec is None:
+            rec = release()
         rec.flush()
         rec.disconnect()
     return n

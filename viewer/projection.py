@@ -12,7 +12,13 @@ time) and `event` (position in the recording). Entity layout:
                                 pieces boxed (`review/pieces`), or the trim frame
                                 over the assembly (`review/frame`)
 - `puzzle/<agent>/solved`       the final solution
-- `slam/...`                    maps, trajectory, particles and N_eff (SLAM sessions)
+- `slam/world/...`              maps, trajectories, particles, headset and edits, in
+                                metres in the map frame (`viewer/slam_projection.py`)
+- `slam/n_eff`, ...             N_eff, its threshold and the particles' spread
+
+The application id names the layout (`ViewState.application_id`: `jisa-puzzle`,
+`jisa-slam`, `jisa-full`, `jisa-log`), so that the viewer remembers a blueprint per
+layout; the recording id is the session id.
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from bus_schema import Envelope
-from bus_schema.events import AgentHello
+from bus_schema.events import AgentHello, SessionStart
 from bus_schema.puzzle import PuzzleTask
+from bus_schema.slam import SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 from viewer import jisa_projection, slam_projection
 from viewer.state import PROJECTORS, ViewState
 
@@ -51,14 +58,32 @@ def blueprint(st: ViewState) -> rrb.Blueprint:
     return rrb.Blueprint(rrb.Horizontal(*views), collapse_panels=True)
 
 
+_SLAM_EVENTS = (SlamMapDelta, SlamPose, SlamTruth, SlamTrajectory)
+
+
+def note_layout(st: ViewState, e: Envelope) -> None:
+    """Fold what one event says about the layout: puzzles, agent kinds, SLAM."""
+    b = e.body
+    if isinstance(b, PuzzleTask):
+        if b.target not in st.puzzles:
+            st.puzzles.append(b.target)
+    elif isinstance(b, AgentHello):
+        st.agents[e.source] = b.agent_kind
+    elif isinstance(b, SessionStart):
+        kinds = b.config.get("agent_kinds") if isinstance(b.config, dict) else None
+        if isinstance(kinds, dict):
+            for agent, kind in kinds.items():
+                st.agents.setdefault(str(agent), str(kind))
+    elif isinstance(b, _SLAM_EVENTS):
+        st.slam = True
+
+
 def layout_of(events: Iterable[Envelope]) -> ViewState:
-    """What the blueprint needs to know before projecting: which views exist."""
+    """What the blueprint and the application id need to know before projecting:
+    which views exist."""
     st = ViewState()
     for e in events:
-        if isinstance(e.body, PuzzleTask) and e.body.target not in st.puzzles:
-            st.puzzles.append(e.body.target)
-        elif isinstance(e.body, AgentHello):
-            st.agents[e.source] = e.body.agent_kind
+        note_layout(st, e)
     return st
 
 
@@ -67,8 +92,7 @@ def project_one(rec: rr.RecordingStream, st: ViewState, e: Envelope, index: int)
     fn = PROJECTORS.get(type(e.body))
     if fn is None:
         return
-    if isinstance(e.body, PuzzleTask) and e.body.target not in st.puzzles:
-        st.puzzles.append(e.body.target)
+    note_layout(st, e)
     rec.set_time("event", sequence=index)
     rec.set_time("sim_time", duration=e.stamp_ns / 1e9)
     fn(rec, st, e)

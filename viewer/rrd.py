@@ -13,7 +13,7 @@ from recorder.reader import DamagedRecording, read_recording
 from .projection import blueprint, layout_of, project
 
 
-def convert(mcap: str | Path, out: str | Path, application_id: str = "jisa",
+def convert(mcap: str | Path, out: str | Path, application_id: str | None = None,
             allow_damaged: bool = False) -> int:
     """Write `out` (.rrd); returns how many events were projected. Raises
     `DamagedRecording` for a damaged recording unless `allow_damaged` (then what is
@@ -25,12 +25,15 @@ def convert(mcap: str | Path, out: str | Path, application_id: str = "jisa",
 
 
 def convert_events(events: Sequence[Envelope], out: str | Path,
-                   application_id: str = "jisa") -> int:
-    """Write the events to `out` (.rrd); returns how many were projected."""
+                   application_id: str | None = None) -> int:
+    """Write the events to `out` (.rrd); returns how many were projected. The
+    application id is the layout's (`ViewState.application_id`) unless given; the
+    recording id is the session id."""
     events = list(events)
     session = events[0].session if events else "empty"
-    rec = rr.RecordingStream(application_id, recording_id=session)
-    rec.save(str(out), default_blueprint=blueprint(layout_of(events)))
+    layout = layout_of(events)
+    rec = rr.RecordingStream(application_id or layout.application_id(), recording_id=session)
+    rec.save(str(out), default_blueprint=blueprint(layout))
     project(events, rec)
     rec.flush()
     rec.disconnect()

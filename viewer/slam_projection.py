@@ -3,10 +3,20 @@ toggleable layers, the human edits, the robot's estimated and true trajectory, t
 headset's position, the particles, the final trajectory the robot publishes when it
 finishes (its SLAM result), and N_eff against the request threshold.
 
-Maps are drawn as images with north up: pixel (u, v) of a grid with geometry
-(x0, y0, delta, rows, cols) is u = (x - x0) / delta, v = rows - (y - y0) / delta, so
-poses and edits overlay the map images in one 2D view. Each layer is re-drawn at most
-once per simulated second (a session publishes hundreds of deltas).
+Everything spatial is logged in metres, in the map frame, under `slam/world`:
+
+- A grid with geometry (x0, y0, delta, rows, cols) is an image whose rows are the
+  grid's rows as recorded (row 0 is the southern edge, y0), placed by a transform on
+  its entity with scale `delta` and translation (x0, y0): image pixel (u, v) spans
+  [x0 + u * delta, x0 + (u + 1) * delta] x [y0 + v * delta, y0 + (v + 1) * delta], so
+  cell (row, col) is centred at (x0 + (col + 0.5) * delta, y0 + (row + 0.5) * delta).
+- Poses, trajectories, particles, the truth, the headset and the edits are points and
+  lines in metres.
+- A 2D view draws its y axis downwards; `slam/world` mirrors y once (scale (1, -1, 1))
+  so that north (+y) is up on screen, for the maps and the poses alike.
+
+Each layer is re-drawn at most once per simulated second (a session publishes hundreds
+of deltas).
 """
 
 from __future__ import annotations
@@ -30,14 +40,22 @@ from viewer.state import ViewState, chain, projects
 #: The JISA projectors are registered first: the SLAM ones chain after them.
 _BEFORE = jisa_projection
 
+WORLD = "slam/world"
+"""The map frame (metres, y north); every spatial SLAM entity is under it."""
+NORTH_UP = (1.0, -1.0, 1.0)
+"""The scale of `WORLD` in the view's frame: a 2D view's y points down."""
 REDRAW_NS = 1_000_000_000
 TRACK_PIECE = 128
 """Segments per logged piece of a trajectory (see `_extend`)."""
+LINE = rr.Radius.ui_points(1.5)
+
+Geometry = tuple[float, float, float, int, int]
+"""(x0, y0, delta, rows, cols) of a grid."""
 
 
 @dataclass
 class _Layer:
-    geometry: tuple[float, float, float, int, int]
+    geometry: Geometry
     grid: np.ndarray[Any, Any]
     drawn_ns: int = -(1 << 62)
 
@@ -45,8 +63,6 @@ class _Layer:
 @dataclass
 class _Track:
     points: list[tuple[float, float]] = field(default_factory=list)
-    drawn_in: tuple[float, float, float, int, int] | None = None
-    """The reference geometry its finished pieces were logged in."""
 
 
 @dataclass
@@ -54,37 +70,52 @@ class SlamView:
     layers: dict[str, _Layer] = field(default_factory=dict)
     track: _Track = field(default_factory=_Track)
     truth: _Track = field(default_factory=_Track)
-    geometry: tuple[float, float, float, int, int] | None = None
-    """The reference grid (the global map's, else the first seen): pixels of the view."""
-    placed: dict[str, tuple[float, float, float, int, int]] = field(default_factory=dict)
+    geometry: Geometry | None = None
+    """The grid the supervisor's edits index (the global map's, else the first seen)."""
+    placed: dict[str, Geometry] = field(default_factory=dict)
+    """The geometry each layer's transform was logged with."""
 
 
-def _slam(st: ViewState) -> SlamView:
+def _slam(rec: rr.RecordingStream, st: ViewState) -> SlamView:
     view = getattr(st, "_slam", None)
     if view is None:
         view = SlamView()
         st._slam = view  # type: ignore[attr-defined]
+        st.slam = True
+        rec.log(WORLD, rr.Transform3D(scale=NORTH_UP), static=True)
     return view
 
 
-def _pixels(geom: tuple[float, float, float, int, int], xy: np.ndarray[Any, Any]
-            ) -> np.ndarray[Any, Any]:
-    x0, y0, delta, rows, _ = geom
-    xy = np.atleast_2d(np.asarray(xy, np.float64))
-    return np.column_stack([(xy[:, 0] - x0) / delta, rows - (xy[:, 1] - y0) / delta])
+def cell_centres(geom: Geometry, rows: np.ndarray[Any, Any], cols: np.ndarray[Any, Any]
+                 ) -> np.ndarray[Any, Any]:
+    """Where cells (row, col) of a grid are centred, in metres."""
+    x0, y0, delta, _, _ = geom
+    return np.column_stack([x0 + (np.asarray(cols, np.float64) + 0.5) * delta,
+                            y0 + (np.asarray(rows, np.float64) + 0.5) * delta])
+
+
+def _xy(pose: Any) -> np.ndarray[Any, Any]:
+    """A pose's position as one 2D point (metres)."""
+    return np.asarray(pose, np.float64).reshape(1, -1)[:, :2]
+
+
+def _placement(geom: Geometry) -> Any:
+    """The transform that puts a grid's image (pixel = cell) in the map frame."""
+    x0, y0, delta, _, _ = geom
+    return rr.Transform3D(translation=[x0, y0, 0.0], scale=[delta, delta, 1.0])
 
 
 def _map_image(grid: np.ndarray[Any, Any], draw_order: float) -> Any:
     import cv2
 
-    ok, png = cv2.imencode(".png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
+    # rows as recorded: the placement and `NORTH_UP` put row 0 at the bottom
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(occupancy_image(grid)))
     assert ok
     return rr.EncodedImage(contents=png.tobytes(), media_type="image/png",
                            draw_order=draw_order, opacity=0.6 if draw_order > 1 else 1.0)
 
 
-def _extend(rec: rr.RecordingStream, entity: str, track: _Track,
-            geom: tuple[float, float, float, int, int], color: list[int]) -> None:
+def _extend(rec: rr.RecordingStream, entity: str, track: _Track, color: list[int]) -> None:
     """Log a trajectory whose newest point has just been appended.
 
     A 2D view shows each entity's latest value, so logging the whole track at every
@@ -92,75 +123,58 @@ def _extend(rec: rr.RecordingStream, entity: str, track: _Track,
     `TRACK_PIECE` segments instead: each finished piece k once, to `entity/k`, and the
     open one (at most `TRACK_PIECE` points) to `entity`; consecutive pieces share
     their end point, so at any time the view shows the whole track up to then as one
-    line. When the reference geometry changes, the finished pieces are logged again in
-    its pixels."""
+    line."""
     xy, p = track.points, TRACK_PIECE
     finished = (len(xy) - 1) // p
-    if track.drawn_in != geom:
-        track.drawn_in, redo = geom, range(finished)
-    else:
-        redo = range(finished - 1, finished) if finished and (len(xy) - 1) % p == 0 \
-            else range(0)
-    for k in redo:
-        rec.log(f"{entity}/{k}", _strip(geom, xy[k * p:(k + 1) * p + 1], color))
-    rec.log(entity, _strip(geom, xy[finished * p:], color))
+    if finished and (len(xy) - 1) % p == 0:
+        k = finished - 1
+        rec.log(f"{entity}/{k}", _strip(xy[k * p:(k + 1) * p + 1], color))
+    rec.log(entity, _strip(xy[finished * p:], color))
 
 
-def _strip(geom: tuple[float, float, float, int, int], xy: list[tuple[float, float]],
-           color: list[int]) -> Any:
-    return rr.LineStrips2D([_pixels(geom, np.array(xy))], colors=[color])
-
-
-def _offset(ref: tuple[float, float, float, int, int],
-            geom: tuple[float, float, float, int, int]) -> list[float]:
-    """Where a layer's top-left pixel lies in the reference layer's pixels (grids of
-    different extents share the map frame and the resolution)."""
-    x0, y0, delta, rows, _ = ref
-    return [(geom[0] - x0) / delta, rows - (geom[1] + geom[3] * geom[2] - y0) / delta, 0.0]
+def _strip(xy: list[tuple[float, float]], color: list[int]) -> Any:
+    return rr.LineStrips2D([np.array(xy, np.float64)], colors=[color], radii=LINE)
 
 
 @projects(SlamMapDelta)
 def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, SlamMapDelta)
-    view = _slam(st)
+    view = _slam(rec, st)
     geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
     layer = view.layers.get(b.layer)
     if layer is None or layer.geometry != geom:  # a recording may start after the keyframe
         layer = view.layers[b.layer] = _Layer(geom, np.full((b.rows, b.cols), -1, np.int8),
                                               layer.drawn_ns if layer else -(1 << 62))
     layer.grid = b.fold(layer.grid)
-    if view.geometry is None or (b.layer == "global" and view.geometry != geom
-                                 and "global" not in view.placed):
+    if view.geometry is None or (b.layer == "global" and view.geometry != geom):
         view.geometry = geom
     if e.stamp_ns - layer.drawn_ns >= REDRAW_NS or b.keyframe:
         layer.drawn_ns = e.stamp_ns
+        path = f"{WORLD}/map/{b.layer}"
         if view.placed.get(b.layer) != geom:
             view.placed[b.layer] = geom
-            rec.log(f"slam/map/{b.layer}",
-                    rr.Transform3D(translation=_offset(view.geometry, geom)))
+            rec.log(path, _placement(geom))
         order = {"global": 1.0, "robot": 2.0, "headset": 3.0}[b.layer]
-        rec.log(f"slam/map/{b.layer}", _map_image(layer.grid, order))
+        rec.log(path, _map_image(layer.grid, order))
 
 
 @projects(SlamPose)
 def _pose(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, SlamPose)
-    view = _slam(st)
+    view = _slam(rec, st)
     rec.log("slam/n_eff", rr.Scalars(b.n_eff))
-    view.track.points.append((b.pose[0], b.pose[1]))
-    if view.geometry is None:
-        return
-    _extend(rec, "slam/robot/trajectory", view.track, view.geometry, [40, 120, 255])
-    rec.log("slam/robot/pose", rr.Points2D(_pixels(view.geometry, np.array(b.pose[:2])),
-                                           radii=3.0, colors=[[40, 120, 255]],
-                                           labels=["robot (estimate)"]))
+    view.track.points.append((float(b.pose[0]), float(b.pose[1])))
+    _extend(rec, f"{WORLD}/robot/trajectory", view.track, [40, 120, 255])
+    rec.log(f"{WORLD}/robot/pose", rr.Points2D(_xy(b.pose), radii=rr.Radius.ui_points(5.0),
+                                               colors=[[40, 120, 255]],
+                                               labels=["robot (estimate)"]))
     sd = float(np.sqrt(max(b.covariance[0, 0], 0) + max(b.covariance[1, 1], 0)))
     rec.log("slam/robot/spread", rr.Scalars(sd))
     if len(b.particles):
-        rec.log("slam/robot/particles", rr.Points2D(
-            _pixels(view.geometry, b.particles[:, :2]), radii=1.0, colors=[[20, 40, 160]]))
+        rec.log(f"{WORLD}/robot/particles", rr.Points2D(
+            b.particles[:, :2], radii=rr.Radius.ui_points(1.5), colors=[[20, 40, 160]]))
 
 
 @projects(SlamTrajectory)
@@ -168,26 +182,23 @@ def _result(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     """The robot's SLAM result when it finishes: the best particle's own path."""
     b = e.body
     assert isinstance(b, SlamTrajectory)
-    view = _slam(st)
-    if view.geometry is None or not len(b.poses):
+    _slam(rec, st)
+    if not len(b.poses):
         return
-    rec.log("slam/robot/result", rr.LineStrips2D([_pixels(view.geometry, b.poses[:, :2])],
-                                                 colors=[[200, 0, 200]],
-                                                 labels=["SLAM result (final trajectory)"]))
+    rec.log(f"{WORLD}/robot/result", rr.LineStrips2D(
+        [b.poses[:, :2]], colors=[[200, 0, 200]], radii=LINE,
+        labels=["SLAM result (final trajectory)"]))
 
 
 @projects(SlamTruth)
 def _truth(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, SlamTruth)
-    view = _slam(st)
-    view.truth.points.append((b.robot[0], b.robot[1]))
-    if view.geometry is None:
-        return
-    _extend(rec, "slam/truth/trajectory", view.truth, view.geometry, [60, 200, 60])
-    hp = _pixels(view.geometry, np.array([b.headset[:2]]))
-    rec.log("slam/headset", rr.Points2D(hp, radii=3.0, colors=[[255, 160, 0]],
-                                        labels=["headset"]))
+    view = _slam(rec, st)
+    view.truth.points.append((float(b.robot[0]), float(b.robot[1])))
+    _extend(rec, f"{WORLD}/truth/trajectory", view.truth, [60, 200, 60])
+    rec.log(f"{WORLD}/headset", rr.Points2D(_xy(b.headset), radii=rr.Radius.ui_points(5.0),
+                                            colors=[[255, 160, 0]], labels=["headset"]))
 
 
 def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
@@ -198,29 +209,32 @@ def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> Non
 
 def _edit(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     """A map edit as the coordinator applies it: the cells `edit_cells` rasterises
-    (nothing for an edit it rejects as outside the map); a freed region as its box."""
+    (nothing for an edit it rejects as outside the map), at their centres; a freed
+    region as its box."""
     b = e.body
     if not isinstance(b, Intervention) or not (e.source == "coordinator"
                                                 or b.target == "coordinator"):
         return
-    view = _slam(st)
     body = b.body
-    if view.geometry is None or not isinstance(body, SetCells | DrawLine | FreeRegion):
+    if not isinstance(body, SetCells | DrawLine | FreeRegion):
         return
-    rows, cols = view.geometry[3], view.geometry[4]
+    geom = _slam(rec, st).geometry
+    if geom is None:
+        return
+    x0, y0, delta, rows, cols = geom
     cells = edit_cells(body, rows, cols)
     if isinstance(cells, str):
         return
+    path = f"{WORLD}/edits/{b.intervention_id}"
     if isinstance(body, FreeRegion):
-        rec.log(f"slam/edits/{b.intervention_id}", rr.Boxes2D(
-            mins=[[body.c0, rows - body.r1 - 1]], sizes=[[body.c1 - body.c0 + 1,
-                                                          body.r1 - body.r0 + 1]],
-            colors=[[255, 0, 255]], labels=["freed"]))
+        rec.log(path, rr.Boxes2D(
+            mins=[[x0 + body.c0 * delta, y0 + body.r0 * delta]],
+            sizes=[[(body.c1 - body.c0 + 1) * delta, (body.r1 - body.r0 + 1) * delta]],
+            colors=[[255, 0, 255]], radii=LINE, labels=["freed"]))
         return
     r, c = np.divmod(cells[0], cols)
-    px = np.column_stack([c + 0.5, rows - r - 0.5])
-    rec.log(f"slam/edits/{b.intervention_id}", rr.Points2D(px, radii=0.6,
-                                                            colors=[[255, 0, 255]]))
+    rec.log(path, rr.Points2D(cell_centres(geom, r, c), radii=0.6 * delta,
+                              colors=[[255, 0, 255]]))
 
 
 chain(HelpRequest, _n_eff_threshold)
@@ -228,13 +242,13 @@ chain(Intervention, _edit)
 
 
 def views(state: ViewState) -> list[Any]:
-    if not any(k in ("robot", "arhmd", "world") for k in state.agents.values()):
+    if not state.has_slam():
         return []
     return [rrb.Vertical(
-        rrb.Spatial2DView(name="maps (global, robot, headset), trajectories, edits",
-                          origin="slam", contents=["slam/map/**", "slam/robot/**",
-                                                   "slam/truth/**", "slam/headset/**",
-                                                   "slam/edits/**"]),
+        # origin `slam`, not `slam/world`: the view's frame is its origin's, and the
+        # mirror on `slam/world` is what puts north up
+        rrb.Spatial2DView(name="maps (global, robot, headset), trajectories, edits (m)",
+                          origin="slam", contents=[f"{WORLD}/**"]),
         rrb.TimeSeriesView(name="N_eff and threshold", origin="slam",
                            contents=["slam/n_eff", "slam/n_eff_threshold"]),
     )]

@@ -1,5 +1,6 @@
-"""What every projector shares: the fold state (`ViewState`) and the registry of
-projectors by event kind (`projects` registers one, `chain` adds a second after it)."""
+"""What every projector shares: the fold state (`ViewState`), which layout it holds
+(puzzles, SLAM, both), and the registry of projectors by event kind (`projects`
+registers one, `chain` adds a second after it)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,11 @@ import rerun as rr
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest
 
+PUZZLE_KINDS = frozenset({"puzzle"})
+"""Agent kinds that make a puzzle layout."""
+SLAM_KINDS = frozenset({"robot", "arhmd", "world"})
+"""Agent kinds that make a SLAM layout."""
+
 
 @dataclass
 class ViewState:
@@ -22,6 +28,26 @@ class ViewState:
     requests: dict[str, HelpRequest] = field(default_factory=dict)
     puzzles: list[str] = field(default_factory=list)
     agents: dict[str, str] = field(default_factory=dict)
+    """Agent id -> kind (from `agent.hello`, or `session.start`'s `agent_kinds`)."""
+    slam: bool = False
+    """A SLAM event has been seen (a recording may lack the SLAM agents' hellos)."""
+
+    def has_puzzles(self) -> bool:
+        return bool(self.puzzles) or not PUZZLE_KINDS.isdisjoint(self.agents.values())
+
+    def has_slam(self) -> bool:
+        return self.slam or not SLAM_KINDS.isdisjoint(self.agents.values())
+
+    def layout(self) -> str:
+        """`puzzle`, `slam`, `full` (both) or `log` (neither: the text log only)."""
+        puzzles, slam = self.has_puzzles(), self.has_slam()
+        return "full" if puzzles and slam else "puzzle" if puzzles else "slam" if slam \
+            else "log"
+
+    def application_id(self) -> str:
+        """One application id per layout (`jisa-puzzle`, `jisa-slam`, `jisa-full`,
+        `jisa-log`): the viewer remembers one blueprint per application id."""
+        return f"jisa-{self.layout()}"
 
 
 Projector = Callable[[rr.RecordingStream, ViewState, Envelope], None]

@@ -46,7 +46,9 @@ def test_view_writes_a_verified_rrd_with_blueprint(puzzle_recording: Path, tmp_p
     reader = rc.RrdReader(rrd)
     [recording] = reader.recordings()
     assert recording.recording_id == "viewer1"
-    assert len(reader.blueprints()) == 1
+    assert recording.application_id == "jisa-puzzle"  # the layout's: one blueprint each
+    [saved] = reader.blueprints()
+    assert saved.application_id == "jisa-puzzle"
     store = reader.store(store=recording)
     paths = set(store.schema().entity_paths())
     for agent in ("puzzle1", "puzzle2"):
@@ -79,6 +81,7 @@ def test_live_projection_of_a_running_session(tmp_path: Path) -> None:
     assert ver.returncode == 0, ver.stdout + ver.stderr
     reader = rc.RrdReader(live)
     [recording] = reader.recordings()
+    assert (recording.application_id, recording.recording_id) == ("jisa-puzzle", "live1")
     paths = set(reader.store(store=recording).schema().entity_paths())
     assert {"/puzzle/puzzle1/solved", "/puzzle/puzzle2/solved", "/log"} <= paths
     assert reader.blueprints()

@@ -1,5 +1,6 @@
 """The viewer on a SLAM session: the global map, the robot's pose track, N_eff with its
-threshold and the text log of requests, read back from the .rrd."""
+threshold and the text log of requests, read back from the .rrd, with the SLAM
+layout's application id and the track, in metres, over the map the transform places."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from recorder.mcap_store import McapStore
 from viewer.rrd import convert
 
 from .test_rrd import _rerun_cli
+from .test_slam_projection import _decode, _read_back
 
 pytestmark = pytest.mark.integration
 
@@ -45,15 +47,52 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
     assert ver.returncode == 0, ver.stdout + ver.stderr
     reader = rc.RrdReader(rrd)
     [recording] = reader.recordings()
-    assert reader.blueprints()
+    assert (recording.application_id, recording.recording_id) == ("jisa-slam", "slamview")
+    assert {b.application_id for b in reader.blueprints()} == {"jisa-slam"}
     store_ = reader.store(store=recording)
     paths = set(store_.schema().entity_paths())
-    assert {"/slam/map/global", "/slam/map/robot", "/slam/robot/trajectory",
-            "/slam/robot/pose", "/slam/robot/particles", "/slam/robot/result",
+    assert {"/slam/world", "/slam/world/map/global", "/slam/world/map/robot",
+            "/slam/world/robot/trajectory", "/slam/world/robot/pose",
+            "/slam/world/robot/particles", "/slam/world/robot/result",
+            "/slam/world/truth/trajectory", "/slam/world/headset",
             "/slam/n_eff", "/log"} <= paths
+    # every estimate lies on the global map, as its transform and image shape place it
+    comps = _read_back(rrd)
+    image = comps["/slam/world/map/global"]
+    (x0, y0, _), (d, _, _) = image["Transform3D:translation"][0], image["Transform3D:scale"][0]
+    rows, cols = _decode(image).shape
+    xy = poses[:, :2]
+    assert ((xy[:, 0] > x0) & (xy[:, 0] < x0 + cols * d)).all()
+    assert ((xy[:, 1] > y0) & (xy[:, 1] < y0 + rows * d)).all()
+    [last] = comps["/slam/world/robot/pose"]["Points2D:positions"]
+    np.testing.assert_allclose(last, poses[-1, :2], rtol=1e-5)
     kinds = {e.kind for e in events}
     if "help.request" in kinds:
         assert "/slam/n_eff_threshold" in paths or not any(
             e.kind == "help.request" and getattr(e.body, "task", "") == "pose_estimation"
             for e in events)
     assert "sim_time" in store_.summary()
+
+
+def test_full_session_to_rrd(tmp_path: Path) -> None:
+    """Puzzles and SLAM in one session: the full layout's application id, and both
+    kinds of view in the one blueprint."""
+    import rerun.chunk as rc
+
+    from coordinator.session.scenarios import full_scenario
+    from tests.jisa_puzzle.helpers import SMALL
+    from viewer.rrd import convert_events
+
+    events = run_in_process(full_scenario(SMALL), 1, session="fullview").events
+    rrd = tmp_path / "full.rrd"
+    convert_events(events, rrd)
+    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
+                         text=True, timeout=120)
+    assert ver.returncode == 0, ver.stdout + ver.stderr
+    reader = rc.RrdReader(rrd)
+    [recording] = reader.recordings()
+    assert (recording.application_id, recording.recording_id) == ("jisa-full", "fullview")
+    assert {b.application_id for b in reader.blueprints()} == {"jisa-full"}
+    paths = set(reader.store(store=recording).schema().entity_paths())
+    assert {"/slam/world/map/global", "/slam/world/robot/pose", "/puzzle/puzzle1/assembly",
+            "/log"} <= paths
