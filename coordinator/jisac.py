@@ -40,6 +40,9 @@ from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
 
 COORDINATOR_ID = "coordinator"
 EDIT_TASKS = ("trim_approval", "pose_estimation", "hmd_relocalize")
+MAX_TIMEOUT_NS = (1 << 63) - 1
+"""A request's time-out must fit the stamps (a time-out timer past 2^64 ns would not
+even encode)."""
 
 
 @dataclass
@@ -101,7 +104,7 @@ class Coordinator:
         if isinstance(body, SessionStart):
             # The plan's kinds: an agent's hello may have gone out before we subscribed.
             kinds = body.config.get("agent_kinds", {}) if isinstance(body.config, dict) else {}
-            for agent, kind in kinds.items():
+            for agent, kind in (kinds.items() if isinstance(kinds, dict) else ()):
                 if isinstance(agent, str) and isinstance(kind, str):
                     state.kinds.setdefault(agent, kind)
             return state, ()
@@ -212,6 +215,9 @@ class Coordinator:
                                  f"{env.source!r}")]
         if state.table.knows(req.request_id):
             return [_reject(env, f"request id {req.request_id!r} was already used")]
+        if req.timeout_ns > MAX_TIMEOUT_NS:
+            return [_reject(env, f"a time-out of {req.timeout_ns} ns is past the end of "
+                                 "simulated time (2^63 - 1 ns)")]
         # Kept and offered by reference: the payload and arrays stay in the agent's own
         # request, which the supervisor receives too (`bus_schema.events.offer_of`).
         state.table.add(offer_of(req), env.stamp_ns)

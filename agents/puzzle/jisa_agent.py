@@ -315,6 +315,9 @@ class PuzzleAgent:
         if rid != state.pending:
             return [_error(env, f"no open request {rid!r} (unknown, or already answered)")]
         decision = body.decision if isinstance(body, HelpResponse) else body.outcome
+        if state.phase == "awaiting_merge" and decision not in ("approve", "decline"):
+            # before anything is counted or learned: a rejected answer changes nothing
+            return [_error(env, f"a merge takes approve or decline, not {decision!r}")]
         if isinstance(body, HelpTimeout):
             state.counts["timeouts"] += 1
         else:

@@ -260,7 +260,26 @@ class RobotAgent:
 
     # ------------------------------------------------------------ SLAM
 
+    @staticmethod
+    def _scan_error(state: RobotState, scan: SlamScan) -> str | None:
+        """Why the filter cannot take `scan`, or None. The grids grow to cover the
+        beams, so an odometry pose far off the map would allocate without bound."""
+        g = state.geometry
+        w, h = g.xmax - g.x0, g.ymax - g.y0
+        x, y, _ = scan.odom
+        if not len(scan.ranges):
+            return "a scan needs at least one beam"
+        if abs(scan.angle_min) > 4 * math.pi or abs(scan.angle_step) > 2 * math.pi:
+            return (f"beam angles from {scan.angle_min} by {scan.angle_step} rad are not "
+                    "angles of a scan")
+        if not (g.x0 - w <= x <= g.xmax + w and g.y0 - h <= y <= g.ymax + h):
+            return f"odometry ({x:.3g}, {y:.3g}) is far off the map"
+        return None
+
     def _scan(self, state: RobotState, env: Envelope, scan: SlamScan) -> list[Event]:
+        why = self._scan_error(state, scan)
+        if why is not None:
+            return [_error(env, f"scan {scan.scan} rejected: {why}")]
         n = len(scan.ranges)
         angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
         # Hold the full update for the supervisor when this one may ask (the scan

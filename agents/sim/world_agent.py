@@ -36,7 +36,7 @@ from agents.sim.robot import DiffDrive
 from agents.sim.scenarios import LIDAR_HEIGHT, scenario
 from agents.sim.world import World
 from bus_schema import Envelope, Event, key_expr
-from bus_schema.events import Clock
+from bus_schema.events import Clock, rejection
 from bus_schema.slam import SlamCmd, SlamFinished, SlamScan, SlamTruth, SlamWalk, pose_of
 
 FloatArray = NDArray[np.float64]
@@ -124,6 +124,9 @@ class WorldAgent:
             state.halted = b.reason == "awaiting pose"
             return state, ()
         if isinstance(b, SlamWalk):
+            if b.route.size and b.route.shape[1] != 2:
+                return state, [rejection(env, f"a route is (K, 2) waypoints (x, y), not an "
+                                              f"array of shape {b.route.shape}")]
             if len(b.route):
                 state.route = np.asarray(b.route, dtype=np.float64).reshape(-1, 2)
             state.paused, state.speed = bool(b.paused), float(b.speed)

@@ -52,6 +52,7 @@ from bus_schema.events import (
     SupervisorAvailability,
     TimerFired,
     TimerSet,
+    rejection,
 )
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask, PuzzleTruth
@@ -76,6 +77,22 @@ def request_to_judge(originals: OriginalRequests, counts: Counter[str], env: Env
         counts["missing_original"] += 1
         return (got,)
     return got
+
+
+def truth_error(truth: PuzzleTruth, pieces: Any) -> str | None:
+    """Why `truth` cannot be the truth of a puzzle (of `pieces`, when known), or None:
+    `origin` a permutation of the rows x cols pieces, `turns` one of 0..3 each."""
+    n = len(truth.origin)
+    if truth.rows <= 0 or truth.cols <= 0 or truth.rows * truth.cols != n:
+        return f"{n} pieces are not {truth.rows} x {truth.cols}"
+    if len(truth.turns) != n or (n and not 0 <= int(truth.turns.min()) <= 3) or \
+            (n and int(truth.turns.max()) > 3):
+        return f"turns must be {n} quarter turns 0..3"
+    if not np.array_equal(np.sort(truth.origin), np.arange(n)):
+        return f"origin is not a permutation of the {n} pieces"
+    if pieces is not None and len(pieces) != n:
+        return f"{n} pieces in the truth, {len(pieces)} in the task"
+    return None
 
 
 @dataclass
@@ -209,6 +226,9 @@ class SimSupervisor:
         if isinstance(b, PuzzleTruth):
             # A person sees pixels: with the pieces, look-alike pieces are interchangeable.
             pieces = state.pieces.get(b.target)
+            why = truth_error(b, pieces)
+            if why is not None:
+                return state, (rejection(env, f"puzzle truth for {b.target!r}: {why}"),)
             state.truths[b.target] = (
                 Truth.with_pieces(b.rows, b.cols, b.origin, b.turns, pieces)
                 if pieces is not None else Truth(b.rows, b.cols, b.origin, b.turns))

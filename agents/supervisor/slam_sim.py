@@ -63,6 +63,7 @@ from bus_schema.events import (
     OriginalRequests,
     TimerFired,
     TimerSet,
+    rejection,
 )
 from bus_schema.interventions import CorrectPose, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
@@ -192,8 +193,12 @@ class SlamSupervisor:
         if isinstance(b, SlamPose):
             return state, self._check_pose(state, env, b)
         if isinstance(b, SlamMapDelta):
-            if b.layer == "global":
-                state.global_map = b.fold(state.global_map)
+            if b.layer == "global" and env.source == COORDINATOR:
+                try:
+                    state.global_map = b.fold(state.global_map)
+                except ValueError as exc:  # left as it was: the fold checks first
+                    return state, [rejection(env, f"global map delta {b.seq}: {exc}",
+                                             error_type="MapError")]
             return state, ()
         if isinstance(b, SlamFinished):
             if env.source != state.agent_id:

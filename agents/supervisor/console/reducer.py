@@ -380,6 +380,7 @@ class ConsoleSupervisor:
         b = env.body
         if isinstance(b, SessionStart):
             kinds = b.config.get("agent_kinds", {}) if isinstance(b.config, dict) else {}
+            kinds = kinds if isinstance(kinds, dict) else {}
             for agent in b.agents:
                 v = state.agents.setdefault(agent, AgentView())
                 if v.kind == "?":
@@ -417,8 +418,8 @@ class ConsoleSupervisor:
             sv.pose = {"scan": b.scan, "pose": [round(float(v), 4) for v in b.pose],
                        "mean": [round(float(v), 4) for v in b.mean],
                        "cov_xy": [round(float(v), 6) for v in
-                                  (cov[0, 0], cov[0, 1], cov[1, 1])] if cov.shape[0] >= 2
-                       else [0.0, 0.0, 0.0],
+                                  (cov[0, 0], cov[0, 1], cov[1, 1])]
+                       if cov.shape[0] >= 2 and cov.shape[1] >= 2 else [0.0, 0.0, 0.0],
                        "n_eff": round(b.n_eff, 3), "corrected": b.corrected,
                        "particles": _particles(b.particles),
                        "t": round(env.stamp_ns / 1e9, 2)}
