@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 import typer
 
-from coordinator.cli.paths import unwritable
+from coordinator.cli.paths import unwritable, virtual_fs
 
 Connect = Annotated[
     list[str] | None,
@@ -134,7 +134,13 @@ def unreadable(recording: Path, exc: Exception) -> typer.Exit:
 
 def output_file(path: Path, flag: str, make_parent: bool = False) -> None:
     """Fail before the work, not after it, when an output file cannot be written
-    (``make_parent``: the command creates the file's directory itself)."""
+    (``make_parent``: the command creates the file's directory itself). An existing
+    device (/dev/null, /dev/stdout) is accepted; a new file on a virtual file system
+    (/proc, /sys) is not."""
+    if not path.exists() and not path.is_symlink():
+        virtual = virtual_fs(path)
+        if virtual is not None:
+            raise fail(f"{flag} {path}: cannot write there: {virtual}")
     reason = unwritable(path, flag, make_parent)
     if reason is not None:
         raise fail(reason)
@@ -142,15 +148,27 @@ def output_file(path: Path, flag: str, make_parent: bool = False) -> None:
 
 def output_dir(path: Path, flag: str) -> None:
     """Create an output directory up front, with a one-line error if it cannot be."""
-    if path.exists() and not path.is_dir():
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        mode = None
+    if mode is not None and not stat.S_ISDIR(mode) and not stat.S_ISREG(mode):
+        raise fail(f"{flag} {path}: cannot write there: it is a device or a special file, "
+                   "not a directory")
+    if mode is not None and not stat.S_ISDIR(mode):
         raise fail(f"{flag} {path} exists and is not a directory")
+    virtual = virtual_fs(path)
+    if virtual is not None:
+        raise fail(f"{flag} {path}: cannot write there: {virtual}")
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / ".jisa-write-probe"
         probe.touch()
         probe.unlink()
     except OSError as exc:
-        raise fail(f"{flag} {path}: cannot write there ({exc.strerror})") from None
+        raise fail(f"{flag} {path}: cannot write there: {exc.strerror}") from None
 
 
 def write_json(path: Path, payload: Any, indent: int = 2, sort_keys: bool = True) -> None:

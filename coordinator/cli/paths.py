@@ -26,3 +26,31 @@ def unwritable(path: Path, flag: str, make_parent: bool = False) -> str | None:
     if not existed:
         path.unlink()
     return None
+
+
+VIRTUAL_FS = frozenset({
+    "proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs", "tracefs",
+    "securityfs", "pstore", "bpf", "configfs", "fusectl", "mqueue", "efivarfs",
+    "binfmt_misc", "autofs", "hugetlbfs", "rpc_pipefs", "nsfs", "selinuxfs"})
+"""File systems that hold no files of ours: the kernel's views (what /proc, /sys and
+/dev are)."""
+
+
+def virtual_fs(path: Path) -> str | None:
+    """'MOUNT is a virtual file system (TYPE)' when `path` would land on one, else None
+    (also where the mount table cannot be read)."""
+    try:
+        with open("/proc/self/mounts", encoding="utf-8") as f:
+            mounts = [line.split()[1:3] for line in f if len(line.split()) >= 3]
+    except OSError:
+        return None
+    target = path.absolute().resolve()
+    best: tuple[Path, str] | None = None
+    for point, fstype in mounts:
+        mp = Path(point.replace("\\040", " "))
+        if (target == mp or mp in target.parents) and \
+                (best is None or len(mp.parts) > len(best[0].parts)):
+            best = (mp, fstype)
+    if best is None or best[1] not in VIRTUAL_FS:
+        return None
+    return f"{best[0]} is a virtual file system ({best[1]}), not storage"

@@ -10,10 +10,9 @@ messages are skipped with a note. A recording that holds no event at all (cut be
 first chunk) is refused (exit 1). `info` reads any MCAP file and never refuses damage:
 it names it and exits 1.
 
-Outputs are checked before the work (`_out_dir`, `_out_file`): beyond what
-`common.output_dir` and `common.output_file` check, a directory on a virtual file
-system (/proc, /sys, /dev) or a device given as a directory is refused, and so is a new
-file there."""
+Outputs are checked before the work (`common.output_dir`, `common.output_file`, which
+every command shares): a directory on a virtual file system (/proc, /sys, /dev) or a
+device given as a directory is refused, and so is a new file there."""
 
 from __future__ import annotations
 
@@ -33,6 +32,7 @@ from coordinator.cli.common import (
     ZenohConfig,
     bus_config,
     fail,
+    output_dir,
     output_file,
     recording_file,
     session_id_option,
@@ -51,69 +51,6 @@ AllowDamaged = Annotated[bool, typer.Option(
 
 def _note(message: str) -> None:
     typer.secho(f"note: {message}", fg=typer.colors.YELLOW, err=True)
-
-
-_VIRTUAL_FS = frozenset({
-    "proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs", "tracefs",
-    "securityfs", "pstore", "bpf", "configfs", "fusectl", "mqueue", "efivarfs",
-    "binfmt_misc", "autofs", "hugetlbfs", "rpc_pipefs", "nsfs", "selinuxfs"})
-"""File systems that hold no files of ours: the kernel's views (what /proc, /sys and
-/dev are)."""
-
-
-def _virtual_fs(path: Path) -> str | None:
-    """'MOUNT is a virtual file system (TYPE)' when `path` would land on one, else None
-    (also where the mount table cannot be read)."""
-    try:
-        with open("/proc/self/mounts", encoding="utf-8") as f:
-            mounts = [line.split()[1:3] for line in f if len(line.split()) >= 3]
-    except OSError:
-        return None
-    target = path.absolute().resolve()
-    best: tuple[Path, str] | None = None
-    for point, fstype in mounts:
-        mp = Path(point.replace("\\040", " "))
-        if (target == mp or mp in target.parents) and \
-                (best is None or len(mp.parts) > len(best[0].parts)):
-            best = (mp, fstype)
-    if best is None or best[1] not in _VIRTUAL_FS:
-        return None
-    return f"{best[0]} is a virtual file system ({best[1]}), not storage"
-
-
-def _out_dir(path: Path, flag: str) -> None:
-    """An output directory, checked (and made) before the work."""
-    import stat
-
-    try:
-        mode = path.stat().st_mode
-    except OSError:
-        mode = None
-    if mode is not None and not stat.S_ISDIR(mode) and not stat.S_ISREG(mode):
-        raise fail(f"{flag} {path}: cannot write there: it is a device or a special file, "
-                   "not a directory")
-    if mode is not None and not stat.S_ISDIR(mode):
-        raise fail(f"{flag} {path} exists and is not a directory")
-    virtual = _virtual_fs(path)
-    if virtual is not None:
-        raise fail(f"{flag} {path}: cannot write there: {virtual}")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".jisa-write-probe"
-        probe.touch()
-        probe.unlink()
-    except OSError as exc:
-        raise fail(f"{flag} {path}: cannot write there: {exc.strerror}") from None
-
-
-def _out_file(path: Path, flag: str, make_parent: bool = False) -> None:
-    """An output file, checked before the work; an existing device (/dev/null,
-    /dev/stdout) is accepted, a new file on a virtual file system is not."""
-    if not path.exists() and not path.is_symlink():
-        virtual = _virtual_fs(path)
-        if virtual is not None:
-            raise fail(f"{flag} {path}: cannot write there: {virtual}")
-    output_file(path, flag, make_parent)
 
 
 def _write_text(path: Path, text: str) -> None:
@@ -289,7 +226,7 @@ def recover(
     recording_file(broken, note_truncation=False)
     if out.exists() and out.resolve() == broken.resolve():
         raise fail("recover writes a new file: the output must differ from the input")
-    _out_file(out, "-o")
+    output_file(out, "-o")
     try:
         report = do_recover(broken, out)
     except ValueError as exc:
@@ -359,7 +296,7 @@ def replay(
             if given:
                 raise fail(f"{flag} applies to --publish, not --verify")
         if json_out is not None:
-            _out_file(json_out, "--json")
+            output_file(json_out, "--json")
         raise typer.Exit(run_verify(recording, set(agent) if agent else None, json_out,
                                     allow_damaged))
     from coordinator.session.replay_publish import PlanError, plan, run_publish
@@ -404,7 +341,7 @@ def inspect(
     if at is not None and not at >= 0:
         raise fail(f"--at must be >= 0 (simulated seconds), not {at:g}")
     if out is not None:
-        _out_dir(out, "--out")
+        output_dir(out, "--out")
     raise typer.Exit(run_inspect(recording, at, out, allow_damaged))
 
 
@@ -431,7 +368,7 @@ def view(
     if out is not None and out.suffix != ".rrd":
         raise fail("the output file must end in .rrd")
     if out is not None:
-        _out_file(out, "-o")
+        output_file(out, "-o")
     if live is not None:
         from viewer.live import run_live
 
@@ -554,5 +491,5 @@ def info(
     encoding and schema, quarantined messages and damage (exit 1 if damaged)."""
     recording_file(recording, note_truncation=False)
     if json_out is not None:
-        _out_file(json_out, "--json")
+        output_file(json_out, "--json")
     raise typer.Exit(run_info(recording, json_out))
