@@ -28,7 +28,7 @@ from agents.runtime.ports import OutputPort
 from agents.runtime.version import code_version
 from bus_schema import decode, key_expr
 from bus_schema.events import AgentBye, AgentHello, HelpRequest, HelpResponse, LoadSample
-from coordinator.session.launcher import wait_token
+from coordinator.session.bus_access import wait_token
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
 
 BENCH_ID = "bench"

@@ -20,10 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
-import secrets
 import shutil
-import tempfile
 import threading
 import time
 from collections import Counter
@@ -39,9 +36,7 @@ from rich.table import Table
 from agents.runtime.bus import (
     CREDENTIALS_ENV,
     BusConfig,
-    liveliness_key,
     open_session,
-    session_access_control,
 )
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
@@ -57,6 +52,7 @@ from bus_schema.events import (
     SessionEnd,
     SessionStart,
 )
+from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
@@ -65,13 +61,6 @@ LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
 RECORDER_ID = "recorder"
 VIEWER_ID = "viewer"
-RESPONDER_KINDS = frozenset({"coordinator", "slam-coordinator", "echo", "sim-supervisor",
-                             "slam-supervisor", "console", "scripted"})
-"""Agent kinds that answer requests or intervene: on a secure bus, only they may publish
-help responses, time-outs and interventions (besides the ids a coordinator's config
-names as its `supervisors`)."""
-
-
 class LaunchError(RuntimeError):
     """The session could not start at all (no bus); nothing was launched."""
 
@@ -215,17 +204,6 @@ def default_session_id(scenario: str, seed: int) -> str:
     return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(3)}"
 
 
-def running_agents(z: zenoh.Session, session: str, timeout_s: float = 1.0) -> list[str]:
-    """The agents whose liveliness tokens the bus already carries for `session`."""
-    names = set()
-    for reply in z.liveliness().get(session_selector(session), timeout=timeout_s):
-        if reply.ok is not None:
-            parts = str(reply.ok.key_expr).split("/")
-            if len(parts) >= 3:
-                names.add(parts[2])
-    return sorted(names)
-
-
 class Launcher:
     def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
                  router: str | None = None, console: Console | None = None,
@@ -256,34 +234,14 @@ class Launcher:
 
     # ------------------------------------------------------------ the bus
 
-    def _responders(self) -> set[str]:
-        named = {str(s) for a in self.scenario.agents
-                 for s in (a.config.get("supervisors") or ())}
-        return {a.agent_id for a in self.scenario.agents
-                if a.kind in RESPONDER_KINDS or a.agent_id in named}
-
     def _write_bus_files(self, processes: list[str]) -> Path:
-        """One user and random password per process, the router's password file and
-        access control rules; returns the private directory that holds them."""
+        """`secure`: the credentials and rules (`bus_access.write_bus_files`)."""
         reserved = {LAUNCHER_ID, RECORDER_ID, VIEWER_ID}
         clash = sorted(reserved & {a.agent_id for a in self.scenario.agents})
         if clash:
             raise LaunchError(f"agent id {', '.join(clash)} is the launcher's own (a secure "
                               "bus gives every process its own identity): rename it")
-        where = Path(tempfile.mkdtemp(prefix="jisa-bus-"))  # mode 0700
-        passwords = {name: secrets.token_urlsafe(24) for name in processes}
-        users = where / "users.txt"
-        _private_file(users, "".join(f"{u}:{p}\n" for u, p in passwords.items()))
-        responders = self._responders()
-        acl = session_access_control(self.session, {n: n in responders for n in processes})
-        self.bus_files["hub"] = where / "hub.json"
-        _private_file(self.bus_files["hub"], json.dumps({
-            "transport": {"auth": {"usrpwd": {"dictionary_file": str(users)}}},
-            "access_control": acl}, indent=1))
-        for name, password in passwords.items():
-            self.bus_files[name] = where / f"{name}.json"
-            _private_file(self.bus_files[name], json.dumps(
-                {"transport": {"auth": {"usrpwd": {"user": name, "password": password}}}}))
+        where, self.bus_files = write_bus_files(self.session, self.scenario, processes)
         return where
 
     def _child_env(self, name: str) -> dict[str, str]:
@@ -598,13 +556,6 @@ class Launcher:
         }
 
 
-def _private_file(path: Path, text: str) -> None:
-    """Write a file only its owner can read (it holds passwords)."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-
-
 def _package_versions() -> dict[str, str]:
     from importlib import metadata
 
@@ -615,18 +566,6 @@ def _package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def wait_token(z: zenoh.Session, session: str, agent: str, timeout_s: float) -> bool:
-    """True once `agent`'s liveliness token is visible (used by the bench and tests)."""
-    deadline = time.monotonic() + timeout_s
-    key = liveliness_key(session, agent)
-    while time.monotonic() < deadline:
-        replies = list(z.liveliness().get(key, timeout=0.5))
-        if any(r.ok is not None for r in replies):
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def _write_summary(path: Path, summary: dict[str, Any]) -> None:

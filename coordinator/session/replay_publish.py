@@ -33,7 +33,7 @@ from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import reliable_publisher
 from bus_schema import encode
 from bus_schema.events import AgentHello
-from coordinator.session.launcher import wait_token
+from coordinator.session.bus_access import wait_token
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
 from recorder.reader import Recorded
 

@@ -13,7 +13,7 @@ from typing import Any
 from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import OutputPort
 from bus_schema.events import Clock, SessionEnd
-from coordinator.session.launcher import wait_token
+from coordinator.session.bus_access import wait_token
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
 
 

@@ -19,7 +19,8 @@ from agents.runtime.bus import BusConfig, open_session
 from agents.runtime.ports import OutputPort
 from bus_schema import session_selector
 from bus_schema.events import HelpResponse, SessionEnd
-from coordinator.session.launcher import Launcher, LaunchError, running_agents
+from coordinator.session.bus_access import running_agents
+from coordinator.session.launcher import Launcher, LaunchError
 from coordinator.session.plan import AgentPlan, Scenario
 from coordinator.session.scenarios import get_scenario
 from recorder.reader import iter_recorded
