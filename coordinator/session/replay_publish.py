@@ -20,6 +20,8 @@ repeats the same events with the same sequence numbers.
 from __future__ import annotations
 
 import dataclasses
+import signal
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -136,6 +138,12 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
         f"(or -o FILE.rrd); record it: jisa record --session {new_session} --connect "
         f"{watch} --out copy.mcap", soft_wrap=True, highlight=False)
     z = open_session(bus)
+    # Ctrl-C and SIGTERM stop the replay at the next event. Set after Zenoh, which may
+    # install handlers of its own; a flag, not KeyboardInterrupt, so that a signal that
+    # lands while a put is blocked inside Zenoh is not lost.
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     live: Child | None = None
     if replace is not None:
         hello = next((r.envelope.body for r in recs if r.envelope.source == replace
@@ -172,6 +180,8 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
                 t0 = time.monotonic()
                 next_line = t0 + PROGRESS_EVERY_S
                 for i, step in enumerate(steps):
+                    if stop.is_set():
+                        raise KeyboardInterrupt
                     env = step.record.envelope
                     if rate > 0 and step.paced:
                         delay = t0 + (step.record.log_time_ns - paced[0]) / 1e9 / rate \
@@ -191,7 +201,9 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
                         console.print(f"  {i + 1}/{len(steps)} events, {where}",
                                       highlight=False)
                 progress.remove_task(task)
-                if not loop:
+                if not loop or stop.is_set():
+                    if stop.is_set():
+                        raise KeyboardInterrupt
                     break
             time.sleep(0.5)
     except KeyboardInterrupt:
