@@ -213,7 +213,9 @@ def _plot_cv2(pts: list[dict[str, Any]], panels: list[str], auto: list[dict[str,
             ya = fy(100 * auto[0]["direct_appearance"])
             for x0 in range(m, w - m, 12):
                 cv2.line(img, (x0, ya), (min(x0 + 6, w - m), ya), (128, 128, 128), 1)
-        for k, (policy, colour) in enumerate(colours.items()):
+        shown = [(policy, colour) for policy, colour in colours.items()
+                 if any(p["mode"] == mode and p["policy"] == policy for p in pts)]
+        for k, (policy, colour) in enumerate(shown):
             ps = sorted((p for p in pts if p["mode"] == mode and p["policy"] == policy),
                         key=lambda p: p["requests"])
             xy = [(fx(p["requests"]), fy(100 * p["direct_appearance"])) for p in ps]
@@ -223,7 +225,8 @@ def _plot_cv2(pts: list[dict[str, Any]], panels: list[str], auto: list[dict[str,
                 cv2.circle(img, c, 4, colour, -1, cv2.LINE_AA)
                 cv2.putText(img, f"{p['knob']:g}", (c[0] + 4, c[1] - 5), font, 0.35, colour, 1)
             cv2.putText(img, policy, (m + 10, m + 18 + 16 * k), font, 0.45, colour, 1)
-        cv2.putText(img, "autonomous (dashed)", (m + 10, m + 50), font, 0.45, (128, 128, 128), 1)
+        cv2.putText(img, "autonomous (dashed)", (m + 10, m + 18 + 16 * len(shown)), font, 0.45,
+                    (128, 128, 128), 1)
         cv2.putText(img, f"{mode} mode: look-alike direct (%) vs requests per puzzle",
                     (m - 40, m - 25), font, 0.5, (0, 0, 0), 1)
         tiles.append(img)
