@@ -18,6 +18,9 @@ change it, where its rule gives one). Two figures come out of them:
   rule whose probability of error runs high for this person is scaled down, one that
   runs low is scaled up.
 
+(The file itself is read and written by `coordinator.session.profiles`: nothing here
+touches a file, as a reducer's module must not.)
+
 How an agent uses them is its own rule (the puzzle agent: `jisa_agent`); this module
 only counts. Everything is plain arithmetic on the answers in the order they came, so
 an agent's learned profile is part of its state and replay reproduces it; the starting
@@ -30,11 +33,9 @@ at the end) is JSON: `{"jisa_profile": 1, "supervisor": NAME, "forget": F, "task
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 PROFILE_VERSION = 1
@@ -128,26 +129,3 @@ class AnswerProfile:
                                    "than were given")
             out.tasks[str(task)] = TaskStats(**values)
         return out
-
-
-def read_profile(path: Path) -> AnswerProfile:
-    """The profile in `path`; `ProfileError` with one line for any problem."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot read it ({exc.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ProfileError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
-    try:
-        return AnswerProfile.from_json(data)
-    except ProfileError as exc:
-        raise ProfileError(f"{path}: {exc}") from None
-
-
-def write_profile(path: Path, profile: AnswerProfile) -> None:
-    """Write atomically: a crash leaves the old file or the new one, never half."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(profile.to_json(), indent=1, sort_keys=True) + "\n")
-    tmp.replace(path)

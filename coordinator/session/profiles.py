@@ -6,9 +6,10 @@ session, updated with every answer the recording holds (`recorder.profile_fold`)
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
-from agents.interaction.profile import AnswerProfile, read_profile, write_profile
+from agents.interaction.profile import AnswerProfile, ProfileError
 from coordinator.session.plan import Scenario
 from recorder.profile_fold import learned_profile
 from recorder.reader import read_envelopes
@@ -39,3 +40,26 @@ def write_learned(recording: Path, start: AnswerProfile, path: Path) -> AnswerPr
     learned = learned_profile(read_envelopes(recording), start, LEARNING_KINDS)
     write_profile(path, learned)
     return learned
+
+
+def read_profile(path: Path) -> AnswerProfile:
+    """The profile in `path`; `ProfileError` with one line for any problem."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ProfileError(f"{path}: cannot read it ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ProfileError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    try:
+        return AnswerProfile.from_json(data)
+    except ProfileError as exc:
+        raise ProfileError(f"{path}: {exc}") from None
+
+
+def write_profile(path: Path, profile: AnswerProfile) -> None:
+    """Write atomically: a crash leaves the old file or the new one, never half."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(profile.to_json(), indent=1, sort_keys=True) + "\n")
+    tmp.replace(path)

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from agents.interaction.profile import read_profile
 from coordinator.cli.app import app
+from coordinator.session.profiles import read_profile
 from recorder.reader import read_envelopes
 from recorder.replay import verify
 

@@ -9,14 +9,10 @@ from typing import Any
 
 import pytest
 
-from agents.interaction.profile import (
-    AnswerProfile,
-    ProfileError,
-    read_profile,
-    write_profile,
-)
+from agents.interaction.profile import AnswerProfile, ProfileError
 from bus_schema import Envelope
 from bus_schema.events import HelpResponse, HelpTimeout, SupervisorAvailability
+from coordinator.session.profiles import read_profile, write_profile
 from recorder.availability import availability_summary
 from recorder.profile_fold import learned_profile
 from recorder.request_waits import supervisor_busy_s, union_ns, wait_table
