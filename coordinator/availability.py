@@ -42,6 +42,12 @@ DECIDES_ALONE = ("timeout_default", "rerequest")
 TIMER_PREFIX = "presence:"
 
 
+def presence_timer_id(request_id: str) -> str:
+    """The timer that takes the supervisors to be away if `request_id`'s offer goes
+    unanswered."""
+    return TIMER_PREFIX + request_id
+
+
 class AvailabilityConfigError(ValueError):
     """A coordinator config whose availability settings cannot be used."""
 

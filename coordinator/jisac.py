@@ -33,7 +33,7 @@ from bus_schema.events import (
     rejection,
 )
 
-from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability
+from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability, presence_timer_id
 from .interaction_cost import CostModel
 from .sa_handler import route_error
 from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
@@ -131,7 +131,7 @@ class Coordinator:
 
     # ------------------------------------------------------------ availability
 
-    def _set_away(self, state: CoordinatorState, now_ns: int, reason: str,
+    def _set_away(self, state: CoordinatorState, reason: str,
                   who: frozenset[str] | None = None) -> list[Event]:
         """Take `who` (every supervisor by default) to be away; when all are, close at
         once what can go on without an answer (`availability` module). The silences
@@ -166,7 +166,7 @@ class Coordinator:
                         ) -> TimerSet:
         patience = state.presence.patience_ns(state.table.cost.expected_service_s(
             p.request.task))
-        return TimerSet(f"{TIMER_PREFIX}{p.request.request_id}", from_ns + patience,
+        return TimerSet(presence_timer_id(p.request.request_id), from_ns + patience,
                         "presence")
 
     @staticmethod
@@ -174,7 +174,7 @@ class Coordinator:
         """A closed request's presence timer, if it had one."""
         if not state.presence.enabled or p.offered_ns is None:
             return []
-        return [TimerCancel(f"{TIMER_PREFIX}{p.request.request_id}")]
+        return [TimerCancel(presence_timer_id(p.request.request_id))]
 
     def _close_for_absence(self, state: CoordinatorState) -> list[Event]:
         if not state.presence.all_away(state.supervisors):
@@ -200,7 +200,7 @@ class Coordinator:
             return [_reject(env, f"{env.source!r} cannot speak for the availability of "
                                  f"{said.supervisor!r}")]
         if said.state == "away":
-            return self._set_away(state, env.stamp_ns, said.reason or "stepped away",
+            return self._set_away(state, said.reason or "stepped away",
                                   frozenset((env.source,))) + self._offer(state, env.stamp_ns)
         return self._set_present(state, env.source, said.reason or "back", env.stamp_ns) + \
             self._offer(state, env.stamp_ns)
@@ -294,7 +294,7 @@ class Coordinator:
                 env.stamp_ns - pending.offered_ns >= \
                 state.table.cost.expected_service_s(req.task) * 1e9 and \
                 state.presence.observe_close(answered=False):
-            out += self._set_away(state, env.stamp_ns, f"{state.presence.streak} offers in "
+            out += self._set_away(state, f"{state.presence.streak} offers in "
                                   "a row went unanswered")
         return out + self._offer(state, env.stamp_ns)
 
@@ -310,9 +310,9 @@ class Coordinator:
         due = start + state.presence.patience_ns(
             state.table.cost.expected_service_s(pending.request.task))
         if env.stamp_ns < due:
-            return [TimerSet(f"{TIMER_PREFIX}{rid}", due, "presence")]
+            return [TimerSet(presence_timer_id(rid), due, "presence")]
         waited = env.stamp_ns - start
-        return self._set_away(state, env.stamp_ns,
+        return self._set_away(state,
                               f"no answer to {rid} in {waited / 1e9:.0f} s") + \
             self._offer(state, env.stamp_ns)
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from agents.grid.deltas import next_delta
 from agents.grid.edits import edit_cells
-from agents.grid.geometry import Grid, GridGeometry, paste, unknown_grid
+from agents.grid.geometry import Grid, GridGeometry, geometry_of, paste, unknown_grid
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
@@ -68,9 +68,7 @@ class SlamCoordinator:
 
     def init(self, agent_id: str, config: Mapping[str, Any], seed: int) -> SlamCoordinatorState:
         base = self.jisac.init(agent_id, config, seed)
-        g = config["geometry"]
-        geom = GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
-                            int(g["cols"]))
+        geom = geometry_of(config)
         u = unknown_grid(geom)
         maps = MapState(geom, int(config.get("keyframe_every", 10)),
                         str(config.get("robot", "robot")), str(config.get("headset", "arhmd")),

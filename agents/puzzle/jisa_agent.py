@@ -283,7 +283,7 @@ class PuzzleAgent:
         state.pending = self._request_id(state)
         state.counts["merge_requests"] += 1
         return HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task="merge_approval",
+            request_id=state.pending, requester=state.agent_id, task=asking.MERGE_TASK,
             sc_metric=metric, sc_value=self._remember_p(state, metric, value),
             sc_threshold=threshold,
             no_response_strategy="timeout_default", timeout_ns=state.merge_timeout_ns,
@@ -325,7 +325,7 @@ class PuzzleAgent:
             if state.learned is not None:  # a time-out teaches nothing of the person
                 # Changed: what the agent would have done alone (approve) was not done.
                 state.learned.update(
-                    "merge_approval" if state.phase == "awaiting_merge" else "trim_approval",
+                    asking.MERGE_TASK if state.phase == "awaiting_merge" else "trim_approval",
                     changed=decision in ("decline", "edit"), predicted=state.asked_p)
         if state.phase == "awaiting_merge":
             return self._merge_answer(state, env, decision)

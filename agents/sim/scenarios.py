@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.grid.geometry import GridGeometry
+from agents.grid.geometry import GridGeometry, geometry_of
 from agents.robot.config import LASER_RANGE_SETS
 from agents.robot.events import LaserScan
 from agents.sim.carmen import format_flaser
@@ -199,6 +199,4 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
 
 def shared_geometry(world: str) -> GridGeometry:
     """The shared grid of `world` (``arena`` or ``loop``) as a geometry."""
-    g = ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY
-    return GridGeometry(float(g["x0"]), float(g["y0"]), float(g["delta"]), int(g["rows"]),
-                        int(g["cols"]))
+    return geometry_of({"geometry": ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY})

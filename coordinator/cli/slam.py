@@ -388,9 +388,7 @@ def bench(
             console.log(f"{log_path.name} noise seed {noise_seed}: ATE "
                         f"{res.figures['ate_rmse_m']:.3f} m, RPE10 "
                         f"{res.figures['rpe10_trans_m']:.3f} m")
-    elif log is not None:
-        raise fail(f"no such log file: {log}")
-    else:
+    elif log is None:
         console.log(f"shared log not found in {experiment.default_data_dir()}: skipped")
 
     table = Table(title=f"SLAM benchmark on '{scenario}' ({seeds} seeds per set)")

@@ -4,7 +4,6 @@ in the wheel, and the server serves its files as they are, with their content ty
 from __future__ import annotations
 
 import asyncio
-import shutil
 import subprocess
 import sys
 import tomllib
@@ -23,42 +22,23 @@ from agents.supervisor.console.server import ConsoleShell
 ROOT = Path(__file__).resolve().parents[2]
 STATIC = "agents/supervisor/console/static"
 NAMES = ("index.html", "console.js", "console.css")
-SKIP = shutil.ignore_patterns(".git", ".venv", "build", "dist", "runs", "*.egg-info",
-                              "__pycache__", ".*_cache", ".hypothesis")
 
 
 def _package_file(name: str) -> bytes:
     return (files("agents.supervisor.console") / "static" / name).read_bytes()
 
 
-@pytest.mark.timeout(120)
-def test_the_wheel_holds_the_page(tmp_path: Path) -> None:
-    """A wheel built from a copy of the tree (so that the build's `build/` and egg-info
-    do not touch the checkout the editable install points at) holds the three files,
-    and the server installed from it reads them."""
-    src = tmp_path / "src"
-    shutil.copytree(ROOT, src, ignore=SKIP)
-    out = tmp_path / "wheel"
-    done = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--quiet",
-         "--disable-pip-version-check", "-w", str(out)],
-        capture_output=True, text=True, timeout=55, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
-    wheels = list(out.glob("jisa-*.whl"))
-    assert len(wheels) == 1, wheels
-    with zipfile.ZipFile(wheels[0]) as whl:
+@pytest.mark.timeout(240)
+def test_the_wheel_holds_the_page(jisa_wheel: Path, jisa_site: Path, tmp_path: Path) -> None:
+    """The wheel holds the three files, and the server installed from it reads them."""
+    with zipfile.ZipFile(jisa_wheel) as whl:
         names = set(whl.namelist())
         for name in NAMES:
             assert f"{STATIC}/{name}" in names
             assert whl.read(f"{STATIC}/{name}") == _package_file(name)
         assert f"{STATIC}/__init__.py" not in names  # data, not a package
     # Installed from the wheel (not the editable checkout), the server finds its page.
-    target = tmp_path / "site"
-    done = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--no-deps", "--quiet",
-         "--disable-pip-version-check", "--target", str(target), str(wheels[0])],
-        capture_output=True, text=True, timeout=55, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
+    target = jisa_site
     probe = ("import agents.supervisor.console.server as s, sys; "
              "print(s.__file__); sys.stdout.flush(); "
              "[s.static_file(n) for n in s.STATIC_TYPES]")

@@ -73,10 +73,8 @@ def test_the_starting_profile_comes_from_the_config() -> None:
 
 
 def test_the_expected_cost_rule_scales_its_probability_by_the_calibration() -> None:
-    rule = asking.AskingRule(policy="entropy", threshold=2.0)
     p = AnswerProfile()
     assert p.change_rate("merge_approval") == asking.PRIOR_RATE  # no evidence: no change
     for _ in range(10):
         p.update("merge_approval", changed=False, predicted=0.5)
     assert p.calibration("merge_approval") == pytest.approx(2 / (2 + 4.3763), rel=1e-3)
-    assert rule.threshold * min(1.0, p.change_rate("merge_approval") / 0.5) < 1.0

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,31 +13,13 @@ import pytest
 
 from recorder.reader import read_envelopes
 
-ROOT = Path(__file__).resolve().parents[2]
-SKIP = shutil.ignore_patterns(".git", ".venv", "build", "dist", "runs", "*.egg-info",
-                              "__pycache__", ".*_cache", ".hypothesis", "tests", "benchmarks",
-                              "docs")
-
 pytestmark = pytest.mark.integration
 
 
 @pytest.mark.timeout(240)
-def test_the_installed_wheel_runs_a_session_outside_the_checkout(tmp_path: Path) -> None:
-    src = tmp_path / "src"
-    shutil.copytree(ROOT, src, ignore=SKIP)
-    wheels = tmp_path / "wheels"
-    done = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--quiet",
-         "--disable-pip-version-check", "-w", str(wheels)],
-        capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
-    (wheel,) = wheels.glob("jisa-*.whl")
-    site = tmp_path / "site"
-    done = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--no-deps", "--quiet",
-         "--disable-pip-version-check", "--target", str(site), str(wheel)],
-        capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
+def test_the_installed_wheel_runs_a_session_outside_the_checkout(jisa_site: Path,
+                                                                 tmp_path: Path) -> None:
+    site = jisa_site
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(site)}

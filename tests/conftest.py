@@ -1,0 +1,44 @@
+"""Fixtures the whole suite shares."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: What a wheel is built from: the tree, without what is not the product.
+_SKIP = shutil.ignore_patterns(".git", ".venv", "build", "dist", "runs", "*.egg-info",
+                               "__pycache__", ".*_cache", ".hypothesis", "tests",
+                               "benchmarks", "docs")
+
+
+def _pip(*args: str, timeout_s: float) -> None:
+    done = subprocess.run([sys.executable, "-m", "pip", *args, "--no-deps", "--quiet",
+                           "--disable-pip-version-check"],
+                          capture_output=True, text=True, timeout=timeout_s, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+@pytest.fixture(scope="session")
+def jisa_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The project's wheel, built once per test run from a copy of the tree (so that the
+    build's `build/` and egg-info do not touch the checkout the editable install uses)."""
+    where = tmp_path_factory.mktemp("wheel")
+    src = where / "src"
+    shutil.copytree(ROOT, src, ignore=_SKIP)
+    _pip("wheel", str(src), "-w", str(where / "dist"), timeout_s=120)
+    wheels = list((where / "dist").glob("jisa-*.whl"))
+    assert len(wheels) == 1, wheels
+    return wheels[0]
+
+
+@pytest.fixture(scope="session")
+def jisa_site(jisa_wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """That wheel installed into a folder of its own (put it on PYTHONPATH to run it)."""
+    site = tmp_path_factory.mktemp("site")
+    _pip("install", "--target", str(site), str(jisa_wheel), timeout_s=120)
+    return site
