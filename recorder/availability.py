@@ -8,9 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from bus_schema import Envelope
-from bus_schema.events import AgentHello, HelpTimeout, SupervisorAvailability
-
-COORDINATOR = "coordinator"
+from bus_schema.events import COORDINATOR, AgentHello, HelpTimeout, SupervisorAvailability
 
 
 def away_spans(events: Sequence[Envelope]) -> dict[str, list[dict[str, Any]]]:

@@ -9,9 +9,7 @@ from collections.abc import Collection, Sequence
 
 from agents.interaction.profile import AnswerProfile
 from bus_schema import Envelope
-from bus_schema.events import AgentHello, HelpRequest, HelpResponse
-
-COORDINATOR = "coordinator"
+from bus_schema.events import COORDINATOR, AgentHello, HelpRequest, HelpResponse
 
 
 def changed_default(request: HelpRequest, decision: str) -> bool:

@@ -533,14 +533,20 @@ def read_recording(path: str | Path) -> Recording:
     return recording_of(scan(path))
 
 
+def read_undamaged(path: str | Path, allow_damaged: bool = False) -> Recording:
+    """`read_recording`, raising `DamagedRecording` for a damaged file unless
+    `allow_damaged` (then what is readable)."""
+    rec = read_recording(path)
+    if rec.damage.damaged and not allow_damaged:
+        raise DamagedRecording(path, rec.damage)
+    return rec
+
+
 def iter_recorded(path: str | Path, allow_damaged: bool = False) -> Iterator[Recorded]:
     """Decoded events in file order (the order the recorder received them), quarantined
     messages skipped. Raises `DamagedRecording` on a damaged file unless
     `allow_damaged`."""
-    rec = read_recording(path)
-    if rec.damage.damaged and not allow_damaged:
-        raise DamagedRecording(path, rec.damage)
-    yield from rec.events
+    yield from read_undamaged(path, allow_damaged).events
 
 
 def envelopes(raw: RawRecords) -> list[Envelope]:

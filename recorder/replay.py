@@ -28,7 +28,7 @@ from bus_schema import Envelope, EventId, canonical_bytes
 from bus_schema.codec import unpackb
 from bus_schema.events import AgentBye, AgentHeartbeat, AgentHello, Error, TimerFired
 
-from .reader import DamagedRecording, DamageReport, Recording, read_recording
+from .reader import DamageReport, Recording, read_undamaged
 
 SHELL_KINDS = frozenset({AgentHello.KIND, AgentHeartbeat.KIND, AgentBye.KIND, TimerFired.KIND})
 
@@ -243,10 +243,7 @@ def verify(path: str | Path, only: set[str] | None = None,
            allow_damaged: bool = False) -> VerifyReport:
     """Replay a recording. Raises `DamagedRecording` for a damaged one unless
     `allow_damaged` (then what is readable is replayed)."""
-    rec = read_recording(path)
-    if rec.damage.damaged and not allow_damaged:
-        raise DamagedRecording(path, rec.damage)
-    return verify_recording(rec, only)
+    return verify_recording(read_undamaged(path, allow_damaged), only)
 
 
 def output_digests(events: Iterable[Envelope]) -> dict[str, str]:

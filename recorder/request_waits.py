@@ -14,9 +14,7 @@ from typing import Any
 import numpy as np
 
 from bus_schema import Envelope
-from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout
-
-COORDINATOR = "coordinator"
+from bus_schema.events import COORDINATOR, HelpRequest, HelpResponse, HelpTimeout
 
 
 def union_ns(spans: Sequence[tuple[int, int]]) -> int:

@@ -8,7 +8,7 @@ from pathlib import Path
 import rerun as rr
 
 from bus_schema import Envelope
-from recorder.reader import DamagedRecording, read_recording
+from recorder.reader import read_undamaged
 
 from .projection import blueprint, layout_of, project
 
@@ -18,10 +18,8 @@ def convert(mcap: str | Path, out: str | Path, application_id: str | None = None
     """Write `out` (.rrd); returns how many events were projected. Raises
     `DamagedRecording` for a damaged recording unless `allow_damaged` (then what is
     readable is projected)."""
-    rec = read_recording(mcap)
-    if rec.damage.damaged and not allow_damaged:
-        raise DamagedRecording(mcap, rec.damage)
-    return convert_events(rec.envelopes, out, application_id)
+    return convert_events(read_undamaged(mcap, allow_damaged).envelopes, out,
+                          application_id)
 
 
 def convert_events(events: Sequence[Envelope], out: str | Path,

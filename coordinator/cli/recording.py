@@ -124,7 +124,7 @@ def run_verify(path: Path, only: set[str] | None, json_out: Path | None,
     for d in report.divergences:
         console.print(f"[red]DIVERGENCE[/red] {d.describe()}")
     if json_out:
-        json_out.write_text(json.dumps({
+        _write_text(json_out, json.dumps({
             "ok": report.ok, "events": report.events,
             "session_wall_s": report.session_wall_s, "replay_cpu_s": replay_cpu,
             "replay_to_session_wall": replay_cpu / wall if wall else None,
