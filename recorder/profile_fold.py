@@ -32,16 +32,18 @@ def learned_profile(events: Sequence[Envelope], start: AnswerProfile,
     `start.supervisor` names them). `kinds`: only the requests of agents of these kinds
     (those that learn: what they will start from next time is what they learn from)."""
     out = copy.deepcopy(start)
+    kind_of = {e.source: e.body.agent_kind for e in events if isinstance(e.body, AgentHello)}
+    # Every request first: a recording is in order of arrival, and the coordinator's
+    # answer may be recorded before the request it answers (`recorder.request_waits`).
     asked: dict[str, HelpRequest] = {}
-    kind_of: dict[str, str] = {}
     for e in events:
         b = e.body
-        if isinstance(b, AgentHello):
-            kind_of[e.source] = b.agent_kind
-        elif isinstance(b, HelpRequest) and e.source != COORDINATOR and \
+        if isinstance(b, HelpRequest) and e.source != COORDINATOR and \
                 (kinds is None or kind_of.get(e.source) in kinds):
             asked.setdefault(b.request_id, b)
-        elif isinstance(b, HelpResponse) and e.source == COORDINATOR and \
+    for e in events:
+        b = e.body
+        if isinstance(b, HelpResponse) and e.source == COORDINATOR and \
                 b.request_id in asked:
             req = asked.pop(b.request_id)
             out.update(req.task, changed_default(req, b.decision), predicted_change(req))

@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from bus_schema import Envelope
-from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout, Intervention
+from bus_schema.events import COORDINATOR, HelpTimeout, Intervention
 from bus_schema.puzzle import PuzzleSolved, PuzzleTask, PuzzleTruth
 from recorder.availability import availability_summary
-from recorder.request_waits import union_ns, wait_table
+from recorder.request_waits import RequestLife, busy_ns, end_of, request_lives, wait_table
 
 #: Interaction counts of every puzzle row, present when they are 0 too.
 COUNT_KEYS = ("requests", "merge_requests", "trim_requests", "approved", "declined",
@@ -49,56 +49,37 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
     rejected = {(e.source, tuple(e.body.rejected_id)) for e in events
                 if isinstance(e.body, Error) and e.body.rejected_id}
     per: dict[str, Counter[str]] = {a: Counter() for a in agents}
-    requester: dict[str, str] = {}
-    task: dict[str, str] = {}
-    first_offer: dict[str, int] = {}
-    spans: dict[str, list[tuple[int, int]]] = {a: [] for a in agents}
-    closed: set[str] = set()
-    end_ns = max((e.stamp_ns for e in events), default=0)
-    for e in events:
-        b = e.body
-        if isinstance(b, HelpRequest):
-            if e.source in per:
-                requester[b.request_id], task[b.request_id] = e.source, b.task
-                kind = "trim_requests" if b.task == "trim_approval" else "merge_requests"
-                per[e.source]["requests"] += 1
-                per[e.source][kind] += 1
-            elif e.source == "coordinator":
-                # Recorded in order of arrival at the recorder: the small offer (by
-                # reference) may come in before the large request it offers.
-                first_offer.setdefault(b.request_id, e.stamp_ns)
+    lives: dict[str, list[RequestLife]] = {a: [] for a in agents}
+    for life in request_lives(events).values():
+        if life.requester not in per:
             continue
-        if isinstance(b, HelpResponse | HelpTimeout) and b.request_id in requester \
-                and e.source == "coordinator":
-            rid = b.request_id
-            agent = requester[rid]
-            if isinstance(b, HelpTimeout):
-                if b.outcome == "rerequest":
-                    continue
-                per[agent]["timed_out"] += 1
-            elif b.decision == "edit":
-                per[agent]["trim_edits" if task[rid] == "trim_approval" else "edits"] += 1
-            else:
-                per[agent]["approved" if b.decision == "approve" else "declined"] += 1
-            closed.add(rid)
-            if rid in first_offer:
-                spans[agent].append((first_offer[rid], e.stamp_ns))
-            if (agent, e.id) in rejected:
-                per[agent]["rejected_answers"] += 1
-        elif isinstance(b, Intervention) and e.source == "coordinator" and b.target in per \
-                and (b.target, e.id) not in rejected:
-            per[b.target]["interventions"] += 1
-            if isinstance(b.body, DeletePieces):
-                per[b.target]["deletions"] += 1
-                per[b.target]["deleted_pieces"] += len(set(b.body.pieces))
-    for rid, agent in requester.items():
-        if rid not in closed:
-            per[agent]["open"] += 1
-            if rid in first_offer:
-                spans[agent].append((first_offer[rid], end_ns))
+        count = per[life.requester]
+        lives[life.requester].append(life)
+        count["requests"] += 1
+        count["trim_requests" if life.task == "trim_approval" else "merge_requests"] += 1
+        b = life.close
+        if b is None:
+            count["open"] += 1
+        elif isinstance(b, HelpTimeout):
+            count["timed_out"] += 1
+        elif b.decision == "edit":
+            count["trim_edits" if life.task == "trim_approval" else "edits"] += 1
+        else:
+            count["approved" if b.decision == "approve" else "declined"] += 1
+        if life.close_id is not None and (life.requester, life.close_id) in rejected:
+            count["rejected_answers"] += 1
+    for e in events:
+        iv = e.body
+        if isinstance(iv, Intervention) and e.source == COORDINATOR and iv.target in per \
+                and (iv.target, e.id) not in rejected:
+            per[iv.target]["interventions"] += 1
+            if isinstance(iv.body, DeletePieces):
+                per[iv.target]["deletions"] += 1
+                per[iv.target]["deleted_pieces"] += len(set(iv.body.pieces))
+    end_ns = end_of(events)
     rows = {a: {**{k: 0 for k in COUNT_KEYS}, **dict(per[a]),
-                "supervisor_busy_s": union_ns(spans[a]) / 1e9} for a in agents}
-    return rows, union_ns([s for a in agents for s in spans[a]]) / 1e9
+                "supervisor_busy_s": busy_ns(lives[a], end_ns) / 1e9} for a in agents}
+    return rows, busy_ns([x for a in agents for x in lives[a]], end_ns) / 1e9
 
 
 def puzzle_summary(events: list[Envelope]) -> dict[str, Any]:

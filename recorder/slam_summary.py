@@ -18,7 +18,7 @@ from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Int
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
 from coordinator.map_merger import ar_merge
 from recorder.availability import availability_summary
-from recorder.request_waits import supervisor_busy_s, wait_table
+from recorder.request_waits import request_lives, supervisor_busy_s, wait_table
 
 #: The agents whose requests are the SLAM session's (the robot and the headset).
 SLAM_AGENTS = ("robot", "arhmd")
@@ -56,7 +56,10 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
     requests: Counter[str] = Counter()
     decisions: Counter[str] = Counter()
     interventions: Counter[str] = Counter()
-    task_of: dict[str, str] = {}
+    # The SLAM agents' requests, learned from the whole recording first (an answer may
+    # be recorded before its request: `recorder.request_waits`).
+    task_of = {rid: life.task for rid, life in request_lives(events).items()
+               if life.requester in SLAM_AGENTS}
     errors = 0
     finished: dict[str, dict[str, Any]] = {}
     trajectory: SlamTrajectory | None = None
@@ -77,11 +80,11 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         elif isinstance(b, HelpRequest) and e.source in SLAM_AGENTS:
             # The SLAM agents' own requests (a full session's puzzles ask too).
             requests[b.task] += 1
-            task_of[b.request_id] = b.task
             if e.source == "robot" and b.task == "pose_estimation":
                 waiting = b.request_id
-        elif isinstance(b, HelpResponse) and e.source == "coordinator":
-            decisions[f"{task_of.get(b.request_id, '?')}:{b.decision}"] += 1
+        elif isinstance(b, HelpResponse) and e.source == "coordinator" and \
+                b.request_id in task_of:
+            decisions[f"{task_of[b.request_id]}:{b.decision}"] += 1
             if b.request_id == waiting:
                 waiting = None
         elif isinstance(b, HelpTimeout) and e.source == "coordinator" and \

@@ -11,7 +11,7 @@ import pytest
 
 from agents.interaction.profile import AnswerProfile, ProfileError
 from bus_schema import Envelope
-from bus_schema.events import HelpResponse, HelpTimeout, SupervisorAvailability
+from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout, SupervisorAvailability
 from coordinator.session.profiles import read_profile, write_profile
 from recorder.availability import availability_summary
 from recorder.profile_fold import learned_profile
@@ -63,6 +63,25 @@ def test_waits_busy_time_and_absences() -> None:
     assert av["away_s"] == 3.0 and av["closed_while_away"] == 1
     assert av["away"]["supervisor"] == [{"start_s": 6.0, "end_s": 9.0, "reason": "silences",
                                          "back": "back"}]
+
+
+def test_the_folds_do_not_depend_on_the_order_of_arrival_across_sources() -> None:
+    """The recorder records in order of arrival; a coordinator's small close can come
+    in before the requester's large request (as on CI: a request closed at once for the
+    supervisor's absence read as open). Moving every request after its close changes
+    no fold."""
+    from recorder.puzzle_summary import interaction_counts
+
+    events = _session().events
+    late = [e for e in events if isinstance(e.body, HelpRequest) and e.source != "coordinator"]
+    moved = [e for e in events if e not in late] + late
+    assert wait_table(moved) == wait_table(events)
+    for who in (("robot",), ("p1", "robot")):
+        assert supervisor_busy_s(moved, who) == supervisor_busy_s(events, who)
+    rows, busy = interaction_counts(moved, ["p1"])
+    assert (rows["p1"]["requests"], rows["p1"]["declined"], rows["p1"]["timed_out"],
+            rows["p1"]["open"]) == (2, 1, 1, 0)
+    assert (rows, busy) == interaction_counts(events, ["p1"])
 
 
 def test_the_profile_learns_the_answers_in_recorded_order() -> None:
