@@ -86,6 +86,7 @@ class _Watch:
     data_events: int = 0
     by_kind: Counter[str] = field(default_factory=Counter)
     pending: set[str] = field(default_factory=set)
+    closed: set[str] = field(default_factory=set)
     alive: set[str] = field(default_factory=set)
     hellos: dict[str, AgentHello] = field(default_factory=dict)
     expected: dict[str, Counter[str]] = field(default_factory=dict)
@@ -129,11 +130,15 @@ class _Watch:
                         self.expected.setdefault(a, Counter())[h.source] += 1
             # Requests still open: asked by an agent, closed by the coordinator's forward
             # of the answer or by a time-out that decided (a re-request keeps it open).
+            # The close may arrive before the request it closes (a small event from
+            # another source overtakes a large one), so closes are remembered too.
             if isinstance(full, HelpRequest) and h.source != "coordinator":
-                self.pending.add(full.request_id)
+                if full.request_id not in self.closed:
+                    self.pending.add(full.request_id)
             elif (isinstance(full, HelpResponse) and h.source == "coordinator") or \
                     (isinstance(full, HelpTimeout) and full.outcome != "rerequest"):
                 self.pending.discard(full.request_id)
+                self.closed.add(full.request_id)
 
     def on_sync(self, sample: zenoh.Sample) -> None:
         try:
