@@ -80,6 +80,26 @@ class AgentLost(Event):
     last_seq: int
 
 
+@event_kind("agent.restarted")
+@dataclass(frozen=True)
+class AgentRestarted(Event):
+    """Written by the clock source (the launcher) when it restarts an agent that died:
+    the new process rebuilds its state from the recording and goes on from output
+    `published` (its outputs before that are the dead process's). No agent subscribes
+    to it, so a restarted session's agents see exactly the inputs of an uninterrupted
+    one."""
+
+    agent_id: str
+    attempt: int
+    """1 for the agent's first restart in the session."""
+    budget: int
+    """Restarts allowed per agent in the session."""
+    reason: str
+    """How the process died, in one line."""
+    published: int
+    """Events of the agent the clock source had seen: the new process's first is this."""
+
+
 @event_kind("session.start")
 @dataclass(frozen=True)
 class SessionStart(Event):

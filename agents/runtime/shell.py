@@ -22,7 +22,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
@@ -56,6 +56,7 @@ from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder
 from .intake import ErrorLimiter, Inbox, key_source
 from .ports import OutputPort
 from .reducer import Reducer
+from .resume import History, ResumePoint, is_marker
 from .timers import TimerTable
 from .version import code_version
 
@@ -89,6 +90,11 @@ class ShellConfig:
     error_interval_s: float = 1.0
     """At most one decode-stage `error` event per source and cause per this many wall
     seconds (0: one per rejection)."""
+    resume: ResumePoint | None = None
+    """A restart (lockstep sessions): rebuild from the recording first (`resume.py`)."""
+    read_history: Callable[[ResumePoint, Sequence[str]], History] | None = None
+    """Reads the agent's history for `resume` given its input keys (the entrypoint's:
+    the shell itself opens no file)."""
 
 
 class NodeShell:
@@ -124,6 +130,9 @@ class NodeShell:
         self._buffer: list[Envelope] = []
         self._round: tuple[int, int] = (-1, -1)
         self._synced: tuple[int, int, int, int] | None = None
+        self._rebuilding = False
+        self._fed_upto: dict[str, int] = {}
+        """After a rebuild, per source, the last seq it fed: a live copy is a duplicate."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -171,6 +180,35 @@ class NodeShell:
             self.now_ns,
         )
 
+    def rebuild(self, port: OutputPort, sync_port: OutputPort, point: ResumePoint,
+                history: History) -> None:
+        """The state of the process this one replaces (DESIGN.md rule 8): its recorded
+        inputs and round markers fed through the lockstep logic in stamp order (the
+        order of arrival never mattered there), its recorded outputs checked and not
+        published again (`OutputPort.replay`). Raises `ResumeError` if they differ."""
+        port.replay(history.own, point.published)
+        self._rebuilding = True
+        try:
+            self.start(port, sync_port)
+            clock_source = self.cfg.clock_source
+            for env in history.in_feed_order():
+                self.known.add(env.source)
+                if is_marker(env, clock_source):
+                    assert isinstance(env.body, Clock)
+                    self.known.update(env.body.expect.get(self.cfg.agent_id, {}))
+                    self.run_round(env)
+                elif not isinstance(env.body, Clock):
+                    self._buffer.append(env)
+            port.end_replay()
+        finally:
+            self._rebuilding = False
+        # What the next marker promises counts everything the clock source saw, the
+        # messages the recorder could not keep included.
+        self.counts = dict(point.counts)
+        self.received = sum(point.counts.values())
+        self._fed_upto = history.last_seq()
+        self._synced = None
+
     def finish(self, reason: str = "stopped") -> None:
         assert self.port is not None
         self.flush_buffer()
@@ -202,7 +240,17 @@ class NodeShell:
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
                 print(f"{cfg.agent_id}: no recorder on session {cfg.session} after "
                       f"{cfg.wait_for_recorder_s:.0f} s; going on unrecorded", flush=True)
-            self.start(port, sync_port)
+            if cfg.resume is not None and cfg.read_history is not None:
+                # Subscribed first: whatever is published from now on arrives live.
+                t0 = time.monotonic()
+                history = cfg.read_history(cfg.resume, self.input_keys())
+                self.rebuild(port, sync_port, cfg.resume, history)
+                print(f"{cfg.agent_id}: rebuilt from {len(history.inputs)} recorded inputs "
+                      f"in {time.monotonic() - t0:.2f} s; going on from output seq "
+                      f"{cfg.resume.published}", flush=True)
+                self.report_sync()
+            else:
+                self.start(port, sync_port)
             self._loop()
             self.finish()
         finally:
@@ -361,6 +409,8 @@ class NodeShell:
             self.known.add(src)  # it speaks the schema: from now on it waits, not drops
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
+        if env.seq <= self._fed_upto.get(env.source, -1):
+            return  # already fed by the rebuild from the recording
         if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
             self.request_stop()  # the shell's own business: not fed to the reducer
             return
@@ -441,7 +491,7 @@ class NodeShell:
         """Tell the clock source that this agent is idle, unless nothing changed since
         the last report."""
         assert self.port is not None and self.sync_port is not None
-        if self._round[0] < 0:
+        if self._round[0] < 0 or self._rebuilding:
             return
         due = self.timers.next_due()
         state = (*self._round, self.received, self.port.published)

@@ -5,8 +5,9 @@ session or one of its processes. Heavy imports stay inside the commands so that
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -22,6 +23,9 @@ from coordinator.cli.common import (
     output_file,
     session_id_option,
 )
+
+if TYPE_CHECKING:
+    from agents.runtime.resume import History, ResumePoint
 
 _BULKY = frozenset({"agents", "recorder", "events_by_kind", "placement", "mcap_complete"})
 
@@ -104,6 +108,10 @@ def launch(
         "--secure", help="Authenticate every process and enforce who may publish what (the "
         "session's own router; not with --router).")] = False,
     zenoh_config: ZenohConfig = None,
+    restart_budget: Annotated[int | None, typer.Option(
+        min=0, help="Restarts per agent when its process dies: the new process rebuilds "
+        "its state from the recording and the session goes on as if nothing happened "
+        "(0: a death ends the session); default the scenario's (3).")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
@@ -190,7 +198,8 @@ def launch(
 
     try:
         result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
-                          secure=secure, zenoh_config=zenoh_config).run()
+                          secure=secure, zenoh_config=zenoh_config,
+                          restart_budget=restart_budget).run()
     except LaunchError as exc:
         typer.echo("", err=True)  # off a terminal the live box ends without a newline
         raise fail(str(exc)) from None
@@ -259,6 +268,10 @@ def agent(
     lockstep: Annotated[bool, typer.Option("--lockstep", help="Consume inputs at the clock "
                                            "source's rounds (deterministic sessions).")] = False,
     zenoh_config: ZenohConfig = None,
+    resume: Annotated[Path | None, typer.Option(
+        help="A restart: the resume point (JSON) the launcher wrote. The agent rebuilds "
+        "its state from the session's recording and goes on where the process it "
+        "replaces stopped (lockstep sessions).")] = None,
 ) -> None:
     """Run one agent against a bus (local peers or a remote router)."""
     from agents.runtime.catalog import UnknownAgentKind, make_reducer
@@ -277,9 +290,34 @@ def agent(
     if not heartbeat_s > 0:
         raise fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
     bus = bus_config(mode, connect, listen, zenoh_config)
+    from agents.runtime.resume import ResumeError, ResumePoint
+
+    point = None
+    if resume is not None:
+        if not lockstep:
+            raise fail("--resume needs --lockstep: only a lockstep agent's state is the "
+                       "fold of its recorded inputs whatever their order of arrival")
+        try:
+            point = ResumePoint.read(resume)
+        except ResumeError as exc:
+            raise fail(str(exc)) from None
     _stack_dumps_on_sigusr1()
-    run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
-                                   bus=bus, heartbeat_s=heartbeat_s, lockstep=lockstep))
+    try:
+        run_agent(reducer, ShellConfig(
+            session=session, agent_id=id, seed=seed, config=cfg, bus=bus,
+            heartbeat_s=heartbeat_s, lockstep=lockstep, resume=point,
+            read_history=None if point is None else _history_reader(id)))
+    except ResumeError as exc:
+        raise fail(str(exc)) from None
+
+
+def _history_reader(agent_id: str) -> Callable[[ResumePoint, Sequence[str]], History]:
+    from recorder.history import read_history
+
+    def read(point: ResumePoint, keys: Sequence[str]) -> History:
+        return read_history(point, agent_id, keys)
+
+    return read
 
 
 def console(

@@ -40,10 +40,12 @@ from agents.runtime.bus import (
 )
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
+from agents.runtime.resume import ResumePoint
 from agents.runtime.version import code_version
 from bus_schema import BusSchemaError, decode, decode_header, key_expr, session_selector
 from bus_schema.events import (
     AgentHello,
+    AgentRestarted,
     AgentSync,
     Clock,
     HelpRequest,
@@ -59,6 +61,8 @@ from coordinator.session.processes import Child, cli_command, free_port, stop_al
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
+SETTLE_S = 0.3
+"""A dead agent's last events still on the wire land within this (wall seconds)."""
 RECORDER_ID = "recorder"
 VIEWER_ID = "viewer"
 class LaunchError(RuntimeError):
@@ -213,7 +217,8 @@ class Launcher:
     def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
                  router: str | None = None, console: Console | None = None,
                  start_timeout_s: float = 30.0, live_view: list[str] | None = None,
-                 secure: bool = False, zenoh_config: Path | None = None) -> None:
+                 secure: bool = False, zenoh_config: Path | None = None,
+                 restart_budget: int | None = None) -> None:
         self.scenario = scenario
         self.seed = seed
         self.out_dir = out_dir
@@ -236,6 +241,11 @@ class Launcher:
         self.bus_files: dict[str, Path] = {}
         """`secure`: the hub's overlay ("hub") and each process's credentials file, while
         the session runs."""
+        self.restart_budget = scenario.restart_budget if restart_budget is None \
+            else restart_budget
+        self.restarts: dict[str, list[dict[str, Any]]] = {}
+        """Per agent, each restart: when (simulated s), why, and from which output."""
+        self.mcap_path = out_dir / "session.mcap"
 
     # ------------------------------------------------------------ the bus
 
@@ -302,7 +312,7 @@ class Launcher:
 
     def run(self) -> LaunchResult:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        mcap_path = self.out_dir / "session.mcap"
+        mcap_path = self.mcap_path
         logs = self.out_dir / "logs"
         t0 = time.monotonic()
         hub = self.hub = f"tcp/127.0.0.1:{free_port()}"
@@ -380,6 +390,7 @@ class Launcher:
             for a in self.scenario.agents
         ]
         self.children = [recorder, *agents]
+        self.agent_children = agents
         try:
             with Live(self._table(0), console=self.console, refresh_per_second=4,
                       transient=False) as display:
@@ -420,6 +431,7 @@ class Launcher:
                 display.update(self._table(sim_ns / 1e9, reason))
                 # Agents stop by themselves on session.end; signals only for stragglers
                 # (a signal that lands while a process finalises kills it outright).
+                agents = self.agent_children  # restarted ones in place of the dead
                 _wait_exit(agents, 10.0)
                 stop_all(agents)
                 stop_all([c for c in self.children if c.name == VIEWER_ID], timeout_s=30.0)
@@ -463,10 +475,76 @@ class Launcher:
                 last_draw = time.monotonic()
         return True, "completed", sim_ns
 
-    def _dead_child(self) -> str | None:
-        for c in self.children:
-            if c.poll() is not None:
-                return c.describe_death()
+    def _dead(self) -> list[Child]:
+        return [c for c in self.children if c.poll() is not None]
+
+    def _cannot_restart(self, dead: Child) -> str | None:
+        done = len(self.restarts.get(dead.name, []))
+        if dead.name in {a.agent_id for a in self.scenario.agents} and \
+                self.scenario.lockstep and done < self.restart_budget:
+            return None
+        spent = f" (restart budget of {self.restart_budget} spent)" \
+            if self.restart_budget and done >= self.restart_budget else ""
+        return dead.describe_death() + spent
+
+    def _restart(self, dead: list[Child], marker_ns: int, rnd: int, port: OutputPort
+                 ) -> str | None:
+        """Restart the agents whose processes died in the round marked `marker_ns`, or
+        say why the session ends instead. Once the others are idle in this round and the
+        dead processes' last events have landed, each new process is told what the
+        launcher saw (`ResumePoint`) and rebuilds from the recording (DESIGN.md rule 8);
+        the round goes on when they report in."""
+        names = [a.agent_id for a in self.scenario.agents]
+        down: dict[str, Child] = {}
+        while True:
+            for c in dead:
+                if (why := self._cannot_restart(c)) is not None:
+                    return why
+                down[c.name] = c
+            if self.watch.quiescent([a for a in names if a not in down], marker_ns, rnd):
+                break
+            time.sleep(0.001)
+            dead = [c for c in self._dead() if c.name not in down]
+        seen = {n: self.watch.seen_from(n) for n in down}
+        since = time.monotonic()
+        while time.monotonic() - since < SETTLE_S:  # what was in flight when they died
+            time.sleep(0.01)
+            now = {n: self.watch.seen_from(n) for n in down}
+            if now != seen:
+                seen, since = now, time.monotonic()
+        for name, c in down.items():
+            why = self._start_again(c, seen[name], marker_ns, rnd, port)
+            if why is not None:
+                return why
+        return None
+
+    def _start_again(self, dead: Child, seen: int, marker_ns: int, rnd: int,
+                     port: OutputPort) -> str | None:
+        name = dead.name
+        attempt = len(self.restarts.get(name, [])) + 1
+        reason = dead.describe_death().splitlines()[0]
+        if seen == 0:
+            return f"{reason} before its first event: nothing to rebuild from"
+        point = ResumePoint(self.mcap_path, seen, self.watch.expectations([name]).get(name, {}),
+                            marker_ns, rnd, attempt=attempt)
+        where = dead.log_path.with_name(f"{name}.resume-{attempt}.json")
+        try:
+            where.write_text(json.dumps(point.to_json(), indent=2))
+        except OSError as exc:
+            return f"{reason}; cannot restart it: cannot write {where}: {exc.strerror or exc}"
+        port.emit(AgentRestarted(name, attempt, self.restart_budget, reason, seen), marker_ns)
+        self.restarts.setdefault(name, []).append(
+            {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
+             "from_seq": seen})
+        argv = dead.argv[:dead.argv.index("--resume")] if "--resume" in dead.argv \
+            else dead.argv
+        new = Child(name, [*argv, "--resume", str(where)],
+                    dead.log_path.with_name(f"{name}.restart-{attempt}.log"), env=dead.env)
+        self.children[self.children.index(dead)] = new
+        self.agent_children[self.agent_children.index(dead)] = new
+        self.console.log(f"{reason}: restarting it ({attempt} of {self.restart_budget}); "
+                         f"it rebuilds from the recording and goes on from output {seen}")
+        new.start()
         return None
 
     def _drive_lockstep(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
@@ -500,9 +578,11 @@ class Launcher:
                 port.emit(Clock(rate=sc.rate, round=rnd,
                                 expect=self.watch.expectations(names)), marker_ns)
                 while not self.watch.quiescent(names, marker_ns, rnd):
-                    dead = self._dead_child()
-                    if dead is not None:
-                        return False, dead, sim_ns
+                    dead = self._dead()
+                    if dead:
+                        why = self._restart(dead, marker_ns, rnd, port)
+                        if why is not None:
+                            return False, why, sim_ns
                     time.sleep(0.0005)
                 with self.watch.lock:
                     produced = self.watch.data_events - before
@@ -557,6 +637,7 @@ class Launcher:
             "agents": {c.name: {"exit_code": c.exit_code} for c in self.children},
             "recorder": rec_stats, "events_by_kind": dict(sorted(by_kind.items())),
             "requests_open_at_end": sorted(self.watch.pending),
+            "restarts": self.restarts,
             "events_recorded": sum(by_kind.values()),
         }
 

@@ -40,6 +40,9 @@ class Scenario:
     done_when: tuple[tuple[str, str], ...] = ()
     """(agent, kind) pairs: the session ends early once each agent has published one."""
     summarize: Callable[[list[Envelope]], dict[str, Any]] | None = None
+    restart_budget: int = 3
+    """Restarts per agent per session when its process dies (lockstep sessions: the new
+    process rebuilds from the recording); past it, or at 0, a death ends the session."""
 
     def with_overrides(self, sim_seconds: float | None = None, rate: float | None = None
                        ) -> Scenario:
