@@ -189,6 +189,17 @@ class AgentSync(Event):
     """Whether the agent still needs every tick (a simulator that is still moving)."""
 
 
+@event_kind("recorder.flushed")
+@dataclass(frozen=True)
+class RecorderFlushed(Event):
+    """Recorder control, on `jisa-ctl/<session>/recorder/recorder_flushed` (not
+    recorded): the recording on disk holds every source's events below `next_seq` that
+    reached the recorder. The launcher keeps a copy of every event until it is
+    acknowledged so, to hand a restarted recorder what its predecessor lost."""
+
+    next_seq: dict[str, int]
+
+
 @event_kind("timer.set")
 @dataclass(frozen=True)
 class TimerSet(Event):

@@ -104,6 +104,12 @@ class McapStore:
     def quarantine(self, key: str, data: bytes, reason: str, log_time_ns: int,
                    publish_time_ns: int = 0) -> None:
         """Store a rejected message (raw bytes and reason) on the quarantine channel."""
+        self.copy_quarantined(quarantine_record(key, data, reason), log_time_ns,
+                              publish_time_ns)
+
+    def copy_quarantined(self, record: bytes, log_time_ns: int, publish_time_ns: int = 0
+                         ) -> None:
+        """Store a quarantine record as it is (one read from an earlier file)."""
         if self._quarantine_channel is None:
             sid = self._writer.register_schema(name=f"jisa.{QUARANTINE_KIND}",
                                                encoding=SCHEMA_ENCODING, data=QUARANTINE_SCHEMA)
@@ -112,9 +118,13 @@ class McapStore:
                 metadata={"kind": QUARANTINE_KIND},
             )
         self._writer.add_message(channel_id=self._quarantine_channel, log_time=log_time_ns,
-                                 data=quarantine_record(key, data, reason),
-                                 publish_time=publish_time_ns, sequence=self.quarantined)
+                                 data=record, publish_time=publish_time_ns,
+                                 sequence=self.quarantined)
         self.quarantined += 1
+
+    def copy_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record as it is (one read from an earlier file)."""
+        self._writer.add_metadata(name, dict(data))
 
     def add_metadata(self, data: dict[str, Any]) -> None:
         """Metadata values must be strings in MCAP: nested values are JSON-encoded."""

@@ -11,6 +11,12 @@ it); one with a valid envelope still counts in its source's sequence numbers. Ev
 `agent.bye`: that is written as an `agent.lost` event. Its own events (`gap`,
 `agent.lost`) have the source id `recorder` and their own sequence numbers. On
 SIGTERM it drains what has arrived, then finishes the file (summary and index).
+
+After each flush it tells the launcher how far the file goes (`recorder.flushed`, on
+the control key space). A recorder restarted after a crash (`previous`, `backfill`)
+writes the same file again: what its predecessor flushed, then what the launcher kept
+that the predecessor lost, then the live events, an event it already holds being a
+duplicate (`continuation.py`).
 """
 
 from __future__ import annotations
@@ -29,7 +35,13 @@ from typing import Any
 
 import zenoh
 
-from agents.runtime.bus import BusConfig, liveliness_key, open_session, recorder_presence_key
+from agents.runtime.bus import (
+    BusConfig,
+    liveliness_key,
+    open_session,
+    recorder_presence_key,
+    wait_matched,
+)
 from agents.runtime.intake import key_source
 from agents.runtime.ports import OutputPort
 from bus_schema import (
@@ -42,14 +54,19 @@ from bus_schema import (
     encode,
     session_selector,
 )
-from bus_schema.events import AgentBye, AgentLost, Gap
+from bus_schema.events import AgentBye, AgentLost, Gap, RecorderFlushed
 
+from .continuation import copy_previous, missing_from, read_backfill
 from .mcap_store import McapStore
 
 RECORDER_ID = "recorder"
 # A liveliness token and the agent's last data travel separately: after a token vanishes
 # the recorder waits this long for an `agent.bye` before it writes `agent.lost`.
 LOST_GRACE_S = 1.0
+BACKFILL_WAIT_S = 30.0
+"""A restarted recorder waits this long for the launcher's backfill file..."""
+MATCH_WAIT_S = 10.0
+"""... and this long for the launcher to hear it, before it says it listens."""
 
 
 @dataclass
@@ -71,6 +88,10 @@ class RecorderStats:
     gaps: int = 0
     missing: int = 0
     reordered: int = 0
+    duplicates: int = 0
+    """Events received again that the file already holds (after a restart), not written."""
+    restarts: int = 0
+    """Times this recording was carried on by a restarted recorder."""
     lost_agents: list[str] = field(default_factory=list)
     error: str = ""
     """Why the recorder stopped writing before the end (a full disk, say); empty if not."""
@@ -80,13 +101,29 @@ class RecorderStats:
                 "invalid_body": self.invalid_body, "quarantined": self.quarantined,
                 "gaps": self.gaps,
                 "missing": self.missing, "reordered": self.reordered,
+                "duplicates": self.duplicates, "restarts": self.restarts,
                 "lost_agents": list(self.lost_agents), "error": self.error}
+
+    @classmethod
+    def carried_on(cls, previous: dict[str, Any]) -> RecorderStats:
+        """A restarted recorder's start: what its predecessor counted (its events are
+        counted again as they are copied)."""
+        out = cls()
+        for name in ("invalid", "invalid_body", "gaps", "missing", "reordered",
+                     "duplicates", "restarts"):
+            value = previous.get(name, 0)
+            setattr(out, name, value if isinstance(value, int) else 0)
+        lost = previous.get("lost_agents", [])
+        out.lost_agents = [str(a) for a in lost] if isinstance(lost, list) else []
+        out.restarts += 1
+        return out
 
 
 class Recorder:
     def __init__(self, session: str, out: Path, bus: BusConfig,
                  metadata: dict[str, Any] | None = None, flush_s: float = 0.25,
-                 stats_path: Path | None = None) -> None:
+                 stats_path: Path | None = None, previous: tuple[Path, ...] = (),
+                 backfill: Path | None = None) -> None:
         self.session = session
         self.out = out
         self.bus = bus
@@ -102,6 +139,16 @@ class Recorder:
         self._store: McapStore | None = None
         self._own = OutputPort(None, session, RECORDER_ID)
         self._now_ns = 0
+        self.previous = previous
+        """A restart: the files the dead recorders wrote (moved aside), oldest first,
+        carried on here."""
+        self.backfill = backfill
+        """A restart: the launcher's copy of what the dead recorder had not flushed."""
+        self._held: dict[str, set[int]] = {}
+        """After a restart, per source, the seqs already written: a live copy is a
+        duplicate."""
+        self._ctl: OutputPort | None = None
+        self._acked: dict[str, int] = {}
 
     def request_stop(self, *_: object) -> None:
         self._stop.set()
@@ -128,15 +175,24 @@ class Recorder:
         z = open_session(self.bus)
         if self.handle_signals:  # after Zenoh, which may install handlers of its own
             self._install_handlers()
+        self._ctl = OutputPort(z, self.session, RECORDER_ID, prefix="jisa-ctl")
         with open(self.out, "wb") as f:
             self._store = store = McapStore(f)
-            store.add_metadata({"session": self.session, **self.metadata})
+            if not self.previous:
+                store.add_metadata({"session": self.session, **self.metadata})
             store.flush()
             sub = z.declare_subscriber(session_selector(self.session), self._on_sample)
             presence = z.declare_subscriber(recorder_presence_key(self.session), _ignore)
             live = z.liveliness().declare_subscriber(
                 session_selector(self.session), self._on_liveliness, history=True
             )
+            if self.previous:
+                # Subscribed first: what is published from now on waits in the inbox.
+                # Saying so (an empty `recorder.flushed`) has the launcher write the
+                # backfill: what it kept from before then.
+                wait_matched(self._ctl.publisher(RecorderFlushed.STREAM), MATCH_WAIT_S)
+                self._ctl.emit(RecorderFlushed({}), 0)
+                self._carry_on(store, self.previous)
             token = z.liveliness().declare_token(liveliness_key(self.session, RECORDER_ID))
             if ready is not None:
                 ready.set()
@@ -158,6 +214,7 @@ class Recorder:
                     self._check_lost(float("inf"))
                 with contextlib.suppress(OSError):
                     store.finish()
+                self._ctl.close()
                 z.close()
         with contextlib.suppress(OSError):
             self._write_stats()
@@ -177,11 +234,49 @@ class Recorder:
                 assert self._store is not None
                 self._store.flush()
                 self._write_stats()
+                self._ack()
                 next_flush = time.monotonic() + self.flush_s
         # Stopping: take in what is still arriving until the bus is quiet, and give an
         # agent whose token has just vanished its grace for the bye.
         self._drain(quiet_s=0.3)
         self._await_byes()
+
+    def _ack(self) -> None:
+        """Tell the launcher how far the flushed file goes (when that changed)."""
+        upto = {src: t.next_seq for src, t in self.sources.items() if t.next_seq}
+        if upto != self._acked and self._ctl is not None:
+            self._acked = upto
+            self._ctl.emit(RecorderFlushed(upto), self._now_ns)
+
+    def _carry_on(self, store: McapStore, previous: tuple[Path, ...]) -> None:
+        """A restart: the predecessor's file, then the launcher's backfill, written
+        into this one before anything live."""
+        if self.stats_path is not None and self.stats_path.exists():
+            with contextlib.suppress(OSError, ValueError):
+                before = json.loads(self.stats_path.read_text())
+                if isinstance(before, dict):
+                    self.stats = RecorderStats.carried_on(before)
+        if not self.stats.restarts:
+            self.stats.restarts = 1
+        copied = None
+        for path in previous:
+            copied = copy_previous(store, path, copied)
+        assert copied is not None
+        self.stats.recorded += copied.events
+        self.stats.quarantined += copied.quarantined
+        for src, seqs in copied.seqs.items():
+            if src == RECORDER_ID:
+                self._own.next_seq = max(seqs) + 1
+            else:
+                self.sources[src] = SourceTrack(next_seq=max(seqs) + 1, last_seq=max(seqs))
+        self._now_ns = copied.max_stamp_ns
+        if self.backfill is not None:
+            for item in missing_from(copied, read_backfill(self.backfill, BACKFILL_WAIT_S)):
+                self._handle(item)
+        self._held = copied.seqs
+        store.flush()
+        self._write_stats()
+        self._ack()
 
     def _await_byes(self) -> None:
         """Take in events until every agent whose liveliness token vanished has said
@@ -233,6 +328,9 @@ class Recorder:
             body_error: BusSchemaError | None = exc
         else:
             body_error = None
+        if self._held and header.seq in self._held.get(header.source, ()):
+            self.stats.duplicates += 1  # written already, from the predecessor's file
+            return
         self._track(header, log_ns)  # before the event: a `gap` precedes what follows it
         if body_error is not None:
             self.stats.invalid_body += 1

@@ -108,18 +108,24 @@ def recorder_presence_key(session: str) -> str:
     return f"jisa-ctl/{session}/recorder/present"
 
 
-def wait_for_recorder(z: zenoh.Session, session: str, timeout_s: float) -> bool:
+def wait_matched(pub: zenoh.Publisher, timeout_s: float) -> bool:
+    """Whether a subscriber matches `pub` within `timeout_s`: a put on a publisher that
+    has just been declared reaches no one the session does not know of yet."""
     import time
 
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        # (the stubs type matching_status as bool; it is a MatchingStatus)
+        if pub.matching_status.matching:  # type: ignore[attr-defined]
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def wait_for_recorder(z: zenoh.Session, session: str, timeout_s: float) -> bool:
     pub = z.declare_publisher(recorder_presence_key(session))
     try:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            # (the stubs type matching_status as bool; it is a MatchingStatus)
-            if pub.matching_status.matching:  # type: ignore[attr-defined]
-                return True
-            time.sleep(0.005)
-        return False
+        return wait_matched(pub, timeout_s)
     finally:
         pub.undeclare()
 

@@ -98,15 +98,11 @@ class History:
         gaps = [s for s in range(point.published) if s not in self.own]
         if gaps:
             return (f"{len(gaps)} of its own {point.published} events (first seq {gaps[0]})")
-        got: dict[str, int] = dict(self.rejected)
-        marker = point.marker_ns < 0
-        for env in self.inputs:
-            if isinstance(env.body, Clock):
-                marker = marker or (is_marker(env, self.clock_source)
-                                    and env.stamp_ns == point.marker_ns
-                                    and env.body.round == point.marker_round)
-            elif not isinstance(env.body, AgentHello):
-                got[env.source] = got.get(env.source, 0) + 1
+        got = self.counts()
+        marker = point.marker_ns < 0 or any(
+            is_marker(env, self.clock_source) and env.stamp_ns == point.marker_ns
+            and isinstance(env.body, Clock) and env.body.round == point.marker_round
+            for env in self.inputs)
         short = {src: n - got.get(src, 0) for src, n in point.counts.items()
                  if got.get(src, 0) < n}
         if short:
@@ -115,6 +111,16 @@ class History:
         if not marker:
             return f"the round marker at {point.marker_ns} ns (round {point.marker_round})"
         return None
+
+    def counts(self) -> dict[str, int]:
+        """Per source, the events other than clocks and hellos the agent has received:
+        what a round marker's expectation is compared with. It may be more than the
+        resume point says (what landed in the recording after the launcher looked)."""
+        got: dict[str, int] = dict(self.rejected)
+        for env in self.inputs:
+            if not isinstance(env.body, Clock | AgentHello):
+                got[env.source] = got.get(env.source, 0) + 1
+        return got
 
     def in_feed_order(self) -> list[Envelope]:
         """The inputs in stamp order, a marker before the events stamped with it (those

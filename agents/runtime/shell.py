@@ -52,7 +52,7 @@ from bus_schema.events import (
     TimerSet,
 )
 
-from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder
+from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder, wait_matched
 from .intake import ErrorLimiter, Inbox, key_source
 from .ports import OutputPort
 from .reducer import Reducer
@@ -131,6 +131,7 @@ class NodeShell:
         self._round: tuple[int, int] = (-1, -1)
         self._synced: tuple[int, int, int, int] | None = None
         self._rebuilding = False
+        self._waiting_since: tuple[tuple[str, int], float] | None = None
         self._fed_upto: dict[str, int] = {}
         """After a rebuild, per source, the last seq it fed: a live copy is a duplicate."""
 
@@ -202,10 +203,10 @@ class NodeShell:
             port.end_replay()
         finally:
             self._rebuilding = False
-        # What the next marker promises counts everything the clock source saw, the
-        # messages the recorder could not keep included.
-        self.counts = dict(point.counts)
-        self.received = sum(point.counts.values())
+        # Everything in the recording was received (the messages the recorder could not
+        # keep included); a live copy of any of it is dropped below as a duplicate.
+        self.counts = history.counts()
+        self.received = sum(self.counts.values())
         self._fed_upto = history.last_seq()
         self._synced = None
 
@@ -248,6 +249,8 @@ class NodeShell:
                 print(f"{cfg.agent_id}: rebuilt from {len(history.inputs)} recorded inputs "
                       f"in {time.monotonic() - t0:.2f} s; going on from output seq "
                       f"{cfg.resume.published}", flush=True)
+                # The clock source waits for this sync: it must not go out unheard.
+                wait_matched(sync_port.publisher(AgentSync.STREAM), cfg.wait_for_recorder_s)
                 self.report_sync()
             else:
                 self.start(port, sync_port)
@@ -372,6 +375,27 @@ class NodeShell:
             if time.monotonic() >= next_heartbeat:
                 next_heartbeat += self.cfg.heartbeat_s
                 self.heartbeat()
+                self._say_what_the_round_waits_for()
+
+    def _say_what_the_round_waits_for(self) -> None:
+        """A round that has waited for its inputs for 10 s says which (a hang shows in
+        the agent's log)."""
+        marker = self._pending_marker
+        if marker is None:
+            self._waiting_since = None
+            return
+        if self._waiting_since is None or self._waiting_since[0] != marker.id:
+            self._waiting_since = (marker.id, time.monotonic())
+            return
+        if time.monotonic() - self._waiting_since[1] < 10:
+            return
+        assert isinstance(marker.body, Clock)
+        short = {src: n - self.counts.get(src, 0) for src, n in
+                 marker.body.expect.get(self.cfg.agent_id, {}).items()
+                 if self.counts.get(src, 0) < n}
+        print(f"{self.cfg.agent_id}: round {marker.body.round} at {marker.stamp_ns} ns waits "
+              f"for {short}", flush=True)
+        self._waiting_since = (marker.id, time.monotonic())
 
     def heartbeat(self) -> None:
         assert self.port is not None

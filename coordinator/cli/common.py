@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from coordinator.cli.paths import unwritable, virtual_fs
+
+if TYPE_CHECKING:
+    from agents.runtime.bus import BusConfig
 
 Connect = Annotated[
     list[str] | None,
@@ -101,6 +104,14 @@ def bus_config(mode: str, connect: list[str] | None, listen: list[str] | None,
         reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
         raise fail(f"{where}: {reason}") from None
     return cfg
+
+
+def bus_failure(exc: Exception, cfg: BusConfig) -> typer.Exit:
+    """The one line for a bus that would not open (no router there, a TLS handshake
+    refused, ...), naming where it tried."""
+    where = ", ".join(cfg.connect or cfg.listen)
+    reason = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
+    return fail(f"cannot open the bus at {where}: {reason}")
 
 
 def recording_file(path: Path, *, note_truncation: bool = True) -> None:

@@ -5,6 +5,7 @@ session or one of its processes. Heavy imports stay inside the commands so that
 from __future__ import annotations
 
 import json
+import shlex
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -17,6 +18,7 @@ from coordinator.cli.common import (
     Mode,
     ZenohConfig,
     bus_config,
+    bus_failure,
     check_endpoints,
     fail,
     output_dir,
@@ -112,6 +114,11 @@ def launch(
         min=0, help="Restarts per agent when its process dies: the new process rebuilds "
         "its state from the recording and the session goes on as if nothing happened "
         "(0: a death ends the session); default the scenario's (3).")] = None,
+    place: Annotated[list[str] | None, typer.Option(
+        "--place", metavar="PROCESS=COMMAND", help="Start PROCESS (an agent id, or "
+        "recorder) under COMMAND, e.g. --place robot='ssh robot1' or "
+        "--place robot='ip netns exec robot1' (repeatable); it must reach the bus "
+        "itself, as with --router.")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
@@ -196,10 +203,16 @@ def launch(
         echo_url_from_log(out_dir / "logs" / "supervisor.log")
     from coordinator.session.launcher import LaunchError
 
+    placement: dict[str, list[str]] = {}
+    for item in place or []:
+        name, eq, command = item.partition("=")
+        if not eq or not name or not shlex.split(command):
+            raise fail(f"--place {item!r}: give PROCESS=COMMAND, e.g. robot='ssh robot1'")
+        placement[name] = shlex.split(command)
     try:
         result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
                           secure=secure, zenoh_config=zenoh_config,
-                          restart_budget=restart_budget).run()
+                          restart_budget=restart_budget, placement=placement).run()
     except LaunchError as exc:
         typer.echo("", err=True)  # off a terminal the live box ends without a newline
         raise fail(str(exc)) from None
@@ -290,6 +303,8 @@ def agent(
     if not heartbeat_s > 0:
         raise fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
     bus = bus_config(mode, connect, listen, zenoh_config)
+    from zenoh import ZError
+
     from agents.runtime.resume import ResumeError, ResumePoint
 
     point = None
@@ -309,6 +324,8 @@ def agent(
             read_history=None if point is None else _history_reader(id)))
     except ResumeError as exc:
         raise fail(str(exc)) from None
+    except ZError as exc:
+        raise bus_failure(exc, bus) from None
 
 
 def _history_reader(agent_id: str) -> Callable[[ResumePoint, Sequence[str]], History]:
@@ -387,6 +404,14 @@ def record(
     listen: Listen = None,
     mode: Mode = "peer",
     zenoh_config: ZenohConfig = None,
+    previous: Annotated[list[Path] | None, typer.Option(
+        "--previous", help="A restart (the launcher's): a recording of this session a "
+        "recorder that died wrote, carried on into --out first (repeatable, oldest "
+        "first).")] = None,
+    backfill: Annotated[Path | None, typer.Option(
+        help="A restart (the launcher's): the events the dead recorder had not flushed, "
+        "as the launcher kept them; it writes the file once the recorder listens.")
+    ] = None,
 ) -> None:
     """Record every event of a session to MCAP until SIGTERM/SIGINT."""
     session_id_option(session)
@@ -406,9 +431,22 @@ def record(
     _stack_dumps_on_sigusr1()
     from recorder.node import Recorder, run_recorder
 
-    st = run_recorder(Recorder(session, out, bus_config(mode, connect, listen, zenoh_config),
-                                      metadata=meta,
-                               stats_path=stats))
+    for p in previous or []:
+        if not p.is_file():
+            raise fail(f"--previous {p}: no such file (a recording to carry on)")
+    from zenoh import ZError
+
+    from recorder.continuation import ContinuationError
+
+    rec_bus = bus_config(mode, connect, listen, zenoh_config)
+    try:
+        st = run_recorder(Recorder(
+            session, out, rec_bus, metadata=meta,
+            stats_path=stats, previous=tuple(previous or ()), backfill=backfill))
+    except ContinuationError as exc:
+        raise fail(str(exc)) from None
+    except ZError as exc:
+        raise bus_failure(exc, rec_bus) from None
     typer.echo(json.dumps(st.to_json()), err=True)
     if st.error:
         raise fail(st.error, code=1)

@@ -23,7 +23,8 @@ import json
 import shutil
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,7 @@ from bus_schema.events import (
     HelpRequest,
     HelpResponse,
     HelpTimeout,
+    RecorderFlushed,
     SessionEnd,
     SessionStart,
 )
@@ -58,6 +60,7 @@ from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from recorder.continuation import write_backfill
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
@@ -100,6 +103,15 @@ class _Watch:
     seen: set[tuple[str, str]] = field(default_factory=set)
     _match: dict[str, tuple[str, ...]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
+    keep_unflushed: bool = False
+    """Keep a copy of every event until the recorder says it is on disk (a restarted
+    recorder gets what its predecessor lost)."""
+    unflushed: dict[str, deque[tuple[int, str, bytes, int]]] = field(default_factory=dict)
+    """Per source, (seq, key, bytes, receive wall time) of the events not yet flushed."""
+    recorder_starts: int = 0
+    """Recorders that said they listen (their control port's first event)."""
+    recorder_acks: int = 0
+    """`recorder.flushed` of the latest recorder after that first."""
 
     def _receivers(self, topic: str, source: str) -> tuple[str, ...]:
         got = self._match.get(topic)
@@ -120,6 +132,9 @@ class _Watch:
         hello = full if isinstance(full, AgentHello) else None
         topic = str(sample.key_expr)
         with self.lock:
+            if self.keep_unflushed:
+                self.unflushed.setdefault(h.source, deque()).append(
+                    (h.seq, topic, data, time.time_ns()))
             self.events += 1
             self.by_kind[h.kind] += 1
             self.observed_from[h.source] += 1
@@ -153,6 +168,29 @@ class _Watch:
             with self.lock:
                 self.syncs[env.source] = env.body
 
+    def on_flushed(self, sample: zenoh.Sample) -> None:
+        try:
+            env = decode(sample.payload.to_bytes())
+        except BusSchemaError:
+            return
+        if isinstance(env.body, RecorderFlushed) and env.source == RECORDER_ID:
+            with self.lock:
+                if env.seq == 0:  # a recorder (re)started and listens
+                    self.recorder_starts += 1
+                    self.recorder_acks = 0
+                else:
+                    self.recorder_acks += 1
+                for src, upto in env.body.next_seq.items():
+                    q = self.unflushed.get(src)
+                    while q and q[0][0] < upto:
+                        q.popleft()
+
+    def take_unflushed(self) -> list[tuple[str, bytes, int]]:
+        """The events kept since the recorder's last word, in order of arrival per
+        source (they stay kept until a recorder acknowledges them)."""
+        with self.lock:
+            return [(k, d, t) for q in self.unflushed.values() for _, k, d, t in q]
+
     def quiescent(self, agents: list[str], tick_ns: int, rnd: int) -> bool:
         """Every agent has run the round marked `tick_ns` (it waited for everything the
         marker promised it), and the launcher has seen everything each published."""
@@ -163,6 +201,21 @@ class _Watch:
                         or self.observed_from[a] < s.published):
                     return False
             return True
+
+    def waiting_for(self, agents: list[str], tick_ns: int, rnd: int) -> str:
+        """Why `quiescent` is False, one phrase per agent (for a log line)."""
+        out = []
+        with self.lock:
+            for a in agents:
+                s = self.syncs.get(a)
+                if s is None:
+                    out.append(f"{a}: no sync yet")
+                elif s.tick_ns != tick_ns or s.round != rnd:
+                    out.append(f"{a}: at {s.tick_ns} ns round {s.round}")
+                elif self.observed_from[a] < s.published:
+                    out.append(f"{a}: {s.published - self.observed_from[a]} of its events "
+                               "not seen yet")
+        return "; ".join(out)
 
     def seen_from(self, source: str) -> int:
         with self.lock:
@@ -218,7 +271,8 @@ class Launcher:
                  router: str | None = None, console: Console | None = None,
                  start_timeout_s: float = 30.0, live_view: list[str] | None = None,
                  secure: bool = False, zenoh_config: Path | None = None,
-                 restart_budget: int | None = None) -> None:
+                 restart_budget: int | None = None,
+                 placement: dict[str, list[str]] | None = None) -> None:
         self.scenario = scenario
         self.seed = seed
         self.out_dir = out_dir
@@ -241,11 +295,23 @@ class Launcher:
         self.bus_files: dict[str, Path] = {}
         """`secure`: the hub's overlay ("hub") and each process's credentials file, while
         the session runs."""
+        self.placement = dict(placement or {})
+        """Per child (an agent id or `recorder`), a command its process runs under: a
+        remote shell, a network namespace, ... (it must reach the bus itself)."""
+        unknown = sorted(set(self.placement) - {RECORDER_ID, *(a.agent_id
+                                                               for a in scenario.agents)})
+        if unknown:
+            raise LaunchError(f"cannot place {', '.join(unknown)}: the scenario runs "
+                              f"{', '.join([RECORDER_ID, *(a.agent_id for a in scenario.agents)])}")
         self.restart_budget = scenario.restart_budget if restart_budget is None \
             else restart_budget
         self.restarts: dict[str, list[dict[str, Any]]] = {}
         """Per agent, each restart: when (simulated s), why, and from which output."""
         self.mcap_path = out_dir / "session.mcap"
+        self.recordings_aside: list[Path] = []
+        """The files of recorders that died, carried on by their successors..."""
+        self.backfills: list[Path] = []
+        """... and what the launcher handed those (both go once the recording is whole)."""
 
     # ------------------------------------------------------------ the bus
 
@@ -267,12 +333,14 @@ class Launcher:
 
     # ------------------------------------------------------------ helpers
 
+    def _placed(self, name: str) -> list[str]:
+        """The command a child's process runs under (`placement`), e.g. `ssh host`."""
+        return list(self.placement.get(name, ()))
+
     def _child_bus_args(self, hub: str) -> list[str]:
-        if self.router:
-            return ["--mode", "client", "--connect", self.router]
-        if self.secure:  # clients of the hub's router: no peer-to-peer link bypasses it
-            return ["--mode", "client", "--connect", hub]
-        return ["--connect", hub]
+        # Clients of the hub's router (or of the user's): no peer-to-peer link bypasses
+        # it, so the access rules see everything and a delivery is all or nothing.
+        return ["--mode", "client", "--connect", self.router or hub]
 
     def _wait_alive(self, names: set[str], children: list[Child]) -> str | None:
         """None when every name is alive; otherwise why not."""
@@ -331,7 +399,11 @@ class Launcher:
         elif self.router:
             bus = BusConfig(mode="client", connect=(self.router,), config_file=user_file)
         else:
-            bus = BusConfig(listen=(hub,), config_file=user_file)
+            # The launcher's session is the router every process is a client of: what it
+            # has seen, everyone subscribed gets, even from a process killed mid-send
+            # (peers each get their copy straight from the publisher, so one killed
+            # mid-send can leave some without it; a restarted agent then waits forever).
+            bus = BusConfig(mode="router", listen=(hub,), config_file=user_file)
         try:
             z = open_session(bus)
         except zenoh.ZError as exc:
@@ -361,6 +433,11 @@ class Launcher:
         sync_sub = z.declare_subscriber(
             "jisa-ctl" + key_expr(self.session, "*", AgentSync.STREAM)[len("jisa"):],
             self.watch.on_sync)
+        self.watch.keep_unflushed = self.scenario.lockstep and self.restart_budget > 0
+        flushed_sub = z.declare_subscriber(
+            "jisa-ctl" + key_expr(self.session, RECORDER_ID,
+                                  RecorderFlushed.STREAM)[len("jisa"):],
+            self.watch.on_flushed)
         port = OutputPort(z, self.session, LAUNCHER_ID)
         ok, reason = True, "completed"
         sim_ns = 0
@@ -376,12 +453,12 @@ class Launcher:
         except OSError as exc:
             z.close()
             raise LaunchError(f"cannot write {meta_path}: {exc.strerror or exc}") from None
-        recorder = Child(RECORDER_ID, cli_command(
+        recorder = Child(RECORDER_ID, self._placed(RECORDER_ID) + cli_command(
             "record", "--session", self.session, "--out", str(mcap_path),
             "--metadata", str(meta_path), "--stats", str(self.out_dir / "recorder-stats.json"),
             *self._child_bus_args(hub)), logs / "recorder.log", env=self._child_env(RECORDER_ID))
         agents = [
-            Child(a.agent_id, cli_command(
+            Child(a.agent_id, self._placed(a.agent_id) + cli_command(
                 "agent", a.kind, "--id", a.agent_id, "--session", self.session,
                 "--seed", str(agent_seed(self.seed, a.agent_id)),
                 "--config", json.dumps(a.config),
@@ -435,12 +512,14 @@ class Launcher:
                 _wait_exit(agents, 10.0)
                 stop_all(agents)
                 stop_all([c for c in self.children if c.name == VIEWER_ID], timeout_s=30.0)
-                stop_all([recorder], timeout_s=30.0)
+                stop_all([c for c in self.children if c.name == RECORDER_ID],
+                         timeout_s=30.0)
         finally:
             stop_all(self.children, timeout_s=5.0)
             port.close()
             sub.undeclare()
             sync_sub.undeclare()
+            flushed_sub.undeclare()
             live.undeclare()
             z.close()
         for c in agents:
@@ -449,6 +528,10 @@ class Launcher:
             elif c.exit_code not in (0, None) and c.stopped_by_us and ok:
                 ok, reason = False, f"{c.name} did not stop cleanly: {c.describe_death()}"
         summary = self._summary(ok, reason, mcap_path, sim_ns, time.monotonic() - t0)
+        if summary["mcap_complete"] and not summary["recording_problems"]:
+            # Carried on into the complete recording: the dead recorders' files go.
+            for p in [*self.recordings_aside, *self.backfills]:
+                p.unlink(missing_ok=True)
         _write_summary(self.out_dir / "summary.json", summary)
         return LaunchResult(summary["ok"], summary["reason"], self.out_dir, summary)
 
@@ -479,13 +562,17 @@ class Launcher:
         return [c for c in self.children if c.poll() is not None]
 
     def _cannot_restart(self, dead: Child) -> str | None:
+        if dead.name == RECORDER_ID and self._recorder_error():
+            return dead.describe_death()  # it stopped writing (a full disk): no use
         done = len(self.restarts.get(dead.name, []))
-        if dead.name in {a.agent_id for a in self.scenario.agents} and \
+        if dead.name in {RECORDER_ID, *(a.agent_id for a in self.scenario.agents)} and \
                 self.scenario.lockstep and done < self.restart_budget:
             return None
-        spent = f" (restart budget of {self.restart_budget} spent)" \
-            if self.restart_budget and done >= self.restart_budget else ""
-        return dead.describe_death() + spent
+        if not (self.restart_budget and done >= self.restart_budget):
+            return dead.describe_death()
+        head, _, tail = dead.describe_death().partition("\n")
+        return f"{head.rstrip(':')} (restart budget of {self.restart_budget} spent)" + \
+            (f":\n{tail}" if tail else "")
 
     def _restart(self, dead: list[Child], marker_ns: int, rnd: int, port: OutputPort
                  ) -> str | None:
@@ -496,13 +583,19 @@ class Launcher:
         the round goes on when they report in."""
         names = [a.agent_id for a in self.scenario.agents]
         down: dict[str, Child] = {}
+        said = time.monotonic()
         while True:
             for c in dead:
                 if (why := self._cannot_restart(c)) is not None:
                     return why
                 down[c.name] = c
-            if self.watch.quiescent([a for a in names if a not in down], marker_ns, rnd):
+            up = [a for a in names if a not in down]
+            if self.watch.quiescent(up, marker_ns, rnd):
                 break
+            if time.monotonic() - said > 10:
+                said = time.monotonic()
+                self.console.log(f"restarting {', '.join(down)}: waiting for "
+                                 f"{self.watch.waiting_for(up, marker_ns, rnd)}")
             time.sleep(0.001)
             dead = [c for c in self._dead() if c.name not in down]
         seen = {n: self.watch.seen_from(n) for n in down}
@@ -512,7 +605,8 @@ class Launcher:
             now = {n: self.watch.seen_from(n) for n in down}
             if now != seen:
                 seen, since = now, time.monotonic()
-        for name, c in down.items():
+        # The recorder first: the agents rebuild from what it writes.
+        for name, c in sorted(down.items(), key=lambda nc: nc[0] != RECORDER_ID):
             why = self._start_again(c, seen[name], marker_ns, rnd, port)
             if why is not None:
                 return why
@@ -523,6 +617,8 @@ class Launcher:
         name = dead.name
         attempt = len(self.restarts.get(name, [])) + 1
         reason = dead.describe_death().splitlines()[0]
+        if name == RECORDER_ID:
+            return self._restart_recorder(dead, attempt, reason, marker_ns, port)
         if seen == 0:
             return f"{reason} before its first event: nothing to rebuild from"
         point = ResumePoint(self.mcap_path, seen, self.watch.expectations([name]).get(name, {}),
@@ -542,10 +638,106 @@ class Launcher:
                     dead.log_path.with_name(f"{name}.restart-{attempt}.log"), env=dead.env)
         self.children[self.children.index(dead)] = new
         self.agent_children[self.agent_children.index(dead)] = new
+        with self.watch.lock:
+            # The dead process's last sync must not pass for the new one's: the round
+            # waits until the new process has rebuilt and says where it is.
+            self.watch.syncs.pop(name, None)
         self.console.log(f"{reason}: restarting it ({attempt} of {self.restart_budget}); "
                          f"it rebuilds from the recording and goes on from output {seen}")
         new.start()
         return None
+
+    def _recorder_error(self) -> str:
+        """Why the recorder stopped writing, as it said in its statistics ("" if not)."""
+        try:
+            stats = json.loads((self.out_dir / "recorder-stats.json").read_text())
+        except (OSError, ValueError):
+            return ""
+        return str(stats.get("error", "")) if isinstance(stats, dict) else ""
+
+    def _restart_recorder(self, dead: Child, attempt: int, reason: str, marker_ns: int,
+                          port: OutputPort) -> str | None:
+        """A new recorder writes `session.mcap` again: the dead one's file (moved aside,
+        with those of earlier restarts) first, then the events the launcher kept that it
+        had not flushed (`recorder.continuation`). The session is idle meanwhile. One
+        that dies before it has carried the recording on is tried again (each try counts
+        against the budget); the file moved aside stays the recording until one has."""
+        while True:
+            why, died = self._try_recorder(dead, attempt, reason, marker_ns, port)
+            if why is None:
+                return None
+            self.restarts.setdefault(RECORDER_ID, []).append(
+                {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
+                 "failed": why.splitlines()[0]})
+            if not died or attempt >= self.restart_budget:
+                return f"{reason}; the restarted recorder failed: {why}"
+            dead = next(c for c in self.children if c.name == RECORDER_ID)
+            attempt, reason = attempt + 1, why.splitlines()[0].rstrip(":")
+
+    def _try_recorder(self, dead: Child, attempt: int, reason: str, marker_ns: int,
+                      port: OutputPort) -> tuple[str | None, bool]:
+        """None, or why the new recorder did not carry the recording on and whether it
+        died (rather than said nothing in time)."""
+        logs = dead.log_path.parent
+        aside = logs / f"session.recorder-{attempt}.mcap"
+        backfill = logs / f"recorder.backfill-{attempt}.msgpack"
+        try:
+            if self.mcap_path.exists():
+                self.mcap_path.replace(aside)
+        except OSError as exc:
+            return f"cannot move {self.mcap_path} aside: {exc.strerror or exc}", False
+        self.recordings_aside.append(aside)
+        self.backfills.append(backfill)
+        argv = dead.argv[:dead.argv.index("--previous")] if "--previous" in dead.argv \
+            else dead.argv
+        carried = [a for p in self.recordings_aside if p.exists()
+                   for a in ("--previous", str(p))]
+        new = Child(RECORDER_ID, [*argv, *carried, "--backfill", str(backfill)],
+                    dead.log_path.with_name(f"{RECORDER_ID}.restart-{attempt}.log"),
+                    env=dead.env)
+        self.children[self.children.index(dead)] = new
+        with self.watch.lock:
+            starts = self.watch.recorder_starts
+        new.start()
+        # Once it listens, what it lacks is what was kept until then; once it has
+        # carried the old file and that on (its next word), the session goes on.
+        kept = 0
+        why = self._wait_recorder(new, lambda w: w.recorder_starts > starts)
+        if why is None:
+            try:
+                kept = write_backfill(backfill, self.watch.take_unflushed())
+            except OSError as exc:
+                why = f"cannot write {backfill}: {exc.strerror or exc}"
+        if why is None:
+            why = self._wait_recorder(new, lambda w: w.recorder_acks > 0)
+        if why is not None:
+            # It never carried the recording on: the file moved aside is the recording.
+            died = new.poll() is not None
+            stop_all([new], timeout_s=5.0)
+            with contextlib.suppress(OSError):
+                aside.replace(self.mcap_path)
+            self.recordings_aside.remove(aside)
+            return why, died
+        self.restarts.setdefault(RECORDER_ID, []).append(
+            {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
+             "backfilled": kept})
+        self.console.log(f"{reason}: restarted it ({attempt} of {self.restart_budget}); "
+                         f"it carried the recording on, with {kept} events it had not "
+                         "flushed")
+        port.emit(AgentRestarted(RECORDER_ID, attempt, self.restart_budget, reason, 0),
+                  marker_ns)
+        return None, False
+
+    def _wait_recorder(self, new: Child, ready: Callable[[_Watch], bool]) -> str | None:
+        deadline = time.monotonic() + self.start_timeout_s
+        while time.monotonic() < deadline:
+            if new.poll() is not None:
+                return new.describe_death()
+            with self.watch.lock:
+                if ready(self.watch):
+                    return None
+            time.sleep(0.005)
+        return f"no word from it after {self.start_timeout_s:.0f} s"
 
     def _drive_lockstep(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
         """Ticks made of rounds (see `Clock`): a round starts when every event of the

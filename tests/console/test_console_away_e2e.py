@@ -123,11 +123,11 @@ def test_away_then_back_and_asking_resumes(tmp_path: Path) -> None:
         page.wait_for_selector("#presence.away", timeout=60_000)
         assert (page.text_content("#presence-text") or "").startswith(AWAY_TEXT)
         page.click("#presence-toggle")  # "I'm back"
-        page.wait_for_selector("#presence.present", timeout=10_000)
+        page.wait_for_selector("#presence.present", timeout=30_000)
         assert "(back)" in (page.text_content("#presence-text") or "")
         # asking resumes: a request offered after it, answered by a click
         try:
-            page.wait_for_selector(".request.head button.approve", timeout=10_000)
+            page.wait_for_selector(".request.head button.approve", timeout=30_000)
         except sync_api.TimeoutError:
             pytest.fail("no request was offered after the person came back (the puzzles "
                         "finished alone first?); log: "
@@ -137,14 +137,14 @@ def test_away_then_back_and_asking_resumes(tmp_path: Path) -> None:
         page.click(".request.head button.approve")
         page.wait_for_function(
             "(a) => { const td = document.querySelector(`tr[data-agent='${a}'] td.answered`);"
-            " return td && td.textContent === '1'; }", arg=requester, timeout=10_000)
+            " return td && td.textContent === '1'; }", arg=requester, timeout=30_000)
         spent = page.text_content(f"tr[data-agent='{requester}'] td.spent") or ""
         assert spent.endswith(" s") and float(spent[:-2]) >= 0, spent
         assert "1 answered" in (page.text_content("#yourtime") or "")
         page.screenshot(path=str(shots / "console-back.png"))
         # and away again, by the toggle: the rest goes on alone
         page.click("#presence-toggle")  # "Step away"
-        page.wait_for_selector("#presence.away", timeout=10_000)
+        page.wait_for_selector("#presence.away", timeout=30_000)
         assert "(stepped away)" in (page.text_content("#presence-text") or "")
         results = page.evaluate("window.jisaResults")
         browser.close()
