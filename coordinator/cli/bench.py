@@ -24,8 +24,8 @@ def bench_bus(
     rtt_samples: Annotated[int, typer.Option(help="help.request round trips to time.")] = 500,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")
                         ] = None,
-    out: Annotated[Path | None, typer.Option(help="Directory for the MCAP (default a "
-                                             "runs/ folder).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Directory for the MCAP "
+                                             "(default a runs/ folder).")] = None,
 ) -> None:
     """Throughput and round trip of the bus with P publisher processes, the recorder and
     an echo responder, each its own process."""

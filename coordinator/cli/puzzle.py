@@ -139,7 +139,8 @@ def solve(
     image: Annotated[str, typer.Argument(help="Image file, or skimage:NAME.")],
     piece_size: PieceSize = 28,
     seed: Annotated[int, typer.Option(help="Seed of the shuffle and rotations.")] = 0,
-    out: Annotated[Path | None, typer.Option(help="Write the solved image here.")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write the solved image "
+                                             "here.")] = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write the result here.")] = None,
     resize: Annotated[
         str | None, typer.Option(help="WxH, or 'none' (default: 672x504, as sessions)")
@@ -200,7 +201,8 @@ def bench(
         help="autonomous (default), sc or jisa; repeatable or comma-separated "
         "(autonomous,sc,jisa), to compare them")] = None,
     skimage: Annotated[bool, typer.Option(help="Add all scikit-image photographs.")] = False,
-    json_path: Annotated[Path | None, typer.Option("--json", help="Write results here.")] = None,
+    json_path: Annotated[Path | None, typer.Option(
+        "-o", "--out", "--json", help="Write the results here (JSON).")] = None,
     resize: Annotated[
         str | None, typer.Option(help="WxH, or 'none' (default: 672x504 for skimage:)")
     ] = None,

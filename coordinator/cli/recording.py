@@ -279,8 +279,9 @@ def replay(
         "events are skipped, except session.start and agent.hello, sent first).")] = None,
     connect: Connect = None,
     listen: Listen = None,
-    json_out: Annotated[Path | None, typer.Option("--json", help="With --verify: write the "
-                                                  "report here.")] = None,
+    json_out: Annotated[Path | None, typer.Option("-o", "--out", "--json", help="With "
+                                                  "--verify: write the report here (JSON)."
+                                                  )] = None,
     allow_damaged: AllowDamaged = False,
     zenoh_config: ZenohConfig = None,
 ) -> None:
@@ -483,8 +484,8 @@ def run_info(path: Path, json_out: Path | None) -> int:
 
 def info(
     recording: Annotated[Path, typer.Argument(help="An MCAP recording (session.mcap).")],
-    json_out: Annotated[Path | None, typer.Option("--json", help="Write the same as JSON "
-                                                  "here.")] = None,
+    json_out: Annotated[Path | None, typer.Option("-o", "--out", "--json", help="Write the "
+                                                  "same as JSON here.")] = None,
 ) -> None:
     """What a recording holds, like `mcap info`: size, compression and chunks, session and
     scenario, simulated and wall duration, agents, every channel with its message count,

@@ -56,8 +56,8 @@ def _sigterm_interrupts() -> None:
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
-    out: Annotated[Path | None, typer.Option(help="Output directory (default "
-                                             "runs/`<session-id>`).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Output directory "
+                                             "(default runs/`<session-id>`).")] = None,
     seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
     session_id: Annotated[str | None, typer.Option(help="Session id (default derived from "
                                                    "scenario, seed and time).")] = None,
@@ -340,7 +340,7 @@ def console(
 
 def record(
     session: Annotated[str, typer.Option(help="Session id: records `jisa/<session>/**`.")],
-    out: Annotated[Path, typer.Option(help="MCAP file to write.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="MCAP file to write.")],
     metadata: Annotated[Path | None, typer.Option(help="JSON file for the session "
                                                   "metadata record.")] = None,
     stats: Annotated[Path | None, typer.Option(help="Write recorder statistics (JSON) "

@@ -83,7 +83,8 @@ def run(
     noise_seed: Annotated[int, typer.Option(help="seed of synthesised odometry (logs)")] = 0,
     max_scans: Annotated[int | None, typer.Option(min=1, help="stop after this many scans")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the figures here")] = None,
-    map_png: Annotated[Path | None, typer.Option("--map", help="write the map as PNG")] = None,
+    map_png: Annotated[Path | None, typer.Option("-o", "--out", "--map",
+                                                 help="write the map as PNG")] = None,
     map_out: Annotated[Path | None, typer.Option(
         "--map-out", help="write the robot's map into this directory as nav2 map_server's "
                           "map.pgm + map.yaml")] = None,
@@ -305,7 +306,8 @@ def bench(
                    ] = None,
     speed_particles: Annotated[str, typer.Option(
         help="particle counts for the speed rows (3 runs each, laser set C)")] = "30,100",
-    json_out: Annotated[Path, typer.Option("--json", help="write all runs here")] = Path(
+    json_out: Annotated[Path, typer.Option("-o", "--out", "--json",
+                                           help="write all runs here (JSON)")] = Path(
         "runs/bench-slam.json"),
     mode: Annotated[str | None, typer.Option(
         help="Compare session modes instead, e.g. autonomous,jisa: whole collaborative "
