@@ -26,6 +26,7 @@ from typing import Any
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.plan import Scenario
 from coordinator.session.scenarios import full_scenario
+from coordinator.session.summary import application_summaries, end_reason
 
 POLICIES = ("arrival", "cost")
 
@@ -46,13 +47,13 @@ def _run(job: tuple[str, int, float | None]) -> dict[str, Any]:
     sc = _with_policy(full_scenario(), policy, r_th)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
-    assert sc.summarize is not None
-    s = sc.summarize(res.events)
+    s = application_summaries(sc, res.events)
     slam, puzzle = s["slam"], s["puzzle"]
     pose = slam["request_waits"].get("robot:pose_estimation",
                                      {"requests": 0, "median_wait_s": None, "max_wait_s": None})
     rows = puzzle["puzzles"].values()
-    return {"policy": policy, "seed": seed, "robot_r_th": r_th, "reason": res.reason,
+    return {"policy": policy, "seed": seed, "robot_r_th": r_th,
+            "reason": end_reason(res.reason, sc),
             "sim_seconds": round(res.sim_ns / 1e9, 1),
             "wall_seconds": round(time.perf_counter() - t0, 2),
             "pose_requests": pose["requests"], "pose_wait_median_s": pose["median_wait_s"],

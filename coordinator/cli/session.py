@@ -226,17 +226,21 @@ def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
     and the next commands."""
     parts = [f"\n{'ok' if ok else 'FAILED'}: {s.get('scenario', 'session')} ({reason}) in "
              f"{s.get('wall_seconds', 0):.1f} s"]
-    puzzle = s.get("puzzle", s if "puzzles" in s else None)
+    puzzle = s.get("puzzle")  # each application's block (docs/summary.md)
     if isinstance(puzzle, dict) and puzzle.get("puzzles"):
         rows = puzzle["puzzles"].values()
         direct = [r["direct"] for r in rows if r.get("direct") is not None]
         parts.append(f"puzzles {len(direct)}/{len(rows)} solved, "
                      + (f"{100 * sum(direct) / len(direct):.1f} % direct, " if direct else "")
                      + f"{sum(r['requests'] for r in rows)} requests")
-    slam = s.get("slam", s if "robot_map_f1" in s else None)
+    slam = s.get("slam")
     if isinstance(slam, dict) and "success" in slam:
         parts.append(f"SLAM {'success' if slam['success'] else 'not a success'}, global map "
                      f"F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m")
+    load = s.get("load")
+    if isinstance(load, dict) and "samples_total" in load:
+        parts.append(f"load {load['samples_total']} samples, {load['answered']}/"
+                     f"{load['requests']} requests answered")
     mcap = out_dir / "session.mcap"
     return "; ".join(parts) + (
         f"\nsummary: {out_dir / 'summary.json'}\nnext:\n"

@@ -17,6 +17,7 @@ from bus_schema.puzzle import PuzzleTask, PuzzleTruth
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.puzzle_scenarios import PuzzleSpec, puzzle_scenario
 from coordinator.session.slam_scenarios import slam_scenario
+from coordinator.session.summary import application_summaries, end_reason
 from recorder.puzzle_summary import puzzle_summary
 
 
@@ -59,7 +60,7 @@ def run_slam_session(world: str, mode: str, laser: str, particles: int, seed: in
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
     wall = time.perf_counter() - t0
-    assert sc.summarize is not None
+    # A benchmark row: the session's figures beside the SLAM block of its summary.
     return {"world": world, "mode": mode, "set": f"{laser}{particles}", "seed": seed,
-            "reason": res.reason, "sim_seconds": res.sim_ns / 1e9,
-            "wall_seconds": round(wall, 2), **sc.summarize(res.events)}
+            "reason": end_reason(res.reason, sc), "sim_seconds": res.sim_ns / 1e9,
+            "wall_seconds": round(wall, 2), **application_summaries(sc, res.events)["slam"]}

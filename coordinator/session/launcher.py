@@ -56,6 +56,7 @@ from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.summary import application_summaries, end_reason, session_summary
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
@@ -538,18 +539,16 @@ class Launcher:
                 kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
                 for m in raw.messages:
                     by_kind[kinds.get(m.channel_id, "?")] += 1
-        extra: dict[str, Any] = {}
-        if self.scenario.summarize is not None and raw is not None:
-            try:
-                extra = self.scenario.summarize(envelopes(raw))
-            except Exception as exc:  # a summary must not lose the session's other figures
-                extra = {"summary_error": f"{type(exc).__name__}: {exc}"}
+        # Every application's block, also of a session whose recording is missing or
+        # cut short (its figures then say what the recording holds: possibly nothing).
+        blocks = application_summaries(self.scenario, envelopes(raw) if raw is not None
+                                       else [])
+        reason = end_reason(reason, self.scenario)
         # A session whose recording holds invalid (quarantined) or lost events is not ok.
         problems = recording_problems(raw, rec_stats)
         if ok and problems:
             ok, reason = False, "; ".join(problems)
-        return {
-            **extra,
+        return session_summary({
             "session": self.session, "scenario": self.scenario.name, "seed": self.seed,
             "ok": ok, "reason": reason, "mcap": str(mcap_path), "mcap_complete": complete,
             "recording_problems": problems,
@@ -558,7 +557,7 @@ class Launcher:
             "recorder": rec_stats, "events_by_kind": dict(sorted(by_kind.items())),
             "requests_open_at_end": sorted(self.watch.pending),
             "events_recorded": sum(by_kind.values()),
-        }
+        }, blocks)
 
 
 def _package_versions() -> dict[str, str]:

@@ -4,7 +4,7 @@ launcher and the in-process runner all import it, and it imports none of them.""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -39,7 +39,11 @@ class Scenario:
     """Events the clock source publishes right after `session.start` (given the seed)."""
     done_when: tuple[tuple[str, str], ...] = ()
     """(agent, kind) pairs: the session ends early once each agent has published one."""
-    summarize: Callable[[list[Envelope]], dict[str, Any]] | None = None
+    summarize: Mapping[str, Callable[[list[Envelope]], dict[str, Any]]] = field(
+        default_factory=dict)
+    """One fold of the recorded events per application of the scenario, keyed by the
+    application's name (`puzzle`, `slam`, `load`): each gives that application's block
+    of `summary.json` (`coordinator.session.summary`)."""
 
     def with_overrides(self, sim_seconds: float | None = None, rate: float | None = None
                        ) -> Scenario:

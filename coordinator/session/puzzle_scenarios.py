@@ -81,7 +81,7 @@ def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
         agents=tuple(agents), sim_seconds=3600.0, tick_s=0.1, rate=0.0,
         initial_events=lambda seed: puzzle_events(specs, seed),
         done_when=tuple((s.agent_id, PuzzleSolved.KIND) for s in specs),
-        summarize=puzzle_summary,
+        summarize={"puzzle": puzzle_summary},
     )
 
 

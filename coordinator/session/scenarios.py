@@ -8,7 +8,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from agents.puzzle.runs import MODES
-from bus_schema import Envelope
 from coordinator.session.plan import AgentPlan, Scenario
 from coordinator.session.puzzle_scenarios import (
     ASKING,
@@ -19,6 +18,7 @@ from coordinator.session.puzzle_scenarios import (
     puzzle_specs,
 )
 from coordinator.session.slam_scenarios import slam_scenario
+from recorder.load_summary import load_summary
 from recorder.puzzle_summary import puzzle_summary
 from recorder.slam_summary import slam_summary
 
@@ -36,6 +36,7 @@ def _load() -> Scenario:
         sim_seconds=10.0,
         tick_s=0.05,
         rate=2.0,
+        summarize={"load": load_summary},
     )
 
 
@@ -68,16 +69,13 @@ def full_scenario(seed_specs: Any = None) -> Scenario:
     agents = list(slam.agents)
     agents[1:1] = [AgentPlan(s.agent_id, "puzzle", {"mode": "jisa", **ASKING}) for s in specs]
 
-    def summarize(events: list[Envelope]) -> dict[str, Any]:
-        return {"slam": slam_summary(events), "puzzle": puzzle_summary(events)}
-
     return Scenario(
         name="full", description="the arena (robot, AR-HMD) and "
         f"{len(specs)} puzzle agents, one simulated supervisor, one coordinator",
         agents=tuple(agents), sim_seconds=3600.0, tick_s=0.1, rate=0.0,
         initial_events=lambda seed: puzzle_events(specs, seed),
         done_when=(*slam.done_when, *((s.agent_id, "puzzle.solved") for s in specs)),
-        summarize=summarize)
+        summarize={"slam": slam_summary, "puzzle": puzzle_summary})
 
 
 def scenario_with_puzzles(name: str, images: Sequence[str] | None = None,

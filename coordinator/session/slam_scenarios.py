@@ -82,4 +82,4 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
         + (", AR-HMD" if mode == "jisa" and arena else "")
         + (", simulated supervisor" if mode == "jisa" else "") + ", coordinator",
         agents=tuple(agents), sim_seconds=sim_seconds, tick_s=0.1, rate=0.0,
-        done_when=tuple(done), summarize=lambda ev: slam_summary(ev, world))
+        done_when=tuple(done), summarize={"slam": lambda ev: slam_summary(ev, world)})

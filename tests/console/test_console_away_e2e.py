@@ -84,7 +84,7 @@ def test_nobody_at_the_console_and_the_session_ends_by_itself(tmp_path: Path) ->
     wall_s = time.monotonic() - t0
     assert wall_s < 120, f"the session took {wall_s:.0f} s"
     assert sent == 0
-    assert result.ok and result.summary["ok"] and result.summary["solved"] == 2
+    assert result.ok and result.summary["ok"] and result.summary["puzzle"]["solved"] == 2
     assert result.summary["requests_open_at_end"] == []
     assert verify(out / "session.mcap").ok
 
@@ -150,7 +150,7 @@ def test_away_then_back_and_asking_resumes(tmp_path: Path) -> None:
         browser.close()
     assert [r["ok"] for r in results] == [True, True, True], results
     result = session.result(timeout=120)
-    assert result.summary["solved"] == 2 and result.summary["requests_open_at_end"] == []
+    assert result.summary["puzzle"]["solved"] == 2 and result.summary["requests_open_at_end"] == []
     assert verify(out / "session.mcap").ok
 
     events = _events(out)

@@ -123,7 +123,8 @@ def test_secure_session_refuses_strangers_and_forgeries(tmp_path: Path) -> None:
               and e.body.request_id.startswith("forged")]
     assert forged == []
     ends = [(e.source, e.body.reason) for e in events if isinstance(e.body, SessionEnd)]
-    assert ends == [("launcher", result.reason)]
+    # the recording keeps the clock's word; the summary says the load's work is done
+    assert ends == [("launcher", "completed")] and result.reason == "done"
     assert result.summary["events_by_kind"]["help.response"] >= 1  # the real answers came
     assert result.summary["recording_problems"] == []
 

@@ -47,6 +47,10 @@ def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
     by = summary["events_by_kind"]
     assert by["load.sample"] == 2 * 20 * 40  # 2 sources x 20 per tick x 40 ticks
     assert by["help.response"] >= by["help.request"] - 1
+    # the load's own block, as every application has one; its work (running) is done
+    assert summary["applications"] == ["load"] and summary["reason"] == "done"
+    assert summary["load"]["samples_total"] == by["load.sample"]
+    assert summary["load"]["requests"] == by["help.request"]
 
 
 def test_launch_rejects_bad_arguments(tmp_path: Path) -> None:

@@ -28,7 +28,10 @@ def _launch(tmp_path: Path, name: str, **kw: object) -> tuple[dict, list]:  # ty
     sc = puzzle_scenario("jisa", SMALL, **kw)  # type: ignore[arg-type]
     result = Launcher(sc, 3, tmp_path / name, name, console=Console(quiet=True)).run()
     assert result.ok, result.reason
-    return result.summary, read_envelopes(tmp_path / name / "session.mcap")
+    assert result.summary["applications"] == ["puzzle"]
+    return ({**result.summary["puzzle"], "reason": result.summary["reason"],
+             "requests_open_at_end": result.summary["requests_open_at_end"]},
+            read_envelopes(tmp_path / name / "session.mcap"))
 
 
 def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
@@ -59,8 +62,7 @@ def test_two_puzzle_agents_one_supervisor(tmp_path: Path) -> None:
                          supervisor={"sa_interval_s": 1.0})
     inproc = run_in_process(sc, 3)
     assert output_digests(inproc.events) == output_digests(events)
-    assert sc.summarize is not None
-    mine = sc.summarize(inproc.events)
+    mine = sc.summarize["puzzle"](inproc.events)
     assert {p: (v["direct"], v["neighbor"]) for p, v in mine["puzzles"].items()} == \
         {p: (v["direct"], v["neighbor"]) for p, v in summary["puzzles"].items()}
 
@@ -206,8 +208,7 @@ def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
     clean = run_in_process(_with_script([]), 3).events
     assert _outputs(events, ("error", "agent.bye", "intervention")) == \
         _outputs(clean, ("error", "agent.bye", "intervention"))
-    assert sc.summarize is not None
-    mine, theirs = result.summary["puzzles"], sc.summarize(clean)["puzzles"]
+    mine, theirs = result.summary["puzzle"]["puzzles"], sc.summarize["puzzle"](clean)["puzzles"]
     keys = (*COUNT_KEYS, "supervisor_busy_s")
     assert {p: {k: mine[p][k] for k in keys} for p in mine} == \
         {p: {k: theirs[p][k] for k in keys} for p in theirs}

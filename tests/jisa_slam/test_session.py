@@ -32,10 +32,11 @@ def test_slam_session_multi_process(tmp_path: Path) -> None:
     result = Launcher(sc, 5, tmp_path / "s", "slamtest", console=Console(quiet=True)).run()
     assert result.ok and result.summary["reason"] == "done", result.reason
     events = read_envelopes(tmp_path / "s" / "session.mcap")
-    s = result.summary
+    s = result.summary["slam"]
     for key in ("success", "robot_map_f1", "global_map_f1", "ate_rmse_m", "requests",
-                "pose_changed_fraction", "interventions", "sim_seconds", "wall_seconds"):
+                "pose_changed_fraction", "interventions"):
         assert key in s, key
+    assert {"sim_seconds", "wall_seconds"} <= set(result.summary)
     assert {"pose_estimation", "map_area", "hmd_relocalize"} <= set(s["requests"])
     assert s["robot_map_f1"] is not None and s["global_map_f1"] >= s["robot_map_f1"]
     asked = {e.body.request_id: e for e in events if isinstance(e.body, HelpRequest)

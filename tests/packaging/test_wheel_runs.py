@@ -30,7 +30,7 @@ def test_the_installed_wheel_runs_a_session_outside_the_checkout(jisa_site: Path
         capture_output=True, text=True, timeout=180, check=False, cwd=elsewhere, env=env)
     assert done.returncode == 0, done.stdout[-1500:] + done.stderr[-1500:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["ok"] and summary["solved"] == 2
+    assert summary["ok"] and summary["puzzle"]["solved"] == 2
     # every process ran the installed files: their hello names the code of `site`
     probe = subprocess.run(
         [sys.executable, "-c", "import agents.runtime.version as v; print(v.__file__); "
