@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import queue
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,10 +46,13 @@ from bus_schema.events import AgentBye, AgentLost, Gap
 
 from .mcap_store import McapStore
 
+log = logging.getLogger(__name__)
+
 RECORDER_ID = "recorder"
 # A liveliness token and the agent's last data travel separately: after a token vanishes
 # the recorder waits this long for an `agent.bye` before it writes `agent.lost`.
 LOST_GRACE_S = 1.0
+QUARANTINE_WARNINGS = 10
 
 
 @dataclass
@@ -118,7 +121,7 @@ class Recorder:
 
     def _install_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:
-            self.request_stop()
+            self.request_stop()  # no logging here: see agents.runtime.logs
 
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
@@ -140,14 +143,16 @@ class Recorder:
             token = z.liveliness().declare_token(liveliness_key(self.session, RECORDER_ID))
             if ready is not None:
                 ready.set()
+            log.info("recording session %s to %s", self.session, self.out)
             try:
                 self._loop()
+                log.info("stopping: finishing %s", self.out)
             except OSError as exc:
                 # A full disk or a vanished volume: stop writing, say so in one line; the
                 # chunks already written are kept (`jisa recover` completes the file).
                 self.stats.error = f"cannot write {self.out}: {exc.strerror or exc}; " \
                     f"recording stopped after {self.stats.recorded} events"
-                print(f"recorder: {self.stats.error}", file=sys.stderr, flush=True)
+                log.error("%s", self.stats.error)
             finally:
                 token.undeclare()
                 presence.undeclare()
@@ -161,6 +166,9 @@ class Recorder:
                 z.close()
         with contextlib.suppress(OSError):
             self._write_stats()
+        log.info("finished %s: %d events recorded, %d quarantined, %d gap(s), lost agents: "
+                 "%s", self.out, self.stats.recorded, self.stats.quarantined, self.stats.gaps,
+                 ", ".join(self.stats.lost_agents) or "none")
         return self.stats
 
     def _loop(self) -> None:
@@ -247,6 +255,12 @@ class Recorder:
         assert self._store is not None
         self.stats.invalid += 1
         self._store.quarantine(key, data, reason, log_ns, wall_ns)
+        # A flood of junk must not fill the log as it fills the quarantine: the first
+        # few are warnings, the rest debug records (the stats count them all).
+        loud = self.stats.quarantined < QUARANTINE_WARNINGS
+        log.log(logging.WARNING if loud else logging.DEBUG, "quarantined a message on %s: "
+                "%s%s", key, reason, " (further ones at debug level)"
+                if self.stats.quarantined == QUARANTINE_WARNINGS - 1 else "")
         self.stats.quarantined += 1
 
     def _track(self, header: Header, log_ns: int) -> None:
@@ -254,6 +268,8 @@ class Recorder:
         track = self.sources.setdefault(header.source, SourceTrack())
         if header.seq > track.next_seq:
             self._write_own(Gap(header.source, track.next_seq, header.seq - 1), log_ns)
+            log.warning("gap: %s seq %d-%d missing", header.source, track.next_seq,
+                        header.seq - 1)
             self.stats.gaps += 1
             self.stats.missing += header.seq - track.next_seq
         elif header.seq < track.next_seq:
@@ -281,6 +297,8 @@ class Recorder:
             if track.gone_at is not None and track.gone_at <= gone_before:
                 track.gone_at = None
                 if not track.said_bye:
+                    log.warning("%s lost: its liveliness token went without an agent.bye",
+                                agent)
                     self._write_own(AgentLost(agent, track.last_seq), time.time_ns())
                     self.stats.lost_agents.append(agent)
 

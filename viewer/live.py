@@ -11,6 +11,7 @@ the first puzzle or SLAM event, and at the latest `WAIT_S` after the first event
 
 from __future__ import annotations
 
+import logging
 import queue
 import signal
 import threading
@@ -27,6 +28,8 @@ from bus_schema.events import SessionStart
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask
 from viewer.projection import blueprint, note_layout, project_one
 from viewer.state import PROJECTORS, ViewState
+
+log = logging.getLogger(__name__)
 
 SETTLE_S = 2.0
 """A late viewer's wait, after the first puzzle or SLAM event, for the others."""
@@ -77,6 +80,9 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
             rec.set_sinks(*sinks)  # type: ignore[arg-type]
         if spawn:
             rec.spawn()
+        log.info("projecting session %s as %s to %s", session, app_id, ", ".join(
+            [*([str(out)] if out is not None else []), *([url] if url else []),
+             *(["a spawned viewer"] if spawn else [])]) or "no sink")
         return rec
 
     rec = open_stream(application_id) if application_id else None
@@ -88,7 +94,7 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
         inbox.put(sample.payload.to_bytes())
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+        stop.set()  # no logging here: see agents.runtime.logs
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
@@ -125,7 +131,8 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
                 continue
             try:
                 env = decode(data)
-            except BusSchemaError:
+            except BusSchemaError as exc:
+                log.debug("not projected (it does not decode): %s", exc)
                 continue
             if rec is None:
                 pending.add(env, time.monotonic())

@@ -18,12 +18,16 @@ variable (a file path: the password itself is never in an argument list).
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import zenoh
 
+from agents.runtime.logs import init_zenoh_log
+
+log = logging.getLogger(__name__)
 CREDENTIALS_ENV = "JISA_BUS_CREDENTIALS"
 """The environment variable through which the launcher hands a child the path of its
 credentials overlay."""
@@ -85,7 +89,12 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
 
 
 def open_session(cfg: BusConfig) -> zenoh.Session:
-    return zenoh.open(zenoh_config(cfg))
+    """Every process opens the bus here, so zenoh's own log starts here (`RUST_LOG`)."""
+    init_zenoh_log()
+    conf = zenoh_config(cfg)
+    log.debug("opening a zenoh session: mode %s, listen %s, connect %s", cfg.mode,
+              ", ".join(cfg.listen) or "-", ", ".join(cfg.connect) or "-")
+    return zenoh.open(conf)
 
 
 def liveliness_key(session: str, agent_id: str) -> str:

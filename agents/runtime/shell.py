@@ -18,6 +18,7 @@ saying how many rejections it stands for.
 
 from __future__ import annotations
 
+import logging
 import queue
 import signal
 import threading
@@ -59,6 +60,7 @@ from .reducer import Reducer
 from .timers import TimerTable
 from .version import code_version
 
+log = logging.getLogger(__name__)
 
 @dataclass
 class ShellConfig:
@@ -134,7 +136,7 @@ class NodeShell:
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:
-            self.request_stop()
+            self.request_stop()  # no logging here: see agents.runtime.logs
 
         self._handlers_wanted = True
         signal.signal(signal.SIGTERM, handler)
@@ -200,11 +202,17 @@ class NodeShell:
             for key in self.input_keys():
                 subs.append(z.declare_subscriber(key, self._on_sample))
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
-                print(f"{cfg.agent_id}: no recorder on session {cfg.session} after "
-                      f"{cfg.wait_for_recorder_s:.0f} s; going on unrecorded", flush=True)
+                log.warning("no recorder on session %s after %.0f s; going on unrecorded",
+                            cfg.session, cfg.wait_for_recorder_s)
             self.start(port, sync_port)
+            log.info("%s (%s) joined session %s%s; inputs: %s", cfg.agent_id,
+                     self.reducer.kind, cfg.session, " in lockstep" if cfg.lockstep else "",
+                     ", ".join(self.reducer_keys()) or "none")
             self._loop()
             self.finish()
+            log.info("left session %s: %d inputs consumed, %d outputs published, %d "
+                     "rejected", cfg.session, self.inputs_consumed, port.published,
+                     self.rejected)
         finally:
             self._inbox.close()  # release callbacks waiting for room
             for sub in subs:
@@ -308,6 +316,8 @@ class NodeShell:
             if self._stop.is_set():
                 # What had arrived when the stop came is processed; nothing after it,
                 # or a busy bus would keep the agent from ever stopping.
+                log.debug("stopping: %d input(s) waiting are handled first",
+                          self._inbox.qsize())
                 self._inbox.close()
                 for _ in range(self._inbox.qsize()):
                     self.handle(*self._inbox.get_nowait())
@@ -350,6 +360,7 @@ class NodeShell:
                 raise BusSchemaError(f"event from {env.source!r} published on "
                                      f"{owner!r}'s key {key}")
         except BusSchemaError as exc:
+            log.debug("rejected an input on %s: %s", key, exc)
             self.rejected += 1
             self.received += 1
             self._count_undecodable(data)
@@ -362,6 +373,7 @@ class NodeShell:
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
         if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
+            log.debug("%s: session.end (%s), stopping", self.cfg.agent_id, env.body.reason)
             self.request_stop()  # the shell's own business: not fed to the reducer
             return
         is_clock = isinstance(env.body, Clock)

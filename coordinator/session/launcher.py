@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import shutil
 import threading
 import time
@@ -57,6 +58,8 @@ from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
 from coordinator.session.summary import application_summaries, end_reason, session_summary
+
+log = logging.getLogger(__name__)
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
@@ -409,6 +412,8 @@ class Launcher:
                     ), 0)
                     for body in self.scenario.initial_events(self.seed):
                         port.emit(body, 0)
+                    log.debug("session %s started: %d agents; their logs in %s",
+                              self.session, len(agents), logs)
                     try:
                         drive = (self._drive_lockstep if self.scenario.lockstep
                                  else self._drive_clock)
@@ -418,6 +423,7 @@ class Launcher:
                         ok, reason, sim_ns = False, "interrupted (SIGINT/SIGTERM)", self.sim_ns
 
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
+                log.debug("session.end at simulated %.3f s: %s", sim_ns / 1e9, reason)
                 display.update(self._table(sim_ns / 1e9, reason))
                 # Agents stop by themselves on session.end; signals only for stragglers
                 # (a signal that lands while a process finalises kills it outright).

@@ -5,6 +5,7 @@ kill them if the launcher dies, and `stop_all` escalates SIGTERM -> SIGKILL)."""
 from __future__ import annotations
 
 import ctypes
+import logging
 import os
 import signal
 import subprocess
@@ -13,6 +14,10 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from agents.runtime.logs import PROCESS_ENV
+
+log = logging.getLogger(__name__)
 
 _PR_SET_PDEATHSIG = 1
 
@@ -45,15 +50,20 @@ class Child:
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        log = open(self.log_path, "wb")  # noqa: SIM115 - the child owns it
+        log_file = open(self.log_path, "wb")  # noqa: SIM115 - the child owns it
         try:
             self.proc = subprocess.Popen(
-                self.argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                self.argv, stdout=log_file, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
-                env={**os.environ, **self.env, "PYTHONUNBUFFERED": "1"},
+                # The child's records name it (agents.runtime.logs); its level is the
+                # launcher's, through JISA_LOG_LEVEL in os.environ.
+                env={**os.environ, PROCESS_ENV: self.name, **self.env,
+                     "PYTHONUNBUFFERED": "1"},
             )
         finally:
-            log.close()
+            log_file.close()
+        log.debug("started %s (pid %d): %s; its log: %s", self.name, self.proc.pid,
+                  " ".join(self.argv[1:]), self.log_path)
 
     def poll(self) -> int | None:
         if self.proc is not None and self.exit_code is None:
@@ -92,6 +102,7 @@ def stop_all(children: Sequence[Child], timeout_s: float = 20.0) -> None:
         try:
             c.proc.wait(max(0.0, nudge - time.monotonic()))
         except subprocess.TimeoutExpired:
+            log.info("%s has not stopped after SIGTERM: asking again", c.name)
             for sig in (signal.SIGTERM, signal.SIGINT):
                 c.proc.send_signal(sig)
                 time.sleep(0.05)
@@ -99,6 +110,8 @@ def stop_all(children: Sequence[Child], timeout_s: float = 20.0) -> None:
                 c.proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 # Ask for a stack dump into its log first (see `jisa agent`), then kill.
+                log.warning("%s (pid %d) still running after %.0f s: killing it (its "
+                            "stacks are in %s)", c.name, c.proc.pid, timeout_s, c.log_path)
                 c.proc.send_signal(signal.SIGUSR1)
                 time.sleep(0.5)
                 c.proc.kill()

@@ -20,6 +20,7 @@ repeats the same events with the same sequence numbers.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import signal
 import threading
 import time
@@ -38,6 +39,8 @@ from bus_schema.events import AgentHello
 from coordinator.session.bus_access import wait_token
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
 from recorder.reader import Recorded
+
+log = logging.getLogger(__name__)
 
 KEPT_KINDS = frozenset({"session.start", "agent.hello"})
 """Published whatever --topics and --start select: what consumers initialise from."""
@@ -149,7 +152,7 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
         hello = next((r.envelope.body for r in recs if r.envelope.source == replace
                       and isinstance(r.envelope.body, AgentHello)), None)
         if hello is None:
-            console.print(f"[red]error:[/red] no agent {replace!r} in the recording")
+            log.error("no agent %r in the recording", replace)
             z.close()
             return 2
         import json
@@ -161,7 +164,7 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
             "--connect", endpoint), (log_dir or Path.cwd()) / f"replay-{replace}.log")
         live.start()
         if not wait_token(z, new_session, replace, 30.0):
-            console.print(f"[red]error:[/red] live {replace} did not start:\n{live.log_tail()}")
+            log.error("live %s did not start:\n%s", replace, live.log_tail())
             stop_all([live])
             z.close()
             return 1
@@ -198,8 +201,7 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
                     progress.update(task, advance=1, description=where)
                     if not console.is_terminal and time.monotonic() >= next_line:
                         next_line += PROGRESS_EVERY_S
-                        console.print(f"  {i + 1}/{len(steps)} events, {where}",
-                                      highlight=False)
+                        log.info("%d/%d events, %s", i + 1, len(steps), where)
                 progress.remove_task(task)
                 if not loop or stop.is_set():
                     if stop.is_set():

@@ -17,6 +17,7 @@ from coordinator.session.launcher import Launcher
 from coordinator.session.plan import AgentPlan, Scenario
 from coordinator.session.processes import cli_command
 from recorder.reader import iter_recorded
+from tests.cli.test_logging import RECORD
 
 pytestmark = pytest.mark.integration
 
@@ -25,7 +26,7 @@ def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "run"
     res = subprocess.run(cli_command("launch", "--scenario", "load", "--out", str(out),
                                      "--seed", "3",
-                                     "--sim-seconds", "2", "--session-id", "e2e"),
+                                     "--sim-seconds", "2", "--session-id", "e2e", "-v"),
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
     # one line of verdict, then where the summary is and what to do next
@@ -51,6 +52,15 @@ def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
     assert summary["applications"] == ["load"] and summary["reason"] == "done"
     assert summary["load"]["samples_total"] == by["load.sample"]
     assert summary["load"]["requests"] == by["help.request"]
+    # every process's records in its own log in the run folder, one line each, named
+    # after it, at the level the launcher was given (-v: debug)
+    for name in (*agents, "recorder"):
+        records = [m.groups() for line in (out / "logs" / f"{name}.log").read_text()
+                   .splitlines() if (m := RECORD.match(line))]
+        assert ("DEBUG", name, "agents.runtime.bus") in records, name
+        assert any(lvl == "INFO" and who == name for lvl, who, _ in records), name
+    assert RECORD.match(next(line for line in res.stderr.splitlines()
+                             if "coordinator.session.processes" in line))
 
 
 def test_launch_rejects_bad_arguments(tmp_path: Path) -> None:

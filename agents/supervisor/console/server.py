@@ -35,6 +35,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import json
+import logging
 import queue
 import secrets
 import sys
@@ -63,6 +64,8 @@ from .security import (
     url_host,
 )
 from .view import ImageCache, map_delta, map_keyframe, snapshot
+
+log = logging.getLogger(__name__)
 
 UI_KEY = "\x00console/ui"
 TICK_KEY = "\x00console/tick"
@@ -304,7 +307,7 @@ class WebServer:
         if why is not None:
             if why not in self.refused and len(self.refused) < 100:  # each reason once
                 self.refused.add(why)
-                print(f"console: refused a request: {why}", file=sys.stderr, flush=True)
+                log.warning("refused a request: %s", why)
             return web.Response(status=403, text=why + "\n")
         response: web.StreamResponse = await handler(request)
         return response
