@@ -135,7 +135,7 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         assert last_result()["ok"]
         clicks = page.evaluate("window.jisaClicks")
         browser.close()
-    assert session.result(timeout=30).summary["solved"] == 2
+    assert session.result(timeout=30).summary["puzzle"]["solved"] == 2
 
     rec = list(iter_recorded(out / "session.mcap"))
     events = [r.envelope for r in rec]
