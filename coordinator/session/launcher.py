@@ -588,6 +588,9 @@ def _write_summary(path: Path, summary: dict[str, Any]) -> None:
     except OSError as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        # The reason's first line: a dead child's reason goes on with the tail of its
+        # log, which is in logs/ (and may itself say `error: ...`).
+        ended = (str(summary.get("reason")).splitlines() or [""])[0].rstrip(":")
         raise LaunchError(f"cannot write {path}: {exc.strerror or exc} (the session "
-                          f"ended: {summary.get('reason')}; the recording is "
+                          f"ended: {ended}; the recording is "
                           f"{path.parent / 'session.mcap'})") from None

@@ -82,3 +82,20 @@ def test_rust_log_starts_zenohs_own_log(tmp_path: Path) -> None:
     assert re.search(r"DEBUG.*zenoh", stdout), stdout[:2000]
     quiet, _ = _record(tmp_path)
     assert "zenoh" not in quiet
+
+
+def test_every_command_takes_v_and_q() -> None:
+    import typer
+
+    from coordinator.cli.app import app
+
+    def walk(command: object, path: str) -> list[str]:
+        params = {opt for p in command.params for opt in p.opts}  # type: ignore[attr-defined]
+        missing = [] if {"-v", "--verbose", "-q", "--quiet"} <= params else [path]
+        for name, sub in getattr(command, "commands", {}).items():
+            missing += walk(sub, f"{path} {name}")
+        return missing
+
+    root = typer.main.get_command(app)
+    assert len(getattr(root, "commands", {})) > 10
+    assert walk(root, "jisa") == []
