@@ -94,6 +94,12 @@ def configure(level: int | None = None, process: str | None = None) -> int:
     return level
 
 
+def name_process(name: str) -> None:
+    """Name this process's records `name` (an agent's id: `jisa agent --id robot1` run by
+    hand), at the level already set; the launcher's name for a child still wins."""
+    configure(logging.getLogger().level, name)
+
+
 ZENOH_DEFAULT = "off"
 """Zenoh's log filter when `RUST_LOG` is unset."""
 

@@ -282,6 +282,9 @@ def agent(
         raise fail(f"--heartbeat-s must be > 0, not {heartbeat_s:g}")
     bus = bus_config(mode, connect, listen, zenoh_config)
     _stack_dumps_on_sigusr1()
+    from agents.runtime.logs import name_process
+
+    name_process(id)
     run_agent(reducer, ShellConfig(session=session, agent_id=id, seed=seed, config=cfg,
                                    bus=bus, heartbeat_s=heartbeat_s, lockstep=lockstep))
 
