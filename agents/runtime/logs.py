@@ -25,10 +25,13 @@ forever (measured: a recorder that never stopped after SIGTERM, on Python 3.11).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
 import time
+from collections.abc import Iterator
+from pathlib import Path
 from typing import TextIO
 
 LEVEL_ENV = "JISA_LOG_LEVEL"
@@ -92,6 +95,24 @@ def configure(level: int | None = None, process: str | None = None) -> int:
     root.setLevel(level)
     os.environ[LEVEL_ENV] = logging.getLevelName(level)
     return level
+
+
+@contextlib.contextmanager
+def also_to_file(path: Path) -> Iterator[None]:
+    """While the block runs, this process's records also go to `path` (the launcher's
+    own `logs/launcher.log` beside its children's), in the same format and level."""
+    root = logging.getLogger()
+    ours = next((h for h in root.handlers if isinstance(h, _Handler)), None)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(path, encoding="utf-8")
+    if ours is not None and ours.formatter is not None:
+        handler.setFormatter(ours.formatter)
+    root.addHandler(handler)
+    try:
+        yield
+    finally:
+        root.removeHandler(handler)
+        handler.close()
 
 
 def name_process(name: str) -> None:

@@ -186,11 +186,13 @@ def launch(
         from agents.supervisor.console.server import echo_url_from_log
 
         echo_url_from_log(out_dir / "logs" / "supervisor.log")
+    from agents.runtime.logs import also_to_file
     from coordinator.session.launcher import LaunchError
 
     try:
-        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
-                          secure=secure, zenoh_config=zenoh_config).run()
+        with also_to_file(out_dir / "logs" / "launcher.log"):
+            result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
+                              secure=secure, zenoh_config=zenoh_config).run()
     except LaunchError as exc:
         typer.echo("", err=True)  # off a terminal the live box ends without a newline
         raise fail(str(exc)) from None

@@ -61,6 +61,10 @@ def test_launch_load_scenario_end_to_end(tmp_path: Path) -> None:
         assert any(lvl == "INFO" and who == name for lvl, who, _ in records), name
     assert RECORD.match(next(line for line in res.stderr.splitlines()
                              if "coordinator.session.processes" in line))
+    # and the launcher's own records beside them
+    own = [m.groups() for line in (out / "logs" / "launcher.log").read_text().splitlines()
+           if "started recorder" in line and (m := RECORD.match(line))]
+    assert own and own[0][2] == "coordinator.session.processes"
 
 
 def test_launch_rejects_bad_arguments(tmp_path: Path) -> None:
