@@ -18,6 +18,7 @@ saying how many rejections it stands for.
 
 from __future__ import annotations
 
+import logging
 import queue
 import signal
 import threading
@@ -60,6 +61,7 @@ from .resume import History, ResumePoint, is_marker
 from .timers import TimerTable
 from .version import code_version
 
+log = logging.getLogger(__name__)
 
 @dataclass
 class ShellConfig:
@@ -144,7 +146,7 @@ class NodeShell:
 
     def install_signal_handlers(self) -> None:
         def handler(signum: int, frame: FrameType | None) -> None:
-            self.request_stop()
+            self.request_stop()  # no logging here: see agents.runtime.logs
 
         self._handlers_wanted = True
         signal.signal(signal.SIGTERM, handler)
@@ -239,23 +241,29 @@ class NodeShell:
             for key in self.input_keys():
                 subs.append(z.declare_subscriber(key, self._on_sample))
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
-                print(f"{cfg.agent_id}: no recorder on session {cfg.session} after "
-                      f"{cfg.wait_for_recorder_s:.0f} s; going on unrecorded", flush=True)
+                log.warning("no recorder on session %s after %.0f s; going on unrecorded",
+                            cfg.session, cfg.wait_for_recorder_s)
             if cfg.resume is not None and cfg.read_history is not None:
                 # Subscribed first: whatever is published from now on arrives live.
                 t0 = time.monotonic()
                 history = cfg.read_history(cfg.resume, self.input_keys())
                 self.rebuild(port, sync_port, cfg.resume, history)
-                print(f"{cfg.agent_id}: rebuilt from {len(history.inputs)} recorded inputs "
-                      f"in {time.monotonic() - t0:.2f} s; going on from output seq "
-                      f"{cfg.resume.published}", flush=True)
+                log.info("%s rebuilt from %d recorded inputs in %.2f s; going on from "
+                         "output seq %d", cfg.agent_id, len(history.inputs),
+                         time.monotonic() - t0, cfg.resume.published)
                 # The clock source waits for this sync: it must not go out unheard.
                 wait_matched(sync_port.publisher(AgentSync.STREAM), cfg.wait_for_recorder_s)
                 self.report_sync()
             else:
                 self.start(port, sync_port)
+            log.info("%s (%s) joined session %s%s; inputs: %s", cfg.agent_id,
+                     self.reducer.kind, cfg.session, " in lockstep" if cfg.lockstep else "",
+                     ", ".join(self.reducer_keys()) or "none")
             self._loop()
             self.finish()
+            log.info("left session %s: %d inputs consumed, %d outputs published, %d "
+                     "rejected", cfg.session, self.inputs_consumed, port.published,
+                     self.rejected)
         finally:
             self._inbox.close()  # release callbacks waiting for room
             for sub in subs:
@@ -359,6 +367,8 @@ class NodeShell:
             if self._stop.is_set():
                 # What had arrived when the stop came is processed; nothing after it,
                 # or a busy bus would keep the agent from ever stopping.
+                log.debug("stopping: %d input(s) waiting are handled first",
+                          self._inbox.qsize())
                 self._inbox.close()
                 for _ in range(self._inbox.qsize()):
                     self.handle(*self._inbox.get_nowait())
@@ -393,8 +403,8 @@ class NodeShell:
         short = {src: n - self.counts.get(src, 0) for src, n in
                  marker.body.expect.get(self.cfg.agent_id, {}).items()
                  if self.counts.get(src, 0) < n}
-        print(f"{self.cfg.agent_id}: round {marker.body.round} at {marker.stamp_ns} ns waits "
-              f"for {short}", flush=True)
+        log.warning("round %d at %d ns still waits for %s", marker.body.round,
+                    marker.stamp_ns, short)
         self._waiting_since = (marker.id, time.monotonic())
 
     def heartbeat(self) -> None:
@@ -422,6 +432,7 @@ class NodeShell:
                 raise BusSchemaError(f"event from {env.source!r} published on "
                                      f"{owner!r}'s key {key}")
         except BusSchemaError as exc:
+            log.debug("rejected an input on %s: %s", key, exc)
             self.rejected += 1
             self.received += 1
             self._count_undecodable(data)
@@ -436,6 +447,7 @@ class NodeShell:
         if env.seq <= self._fed_upto.get(env.source, -1):
             return  # already fed by the rebuild from the recording
         if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
+            log.debug("%s: session.end (%s), stopping", self.cfg.agent_id, env.body.reason)
             self.request_stop()  # the shell's own business: not fed to the reducer
             return
         is_clock = isinstance(env.body, Clock)

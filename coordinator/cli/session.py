@@ -62,8 +62,8 @@ def _sigterm_interrupts() -> None:
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
-    out: Annotated[Path | None, typer.Option(help="Output directory (default "
-                                             "runs/`<session-id>`).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Output directory "
+                                             "(default runs/`<session-id>`).")] = None,
     seed: Annotated[int, typer.Option(help="Session seed: same seed, same recording.")] = 0,
     session_id: Annotated[str | None, typer.Option(help="Session id (default derived from "
                                                    "scenario, seed and time).")] = None,
@@ -201,6 +201,7 @@ def launch(
         from agents.supervisor.console.server import echo_url_from_log
 
         echo_url_from_log(out_dir / "logs" / "supervisor.log")
+    from agents.runtime.logs import also_to_file
     from coordinator.session.launcher import LaunchError
 
     placement: dict[str, list[str]] = {}
@@ -210,9 +211,10 @@ def launch(
             raise fail(f"--place {item!r}: give PROCESS=COMMAND, e.g. robot='ssh robot1'")
         placement[name] = shlex.split(command)
     try:
-        result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
-                          secure=secure, zenoh_config=zenoh_config,
-                          restart_budget=restart_budget, placement=placement).run()
+        with also_to_file(out_dir / "logs" / "launcher.log"):
+            result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,
+                              secure=secure, zenoh_config=zenoh_config,
+                              restart_budget=restart_budget, placement=placement).run()
     except LaunchError as exc:
         typer.echo("", err=True)  # off a terminal the live box ends without a newline
         raise fail(str(exc)) from None
@@ -248,17 +250,21 @@ def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
     and the next commands."""
     parts = [f"\n{'ok' if ok else 'FAILED'}: {s.get('scenario', 'session')} ({reason}) in "
              f"{s.get('wall_seconds', 0):.1f} s"]
-    puzzle = s.get("puzzle", s if "puzzles" in s else None)
+    puzzle = s.get("puzzle")  # each application's block (docs/summary.md)
     if isinstance(puzzle, dict) and puzzle.get("puzzles"):
         rows = puzzle["puzzles"].values()
         direct = [r["direct"] for r in rows if r.get("direct") is not None]
         parts.append(f"puzzles {len(direct)}/{len(rows)} solved, "
                      + (f"{100 * sum(direct) / len(direct):.1f} % direct, " if direct else "")
                      + f"{sum(r['requests'] for r in rows)} requests")
-    slam = s.get("slam", s if "robot_map_f1" in s else None)
+    slam = s.get("slam")
     if isinstance(slam, dict) and "success" in slam:
         parts.append(f"SLAM {'success' if slam['success'] else 'not a success'}, global map "
                      f"F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m")
+    load = s.get("load")
+    if isinstance(load, dict) and "samples_total" in load:
+        parts.append(f"load {load['samples_total']} samples, {load['answered']}/"
+                     f"{load['requests']} requests answered")
     mcap = out_dir / "session.mcap"
     return "; ".join(parts) + (
         f"\nsummary: {out_dir / 'summary.json'}\nnext:\n"
@@ -317,6 +323,9 @@ def agent(
         except ResumeError as exc:
             raise fail(str(exc)) from None
     _stack_dumps_on_sigusr1()
+    from agents.runtime.logs import name_process
+
+    name_process(id)
     try:
         run_agent(reducer, ShellConfig(
             session=session, agent_id=id, seed=seed, config=cfg, bus=bus,
@@ -395,7 +404,7 @@ def console(
 
 def record(
     session: Annotated[str, typer.Option(help="Session id: records `jisa/<session>/**`.")],
-    out: Annotated[Path, typer.Option(help="MCAP file to write.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="MCAP file to write.")],
     metadata: Annotated[Path | None, typer.Option(help="JSON file for the session "
                                                   "metadata record.")] = None,
     stats: Annotated[Path | None, typer.Option(help="Write recorder statistics (JSON) "

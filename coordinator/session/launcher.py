@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import shutil
 import threading
 import time
@@ -60,7 +61,10 @@ from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.summary import application_summaries, end_reason, session_summary
 from recorder.continuation import write_backfill
+
+log = logging.getLogger(__name__)
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
@@ -496,6 +500,8 @@ class Launcher:
                     ), 0)
                     for body in self.scenario.initial_events(self.seed):
                         port.emit(body, 0)
+                    log.debug("session %s started: %d agents; their logs in %s",
+                              self.session, len(agents), logs)
                     try:
                         drive = (self._drive_lockstep if self.scenario.lockstep
                                  else self._drive_clock)
@@ -505,6 +511,7 @@ class Launcher:
                         ok, reason, sim_ns = False, "interrupted (SIGINT/SIGTERM)", self.sim_ns
 
                 port.emit(SessionEnd(reason=reason, ok=ok), sim_ns)
+                log.debug("session.end at simulated %.3f s: %s", sim_ns / 1e9, reason)
                 display.update(self._table(sim_ns / 1e9, reason))
                 # Agents stop by themselves on session.end; signals only for stragglers
                 # (a signal that lands while a process finalises kills it outright).
@@ -594,8 +601,8 @@ class Launcher:
                 break
             if time.monotonic() - said > 10:
                 said = time.monotonic()
-                self.console.log(f"restarting {', '.join(down)}: waiting for "
-                                 f"{self.watch.waiting_for(up, marker_ns, rnd)}")
+                log.warning("restarting %s: waiting for %s", ", ".join(down),
+                            self.watch.waiting_for(up, marker_ns, rnd))
             time.sleep(0.001)
             dead = [c for c in self._dead() if c.name not in down]
         seen = {n: self.watch.seen_from(n) for n in down}
@@ -642,8 +649,8 @@ class Launcher:
             # The dead process's last sync must not pass for the new one's: the round
             # waits until the new process has rebuilt and says where it is.
             self.watch.syncs.pop(name, None)
-        self.console.log(f"{reason}: restarting it ({attempt} of {self.restart_budget}); "
-                         f"it rebuilds from the recording and goes on from output {seen}")
+        log.warning("%s: restarting it (%d of %d); it rebuilds from the recording and goes "
+                    "on from output %d", reason, attempt, self.restart_budget, seen)
         new.start()
         return None
 
@@ -721,9 +728,8 @@ class Launcher:
         self.restarts.setdefault(RECORDER_ID, []).append(
             {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
              "backfilled": kept})
-        self.console.log(f"{reason}: restarted it ({attempt} of {self.restart_budget}); "
-                         f"it carried the recording on, with {kept} events it had not "
-                         "flushed")
+        log.warning("%s: restarted it (%d of %d); it carried the recording on, with %d "
+                    "events it had not flushed", reason, attempt, self.restart_budget, kept)
         port.emit(AgentRestarted(RECORDER_ID, attempt, self.restart_budget, reason, 0),
                   marker_ns)
         return None, False
@@ -810,18 +816,16 @@ class Launcher:
                 kinds = {cid: ch.metadata.get("kind", "?") for cid, ch in raw.channels.items()}
                 for m in raw.messages:
                     by_kind[kinds.get(m.channel_id, "?")] += 1
-        extra: dict[str, Any] = {}
-        if self.scenario.summarize is not None and raw is not None:
-            try:
-                extra = self.scenario.summarize(envelopes(raw))
-            except Exception as exc:  # a summary must not lose the session's other figures
-                extra = {"summary_error": f"{type(exc).__name__}: {exc}"}
+        # Every application's block, also of a session whose recording is missing or
+        # cut short (its figures then say what the recording holds: possibly nothing).
+        blocks = application_summaries(self.scenario, envelopes(raw) if raw is not None
+                                       else [])
+        reason = end_reason(reason, self.scenario)
         # A session whose recording holds invalid (quarantined) or lost events is not ok.
         problems = recording_problems(raw, rec_stats)
         if ok and problems:
             ok, reason = False, "; ".join(problems)
-        return {
-            **extra,
+        return session_summary({
             "session": self.session, "scenario": self.scenario.name, "seed": self.seed,
             "ok": ok, "reason": reason, "mcap": str(mcap_path), "mcap_complete": complete,
             "recording_problems": problems,
@@ -831,7 +835,7 @@ class Launcher:
             "requests_open_at_end": sorted(self.watch.pending),
             "restarts": self.restarts,
             "events_recorded": sum(by_kind.values()),
-        }
+        }, blocks)
 
 
 def _package_versions() -> dict[str, str]:
@@ -856,6 +860,9 @@ def _write_summary(path: Path, summary: dict[str, Any]) -> None:
     except OSError as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        # The reason's first line: a dead child's reason goes on with the tail of its
+        # log, which is in logs/ (and may itself say `error: ...`).
+        ended = (str(summary.get("reason")).splitlines() or [""])[0].rstrip(":")
         raise LaunchError(f"cannot write {path}: {exc.strerror or exc} (the session "
-                          f"ended: {summary.get('reason')}; the recording is "
+                          f"ended: {ended}; the recording is "
                           f"{path.parent / 'session.mcap'})") from None

@@ -165,7 +165,7 @@ def test_a_session_across_three_hosts_over_tls_equals_the_single_host_run(
     single = run_in_process(sc, 3)
     events = read_envelopes(tmp_path / "run" / "session.mcap")
     assert output_digests(events) == output_digests(single.events)
-    assert summary["solved"] == 2 and summary["recorder"]["gaps"] == 0
+    assert summary["puzzle"]["solved"] == 2 and summary["recorder"]["gaps"] == 0
     assert verify(tmp_path / "run" / "session.mcap").ok
 
 

@@ -79,7 +79,7 @@ def test_a_puzzle_session_survives_sigkills_of_every_process(tmp_path: Path) -> 
     _, chaos = _run(sc, tmp_path / "chaos", victims, seed=7)
     assert chaos is not None
     summary = _same_as_baseline(tmp_path, "chaos", chaos)
-    assert summary["solved"] == 2
+    assert summary["puzzle"]["solved"] == 2
     # what each new process was told, and what it said
     logs = tmp_path / "chaos" / "logs"
     for name, n in chaos.killed.items():
