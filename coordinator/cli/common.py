@@ -179,3 +179,26 @@ def write_json(path: Path, payload: Any, indent: int = 2, sort_keys: bool = True
         path.write_text(json.dumps(payload, indent=indent, sort_keys=sort_keys) + "\n")
     except OSError as exc:
         raise fail(f"cannot write {path}: {exc.strerror}") from None
+
+
+Cluster = Annotated[str, typer.Option(
+    "--cluster", help="where the grid's cells run: local (this process, one after another) "
+    "or ray (Ray tasks on the cluster at $RAY_ADDRESS, else on a local Ray started for the "
+    "run; pip install 'jisa[cluster]'); the figures are the same, in the same order")]
+
+
+def check_cluster(cluster: str) -> None:
+    """`--cluster` refused in one line before any work (unknown, or Ray not installed)."""
+    from coordinator.session.sweep import ClusterUnavailable
+    from coordinator.session.sweep import check_cluster as check
+
+    try:
+        check(cluster)
+    except ClusterUnavailable as exc:
+        raise fail(str(exc)) from None
+
+
+def cells_failed(exc: Exception) -> typer.Exit:
+    """A sweep whose cells failed on their workers: each with its error, exit 1."""
+    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+    return typer.Exit(1)

@@ -17,7 +17,14 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from coordinator.cli.common import fail, output_file, write_json
+from coordinator.cli.common import (
+    Cluster,
+    cells_failed,
+    check_cluster,
+    fail,
+    output_file,
+    write_json,
+)
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                   help="Jigsaw-puzzle agent: solve puzzles autonomously.")
@@ -67,33 +74,54 @@ def _load(source: str, resize: tuple[int, int] | str | None, piece_size: int = 2
     return image
 
 
-def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None,
-         mode: str = "autonomous", agent: dict[str, Any] | None = None) -> Any:
-    """Load and solve one puzzle, with input errors and warnings turned into messages.
-    The sc and jisa modes run the puzzle agent with the JISA coordinator and the
-    simulated supervisor in one process (the same reducers as a multi-process session)."""
-    from agents.puzzle.errors import PuzzleInputError
+def _solve(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None,
+           mode: str = "autonomous", agent: dict[str, Any] | None = None
+           ) -> tuple[Any, list[str]]:
+    """Load and solve one puzzle: the result and the warnings it gave (PuzzleInputError
+    for a bad input). The sc and jisa modes run the puzzle agent with the JISA
+    coordinator and the simulated supervisor in one process (the same reducers as a
+    multi-process session)."""
     from agents.puzzle.runs import run_puzzle
 
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            image = _load(source, resize, piece_size)
-            if mode == "autonomous":
-                result = run_puzzle(image, piece_size, seed)
-            else:
-                from coordinator.session.harness import run_jisa_puzzle
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        image = _load(source, resize, piece_size)
+        if mode == "autonomous":
+            result = run_puzzle(image, piece_size, seed)
+        else:
+            from coordinator.session.harness import run_jisa_puzzle
 
-                record = run_jisa_puzzle(image, piece_size, seed, mode, name=source,
-                                         agent=agent)
-                record.pop("placement", None)
-                result = (record, None, None)  # type: ignore[assignment]
-        for w in caught:
-            if issubclass(w.category, UserWarning):
-                typer.echo(f"warning: {source}: {w.message}", err=True)
+            record = run_jisa_puzzle(image, piece_size, seed, mode, name=source,
+                                     agent=agent)
+            record.pop("placement", None)
+            result = (record, None, None)  # type: ignore[assignment]
+    return result, [f"warning: {source}: {w.message}" for w in caught
+                    if issubclass(w.category, UserWarning)]
+
+
+def _run(source: str, piece_size: int, seed: int, resize: tuple[int, int] | str | None,
+         mode: str = "autonomous", agent: dict[str, Any] | None = None) -> Any:
+    """`_solve` with input errors and warnings turned into messages."""
+    from agents.puzzle.errors import PuzzleInputError
+
+    try:
+        result, said = _solve(source, piece_size, seed, resize, mode, agent)
     except PuzzleInputError as exc:
         raise fail(str(exc)) from None
+    for line in said:
+        typer.echo(line, err=True)
     return result
+
+
+def _bench_cell(cell: tuple[str, int, int, tuple[int, int] | str | None, str,
+                            dict[str, Any]]) -> tuple[dict[str, Any], list[str]]:
+    """One puzzle of `jisa bench puzzle` (image, piece size, seed, resize, mode, asking
+    config): its row and its warnings (the sweep's cell function)."""
+    source, piece_size, seed, size, mode, agent = cell
+    (record, _, _), said = _solve(source, piece_size, seed, size, mode, agent)
+    # an autonomous run asks nothing: its counts are zeros, not absent
+    return ({"image": source, "seed": seed, "mode": mode,
+             **dict.fromkeys(INTERACTION_COUNTS, 0), **record}, said)
 
 
 def _asking(policy: str, ask_cost: float | None, threshold: float | None, learn: bool
@@ -214,6 +242,7 @@ def bench(
         help="entropy: the GLCM entropy threshold in bits (default 2.25)")] = None,
     learn: Annotated[bool, typer.Option(
         help="sc and jisa modes: the agent learns from the supervisor's answers")] = False,
+    cluster: Cluster = "local",
 ) -> None:
     """Solve many puzzles; print a table per image and the mean; optionally write JSON.
 
@@ -224,14 +253,17 @@ def bench(
     import resource
 
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import MofNCompleteColumn, Progress
     from rich.table import Table
 
+    from agents.puzzle.errors import PuzzleInputError
     from agents.puzzle.images import SKIMAGE_PHOTOGRAPHS
     from agents.puzzle.runs import MODES
     from coordinator.cli.tables import print_table
+    from coordinator.session.sweep import CellFailure, CellsFailed, run_cells
 
     _check_json(json_path)
+    check_cluster(cluster)
     sources = list(images or [])
     if skimage:
         sources += [SKIMAGE_PREFIX + n for n in SKIMAGE_PHOTOGRAPHS]
@@ -246,20 +278,29 @@ def bench(
             raise fail(f"unknown mode {m!r} (available: {', '.join(MODES)})")
     size = _parse_resize(resize)
     agent = _asking(policy, ask_cost, threshold, learn)
-    results: list[dict[str, Any]] = []
+    cells = [(source, piece_size, seed, size, m, agent)
+             for source in sources for m in modes for seed in range(seeds)]
     console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal
-                  ) as progress:
-        task = progress.add_task("solving", total=len(sources) * seeds * len(modes))
-        for source in sources:
-            for m in modes:
-                for seed in range(seeds):
-                    progress.update(task, description=f"{source} seed {seed}")
-                    record, _, _ = _run(source, piece_size, seed, size, m, agent)
-                    # an autonomous run asks nothing: its counts are zeros, not absent
-                    results.append({"image": source, "seed": seed, "mode": m,
-                                    **dict.fromkeys(INTERACTION_COUNTS, 0), **record})
-                    progress.advance(task)
+    with Progress(*Progress.get_default_columns(), MofNCompleteColumn(), console=console,
+                  transient=True, disable=not console.is_terminal) as progress:
+        task = progress.add_task("solving", total=len(cells))
+
+        def advance(i: int, outcome: Any, done: int, total: int) -> None:
+            if not isinstance(outcome, CellFailure):
+                for line in outcome[1]:
+                    progress.console.print(line, markup=False, highlight=False,
+                                           soft_wrap=True)
+            progress.update(task, completed=done,
+                            description=f"{cells[i][0]} seed {cells[i][2]} done")
+
+        try:
+            results = [row for row, _ in run_cells(
+                _bench_cell, cells, cluster, advance,
+                describe=lambda c: f"{c[4]} {c[0]} seed {c[2]}")]
+        except PuzzleInputError as exc:
+            raise fail(str(exc)) from None
+        except CellsFailed as exc:
+            raise cells_failed(exc) from None
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
     for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "look-alike",

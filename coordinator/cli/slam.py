@@ -12,7 +12,14 @@ from typing import Annotated, Any
 
 import typer
 
-from coordinator.cli.common import fail, output_file, write_json
+from coordinator.cli.common import (
+    Cluster,
+    cells_failed,
+    check_cluster,
+    fail,
+    output_file,
+    write_json,
+)
 
 app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                   help="Robot SLAM: GMapping-style RBPF on logs and "
@@ -227,17 +234,19 @@ def run(
 def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, world: str,
                  json_out: Path, two_stage: bool = True, motion_prior: bool = True,
                  fixed_beams: bool = True, between_prior: bool = True,
-                 line_refine: bool = True, from_start: bool = True) -> None:
+                 line_refine: bool = True, from_start: bool = True,
+                 cluster: str = "local") -> None:
     """`jisa bench slam --mode autonomous,jisa`: sessions side by side per parameter set."""
     import statistics
 
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import MofNCompleteColumn, Progress
     from rich.table import Table
 
     from coordinator.cli.tables import print_table
-    from coordinator.session.harness import run_slam_session
+    from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
     from coordinator.session.slam_experiment import robot_config
+    from coordinator.session.sweep import CellsFailed, run_cells
 
     modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
     if not modes or any(m not in ("autonomous", "jisa") for m in modes):
@@ -256,20 +265,20 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     _check_output(json_out, "--json")
     robot = robot_config(two_stage, motion_prior, fixed_beams, between_prior, line_refine,
                          from_start)
-    rows = []
+    cells = [SlamSessionCell(world, m, laser, n, seed, robot)
+             for laser in sets for n in counts for m in modes for seed in range(seeds)]
     console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal
-                  ) as progress:
-        task = progress.add_task("sessions", total=len(sets) * len(counts) * len(modes) * seeds)
-        for laser in sets:
-            for n in counts:
-                for m in modes:
-                    for seed in range(seeds):
-                        progress.update(task, description=f"{m} {laser}{n} seed {seed}")
-                        rows.append(run_slam_session(
-                            world, m, laser, n, seed,
-                            robot=robot))
-                        progress.advance(task)
+    with Progress(*Progress.get_default_columns(), MofNCompleteColumn(), console=console,
+                  transient=True, disable=not console.is_terminal) as progress:
+        task = progress.add_task("sessions", total=len(cells))
+
+        def advance(i: int, outcome: Any, done: int, total: int) -> None:
+            progress.update(task, completed=done, description=f"{cells[i]} done")
+
+        try:
+            rows = run_cells(run_slam_session_cell, cells, cluster, advance)
+        except CellsFailed as exc:
+            raise cells_failed(exc) from None
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
                 "mapping time (sim s)", "requests", "wall s"):
@@ -317,11 +326,17 @@ def bench(
     between_prior: BetweenPrior = True,
     line_refine: LineRefine = True,
     from_start: FromStart = True,
+    cluster: Cluster = "local",
 ) -> None:
-    """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs."""
+    """The paper's grid (laser range A/B/C x particles x seeds on the loop) plus real logs.
+
+    With --cluster ray the grid's runs (or the --mode sessions) are Ray tasks; the speed
+    rows (timings want a quiet machine) and the log runs stay in this process."""
+    check_cluster(cluster)
     if mode is not None:
         _bench_modes(mode, particles, laser_ranges, seeds, scenario, json_out, two_stage,
-                     motion_prior, fixed_beams, between_prior, line_refine, from_start)
+                     motion_prior, fixed_beams, between_prior, line_refine, from_start,
+                     cluster)
         return
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TimeElapsedColumn
@@ -331,6 +346,7 @@ def bench(
     from agents.sim.scenarios import simulate
     from coordinator.cli.tables import print_table
     from coordinator.session import slam_experiment as experiment
+    from coordinator.session.sweep import CellsFailed, run_cells
 
     try:
         counts = [int(p) for p in particles.split(",") if p.strip()]
@@ -351,17 +367,23 @@ def bench(
     console = Console()
     options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                           line_refine, from_start)
-    runs: list[dict[str, Any]] = []
-    for rs in sets:
-        for seed in range(seeds):
-            sim = simulate(sc, rs, seed)
-            for n in counts:
-                res = experiment.run_scenario(scenario, n, rs, seed, sim=sim, options=options)
-                runs.append(res.figures)
-                console.log(f"{scenario} set {rs} N={n} seed {seed}: "
-                            f"ATE {res.figures['ate_rmse_m']:.3f} m, "
-                            f"success {res.figures['success']}, "
-                            f"{res.figures['updates_per_s']:.1f} updates/s")
+    # Each cell simulates its own run from its seed (0.5 s): a cell is a pure function of
+    # its fields, wherever it runs.
+    cells = [experiment.GridCell(scenario, rs, seed, n, options)
+             for rs in sets for seed in range(seeds) for n in counts]
+
+    def logged(i: int, figures: Any, done: int, total: int) -> None:
+        if isinstance(figures, dict):
+            console.log(f"[{done}/{total}] {cells[i]}: ATE {figures['ate_rmse_m']:.3f} m, "
+                        f"success {figures['success']}, "
+                        f"{figures['updates_per_s']:.1f} updates/s")
+        else:  # a cell that failed on its worker
+            console.log(f"[{done}/{total}] {figures}")
+
+    try:
+        runs = run_cells(experiment.run_grid_cell, cells, cluster, logged)
+    except CellsFailed as exc:
+        raise cells_failed(exc) from None
     speed: dict[str, float] = {}
     sim_c = {seed: simulate(sc, "C", seed) for seed in range(3)}
     for n in speed_counts:

@@ -6,7 +6,7 @@ run by `inprocess.run_in_process` (the same reducers, shells and lockstep rounds
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -63,3 +63,26 @@ def run_slam_session(world: str, mode: str, laser: str, particles: int, seed: in
     return {"world": world, "mode": mode, "set": f"{laser}{particles}", "seed": seed,
             "reason": res.reason, "sim_seconds": res.sim_ns / 1e9,
             "wall_seconds": round(wall, 2), **sc.summarize(res.events)}
+
+
+@dataclass(frozen=True)
+class SlamSessionCell:
+    """One session of a mode comparison (`jisa bench slam --mode`, the loop grid of
+    `benchmarks/slam_jisa.py`): world, mode, laser set, particles, seed, robot config."""
+
+    world: str
+    mode: str
+    laser: str
+    particles: int
+    seed: int
+    robot: dict[str, Any] | None = None
+    sim_seconds: float = 900.0
+
+    def __str__(self) -> str:
+        return f"{self.mode} {self.world} {self.laser}{self.particles} seed {self.seed}"
+
+
+def run_slam_session_cell(cell: SlamSessionCell) -> dict[str, Any]:
+    """The sweep's cell function for a session grid: `run_slam_session` of the cell."""
+    return run_slam_session(cell.world, cell.mode, cell.laser, cell.particles, cell.seed,
+                            cell.sim_seconds, robot=cell.robot)

@@ -317,3 +317,26 @@ def render_map(result: RunResult, path: Path) -> None:
         img[mr[ok], mc[ok]] = (0, 0, 255)
     if not cv2.imwrite(str(path), img[::-1]):
         raise OSError(f"could not write {path}")
+
+
+@dataclass(frozen=True)
+class GridCell:
+    """One run of the paper's grid (`jisa bench slam`): a laser range set, a particle
+    count and a seed on a simulated world; `options` further SlamConfig fields."""
+
+    scenario: str
+    laser_range: str
+    seed: int
+    particles: int
+    options: Mapping[str, Any] | None = None
+    max_scans: int | None = None
+
+    def __str__(self) -> str:
+        return f"{self.scenario} set {self.laser_range} N={self.particles} seed {self.seed}"
+
+
+def run_grid_cell(cell: GridCell) -> dict[str, Any]:
+    """A grid cell's figures: its world simulated from its seed and the filter over it
+    (the sweep's cell function: a pure function of the cell but for the timings)."""
+    return run_scenario(cell.scenario, cell.particles, cell.laser_range, cell.seed,
+                        cell.max_scans, options=cell.options).figures
