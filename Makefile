@@ -2,6 +2,7 @@
 #   make launch   set up .venv and run a full multi-process JISA session (default scenario)
 #   make test     set up .venv with the dev tools and run the test suite
 #   make lint     ruff and mypy --strict, as every change must pass them
+#   make setup-cluster  the dev tools plus the optional Ray extra (--cluster ray, docs/cluster.md)
 # The first Python >= 3.11 on the PATH (override: make test PYTHON=/path/to/python).
 PYTHON ?= $(shell for p in python3.11 python3.12 python3.13 python3; do \
 	command -v $$p >/dev/null 2>&1 && \
@@ -10,7 +11,7 @@ PYTHON ?= $(shell for p in python3.11 python3.12 python3.13 python3; do \
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: setup setup-dev launch test lint
+.PHONY: setup setup-dev setup-cluster launch test lint
 
 $(BIN)/python:
 	@test -n "$(PYTHON)" || { echo "error: no Python >= 3.11 on the PATH (give PYTHON=...)" >&2; exit 2; }
@@ -25,6 +26,10 @@ setup: $(BIN)/python
 setup-dev: $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[dev]'
 	$(BIN)/python -m coordinator.session.precompile
+
+# Ray is about 290 MB installed: an extra of its own, not part of setup-dev.
+setup-cluster: setup-dev
+	$(BIN)/pip install --quiet -e '.[dev,cluster]'
 
 launch: setup
 	$(BIN)/jisa launch

@@ -11,6 +11,8 @@ requests and the time to a complete map, side by side.
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-fixed-beams   # motion-prior round
     python benchmarks/slam_jisa.py --world loop --sets C5 --no-motion-prior --no-fixed-beams
                                                                   # two-stage round
+    python benchmarks/slam_jisa.py --world loop --sets A5,A50,A100,B5,B50,B100,C5,C50,C100 \
+        --cluster ray     # the 27-configuration grid as Ray tasks (docs/cluster.md)
 """
 
 from __future__ import annotations
@@ -18,19 +20,15 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import sys
+from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from coordinator.session.harness import run_slam_session
+from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
 from coordinator.session.slam_experiment import robot_config, set_options
-
-run = run_slam_session
-
-
-def _session(job: tuple[str, str, str, int, int, dict[str, Any] | None]) -> dict[str, Any]:
-    world, mode, laser, particles, seed, robot = job
-    return run(world, mode, laser, particles, seed, robot=robot)
+from coordinator.session.sweep import CLUSTERS, CellFailure, SweepError, run_cells
 
 
 def main() -> None:
@@ -42,6 +40,10 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--jobs", type=int, default=1,
                     help="sessions run in parallel, in order of the rows (timings suffer)")
+    ap.add_argument("--cluster", choices=CLUSTERS, default="local",
+                    help="ray: the sessions as Ray tasks, on the cluster at $RAY_ADDRESS or "
+                         "on a local Ray (pip install 'jisa[cluster]'); the rows are the "
+                         "same, in the same order (docs/cluster.md)")
     ap.add_argument("--single-stage", action="store_true",
                     help="the robot's filter without the second climb (earlier rounds)")
     ap.add_argument("--no-motion-prior", action="store_true",
@@ -78,12 +80,27 @@ def main() -> None:
             robot = {**(robot or {}), key: json.loads(value)}
         except json.JSONDecodeError:
             raise SystemExit(f"error: --robot {key}: {value!r} is not a JSON value") from None
-    jobs = [(a.world, mode, st[0], int(st[1:]), seed, robot)
-            for st in a.sets.split(",") for mode in a.modes.split(",")
-            for seed in (int(x) for x in a.seeds.split(","))]
+    cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot)
+             for st in a.sets.split(",") for mode in a.modes.split(",")
+             for seed in (int(x) for x in a.seeds.split(","))]
     rows = []
-    with ProcessPoolExecutor(a.jobs) if a.jobs > 1 else contextlib.nullcontext() as pool:
-        results = pool.map(_session, jobs) if pool is not None else map(_session, jobs)
+    with ProcessPoolExecutor(a.jobs) if a.jobs > 1 and a.cluster == "local" \
+            else contextlib.nullcontext() as pool:
+        results: Iterable[dict[str, Any]]
+        if a.cluster == "ray":  # every session first, then the rows in cell order
+
+            def progress(i: int, outcome: Any, done: int, total: int) -> None:
+                said = outcome if isinstance(outcome, CellFailure) else f"{cells[i]} done"
+                print(f"[{done}/{total}] {said}", file=sys.stderr, flush=True)
+
+            try:
+                results = run_cells(run_slam_session_cell, cells, "ray", progress)
+            except SweepError as exc:  # Ray not installed, or cells that failed
+                raise SystemExit(f"error: {exc}") from None
+        elif pool is not None:
+            results = pool.map(run_slam_session_cell, cells)
+        else:
+            results = map(run_slam_session_cell, cells)
         for r in results:
             r["single_stage"] = a.single_stage
             r["motion_prior"] = not a.no_motion_prior

@@ -198,7 +198,8 @@ def check_cluster(cluster: str) -> None:
         raise fail(str(exc)) from None
 
 
-def cells_failed(exc: Exception) -> typer.Exit:
-    """A sweep whose cells failed on their workers: each with its error, exit 1."""
+def sweep_failed(exc: Exception) -> typer.Exit:
+    """A sweep that could not reach its cluster, or whose cells failed on their workers
+    (each with its error): exit 1."""
     typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
     return typer.Exit(1)

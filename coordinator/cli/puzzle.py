@@ -19,10 +19,10 @@ import typer
 
 from coordinator.cli.common import (
     Cluster,
-    cells_failed,
     check_cluster,
     fail,
     output_file,
+    sweep_failed,
     write_json,
 )
 
@@ -260,7 +260,7 @@ def bench(
     from agents.puzzle.images import SKIMAGE_PHOTOGRAPHS
     from agents.puzzle.runs import MODES
     from coordinator.cli.tables import print_table
-    from coordinator.session.sweep import CellFailure, CellsFailed, run_cells
+    from coordinator.session.sweep import CellFailure, SweepError, run_cells
 
     _check_json(json_path)
     check_cluster(cluster)
@@ -299,8 +299,8 @@ def bench(
                 describe=lambda c: f"{c[4]} {c[0]} seed {c[2]}")]
         except PuzzleInputError as exc:
             raise fail(str(exc)) from None
-        except CellsFailed as exc:
-            raise cells_failed(exc) from None
+        except SweepError as exc:
+            raise sweep_failed(exc) from None
     summary: dict[str, Any] = {}
     table = Table(title=f"puzzle benchmark ({piece_size} px pieces)")
     for col in ("mode", "image", "pieces", "direct", "neighbor", "perfect", "look-alike",

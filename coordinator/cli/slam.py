@@ -14,10 +14,10 @@ import typer
 
 from coordinator.cli.common import (
     Cluster,
-    cells_failed,
     check_cluster,
     fail,
     output_file,
+    sweep_failed,
     write_json,
 )
 
@@ -246,7 +246,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     from coordinator.cli.tables import print_table
     from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
     from coordinator.session.slam_experiment import robot_config
-    from coordinator.session.sweep import CellsFailed, run_cells
+    from coordinator.session.sweep import SweepError, run_cells
 
     modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
     if not modes or any(m not in ("autonomous", "jisa") for m in modes):
@@ -277,8 +277,8 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
 
         try:
             rows = run_cells(run_slam_session_cell, cells, cluster, advance)
-        except CellsFailed as exc:
-            raise cells_failed(exc) from None
+        except SweepError as exc:
+            raise sweep_failed(exc) from None
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
     for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
                 "mapping time (sim s)", "requests", "wall s"):
@@ -346,7 +346,7 @@ def bench(
     from agents.sim.scenarios import simulate
     from coordinator.cli.tables import print_table
     from coordinator.session import slam_experiment as experiment
-    from coordinator.session.sweep import CellsFailed, run_cells
+    from coordinator.session.sweep import SweepError, run_cells
 
     try:
         counts = [int(p) for p in particles.split(",") if p.strip()]
@@ -382,8 +382,8 @@ def bench(
 
     try:
         runs = run_cells(experiment.run_grid_cell, cells, cluster, logged)
-    except CellsFailed as exc:
-        raise cells_failed(exc) from None
+    except SweepError as exc:
+        raise sweep_failed(exc) from None
     speed: dict[str, float] = {}
     sim_c = {seed: simulate(sc, "C", seed) for seed in range(3)}
     for n in speed_counts:

@@ -152,9 +152,14 @@ def _run_on_ray(fn: Callable[[C], R], cells: list[C], on_cell: OnCell | None,
     started = not ray.is_initialized()
     if started:
         address = os.environ.get("RAY_ADDRESS") or None
-        # The dashboard is a web server no sweep needs; a local Ray gets `num_cpus`.
-        ray.init(address=address, include_dashboard=False, logging_level="WARNING",
-                 **({} if address or num_cpus is None else {"num_cpus": num_cpus}))
+        try:
+            # The dashboard is a web server no sweep needs; a local Ray gets `num_cpus`.
+            ray.init(address=address, include_dashboard=False, logging_level="WARNING",
+                     **({} if address or num_cpus is None else {"num_cpus": num_cpus}))
+        except Exception as exc:  # Ray's own errors vary by cause: say which cluster
+            where = f"the cluster at RAY_ADDRESS={address}" if address else "a local Ray"
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise ClusterUnavailable(f"could not start or join {where}: {first}") from None
     try:
         # One CPU per cell. A worker lost with its node reruns its cell (a cell is
         # deterministic, so the rerun gives the same result); an exception raised by
