@@ -29,7 +29,7 @@ from agents.runtime.version import code_version
 from bus_schema import decode, key_expr
 from bus_schema.events import AgentBye, AgentHello, HelpRequest, HelpResponse, LoadSample
 from coordinator.session.bus_access import wait_token
-from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.processes import Child, cli_command, open_hub, stop_all
 
 BENCH_ID = "bench"
 
@@ -100,8 +100,7 @@ def run_bench(events: int, publishers: int, size: int, rtt_samples: int,
     out_dir.mkdir(parents=True, exist_ok=True)
     mcap_path = out_dir / "bench.mcap"
     stats_path = out_dir / "recorder-stats.json"
-    hub = f"tcp/127.0.0.1:{free_port()}"
-    z = open_session(BusConfig(listen=(hub,)))
+    hub, z = open_hub(lambda hub: BusConfig(listen=(hub,)))
     logs = out_dir / "logs"
     recorder = Child("recorder", cli_command("record", "--session", session, "--out",
                                              str(mcap_path), "--stats", str(stats_path),

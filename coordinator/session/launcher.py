@@ -55,7 +55,7 @@ from bus_schema.events import (
 from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
-from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.processes import Child, cli_command, free_port, open_hub, stop_all
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
@@ -305,7 +305,6 @@ class Launcher:
         mcap_path = self.out_dir / "session.mcap"
         logs = self.out_dir / "logs"
         t0 = time.monotonic()
-        hub = self.hub = f"tcp/127.0.0.1:{free_port()}"
         user_file = None if self.zenoh_config is None else str(self.zenoh_config)
         bus_dir = None
         if self.secure:
@@ -316,19 +315,27 @@ class Launcher:
             names = [RECORDER_ID, *([VIEWER_ID] if self.live_view is not None else []),
                      *(a.agent_id for a in self.scenario.agents)]
             bus_dir = self._write_bus_files(names)
-            bus = BusConfig(mode="router", listen=(hub,), config_file=user_file,
-                            overlays=(str(self.bus_files["hub"]),))
-        elif self.router:
-            bus = BusConfig(mode="client", connect=(self.router,), config_file=user_file)
-        else:
-            bus = BusConfig(listen=(hub,), config_file=user_file)
+
+        def bus_at(hub: str) -> BusConfig:
+            if self.secure:
+                return BusConfig(mode="router", listen=(hub,), config_file=user_file,
+                                 overlays=(str(self.bus_files["hub"]),))
+            return BusConfig(listen=(hub,), config_file=user_file)
+
+        hub = ""
         try:
-            z = open_session(bus)
+            if self.router:
+                hub = f"tcp/127.0.0.1:{free_port()}"
+                z = open_session(BusConfig(mode="client", connect=(self.router,),
+                                           config_file=user_file))
+            else:
+                hub, z = open_hub(bus_at)
         except zenoh.ZError as exc:
             if bus_dir is not None:
                 shutil.rmtree(bus_dir, ignore_errors=True)
-            where = self.router or hub
+            where = self.router or hub or "a loopback port"
             raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
+        self.hub = hub
         try:
             return self._run(z, hub, t0, mcap_path, logs)
         finally:

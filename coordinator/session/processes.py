@@ -10,9 +10,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import zenoh
+
+from agents.runtime.bus import BusConfig, open_session
 
 _PR_SET_PDEATHSIG = 1
 
@@ -112,3 +116,22 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+#: Ports a hub tries before it gives up (see `open_hub`).
+PORT_ATTEMPTS = 5
+
+
+def open_hub(bus_at: Callable[[str], BusConfig]) -> tuple[str, zenoh.Session]:
+    """A session's hub listening on a free loopback port, and its endpoint. `free_port`
+    offers a port that is free only until someone binds it: a port taken in between
+    (sessions starting at once on one machine, as a sweep's cells on a worker node do)
+    is chosen again, up to PORT_ATTEMPTS times; any other Zenoh error is raised."""
+    for attempt in range(1, PORT_ATTEMPTS + 1):
+        hub = f"tcp/127.0.0.1:{free_port()}"
+        try:
+            return hub, open_session(bus_at(hub))
+        except zenoh.ZError as exc:
+            if "Address already in use" not in str(exc) or attempt == PORT_ATTEMPTS:
+                raise
+    raise AssertionError("unreachable: the last attempt returns or raises")
