@@ -49,6 +49,8 @@ INSTALL_HINT = ("--cluster ray needs Ray, an optional extra: pip install 'jisa[c
 #: The libraries a cell's figures depend on beyond our own code (their kernels decide
 #: the last bits of a float): a worker must run the same versions.
 NUMERIC_LIBRARIES = ("numpy", "scipy", "numba", "opencv-python-headless", "scikit-image")
+#: The Ray setting of its workers' niceness (a system config read from the environment).
+NICENESS_ENV = "RAY_worker_niceness"
 
 
 class SweepError(Exception):
@@ -152,6 +154,14 @@ def _run_on_ray(fn: Callable[[C], R], cells: list[C], on_cell: OnCell | None,
     started = not ray.is_initialized()
     if started:
         address = os.environ.get("RAY_ADDRESS") or None
+        # Ray runs its workers at niceness 15, to keep its own daemons responsive: on a
+        # machine with other work the cells then get a fraction of the CPU that the
+        # local run gets (measured: 3 to 5 times slower per cell). A Ray started for the
+        # sweep runs them at the caller's own priority instead (so `nice jisa bench`
+        # still means what it says); a RAY_worker_niceness of the user's wins.
+        niceness_set = address is None and NICENESS_ENV not in os.environ
+        if niceness_set:
+            os.environ[NICENESS_ENV] = "0"
         try:
             # The dashboard is a web server no sweep needs; a local Ray gets `num_cpus`.
             ray.init(address=address, include_dashboard=False, logging_level="WARNING",
@@ -160,6 +170,9 @@ def _run_on_ray(fn: Callable[[C], R], cells: list[C], on_cell: OnCell | None,
             where = f"the cluster at RAY_ADDRESS={address}" if address else "a local Ray"
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise ClusterUnavailable(f"could not start or join {where}: {first}") from None
+        finally:
+            if niceness_set:  # read by the Ray daemons at their start: not needed after
+                del os.environ[NICENESS_ENV]
     try:
         # One CPU per cell. A worker lost with its node reruns its cell (a cell is
         # deterministic, so the rerun gives the same result); an exception raised by
