@@ -60,7 +60,7 @@ from bus_schema.events import (
 from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
-from coordinator.session.processes import Child, cli_command, free_port, stop_all
+from coordinator.session.processes import Child, cli_command, free_port, open_hub, stop_all
 from coordinator.session.summary import application_summaries, end_reason, session_summary
 from recorder.continuation import write_backfill
 
@@ -387,7 +387,6 @@ class Launcher:
         mcap_path = self.mcap_path
         logs = self.out_dir / "logs"
         t0 = time.monotonic()
-        hub = self.hub = f"tcp/127.0.0.1:{free_port()}"
         user_file = None if self.zenoh_config is None else str(self.zenoh_config)
         bus_dir = None
         if self.secure:
@@ -398,23 +397,29 @@ class Launcher:
             names = [RECORDER_ID, *([VIEWER_ID] if self.live_view is not None else []),
                      *(a.agent_id for a in self.scenario.agents)]
             bus_dir = self._write_bus_files(names)
-            bus = BusConfig(mode="router", listen=(hub,), config_file=user_file,
-                            overlays=(str(self.bus_files["hub"]),))
-        elif self.router:
-            bus = BusConfig(mode="client", connect=(self.router,), config_file=user_file)
-        else:
+
+        def bus_at(hub: str) -> BusConfig:
             # The launcher's session is the router every process is a client of: what it
             # has seen, everyone subscribed gets, even from a process killed mid-send
             # (peers each get their copy straight from the publisher, so one killed
             # mid-send can leave some without it; a restarted agent then waits forever).
-            bus = BusConfig(mode="router", listen=(hub,), config_file=user_file)
+            return BusConfig(mode="router", listen=(hub,), config_file=user_file,
+                             overlays=(str(self.bus_files["hub"]),) if self.secure else ())
+
+        hub = ""
         try:
-            z = open_session(bus)
+            if self.router:
+                hub = f"tcp/127.0.0.1:{free_port()}"
+                z = open_session(BusConfig(mode="client", connect=(self.router,),
+                                           config_file=user_file))
+            else:
+                hub, z = open_hub(bus_at)
         except zenoh.ZError as exc:
             if bus_dir is not None:
                 shutil.rmtree(bus_dir, ignore_errors=True)
-            where = self.router or hub
+            where = self.router or hub or "a loopback port"
             raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
+        self.hub = hub
         try:
             return self._run(z, hub, t0, mcap_path, logs)
         finally:
