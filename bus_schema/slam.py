@@ -7,7 +7,8 @@ geometry `(x0, y0, delta, rows, cols)`: cell `(row, col)` covers
 `[x0 + col*delta, x0 + (col+1)*delta) x [y0 + row*delta, ...)`. Occupancy values are
 `-1` unknown, `0` free, `100` occupied.
 
-Who publishes what: the world simulator `slam.scan` and `slam.truth`; the robot
+Who publishes what: the world simulator (or the log world, from the `slam.log` chunks
+the launcher reads out of a recorded log) `slam.scan` and `slam.truth`; the robot
 `slam.pose`, `slam.map_delta` (layer `robot`), `slam.cmd`, `slam.trajectory` and
 `slam.finished`; the
 headset `slam.map_delta` (layer `headset`); the coordinator `slam.map_delta` (layer
@@ -34,6 +35,9 @@ ROUTE = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=1 << 14)
 SCAN_IDS = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 20)
 PATH = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 20)
 PARTICLES = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 14)
+LOG_STAMPS = ArraySpec(dtypes=("<i8",), ndim=(1,), max_elements=1 << 12)
+LOG_RANGES = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=1 << 20)
+LOG_POSES = ArraySpec(dtypes=("<f8",), ndim=(2,), max_elements=3 << 12)
 Pose = tuple[float, float, float]
 
 
@@ -54,6 +58,29 @@ class SlamScan(Event):
     angle_step: float
     max_range: float
     odom: Pose
+
+
+@event_kind("slam.log")
+@dataclass(frozen=True)
+class SlamLog(Event):
+    """A chunk of a recorded laser log, as the launcher read it, for the log world to
+    play: scans `first` to `first + K - 1` of `total`. Scan k is due at session time
+    `stamps_ns[k]` (log time since the first scan); `ranges` (K, beams), beam b at
+    `angle_min + b * angle_step`, a reading of `max_range` or more is no return;
+    `odom` (K, 3) the odometry pose at each scan (a corrected log's synthesised from
+    its trajectory); `truth` (K, 3) the log's reference trajectory, or (0, 3) when it
+    has none. `source` names the log."""
+
+    source: str
+    first: int
+    total: int
+    stamps_ns: Array(LOG_STAMPS)  # type: ignore[valid-type]
+    ranges: Array(LOG_RANGES)  # type: ignore[valid-type]
+    angle_min: float
+    angle_step: float
+    max_range: float
+    odom: Array(LOG_POSES)  # type: ignore[valid-type]
+    truth: Array(LOG_POSES)  # type: ignore[valid-type]
 
 
 @event_kind("slam.truth")

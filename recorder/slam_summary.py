@@ -49,7 +49,11 @@ def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
     return round(map_scores(grid, g or shared_geometry("arena"), tgrid, tg).f1, 4)
 
 
-def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]:
+def slam_summary(events: list[Envelope], world: str = "arena",
+                 geometry: GridGeometry | None = None) -> dict[str, Any]:
+    """The figures of a SLAM session on `world` (`arena`, `loop`, or `log`: a recorded
+    log, whose shared grid is `geometry` and which has no floor plan, so its map F1
+    figures are None)."""
 
     poses: dict[int, tuple[float, float, float]] = {}
     truth: dict[int, tuple[float, float, float]] = {}
@@ -115,13 +119,17 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
                                                       strict=True)})
     else:
         est, gt = online_est, online_gt
-    g = shared_geometry(world)
-    tgrid, tg = scenario(world).world.truth_grid(0.05)
+    g = geometry or shared_geometry(world)
+    plan = None if world == "log" else scenario(world).world.truth_grid(0.05)
     robot_map = _fold(events, "robot", "robot", g)
     global_map = _fold(events, "coordinator", "global", g)
     precision = None
-    if robot_map is not None:
-        precision = map_scores(robot_map, g, tgrid, tg).precision
+    if robot_map is not None and plan is not None:
+        precision = map_scores(robot_map, g, *plan).precision
+
+    def f1(grid: np.ndarray[Any, Any] | None) -> float | None:
+        return None if plan is None else map_f1(grid, g, truth=plan)
+
     check = overlay_check(est, gt) if len(est) > 1 else None
     online = overlay_check(online_est, online_gt) if len(online_est) > 1 else None
     headset_map = _fold(events, "arhmd", "headset", g)
@@ -141,10 +149,10 @@ def slam_summary(events: list[Envelope], world: str = "arena") -> dict[str, Any]
         "success": bool(len(est) > 1 and "robot" in finished
                         and success(est, gt, precision)),
         "robot_finished": "robot" in finished,
-        "robot_map_f1": map_f1(robot_map, g, truth=(tgrid, tg)),
-        "global_map_f1": map_f1(global_map, g, truth=(tgrid, tg)),
-        "robot_headset_map_f1": map_f1(robot_headset, g, truth=(tgrid, tg)),
-        "headset_map_f1": map_f1(headset_map, g, truth=(tgrid, tg)),
+        "robot_map_f1": f1(robot_map),
+        "global_map_f1": f1(global_map),
+        "robot_headset_map_f1": f1(robot_headset),
+        "headset_map_f1": f1(headset_map),
         "revisits": check.revisits if check else 0,
         # None, not 0, where the path revisits nothing: there is nothing to compare
         "revisit_worst_trans_m": round(check.worst_trans_m, 4)

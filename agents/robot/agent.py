@@ -36,6 +36,18 @@ Theory of operation.
   for the single-stage filter (the particles, the laser range and the grid stay the
   agent's own keys).
 
+- `world_halts: false` (a recorded log, `agents.sim.log_world`): the world cannot stop
+  for a pose request; the log plays on. While a pose request is open the robot keeps
+  the scans that arrive (`waiting_scans`) and feeds the filter none of them: the
+  filter stays at the scan it asked at, its update held there. The answer is applied
+  at that scan (approval, or the supervisor's pose drawn, matched and weighted on the
+  held scan, as with a halted world), and then the kept scans go through the filter
+  in their order, with their own stamps, as if they had just arrived; should one of
+  them make the robot ask again, the rest wait for that answer. The world's end of
+  the log waits for the same. So every scan is filtered once, in log order, and the
+  outputs depend only on the inputs and their order: replay gives them byte for byte.
+  The price is latency: the poses of the scans kept are published late, at the answer.
+
 - **Result.** On finishing (after the last goal, or when the world says the
   tele-operated path is driven) the robot publishes `slam.trajectory`, the best
   particle's own path, then `slam.finished`.
@@ -151,6 +163,13 @@ class RobotState:
     degenerate_m: float = 0.0
     #: the pose of the last full update (for the distance travelled since)
     last_update_pose: FloatArray | None = None
+    #: False on a recorded log: the world plays on while a pose request is open
+    world_halts: bool = True
+    #: the scans that arrived while a pose request was open (`world_halts` false), in
+    #: their order: filtered after the answer
+    waiting_scans: list[Envelope] = field(default_factory=list)
+    #: the world's end of the log came while scans were waiting: finish after them
+    finish_after: str | None = None
 
 
 def _error(env: Envelope, reason: str) -> Error:
@@ -182,7 +201,11 @@ class RobotAgent:
             raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
         g = geometry_of(config)
         start = np.asarray(config["start"], dtype=np.float64)
-        urange, mrange = LASER_RANGE_SETS[str(config.get("laser_range", "C"))]
+        laser = config.get("laser_range", "C")
+        # None: GMapping's own maxUrange / maxRange (a real scanner's log, as `jisa slam
+        # run` runs it); else one of the paper's laser range sets.
+        urange, mrange = (SlamConfig.max_urange, SlamConfig.max_range) if laser is None \
+            else LASER_RANGE_SETS[str(laser)]
         cfg = SlamConfig(particles=int(config.get("particles", 30)), max_urange=urange,
                          max_range=mrange, delta=g.delta,
                          xmin=g.x0 - start[0], ymin=g.y0 - start[1],
@@ -210,7 +233,8 @@ class RobotAgent:
             pose=start.copy(),
             pose_timeout_ns=int(float(config.get("pose_timeout_s", 0.0)) * 1e9),
             degenerate_travel_m=float(config.get("degenerate_travel_m", 0.0)),
-            degeneracy_ratio=float(config.get("degeneracy_ratio", 0.1)))
+            degeneracy_ratio=float(config.get("degeneracy_ratio", 0.1)),
+            world_halts=bool(config.get("world_halts", True)))
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -227,6 +251,8 @@ class RobotAgent:
         h = hashlib.sha256(f"{state.phase}:{state.goal}:{state.pending}:{state.requests}:"
                            f"{state.cmd}".encode())
         h.update(state.slam.digest().encode())
+        if not state.world_halts:
+            h.update(f"{len(state.waiting_scans)}:{state.finish_after}".encode())
         return h.hexdigest()[:16]
 
     # ------------------------------------------------------------ dispatch
@@ -234,6 +260,11 @@ class RobotAgent:
     def step(self, state: RobotState, env: Envelope) -> tuple[RobotState, Sequence[Event]]:
         b = env.body
         if isinstance(b, SlamScan):
+            if not state.world_halts and state.phase == "awaiting_pose" and \
+                    self._scan_error(state, b) is None:
+                state.waiting_scans.append(env)
+                state.counts["scans_kept_waiting"] += 1
+                return state, ()
             return state, self._scan(state, env, b)
         if isinstance(b, SlamMapDelta):
             if b.layer == "global" and env.source == COORDINATOR:
@@ -247,6 +278,9 @@ class RobotAgent:
         if isinstance(b, SlamFinished):
             # The operator has driven the whole path (tele-operated runs).
             if state.teleop and env.source == state.world:
+                if state.waiting_scans or state.phase == "awaiting_pose":
+                    state.finish_after = b.detail or "end of the log"
+                    return state, ()
                 return state, self._finish(state, b.detail or "end of the path")
             return state, ()
         if isinstance(b, Intervention):
@@ -434,11 +468,26 @@ class RobotAgent:
                 state.counts["pose_kept"] += 1
                 out = self._outputs(state, state.slam.step(PoseApproval(env.stamp_ns)))
             if state.teleop:
-                return self._dedupe_cmd(state, [*out, self._command(state, 0.0, 0.0, "resume")])
+                out.append(self._command(state, 0.0, 0.0, "resume"))
+                return self._dedupe_cmd(state, out + self._catch_up(state))
             return self._dedupe_cmd(state, out + self._navigate(state, env.stamp_ns))
         decision = b.decision if isinstance(b, HelpResponse) else b.outcome
         state.counts[f"map_area:{decision}"] += 1
         return []
+
+    def _catch_up(self, state: RobotState) -> list[Event]:
+        """The scans kept while the request was open, through the filter in their
+        order, until one asks again (the rest wait for that answer); then the end of
+        the log, if it has come meanwhile."""
+        out: list[Event] = []
+        while state.waiting_scans and state.phase == "driving":
+            env = state.waiting_scans.pop(0)
+            assert isinstance(env.body, SlamScan)
+            out += self._scan(state, env, env.body)
+        if state.finish_after is not None and not state.waiting_scans \
+                and state.phase == "driving":
+            out += self._finish(state, state.finish_after)
+        return out
 
     # ------------------------------------------------------------ navigation
 

@@ -18,6 +18,7 @@ AGENT_KINDS: dict[str, str] = {
     "sim-supervisor": "agents.supervisor.sim:SimSupervisor",
     "console": "agents.supervisor.console.reducer:ConsoleSupervisor",
     "world": "agents.sim.world_agent:WorldAgent",
+    "log-world": "agents.sim.log_world:LogWorldAgent",
     "robot": "agents.robot.agent:RobotAgent",
     "arhmd": "agents.arhmd.agent:HeadsetAgent",
     "slam-coordinator": "coordinator.slam_coordinator:SlamCoordinator",

@@ -75,7 +75,12 @@ FloatArray = NDArray[np.float64]
 
 
 def truth_cells(config: Mapping[str, Any], g: GridGeometry) -> NDArray[np.bool_]:
-    """The true floor plan (every obstacle face, every height, glass) in grid `g`."""
+    """The true floor plan (every obstacle face, every height, glass) in grid `g`; none
+    (no cell known occupied) with `floor_plan: false`, on a recorded log, where the
+    supervisor knows the trajectory and not the building (it then makes no map edits:
+    `sa: false`)."""
+    if not config.get("floor_plan", True):
+        return np.zeros((g.rows, g.cols), dtype=np.bool_)
     return scenario(str(config.get("scenario", "arena"))).world.faces_in(g)
 
 

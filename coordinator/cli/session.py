@@ -53,6 +53,27 @@ def _sigterm_interrupts() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: str) -> Any:
+    """`--scenario slam-log[-autonomous] --log PATH`: the log read and checked now, so
+    that a bad one is one line and exit 2 before any process starts."""
+    from coordinator.session.slam_log_scenarios import (
+        LOG_SCENARIOS,
+        LogError,
+        slam_log_scenario,
+    )
+
+    if name not in LOG_SCENARIOS:
+        raise fail(f"--log and --log-scans are for {' and '.join(LOG_SCENARIOS)}, not "
+                   f"--scenario {name}")
+    if log is None:
+        raise fail(f"--scenario {name} plays a recorded log: give --log PATH")
+    try:
+        return slam_log_scenario(LOG_SCENARIOS[name], log, scans,
+                                 simulated_supervisor=supervisor == "sim")
+    except LogError as exc:
+        raise fail(str(exc)) from None
+
+
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
@@ -104,6 +125,14 @@ def launch(
         "--secure", help="Authenticate every process and enforce who may publish what (the "
         "session's own router; not with --router).")] = False,
     zenoh_config: ZenohConfig = None,
+    log: Annotated[Path | None, typer.Option(
+        help="slam-log and slam-log-autonomous: the recorded laser log the world plays, a "
+        "CARMEN log (plain or .gz) or a ROS 2 bag (/scan, /odom). A corrected CARMEN log's "
+        "poses are the reference the simulated supervisor answers from (its odometry is "
+        "synthesised with jisa slam run's noise model, drawn from --seed); a log without "
+        "them runs autonomous or with --supervisor console.")] = None,
+    log_scans: Annotated[int | None, typer.Option(
+        min=2, help="With --log: play only the log's first N scans.")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
@@ -115,20 +144,27 @@ def launch(
 
     if list_scenarios:
         width = max(len(n) for n in SCENARIOS)
+        from coordinator.session.slam_log_scenarios import DESCRIPTIONS
+
         for name in sorted(SCENARIOS):
             sc = SCENARIOS[name]()
             default = " (default)" if name == DEFAULT_SCENARIO else ""
             typer.echo(f"{name:{width}s}  {sc.description}{default}")
+        for name, text in DESCRIPTIONS.items():
+            typer.echo(f"{name:{width}s}  {text}")
         return
-    name = scenario or DEFAULT_SCENARIO
+    name = scenario or ("slam-log" if log is not None else DEFAULT_SCENARIO)
     if supervisor not in ("sim", "console"):
         raise fail(f"--supervisor must be sim or console, not {supervisor!r}")
     if supervisor == "console" and rate is None:
         rate = 1.0  # a person answers in real time
-    try:
-        sc = get_scenario(name)
-    except KeyError as exc:
-        raise fail(str(exc.args[0])) from None
+    if log is not None or log_scans is not None:
+        sc = _log_scenario(name, log, log_scans, supervisor)
+    else:
+        try:
+            sc = get_scenario(name)
+        except KeyError as exc:
+            raise fail(str(exc.args[0])) from None
     if image or agents is not None or mode is not None:
         from coordinator.session.scenarios import scenario_with_puzzles
 

@@ -115,7 +115,12 @@ DEFAULT_SCENARIO = "full"
 
 
 def get_scenario(name: str) -> Scenario:
+    from coordinator.session.slam_log_scenarios import LOG_SCENARIOS
+
+    if name in LOG_SCENARIOS:
+        raise KeyError(f"scenario {name!r} plays a recorded log: give --log PATH")
     factory = SCENARIOS.get(name)
     if factory is None:
-        raise KeyError(f"unknown scenario {name!r} (known: {', '.join(sorted(SCENARIOS))})")
+        known = sorted([*SCENARIOS, *LOG_SCENARIOS])
+        raise KeyError(f"unknown scenario {name!r} (known: {', '.join(known)})")
     return factory()

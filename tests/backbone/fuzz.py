@@ -523,6 +523,17 @@ def _build_console() -> Case:
     return f.case()
 
 
+def _build_log_world() -> Case:
+    """Half a log arrived: the next chunk, the timers and the end are all still ahead."""
+    from bus_schema.slam import SlamLog
+
+    f = _Feeder("log-world", "world", {"player": "launcher"})
+    poses = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.1], [1.0, 0.1, 0.2]])
+    f("launcher", SlamLog("fuzz.log", 0, 6, np.array([10**8, 2 * 10**8, 3 * 10**8]),
+                          np.full((3, 4), 2.0), -1.5, 1.0, 81.0, poses, poses.copy()))
+    return f.case()
+
+
 def _build_simple(kind: str, agent_id: str, config: Mapping[str, Any]) -> Callable[[], Case]:
     def build() -> Case:
         from bus_schema.events import Clock
@@ -549,6 +560,7 @@ REDUCERS: dict[str, Callable[[], Case]] = {
     "sim-supervisor": _build_sim_supervisor,
     "console": _build_console,
     "world": _build_world,
+    "log-world": _build_log_world,
     "robot": _build_robot,
     "arhmd": _build_arhmd,
     "slam-coordinator": _build_slam_coordinator,
