@@ -67,6 +67,8 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
                    f"--scenario {name}")
     if log is None:
         raise fail(f"--scenario {name} plays a recorded log: give --log PATH")
+    if scans is not None and scans < 2:
+        raise fail(f"--log-scans must be at least 2, not {scans}")
     try:
         return slam_log_scenario(LOG_SCENARIOS[name], log, scans,
                                  simulated_supervisor=supervisor == "sim")
@@ -132,7 +134,7 @@ def launch(
         "synthesised with jisa slam run's noise model, drawn from --seed); a log without "
         "them runs autonomous or with --supervisor console.")] = None,
     log_scans: Annotated[int | None, typer.Option(
-        min=2, help="With --log: play only the log's first N scans.")] = None,
+        help="With --log: play only the log's first N scans (at least 2).")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.

@@ -31,6 +31,7 @@ scans.
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,7 +99,7 @@ def read_log(path: Path) -> ReadLog:
         uniform_angles(log)
     except CarmenFormatError as exc:
         raise LogError(str(exc)) from None
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, OSError, EOFError, zlib.error) as exc:  # zlib: a damaged .gz
         text = " ".join(str(exc).split()) or type(exc).__name__
         raise LogError(f"{path}: not a CARMEN log it can play: {text}") from None
     return read

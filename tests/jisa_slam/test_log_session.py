@@ -1,0 +1,254 @@
+"""JISA sessions on a recorded laser log (`--scenario slam-log --log PATH`): the log
+world plays what the launcher read, the robot keeps the scans that arrive while it
+waits for a pose and filters them after the answer, the summary compares with the
+same robot run alone. A small corrected CARMEN log written here from the simulator
+exercises the whole path without the shared data; the shared Freiburg log, when
+present, is the real thing."""
+
+from __future__ import annotations
+
+import dataclasses
+import gzip
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rich.console import Console
+from typer.testing import CliRunner
+
+from agents.sim.carmen import read_carmen
+from agents.sim.log_world import LogWorldAgent, log_chunks
+from agents.sim.scenarios import scenario, simulate
+from bus_schema import Envelope
+from bus_schema.events import HelpRequest, HelpResponse, TimerFired, TimerSet
+from bus_schema.slam import SlamFinished, SlamPose, SlamScan, SlamTrajectory, SlamTruth
+from coordinator.cli.app import app
+from coordinator.session.inprocess import run_in_process
+from coordinator.session.launcher import Launcher
+from coordinator.session.slam_log_scenarios import LogError, slam_log_scenario
+from recorder.reader import read_envelopes
+from recorder.replay import verify
+
+from tests.slam.conftest import FREIBURG, slam_data_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+runner = CliRunner()
+#: A robot that asks at every full update it may (after a cool-down of 2), and a
+#: supervisor slow enough (4-8 s, two to four scans of the log) that scans pile up.
+ASKING = {"r_th": 1.01, "cooldown_updates": 2}
+SLOW = {"latency_min_s": 4.0, "latency_mean_s": 6.0, "no_response_p": 0.0}
+
+
+def sim_log(path: Path, raw_scans: int = 300, corrected: bool = True) -> Path:
+    """A corrected CARMEN log of the simulated loop (one scan a metre, as the shared
+    logs are thinned), gzipped like them."""
+    run = simulate(scenario("loop"), "C", 0, max_scans=raw_scans).subsampled(1.0)
+    with gzip.open(path, "wt") as f:
+        f.write("# written by the test from the simulator\n")
+        f.write("\n".join(run.carmen_lines(corrected)) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return sim_log(tmp_path_factory.mktemp("log") / "loop-corrected.log.gz")
+
+
+def _world(events: list[Envelope], kind: type) -> list[Envelope]:
+    return [e for e in events if e.source == "world" and isinstance(e.body, kind)]
+
+
+# ------------------------------------------------------------------ the log world
+
+
+def test_the_log_world_plays_every_scan_at_its_log_time(small_log: Path) -> None:
+    log = read_carmen(small_log)
+    chunks = log_chunks(log, small_log.name, 12)
+    agent = LogWorldAgent()
+    state = agent.init("world", {}, 0)
+    seq = 0
+
+    def feed(source: str, stamp: int, body: object) -> list[object]:
+        nonlocal state, seq
+        seq += 1
+        state, out = agent.step(state, Envelope("s", source, seq, stamp, body))  # type: ignore[arg-type]
+        return list(out)
+
+    out: list[object] = []
+    for c in chunks:
+        out = feed("launcher", 0, c)
+    scans: list[SlamScan] = []
+    while True:
+        timers = [o for o in out if isinstance(o, TimerSet)]
+        scans += [o for o in out if isinstance(o, SlamScan)]
+        if not timers:
+            break
+        out = feed("world", timers[0].due_ns, TimerFired(timers[0].timer_id, timers[0].due_ns))
+    assert isinstance(out[-1], SlamFinished)
+    assert [s.scan for s in scans] == list(range(12))
+    for s, orig in zip(scans, log.scans, strict=False):
+        assert s.odom == pytest.approx(tuple(orig.odom))
+        # a no-return reading is `max_range`, past every reading the filter uses
+        finite = np.isfinite(orig.ranges)
+        assert np.array_equal(s.ranges[finite], orig.ranges[finite])
+        assert np.all(s.ranges[~finite] == s.max_range) and s.max_range > 80.0
+    # a chunk out of order is refused and changes nothing
+    fresh = agent.init("world", {}, 0)
+    _, rejected = agent.step(fresh, Envelope("s", "launcher", 0, 0,
+                                             dataclasses.replace(chunks[0], first=5)))
+    assert [type(r).__name__ for r in rejected] == ["Error"] and fresh.received == 0
+    assert "expected the chunk at scan 0" in rejected[0].reason  # type: ignore[attr-defined]
+
+
+def test_a_log_too_long_for_one_message_comes_in_chunks(small_log: Path) -> None:
+    log = read_carmen(small_log)
+    long = type(log)(log.scans * 40, [], np.vstack([log.ground_truth] * 40), True, log.beams)
+    chunks = log_chunks(long, "long", None)
+    assert len(chunks) > 1 and sum(len(c.stamps_ns) for c in chunks) == len(long.scans)
+    assert [c.first for c in chunks] == [sum(len(c.stamps_ns) for c in chunks[:k])
+                                        for k in range(len(chunks))]
+
+
+# ------------------------------------------------------------------ sessions in-process
+
+
+def test_a_pose_request_keeps_the_scans_and_filters_them_after_the_answer(
+        small_log: Path) -> None:
+    sc = slam_log_scenario("jisa", small_log, particles=10, robot=ASKING, supervisor=SLOW)
+    res = run_in_process(sc, 3)
+    assert res.reason == "done"
+    ev = res.events
+    played = [e.body.scan for e in _world(ev, SlamScan)]
+    assert played == list(range(len(read_carmen(small_log).scans)))
+    traj = [e.body for e in ev if isinstance(e.body, SlamTrajectory)]
+    assert len(traj) == 1 and traj[0].scans.tolist() == played  # every scan, once, in order
+    stamp_of = {e.body.scan: e.stamp_ns for e in _world(ev, SlamScan)}
+    asked = {e.body.request_id: e.stamp_ns for e in ev if isinstance(e.body, HelpRequest)
+             and e.source == "robot"}
+    answered = {e.body.request_id: e.stamp_ns for e in ev
+                if isinstance(e.body, HelpResponse) and e.source == "coordinator"}
+    assert len(asked) >= 3 and set(asked) == set(answered)
+    late = 0
+    for rid, t0 in asked.items():
+        t1 = answered[rid]
+        # the log played on while the robot waited...
+        during = [k for k, t in stamp_of.items() if t0 < t < t1]
+        assert during, rid
+        # ...and the robot published nothing for those scans before the answer
+        poses = [e for e in ev if isinstance(e.body, SlamPose) and e.source == "robot"
+                 and e.body.scan in during]
+        assert poses and all(p.stamp_ns >= t1 for p in poses)
+        late += len(during)
+    s = sc.summarize(res.events) if sc.summarize else {}
+    assert s["scans"] == len(played) and s["scans_waiting_for_pose"] == 0
+    assert s["requests"]["pose_estimation"] == len(asked) and late >= len(asked)
+    assert s["ate_rmse_m"] is not None and s["robot_map_f1"] is None  # no floor plan
+    assert s["autonomous"]["scans"] == len(played)
+
+
+def test_the_summarys_autonomous_run_is_the_autonomous_session(small_log: Path) -> None:
+    jisa = slam_log_scenario("jisa", small_log, 20, particles=10, robot=ASKING)
+    alone = slam_log_scenario("autonomous", small_log, 20, particles=10, robot=ASKING)
+    assert jisa.summarize is not None and alone.summarize is not None
+    s = jisa.summarize(run_in_process(jisa, 4).events)
+    a = alone.summarize(run_in_process(alone, 4).events)
+    assert a["autonomous"] is None and s["requests"]
+    assert s["autonomous"]["ate_rmse_m"] == a["ate_rmse_m"]
+    assert s["autonomous"]["online_ate_rmse_m"] == a["online_ate_rmse_m"]
+
+
+# ------------------------------------------------------------------ refusals
+
+
+def test_a_log_without_a_reference_is_refused_for_the_simulated_supervisor(
+        tmp_path: Path) -> None:
+    raw = sim_log(tmp_path / "raw.log.gz", 60, corrected=False)
+    with pytest.raises(LogError, match="no reference trajectory"):
+        slam_log_scenario("jisa", raw)
+    assert slam_log_scenario("autonomous", raw).name == "slam-log-autonomous"
+    assert slam_log_scenario("jisa", raw, simulated_supervisor=False).name == "slam-log"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--scenario", "slam-log", "--log", "{dir}/nope.log"], "no such log file"),
+    (["--scenario", "slam-log", "--log", "{dir}"], "is a directory"),
+    (["--scenario", "slam-log", "--log", "{notes}"], "the log has no laser scans"),
+    (["--scenario", "slam-log", "--log", "{bad}"], "line 1: FLASER with 3 beams"),
+    (["--scenario", "slam-log", "--log", "{gz}"], "not a CARMEN log it can play"),
+    (["--scenario", "slam-log", "--log", "{raw}"], "no reference trajectory"),
+    (["--scenario", "slam-log"], "give --log PATH"),
+    (["--scenario", "slam", "--log", "{raw}"], "--log and --log-scans are for slam-log"),
+    (["--scenario", "slam-log", "--log", "{raw}", "--log-scans", "1"], "--log-scans"),
+])
+def test_a_bad_log_is_one_line_and_exit_2(tmp_path: Path, args: list[str],
+                                          message: str) -> None:
+    files = {"notes": tmp_path / "notes.txt", "bad": tmp_path / "bad.log",
+             "gz": tmp_path / "broken.log.gz"}
+    files["notes"].write_text("these are my notes\n")
+    files["bad"].write_text("FLASER 3 1.0 2.0\n")
+    files["gz"].write_bytes(b"\x1f\x8b\x08 not really gzip")
+    files["raw"] = sim_log(tmp_path / "raw.log.gz", 40, corrected=False)
+    res = runner.invoke(app, ["launch", *[a.format(dir=tmp_path, **files) for a in args],
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_log_scenarios_are_listed_and_explained() -> None:
+    res = runner.invoke(app, ["launch", "--list"])
+    assert res.exit_code == 0 and "slam-log " in res.output and "--log PATH" in res.output
+    text = runner.invoke(app, ["launch", "--help"], env={"COLUMNS": "200"}).output
+    assert "--log" in text and "--log-scans" in text
+
+
+# ------------------------------------------------------------------ real processes
+
+
+@pytest.mark.integration
+def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
+                                                            tmp_path: Path) -> None:
+    sc = slam_log_scenario("jisa", small_log, 16, particles=10, robot=ASKING, supervisor=SLOW)
+    result = Launcher(sc, 1, tmp_path / "s", "slamlogtest", console=Console(quiet=True)).run()
+    assert result.ok and result.summary["reason"] == "done", result.reason
+    events = read_envelopes(tmp_path / "s" / "session.mcap")
+    assert [e.body.scan for e in _world(events, SlamTruth)] == list(range(16))
+    assert result.summary["requests"]["pose_estimation"] >= 2
+    assert result.summary["autonomous"]["ate_rmse_m"] is not None
+    assert verify(tmp_path / "s" / "session.mcap").ok
+
+
+def _freiburg() -> Path:
+    path = slam_data_dir() / FREIBURG
+    if not path.exists():
+        pytest.skip(f"shared laser log {FREIBURG} not found in {slam_data_dir()} "
+                    "(set JISA_SLAM_DATA to its directory)")
+    return path
+
+
+#: The Freiburg prefix and seed of the test: seed 1's 60 scans hold a pose request the
+#: supervisor changes (docs/results/slam-jisa-real-log.md).
+PREFIX, SEED = 60, 1
+
+
+@pytest.mark.integration
+def test_jisa_on_the_shared_log_beats_the_robot_alone_and_replays(tmp_path: Path) -> None:
+    log = _freiburg()
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [sys.executable, "-m", "coordinator.cli.app", "launch", "--scenario", "slam-log",
+         "--log", str(log), "--log-scans", str(PREFIX), "--seed", str(SEED), "--out",
+         str(out)], cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["ok"] and s["reason"] == "done" and s["log"]["scans"] == PREFIX
+    assert s["decisions"].get("pose_estimation:edit", 0) >= 1
+    assert s["ate_rmse_m"] < s["autonomous"]["ate_rmse_m"]
+    check = subprocess.run(
+        [sys.executable, "-m", "coordinator.cli.app", "replay", str(out / "session.mcap"),
+         "--verify"], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert check.returncode == 0, check.stdout[-2000:] + check.stderr[-2000:]
