@@ -31,7 +31,6 @@ from coordinator.session.launcher import Launcher
 from coordinator.session.slam_log_scenarios import LogError, slam_log_scenario
 from recorder.reader import read_envelopes
 from recorder.replay import verify
-
 from tests.slam.conftest import FREIBURG, slam_data_dir
 
 ROOT = Path(__file__).resolve().parents[2]
