@@ -1,0 +1,92 @@
+"""JISA sessions on recorded logs (`--scenario slam-log`), run in-process (the same
+reducers, shells and lockstep rounds as `jisa launch`, without Zenoh): the ATE of the
+robot's trajectory with the supervisor, and of the same robot alone on the same scans
+and odometry noise (the summary's `autonomous` re-run), the requests, the
+supervisor's busy time and the wall time, per seed.
+
+    python benchmarks/slam_jisa_log.py --seeds 0,1,2 \
+        --json benchmarks/results/slam-jisa-real-log.json
+    python benchmarks/slam_jisa_log.py --log freiburg-079-corrected.log.gz --seeds 0
+    python benchmarks/slam_jisa_log.py --supervisor judge='"map"'   # a supervisor variant
+
+A log given by name is looked up in the shared SLAM data directory
+(`coordinator.session.slam_experiment.default_data_dir`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+from coordinator.session.inprocess import run_in_process
+from coordinator.session.slam_experiment import default_data_dir
+from coordinator.session.slam_log_scenarios import read_log, slam_log_scenario
+
+
+def session(path: Path, seed: int, scans: int | None, particles: int,
+            supervisor: dict[str, Any] | None = None) -> dict[str, Any]:
+    sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read_log(path),
+                           supervisor=supervisor)
+    t0 = time.perf_counter()
+    res = run_in_process(sc, seed)
+    wall = time.perf_counter() - t0
+    assert sc.summarize is not None
+    s = sc.summarize(res.events)
+    auto = s["autonomous"] or {}
+    return {"log": path.name, "seed": seed, "particles": particles, "reason": res.reason,
+            "sim_seconds": round(res.sim_ns / 1e9, 1), "wall_seconds": round(wall, 1),
+            "scans": s["scans"], "ate_rmse_m": s["ate_rmse_m"],
+            "autonomous_ate_rmse_m": auto.get("ate_rmse_m"),
+            "success": s["success"], "autonomous_success": auto.get("success"),
+            "revisit_worst_trans_m": s["revisit_worst_trans_m"],
+            "autonomous_revisit_worst_trans_m": auto.get("revisit_worst_trans_m"),
+            "requests": s["requests"].get("pose_estimation", 0),
+            "edits": s["decisions"].get("pose_estimation:edit", 0),
+            "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
+            "summary": s}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--log", default="freiburg-101-corrected.log.gz",
+                    help="a log file, or the name of one in the shared SLAM data directory")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--scans", type=int, default=None, help="only the log's first N scans")
+    ap.add_argument("--particles", type=int, default=30)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--supervisor", action="append", default=[], metavar="KEY=VALUE",
+                    help="a further simulated supervisor config key, VALUE as JSON, e.g. "
+                         "judge='\"map\"' or correction_error_m=0.02 (repeatable)")
+    args = ap.parse_args()
+    supervisor = {}
+    for item in args.supervisor:
+        key, _, value = item.partition("=")
+        supervisor[key.strip()] = json.loads(value)
+    path = Path(args.log)
+    if not path.exists():
+        path = default_data_dir() / args.log
+    rows = []
+    print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
+          f"req  edits  busy s  sim s  wall s")
+    for seed in (int(s) for s in args.seeds.split(",")):
+        r = session(path, seed, args.scans, args.particles, supervisor)
+        rows.append(r)
+        print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
+              f"{r['autonomous_ate_rmse_m']:8.4f}  "
+              f"{r['success']!s:>5}/{r['autonomous_success']!s:<5}"
+              f"  {r['revisit_worst_trans_m']}/{r['autonomous_revisit_worst_trans_m']}  "
+              f"{r['requests']:4d}  {r['edits']:5d}  {r['supervisor_busy_s']:6.1f}  "
+              f"{r['sim_seconds']:5.0f}  {r['wall_seconds']:6.1f}", flush=True)
+    print(f"mean ATE jisa {statistics.fmean(r['ate_rmse_m'] for r in rows):.4f} m, "
+          f"autonomous {statistics.fmean(r['autonomous_ate_rmse_m'] for r in rows):.4f} m")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
