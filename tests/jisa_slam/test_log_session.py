@@ -230,7 +230,8 @@ def _freiburg() -> Path:
 
 
 #: The Freiburg prefix and seed of the test: seed 1's 60 scans hold a pose request the
-#: supervisor changes (docs/results/slam-jisa-real-log.md).
+#: supervisor changes, which lowers the ATE there (0.0314 against 0.0320 m). On the
+#: whole log the answers do not lower it on average: docs/results/slam-jisa-real-log.md.
 PREFIX, SEED = 60, 1
 
 
@@ -246,7 +247,9 @@ def test_jisa_on_the_shared_log_beats_the_robot_alone_and_replays(tmp_path: Path
     s = json.loads((out / "summary.json").read_text())
     assert s["ok"] and s["reason"] == "done" and s["log"]["scans"] == PREFIX
     assert s["decisions"].get("pose_estimation:edit", 0) >= 1
-    assert s["ate_rmse_m"] < s["autonomous"]["ate_rmse_m"]
+    assert s["ate_rmse_m"] < s["autonomous"]["ate_rmse_m"], (
+        "the changed answer no longer lowers the ATE of this prefix: re-measure "
+        "docs/results/slam-jisa-real-log.md", s["ate_rmse_m"], s["autonomous"])
     check = subprocess.run(
         [sys.executable, "-m", "coordinator.cli.app", "replay", str(out / "session.mcap"),
          "--verify"], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
