@@ -15,7 +15,10 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   Gaussian error `correction_error_m` (0.05) / `correction_error_deg` (1.0). The
   reference (`judge`): `truth` (default), the true pose; `map`, the pose at which the
   scan fits the robot's map there, as a person comparing them on the screen judges
-  (`_reference`; measured worse on the loop, see docs/slam-jisa.md).
+  (`_reference`; measured worse on the loop, see docs/slam-jisa.md); `aligned`, the
+  reference pose in the frame the robot's estimates so far fit best (`_aligned`: the
+  error the aligned ATE counts, not the slow drift of the whole map frame; measured on
+  a real log, docs/results/slam-jisa-real-log.md).
 - relocalisation requests: pause the walk, answer `edit` with the headset's pose,
   then walk on.
 - map_area requests: answer `approve` at once (the robot has moved on), then walk the
@@ -51,6 +54,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.grid.geometry import GridGeometry, geometry_of
+from agents.robot.metrics import align_se2
 from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
@@ -71,6 +75,8 @@ from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, Sla
 from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
 SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
+#: Estimates the `aligned` judgement needs before it aligns (fewer: the reference).
+ALIGN_MIN_POSES = 10
 FloatArray = NDArray[np.float64]
 
 
@@ -276,12 +282,29 @@ class SlamSupervisor:
             ref = recent[-1]
         return np.asarray(compose(ref[4:7], relative_motion(ref[1:4], truth)))
 
+    @staticmethod
+    def _aligned(state: SlamSupervisorState, scan: int) -> FloatArray | None:
+        """The reference pose at `scan` in the robot's frame (`judge: aligned`): the
+        rigid transform that best lays the robot's estimates so far onto the reference
+        (`align_se2`, as the ATE aligns), undone on the reference pose. Judged so, an
+        estimate off only by the drift of the whole frame is right: what the supervisor
+        changes is where the robot stands in its own map. The reference itself until
+        `ALIGN_MIN_POSES` estimates are in."""
+        truth = state.truth_by_scan.get(scan, state.robot)
+        if truth is None or len(state.history) < ALIGN_MIN_POSES:
+            return truth
+        h = np.asarray(state.history, dtype=np.float64)  # scan, truth (3), estimate (3)
+        r, t = align_se2(h[:, 4:7], h[:, 1:4])
+        xy = r.T @ (np.asarray(truth[:2]) - t)
+        return np.array([xy[0], xy[1], truth[2] - math.atan2(r[1, 0], r[0, 0])])
+
     def _judge_pose(self, state: SlamSupervisorState, req: HelpRequest) -> HelpResponse:
         rid = req.request_id
         if state.robot is None:
             return HelpResponse(rid, "approve", state.agent_id)
         scan = int(req.payload.get("scan", -1))
         target = self._reference(state, scan) if state.judge == "map" else \
+            self._aligned(state, scan) if state.judge == "aligned" else \
             state.truth_by_scan.get(scan, state.robot)
         assert target is not None
         est = np.asarray(req.payload.get("pose", (0.0, 0.0, 0.0)), dtype=np.float64)

@@ -254,3 +254,49 @@ def test_jisa_on_the_shared_log_beats_the_robot_alone_and_replays(tmp_path: Path
         [sys.executable, "-m", "coordinator.cli.app", "replay", str(out / "session.mcap"),
          "--verify"], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert check.returncode == 0, check.stdout[-2000:] + check.stderr[-2000:]
+
+
+# ------------------------------------------------------------------ the aligned judgement
+
+
+def _judged(judge: str, jump: float) -> HelpResponse:
+    """The supervisor's answer at scan 19 of a straight 10 m drive whose estimates drift
+    3 degrees about the start (the whole frame turned), the last one `jump` m further
+    off across the drive (where the robot stands in its own map)."""
+    from agents.supervisor.slam_sim import SlamSupervisor
+
+    sup = SlamSupervisor()
+    state = sup.init("supervisor", {
+        "geometry": {"x0": -5.0, "y0": -5.0, "delta": 0.05, "rows": 200, "cols": 400},
+        "floor_plan": False, "sa": False, "pose_check_s": 0.0, "judge": judge,
+        "correction_error_m": 0.0, "correction_error_deg": 0.0}, 0)
+    turn = np.radians(3.0)
+    rot = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    for k in range(20):
+        truth = np.array([0.5 * k, 0.0, 0.0])
+        est = np.array([*(rot @ truth[:2]), turn])
+        if k == 19:
+            est[1] += jump
+        state, _ = sup.step(state, Envelope("s", "world", k, k, SlamTruth(k, tuple(truth),
+                                                                           tuple(truth))))
+        state, _ = sup.step(state, Envelope("s", "robot", k, k, SlamPose(
+            k, tuple(est), tuple(est), np.eye(3) * 1e-4, 10.0, True)))
+    req = HelpRequest("robot-1", "robot", "pose_estimation", "n_eff_ratio", 0.1, 0.5,
+                      "wait", 0, True, payload={"pose": [float(v) for v in est], "scan": 19})
+    return sup._judge_pose(state, req)
+
+
+def test_the_aligned_judgement_changes_a_pose_off_in_the_map_not_the_map_frames_drift(
+        ) -> None:
+    # judged in the log's frame, 3 degrees of drift over 9.5 m is an error to correct...
+    assert _judged("truth", 0.0).decision == "edit"
+    # ...judged in the robot's frame it is none: only a pose off in its own map is
+    assert _judged("aligned", 0.0).decision == "approve"
+    edit = _judged("aligned", 0.3)
+    assert edit.decision == "edit" and isinstance(edit.edit, dict)
+    # the answer is where the robot stands in its own (turned) frame, within what the
+    # pose off, one of the twenty fitted, moves the best fit (at the end of the lever)
+    turn = np.radians(3.0)
+    assert edit.edit["x"] == pytest.approx(9.5 * np.cos(turn), abs=0.05)
+    assert edit.edit["y"] == pytest.approx(9.5 * np.sin(turn), abs=0.08)
+    assert 9.5 * np.sin(turn) + 0.3 - edit.edit["y"] > 0.2  # most of the way back
