@@ -35,7 +35,11 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   (0.2) or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus
   the correction error). Measured on the loop's grid with the correction rule of
   before the held pose update: 19/27 successes with it, 16/27 without
-  (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2).
+  (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2). With `judge: aligned`
+  the check judges in the robot's best-fit frame too. `check_newest_scan` (false): check
+  only an estimate of the newest scan it knows the reference of. On a recorded log the
+  robot publishes the poses of the scans it kept while waiting late, all at once, and a
+  correction (which names no scan) applies where the robot is, at its newest scan.
 - it publishes `slam.finished` once the robot is finished, its walks are done, nothing
   is pending, and its last look found nothing to edit.
 """
@@ -116,6 +120,7 @@ class SlamSupervisorState:
     pose_check_rad: float
     next_pose_check_ns: int = 0
     judge: str = "truth"
+    check_newest_scan: bool = False
     revisit_m: float = 2.0
     recent_scans: int = 25
     truth_by_scan: dict[int, FloatArray] = field(default_factory=dict)
@@ -172,6 +177,7 @@ class SlamSupervisor:
             pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
             pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))),
             judge=str(config.get("judge", "truth")),
+            check_newest_scan=bool(config.get("check_newest_scan", False)),
             revisit_m=float(config.get("revisit_m", 2.0)),
             recent_scans=int(config.get("recent_scans", 25)))
 
@@ -328,6 +334,11 @@ class SlamSupervisor:
             state.history.append((float(est.scan), *map(float, truth), *map(float, est.pose)))
         if state.pose_check_ns <= 0 or truth is None or env.stamp_ns < state.next_pose_check_ns:
             return []
+        if state.check_newest_scan and est.scan != max(state.truth_by_scan):
+            return []  # a late pose: the robot is further on than this estimate
+        if state.judge == "aligned":
+            truth = self._aligned(state, est.scan)
+            assert truth is not None
         state.next_pose_check_ns = env.stamp_ns + state.pose_check_ns
         p = np.asarray(est.pose, dtype=np.float64)
         err_th = abs(float((p[2] - truth[2] + np.pi) % (2 * np.pi) - np.pi))

@@ -158,6 +158,7 @@ def slam_log_scenario(mode: str, path: Path, max_scans: int | None = None,
     if mode == "jisa":
         agents.append(AgentPlan("supervisor", "slam-supervisor", {
             **common, "floor_plan": False, "sa": False, "tours": {}, "pose_check_s": 0.0,
+            "check_newest_scan": True,
             **(supervisor or {})}))
     log_s = (log.scans[scans - 1].stamp_ns - log.scans[0].stamp_ns) / 1e9
     played = read

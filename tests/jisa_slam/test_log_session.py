@@ -300,3 +300,30 @@ def test_the_aligned_judgement_changes_a_pose_off_in_the_map_not_the_map_frames_
     assert edit.edit["x"] == pytest.approx(9.5 * np.cos(turn), abs=0.05)
     assert edit.edit["y"] == pytest.approx(9.5 * np.sin(turn), abs=0.08)
     assert 9.5 * np.sin(turn) + 0.3 - edit.edit["y"] > 0.2  # most of the way back
+
+
+def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
+    """The robot publishes the poses of the scans it kept while waiting late: a pose
+    correction, which names no scan, would land on a later scan than the one judged."""
+    from agents.supervisor.slam_sim import SlamSupervisor
+    from bus_schema.events import Intervention
+
+    sup = SlamSupervisor()
+    state = sup.init("supervisor", {
+        "geometry": {"x0": -5.0, "y0": -5.0, "delta": 0.05, "rows": 200, "cols": 400},
+        "floor_plan": False, "sa": False, "pose_check_s": 1.0, "check_newest_scan": True},
+        0)
+    for k in range(6):
+        state, _ = sup.step(state, Envelope("s", "world", k, k * 10**9, SlamTruth(
+            k, (0.5 * k, 0.0, 0.0), (0.5 * k, 0.0, 0.0))))
+
+    def check(scan: int, seq: int) -> list[object]:
+        nonlocal state
+        off = (0.5 * scan, 0.5, 0.0)  # half a metre off: worth correcting
+        state, out = sup.step(state, Envelope("s", "robot", seq, 10 * 10**9, SlamPose(
+            scan, off, off, np.eye(3) * 1e-4, 10.0, True)))
+        return list(out)
+
+    assert check(2, 0) == []  # late: the robot is further on
+    out = check(5, 1)
+    assert len(out) == 1 and isinstance(out[0], Intervention)
