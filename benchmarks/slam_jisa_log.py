@@ -46,6 +46,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "autonomous_revisit_worst_trans_m": auto.get("revisit_worst_trans_m"),
             "requests": s["requests"].get("pose_estimation", 0),
             "edits": s["decisions"].get("pose_estimation:edit", 0),
+            "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
             "summary": s}
 
@@ -71,7 +72,7 @@ def main() -> None:
         path = default_data_dir() / args.log
     rows = []
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
-          f"req  edits  busy s  sim s  wall s")
+          f"req  edits  unasked  busy s  sim s  wall s")
     for seed in (int(s) for s in args.seeds.split(",")):
         r = session(path, seed, args.scans, args.particles, supervisor)
         rows.append(r)
@@ -79,7 +80,8 @@ def main() -> None:
               f"{r['autonomous_ate_rmse_m']:8.4f}  "
               f"{r['success']!s:>5}/{r['autonomous_success']!s:<5}"
               f"  {r['revisit_worst_trans_m']}/{r['autonomous_revisit_worst_trans_m']}  "
-              f"{r['requests']:4d}  {r['edits']:5d}  {r['supervisor_busy_s']:6.1f}  "
+              f"{r['requests']:4d}  {r['edits']:5d}  {r['unasked_corrections']:7d}  "
+              f"{r['supervisor_busy_s']:6.1f}  "
               f"{r['sim_seconds']:5.0f}  {r['wall_seconds']:6.1f}", flush=True)
     print(f"mean ATE jisa {statistics.fmean(r['ate_rmse_m'] for r in rows):.4f} m, "
           f"autonomous {statistics.fmean(r['autonomous_ate_rmse_m'] for r in rows):.4f} m")
