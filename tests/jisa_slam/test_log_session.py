@@ -327,3 +327,20 @@ def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
     assert check(2, 0) == []  # late: the robot is further on
     out = check(5, 1)
     assert len(out) == 1 and isinstance(out[0], Intervention)
+
+
+def test_a_ros2_bag_plays_alone_and_is_refused_to_the_simulated_supervisor(
+        small_log: Path, tmp_path: Path) -> None:
+    """A bag is read with its /scan and /odom; `jisa launch` takes no truth topic, so
+    the simulated supervisor has no reference to answer from."""
+    from tests.slam.test_rosbag import bag_of_log
+
+    bag = bag_of_log(read_carmen(small_log), tmp_path / "bag")
+    with pytest.raises(LogError, match="no reference trajectory"):
+        slam_log_scenario("jisa", bag)
+    sc = slam_log_scenario("autonomous", bag, 12, particles=10)
+    res = run_in_process(sc, 0)
+    assert res.reason == "done" and sc.summarize is not None
+    s = sc.summarize(res.events)
+    assert s["log"]["scans"] == 12 and s["ate_rmse_m"] is None
+    assert s["log"]["reference_trajectory"] is False and s["errors"] == 0
