@@ -344,3 +344,20 @@ def test_a_ros2_bag_plays_alone_and_is_refused_to_the_simulated_supervisor(
     s = sc.summarize(res.events)
     assert s["log"]["scans"] == 12 and s["ate_rmse_m"] is None
     assert s["log"]["reference_trajectory"] is False and s["errors"] == 0
+
+
+def test_answers_that_approve_leave_the_robot_as_it_would_be_alone(small_log: Path) -> None:
+    """Keeping the scans while waiting, holding the update and filtering the kept scans
+    after an approval change nothing: the trajectory is the lone robot's, bit for bit."""
+    approving = {**SLOW, "approve_tol_m": 100.0, "approve_tol_deg": 360.0}
+    jisa = slam_log_scenario("jisa", small_log, particles=10, robot=ASKING,
+                             supervisor=approving)
+    alone = slam_log_scenario("autonomous", small_log, particles=10, robot=ASKING)
+
+    def trajectory(events: list[Envelope]) -> SlamTrajectory:
+        return next(e.body for e in events if isinstance(e.body, SlamTrajectory))
+
+    ev = run_in_process(jisa, 6).events
+    assert sum(isinstance(e.body, HelpRequest) and e.source == "robot" for e in ev) >= 3
+    a, b = trajectory(ev), trajectory(run_in_process(alone, 6).events)
+    assert np.array_equal(a.scans, b.scans) and np.array_equal(a.poses, b.poses)
