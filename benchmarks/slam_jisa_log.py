@@ -19,18 +19,23 @@ import argparse
 import json
 import statistics
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_experiment import default_data_dir
 from coordinator.session.slam_log_scenarios import read_log, slam_log_scenario
 
 
 def session(path: Path, seed: int, scans: int | None, particles: int,
-            supervisor: dict[str, Any] | None = None) -> dict[str, Any]:
+            supervisor: dict[str, Any] | None = None, noise_scale: float = 1.0
+            ) -> dict[str, Any]:
+    base = OdometryNoise()
+    noise = OdometryNoise(*(noise_scale * getattr(base, f.name) for f in fields(base)))
     sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read_log(path),
-                           supervisor=supervisor)
+                           supervisor=supervisor, noise=noise)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
     wall = time.perf_counter() - t0
@@ -48,6 +53,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "edits": s["decisions"].get("pose_estimation:edit", 0),
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
+            "noise_scale": noise_scale,
             "summary": s}
 
 
@@ -59,6 +65,8 @@ def main() -> None:
     ap.add_argument("--scans", type=int, default=None, help="only the log's first N scans")
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--noise-scale", type=float, default=1.0,
+                    help="a corrected log's synthesised odometry noise, times the default")
     ap.add_argument("--supervisor", action="append", default=[], metavar="KEY=VALUE",
                     help="a further simulated supervisor config key, VALUE as JSON, e.g. "
                          "judge='\"map\"' or correction_error_m=0.02 (repeatable)")
@@ -74,7 +82,7 @@ def main() -> None:
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
           f"req  edits  unasked  busy s  sim s  wall s")
     for seed in (int(s) for s in args.seeds.split(",")):
-        r = session(path, seed, args.scans, args.particles, supervisor)
+        r = session(path, seed, args.scans, args.particles, supervisor, args.noise_scale)
         rows.append(r)
         print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
               f"{r['autonomous_ate_rmse_m']:8.4f}  "

@@ -278,7 +278,8 @@ class RobotAgent:
         if isinstance(b, SlamFinished):
             # The operator has driven the whole path (tele-operated runs).
             if state.teleop and env.source == state.world:
-                if state.waiting_scans or state.phase == "awaiting_pose":
+                if not state.world_halts and (state.waiting_scans
+                                              or state.phase == "awaiting_pose"):
                     state.finish_after = b.detail or "end of the log"
                     return state, ()
                 return state, self._finish(state, b.detail or "end of the path")

@@ -38,7 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.sim.carmen import CarmenFormatError, CarmenLog, LaserRecord, OdomRecord, build_log
+from agents.sim.carmen import (
+    CarmenFormatError,
+    CarmenLog,
+    LaserRecord,
+    OdometryNoise,
+    OdomRecord,
+    build_log,
+)
 from agents.sim.log_world import LEAD_NS, log_chunks, uniform_angles
 from bus_schema.slam import SlamFinished
 from coordinator.session.plan import AgentPlan, Scenario
@@ -67,11 +74,11 @@ class ReadLog:
     odoms: list[OdomRecord] | None
     bag_log: CarmenLog | None
 
-    def build(self, noise_seed: int) -> CarmenLog:
+    def build(self, noise_seed: int, noise: OdometryNoise | None = None) -> CarmenLog:
         if self.bag_log is not None:
             return self.bag_log  # a bag's odometry is recorded: nothing to draw
         assert self.lasers is not None and self.odoms is not None
-        return build_log(self.lasers, self.odoms, noise_seed=noise_seed)
+        return build_log(self.lasers, self.odoms, noise_seed=noise_seed, noise=noise)
 
 
 def read_log(path: Path) -> ReadLog:
@@ -125,11 +132,13 @@ def slam_log_scenario(mode: str, path: Path, max_scans: int | None = None,
                       particles: int = 30, simulated_supervisor: bool = True,
                       robot: dict[str, Any] | None = None,
                       supervisor: dict[str, Any] | None = None,
-                      read: ReadLog | None = None) -> Scenario:
+                      read: ReadLog | None = None,
+                      noise: OdometryNoise | None = None) -> Scenario:
     """The session on the log at `path` (its first `max_scans` scans), in `mode` (`jisa`
     or `autonomous`). LogError says why the log cannot play; `simulated_supervisor`
     False (a person at the console) lets a log without a reference trajectory run in
-    `jisa` mode. `read`: the log already read (`read_log`)."""
+    `jisa` mode. `read`: the log already read (`read_log`). `noise`: a corrected log's
+    odometry noise model (None: `jisa slam run`'s default)."""
     if mode not in ("autonomous", "jisa"):
         raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
     if max_scans is not None and max_scans < 2:
@@ -165,7 +174,7 @@ def slam_log_scenario(mode: str, path: Path, max_scans: int | None = None,
 
     def events(seed: int) -> list[Any]:
         # The odometry noise of a corrected log, drawn from the session seed.
-        return list(log_chunks(played.build(seed), name, scans))
+        return list(log_chunks(played.build(seed, noise), name, scans))
     return Scenario(
         name="slam-log" if mode == "jisa" else "slam-log-autonomous",
         description=f"collaborative SLAM on the log {name} ({mode}, {scans} scans, "
