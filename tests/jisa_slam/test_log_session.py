@@ -361,3 +361,18 @@ def test_answers_that_approve_leave_the_robot_as_it_would_be_alone(small_log: Pa
     assert sum(isinstance(e.body, HelpRequest) and e.source == "robot" for e in ev) >= 3
     a, b = trajectory(ev), trajectory(run_in_process(alone, 6).events)
     assert np.array_equal(a.scans, b.scans) and np.array_equal(a.poses, b.poses)
+
+
+def test_the_end_of_the_log_waits_for_the_answer_and_the_kept_scans(small_log: Path) -> None:
+    """An answer that comes after the log (8 scans, 14 s) has ended, 15 s after the
+    request (within the coordinator's 20 s before it takes the supervisor to be away):
+    the robot finishes only once it has filtered every scan kept meanwhile."""
+    late = {**SLOW, "latency_min_s": 15.0, "latency_mean_s": 15.0}
+    sc = slam_log_scenario("jisa", small_log, 8, particles=10, robot=ASKING, supervisor=late)
+    ev = run_in_process(sc, 2).events
+    end = max(e.stamp_ns for e in _world(ev, SlamFinished))
+    first_answer = min(e.stamp_ns for e in ev if isinstance(e.body, HelpResponse))
+    assert first_answer > end  # the log was over before the first answer
+    traj = next((e for e in ev if isinstance(e.body, SlamTrajectory)), None)
+    assert traj is not None and traj.stamp_ns >= first_answer
+    assert traj.body.scans.tolist() == list(range(8))  # type: ignore[attr-defined]
