@@ -15,7 +15,10 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   Gaussian error `correction_error_m` (0.05) / `correction_error_deg` (1.0). The
   reference (`judge`): `truth` (default), the true pose; `map`, the pose at which the
   scan fits the robot's map there, as a person comparing them on the screen judges
-  (`_reference`; measured worse on the loop, see docs/slam-jisa.md).
+  (`_reference`; measured worse on the loop, see docs/slam-jisa.md); `aligned`, the
+  reference pose in the frame the robot's estimates so far fit best (`_aligned`: the
+  error the aligned ATE counts, not the slow drift of the whole map frame; measured on
+  a real log, docs/results/slam-jisa-real-log.md).
 - relocalisation requests: pause the walk, answer `edit` with the headset's pose,
   then walk on.
 - map_area requests: answer `approve` at once (the robot has moved on), then walk the
@@ -32,7 +35,11 @@ Behaviour (config keys, defaults), all in simulated time and seeded:
   (0.2) or `pose_check_tol_deg` (2), corrects it (`robot.correct_pose`, true pose plus
   the correction error). Measured on the loop's grid with the correction rule of
   before the held pose update: 19/27 successes with it, 16/27 without
-  (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2).
+  (docs/slam-jisa.md); it did not fire on the arena (seeds 0-2). With `judge: aligned`
+  the check judges in the robot's best-fit frame too. `check_newest_scan` (false): check
+  only an estimate of the newest scan it knows the reference of. On a recorded log the
+  robot publishes the poses of the scans it kept while waiting late, all at once, and a
+  correction (which names no scan) applies where the robot is, at its newest scan.
 - it publishes `slam.finished` once the robot is finished, its walks are done, nothing
   is pending, and its last look found nothing to edit.
 """
@@ -51,6 +58,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.grid.geometry import GridGeometry, geometry_of
+from agents.robot.metrics import align_se2
 from agents.robot.motion_model import compose, relative_motion
 from agents.sim.scenarios import scenario
 from bus_schema import Envelope, Event, key_expr
@@ -71,11 +79,18 @@ from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, Sla
 from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
 SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
+#: Estimates the `aligned` judgement needs before it aligns (fewer: the reference).
+ALIGN_MIN_POSES = 10
 FloatArray = NDArray[np.float64]
 
 
 def truth_cells(config: Mapping[str, Any], g: GridGeometry) -> NDArray[np.bool_]:
-    """The true floor plan (every obstacle face, every height, glass) in grid `g`."""
+    """The true floor plan (every obstacle face, every height, glass) in grid `g`; none
+    (no cell known occupied) with `floor_plan: false`, on a recorded log, where the
+    supervisor knows the trajectory and not the building (it then makes no map edits:
+    `sa: false`)."""
+    if not config.get("floor_plan", True):
+        return np.zeros((g.rows, g.cols), dtype=np.bool_)
     return scenario(str(config.get("scenario", "arena"))).world.faces_in(g)
 
 
@@ -105,6 +120,7 @@ class SlamSupervisorState:
     pose_check_rad: float
     next_pose_check_ns: int = 0
     judge: str = "truth"
+    check_newest_scan: bool = False
     revisit_m: float = 2.0
     recent_scans: int = 25
     truth_by_scan: dict[int, FloatArray] = field(default_factory=dict)
@@ -161,6 +177,7 @@ class SlamSupervisor:
             pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
             pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))),
             judge=str(config.get("judge", "truth")),
+            check_newest_scan=bool(config.get("check_newest_scan", False)),
             revisit_m=float(config.get("revisit_m", 2.0)),
             recent_scans=int(config.get("recent_scans", 25)))
 
@@ -271,12 +288,29 @@ class SlamSupervisor:
             ref = recent[-1]
         return np.asarray(compose(ref[4:7], relative_motion(ref[1:4], truth)))
 
+    @staticmethod
+    def _aligned(state: SlamSupervisorState, scan: int) -> FloatArray | None:
+        """The reference pose at `scan` in the robot's frame (`judge: aligned`): the
+        rigid transform that best lays the robot's estimates so far onto the reference
+        (`align_se2`, as the ATE aligns), undone on the reference pose. Judged so, an
+        estimate off only by the drift of the whole frame is right: what the supervisor
+        changes is where the robot stands in its own map. The reference itself until
+        `ALIGN_MIN_POSES` estimates are in."""
+        truth = state.truth_by_scan.get(scan, state.robot)
+        if truth is None or len(state.history) < ALIGN_MIN_POSES:
+            return truth
+        h = np.asarray(state.history, dtype=np.float64)  # scan, truth (3), estimate (3)
+        r, t = align_se2(h[:, 4:7], h[:, 1:4])
+        xy = r.T @ (np.asarray(truth[:2]) - t)
+        return np.array([xy[0], xy[1], truth[2] - math.atan2(r[1, 0], r[0, 0])])
+
     def _judge_pose(self, state: SlamSupervisorState, req: HelpRequest) -> HelpResponse:
         rid = req.request_id
         if state.robot is None:
             return HelpResponse(rid, "approve", state.agent_id)
         scan = int(req.payload.get("scan", -1))
         target = self._reference(state, scan) if state.judge == "map" else \
+            self._aligned(state, scan) if state.judge == "aligned" else \
             state.truth_by_scan.get(scan, state.robot)
         assert target is not None
         est = np.asarray(req.payload.get("pose", (0.0, 0.0, 0.0)), dtype=np.float64)
@@ -300,6 +334,11 @@ class SlamSupervisor:
             state.history.append((float(est.scan), *map(float, truth), *map(float, est.pose)))
         if state.pose_check_ns <= 0 or truth is None or env.stamp_ns < state.next_pose_check_ns:
             return []
+        if state.check_newest_scan and est.scan != max(state.truth_by_scan):
+            return []  # a late pose: the robot is further on than this estimate
+        if state.judge == "aligned":
+            truth = self._aligned(state, est.scan)
+            assert truth is not None
         state.next_pose_check_ns = env.stamp_ns + state.pose_check_ns
         p = np.asarray(est.pose, dtype=np.float64)
         err_th = abs(float((p[2] - truth[2] + np.pi) % (2 * np.pi) - np.pi))
