@@ -43,8 +43,8 @@ SCENARIOS: dict[str, tuple[Callable[[], Scenario], dict[str, int]]] = {
         supervisor={"sa_interval_s": 1.0}).with_overrides(rate=5.0),
         {"coordinator": 2, "puzzle1": 2, "puzzle2": 2, "supervisor": 2, RECORDER_ID: 2}),
     "slam-60s": (lambda: get_scenario("slam").with_overrides(sim_seconds=60.0),
-                 {"robot": 2, "world": 1, "coordinator": 1, "arhmd": 1, "supervisor": 1,
-                  RECORDER_ID: 1}),
+                 {"robot": 2, "world": 2, "coordinator": 2, "arhmd": 2, "supervisor": 2,
+                  RECORDER_ID: 2}),
 }
 REBUILT = re.compile(r"rebuilt from (\d+) recorded inputs in ([0-9.]+) s")
 

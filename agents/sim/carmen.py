@@ -41,6 +41,7 @@ asked explicitly).
 from __future__ import annotations
 
 import gzip
+import zlib
 import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -62,6 +63,10 @@ class CarmenFormatError(ValueError):
         super().__init__(f"{source}: line {line_number}: {reason}")
         self.line_number = line_number
         self.reason = reason
+
+
+class UnreadableLog(ValueError):
+    """The log file itself cannot be read (a damaged or cut compressed file)."""
 
 
 @dataclass(frozen=True)
@@ -284,8 +289,12 @@ def read_records(path: str | Path) -> tuple[list[LaserRecord], list[OdomRecord]]
     """The laser and odometry records of a CARMEN log (``.gz`` or plain)."""
     p = Path(path)
     opener = gzip.open if p.suffix == ".gz" else open
-    with opener(p, "rt", encoding="utf-8", errors="replace") as f:
-        return parse_lines(f, source=p.name)
+    try:
+        with opener(p, "rt", encoding="utf-8", errors="replace") as f:
+            return parse_lines(f, source=p.name)
+    except (zlib.error, gzip.BadGzipFile, EOFError) as exc:  # a damaged or cut .gz
+        raise UnreadableLog(f"{p}: not a readable gzip file ({exc or 'cut short'})"
+                            ) from None
 
 
 def read_carmen(path: str | Path, *, noise_seed: int = 0, corrected: bool | None = None,

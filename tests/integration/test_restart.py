@@ -97,11 +97,13 @@ def test_a_puzzle_session_survives_sigkills_of_every_process(tmp_path: Path) -> 
     assert Counter(e.body.agent_id for e in restarted) == took  # type: ignore[attr-defined]
 
 
-def test_a_slam_session_survives_sigkills_of_the_robot_world_and_coordinator(
-        tmp_path: Path) -> None:
+def test_a_slam_session_survives_sigkills_of_every_process(tmp_path: Path) -> None:
+    """Two kills each of the robot, the world, the headset, the coordinator, the
+    supervisor and the recorder."""
     sc = get_scenario("slam").with_overrides(sim_seconds=40.0)
     _run(sc, tmp_path / "baseline")
-    victims = {"robot": 2, "world": 1, "coordinator": 1, "arhmd": 1, RECORDER_ID: 1}
+    victims = {"robot": 2, "world": 2, "coordinator": 2, "arhmd": 2, "supervisor": 2,
+               RECORDER_ID: 2}
     _, chaos = _run(sc, tmp_path / "chaos", victims, seed=3)
     assert chaos is not None
     _same_as_baseline(tmp_path, "chaos", chaos)

@@ -178,3 +178,26 @@ def test_saturated_max_reading_is_no_return(no_return: float, share: float) -> N
     # A log whose largest reading is an ordinary distance keeps every reading.
     kept = np.concatenate([s.ranges for s in build_log(*parse_lines(clean)).scans])
     assert np.all(np.isfinite(kept)) and kept.max() > 29.0
+
+
+def test_a_damaged_or_cut_gzip_log_is_one_line(tmp_path: Path) -> None:
+    """Not a zlib traceback: `jisa slam run` and the log sessions say which file."""
+    import subprocess
+    import sys
+
+    from agents.sim.carmen import UnreadableLog, read_records
+
+    good = tmp_path / "good.log.gz"
+    with gzip.open(good, "wt") as f:
+        f.write("ODOM 0 0 0 0 0 0 1.0 host 1.0\n" * 2000)
+    cut = tmp_path / "cut.log.gz"
+    cut.write_bytes(good.read_bytes()[:200])
+    bad = tmp_path / "bad.log.gz"
+    bad.write_bytes(b"\x1f\x8b\x08 not really gzip")
+    for path in (cut, bad):
+        with pytest.raises(UnreadableLog, match="not a readable gzip file"):
+            read_records(path)
+        done = subprocess.run([sys.executable, "-m", "coordinator.cli.app", "slam", "run",
+                               str(path)], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2 and "Traceback" not in done.stderr
+        assert done.stderr.strip().splitlines()[-1].startswith(f"error: {path}")
