@@ -69,7 +69,14 @@ STAND_INS: dict[str, StandIn] = {
     "loop-361-50m": StandIn("loop", 361, 50.0, 50.0, 0.75),
     # The paper's arena (Region I room, narrow exit, corridor and glass room beyond).
     "arena-180": StandIn("arena", 180, 80.0, 81.91, 0.75),
+    # Long bare corridors: a 64 x 56 m loop with cross corridors, SICK at 80 m, one scan
+    # per metre (docs/results/slam-corridors.md). Not in the default --logs.
+    "corridors-180": StandIn("corridors", 180, 80.0, 81.91, 1.0),
 }
+#: The shared real corrected logs by name (``--logs``), in the SLAM data directory.
+REAL_LOGS = {"freiburg": FREIBURG, "freiburg-079": "freiburg-079-corrected.log.gz"}
+#: What ``--logs`` runs by default (the earlier studies' set).
+DEFAULT_LOGS = ("loop-180", "loop-180-0.5m", "loop-361-50m", "arena-180", "freiburg")
 
 
 def write_stand_in(name: str, directory: Path) -> Path:
@@ -110,10 +117,12 @@ def speed(particles: int, options: dict[str, Any] | None = None) -> list[float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--logs", default=",".join([*STAND_INS, "freiburg"]))
+    ap.add_argument("--logs", default=",".join(DEFAULT_LOGS),
+                    help=f"comma-separated, of {', '.join([*STAND_INS, *REAL_LOGS])}")
     ap.add_argument("--noise-seeds", default="0,1,2")
     ap.add_argument("--particles", type=int, default=30)
-    ap.add_argument("--jobs", type=int, default=1, help="parallel runs (timings suffer)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="parallel runs, each in its own process (timings suffer)")
     ap.add_argument("--speed", action="store_true",
                     help="also time the loop scenario (set C) at 30 and 100 particles")
     ap.add_argument("--json", type=Path, default=RESULTS / "slam-logs.json")
@@ -137,21 +146,21 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         paths: dict[str, str] = {}
         for name in names:
-            if name == "freiburg":
-                p = experiment.default_data_dir() / FREIBURG
+            if name in REAL_LOGS:
+                p = experiment.default_data_dir() / REAL_LOGS[name]
                 if not p.is_file():
                     print(f"shared log not found in {experiment.default_data_dir()}: skipped")
                     continue
                 paths[name] = str(p)
-            else:
+            elif name in STAND_INS:
                 paths[name] = str(write_stand_in(name, Path(tmp)))
+            else:
+                raise SystemExit(f"error: unknown log {name!r}")
         jobs = [(n, paths[n], a.particles, s, not a.no_climb_free_test, options, noise)
                 for n in paths for s in seeds]
-        if a.jobs > 1:
-            with ProcessPoolExecutor(a.jobs) as pool:
-                runs = list(pool.map(one_run, jobs))
-        else:
-            runs = [one_run(j) for j in jobs]
+        # Each run in a fresh process, so that its peak_rss_mib is its own.
+        with ProcessPoolExecutor(a.jobs, max_tasks_per_child=1) as pool:
+            runs = list(pool.map(one_run, jobs))
     for r in runs:
         print(json.dumps({k: r.get(k) for k in (
             "log", "noise_seed", "scans", "updates", "ate_rmse_m", "rpe10_trans_m",

@@ -1,4 +1,5 @@
-"""Scenarios: the paper's arena and a ~170 m building loop, and the run simulator.
+"""Scenarios: the paper's arena, a ~170 m building loop, a ~250 m loop of long bare
+corridors, and the run simulator.
 
 ``simulate(scenario, laser_range, seed)`` drives the robot along the scenario's
 path and returns the scan events (odometry embedded) with the ground truth. The
@@ -29,6 +30,8 @@ FloatArray = NDArray[np.float64]
 ARENA_GEOMETRY = {"x0": -2.0, "y0": -2.0, "delta": 0.05, "rows": 241, "cols": 801}
 #: The loop's (the loop is driven along its path by the operator).
 LOOP_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 821, "cols": 1121}
+#: The long corridors' (a 64 x 56 m loop).
+CORRIDORS_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 1241, "cols": 1401}
 
 LIDAR_HEIGHT = 0.3
 POOR_TEXTURE = 0.05
@@ -135,7 +138,70 @@ def loop() -> Scenario:
     return Scenario("loop", World(tuple(o), "loop"), path, DiffDrive(), scan_every=2)
 
 
-SCENARIOS: dict[str, Callable[[], Scenario]] = {"arena": arena, "loop": loop}
+def _bare_wall(a: FloatArray, b: FloatArray, into: FloatArray, rng: np.random.Generator,
+               depth_sign: float) -> list[Obstacle]:
+    """A straight wall from ``a`` to ``b`` with a few door recesses (one per 12-30 m,
+    each with probability 0.5), recessed away from the corridor (``into``, a unit
+    vector, times ``depth_sign``): a wall that says almost nothing about the position
+    along it."""
+    length = float(np.linalg.norm(b - a))
+    u = (b - a) / length
+    out: list[Obstacle] = []
+    cur = 0.0
+    pos = 4.0
+    while True:
+        pos += float(rng.uniform(12.0, 30.0))
+        if pos > length - 4.0:
+            break
+        if rng.uniform() >= 0.5:
+            continue
+        width = float(rng.uniform(0.9, 1.2))
+        depth = float(rng.uniform(0.2, 0.5)) * depth_sign
+        q0, q3 = a + u * pos, a + u * (pos + width)
+        q1, q2 = q0 + into * depth, q3 + into * depth
+        out += [wall(*(a + u * cur), *q0), wall(*q0, *q1), wall(*q1, *q2), wall(*q2, *q3)]
+        cur = pos + width
+    out.append(wall(*(a + u * cur), *b))
+    return out
+
+
+def corridors() -> Scenario:
+    """A square loop of long corridors, 64 x 56 m (about 250 m driven), 2 m wide, with
+    one cross corridor each way (at x = 28 and y = 24, so the loop is not symmetric);
+    the walls are bare but for a door recess every 25-60 m or so (layout seed 202,
+    independent of the run seed). Between the junctions and the corners a corridor
+    runs 24-34 m with nothing but its side walls: a scan pins the robot across it,
+    not along it (the long-corridor failure: along-track drift). The robot drives the
+    outer loop once and 8 m on past the start."""
+    rng = np.random.default_rng(202)
+    lx, ly, cx, cy, w = 64.0, 56.0, 28.0, 24.0, 1.0
+    o: list[Obstacle] = []
+
+    def side(x0: float, y0: float, x1: float, y1: float, into: tuple[float, float]) -> None:
+        o.extend(_bare_wall(np.array([x0, y0]), np.array([x1, y1]), np.array(into), rng,
+                            1.0))
+
+    # The outer walls, recesses pointing outwards.
+    side(-w, -w, lx + w, -w, (0.0, -1.0))
+    side(lx + w, -w, lx + w, ly + w, (1.0, 0.0))
+    side(lx + w, ly + w, -w, ly + w, (0.0, 1.0))
+    side(-w, ly + w, -w, -w, (-1.0, 0.0))
+    # Four solid blocks between the loop and the cross corridors; each face's recesses
+    # point into its block.
+    for bx0, bx1 in ((w, cx - w), (cx + w, lx - w)):
+        for by0, by1 in ((w, cy - w), (cy + w, ly - w)):
+            side(bx0, by0, bx1, by0, (0.0, 1.0))
+            side(bx1, by0, bx1, by1, (-1.0, 0.0))
+            side(bx1, by1, bx0, by1, (0.0, -1.0))
+            side(bx0, by1, bx0, by0, (1.0, 0.0))
+    corners = [(0.0, 0.0), (lx, 0.0), (lx, ly), (0.0, ly)]
+    path = np.array([*corners, corners[0], (8.0, 0.0)])
+    return Scenario("corridors", World(tuple(o), "corridors"), path, DiffDrive(),
+                    scan_every=2)
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {"arena": arena, "loop": loop,
+                                                "corridors": corridors}
 
 
 def scenario(name: str) -> Scenario:
@@ -198,5 +264,7 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
 
 
 def shared_geometry(world: str) -> GridGeometry:
-    """The shared grid of `world` (``arena`` or ``loop``) as a geometry."""
-    return geometry_of({"geometry": ARENA_GEOMETRY if world == "arena" else LOOP_GEOMETRY})
+    """The shared grid of `world` (``arena``, ``loop`` or ``corridors``) as a geometry."""
+    geometry = {"arena": ARENA_GEOMETRY, "corridors": CORRIDORS_GEOMETRY}.get(world,
+                                                                              LOOP_GEOMETRY)
+    return geometry_of({"geometry": geometry})
