@@ -76,6 +76,10 @@ class SlamConfig:
     # Beams either side of the longest normal line tried first: 2 halves the tilt range
     # noise gives a normal through the two neighbours (slam-wide-normals).
     line_normal_span: int = 2
+    # Along a direction where the refinement's information is below this fraction of the
+    # strongest direction's (a long corridor: across, not along), the fusion takes the
+    # motion prior alone; 0 trusts the information in every direction (slam-corridors).
+    degenerate_ratio: float = 0.0
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
@@ -125,7 +129,7 @@ class SlamConfig:
         ):
             positive(name)
         for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations",
-                     "line_iterations", "line_point_weight"):
+                     "line_iterations", "line_point_weight", "degenerate_ratio"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")

@@ -575,7 +575,7 @@ class RBPF:
         sigma = np.broadcast_to(
             motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)[:2], (len(matched), 2))
         if info is not None:
-            return fuse_information(matched, info, predicted, sigma)
+            return fuse_information(matched, info, predicted, sigma, cfg.degenerate_ratio)
         return fuse_motion_prior(field_, matched, predicted, sigma, beams, cfg.delta)
 
     def _field(self, poses: FloatArray, beams: Beams) -> KernelField:

@@ -395,8 +395,20 @@ def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamC
     return np.ascontiguousarray(out[:, :3]), out[:, 3:].reshape(n, 3, 3) / variance[:, None, None]
 
 
+def drop_degenerate(info: FloatArray, ratio: float) -> FloatArray:
+    """The translation block of each information (N, 3, 3) with its weaker eigenvalue
+    set to 0 where it is below ``ratio`` times the stronger (N, 2, 2): along a direction
+    the scan hardly constrains (a corridor's length) its information is not to be
+    trusted (``SlamConfig.degenerate_ratio``)."""
+    block = 0.5 * (info[:, :2, :2] + np.swapaxes(info[:, :2, :2], 1, 2))
+    vals, vecs = np.linalg.eigh(block)  # ascending
+    weak = vals[:, 0] < ratio * vals[:, 1]
+    vals = np.where(weak[:, None], np.stack([np.zeros(len(vals)), vals[:, 1]], 1), vals)
+    return np.asarray(np.einsum("nik,nk,njk->nij", vecs, vals, vecs), dtype=np.float64)
+
+
 def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArray,
-                     prior_std: FloatArray) -> FloatArray:
+                     prior_std: FloatArray, degenerate_ratio: float = 0.0) -> FloatArray:
     """Translation of each matched pose (N, 3) fused with its motion prior: the mode of
     the product of the scan's Gaussian (mean ``matched``, information the translation
     block of ``info`` (N, 3, 3), at the matched heading) and the prior's (mean
@@ -409,7 +421,8 @@ def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArra
     axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
     prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
     prior_info = np.einsum("nki,nk,nkj->nij", axes, prec, axes)
-    scan_info = info[:, :2, :2]
+    scan_info = (drop_degenerate(info, degenerate_ratio) if degenerate_ratio > 0
+                 else info[:, :2, :2])
     rhs = (np.einsum("nij,nj->ni", scan_info, matched[:, :2])
            + np.einsum("nij,nj->ni", prior_info, predicted[:, :2]))
     out = matched.copy()

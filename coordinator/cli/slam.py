@@ -73,7 +73,8 @@ def run(
     log: Annotated[Path | None, typer.Argument(
         help="CARMEN log (plain or .gz), or a ROS 2 bag: a rosbag2 directory (with "
              "metadata.yaml) or a single .mcap or .db3 file")] = None,
-    scenario: Annotated[str | None, typer.Option(help="simulated world: arena | loop")] = None,
+    scenario: Annotated[str | None, typer.Option(
+        help="simulated world: arena | loop | corridors")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
                          ] = 30,
     laser_range: Annotated[str | None, typer.Option(
