@@ -107,6 +107,12 @@ def run(
     between_prior: BetweenPrior = True,
     line_refine: LineRefine = True,
     from_start: FromStart = True,
+    degenerate_ratio: Annotated[float, typer.Option(
+        min=0.0, help="along a direction where a match's information is below this "
+                      "fraction of the strongest direction's (a long corridor's length), "
+                      "trust the motion prior, not the scan match; 0 (the default) trusts "
+                      "the match everywhere; 0.05 fixes long corridors "
+                      "(docs/results/slam-corridors.md)")] = 0.0,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -170,8 +176,10 @@ def run(
             raise fail(str(exc)) from None
         for note in recording.notes:
             typer.secho(f"note: {log}: {note}", fg=typer.colors.YELLOW, err=True)
-    options = experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
-                                          line_refine, from_start)
+    options: dict[str, Any] = {
+        **experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
+                                    line_refine, from_start),
+        "degenerate_ratio": degenerate_ratio}
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),

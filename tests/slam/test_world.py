@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.sim.lidar import Lidar
-from agents.sim.scenarios import arena, loop, simulate
+from agents.sim.scenarios import arena, corridors, loop, simulate
 from agents.sim.world import World, box, wall
 
 
@@ -63,6 +63,21 @@ def test_scenarios_match_the_paper() -> None:
     loop_sc = loop()
     length = np.sum(np.hypot(*np.diff(loop_sc.path, axis=0).T))
     assert 165 <= length <= 185
+
+
+def test_the_long_corridors_are_long_bare_and_closed() -> None:
+    """The corridor world: about 250 m of driving, and along its path the scan sees the
+    side walls a metre either side, and ahead along most of a leg nothing but them."""
+    sc = corridors()
+    length = np.sum(np.hypot(*np.diff(sc.path, axis=0).T))
+    assert 240 <= length <= 260
+    lidar = Lidar(beams=3, fov=np.pi, max_range=80.0, range_noise_std=0.0)
+    # Half way along the first leg, between the corner and the junction at x = 28:
+    # the side walls are 1 m away (to the wall's face, 5 cm thick), the far wall of the
+    # leg, 50 m ahead.
+    ranges = lidar.scan(sc.world, np.array([14.0, 0.0, 0.0]), np.random.default_rng(0))
+    assert np.allclose(ranges[[0, 2]], 0.95, atol=1e-6)
+    assert 50.0 < ranges[1] < 51.0
 
 
 def test_simulation_is_seeded_and_deterministic() -> None:
