@@ -41,8 +41,8 @@ asked explicitly).
 from __future__ import annotations
 
 import gzip
-import zlib
 import math
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
