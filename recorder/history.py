@@ -69,6 +69,9 @@ def read_history(point: ResumePoint, agent_id: str, input_keys: Sequence[str],
             history = history_of(scan(point.recording), agent_id, input_keys, clock_source)
         except (OSError, NotMcapError) as exc:
             why = f"a readable recording ({exc})"
+        except BusSchemaError as exc:
+            raise ResumeError(f"cannot rebuild {agent_id}: {point.recording} holds an event "
+                              f"that does not decode: {exc}") from None
         else:
             why = history.missing(point)
             if why is None:

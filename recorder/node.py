@@ -78,6 +78,27 @@ class SourceTrack:
     last_seq: int = -1
     said_bye: bool = False
     gone_at: float | None = None
+    written: int = 0
+    """Every seq below this is in the file: what `recorder.flushed` acknowledges (an event
+    that overtook an earlier one of its source does not move it past the earlier)."""
+    above: set[int] = field(default_factory=set)
+    """Seqs in the file past `written`."""
+
+    def wrote(self, seq: int) -> None:
+        if seq < self.written:
+            return
+        self.above.add(seq)
+        while self.written in self.above:
+            self.above.discard(self.written)
+            self.written += 1
+
+    @classmethod
+    def of(cls, seqs: set[int]) -> SourceTrack:
+        """The track of a source whose events `seqs` an earlier file holds."""
+        track = cls(next_seq=max(seqs) + 1, last_seq=max(seqs))
+        for seq in sorted(seqs):
+            track.wrote(seq)
+        return track
 
 
 @dataclass
@@ -195,12 +216,13 @@ class Recorder:
                 # backfill: what it kept from before then.
                 wait_matched(self._ctl.publisher(RecorderFlushed.STREAM), MATCH_WAIT_S)
                 self._ctl.emit(RecorderFlushed({}), 0)
-                self._carry_on(store, self.previous)
             token = z.liveliness().declare_token(liveliness_key(self.session, RECORDER_ID))
             if ready is not None:
                 ready.set()
             log.info("recording session %s to %s", self.session, self.out)
             try:
+                if self.previous:
+                    self._carry_on(store, self.previous)
                 self._loop()
                 log.info("stopping: finishing %s", self.out)
             except OSError as exc:
@@ -251,7 +273,7 @@ class Recorder:
 
     def _ack(self) -> None:
         """Tell the launcher how far the flushed file goes (when that changed)."""
-        upto = {src: t.next_seq for src, t in self.sources.items() if t.next_seq}
+        upto = {src: t.written for src, t in self.sources.items() if t.written}
         if upto != self._acked and self._ctl is not None:
             self._acked = upto
             self._ctl.emit(RecorderFlushed(upto), self._now_ns)
@@ -276,7 +298,7 @@ class Recorder:
             if src == RECORDER_ID:
                 self._own.next_seq = max(seqs) + 1
             else:
-                self.sources[src] = SourceTrack(next_seq=max(seqs) + 1, last_seq=max(seqs))
+                self.sources[src] = SourceTrack.of(seqs)
         self._now_ns = copied.max_stamp_ns
         if self.backfill is not None:
             for item in missing_from(copied, read_backfill(self.backfill, BACKFILL_WAIT_S)):
@@ -374,6 +396,7 @@ class Recorder:
             self.stats.reordered += 1
         track.next_seq = max(track.next_seq, header.seq + 1)
         track.last_seq = max(track.last_seq, header.seq)
+        track.wrote(header.seq)  # the caller writes it next (as an event or quarantined)
         if header.kind == AgentBye.KIND:
             track.said_bye = True
         self._now_ns = max(self._now_ns, header.stamp_ns)

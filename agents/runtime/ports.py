@@ -121,7 +121,7 @@ class OutputPort:
                 return
             n = len(rec.causes)
             if tuple(self._pending[:n]) != rec.causes:
-                    raise ResumeError(f"output seq {rec.seq} ({rec.kind}) of the dead process "
+                raise ResumeError(f"output seq {rec.seq} ({rec.kind}) of the dead process "
                                   "consumed inputs the rebuild did not")
             del self._pending[:n]
             self.next_seq += 1

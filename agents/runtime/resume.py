@@ -135,11 +135,3 @@ class History:
                        if not isinstance(e.body, AgentHello) or e.id in consumed),
                       key=lambda e: (e.stamp_ns, 0 if is_marker(e, self.clock_source) else 1,
                                      e.source, e.seq))
-
-    def last_seq(self) -> dict[str, int]:
-        """Per source, the highest sequence number held: a live delivery of an event the
-        rebuild already fed is a duplicate."""
-        out: dict[str, int] = {}
-        for env in self.inputs:
-            out[env.source] = max(out.get(env.source, -1), env.seq)
-        return out

@@ -134,8 +134,9 @@ class NodeShell:
         self._synced: tuple[int, int, int, int] | None = None
         self._rebuilding = False
         self._waiting_since: tuple[tuple[str, int], float] | None = None
-        self._fed_upto: dict[str, int] = {}
-        """After a rebuild, per source, the last seq it fed: a live copy is a duplicate."""
+        self._rebuilt_from: set[tuple[str, int]] = set()
+        """After a rebuild, the inputs it read from the recording: a live copy of one is a
+        duplicate."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -195,6 +196,8 @@ class NodeShell:
             self.start(port, sync_port)
             clock_source = self.cfg.clock_source
             for env in history.in_feed_order():
+                if env.session != self.cfg.session:
+                    continue  # refused live (`handle`), so not fed here either
                 self.known.add(env.source)
                 if is_marker(env, clock_source):
                     assert isinstance(env.body, Clock)
@@ -209,7 +212,7 @@ class NodeShell:
         # keep included); a live copy of any of it is dropped below as a duplicate.
         self.counts = history.counts()
         self.received = sum(self.counts.values())
-        self._fed_upto = history.last_seq()
+        self._rebuilt_from = {e.id for e in history.inputs}
         self._synced = None
 
     def finish(self, reason: str = "stopped") -> None:
@@ -444,8 +447,8 @@ class NodeShell:
             self.known.add(src)  # it speaks the schema: from now on it waits, not drops
         if env.source == self.cfg.agent_id:
             return  # our own output echoed back by a wildcard subscription
-        if env.seq <= self._fed_upto.get(env.source, -1):
-            return  # already fed by the rebuild from the recording
+        if env.id in self._rebuilt_from:
+            return  # already taken in by the rebuild from the recording
         if isinstance(env.body, SessionEnd) and env.source == self.cfg.clock_source:
             log.debug("%s: session.end (%s), stopping", self.cfg.agent_id, env.body.reason)
             self.request_stop()  # the shell's own business: not fed to the reducer

@@ -40,6 +40,7 @@ from agents.runtime.bus import (
     BusConfig,
     open_session,
 )
+from agents.runtime.intake import key_source
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
 from agents.runtime.resume import ResumePoint
@@ -68,6 +69,8 @@ log = logging.getLogger(__name__)
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
+NOT_REBUILT = frozenset({"console"})
+"""Agent kinds whose outputs do not follow from their recorded inputs alone."""
 SETTLE_S = 0.3
 """A dead agent's last events still on the wire land within this (wall seconds)."""
 RECORDER_ID = "recorder"
@@ -112,6 +115,10 @@ class _Watch:
     recorder gets what its predecessor lost)."""
     unflushed: dict[str, deque[tuple[int, str, bytes, int]]] = field(default_factory=dict)
     """Per source, (seq, key, bytes, receive wall time) of the events not yet flushed."""
+    prune: bool = True
+    """Whether a `recorder.flushed` lets go of what it acknowledges: not from a recorder
+    that is being restarted until it has been taken on (if it fails, its file is not
+    the recording, and what it acknowledged must still be handed to the next)."""
     recorder_starts: int = 0
     """Recorders that said they listen (their control port's first event)."""
     recorder_acks: int = 0
@@ -135,6 +142,8 @@ class _Watch:
             return
         hello = full if isinstance(full, AgentHello) else None
         topic = str(sample.key_expr)
+        if (owner := key_source(topic)) and h.source != owner:
+            return  # not who it says it is: nobody counts it (the recorder quarantines it)
         with self.lock:
             if self.keep_unflushed:
                 self.unflushed.setdefault(h.source, deque()).append(
@@ -184,6 +193,8 @@ class _Watch:
                     self.recorder_acks = 0
                 else:
                     self.recorder_acks += 1
+                if not self.prune:
+                    return
                 for src, upto in env.body.next_seq.items():
                     q = self.unflushed.get(src)
                     while q and q[0][0] < upto:
@@ -254,6 +265,13 @@ class _Watch:
                     self.alive.add(parts[2])
                 else:
                     self.alive.discard(parts[2])
+
+
+def _first_argv(child: Child, restart_flag: str) -> list[str]:
+    """The command line the launcher first gave `child`: without what restarts added
+    (which begins with `restart_flag`)."""
+    argv = child.argv
+    return argv[:argv.index(restart_flag)] if restart_flag in argv else list(argv)
 
 
 def _wait_exit(children: list[Child], timeout_s: float) -> None:
@@ -576,6 +594,13 @@ class Launcher:
     def _cannot_restart(self, dead: Child) -> str | None:
         if dead.name == RECORDER_ID and self._recorder_error():
             return dead.describe_death()  # it stopped writing (a full disk): no use
+        kind = next((a.kind for a in self.scenario.agents if a.agent_id == dead.name), "")
+        if kind in NOT_REBUILT:
+            # What the person clicked is no recorded input of it: it cannot be rebuilt.
+            head, _, tail = dead.describe_death().partition("\n")
+            return f"{head.rstrip(':')} (a {kind} supervisor is not restarted: its " \
+                "person's actions are not inputs it could be rebuilt from)" + \
+                (f":\n{tail}" if tail else "")
         done = len(self.restarts.get(dead.name, []))
         if dead.name in {RECORDER_ID, *(a.agent_id for a in self.scenario.agents)} and \
                 self.scenario.lockstep and done < self.restart_budget:
@@ -601,7 +626,10 @@ class Launcher:
                 if (why := self._cannot_restart(c)) is not None:
                     return why
                 down[c.name] = c
-            up = [a for a in names if a not in down]
+            # Not waited for: the dead, and the ones still rebuilding from an earlier
+            # restart (one may wait for a recording only a restarted recorder will write).
+            with self.watch.lock:
+                up = [a for a in names if a not in down and a in self.watch.syncs]
             if self.watch.quiescent(up, marker_ns, rnd):
                 break
             if time.monotonic() - said > 10:
@@ -644,9 +672,7 @@ class Launcher:
         self.restarts.setdefault(name, []).append(
             {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
              "from_seq": seen})
-        argv = dead.argv[:dead.argv.index("--resume")] if "--resume" in dead.argv \
-            else dead.argv
-        new = Child(name, [*argv, "--resume", str(where)],
+        new = Child(name, [*_first_argv(dead, "--resume"), "--resume", str(where)],
                     dead.log_path.with_name(f"{name}.restart-{attempt}.log"), env=dead.env)
         self.children[self.children.index(dead)] = new
         self.agent_children[self.agent_children.index(dead)] = new
@@ -700,16 +726,16 @@ class Launcher:
             return f"cannot move {self.mcap_path} aside: {exc.strerror or exc}", False
         self.recordings_aside.append(aside)
         self.backfills.append(backfill)
-        argv = dead.argv[:dead.argv.index("--previous")] if "--previous" in dead.argv \
-            else dead.argv
         carried = [a for p in self.recordings_aside if p.exists()
                    for a in ("--previous", str(p))]
-        new = Child(RECORDER_ID, [*argv, *carried, "--backfill", str(backfill)],
+        new = Child(RECORDER_ID, [*_first_argv(dead, "--previous"), *carried, "--backfill",
+                                  str(backfill)],
                     dead.log_path.with_name(f"{RECORDER_ID}.restart-{attempt}.log"),
                     env=dead.env)
         self.children[self.children.index(dead)] = new
         with self.watch.lock:
             starts = self.watch.recorder_starts
+            self.watch.prune = False
         new.start()
         # Once it listens, what it lacks is what was kept until then; once it has
         # carried the old file and that on (its next word), the session goes on.
@@ -722,6 +748,9 @@ class Launcher:
                 why = f"cannot write {backfill}: {exc.strerror or exc}"
         if why is None:
             why = self._wait_recorder(new, lambda w: w.recorder_acks > 0)
+        if why is None:
+            with self.watch.lock:
+                self.watch.prune = True  # taken on: its next word lets go of what it holds
         if why is not None:
             # It never carried the recording on: the file moved aside is the recording.
             died = new.poll() is not None
@@ -742,11 +771,11 @@ class Launcher:
     def _wait_recorder(self, new: Child, ready: Callable[[_Watch], bool]) -> str | None:
         deadline = time.monotonic() + self.start_timeout_s
         while time.monotonic() < deadline:
-            if new.poll() is not None:
-                return new.describe_death()
             with self.watch.lock:
                 if ready(self.watch):
                     return None
+            if new.poll() is not None:
+                return new.describe_death()
             time.sleep(0.005)
         return f"no word from it after {self.start_timeout_s:.0f} s"
 
