@@ -58,6 +58,13 @@ def _launch(sc: Scenario, out: Path, baseline: list[Any] | None, victims: dict[s
     return result.summary, chaos
 
 
+def _errors(logs: Path) -> list[str]:
+    """What restarted processes said when they gave up (their one-line errors)."""
+    return [line for f in sorted(logs.glob("*.restart-*.log"))
+            for line in f.read_text(errors="replace").splitlines()
+            if line.startswith("error:")]
+
+
 def _rebuilds(logs: Path) -> list[dict[str, Any]]:
     out = []
     for f in sorted(logs.glob("*.restart-*.log")):
@@ -88,6 +95,7 @@ def run(name: str, seeds: list[int], work: Path) -> dict[str, Any]:
             "kills": dict(chaos.killed), "restarts": {
                 k: len(v) for k, v in summary["restarts"].items()},
             "rebuilds": _rebuilds(out / "logs"), "recorder_backfilled": backfilled,
+            "restart_errors": _errors(out / "logs"),
             "gaps": summary["recorder"].get("gaps"),
             "wall_s": summary["wall_seconds"],
         })

@@ -656,7 +656,7 @@ class Launcher:
                      port: OutputPort) -> str | None:
         name = dead.name
         attempt = len(self.restarts.get(name, [])) + 1
-        reason = dead.describe_death().splitlines()[0]
+        reason = dead.describe_death().splitlines()[0].rstrip(":")
         if name == RECORDER_ID:
             return self._restart_recorder(dead, attempt, reason, marker_ns, port)
         if seen == 0:

@@ -94,6 +94,16 @@ def test_a_rebuild_is_checked_against_the_recorded_outputs() -> None:
     port.replay(recorded, 4)
     port.consumed(("p", 0))
     port.emit(TimerSet("t", 5), 1)
-    with pytest.raises(ResumeError, match=r"ended before output seq 1 \(agent.heartbeat\)|"
-                                          r"consumed inputs the rebuild did not"):
+    # it stopped before the heartbeat's inputs: the dead process had consumed more
+    with pytest.raises(ResumeError, match=r"output seq 1 \(agent.heartbeat\) of the dead "
+                                          r"process consumed inputs the rebuild did not"):
+        port.end_replay()
+    port = OutputPort(None, S, "a")
+    port.replay(recorded, 4)
+    for i in range(3):
+        port.consumed(("p", i))
+        if i == 0:
+            port.emit(TimerSet("t", 5), 1)
+    with pytest.raises(ResumeError, match=r"ended before output seq 3 \(timer.set\) of "
+                                          r"the 4 the dead process published"):
         port.end_replay()
