@@ -20,7 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from bus_schema import Envelope
-from coordinator.session.launcher import RECORDER_ID, Launcher
+from coordinator.session.launcher import Launcher
+from coordinator.session.watch import RECORDER_ID
 
 
 @dataclass

@@ -8,7 +8,8 @@ clock (it is the clock source of sessions without a simulator) until the scenari
 simulated duration is over, publishes `session.end`, stops the agents (SIGTERM, so each
 says `agent.bye`), then the recorder (which finishes the file). If a child fails to
 start or dies, it says which and why, still ends the session cleanly, and exits
-non-zero.
+non-zero; in a lockstep session it first restarts it, up to the restart budget
+(`restarts.py`).
 
 `secure`: the hub is a Zenoh router requiring a user and password, every child is its
 client with credentials of its own (a 0600 file in a private temporary directory, named
@@ -22,11 +23,9 @@ import contextlib
 import json
 import logging
 import shutil
-import threading
 import time
-from collections import Counter, deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,20 +39,13 @@ from agents.runtime.bus import (
     BusConfig,
     open_session,
 )
-from agents.runtime.intake import key_source
 from agents.runtime.ports import OutputPort
 from agents.runtime.reducer import agent_seed
-from agents.runtime.resume import ResumePoint
 from agents.runtime.version import code_version
-from bus_schema import BusSchemaError, decode, decode_header, key_expr, session_selector
+from bus_schema import key_expr, session_selector
 from bus_schema.events import (
-    AgentHello,
-    AgentRestarted,
     AgentSync,
     Clock,
-    HelpRequest,
-    HelpResponse,
-    HelpTimeout,
     RecorderFlushed,
     SessionEnd,
     SessionStart,
@@ -62,18 +54,14 @@ from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, free_port, open_hub, stop_all
+from coordinator.session.restarts import Restarts
 from coordinator.session.summary import application_summaries, end_reason, session_summary
-from recorder.continuation import write_backfill
+from coordinator.session.watch import RECORDER_ID, BusWatch
 
 log = logging.getLogger(__name__)
 
 LAUNCHER_ID = "launcher"
 MAX_ROUNDS = 100_000  # rounds of one tick: far below the 1 ms between ticks
-NOT_REBUILT = frozenset({"console"})
-"""Agent kinds whose outputs do not follow from their recorded inputs alone."""
-SETTLE_S = 0.3
-"""A dead agent's last events still on the wire land within this (wall seconds)."""
-RECORDER_ID = "recorder"
 VIEWER_ID = "viewer"
 class LaunchError(RuntimeError):
     """The session could not start at all (no bus); nothing was launched."""
@@ -85,193 +73,6 @@ class LaunchResult:
     reason: str
     out_dir: Path
     summary: dict[str, Any]
-
-
-_DECODED = frozenset({AgentHello.KIND, HelpRequest.KIND, HelpResponse.KIND, HelpTimeout.KIND})
-
-
-@dataclass
-class _Watch:
-    """What the launcher sees of the bus: progress figures, and for lockstep the
-    subscriptions of every agent (from its `agent.hello`), the deliveries each agent is
-    owed, what each agent published, and its latest `agent.sync`."""
-
-    events: int = 0
-    data_events: int = 0
-    by_kind: Counter[str] = field(default_factory=Counter)
-    pending: set[str] = field(default_factory=set)
-    closed: set[str] = field(default_factory=set)
-    alive: set[str] = field(default_factory=set)
-    hellos: dict[str, AgentHello] = field(default_factory=dict)
-    expected: dict[str, Counter[str]] = field(default_factory=dict)
-    """Per agent, per source: events the launcher saw that the agent subscribes to."""
-    observed_from: Counter[str] = field(default_factory=Counter)
-    syncs: dict[str, AgentSync] = field(default_factory=dict)
-    seen: set[tuple[str, str]] = field(default_factory=set)
-    _match: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    keep_unflushed: bool = False
-    """Keep a copy of every event until the recorder says it is on disk (a restarted
-    recorder gets what its predecessor lost)."""
-    unflushed: dict[str, deque[tuple[int, str, bytes, int]]] = field(default_factory=dict)
-    """Per source, (seq, key, bytes, receive wall time) of the events not yet flushed."""
-    prune: bool = True
-    """Whether a `recorder.flushed` lets go of what it acknowledges: not from a recorder
-    that is being restarted until it has been taken on (if it fails, its file is not
-    the recording, and what it acknowledged must still be handed to the next)."""
-    recorder_starts: int = 0
-    """Recorders that said they listen (their control port's first event)."""
-    recorder_acks: int = 0
-    """`recorder.flushed` of the latest recorder after that first."""
-
-    def _receivers(self, topic: str, source: str) -> tuple[str, ...]:
-        got = self._match.get(topic)
-        if got is None:
-            k = zenoh.KeyExpr(topic)
-            got = tuple(a for a, h in self.hellos.items()
-                        if any(zenoh.KeyExpr(i).intersects(k) for i in h.inputs))
-            self._match[topic] = got
-        return tuple(a for a in got if a != source)
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        data = sample.payload.to_bytes()
-        try:
-            h = decode_header(data)
-            full = decode(data).body if h.kind in _DECODED else None
-        except BusSchemaError:
-            return
-        hello = full if isinstance(full, AgentHello) else None
-        topic = str(sample.key_expr)
-        if (owner := key_source(topic)) and h.source != owner:
-            return  # not who it says it is: nobody counts it (the recorder quarantines it)
-        with self.lock:
-            if self.keep_unflushed:
-                self.unflushed.setdefault(h.source, deque()).append(
-                    (h.seq, topic, data, time.time_ns()))
-            self.events += 1
-            self.by_kind[h.kind] += 1
-            self.observed_from[h.source] += 1
-            self.seen.add((h.source, h.kind))
-            if isinstance(hello, AgentHello):
-                self.hellos[h.source] = hello
-                self._match.clear()
-            if h.kind != Clock.KIND:
-                self.data_events += 1
-                if h.kind != AgentHello.KIND:
-                    for a in self._receivers(topic, h.source):
-                        self.expected.setdefault(a, Counter())[h.source] += 1
-            # Requests still open: asked by an agent, closed by the coordinator's forward
-            # of the answer or by a time-out that decided (a re-request keeps it open).
-            # The close may arrive before the request it closes (a small event from
-            # another source overtakes a large one), so closes are remembered too.
-            if isinstance(full, HelpRequest) and h.source != "coordinator":
-                if full.request_id not in self.closed:
-                    self.pending.add(full.request_id)
-            elif (isinstance(full, HelpResponse) and h.source == "coordinator") or \
-                    (isinstance(full, HelpTimeout) and full.outcome != "rerequest"):
-                self.pending.discard(full.request_id)
-                self.closed.add(full.request_id)
-
-    def on_sync(self, sample: zenoh.Sample) -> None:
-        try:
-            env = decode(sample.payload.to_bytes())
-        except BusSchemaError:
-            return
-        if isinstance(env.body, AgentSync):
-            with self.lock:
-                self.syncs[env.source] = env.body
-
-    def on_flushed(self, sample: zenoh.Sample) -> None:
-        try:
-            env = decode(sample.payload.to_bytes())
-        except BusSchemaError:
-            return
-        if isinstance(env.body, RecorderFlushed) and env.source == RECORDER_ID:
-            with self.lock:
-                if env.seq == 0:  # a recorder (re)started and listens
-                    self.recorder_starts += 1
-                    self.recorder_acks = 0
-                else:
-                    self.recorder_acks += 1
-                if not self.prune:
-                    return
-                for src, upto in env.body.next_seq.items():
-                    q = self.unflushed.get(src)
-                    while q and q[0][0] < upto:
-                        q.popleft()
-
-    def take_unflushed(self) -> list[tuple[str, bytes, int]]:
-        """The events kept since the recorder's last word, in order of arrival per
-        source (they stay kept until a recorder acknowledges them)."""
-        with self.lock:
-            return [(k, d, t) for q in self.unflushed.values() for _, k, d, t in q]
-
-    def quiescent(self, agents: list[str], tick_ns: int, rnd: int) -> bool:
-        """Every agent has run the round marked `tick_ns` (it waited for everything the
-        marker promised it), and the launcher has seen everything each published."""
-        with self.lock:
-            for a in agents:
-                s = self.syncs.get(a)
-                if (s is None or s.tick_ns != tick_ns or s.round != rnd
-                        or self.observed_from[a] < s.published):
-                    return False
-            return True
-
-    def waiting_for(self, agents: list[str], tick_ns: int, rnd: int) -> str:
-        """Why `quiescent` is False, one phrase per agent (for a log line)."""
-        out = []
-        with self.lock:
-            for a in agents:
-                s = self.syncs.get(a)
-                if s is None:
-                    out.append(f"{a}: no sync yet")
-                elif s.tick_ns != tick_ns or s.round != rnd:
-                    out.append(f"{a}: at {s.tick_ns} ns round {s.round}")
-                elif self.observed_from[a] < s.published:
-                    out.append(f"{a}: {s.published - self.observed_from[a]} of its events "
-                               "not seen yet")
-        return "; ".join(out)
-
-    def seen_from(self, source: str) -> int:
-        with self.lock:
-            return self.observed_from[source]
-
-    def expectations(self, agents: list[str]) -> dict[str, dict[str, int]]:
-        """What the next marker promises each agent: every event seen so far that it
-        subscribes to (hellos and clocks aside)."""
-        with self.lock:
-            return {a: dict(self.expected[a]) for a in agents if a in self.expected}
-
-    def every_tick(self, agents: list[str]) -> bool:
-        """Whether some agent still needs every tick (before any sync: its hello says)."""
-        with self.lock:
-            for a in agents:
-                s = self.syncs.get(a)
-                if s.wants_ticks if s is not None else self.hellos[a].wants_clock:
-                    return True
-            return False
-
-    def next_timer(self, agents: list[str]) -> int | None:
-        with self.lock:
-            dues = [s.next_timer_ns for a in agents if (s := self.syncs.get(a)) is not None
-                    and s.next_timer_ns >= 0]
-        return min(dues) if dues else None
-
-    def on_liveliness(self, sample: zenoh.Sample) -> None:
-        parts = str(sample.key_expr).split("/")
-        if len(parts) == 4:
-            with self.lock:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    self.alive.add(parts[2])
-                else:
-                    self.alive.discard(parts[2])
-
-
-def _first_argv(child: Child, restart_flag: str) -> list[str]:
-    """The command line the launcher first gave `child`: without what restarts added
-    (which begins with `restart_flag`)."""
-    argv = child.argv
-    return argv[:argv.index(restart_flag)] if restart_flag in argv else list(argv)
 
 
 def _wait_exit(children: list[Child], timeout_s: float) -> None:
@@ -288,7 +89,7 @@ def default_session_id(scenario: str, seed: int) -> str:
     return f"{scenario}-{seed}-{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(3)}"
 
 
-class Launcher:
+class Launcher(Restarts):
     def __init__(self, scenario: Scenario, seed: int, out_dir: Path, session_id: str,
                  router: str | None = None, console: Console | None = None,
                  start_timeout_s: float = 30.0, live_view: list[str] | None = None,
@@ -303,7 +104,7 @@ class Launcher:
         self.console = console or Console(stderr=True)
         self.start_timeout_s = start_timeout_s
         self.children: list[Child] = []
-        self.watch = _Watch()
+        self.watch = BusWatch()
         self.sim_ns = 0
         """The clock's latest tick (kept for the summary of an interrupted session)."""
         self.live_view = live_view
@@ -587,197 +388,6 @@ class Launcher:
                 display.update(self._table(sim_ns / 1e9))
                 last_draw = time.monotonic()
         return True, "completed", sim_ns
-
-    def _dead(self) -> list[Child]:
-        return [c for c in self.children if c.poll() is not None]
-
-    def _cannot_restart(self, dead: Child) -> str | None:
-        if dead.name == RECORDER_ID and self._recorder_error():
-            return dead.describe_death()  # it stopped writing (a full disk): no use
-        kind = next((a.kind for a in self.scenario.agents if a.agent_id == dead.name), "")
-        if kind in NOT_REBUILT:
-            # What the person clicked is no recorded input of it: it cannot be rebuilt.
-            head, _, tail = dead.describe_death().partition("\n")
-            return f"{head.rstrip(':')} (a {kind} supervisor is not restarted: its " \
-                "person's actions are not inputs it could be rebuilt from)" + \
-                (f":\n{tail}" if tail else "")
-        done = len(self.restarts.get(dead.name, []))
-        if dead.name in {RECORDER_ID, *(a.agent_id for a in self.scenario.agents)} and \
-                self.scenario.lockstep and done < self.restart_budget:
-            return None
-        if not (self.restart_budget and done >= self.restart_budget):
-            return dead.describe_death()
-        head, _, tail = dead.describe_death().partition("\n")
-        return f"{head.rstrip(':')} (restart budget of {self.restart_budget} spent)" + \
-            (f":\n{tail}" if tail else "")
-
-    def _restart(self, dead: list[Child], marker_ns: int, rnd: int, port: OutputPort
-                 ) -> str | None:
-        """Restart the agents whose processes died in the round marked `marker_ns`, or
-        say why the session ends instead. Once the others are idle in this round and the
-        dead processes' last events have landed, each new process is told what the
-        launcher saw (`ResumePoint`) and rebuilds from the recording (DESIGN.md rule 8);
-        the round goes on when they report in."""
-        names = [a.agent_id for a in self.scenario.agents]
-        down: dict[str, Child] = {}
-        said = time.monotonic()
-        while True:
-            for c in dead:
-                if (why := self._cannot_restart(c)) is not None:
-                    return why
-                down[c.name] = c
-            # Not waited for: the dead, and the ones still rebuilding from an earlier
-            # restart (one may wait for a recording only a restarted recorder will write).
-            with self.watch.lock:
-                up = [a for a in names if a not in down and a in self.watch.syncs]
-            if self.watch.quiescent(up, marker_ns, rnd):
-                break
-            if time.monotonic() - said > 10:
-                said = time.monotonic()
-                log.warning("restarting %s: waiting for %s", ", ".join(down),
-                            self.watch.waiting_for(up, marker_ns, rnd))
-            time.sleep(0.001)
-            dead = [c for c in self._dead() if c.name not in down]
-        seen = {n: self.watch.seen_from(n) for n in down}
-        since = time.monotonic()
-        while time.monotonic() - since < SETTLE_S:  # what was in flight when they died
-            time.sleep(0.01)
-            now = {n: self.watch.seen_from(n) for n in down}
-            if now != seen:
-                seen, since = now, time.monotonic()
-        # The recorder first: the agents rebuild from what it writes.
-        for name, c in sorted(down.items(), key=lambda nc: nc[0] != RECORDER_ID):
-            why = self._start_again(c, seen[name], marker_ns, rnd, port)
-            if why is not None:
-                return why
-        return None
-
-    def _start_again(self, dead: Child, seen: int, marker_ns: int, rnd: int,
-                     port: OutputPort) -> str | None:
-        name = dead.name
-        attempt = len(self.restarts.get(name, [])) + 1
-        reason = dead.describe_death().splitlines()[0].rstrip(":")
-        if name == RECORDER_ID:
-            return self._restart_recorder(dead, attempt, reason, marker_ns, port)
-        if seen == 0:
-            return f"{reason} before its first event: nothing to rebuild from"
-        point = ResumePoint(self.mcap_path, seen, self.watch.expectations([name]).get(name, {}),
-                            marker_ns, rnd, attempt=attempt)
-        where = dead.log_path.with_name(f"{name}.resume-{attempt}.json")
-        try:
-            where.write_text(json.dumps(point.to_json(), indent=2))
-        except OSError as exc:
-            return f"{reason}; cannot restart it: cannot write {where}: {exc.strerror or exc}"
-        port.emit(AgentRestarted(name, attempt, self.restart_budget, reason, seen), marker_ns)
-        self.restarts.setdefault(name, []).append(
-            {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
-             "from_seq": seen})
-        new = Child(name, [*_first_argv(dead, "--resume"), "--resume", str(where)],
-                    dead.log_path.with_name(f"{name}.restart-{attempt}.log"), env=dead.env)
-        self.children[self.children.index(dead)] = new
-        self.agent_children[self.agent_children.index(dead)] = new
-        with self.watch.lock:
-            # The dead process's last sync must not pass for the new one's: the round
-            # waits until the new process has rebuilt and says where it is.
-            self.watch.syncs.pop(name, None)
-        log.warning("%s: restarting it (%d of %d); it rebuilds from the recording and goes "
-                    "on from output %d", reason, attempt, self.restart_budget, seen)
-        new.start()
-        return None
-
-    def _recorder_error(self) -> str:
-        """Why the recorder stopped writing, as it said in its statistics ("" if not)."""
-        try:
-            stats = json.loads((self.out_dir / "recorder-stats.json").read_text())
-        except (OSError, ValueError):
-            return ""
-        return str(stats.get("error", "")) if isinstance(stats, dict) else ""
-
-    def _restart_recorder(self, dead: Child, attempt: int, reason: str, marker_ns: int,
-                          port: OutputPort) -> str | None:
-        """A new recorder writes `session.mcap` again: the dead one's file (moved aside,
-        with those of earlier restarts) first, then the events the launcher kept that it
-        had not flushed (`recorder.continuation`). The session is idle meanwhile. One
-        that dies before it has carried the recording on is tried again (each try counts
-        against the budget); the file moved aside stays the recording until one has."""
-        while True:
-            why, died = self._try_recorder(dead, attempt, reason, marker_ns, port)
-            if why is None:
-                return None
-            self.restarts.setdefault(RECORDER_ID, []).append(
-                {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
-                 "failed": why.splitlines()[0]})
-            if not died or attempt >= self.restart_budget:
-                return f"{reason}; the restarted recorder failed: {why}"
-            dead = next(c for c in self.children if c.name == RECORDER_ID)
-            attempt, reason = attempt + 1, why.splitlines()[0].rstrip(":")
-
-    def _try_recorder(self, dead: Child, attempt: int, reason: str, marker_ns: int,
-                      port: OutputPort) -> tuple[str | None, bool]:
-        """None, or why the new recorder did not carry the recording on and whether it
-        died (rather than said nothing in time)."""
-        logs = dead.log_path.parent
-        aside = logs / f"session.recorder-{attempt}.mcap"
-        backfill = logs / f"recorder.backfill-{attempt}.msgpack"
-        try:
-            if self.mcap_path.exists():
-                self.mcap_path.replace(aside)
-        except OSError as exc:
-            return f"cannot move {self.mcap_path} aside: {exc.strerror or exc}", False
-        self.recordings_aside.append(aside)
-        self.backfills.append(backfill)
-        carried = [a for p in self.recordings_aside if p.exists()
-                   for a in ("--previous", str(p))]
-        new = Child(RECORDER_ID, [*_first_argv(dead, "--previous"), *carried, "--backfill",
-                                  str(backfill)],
-                    dead.log_path.with_name(f"{RECORDER_ID}.restart-{attempt}.log"),
-                    env=dead.env)
-        self.children[self.children.index(dead)] = new
-        with self.watch.lock:
-            starts = self.watch.recorder_starts
-            self.watch.prune = False
-        new.start()
-        # Once it listens, what it lacks is what was kept until then; once it has
-        # carried the old file and that on (its next word), the session goes on.
-        kept = 0
-        why = self._wait_recorder(new, lambda w: w.recorder_starts > starts)
-        if why is None:
-            try:
-                kept = write_backfill(backfill, self.watch.take_unflushed())
-            except OSError as exc:
-                why = f"cannot write {backfill}: {exc.strerror or exc}"
-        if why is None:
-            why = self._wait_recorder(new, lambda w: w.recorder_acks > 0)
-        if why is None:
-            with self.watch.lock:
-                self.watch.prune = True  # taken on: its next word lets go of what it holds
-        if why is not None:
-            # It never carried the recording on: the file moved aside is the recording.
-            died = new.poll() is not None
-            stop_all([new], timeout_s=5.0)
-            with contextlib.suppress(OSError):
-                aside.replace(self.mcap_path)
-            self.recordings_aside.remove(aside)
-            return why, died
-        self.restarts.setdefault(RECORDER_ID, []).append(
-            {"attempt": attempt, "at_sim_s": marker_ns / 1e9, "reason": reason,
-             "backfilled": kept})
-        log.warning("%s: restarted it (%d of %d); it carried the recording on, with %d "
-                    "events it had not flushed", reason, attempt, self.restart_budget, kept)
-        port.emit(AgentRestarted(RECORDER_ID, attempt, self.restart_budget, reason, 0),
-                  marker_ns)
-        return None, False
-
-    def _wait_recorder(self, new: Child, ready: Callable[[_Watch], bool]) -> str | None:
-        deadline = time.monotonic() + self.start_timeout_s
-        while time.monotonic() < deadline:
-            with self.watch.lock:
-                if ready(self.watch):
-                    return None
-            if new.poll() is not None:
-                return new.describe_death()
-            time.sleep(0.005)
-        return f"no word from it after {self.start_timeout_s:.0f} s"
 
     def _drive_lockstep(self, port: OutputPort, display: Live) -> tuple[bool, str, int]:
         """Ticks made of rounds (see `Clock`): a round starts when every event of the
