@@ -12,15 +12,10 @@ from typer.testing import CliRunner
 from coordinator.cli.app import app
 from recorder.reader import NotMcapError, read_envelopes, scan
 from recorder.replay import verify_events
+from tests.cli_runs import GOLDEN_LOAD as GOLDEN
+from tests.cli_runs import run_cli as _run
 
-GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "load-session.mcap"
 runner = CliRunner()
-
-
-def _run(*args: str) -> tuple[int, str]:
-    res = runner.invoke(app, list(args))
-    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
-    return res.exit_code, res.stderr
 
 
 @pytest.fixture()

@@ -7,18 +7,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from coordinator.cli.app import app
-
-LOAD = Path(__file__).resolve().parents[1] / "golden" / "load-session.mcap"
-runner = CliRunner()
-
-
-def _run(*args: str) -> tuple[int, str]:
-    res = runner.invoke(app, list(args))
-    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
-    return res.exit_code, res.stderr
+from tests.cli_runs import GOLDEN_LOAD as LOAD
+from tests.cli_runs import run_cli as _run
 
 
 @pytest.mark.parametrize(("args", "message"), [
