@@ -65,6 +65,8 @@ RECORDER_ID = "recorder"
 # A liveliness token and the agent's last data travel separately: after a token vanishes
 # the recorder waits this long for an `agent.bye` before it writes `agent.lost`.
 LOST_GRACE_S = 1.0
+WAKE = ("", "wake")
+"""An inbox item that only wakes the writer thread (a liveliness item of no agent)."""
 BACKFILL_WAIT_S = 30.0
 """A restarted recorder waits this long for the launcher's backfill file..."""
 MATCH_WAIT_S = 10.0
@@ -176,6 +178,10 @@ class Recorder:
 
     def request_stop(self, *_: object) -> None:
         self._stop.set()
+        # Wake the writer thread out of its wait on the inbox (`SimpleQueue.put` may be
+        # called from a signal handler): a wait interrupted by the signal has been seen
+        # not to return on Python 3.11, leaving the recorder running after SIGTERM.
+        self._inbox.put(WAKE)
 
     # Zenoh threads: enqueue only.
     def _on_sample(self, sample: zenoh.Sample) -> None:
