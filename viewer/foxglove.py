@@ -8,7 +8,10 @@ A recording's channels are msgpack, which Foxglove does not decode. `jisa export
   (`/slam/map/<layer>`), `foxglove.PoseInFrame` for the robot's estimate
   (`/slam/robot/pose`), its true pose (`/slam/truth/pose`) and the headset
   (`/slam/headset/pose`), `foxglove.PosesInFrame` for the SLAM result
-  (`/slam/robot/result`), `foxglove.Log` for the text log (`/log`) and
+  (`/slam/robot/result`), `foxglove.FrameTransform` for the robot's frame at its
+  estimate (`/tf`, `map` -> `robot`), `foxglove.LaserScan` for each scan in that frame
+  (`/slam/robot/scan`, at the estimate made from it), `foxglove.Log` for the text log
+  (`/log`) and
   `foxglove.CompressedImage` for the puzzles (`/puzzle/<agent>/assembly`, `/review`,
   `/solved`);
 - every event except the map deltas (which the grids fold) also as itself, on the
@@ -62,7 +65,14 @@ from bus_schema.events import (
 )
 from bus_schema.jsonschema import envelope_schema
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+from bus_schema.slam import (
+    SlamFinished,
+    SlamMapDelta,
+    SlamPose,
+    SlamScan,
+    SlamTrajectory,
+    SlamTruth,
+)
 
 # ------------------------------------------------------------------ Foxglove's schemas
 #
@@ -116,6 +126,8 @@ POSE_IN_FRAME = "foxglove.PoseInFrame"
 POSES_IN_FRAME = "foxglove.PosesInFrame"
 LOG = "foxglove.Log"
 COMPRESSED_IMAGE = "foxglove.CompressedImage"
+LASER_SCAN = "foxglove.LaserScan"
+FRAME_TRANSFORM = "foxglove.FrameTransform"
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     GRID: _message(GRID, {
@@ -146,12 +158,23 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     COMPRESSED_IMAGE: _message(COMPRESSED_IMAGE, {
         "timestamp": _TIME, "frame_id": {"type": "string"}, "data": _BASE64,
         "format": {"type": "string"}}),
+    LASER_SCAN: _message(LASER_SCAN, {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE,
+        "start_angle": {"type": "number"}, "end_angle": {"type": "number"},
+        "ranges": {"type": "array", "items": {"type": "number"}},
+        "intensities": {"type": "array", "items": {"type": "number"}}}),
+    FRAME_TRANSFORM: _message(FRAME_TRANSFORM, {
+        "timestamp": _TIME, "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"}, "translation": _VECTOR3,
+        "rotation": _QUATERNION}),
 }
 
 INT8 = _NUMERIC_TYPES.index("INT8")
 LEVELS = {name: i for i, name in enumerate(_LOG_LEVELS)}
 FRAME = "map"
 """The frame of every grid and pose: the robot's map frame (the headset's is aligned)."""
+ROBOT_FRAME = "robot"
+"""The robot's own frame, at its estimated pose in `FRAME` (`/tf`): its scans are in it."""
 
 # ------------------------------------------------------------------ messages
 
@@ -264,6 +287,8 @@ class FoxgloveProjection:
     layers: dict[str, _Layer] = field(default_factory=dict)
     pieces: dict[str, np.ndarray[Any, Any]] = field(default_factory=dict)
     requests: dict[str, HelpRequest] = field(default_factory=dict)
+    scans: dict[int, SlamScan] = field(default_factory=dict)
+    """Scans waiting for the robot's estimate of where they were taken."""
 
     def project(self, e: Envelope) -> list[Message]:
         out: list[Message] = []
@@ -278,8 +303,11 @@ class FoxgloveProjection:
                 "message": message, "name": e.source, "file": "", "line": 0}))
         if isinstance(b, SlamMapDelta):
             out.extend(self._map(e, b))
+        elif isinstance(b, SlamScan):
+            self.scans[b.scan] = b
         elif isinstance(b, SlamPose):
             out.append(self._pose("/slam/robot/pose", e.stamp_ns, b.pose))
+            out.extend(self._scan(e.stamp_ns, b))
         elif isinstance(b, SlamTruth):
             out.append(self._pose("/slam/truth/pose", e.stamp_ns, b.robot))
             out.append(self._pose("/slam/headset/pose", e.stamp_ns, b.headset))
@@ -327,6 +355,29 @@ class FoxgloveProjection:
         layer.sent_ns, layer.dirty = layer.stamp_ns, False
         return Message(f"/slam/map/{name}", GRID, layer.stamp_ns,
                        grid_json(layer.stamp_ns, layer.geometry, layer.grid))
+
+    def _scan(self, stamp_ns: int, b: SlamPose) -> list[Message]:
+        """The robot's frame at the estimate (`/tf`) and, in that frame, the scan it was
+        estimated from: Foxglove's 3D panel draws the scan where the robot thinks it
+        was. A miss (exactly `max_range`) has intensity 0, a return 1."""
+        scan = self.scans.pop(b.scan, None)
+        for k in [k for k in self.scans if k < b.scan]:  # never estimated: held, dropped
+            del self.scans[k]
+        x, y, theta = b.pose
+        pose = pose_json(x, y, theta)
+        tf = Message("/tf", FRAME_TRANSFORM, stamp_ns, {
+            "timestamp": timestamp(stamp_ns), "parent_frame_id": FRAME,
+            "child_frame_id": ROBOT_FRAME, "translation": pose["position"],
+            "rotation": pose["orientation"]})
+        if scan is None:
+            return [tf]
+        ranges = np.asarray(scan.ranges, np.float64)
+        return [tf, Message("/slam/robot/scan", LASER_SCAN, stamp_ns, {
+            "timestamp": timestamp(stamp_ns), "frame_id": ROBOT_FRAME,
+            "pose": pose_json(0.0, 0.0, 0.0), "start_angle": float(scan.angle_min),
+            "end_angle": float(scan.angle_min + (len(ranges) - 1) * scan.angle_step),
+            "ranges": ranges.tolist(),
+            "intensities": (ranges < scan.max_range).astype(np.float64).tolist()})]
 
     @staticmethod
     def _pose(topic: str, stamp_ns: int, p: tuple[float, float, float]) -> Message:

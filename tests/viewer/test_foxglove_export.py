@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from bus_schema import Envelope, decode_header, encode
-from bus_schema.slam import SlamMapDelta, SlamPose, SlamTruth
+from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTruth
 from coordinator.cli.export import export
 from recorder.mcap_store import McapStore
 from recorder.reader import read_recording
@@ -168,6 +168,25 @@ def test_slam_session(tmp_path: Path) -> None:
         assert (q["x"], q["y"]) == (0.0, 0.0)
         assert math.isclose(math.atan2(2 * q["z"] * q["w"], 1 - 2 * q["z"] ** 2),
                             math.atan2(math.sin(theta), math.cos(theta)), abs_tol=1e-9)
+    # the robot's frame at each estimate, and the scan the estimate was made from in it
+    scans = {e.body.scan: e.body for e in events if isinstance(e.body, SlamScan)}
+    assert len(topics["/tf"]) == len(poses)
+    assert {n for n, _, _ in topics["/tf"]} == {"foxglove.FrameTransform"}
+    for (stamp, pose), (_, t, m) in zip(poses, topics["/tf"], strict=True):
+        assert t == stamp and (m["parent_frame_id"], m["child_frame_id"]) == ("map", "robot")
+        assert (m["translation"]["x"], m["translation"]["y"]) == tuple(pose.pose[:2])
+    shown = topics["/slam/robot/scan"]
+    assert {n for n, _, _ in shown} == {"foxglove.LaserScan"}
+    assert len(shown) == sum(p.scan in scans for _, p in poses) > 0
+    for (_, t, m), (stamp, pose) in zip(shown, [(s, p) for s, p in poses
+                                                 if p.scan in scans], strict=True):
+        scan = scans[pose.scan]
+        assert t == stamp and m["frame_id"] == "robot"
+        assert m["ranges"] == np.asarray(scan.ranges, np.float64).tolist()
+        assert m["start_angle"] == scan.angle_min
+        assert math.isclose(m["end_angle"], scan.angle_min
+                            + (len(m["ranges"]) - 1) * scan.angle_step)
+        assert m["intensities"] == [float(r < scan.max_range) for r in m["ranges"]]
     assert {n for n, _, _ in topics["/log"]} == {"foxglove.Log"}
     # no map delta as itself: the grids carry them
     assert not any(t.endswith("/slam_map_delta") for t in topics)
