@@ -14,11 +14,12 @@ compares outputs byte for byte in that form.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import types
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import msgpack
@@ -372,32 +373,36 @@ def check_size(size: int, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> None:
         raise MessageTooLarge(size, max_bytes)
 
 
-def unpackb(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Any:
-    """Unpack with every length bounded by the message size and ext types refused."""
+def _bounded(data: bytes, max_bytes: int) -> dict[str, Any]:
+    """The options of a msgpack read of `data`: every length bounded by the message
+    size, ext types refused (after checking it is bytes of an admissible size)."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise MalformedMessage(f"expected bytes, got {type(data).__name__}")
     check_size(len(data), max_bytes)
     n = len(data)
+    return {"raw": False, "use_list": True, "strict_map_key": True, "ext_hook": _refuse_ext,
+            "timestamp": 0, "max_str_len": n, "max_bin_len": n, "max_array_len": n,
+            "max_map_len": n // 2 + 1, "max_ext_len": 0}
+
+
+@contextlib.contextmanager
+def _malformed() -> Iterator[None]:
+    """msgpack's many error types as one `MalformedMessage`."""
     try:
-        return msgpack.unpackb(
-            data,
-            raw=False,
-            use_list=True,
-            strict_map_key=True,
-            ext_hook=_refuse_ext,
-            timestamp=0,
-            max_str_len=n,
-            max_bin_len=n,
-            max_array_len=n,
-            max_map_len=n // 2 + 1,
-            max_ext_len=0,
-        )
+        yield
     except MalformedMessage:
         raise
     except RecursionError:
         raise MalformedMessage("nested too deeply") from None
     except Exception as exc:  # msgpack raises several unrelated types
         raise MalformedMessage(f"{type(exc).__name__}: {exc}") from None
+
+
+def unpackb(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Any:
+    """Unpack with every length bounded by the message size and ext types refused."""
+    options = _bounded(data, max_bytes)
+    with _malformed():
+        return msgpack.unpackb(data, **options)
 
 
 def head_bytes(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
@@ -406,26 +411,11 @@ def head_bytes(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
     without building that value (msgpack skips over it): the cheap way to learn a
     message's header (`decode_header` of the result) when its body is not wanted, e.g.
     to count a message that is dropped unread."""
-    if not isinstance(data, bytes | bytearray | memoryview):
-        raise MalformedMessage(f"expected bytes, got {type(data).__name__}")
-    check_size(len(data), max_bytes)
-    n = len(data)
-    unpacker = msgpack.Unpacker(
-        raw=False,
-        use_list=True,
-        strict_map_key=True,
-        ext_hook=_refuse_ext,
-        timestamp=0,
-        max_buffer_size=max(n, 1),
-        max_str_len=n,
-        max_bin_len=n,
-        max_array_len=n,
-        max_map_len=n // 2 + 1,
-        max_ext_len=0,
-    )
-    try:
+    options = _bounded(data, max_bytes)
+    unpacker = msgpack.Unpacker(max_buffer_size=max(len(data), 1), **options)
+    head: dict[Any, Any] = {}
+    with _malformed():
         unpacker.feed(data)
-        head: dict[Any, Any] = {}
         for _ in range(unpacker.read_map_header()):
             key = unpacker.unpack()
             if key == skip:
@@ -433,12 +423,6 @@ def head_bytes(data: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
                 head[key] = {}
             else:
                 head[key] = unpacker.unpack()
-        if unpacker.tell() != n:
+        if unpacker.tell() != len(data):
             raise MalformedMessage("extra bytes after the message")
-    except MalformedMessage:
-        raise
-    except RecursionError:
-        raise MalformedMessage("nested too deeply") from None
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise MalformedMessage(f"{type(exc).__name__}: {exc}") from None
     return packb(head)

@@ -172,6 +172,11 @@ class Clock(Event):
     event on the wire; the agent waits for what the marker promises."""
 
 
+UNCOUNTED_KINDS = frozenset({Clock.KIND, AgentHello.KIND})
+"""Kinds a round marker's `expect` leaves out: clocks, and hellos (one said before an
+agent subscribed never reaches it). Every other event an agent receives is counted."""
+
+
 @event_kind("agent.sync")
 @dataclass(frozen=True)
 class AgentSync(Event):

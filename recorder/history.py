@@ -17,7 +17,7 @@ from agents.runtime.intake import key_source
 from agents.runtime.resume import History, ResumeError, ResumePoint
 from bus_schema import BusSchemaError, decode, decode_header
 from bus_schema.codec import unpackb
-from bus_schema.events import AgentHello, Clock
+from bus_schema.events import UNCOUNTED_KINDS
 
 from .reader import NotMcapError, RawRecords, scan
 
@@ -52,7 +52,7 @@ def history_of(raw: RawRecords, agent_id: str, input_keys: Sequence[str],
             h = decode_header(data)
         except (BusSchemaError, KeyError, TypeError, ValueError):
             continue
-        if h.source != agent_id and h.kind not in (Clock.KIND, AgentHello.KIND) and \
+        if h.source != agent_id and h.kind not in UNCOUNTED_KINDS and \
                 key.startswith("jisa/") and any(i.intersects(zenoh.KeyExpr(key)) for i in keys):
             out.rejected[h.source] = out.rejected.get(h.source, 0) + 1
     return out

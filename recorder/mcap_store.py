@@ -20,7 +20,7 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from bus_schema import REGISTRY, Header, Registry
+from bus_schema import REGISTRY, Envelope, Header, Registry, decode_header, encode
 from bus_schema.codec import packb
 from bus_schema.jsonschema import envelope_schema_bytes
 
@@ -100,6 +100,11 @@ class McapStore:
             sequence=header.seq & 0xFFFFFFFF,
         )
         self.messages += 1
+
+    def write_envelope(self, env: Envelope, log_time_ns: int) -> None:
+        """An event as the recorder would store it had it received it (tests, tools)."""
+        data = encode(env)
+        self.write(env.key, decode_header(data), data, log_time_ns)
 
     def quarantine(self, key: str, data: bytes, reason: str, log_time_ns: int,
                    publish_time_ns: int = 0) -> None:

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bus_schema import Envelope
-from bus_schema.events import AgentHello, Clock
+from bus_schema.events import UNCOUNTED_KINDS, AgentHello, Clock
 
 
 class ResumeError(RuntimeError):
@@ -118,7 +118,7 @@ class History:
         resume point says (what landed in the recording after the launcher looked)."""
         got: dict[str, int] = dict(self.rejected)
         for env in self.inputs:
-            if not isinstance(env.body, Clock | AgentHello):
+            if env.kind not in UNCOUNTED_KINDS:
                 got[env.source] = got.get(env.source, 0) + 1
         return got
 

@@ -41,6 +41,7 @@ from bus_schema import (
 )
 from bus_schema.codec import head_bytes
 from bus_schema.events import (
+    UNCOUNTED_KINDS,
     AgentBye,
     AgentHeartbeat,
     AgentHello,
@@ -317,7 +318,7 @@ class NodeShell:
             h = decode_header(head_bytes(data, self.cfg.max_message_bytes))
         except BusSchemaError:
             return
-        if h.source != self.cfg.agent_id and h.kind not in (Clock.KIND, AgentHello.KIND):
+        if h.source != self.cfg.agent_id and h.kind not in UNCOUNTED_KINDS:
             with self._dropped_lock:
                 self._dropped_counts[h.source] = self._dropped_counts.get(h.source, 0) + 1
 
@@ -479,7 +480,7 @@ class NodeShell:
             h = decode_header(data, self.cfg.max_message_bytes)
         except BusSchemaError:
             return
-        if h.source != self.cfg.agent_id and h.kind not in (Clock.KIND, AgentHello.KIND):
+        if h.source != self.cfg.agent_id and h.kind not in UNCOUNTED_KINDS:
             self.counts[h.source] = self.counts.get(h.source, 0) + 1
 
     # ------------------------------------------------------------ lockstep

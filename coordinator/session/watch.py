@@ -15,6 +15,7 @@ import zenoh
 from agents.runtime.intake import key_source
 from bus_schema import BusSchemaError, decode, decode_header
 from bus_schema.events import (
+    UNCOUNTED_KINDS,
     AgentHello,
     AgentSync,
     Clock,
@@ -96,7 +97,7 @@ class BusWatch:
                 self._match.clear()
             if h.kind != Clock.KIND:
                 self.data_events += 1
-                if h.kind != AgentHello.KIND:
+                if h.kind not in UNCOUNTED_KINDS:
                     for a in self._receivers(topic, h.source):
                         self.expected.setdefault(a, Counter())[h.source] += 1
             # Requests still open: asked by an agent, closed by the coordinator's forward

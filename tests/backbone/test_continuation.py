@@ -34,8 +34,7 @@ def _write(path: Path, envs: list[Envelope], quarantined: int = 0,
         store = McapStore(f, chunk_size=2048)
         store.add_metadata({"session": S})
         for i, env in enumerate(envs):
-            data = encode(env)
-            store.write(env.key, decode_header(data), data, 1000 + i)
+            store.write_envelope(env, 1000 + i)
         for i in range(quarantined):
             store.quarantine(f"jisa/{S}/a/load_sample", b"junk", "bad", 5000 + i)
         store.finish() if finish else store.flush()

@@ -22,7 +22,7 @@ import typer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from bus_schema import Envelope, decode_header, encode
+from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTruth
 from coordinator.cli.export import export
 from recorder.mcap_store import McapStore
@@ -107,8 +107,7 @@ def _slam_recording(path: Path) -> list[Envelope]:
     with open(path, "wb") as f:
         store = McapStore(f)
         for i, e in enumerate(events):
-            data = encode(e)
-            store.write(e.key, decode_header(data), data, i)
+            store.write_envelope(e, i)
         store.finish()
     return events
 

@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rich.console import Console
@@ -24,6 +25,16 @@ def _rerun_cli() -> str:
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
 
 
+def verified_reader(rrd: Path) -> Any:
+    """`rerun rrd verify` passes on the file; then its reader (`rerun.chunk.RrdReader`)."""
+    import rerun.chunk as rc
+
+    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
+                         text=True, timeout=120)
+    assert ver.returncode == 0, ver.stdout + ver.stderr
+    return rc.RrdReader(rrd)
+
+
 @pytest.fixture(scope="module")
 def puzzle_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("viewer")
@@ -34,16 +45,12 @@ def puzzle_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_view_writes_a_verified_rrd_with_blueprint(puzzle_recording: Path, tmp_path: Path
                                                    ) -> None:
-    import rerun.chunk as rc
 
     rrd = tmp_path / "session.rrd"
     res = subprocess.run(cli_command("view", str(puzzle_recording), "-o", str(rrd)),
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
-                         text=True, timeout=120)
-    assert ver.returncode == 0, ver.stdout + ver.stderr
-    reader = rc.RrdReader(rrd)
+    reader = verified_reader(rrd)
     [recording] = reader.recordings()
     assert recording.recording_id == "viewer1"
     assert recording.application_id == "jisa-puzzle"  # the layout's: one blueprint each
@@ -69,17 +76,13 @@ def test_view_rejects_bad_arguments(tmp_path: Path) -> None:
 
 def test_live_projection_of_a_running_session(tmp_path: Path) -> None:
     """`jisa view --live` as a child of the session, writing the live stream to a file."""
-    import rerun.chunk as rc
 
     live = tmp_path / "live.rrd"
     sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0})
     result = Launcher(sc, 1, tmp_path / "run", "live1", console=Console(quiet=True),
                       live_view=["-o", str(live)]).run()
     assert result.ok, result.reason
-    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(live)], capture_output=True,
-                         text=True, timeout=120)
-    assert ver.returncode == 0, ver.stdout + ver.stderr
-    reader = rc.RrdReader(live)
+    reader = verified_reader(live)
     [recording] = reader.recordings()
     assert (recording.application_id, recording.recording_id) == ("jisa-puzzle", "live1")
     paths = set(reader.store(store=recording).schema().entity_paths())

@@ -4,27 +4,25 @@ layout's application id and the track, in metres, over the map the transform pla
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from bus_schema import Envelope, decode_header, encode
+from bus_schema import Envelope
 from bus_schema.slam import SlamPose, SlamTrajectory
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_scenarios import slam_scenario
 from recorder.mcap_store import McapStore
 from viewer.rrd import convert
 
-from .test_rrd import _rerun_cli
+from .test_rrd import verified_reader
 from .test_slam_projection import _decode, _read_back
 
 pytestmark = pytest.mark.integration
 
 
 def test_slam_session_to_rrd(tmp_path: Path) -> None:
-    import rerun.chunk as rc
 
     sc = slam_scenario("jisa", sim_seconds=40.0)
     events = run_in_process(sc, 2, session="slamview").events
@@ -37,15 +35,11 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
     with open(mcap, "wb") as f:
         store = McapStore(f)
         for i, e in enumerate(events):
-            data = encode(e)
-            store.write(e.key, decode_header(data), data, i)
+            store.write_envelope(e, i)
         store.finish()
     rrd = tmp_path / "slam.rrd"
     assert convert(mcap, rrd) == len(events)
-    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
-                         text=True, timeout=120)
-    assert ver.returncode == 0, ver.stdout + ver.stderr
-    reader = rc.RrdReader(rrd)
+    reader = verified_reader(rrd)
     [recording] = reader.recordings()
     assert (recording.application_id, recording.recording_id) == ("jisa-slam", "slamview")
     assert {b.application_id for b in reader.blueprints()} == {"jisa-slam"}
@@ -77,7 +71,6 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
 def test_full_session_to_rrd(tmp_path: Path) -> None:
     """Puzzles and SLAM in one session: the full layout's application id, and both
     kinds of view in the one blueprint."""
-    import rerun.chunk as rc
 
     from coordinator.session.scenarios import full_scenario
     from tests.jisa_puzzle.helpers import SMALL
@@ -86,10 +79,7 @@ def test_full_session_to_rrd(tmp_path: Path) -> None:
     events = run_in_process(full_scenario(SMALL), 1, session="fullview").events
     rrd = tmp_path / "full.rrd"
     convert_events(events, rrd)
-    ver = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
-                         text=True, timeout=120)
-    assert ver.returncode == 0, ver.stdout + ver.stderr
-    reader = rc.RrdReader(rrd)
+    reader = verified_reader(rrd)
     [recording] = reader.recordings()
     assert (recording.application_id, recording.recording_id) == ("jisa-full", "fullview")
     assert {b.application_id for b in reader.blueprints()} == {"jisa-full"}
