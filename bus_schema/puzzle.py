@@ -9,6 +9,7 @@ Piece ids are the shuffled ids the solver sees; a layout row is
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from .registry import Event, event_kind
 from .types import Array, ArraySpec
@@ -68,3 +69,12 @@ class PuzzleSolved(Event):
     frame: tuple[int, int, int, int, int]
     merges: int
     requests: int
+
+
+def is_placement(edit: Any) -> bool:
+    """Whether a `help.response` edit is a piece's cell, `{y, x, turns}`: integers, turns
+    0..3. It is the edit answer of a `merge_approval` whose one part is a single piece:
+    the cell (in the request's `arrays.layout` frame) and turns where that piece goes
+    instead of the proposed place."""
+    return isinstance(edit, dict) and set(edit) == {"y", "x", "turns"} and \
+        all(type(v) is int for v in edit.values()) and edit["turns"] in range(4)

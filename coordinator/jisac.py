@@ -32,6 +32,7 @@ from bus_schema.events import (
     offer_of,
     rejection,
 )
+from bus_schema.puzzle import is_placement
 
 from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability, presence_timer_id
 from .interaction_cost import CostModel
@@ -39,7 +40,7 @@ from .sa_handler import route_error
 from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
 
 COORDINATOR_ID = "coordinator"
-EDIT_TASKS = ("trim_approval", "pose_estimation", "hmd_relocalize")
+EDIT_TASKS = ("merge_approval", "trim_approval", "pose_estimation", "hmd_relocalize")
 MAX_TIMEOUT_NS = (1 << 63) - 1
 """A request's time-out must fit the stamps (a time-out timer past 2^64 ns would not
 even encode)."""
@@ -251,6 +252,10 @@ class Coordinator:
         task = state.table.pending[rid].request.task
         if resp.decision == "edit" and task not in state.edit_tasks:
             return [_reject(env, f"a {task} request takes approve or decline, not edit")]
+        if resp.decision == "edit" and task == "merge_approval" and not is_placement(resp.edit):
+            # refused here, so the request stays open for a proper answer
+            return [_reject(env, "a merge_approval edit is the single piece's cell "
+                                 f"{{y, x, turns}} (integers, turns 0..3), not {resp.edit}")]
         pending = state.table.close(rid, Closed.ANSWERED, env.stamp_ns)
         state.counts[f"{resp.decision}:{task}"] += 1
         out: list[Event] = []

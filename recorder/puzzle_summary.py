@@ -18,7 +18,7 @@ from recorder.request_waits import RequestLife, busy_ns, end_of, request_lives, 
 
 #: Interaction counts of every puzzle row, present when they are 0 too.
 COUNT_KEYS = ("requests", "merge_requests", "trim_requests", "approved", "declined",
-              "timed_out", "trim_edits", "open", "rejected_answers", "deleted_pieces",
+              "timed_out", "placed", "trim_edits", "open", "rejected_answers", "deleted_pieces",
               "deletions", "interventions")
 
 
@@ -28,10 +28,12 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
     supervisor, and the supervisor's busy time over all of them.
 
     Every request is closed once, by the coordinator: it passes on the supervisor's
-    answer (`approved`, `declined`, `trim_edits`) or applies the no-response strategy
+    answer (`approved`, `declined`, `placed`: a merge answered with where the piece
+    goes, `trim_edits`) or applies the no-response strategy
     (`timed_out`: a `help.timeout` with a decision; a re-request keeps it open); what is
     not closed when the recording ends is `open`. So `requests` (= `merge_requests` +
-    `trim_requests`) = `approved` + `declined` + `timed_out` + `trim_edits` + `open`.
+    `trim_requests`) = `approved` + `declined` + `placed` + `timed_out` + `trim_edits` +
+    `open`.
     Answers the coordinator refuses (late, duplicate, of the wrong type, from someone
     who is not a supervisor) close nothing and count nowhere; `rejected_answers` are
     closes the agent itself then refused with an `error` (a trim frame out of bounds).
@@ -63,7 +65,7 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
         elif isinstance(b, HelpTimeout):
             count["timed_out"] += 1
         elif b.decision == "edit":
-            count["trim_edits" if life.task == "trim_approval" else "edits"] += 1
+            count["trim_edits" if life.task == "trim_approval" else "placed"] += 1
         else:
             count["approved" if b.decision == "approve" else "declined"] += 1
         if life.close_id is not None and (life.requester, life.close_id) in rejected:

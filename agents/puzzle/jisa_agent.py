@@ -66,7 +66,7 @@ from bus_schema.events import (
     routed_to_agents,
 )
 from bus_schema.interventions import DeletePieces
-from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask, is_placement
 
 from . import asking
 from .asking import DEFAULT_THRESHOLD as DEFAULT_THRESHOLD  # re-exported (benchmarks)
@@ -315,9 +315,11 @@ class PuzzleAgent:
         if rid != state.pending:
             return [_error(env, f"no open request {rid!r} (unknown, or already answered)")]
         decision = body.decision if isinstance(body, HelpResponse) else body.outcome
-        if state.phase == "awaiting_merge" and decision not in ("approve", "decline"):
+        if state.phase == "awaiting_merge":
             # before anything is counted or learned: a rejected answer changes nothing
-            return [_error(env, f"a merge takes approve or decline, not {decision!r}")]
+            why = self._merge_answer_error(state, body, decision)
+            if why:
+                return [_error(env, why)]
         if isinstance(body, HelpTimeout):
             state.counts["timeouts"] += 1
         else:
@@ -328,21 +330,49 @@ class PuzzleAgent:
                     asking.MERGE_TASK if state.phase == "awaiting_merge" else "trim_approval",
                     changed=decision in ("decline", "edit"), predicted=state.asked_p)
         if state.phase == "awaiting_merge":
-            return self._merge_answer(state, env, decision)
+            return self._merge_answer(state, env, body, decision)
         return self._trim_answer(state, env, body, decision)
 
-    def _merge_answer(self, state: PuzzleAgentState, env: Envelope, decision: str
-                      ) -> list[Event]:
+    @staticmethod
+    def _merge_answer_error(state: PuzzleAgentState, body: HelpResponse | HelpTimeout,
+                            decision: str) -> str:
+        """Why an answer to the pending merge cannot be taken ('' when it can)."""
         assert state.tbr is not None and state.proposal is not None
-        if decision not in ("approve", "decline"):
-            return [_error(env, f"a merge takes approve or decline, not {decision!r}")]
+        if decision in ("approve", "decline"):
+            return ""
+        if decision != "edit" or not isinstance(body, HelpResponse):
+            return f"a merge takes approve, decline or edit, not {decision!r}"
+        if not is_placement(body.edit):
+            return "a placement is {y, x, turns}: integers, turns 0..3"
+        return ""
+
+    def _merge_answer(self, state: PuzzleAgentState, env: Envelope,
+                      body: HelpResponse | HelpTimeout, decision: str) -> list[Event]:
+        tbr, proposal = state.tbr, state.proposal
+        assert tbr is not None and proposal is not None
         if decision == "approve":
-            state.tbr.commit(state.proposal)
+            tbr.commit(proposal)
             state.merges += 1
         else:
             if state.learn_after:
-                self._remember_decline(state, state.proposal)
-            state.tbr.reject(state.proposal)
+                self._remember_decline(state, proposal)
+            placed: int | str = ""
+            if decision == "edit":
+                assert isinstance(body, HelpResponse)
+                placed = tbr.place(proposal, body.edit["y"], body.edit["x"],
+                                   body.edit["turns"])
+            if isinstance(placed, int):
+                state.merges += 1
+                state.counts["placed"] += 1
+            else:
+                # A decline, or a placement the assembly cannot take (a merge of two
+                # clusters, a cell taken or with no neighbour): the proposed place is
+                # wrong either way, and the coordinator has closed the request.
+                tbr.reject(proposal)
+                if placed:
+                    state.proposal = None
+                    return [_error(env, f"placement not made, taken as a decline: {placed}"),
+                            *self._resume(state)]
         state.proposal = None
         return self._resume(state)
 

@@ -503,6 +503,66 @@ class TreeReconstruction:
         self._pending = None
         self._status[proposal.edge.id] = EdgeStatus.DELETED
 
+    def place(self, proposal: MergeProposal, y: int, x: int, turns: int) -> int | str:
+        """Decline the proposed merge and put its moved piece, a single piece, at cell
+        ``(y, x)`` turned ``turns`` in the frame of :meth:`proposal_layout` instead (the
+        supervisor's answer "not there: here"). The piece joins the other cluster through
+        the edge to its best-fitting new neighbour there (a candidate edge, or one
+        added for it). Returns the merged cluster's id, or why the placement cannot be
+        made (nothing changes then)."""
+        self._check(proposal)
+        moved = proposal.moved
+        if len(self._clusters[moved].pieces) != 1:
+            return "only a merge of a single piece can be placed elsewhere"
+        kept = proposal.cluster_b if moved == proposal.cluster_a else proposal.cluster_a
+        kc = self._clusters[kept]
+        (piece, (my, mx, mt)), = self._clusters[moved].pieces.items()
+        # The proposal layout is shifted so that its bounding box starts at 0.
+        ry, rx = turn_coords(my, mx, proposal.turns)
+        oy = min(min(p[0] for p in kc.pieces.values()), ry + proposal.dy)
+        ox = min(min(p[1] for p in kc.pieces.values()), rx + proposal.dx)
+        ty, tx = y + oy, x + ox
+        if (ty, tx) in kc.cells:
+            return f"cell ({y}, {x}) holds piece {kc.cells[(ty, tx)]}"
+        sides: list[tuple[int, int]] = []
+        for d, (sy, sx) in enumerate(STEP):
+            other = kc.cells.get((ty + sy, tx + sx))
+            if other is not None:
+                sides.append((4 * piece + (d - turns) % 4,
+                              4 * other + (d + 2 - kc.pieces[other][2]) % 4))
+        if not sides:
+            return f"cell ({y}, {x}) has no neighbour in the cluster"
+        kb = self._bbox[kept]
+        if not self._fits_frame((min(kb[0], ty), min(kb[1], tx), max(kb[2], ty),
+                                 max(kb[3], tx))):
+            return f"cell ({y}, {x}) is outside the image's frame"
+        e = np.array([s[0] for s in sides], dtype=np.int64)
+        f = np.array([s[1] for s in sides], dtype=np.int64)
+        best = int(np.argmin(self.compatibility.normalised(e, f)))
+        edge = self.edge(self._edge_id(int(e[best]), int(f[best])))
+        self._status[proposal.edge.id] = EdgeStatus.DELETED
+        t = (turns - mt) % 4
+        qy, qx = turn_coords(my, mx, t)
+        self._serial += 1
+        self._pending = MergeProposal(edge, proposal.cluster_a, proposal.cluster_b, moved,
+                                      t, ty - qy, tx - qx, self._serial)
+        return self.commit(self._pending)
+
+    def _edge_id(self, side_e: int, side_f: int) -> int:
+        """The id of the candidate edge between two edge sides, added if it is none."""
+        lo, hi = min(side_e, side_f), max(side_e, side_f)
+        hits = np.flatnonzero((np.asarray(self._side_a) == lo) & (np.asarray(self._side_b) == hi))
+        if len(hits):
+            return int(hits[0])
+        pair_e, pair_f = np.array([lo], np.int64), np.array([hi], np.int64)
+        self._side_a.append(lo)
+        self._side_b.append(hi)
+        self._score.append(float(self.compatibility.normalised(pair_e, pair_f)[0]))
+        self._buddy.append(bool(self.compatibility.best_buddies(pair_e, pair_f)[0]))
+        self._status.append(EdgeStatus.PENDING)
+        self._seen = np.union1d(self._seen, [lo * (4 * self.n_pieces) + hi])
+        return len(self._side_a) - 1
+
     def set_aside(self, proposal: MergeProposal) -> int:
         """Put the proposed merge's edge aside (neither used nor deleted) until
         :meth:`requeue` queues it again; returns the edge id."""

@@ -92,6 +92,32 @@ class Truth:
             best.append({k for k, v in votes.items() if v == top})
         return bool(best[0] & best[1])
 
+    def place_single(self, layout: np.ndarray[Any, Any], part: np.ndarray[Any, Any]
+                     ) -> dict[str, int] | None:
+        """Where a person would put the single piece of a temporary merge instead: the
+        cell (and turns) that the piece, or a piece that looks the same, has in the true
+        image as the other part's best-supported pose places it, when that cell is free
+        and next to the other part. None when one part is not a single piece or no such
+        cell exists (the person can only decline). Cells are in `layout`'s frame and
+        may lie outside its bounding box (negative, or past its end)."""
+        layout, part = np.asarray(layout), np.asarray(part)
+        sides = [layout[part == side] for side in (0, 1)]
+        singles = [s for s in sides if len(s) == 1]
+        if len(singles) != 1 or min(len(s) for s in sides) != 1:
+            return None
+        piece = int(singles[0][0, 0])
+        rest = sides[1] if len(sides[0]) == 1 else sides[0]
+        q, oy, ox = self.best_pose(rest)
+        taken = {(int(y), int(x)) for y, x in rest[:, 1:3]}
+        for o, tau in self._explanations(piece):
+            r, c = divmod(o, self.cols)
+            ty, tx = turn_coords(r, c, q)
+            y, x = ty + oy, tx + ox
+            if (y, x) not in taken and any((y + dy, x + dx) in taken for dy, dx in
+                                           ((-1, 0), (1, 0), (0, -1), (0, 1))):
+                return {"y": y, "x": x, "turns": (q - tau) % 4}
+        return None
+
     def _votes(self, layout: np.ndarray[Any, Any]) -> tuple[Counter[Pose], list[set[Pose]]]:
         sets = [self.poses(int(p), int(y), int(x), int(t)) for p, y, x, t in layout[:, :4]]
         votes: Counter[Pose] = Counter()

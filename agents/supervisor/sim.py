@@ -17,6 +17,10 @@ Behaviour (config keys, defaults):
   agent this often; `sa_max_pieces` (8) pieces deleted at most per intervention;
   `sa_max_interventions` (40) per agent in all (a person gives up at some point);
 - `trim` (true): judge the trim frame (false: approve whatever is proposed);
+- `place` (false; new sessions turn it on): a wrong merge of a single piece is
+  answered with where the piece goes (`edit` `{y, x, turns}` in the request's layout)
+  when its right cell, as the rest of the cluster stands, is free and next to the
+  cluster; else declined. `place_extra_s` (2.0): the extra time finding the cell takes;
 - `sa_review` (true, with `sa`): when shown the assembly for the trim frame, delete the
   pieces misplaced inside the image first (the agent reconnects them and asks again);
 - `away` (none): an availability model, `{"every_s": E, "for_s": F, "until_s": U}`: the
@@ -109,6 +113,8 @@ class SimSupervisorState:
     sa_max_interventions: int
     judge_trim: bool
     sa_review: bool = True
+    place: bool = False
+    place_extra_ns: int = 0
     truths: dict[str, Truth] = field(default_factory=dict)
     pieces: dict[str, Any] = field(default_factory=dict)
     planned: dict[str, Planned] = field(default_factory=dict)
@@ -192,6 +198,8 @@ class SimSupervisor:
             sa_max_interventions=int(config.get("sa_max_interventions", 40)),
             judge_trim=bool(config.get("trim", True)),
             sa_review=bool(config.get("sa_review", True)),
+            place=bool(config.get("place", False)),
+            place_extra_ns=int(float(config.get("place_extra_s", 2.0)) * 1e9),
             away_spans=away_spans(config.get("away"), seed),
         )
 
@@ -287,6 +295,8 @@ class SimSupervisor:
         review = self._review(state, req) if seen_ns == env.stamp_ns else []
         latency = state.latency_min_ns + int(state.rng.exponential(state.latency_mean_ns)) \
             if state.latency_mean_ns > 0 else state.latency_min_ns
+        if response.decision == "edit" and req.task == "merge_approval":
+            latency += state.place_extra_ns  # finding the cell takes longer than a click
         state.planned[req.request_id] = Planned(response)
         return [*review, TimerSet(f"answer:{req.request_id}", seen_ns + latency, "answer")]
 
@@ -324,9 +334,15 @@ class SimSupervisor:
             part = req.arrays.get("part")
             ok = truth.merge_correct(req.arrays["layout"], part) if part is not None \
                 else truth.pair_correct(req.arrays["layout"], int(a), int(b))
+            right = ok
             if state.rng.random() < state.error_p:
                 ok = not ok
                 state.counts["misjudged"] += 1
+            if not ok and not right and state.place and part is not None:
+                cell = truth.place_single(req.arrays["layout"], part)
+                if cell is not None:
+                    state.counts["place"] += 1
+                    return HelpResponse(req.request_id, "edit", state.agent_id, edit=cell)
             state.counts["approve" if ok else "decline"] += 1
             return HelpResponse(req.request_id, "approve" if ok else "decline", state.agent_id)
         if req.task == "trim_approval" and truth is not None and state.judge_trim:

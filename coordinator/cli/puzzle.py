@@ -32,7 +32,7 @@ app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
 SKIMAGE_PREFIX = "skimage:"
 #: Per-puzzle interaction figures of the sc and jisa modes (means in the table and the
 #: JSON summary; `recorder.puzzle_summary.interaction_counts` defines them).
-INTERACTION_COUNTS = ("requests", "approved", "declined", "timed_out", "deleted_pieces",
+INTERACTION_COUNTS = ("requests", "approved", "declined", "placed", "timed_out", "deleted_pieces",
                       "trim_edits", "supervisor_busy_s")
 
 

@@ -201,7 +201,7 @@ def _puzzle_table(events: list[Any], console: Console) -> None:
         return
     rows = puzzle_summary(events)["puzzles"]
     t = Table(title="puzzles")
-    cols = ("direct", "neighbor", "requests", "approved", "declined", "timed_out",
+    cols = ("direct", "neighbor", "requests", "approved", "declined", "placed", "timed_out",
             "trim_edits", "open", "deleted_pieces", "supervisor_busy_s")
     for col in ("puzzle", "image", *(c.replace("_", " ") for c in cols)):
         t.add_column(col, justify="left" if col in ("puzzle", "image") else "right")

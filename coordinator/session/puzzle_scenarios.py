@@ -62,12 +62,16 @@ def puzzle_events(specs: Sequence[PuzzleSpec], seed: int) -> list[Event]:
 #: a dropped frame set aside (docs/results/puzzle-confidence.md). An agent config that
 #: names its own `sc_policy` (e.g. the paper's "entropy") overrides it.
 ASKING = {"sc_policy": "expected_cost", "ask_cost": 0.7, "frame_defer": 20}
+#: How the simulated supervisor of a new session answers: a wrong merge of a single
+#: piece with where the piece goes, when it can see that (agents/supervisor/sim.py:
+#: `place`; docs/interaction.md). A recorded config without the key only declines.
+SUPERVISING = {"place": True}
 
 
 def puzzle_scenario(mode: str, specs: Sequence[PuzzleSpec] = DEFAULT_PUZZLES,
                     supervisor: dict[str, Any] | None = None,
                     agent: dict[str, Any] | None = None) -> Scenario:
-    sup = {"sa": mode == "jisa", "trim": mode == "jisa", **(supervisor or {})}
+    sup = {"sa": mode == "jisa", "trim": mode == "jisa", **SUPERVISING, **(supervisor or {})}
     agents = [AgentPlan("coordinator", "coordinator", {"supervisors": ["supervisor"],
                                                        "queue_policy": "cost",
                                                        "availability": True})]

@@ -5,6 +5,7 @@ runs both with one supervisor."""
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 from agents.puzzle.runs import MODES
@@ -13,6 +14,7 @@ from coordinator.session.puzzle_scenarios import (
     ASKING,
     DEFAULT_PUZZLES,
     PUZZLE_SCENARIO_MODES,
+    SUPERVISING,
     puzzle_events,
     puzzle_scenario,
     puzzle_specs,
@@ -68,6 +70,8 @@ def full_scenario(seed_specs: Any = None) -> Scenario:
     slam = slam_scenario("jisa")
     agents = list(slam.agents)
     agents[1:1] = [AgentPlan(s.agent_id, "puzzle", {"mode": "jisa", **ASKING}) for s in specs]
+    agents = [replace(a, config={**a.config, **SUPERVISING}) if a.agent_id == "supervisor"
+              else a for a in agents]
 
     return Scenario(
         name="full", description="the arena (robot, AR-HMD) and "

@@ -18,8 +18,8 @@ def test_every_puzzle_row_has_its_counts_even_when_they_are_zero() -> None:
             assert isinstance(row[key], int) and row[key] >= 0
         # every request the agent made was closed exactly once
         assert row["requests"] == row["merge_requests"] + row["trim_requests"] == \
-            row["approved"] + row["declined"] + row["timed_out"] + row["trim_edits"] + \
-            row["open"]
+            row["approved"] + row["declined"] + row["placed"] + row["timed_out"] + \
+            row["trim_edits"] + row["open"]
         assert row["supervisor_busy_s"] > 0
     assert sum(row["deleted_pieces"] for row in summary["puzzles"].values()) == 0
     # one supervisor: its busy time is at most the session's, and at least each puzzle's

@@ -107,11 +107,11 @@ def test_declines_and_deletions_on_the_bus_and_the_puzzles_still_complete(
         row = summary["puzzles"][p]
         assert row["perfect"], p
         assert row["requests"] == by_agent[p]
-        assert row["requests"] == row["approved"] + row["declined"] + row["timed_out"] + \
-            row["trim_edits"] + row["open"]
+        assert row["requests"] == row["approved"] + row["declined"] + row["placed"] + \
+            row["timed_out"] + row["trim_edits"] + row["open"]
     rows = summary["puzzles"].values()
     assert sum(r["declined"] for r in rows) > 0 and sum(r["deletions"] for r in rows) > 0
-    assert sum(r["approved"] + r["declined"] + r["trim_edits"] for r in rows) == \
+    assert sum(r["approved"] + r["declined"] + r["placed"] + r["trim_edits"] for r in rows) == \
         closed["help.response"]
     assert sum(r["timed_out"] for r in rows) == closed["help.timeout"]
     # a deletion the agent could not apply any more (its cluster merged on meanwhile)
@@ -176,7 +176,7 @@ def _outputs(events: list[Envelope], drop: tuple[str, ...]) -> dict[str, list[by
 def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
         tmp_path: Path) -> None:
     """A scripted supervisor sends, through the coordinator, a decision of the wrong type
-    (edit for a merge), a response to an answered request, one to an unknown request,
+    (an edit of a merge that names no cell), a response to an answered request, one to an unknown request,
     and a deletion of a piece that is not in the named cluster. Each becomes an `error`
     event saying why, and every agent goes on exactly as in the same session without
     them (same outputs, same counts)."""
@@ -201,7 +201,7 @@ def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
     assert len(errors) == 4, errors
     (c1, r1), (c2, r2), (c3, r3), (a4, r4) = errors
     assert (c1, c2, c3, a4) == ("coordinator", "coordinator", "coordinator", "puzzle1")
-    assert "takes approve or decline, not edit" in r1
+    assert "a merge_approval edit is the single piece's cell {y, x, turns}" in r1
     assert "no request 'puzzle1-999'" in r2
     assert "'puzzle1-1' was already answered" in r3
     assert "pieces [100000] are not in cluster 0" in r4

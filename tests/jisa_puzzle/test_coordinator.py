@@ -106,11 +106,12 @@ def test_wait_strategy_sets_no_timer() -> None:
 
 def test_bad_responses_are_rejected_and_change_nothing() -> None:
     f = Feed()
-    f("p1", req("p1-1", "p1"), 0)
+    f("p1", req("p1-1", "p1", task="map_area"), 0)
     before = f.c.digest(f.state)
     cases = [
         ("supervisor", HelpResponse("nope", "approve", "supervisor"), "no request 'nope'"),
         ("p2", HelpResponse("p1-1", "approve", "p2"), "not a supervisor"),
+        # a merge can be answered with where the piece goes; a map area request cannot
         ("supervisor", HelpResponse("p1-1", "edit", "supervisor"), "approve or decline"),
         ("p1", req("p1-1", "p1"), "already used"),
         ("p1", req("p9-1", "p9"), "comes from 'p1'"),

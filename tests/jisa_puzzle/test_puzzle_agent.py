@@ -96,7 +96,7 @@ def test_bad_inputs_are_rejected_with_state_unchanged() -> None:
     [e1] = f.send(HelpResponse("puzzle1-999", "approve", "supervisor"))
     [e2] = f.send(HelpResponse(r.request_id, "edit", "supervisor"))
     assert all(isinstance(e, Error) and e.stage == "reducer" for e in (e1, e2))
-    assert "no open request" in e1.reason and "approve or decline" in e2.reason
+    assert "no open request" in e1.reason and "a placement is {y, x, turns}" in e2.reason
     assert f.agent.digest(f.state) == digest
     assert f.send(HelpResponse("puzzle2-1", "approve", "supervisor")) == []  # not ours
     tbr = f.state.tbr
