@@ -4,6 +4,7 @@ Every message is one JSON object with an `op`:
 
 - `{"op": "respond", "request_id": ID, "decision": "approve"|"decline"}`
 - `{"op": "respond", "request_id": ID, "decision": "edit", "edit": {"y": Y, "x": X, "turns": T}}`
+  (a trim frame; or, for a merge of a single piece, the cell and turns it goes to)
 - `{"op": "respond", "request_id": ID, "decision": "edit", "edit": {"x": X, "y": Y, "theta": T}}`
   (a pose in the map frame: metres, radians)
 - `{"op": "delete", "target": AGENT, "cluster": C, "pieces": [P, ...]}`
@@ -131,7 +132,8 @@ def _edit(edit: Any) -> dict[str, float]:
     if isinstance(edit, dict) and set(edit) == {"x", "y", "theta"}:
         px, py, theta = (_num(edit, k, "edit") for k in ("x", "y", "theta"))
         return {"x": px, "y": py, "theta": theta}
-    raise ProtocolError("respond: an edit needs 'edit': {y, x, turns} (a trim frame) or "
+    raise ProtocolError("respond: an edit needs 'edit': {y, x, turns} (a trim frame, or a "
+                        "merge's single piece) or "
                         "{x, y, theta} (a pose)")
 
 

@@ -64,8 +64,19 @@ from .protocol import (
     Walk,
 )
 
+
+def single_part(r: HelpRequest) -> int | None:
+    """The side (0 or 1) of a merge's temporary cluster that is its only single piece (the
+    piece the merge moves), if there is one."""
+    part, layout = r.arrays.get("part"), r.arrays.get("layout")
+    if part is None or layout is None or len(part) != len(layout):
+        return None
+    sizes = [int(np.sum(np.asarray(part) == side)) for side in (0, 1)]
+    return sizes.index(1) if sorted(sizes)[:1] == [1] and sizes != [1, 1] else None
+
+
 LOG_LIMIT = 500
-TASK_DECISIONS = {"merge_approval": ("approve", "decline"),
+TASK_DECISIONS = {"merge_approval": ("approve", "decline", "edit"),
                   "trim_approval": ("approve", "edit"),
                   "pose_estimation": ("approve", "edit"),
                   "hmd_relocalize": ("approve", "edit"),
@@ -598,7 +609,10 @@ class ConsoleSupervisor:
                         f"(x {g.x0:.2f}..{g.x0 + g.cols * g.delta:.2f}, y {g.y0:.2f}.." \
                         f"{g.y0 + g.rows * g.delta:.2f}): nothing sent"
             elif "turns" not in edit:
-                return f"a {task} edit is a frame {{y, x, turns}}, not {edit}"
+                what = "cell" if task == "merge_approval" else "frame"
+                return f"a {task} edit is a {what} {{y, x, turns}}, not {edit}"
+            elif task == "merge_approval" and single_part(offered.request) is None:
+                return "only a merge of a single piece can be placed elsewhere: nothing sent"
         return None
 
     @staticmethod

@@ -16,7 +16,7 @@ import numpy as np
 
 from agents.puzzle.render import render_layout
 
-from .reducer import ConsoleState, Offered, Presence, PuzzleView, Served, SlamView
+from .reducer import ConsoleState, Offered, Presence, PuzzleView, Served, SlamView, single_part
 
 CACHE_SIZE = 64
 SILENT_NS = 3_000_000_000
@@ -87,6 +87,12 @@ def _request(o: Offered, now_ns: int, images: ImageCache, answered: str | None
     if layout is not None and len(layout):
         ys, xs = layout[:, -3], layout[:, -2]
         out["grid"] = [int(ys.max()) + 1, int(xs.max()) + 1]
+        side = single_part(r) if r.task == "merge_approval" else None
+        if side is not None:
+            # The piece the merge moves and its proposed cell: the person may answer
+            # with another cell for it (an `edit`).
+            p, y, x, t = (int(v) for v in layout[np.asarray(r.arrays["part"]) == side][0, :4])
+            out["single"] = {"piece": p, "y": y, "x": x, "turns": t}
     return out
 
 

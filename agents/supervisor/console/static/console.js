@@ -17,6 +17,7 @@ const images = {};            // key -> HTMLImageElement
 const selection = {};         // target -> Set of piece ids
 const frames = {};            // request_id -> edited frame {y, x, turns}
 const poses = {};             // request_id -> pose drawn on the map {x, y, theta}
+const places = {};            // request_id -> cell chosen for a merge's single piece {y, x, turns}
 const views = {};             // target -> {rot, zoom} of the puzzle view
 let route = [];               // waypoints clicked with the Route tool, not sent yet
 window.jisaClicks = [];       // [{what, t}] for latency measurements
@@ -40,7 +41,7 @@ function send(msg) {
 window.jisaSendRaw = (text) => send(text);
 function respond(rid, decision) {
   const msg = {op: "respond", request_id: rid, decision};
-  if (decision === "edit") msg.edit = frames[rid] || poses[rid];
+  if (decision === "edit") msg.edit = frames[rid] || poses[rid] || places[rid];
   send(msg);
 }
 function connect() {
@@ -385,6 +386,23 @@ function drawRequest(canvas, r) {
       for (const [, yx] of Object.entries(r.payload.location)) {
         g.strokeStyle = colours[i++ % 2]; g.strokeRect(yx[1] * cell + 1, yx[0] * cell + 1, cell - 2, cell - 2);
       }
+      const to = places[r.request_id];
+      if (to) {  // where the person puts the single piece instead, and its top side
+        g.strokeStyle = "#ff00ff"; g.setLineDash([cell / 4, cell / 6]);
+        g.strokeRect(to.x * cell + 1, to.y * cell + 1, cell - 2, cell - 2);
+        g.setLineDash([]);
+        const c = [to.x * cell + cell / 2, to.y * cell + cell / 2], d = [[0, -1], [-1, 0], [0, 1], [1, 0]][to.turns];
+        g.beginPath(); g.moveTo(c[0], c[1]); g.lineTo(c[0] + d[0] * cell / 2.5, c[1] + d[1] * cell / 2.5); g.stroke();
+      }
+      if (r.single) {
+        canvas.style.cursor = "crosshair";
+        canvas.onclick = (ev) => {  // click the cell where the single piece belongs
+          const b = canvas.getBoundingClientRect(), k = b.width / canvas.width * cell;
+          const y = Math.floor((ev.clientY - b.top) / k), x = Math.floor((ev.clientX - b.left) / k);
+          places[r.request_id] = {y, x, turns: (places[r.request_id] || r.single).turns};
+          render();
+        };
+      }
     }
     if (r.task === "trim_approval") {
       const f = frames[r.request_id] || r.payload.frame;
@@ -417,6 +435,12 @@ window.jisaTrimFrame = (rid) => {
   const b = canvas.getBoundingClientRect(), k = b.width / canvas.width * (canvas.width / r.grid[1]);
   const f = frames[rid] || r.payload.frame;
   return {x: b.left + (f.x + 0.5) * k, y: b.top + (f.y + 0.5) * k, piece: k, frame: f};
+};
+// Screen position of the centre of cell (y, x) of a merge request's picture.
+window.jisaPlaceCell = (rid, y, x) => {
+  const r = state.pending.find(r => r.request_id === rid), canvas = document.querySelector(`.request[data-request-id="${rid}"] canvas`);
+  const b = canvas.getBoundingClientRect(), k = b.width / canvas.width * (canvas.width / r.grid[1]);
+  return {x: b.left + (x + 0.5) * k, y: b.top + (y + 0.5) * k};
 };
 function describe(r) {
   const p = r.payload;
@@ -459,6 +483,12 @@ function renderRequests() {
     } else {
       card.append(el("button", {class: "approve", onclick: () => respond(rid, "approve")}, "Approve (a)"));
       card.append(el("button", {class: "decline", onclick: () => respond(rid, "decline")}, "Decline (d)"));
+      if (r.single) {
+        const to = places[rid];
+        card.append(el("button", {class: "send-place", disabled: !to, onclick: () => respond(rid, "edit")}, "Send placement (p)"));
+        card.append(el("button", {class: "turn-place", disabled: !to, onclick: () => { places[rid] = {...to, turns: (to.turns + 1) % 4}; render(); }}, "Turn piece (t)"));
+        card.append(el("div", {class: "muted"}, to ? "piece " + r.single.piece + " to row " + to.y + ", column " + to.x + ", " + to.turns + " quarter turns (arrow: its top)" : "wrong place for piece " + r.single.piece + "? click the cell where it belongs"));
+      }
     }
     box.append(card);
   });
@@ -596,6 +626,9 @@ document.addEventListener("keydown", (ev) => {
     else respond(r.request_id, "decline");
   } else if (ev.key === "Enter" && pose) {
     if (poses[r.request_id]) respond(r.request_id, "edit"); else banner(false, "draw the pose on the map first (Pose/Headset tool)");
+  } else if (r.single && places[r.request_id] && (ev.key === "p" || ev.key === "t")) {
+    const to = places[r.request_id];
+    if (ev.key === "p") respond(r.request_id, "edit"); else { places[r.request_id] = {...to, turns: (to.turns + 1) % 4}; render(); }
   } else if (r.task === "trim_approval") {
     const moves = {ArrowUp: [-1, 0, 0], ArrowDown: [1, 0, 0], ArrowLeft: [0, -1, 0], ArrowRight: [0, 1, 0], t: [0, 0, 1]};
     if (moves[ev.key]) { ev.preventDefault(); moveFrame(r, ...moves[ev.key]); }
