@@ -44,7 +44,7 @@ FULL_COSTS = (0.03, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 2.0)
 FRAME_POLICY = "expected_cost+frame"
 #: frame_defer of the expected_cost+frame series (overridden by --frame-defer)
 FRAME_DEFER = [20]
-KEYS = ("requests", "approved", "declined", "timed_out", "supervisor_busy_s")
+KEYS = ("requests", "approved", "declined", "placed", "timed_out", "supervisor_busy_s")
 
 
 def _image(name: str) -> np.ndarray[Any, Any]:
@@ -58,8 +58,10 @@ def run_one(job: tuple[str, int, str, str, float]) -> dict[str, Any]:
     from coordinator.session.harness import run_jisa_puzzle
 
     name, seed, mode, series, knob = job
-    learn = series.endswith(LEARN)
-    policy = series.removesuffix(LEARN)
+    place = series.endswith(PLACE)
+    series_core = series.removesuffix(PLACE)
+    learn = series_core.endswith(LEARN)
+    policy = series_core.removesuffix(LEARN)
     agent: dict[str, Any] = {"sc_policy": "expected_cost" if policy == FRAME_POLICY
                              else policy}
     agent["sc_threshold" if policy == "entropy" else "ask_cost"] = knob
@@ -68,7 +70,10 @@ def run_one(job: tuple[str, int, str, str, float]) -> dict[str, Any]:
     agent["frame_defer"] = FRAME_DEFER[0] if policy == FRAME_POLICY else 0
     if learn:
         agent["learn_from_answers"] = True
-    rec = run_jisa_puzzle(_image(name), 28, seed, mode, name, agent=agent)
+    # Stated for every series too: new sessions' supervisor places pieces
+    # (puzzle_scenarios.SUPERVISING); the series without +place only approve or decline.
+    rec = run_jisa_puzzle(_image(name), 28, seed, mode, name, agent=agent,
+                          supervisor={"place": place})
     keep = ("direct", "direct_appearance", "perfect", "merges", "seconds", *KEYS)
     return {"image": name, "seed": seed, "mode": mode, "policy": series, "knob": knob,
             **{k: rec[k] for k in keep}}
@@ -79,11 +84,14 @@ def _set_defer(frame_defer: int) -> None:
 
 
 LEARN = "+learn"
+#: Suffix of a series whose simulated supervisor answers a wrong merge of a single piece
+#: with where the piece goes (agents/supervisor/sim.py: `place`).
+PLACE = "+place"
 
 
 def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
          thresholds: Sequence[float], costs: Sequence[float],
-         frame_costs: Sequence[float] = (), learn: bool = False
+         frame_costs: Sequence[float] = (), learn: bool = False, place: bool = False
          ) -> list[tuple[str, int, str, str, float]]:
     out: list[tuple[str, int, str, str, float]] = []
     for name in images:
@@ -97,6 +105,9 @@ def jobs(images: Sequence[str], seeds: int, modes: Sequence[str],
                 if learn:  # the same series, learning from the answers
                     out += [(name, seed, mode, "entropy" + LEARN, t) for t in thresholds]
                     out += [(name, seed, mode, FRAME_POLICY + LEARN, c) for c in frame_costs]
+                if place:  # the same series, the supervisor placing single pieces
+                    out += [(name, seed, mode, "entropy" + PLACE, t) for t in thresholds]
+                    out += [(name, seed, mode, FRAME_POLICY + PLACE, c) for c in frame_costs]
     return out
 
 
@@ -128,17 +139,17 @@ def points(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def print_table(pts: list[dict[str, Any]]) -> None:
-    head = (f"{'mode':10s} {'policy':19s} {'knob':>6s} {'direct':>7s} {'look-alike':>10s} "
+    head = (f"{'mode':10s} {'policy':24s} {'knob':>6s} {'direct':>7s} {'look-alike':>10s} "
             f"{'perfect':>7s} {'requests':>8s} {'approved':>8s} {'declined':>8s} "
-            f"{'timed out':>9s} {'busy s':>7s}  below autonomous")
+            f"{'placed':>6s} {'timed out':>9s} {'busy s':>7s}  below autonomous")
     print(head)
     print("-" * len(head))
     for p in pts:
         knob = "" if p["mode"] == "autonomous" else f"{p['knob']:g}"
-        print(f"{p['mode']:10s} {p['policy']:19s} {knob:>6s} {100 * p['direct']:7.2f} "
+        print(f"{p['mode']:10s} {p['policy']:24s} {knob:>6s} {100 * p['direct']:7.2f} "
               f"{100 * p['direct_appearance']:10.2f} {p['perfect']:>3d}/{p['puzzles']:<3d} "
               f"{p['requests']:8.1f} {p['approved']:8.1f} {p['declined']:8.1f} "
-              f"{p['timed_out']:9.1f} {p['supervisor_busy_s']:7.1f}  "
+              f"{p['placed']:6.1f} {p['timed_out']:9.1f} {p['supervisor_busy_s']:7.1f}  "
               f"{', '.join(p['below_autonomous']) or '-'}")
 
 
@@ -148,7 +159,8 @@ def plot(pts: list[dict[str, Any]], path: Path) -> None:
     auto = [p for p in pts if p["mode"] == "autonomous"]
     colours = {"entropy": "tab:orange", "expected_cost": "tab:blue",
                FRAME_POLICY: "tab:green", "entropy" + LEARN: "tab:red",
-               FRAME_POLICY + LEARN: "tab:purple"}
+               FRAME_POLICY + LEARN: "tab:purple", "entropy" + PLACE: "tab:brown",
+               FRAME_POLICY + PLACE: "black"}
     try:
         import matplotlib
 
@@ -186,7 +198,8 @@ def _plot_cv2(pts: list[dict[str, Any]], panels: list[str], auto: list[dict[str,
     w, h, m = 640, 480, 70
     colours = {"entropy": (14, 127, 255), "expected_cost": (180, 119, 31),
                FRAME_POLICY: (44, 160, 44), "entropy" + LEARN: (40, 39, 214),
-               FRAME_POLICY + LEARN: (189, 103, 148)}  # BGR
+               FRAME_POLICY + LEARN: (189, 103, 148), "entropy" + PLACE: (75, 86, 140),
+               FRAME_POLICY + PLACE: (0, 0, 0)}  # BGR
     ys = [100 * p["direct_appearance"] for p in pts]
     y_lo, y_hi = np.floor(min(ys) - 0.5), min(100.0, np.ceil(max(ys) + 0.2)) + 0.2
     x_hi = max(10.0, max(p["requests"] for p in pts) * 1.1)
@@ -263,6 +276,10 @@ def main() -> None:
     ap.add_argument("--learn", action="store_true",
                     help="also run the entropy and expected_cost+frame series learning from "
                          "the answers (learn_from_answers), as series NAME+learn")
+    ap.add_argument("--place", action="store_true",
+                    help="also run the entropy and expected_cost+frame series with a "
+                         "supervisor who answers a wrong merge of a single piece with where "
+                         "it goes (as new sessions' does), as series NAME+place")
     ap.add_argument("--processes", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/puzzle-effort.json"))
     ap.add_argument("--png", type=Path, default=Path("benchmarks/results/puzzle-effort.png"))
@@ -284,7 +301,7 @@ def main() -> None:
         parse(args.frame_costs) if args.frame_costs else costs)
     FRAME_DEFER[0] = args.frame_defer
     modes = args.mode or ["autonomous", "sc", "jisa"]
-    todo = jobs(images, seeds, modes, thresholds, costs, frame_costs, args.learn)
+    todo = jobs(images, seeds, modes, thresholds, costs, frame_costs, args.learn, args.place)
     print(f"{len(todo)} puzzles on {', '.join(images)}, seeds 0-{seeds - 1}", file=sys.stderr)
     start = time.perf_counter()
     runs: list[dict[str, Any]] = []
