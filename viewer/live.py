@@ -1,4 +1,4 @@
-"""Live projection: subscribe to a session on the bus and project every event onto
+"""Live projection: follow a session on the bus (`viewer.follow`) and project every event onto
 Rerun as it arrives — streamed to a running viewer (`--url`), to a viewer this process
 spawns (`--spawn`), and/or to an .rrd file. The same projectors as `jisa view`; the
 blueprint is re-sent whenever a new puzzle or SLAM agent appears.
@@ -12,20 +12,16 @@ the first puzzle or SLAM event, and at the latest `WAIT_S` after the first event
 from __future__ import annotations
 
 import logging
-import queue
-import signal
-import threading
 import time
 from pathlib import Path
-from types import FrameType
 
 import rerun as rr
-import zenoh
 
-from agents.runtime.bus import BusConfig, liveliness_key, open_session
-from bus_schema import BusSchemaError, Envelope, decode, session_selector
+from agents.runtime.bus import BusConfig
+from bus_schema import Envelope
 from bus_schema.events import SessionStart
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask
+from viewer.follow import follow
 from viewer.projection import blueprint, note_layout, project_one
 from viewer.state import PROJECTORS, ViewState
 
@@ -87,17 +83,6 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
 
     rec = open_stream(application_id) if application_id else None
     pending = _Pending()
-    inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-    stop = threading.Event()
-
-    def on_sample(sample: zenoh.Sample) -> None:
-        inbox.put(sample.payload.to_bytes())
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()  # no logging here: see agents.runtime.logs
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
     st = ViewState()
     shown: tuple[object, ...] = ()
     n = 0
@@ -118,32 +103,23 @@ def run_live(session: str, bus: BusConfig, out: Path | None = None, url: str | N
         pending.events.clear()
         return stream
 
-    z = open_session(bus)
-    sub = z.declare_subscriber(session_selector(session), on_sample)
-    token = z.liveliness().declare_token(liveliness_key(session, viewer_id))
+    def on_event(env: Envelope) -> None:
+        nonlocal rec
+        if rec is None:
+            pending.add(env, time.monotonic())
+            if pending.ready(time.monotonic()):
+                rec = release()
+        elif type(env.body) in PROJECTORS:
+            show(rec, env)
+
+    def on_idle() -> None:
+        nonlocal rec
+        if rec is None and pending.ready(time.monotonic()):
+            rec = release()
+
     try:
-        while not (stop.is_set() and inbox.empty()):
-            try:
-                data = inbox.get(timeout=0.1)
-            except queue.Empty:
-                if rec is None and pending.ready(time.monotonic()):
-                    rec = release()
-                continue
-            try:
-                env = decode(data)
-            except BusSchemaError as exc:
-                log.debug("not projected (it does not decode): %s", exc)
-                continue
-            if rec is None:
-                pending.add(env, time.monotonic())
-                if pending.ready(time.monotonic()):
-                    rec = release()
-            elif type(env.body) in PROJECTORS:
-                show(rec, env)
+        follow(session, bus, on_event, on_idle, viewer_id)
     finally:
-        token.undeclare()
-        sub.undeclare()
-        z.close()
         if rec is None:
             rec = release()
         rec.flush()
