@@ -32,12 +32,15 @@ unknown, 0 free, 100 occupied), field `occupancy`; cell (row, col) of the grid l
 grid's origin, so the grid needs no flip.
 
 `FoxgloveProjection.project` is a function of the events seen so far (the fold); agents
-never see it.
+never see it. Its messages have two sinks: the file (`write`) and, for a running
+session, the foxglove-sdk WebSocket server (`viewer.foxglove_live`, `jisa view --live S
+--foxglove`), both with the JSON (`encode`) and the schemas (`schema_data`) made here.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 from collections.abc import Iterable, Iterator
@@ -181,8 +184,9 @@ ROBOT_FRAME = "robot"
 
 @dataclass(frozen=True)
 class Message:
-    """One message of the exported file: `schema` is a name of `SCHEMAS` or
-    `jisa.<kind>` (an event as itself, `schema_of` gives its JSON Schema)."""
+    """One message of the projection (the file's, or the live server's): `schema` is a
+    name of `SCHEMAS` or `jisa.<kind>` (an event as itself, `schema_of` gives its JSON
+    Schema)."""
 
     topic: str
     schema: str
@@ -197,6 +201,18 @@ def schema_of(name: str) -> dict[str, Any]:
     from bus_schema import REGISTRY
 
     return envelope_schema(REGISTRY.kinds[name.removeprefix("jisa.")])
+
+
+@functools.cache
+def schema_data(name: str) -> bytes:
+    """The JSON Schema of a `Message.schema` name as a channel carries it (the file's
+    schema record, the live server's advertisement)."""
+    return json.dumps(schema_of(name), sort_keys=True).encode()
+
+
+def encode(m: Message) -> bytes:
+    """A message's JSON as the file and the live server send it."""
+    return json.dumps(m.data, separators=(",", ":")).encode()
 
 
 def timestamp(stamp_ns: int) -> dict[str, int]:
@@ -509,14 +525,13 @@ def write(messages: Iterable[Message], stream: IO[bytes],
             sid = schemas.get(m.schema)
             if sid is None:
                 sid = schemas[m.schema] = writer.register_schema(
-                    name=m.schema, encoding="jsonschema",
-                    data=json.dumps(schema_of(m.schema), sort_keys=True).encode())
+                    name=m.schema, encoding="jsonschema", data=schema_data(m.schema))
             cid = channels[m.topic] = writer.register_channel(
                 topic=m.topic, message_encoding="json", schema_id=sid)
         seq = sequence[cid] = sequence.get(cid, -1) + 1
         writer.add_message(channel_id=cid, log_time=m.log_time_ns,
                            publish_time=m.log_time_ns, sequence=seq & 0xFFFFFFFF,
-                           data=json.dumps(m.data, separators=(",", ":")).encode())
+                           data=encode(m))
         n += 1
     for name, record in metadata:
         writer.add_metadata(name, record)

@@ -357,17 +357,43 @@ def view(
                                             "e.g. rerun+http://127.0.0.1:9876/proxy.")] = None,
     spawn: Annotated[bool, typer.Option("--spawn", help="With --live: spawn a viewer.")
                      ] = False,
+    foxglove: Annotated[bool, typer.Option(
+        "--foxglove", help="With --live: serve the session to Foxglove (its WebSocket "
+        "connection) instead of Rerun: the messages of `jisa export --foxglove`.")] = False,
+    foxglove_port: Annotated[int | None, typer.Option(
+        "--foxglove-port", metavar="PORT", help="With --foxglove: the server's port "
+        "(default 8765; 0: one the OS picks, the first line says which).")] = None,
+    foxglove_host: Annotated[str | None, typer.Option(
+        "--foxglove-host", metavar="HOST", help="With --foxglove: the address the server "
+        "listens on (default 127.0.0.1; 0.0.0.0: every interface).")] = None,
     connect: Connect = None,
     mode: Mode = "peer",
     allow_damaged: AllowDamaged = False,
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Convert a recording to a Rerun file with a saved blueprint (open it with
-    `rerun FILE.rrd`), or with --live project a running session as it happens."""
+    `rerun FILE.rrd`), or with --live project a running session as it happens (to Rerun,
+    or with --foxglove to Foxglove)."""
     import time
 
     if out is not None and out.suffix != ".rrd":
         raise fail("the output file must end in .rrd")
+    if foxglove:
+        if live is None:
+            raise fail("--foxglove serves a running session: give --live SESSION (for a "
+                       "recording: jisa export --foxglove)")
+        if out is not None or url is not None or spawn:
+            raise fail("--foxglove serves the session to Foxglove: not with -o, --url or "
+                       "--spawn (those are Rerun's)")
+        session_id_option(live, "--live")
+        raise typer.Exit(run_foxglove(
+            live, bus_config(mode, connect, None, zenoh_config),
+            "127.0.0.1" if foxglove_host is None else foxglove_host,
+            8765 if foxglove_port is None else foxglove_port))
+    for given, flag in ((foxglove_port, "--foxglove-port"),
+                        (foxglove_host, "--foxglove-host")):
+        if given is not None:
+            raise fail(f"{flag} applies to --foxglove")
     if out is not None:
         output_file(out, "-o")
     if live is not None:
@@ -393,6 +419,30 @@ def view(
     t = time.perf_counter()
     n = convert_events(read_checked(recording, allow_damaged).envelopes, out)
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
+
+
+def run_foxglove(session: str, bus: Any, host: str, port: int) -> int:
+    """`view --live --foxglove`: the server first (a taken port fails before the bus is
+    opened), then the first line says where to connect; 0 once stopped."""
+    if not 0 <= port <= 65535:
+        raise fail(f"--foxglove-port must be 0..65535, not {port}")
+    from viewer.foxglove_live import FoxgloveServeError, FoxgloveServer, serve_live
+
+    try:
+        server = FoxgloveServer(host, port, name=f"jisa {session}").start()
+    except FoxgloveServeError as exc:
+        raise fail(str(exc)) from None
+    try:
+        typer.echo(f"Foxglove: open {server.url} in Foxglove (Open connection > Foxglove "
+                   "WebSocket)")
+        if server.app_url:
+            typer.echo(f"  or in Foxglove's web app: {server.app_url}")
+        n = serve_live(session, bus, server)
+    finally:
+        server.stop()
+    typer.echo(f"{n} events of session {session} served to Foxglove as {server.sent} "
+               "messages", err=True)
+    return 0
 
 
 def _size(n: int) -> str:
