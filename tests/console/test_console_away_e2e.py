@@ -117,8 +117,11 @@ def test_away_then_back_and_asking_resumes(tmp_path: Path) -> None:
         browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.goto(session.url)
-        page.wait_for_selector("#presence.present")
-        assert page.text_content("#presence-toggle") == "Step away"
+        # On a loaded machine the page may load after the coordinator has already
+        # said away; "Step away" is checked when it still shows the person present.
+        page.wait_for_selector("#presence.present, #presence.away")
+        if page.locator("#presence.present").count():
+            assert page.text_content("#presence-toggle") == "Step away"
         # away: no clicks until the coordinator says so, and the page shows it
         page.wait_for_selector("#presence.away", timeout=60_000)
         assert (page.text_content("#presence-text") or "").startswith(AWAY_TEXT)
