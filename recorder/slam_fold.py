@@ -5,6 +5,7 @@ robot pose estimate."""
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -12,14 +13,26 @@ import numpy as np
 
 from agents.grid.render import occupancy_image
 from bus_schema import Envelope
-from bus_schema.slam import SlamMapDelta, SlamPose
+from bus_schema.slam import OccupancyGrid, SlamMapDelta, SlamPose
 
 from .inspect import FOLDS
 from .puzzle_fold import _save_png
 
 
-def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
-    grids: dict[str, np.ndarray[Any, Any]] = {}
+@dataclass
+class MapLayer:
+    """One layer's grid folded from its deltas, with where it lies: cell (0, 0) is the
+    square of side `delta` m whose south-west corner is (`x0`, `y0`)."""
+
+    grid: OccupancyGrid
+    x0: float
+    y0: float
+    delta: float
+
+
+def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPose | None]:
+    """Every map layer of the events folded to its last delta, and the last pose estimate."""
+    layers: dict[str, MapLayer] = {}
     geoms: dict[str, tuple[float, float, float, int, int]] = {}
     pose: SlamPose | None = None
     for e in events:
@@ -27,17 +40,25 @@ def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
         if isinstance(b, SlamMapDelta):
             geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
             if geoms.get(b.layer) != geom:  # a recording may start after the keyframe
-                grids[b.layer] = np.full((b.rows, b.cols), -1, np.int8)
+                layers[b.layer] = MapLayer(np.full((b.rows, b.cols), -1, np.int8),
+                                           b.x0, b.y0, b.delta)
                 geoms[b.layer] = geom
-            grids[b.layer] = b.fold(grids[b.layer])
+            layers[b.layer].grid = b.fold(layers[b.layer].grid)
         elif isinstance(b, SlamPose):
             pose = b
+    return layers, pose
+
+
+def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
+    layers, pose = map_layers(events)
     report: dict[str, Any] = {}
-    for layer, grid in sorted(grids.items()):
-        _save_png(out / f"map-{layer}.png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
-        x0, y0, delta, rows, cols = geoms[layer]
-        report[layer] = {"rows": rows, "cols": cols, "delta": delta, "x0": x0, "y0": y0,
-                         "occupied": int((grid >= 50).sum()), "free": int((grid == 0).sum())}
+    for name, layer in sorted(layers.items()):
+        grid = layer.grid
+        _save_png(out / f"map-{name}.png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
+        rows, cols = grid.shape
+        report[name] = {"rows": rows, "cols": cols, "delta": layer.delta, "x0": layer.x0,
+                        "y0": layer.y0, "occupied": int((grid >= 50).sum()),
+                        "free": int((grid == 0).sum())}
     if pose is not None:
         report["robot_pose"] = list(pose.pose)
         report["n_eff"] = pose.n_eff
