@@ -3,6 +3,7 @@
 #   make test     set up .venv with the dev tools and run the test suite
 #   make lint     ruff and mypy --strict, as every change must pass them
 #   make setup-cluster  the dev tools plus the optional Ray extra (--cluster ray, docs/cluster.md)
+#   make pictures the PNGs of the README and docs/ (docs/img/), from real sessions and results
 # The first Python >= 3.11 on the PATH (override: make test PYTHON=/path/to/python).
 PYTHON ?= $(shell for p in python3.11 python3.12 python3.13 python3; do \
 	command -v $$p >/dev/null 2>&1 && \
@@ -11,7 +12,7 @@ PYTHON ?= $(shell for p in python3.11 python3.12 python3.13 python3; do \
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: setup setup-dev setup-cluster launch test lint
+.PHONY: setup setup-dev setup-cluster launch test lint pictures
 
 $(BIN)/python:
 	@test -n "$(PYTHON)" || { echo "error: no Python >= 3.11 on the PATH (give PYTHON=...)" >&2; exit 2; }
@@ -40,3 +41,7 @@ test: setup-dev
 lint: setup-dev
 	$(BIN)/ruff check .
 	$(BIN)/mypy --strict agents coordinator recorder viewer bus_schema
+
+# Two short sessions and headless Chromium (the system's): about three minutes.
+pictures: setup-dev
+	$(BIN)/python docs/pictures.py
