@@ -209,10 +209,15 @@ def solved_puzzle_figure(rec: PuzzleRecord, factor: float = 0.6) -> Picture:
 
 # -- sessions and browsers ---------------------------------------------------------------
 
+def _env() -> dict[str, str]:
+    """The environment of a `jisa` process: this checkout's packages first."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
 def _jisa(args: Sequence[str], log: Path, timeout_s: float) -> None:
     """`jisa ARGS` of this checkout, to the end; its output to `log`."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    env = _env()
     with log.open("w") as out:
         try:
             done = subprocess.run([sys.executable, "-m", "coordinator.cli.app", *args],
@@ -237,7 +242,7 @@ class Sources:
         if self.session is None:
             out = self.work / "session"
             print(f"running the default session (jisa launch -o {out} --seed {SEED})",
-                  file=sys.stderr)
+                  file=sys.stderr, flush=True)
             _jisa(["launch", "-o", str(out), "--seed", str(SEED)], self.work / "launch.log",
                   timeout_s=600)
             self.session = out / "session.mcap"
@@ -284,15 +289,33 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 30) -> None:
-    """SIGTERM, as Ctrl-C ends a session cleanly; SIGKILL if it does not end in time."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
+def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 30, group: bool = False) -> None:
+    """SIGTERM (a session ends cleanly on it, as on Ctrl-C), SIGKILL if it has not ended
+    in time. With `group`, to the process group the process leads: the `rerun` command
+    is a Python wrapper whose viewer binary is its child."""
+
+    def send(sig: int) -> bool:
         try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            if group:
+                os.killpg(proc.pid, sig)
+            elif proc.poll() is None:
+                proc.send_signal(sig)
+            return True
+        except ProcessLookupError:
+            return False
+
+    if not send(signal.SIGTERM):
+        return
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        send(signal.SIGKILL)
+        proc.wait()
+    if group:
+        deadline = time.monotonic() + timeout_s
+        while send(0) and time.monotonic() < deadline:
+            time.sleep(0.1)  # the group's other members, still ending
+        send(signal.SIGKILL)
 
 
 def _png_array(data: bytes) -> Picture:
@@ -307,14 +330,13 @@ def console_screenshot(work: Path, at_s: float = 20.0, timeout_s: float = 120) -
     from agents.supervisor.console.server import read_url_from_log
 
     out = work / "console-session"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
     print(f"running a console session (jisa launch --supervisor console -o {out})",
-          file=sys.stderr)
+          file=sys.stderr, flush=True)
     with (work / "console-launch.log").open("wb") as log:
         proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli.app", "launch",
                                  "--supervisor", "console", "-o", str(out),
                                  "--seed", str(SEED)],
-                                cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+                                cwd=ROOT, env=_env(), stdout=log, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60
         url = None
@@ -352,7 +374,7 @@ def _serve_rerun(rrd: Path, log: Path) -> tuple[subprocess.Popen[bytes], str]:
     with log.open("wb") as out:
         proc = subprocess.Popen([rerun, str(rrd), "--serve-web", "--bind", "127.0.0.1",
                                  "--web-viewer-port", str(web), "--port", str(grpc)],
-                                stdout=out, stderr=subprocess.STDOUT)
+                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
     page = f"http://127.0.0.1:{web}"
     deadline = time.monotonic() + 30
     while True:
@@ -361,7 +383,7 @@ def _serve_rerun(rrd: Path, log: Path) -> tuple[subprocess.Popen[bytes], str]:
             break
         except OSError as exc:
             if proc.poll() is not None or time.monotonic() > deadline:
-                _stop(proc)
+                _stop(proc, group=True)
                 raise PictureError(f"rerun's web viewer did not come up (log: {log})") from exc
             time.sleep(0.3)
     proxy = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
@@ -398,7 +420,7 @@ def rerun_screenshot(src: Sources, timeout_s: float = 120) -> Picture:
                 previous = shot
             raise PictureError(f"rerun's web viewer drew nothing in {timeout_s:.0f} s")
     finally:
-        _stop(proc)
+        _stop(proc, group=True)
 
 
 # -- the pictures ------------------------------------------------------------------------
@@ -487,7 +509,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 path = out / f"{name}.png"
                 size = save_png(path, spec.make(src), spec.colours)
                 note = f" (over {MAX_BYTES // 1000} KB)" if size > MAX_BYTES else ""
-                print(f"{path}: {size / 1000:.0f} KB{note}, {time.monotonic() - start:.1f} s")
+                print(f"{path}: {size / 1000:.0f} KB{note}, {time.monotonic() - start:.1f} s",
+                      flush=True)
     except PictureError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
