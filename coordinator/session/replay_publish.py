@@ -138,8 +138,8 @@ def run_publish(recs: Sequence[Recorded], rate: float, replace: str | None,
         soft_wrap=True, highlight=False)
     out_console.print(
         f"  watch it: jisa view --live {new_session} --connect {watch} --spawn   "
-        f"(or -o FILE.rrd, or --foxglove for Foxglove); record it: jisa record --session {new_session} --connect "
-        f"{watch} --out copy.mcap", soft_wrap=True, highlight=False)
+        f"(or -o FILE.rrd, or --foxglove for Foxglove); record it: jisa record --session "
+        f"{new_session} --connect {watch} --out copy.mcap", soft_wrap=True, highlight=False)
     z = open_session(bus)
     # Ctrl-C and SIGTERM stop the replay at the next event. Set after Zenoh, which may
     # install handlers of its own; a flag, not KeyboardInterrupt, so that a signal that

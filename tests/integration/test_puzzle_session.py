@@ -176,8 +176,8 @@ def _outputs(events: list[Envelope], drop: tuple[str, ...]) -> dict[str, list[by
 def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
         tmp_path: Path) -> None:
     """A scripted supervisor sends, through the coordinator, a decision of the wrong type
-    (an edit of a merge that names no cell), a response to an answered request, one to an unknown request,
-    and a deletion of a piece that is not in the named cluster. Each becomes an `error`
+    (an edit of a merge that names no cell), a response to an answered request, one to
+    an unknown request, and a deletion of a piece that is not in the named cluster. Each becomes an `error`
     event saying why, and every agent goes on exactly as in the same session without
     them (same outputs, same counts)."""
     script = [
