@@ -175,7 +175,7 @@ def test_robot_estimate_and_headset_are_shown() -> None:
 
 
 def test_many_particles_are_thinned_and_none_is_empty() -> None:
-    from agents.supervisor.console.reducer import PARTICLES_SHOWN
+    from agents.supervisor.console.slam_view import PARTICLES_SHOWN
 
     f = _with_map()
     many = np.column_stack([np.linspace(-1.9, -0.6, 2000), np.full(2000, -1.5),

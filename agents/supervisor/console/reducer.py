@@ -7,24 +7,28 @@ clusters), what the SLAM agents show (the global map's deltas, the robot's estim
 where the headset is), who is alive (hellos, heartbeats, byes) and whether the
 coordinator thinks the supervisors are there (`supervisor.availability`); `act` turns one
 action of the person (`protocol.UiAction`) into at most one bus event, or into a
-reason why not. Both are pure: no clock, no I/O. The web server
-(`server.py`) calls `act` on the shell thread and publishes its outputs through the
-agent's output port, so the recording holds the person's decisions as this agent's
-outputs (see docs/console.md on replay).
+reason why not. Both are pure: no clock, no I/O.
+
+This module keeps what is common to every application: the help requests offered and
+answered, the agents table, the supervisors' presence, the log, the revision and the
+numbering of interventions. What is particular to one application is in its own
+module, which knows only its own view: `puzzle_view.py` (the puzzles, deletions, where
+a merge goes) and `slam_view.py` (the global map, the robot's estimate, map edits, the
+map builder, walks, pose corrections). Each folds its events and checks the person's
+actions against its view; this reducer logs what they say and numbers what they send.
+
+The web server (`server.py`) calls `act` on the shell thread and publishes its outputs
+through the agent's output port, so the recording holds the person's decisions as this
+agent's outputs (see docs/console.md on replay).
 """
 
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from agents.grid.deltas import apply_delta
-from agents.grid.edits import edit_cells
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     COORDINATOR,
@@ -41,17 +45,9 @@ from bus_schema.events import (
     SupervisorAvailability,
     routed_to_agents,
 )
-from bus_schema.interventions import (
-    CorrectPose,
-    DeletePieces,
-    DrawLine,
-    FreeRegion,
-    HeadsetMapper,
-    SetCells,
-)
-from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
-from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
+from bus_schema.interventions import InterventionBody
 
+from . import puzzle_view, slam_view
 from .protocol import (
     CorrectPoseAction,
     Delete,
@@ -63,17 +59,8 @@ from .protocol import (
     UiAction,
     Walk,
 )
-
-
-def single_part(r: HelpRequest) -> int | None:
-    """The side (0 or 1) of a merge's temporary cluster that is its only single piece (the
-    piece the merge moves), if there is one."""
-    part, layout = r.arrays.get("part"), r.arrays.get("layout")
-    if part is None or layout is None or len(part) != len(layout):
-        return None
-    sizes = [int(np.sum(np.asarray(part) == side)) for side in (0, 1)]
-    return sizes.index(1) if sorted(sizes)[:1] == [1] and sizes != [1, 1] else None
-
+from .puzzle_view import PuzzleView
+from .slam_view import POSE_TASKS, SlamView
 
 LOG_LIMIT = 500
 TASK_DECISIONS = {"merge_approval": ("approve", "decline", "edit"),
@@ -81,11 +68,6 @@ TASK_DECISIONS = {"merge_approval": ("approve", "decline", "edit"),
                   "pose_estimation": ("approve", "edit"),
                   "hmd_relocalize": ("approve", "edit"),
                   "map_area": ("approve", "decline")}
-POSE_TASKS = ("pose_estimation", "hmd_relocalize")
-EDITS_SHOWN = 200
-HEADSET_KIND = "arhmd"
-PARTICLES_SHOWN = 500
-"""At most this many of the robot's particles go to the page (evenly picked)."""
 
 
 @dataclass
@@ -97,55 +79,6 @@ class Offered:
     """When the coordinator applies the no-response strategy (-1: never)."""
     offered_ns: int = 0
     """When the offer reached this console (its first offer, if offered again)."""
-
-
-@dataclass
-class PuzzleView:
-    target: str
-    name: str
-    pieces: np.ndarray[Any, Any]
-    rows: int
-    cols: int
-    phase: str = "waiting"
-    merges: int = 0
-    completion: float = 0.0
-    layout: np.ndarray[Any, Any] | None = None
-    stamp_ns: int = 0
-
-
-@dataclass(frozen=True)
-class MapGeometry:
-    x0: float
-    y0: float
-    delta: float
-    rows: int
-    cols: int
-
-    def contains(self, x: float, y: float) -> bool:
-        return self.x0 <= x < self.x0 + self.cols * self.delta and \
-            self.y0 <= y < self.y0 + self.rows * self.delta
-
-
-@dataclass
-class SlamView:
-    """The SLAM part of what the console has seen: the global map (from the
-    coordinator's deltas), the robot's latest estimate, where the headset is, and the
-    map edits this console made (drawn as a layer)."""
-
-    geometry: MapGeometry | None = None
-    grid: np.ndarray[Any, Any] | None = None
-    map_seq: int = -1
-    robot: str = ""
-    pose: dict[str, Any] | None = None
-    headset: tuple[float, float, float] | None = None
-    seen_robot: tuple[float, float, float] | None = None
-    """Where the robot really is (`slam.truth`): what a person in the room sees."""
-    edits: list[dict[str, Any]] = field(default_factory=list)
-    mapper_on: bool | None = None
-    finished: bool = False
-    """The person said their part is done (`slam.finished`)."""
-    walk: list[list[float]] = field(default_factory=list)
-    """The last route this console sent (`slam.walk`)."""
 
 
 @dataclass
@@ -215,18 +148,6 @@ def _log(state: ConsoleState, stamp_ns: int, level: str, text: str) -> None:
     del state.log[:-LOG_LIMIT]
 
 
-def _particles(p: np.ndarray[Any, Any]) -> list[list[float]]:
-    """The particles for the page: [x, y] to the millimetre and theta to 0.01 rad."""
-    arr = np.asarray(p, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3 or not len(arr):
-        return []
-    if len(arr) > PARTICLES_SHOWN:
-        arr = arr[np.linspace(0, len(arr) - 1, PARTICLES_SHOWN).astype(np.int64)]
-    out = np.round(arr, 3)
-    out[:, 2] = np.round(arr[:, 2], 2)
-    return out.tolist()  # type: ignore[no-any-return]
-
-
 class ConsoleSupervisor:
     kind = "console"
     wants_clock = False
@@ -245,13 +166,8 @@ class ConsoleSupervisor:
             key_expr(session, "*", HelpRequest.STREAM),
             *routed_to_agents(session),
             key_expr(session, "*", Error.STREAM),
-            key_expr(session, "*", PuzzleTask.STREAM),
-            key_expr(session, "*", PuzzleClusters.STREAM),
-            key_expr(session, "*", PuzzleSolved.STREAM),
-            key_expr(session, COORDINATOR, SlamMapDelta.STREAM),
-            key_expr(session, "*", SlamPose.STREAM),
-            key_expr(session, "*", SlamTruth.STREAM),
-            key_expr(session, "*", SlamFinished.STREAM),
+            *puzzle_view.subscriptions(session),
+            *slam_view.subscriptions(session),
             key_expr(session, "*", AgentHello.STREAM),
             key_expr(session, "*", AgentHeartbeat.STREAM),
             key_expr(session, "*", AgentBye.STREAM),
@@ -301,8 +217,10 @@ class ConsoleSupervisor:
             self._alive(state, env)
             return state, ()
         state.revision += 1
-        if isinstance(b, SlamMapDelta | SlamPose | SlamTruth | SlamFinished):
-            self._slam(state, env)
+        if isinstance(b, slam_view.EVENTS):
+            line = slam_view.fold(state.slam, env)
+            if line is not None:
+                _log(state, env.stamp_ns, *line)
         elif isinstance(b, HelpRequest):
             if env.source != COORDINATOR:
                 state.arrived.setdefault(b.request_id, env.stamp_ns)
@@ -358,19 +276,10 @@ class ConsoleSupervisor:
                      f"{env.source} rejected {'your' if mine else 'an'} event"
                      f"{' ' + b.rejected_key.rsplit('/', 1)[-1] if b.rejected_key else ''}: "
                      f"{b.reason}")
-        elif isinstance(b, PuzzleTask):
-            state.puzzles[b.target] = PuzzleView(b.target, b.name, b.pieces, b.rows, b.cols)
-        elif isinstance(b, PuzzleClusters):
-            view = state.puzzles.get(env.source)
-            if view is not None:
-                view.phase, view.merges, view.completion = b.phase, b.merges, b.completion
-                view.layout, view.stamp_ns = b.layout, env.stamp_ns
-        elif isinstance(b, PuzzleSolved):
-            view = state.puzzles.get(env.source)
-            if view is not None:
-                view.phase = "solved"
-                _log(state, env.stamp_ns, "info",
-                     f"{env.source} solved ({b.merges} merges, {b.requests} requests)")
+        elif isinstance(b, puzzle_view.EVENTS):
+            info = puzzle_view.fold(state.puzzles, env)
+            if info is not None:
+                _log(state, env.stamp_ns, "info", info)
         return state, ()
 
     @staticmethod
@@ -410,40 +319,6 @@ class ConsoleSupervisor:
             assert isinstance(b, AgentBye)
             v.status, v.detail = "gone", f"bye: {b.reason}"
 
-    @staticmethod
-    def _slam(state: ConsoleState, env: Envelope) -> None:
-        b, sv = env.body, state.slam
-        if isinstance(b, SlamMapDelta):
-            if b.layer != "global" or env.source != COORDINATOR:
-                return
-            try:
-                grid = apply_delta(sv.grid, b.keyframe, b.rows, b.cols, b.index, b.values)
-            except ValueError as exc:
-                _log(state, env.stamp_ns, "error", f"global map delta {b.seq}: {exc}")
-                return
-            sv.grid, sv.map_seq = grid, b.seq
-            sv.geometry = MapGeometry(b.x0, b.y0, b.delta, b.rows, b.cols)
-        elif isinstance(b, SlamPose):
-            sv.robot = env.source
-            cov = np.asarray(b.covariance, dtype=np.float64)
-            sv.pose = {"scan": b.scan, "pose": [round(float(v), 4) for v in b.pose],
-                       "mean": [round(float(v), 4) for v in b.mean],
-                       "cov_xy": [round(float(v), 6) for v in
-                                  (cov[0, 0], cov[0, 1], cov[1, 1])]
-                       if cov.shape[0] >= 2 and cov.shape[1] >= 2 else [0.0, 0.0, 0.0],
-                       "n_eff": round(b.n_eff, 3), "corrected": b.corrected,
-                       "particles": _particles(b.particles),
-                       "t": round(env.stamp_ns / 1e9, 2)}
-            if b.corrected:
-                _log(state, env.stamp_ns, "info", f"{env.source} pose corrected: "
-                     f"({b.pose[0]:.2f}, {b.pose[1]:.2f}, {math.degrees(b.pose[2]):.0f} deg)")
-        elif isinstance(b, SlamTruth):
-            sv.headset = tuple(round(float(v), 4) for v in b.headset)  # type: ignore[assignment]
-            sv.seen_robot = tuple(round(float(v), 4) for v in b.robot)  # type: ignore[assignment]
-        elif isinstance(b, SlamFinished):
-            _log(state, env.stamp_ns, "info", f"{env.source} finished: {b.reached} goals "
-                 f"reached, {b.unreachable} unreachable{' ' + b.detail if b.detail else ''}")
-
     # ------------------------------------------------------------ what the person does
 
     def act(self, state: ConsoleState, action: UiAction, now_ns: int
@@ -459,107 +334,39 @@ class ConsoleSupervisor:
             _log(state, now_ns, "you", f"{action.request_id}: {action.decision}"
                  f"{' ' + str(action.edit) if action.edit else ''}")
             edit = dict(action.edit or {})
-            if "theta" in edit:  # a pose: the heading in (-pi, pi]
-                edit = {"x": round(edit["x"], 4), "y": round(edit["y"], 4),
-                        "theta": round(math.remainder(edit["theta"], 2 * math.pi), 5)}
+            if "theta" in edit:
+                edit = slam_view.rounded_pose(edit)
             return state, [HelpResponse(action.request_id, action.decision, state.agent_id,
                                         edit=edit)], None
-        if isinstance(action, MapEdit):
-            return self._map_edit(state, action, now_ns)
-        if isinstance(action, Mapper):
-            return self._mapper(state, action, now_ns)
-        if isinstance(action, Walk):
-            g = state.slam.geometry
-            if g is None:
-                return state, [], "no global map yet: nowhere to walk"
-            off = [p for p in action.route if not g.contains(*p)]
-            if off:
-                return state, [], f"waypoint ({off[0][0]:.2f}, {off[0][1]:.2f}) is off the " \
-                    "map: nothing sent"
-            state.slam.walk = [[round(x, 3), round(y, 3)] for x, y in action.route]
-            state.revision += 1
-            _log(state, now_ns, "you", f"walk: {len(action.route)} waypoint"
-                 f"{'s' * (len(action.route) != 1)} to ({action.route[-1][0]:.2f}, "
-                 f"{action.route[-1][1]:.2f})")
-            return state, [SlamWalk(np.asarray(state.slam.walk, dtype=np.float64))], None
-        if isinstance(action, CorrectPoseAction):
-            return self._correct(state, action, now_ns)
         if isinstance(action, SetAvailability):
             return self._availability(state, action, now_ns)
-        if isinstance(action, Finish):
-            sv = state.slam
-            if sv.geometry is None and sv.pose is None:
-                return state, [], "no SLAM session here: nothing to finish"
-            if sv.finished:
-                return state, [], "you already said you are done: nothing sent"
-            sv.finished = True
+        sv = state.slam
+        if isinstance(action, Walk | Finish):
+            said = slam_view.walk(sv, action) if isinstance(action, Walk) else \
+                slam_view.finish(sv, state.agent_id)
+            if isinstance(said, str):
+                return state, [], said
+            event, what = said
             state.revision += 1
-            _log(state, now_ns, "you", "done: slam.finished")
-            return state, [SlamFinished(detail=f"{state.agent_id}: the person at the console "
-                                        "is done")], None
-        assert isinstance(action, Delete)
-        why = self._delete_error(state, action)
-        if why is not None:
-            return state, [], why
-        iv = self._intervention(state, action.target,
-                                DeletePieces(action.cluster, action.pieces))
-        _log(state, now_ns, "you", f"{iv.intervention_id}: delete pieces "
-             f"{list(action.pieces)} of cluster {action.cluster} of {action.target}")
-        return state, [iv], None
-
-    def _map_edit(self, state: ConsoleState, a: MapEdit, now_ns: int
-                  ) -> tuple[ConsoleState, list[Event], str | None]:
-        g = state.slam.geometry
-        if g is None:
-            return state, [], "no global map yet: nothing to edit"
-        body: SetCells | DrawLine | FreeRegion
-        if a.edit == "cells":
-            body = SetCells(np.array(a.cells, dtype=np.int32).reshape(-1, 2), a.occupied)
-            what = f"{len(a.cells)} cell{'s' * (len(a.cells) != 1)} " \
-                f"{'occupied' if a.occupied else 'free'}"
-        elif a.edit == "line":
-            body = DrawLine(a.r0, a.c0, a.r1, a.c1)
-            what = f"line of occupied cells ({a.r0}, {a.c0}) to ({a.r1}, {a.c1})"
+            _log(state, now_ns, "you", what)
+            return state, [event], None
+        asked: tuple[str, InterventionBody, str] | str
+        if isinstance(action, MapEdit):
+            asked = slam_view.map_edit(sv, action)
+        elif isinstance(action, Mapper):
+            asked = slam_view.mapper(sv, {k: v.kind for k, v in state.agents.items()}, action)
+        elif isinstance(action, CorrectPoseAction):
+            asked = slam_view.correct(sv, action)
         else:
-            body = FreeRegion(a.r0, a.c0, a.r1, a.c1)
-            what = f"free rows {a.r0}..{a.r1}, cols {a.c0}..{a.c1}"
-        cells = edit_cells(body, g.rows, g.cols)
-        if isinstance(cells, str):
-            return state, [], f"map edit not sent: {cells}"
-        iv = self._intervention(state, COORDINATOR, body)
-        shown: dict[str, Any] = {"id": iv.intervention_id, "edit": a.edit}
-        if a.edit == "cells":
-            shown.update(cells=[list(c) for c in a.cells], occupied=a.occupied)
-        else:
-            shown.update(r0=a.r0, c0=a.c0, r1=a.r1, c1=a.c1)
-        state.slam.edits.append(shown)
-        del state.slam.edits[:-EDITS_SHOWN]
+            assert isinstance(action, Delete)
+            asked = puzzle_view.delete(state.puzzles, action)
+        if isinstance(asked, str):
+            return state, [], asked
+        target, body, what = asked
+        iv = self._intervention(state, target, body)
+        if isinstance(action, MapEdit):
+            slam_view.remember_edit(sv, iv.intervention_id, action)
         _log(state, now_ns, "you", f"{iv.intervention_id}: {what}")
-        return state, [iv], None
-
-    def _mapper(self, state: ConsoleState, a: Mapper, now_ns: int
-                ) -> tuple[ConsoleState, list[Event], str | None]:
-        headsets = sorted(k for k, v in state.agents.items() if v.kind == HEADSET_KIND)
-        if not headsets:
-            return state, [], "no headset in this session: nothing sent"
-        iv = self._intervention(state, headsets[0], HeadsetMapper(a.on))
-        state.slam.mapper_on = a.on
-        _log(state, now_ns, "you", f"{iv.intervention_id}: {headsets[0]} map builder "
-             f"{'on' if a.on else 'off'}")
-        return state, [iv], None
-
-    def _correct(self, state: ConsoleState, a: CorrectPoseAction, now_ns: int
-                 ) -> tuple[ConsoleState, list[Event], str | None]:
-        sv, g = state.slam, state.slam.geometry
-        if not sv.robot or g is None:
-            return state, [], "no robot estimate and map yet: nothing to correct"
-        if not g.contains(a.x, a.y):
-            return state, [], f"the pose ({a.x:.2f}, {a.y:.2f}) is off the map: nothing sent"
-        body = CorrectPose(round(a.x, 4), round(a.y, 4),
-                           round(math.remainder(a.theta, 2 * math.pi), 5))
-        iv = self._intervention(state, sv.robot, body)
-        _log(state, now_ns, "you", f"{iv.intervention_id}: {sv.robot} pose corrected unasked "
-             f"to ({body.x:.2f}, {body.y:.2f}, {math.degrees(body.theta):.0f} deg)")
         return state, [iv], None
 
     @staticmethod
@@ -578,7 +385,8 @@ class ConsoleSupervisor:
         return state, [SupervisorAvailability(state.agent_id, a.state, reason)], None
 
     @staticmethod
-    def _intervention(state: ConsoleState, target: str, body: Any) -> Intervention:
+    def _intervention(state: ConsoleState, target: str, body: InterventionBody
+                      ) -> Intervention:
         state.interventions += 1
         state.revision += 1
         return Intervention(f"{state.agent_id}-iv{state.interventions}", target, body,
@@ -601,34 +409,6 @@ class ConsoleSupervisor:
         if a.decision == "edit":
             edit = a.edit or {}
             if task in POSE_TASKS:
-                if "theta" not in edit:
-                    return f"a {task} edit is a pose {{x, y, theta}}, not {edit}"
-                g = state.slam.geometry
-                if g is not None and not g.contains(edit["x"], edit["y"]):
-                    return f"the pose ({edit['x']:.2f}, {edit['y']:.2f}) is off the map " \
-                        f"(x {g.x0:.2f}..{g.x0 + g.cols * g.delta:.2f}, y {g.y0:.2f}.." \
-                        f"{g.y0 + g.rows * g.delta:.2f}): nothing sent"
-            elif "turns" not in edit:
-                what = "cell" if task == "merge_approval" else "frame"
-                return f"a {task} edit is a {what} {{y, x, turns}}, not {edit}"
-            elif task == "merge_approval" and single_part(offered.request) is None:
-                return "only a merge of a single piece can be placed elsewhere: nothing sent"
-        return None
-
-    @staticmethod
-    def _delete_error(state: ConsoleState, a: Delete) -> str | None:
-        view = state.puzzles.get(a.target)
-        if view is None or view.layout is None:
-            return f"no puzzle {a.target!r} with clusters to delete from"
-        # The agent queues a deletion that arrives while it waits for an answer and
-        # applies it after the answer (then it proposes the trim frame again).
-        if view.phase not in ("assembling", "awaiting_merge", "awaiting_trim"):
-            return f"{a.target} takes no deletions while {view.phase.replace('_', ' ')}"
-        layout = view.layout
-        members = set(layout[layout[:, 0] == a.cluster][:, 1].tolist())
-        if not members:
-            return f"{a.target} has no cluster {a.cluster}"
-        outside = sorted(set(a.pieces) - members)
-        if outside:
-            return f"pieces {outside} are not in cluster {a.cluster} of {a.target}"
+                return slam_view.pose_edit_error(state.slam, task, edit)
+            return puzzle_view.placement_error(task, offered.request, edit)
         return None

@@ -16,7 +16,9 @@ import numpy as np
 
 from agents.puzzle.render import render_layout
 
-from .reducer import ConsoleState, Offered, Presence, PuzzleView, Served, SlamView, single_part
+from .puzzle_view import PuzzleView, single_part
+from .reducer import ConsoleState, Offered, Presence, Served
+from .slam_view import SlamView
 
 CACHE_SIZE = 64
 SILENT_NS = 3_000_000_000
