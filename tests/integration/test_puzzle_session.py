@@ -177,9 +177,9 @@ def test_bad_responses_and_deletions_on_the_bus_are_rejected_and_change_nothing(
         tmp_path: Path) -> None:
     """A scripted supervisor sends, through the coordinator, a decision of the wrong type
     (an edit of a merge that names no cell), a response to an answered request, one to
-    an unknown request, and a deletion of a piece that is not in the named cluster. Each becomes an `error`
-    event saying why, and every agent goes on exactly as in the same session without
-    them (same outputs, same counts)."""
+    an unknown request, and a deletion of a piece that is not in the named cluster. Each
+    becomes an `error` event saying why, and every agent goes on exactly as in the same
+    session without them (same outputs, same counts)."""
     script = [
         {"at_s": 0.5, "kind": "help.response",  # puzzle1-1 is offered at 0.1 s, answered at 1.7 s
          "body": {"request_id": "puzzle1-1", "decision": "edit"}},
