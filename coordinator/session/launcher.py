@@ -95,8 +95,11 @@ class Launcher(Restarts):
                  start_timeout_s: float = 30.0, live_view: list[str] | None = None,
                  secure: bool = False, zenoh_config: Path | None = None,
                  restart_budget: int | None = None,
-                 placement: dict[str, list[str]] | None = None) -> None:
+                 placement: dict[str, list[str]] | None = None,
+                 heartbeat_s: float | None = None) -> None:
         self.scenario = scenario
+        self.heartbeat_s = heartbeat_s
+        """The agents' heartbeat period in wall seconds (None: the agent's default)."""
         self.seed = seed
         self.out_dir = out_dir
         self.session = session_id
@@ -290,7 +293,9 @@ class Launcher(Restarts):
                 "agent", a.kind, "--id", a.agent_id, "--session", self.session,
                 "--seed", str(agent_seed(self.seed, a.agent_id)),
                 "--config", json.dumps(a.config),
-                *(["--lockstep"] if self.scenario.lockstep else []), *self._child_bus_args(hub)),
+                *(["--lockstep"] if self.scenario.lockstep else []),
+                *([] if self.heartbeat_s is None else ["--heartbeat-s", str(self.heartbeat_s)]),
+                *self._child_bus_args(hub)),
                 logs / f"{a.agent_id}.log", env=self._child_env(a.agent_id))
             for a in self.scenario.agents
         ]

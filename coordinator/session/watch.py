@@ -16,6 +16,7 @@ from agents.runtime.intake import key_source
 from bus_schema import BusSchemaError, decode, decode_header
 from bus_schema.events import (
     UNCOUNTED_KINDS,
+    AgentHeartbeat,
     AgentHello,
     AgentSync,
     Clock,
@@ -28,6 +29,10 @@ from bus_schema.events import (
 RECORDER_ID = "recorder"
 
 _DECODED = frozenset({AgentHello.KIND, HelpRequest.KIND, HelpResponse.KIND, HelpTimeout.KIND})
+_NOT_ROUND_WORK = frozenset({Clock.KIND, AgentHeartbeat.KIND})
+"""Kinds that do not make a lockstep round produce something: the clock itself, and
+heartbeats, which wall time places (one landing in a round made the launcher run one
+more, so two runs of one seed recorded different clocks and answers)."""
 
 
 @dataclass
@@ -38,6 +43,7 @@ class BusWatch:
 
     events: int = 0
     data_events: int = 0
+    """Events a lockstep round produced: all but clocks and heartbeats."""
     by_kind: Counter[str] = field(default_factory=Counter)
     pending: set[str] = field(default_factory=set)
     closed: set[str] = field(default_factory=set)
@@ -96,7 +102,7 @@ class BusWatch:
                 self.hellos[h.source] = hello
                 self._match.clear()
             if h.kind != Clock.KIND:
-                self.data_events += 1
+                self.data_events += h.kind not in _NOT_ROUND_WORK
                 if h.kind not in UNCOUNTED_KINDS:
                     for a in self._receivers(topic, h.source):
                         self.expected.setdefault(a, Counter())[h.source] += 1
