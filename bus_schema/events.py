@@ -161,7 +161,8 @@ class Clock(Event):
     In lockstep sessions each tick has rounds: at round r every agent processes, in
     (stamp, source, seq) order, the inputs that arrived since round r-1, then reports
     `agent.sync`; the clock source starts round r+1 once every event of round r has been
-    delivered, and the next tick once a round produced nothing. That makes a whole
+    delivered, and the next tick once a round produced nothing (a heartbeat is not
+    something a round produced: wall time places it). That makes a whole
     multi-process session deterministic, not only each agent."""
 
     rate: float = 1.0
