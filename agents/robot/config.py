@@ -80,6 +80,11 @@ class SlamConfig:
     # strongest direction's (a long corridor: across, not along), the fusion takes the
     # motion prior alone; 0 trusts the information in every direction (slam-corridors).
     degenerate_ratio: float = 0.0
+    # Along the refinement's weakest direction, a correlative search over the motion
+    # prior's window with the beams that face that direction gives the scan's
+    # information there, in place of the refinement's; takes precedence over
+    # degenerate_ratio. Off: Freiburg's ATE 1 mm worse (slam-corridors-round-two).
+    weak_search: bool = False
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False

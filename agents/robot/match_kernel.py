@@ -434,3 +434,52 @@ def refine_lines(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArra
             for j in range(3):
                 out[r, 3 + 3 * i + j] = h[i, j] * (d if i == 2 else 1.0) * (d if j == 2 else 1.0)
     return out, spread
+
+
+@njit(cache=True, nogil=True)
+def weak_profile(rows: FloatArray, particles: NDArray[np.int64], hit: FloatArray,
+                 normals: FloatArray, facing: float, maps: Maps,
+                 ) -> tuple[FloatArray, FloatArray]:
+    """The scan's robust cost along one direction of every row of ``rows`` (R, 5 + K:
+    a pose, a unit axis in the world frame, K offsets along it in m; one row per
+    particle so that ``by_rows`` can share them out) in map ``particles[r]``
+    (``scan_matcher.weak_search``): at each offset along the axis, the sum over the
+    beams that see along the axis of ``min(res, 1)**2`` (cells squared), ``res`` the
+    residual of ``refine_lines`` (from the end point to the matched cell's mean hit
+    position, along the beam's normal), a beam that finds no occupied cell costing 1.
+    A beam sees along the axis when its normal (``normals`` (B, 2), sensor frame;
+    (0, 0): none), turned to the world, is within ``acos(facing)`` of it: an end wall,
+    a door's edge, not a corridor's side walls, whose normals only tilt with range
+    noise. Returns (R, K) costs and (R,) the number of beams counted."""
+    n, nb, k = rows.shape[0], hit.shape[0], rows.shape[1] - 5
+    floats, ints = maps[7], maps[6]
+    d = floats[2]
+    cost = np.zeros((n, k))
+    counted = np.zeros(n)
+    hu, hv = np.empty(nb), np.empty(nb)
+    for r in range(n):
+        base = particles[r] * ints[2]
+        cx, cy = _shift(rows[r, 0], rows[r, 1], floats)
+        ct = rows[r, 2]
+        au, av = rows[r, 3], rows[r, 4]
+        _turn(ct, hit[:, 0], hit[:, 1], hu, hv)
+        c, s = math.cos(ct), math.sin(ct)
+        for b in range(nb):
+            su, sv = normals[b, 0], normals[b, 1]
+            nu, nv = c * su - s * sv, s * su + c * sv
+            if (su == 0.0 and sv == 0.0) or abs(nu * au + nv * av) < facing:
+                continue
+            counted[r] += 1.0
+            for j in range(k):
+                t = rows[r, 5 + j] / d
+                eu, ev = hu[b] + cx + t * au, hv[b] + cy + t * av
+                code, trow, tcol, lrow, lcol, _, _ = _code_at(eu, ev, base, maps[1], maps[0],
+                                                              ints)
+                if code == 0:
+                    cost[r, j] += 1.0
+                    continue
+                fu, fv, off_c, off_r = _matched_mean(code, trow, tcol, lrow, lcol, base, maps)
+                ru = eu - ((math.floor(eu) + off_c) + fu)
+                rv = ev - ((math.floor(ev) + off_r) + fv)
+                cost[r, j] += min((nu * ru + nv * rv) ** 2, 1.0)
+    return cost, counted

@@ -102,7 +102,8 @@ from agents.robot.scan_matcher import (
     likelihood,
     match,
     optimize,
-    refine_lines,
+    refine_lines_spread,
+    weak_search,
 )
 
 FloatArray = NDArray[np.float64]
@@ -563,17 +564,22 @@ class RBPF:
         (``line_refine``) and fused with the motion prior N(predicted, the motion
         model's sigma for the odometry ``since``: since the last full update, or since
         the scan between that ``predicted`` starts from) (``fuse_motion_prior``): by
-        the refinement's information (``fuse_information``), or without the refinement
-        by the likelihood's parabola."""
+        the refinement's information (``fuse_information``; with ``weak_search`` that
+        information along its weakest direction from a search along it,
+        ``scan_matcher.weak_search``), or without the refinement by the likelihood's
+        parabola."""
         cfg = self.config
         info = None
         if cfg.line_refine:
-            matched, info = refine_lines(field_, matched, beams, cfg)
+            matched, info, variance = refine_lines_spread(field_, matched, beams, cfg)
             self.memory.match_degeneracy = degeneracy(info)
         if not cfg.fuse_motion_prior:
             return matched
         sigma = np.broadcast_to(
             motion_sigma(since, cfg.srr, cfg.srt, cfg.str, cfg.stt)[:2], (len(matched), 2))
+        if info is not None and cfg.weak_search:
+            return weak_search(field_, matched, info, variance, predicted,
+                               np.ascontiguousarray(sigma), beams, cfg)
         if info is not None:
             return fuse_information(matched, info, predicted, sigma, cfg.degenerate_ratio)
         return fuse_motion_prior(field_, matched, predicted, sigma, beams, cfg.delta)

@@ -38,6 +38,8 @@ along the normal of the surface it hit, taken from the scan itself
 (``scan_normals``, across the longest line of ends that fits, up to
 ``line_normal_span`` beams either side); the fusion with the motion prior then uses
 that refinement's information (``fuse_information``) in place of ``fuse_motion_prior``'s parabola.
+With ``SlamConfig.weak_search`` (``weak_search``) the information along the weakest
+direction of that refinement comes from a correlative search along it instead.
 
 Likelihood (``likelihoodAndScore``): each beam adds ``-d**2 / lsigma``, or
 ``nullLikelihood / lsigma`` (nullLikelihood = -0.5) when nothing is found.
@@ -77,6 +79,7 @@ from agents.robot.match_kernel import (
     by_rows,
     climb,
     evaluate_poses,
+    weak_profile,
 )
 from agents.robot.match_kernel import refine_lines as _refine_lines_kernel
 from agents.robot.particle_maps import ParticleMaps
@@ -317,25 +320,28 @@ def fuse_motion_prior(field: KernelField, matched: FloatArray, predicted: FloatA
 
 
 def _across(a: FloatArray, c: FloatArray, tolerance: float, *points: FloatArray,
-            ) -> tuple[FloatArray, NDArray[np.bool_]]:
+            min_length: float = 0.0) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Unit normals of the lines through points ``a`` and ``c`` (K, 2), and whether
-    every one of ``points`` (each (K, 2)) lies within ``tolerance`` of its line."""
+    every one of ``points`` (each (K, 2)) lies within ``tolerance`` of its line (and the
+    line is longer than ``min_length``)."""
     t = c - a
     length = np.hypot(t[:, 0], t[:, 1])
-    ok = length > 1e-9
+    ok = length > max(min_length, 1e-9)
     safe = np.where(ok, length, 1.0)
     for b in points:
         ok &= np.abs(t[:, 0] * (b - a)[:, 1] - t[:, 1] * (b - a)[:, 0]) / safe <= tolerance
     return np.stack([-t[:, 1], t[:, 0]], axis=1) / safe[:, None], ok
 
 
-def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatArray:
+def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1,
+                 min_length: float = 0.0) -> FloatArray:
     """Unit normal of the surface at each beam's end point (B, 2), in the sensor frame,
     from the scan itself: across the line through the end points ``span`` beams either
     side when every end point between lies within ``tolerance`` (m) of it, else the
     same with a shorter span, down to the two neighbours; else through the two on one
     side (the end of a wall before a gap or a corner: the wall it ends); (0, 0) where
-    none fits (an isolated return, a scan of fewer than three). The longer the line, the
+    none fits (an isolated return, a scan of fewer than three) or, with ``min_length``
+    (m), none that long does. The longer the line, the
     less the range noise tilts it: a tilted normal leaks the residual along a wall into
     the position along it (docs/results/slam-wide-normals.md)."""
     out = np.zeros_like(hit_xy)
@@ -348,15 +354,18 @@ def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1) -> FloatAr
     # fits, then from the left, then from the right.
     for k in range(min(span, (n - 1) // 2), 0, -1):
         between = [p[j:n - 2 * k + j] for j in range(1, 2 * k)]  # the ends within
-        normal, ok = _across(p[:n - 2 * k], p[2 * k:], tolerance, *between)
+        normal, ok = _across(p[:n - 2 * k], p[2 * k:], tolerance, *between,
+                             min_length=min_length)
         take = ok & ~found[k:n - k]
         out[k:n - k][take] = normal[take]
         found[k:n - k] |= take
-    normal, ok = _across(p[:-2], p[1:-1], tolerance, p[2:])  # b = i, line (i-2, i-1)
+    normal, ok = _across(p[:-2], p[1:-1], tolerance, p[2:],  # b = i, line (i-2, i-1)
+                         min_length=min_length)
     take = ok & ~found[2:]
     out[2:][take] = normal[take]
     found[2:] |= take
-    normal, ok = _across(p[1:-1], p[2:], tolerance, p[:-2])  # b = i, line (i+1, i+2)
+    normal, ok = _across(p[1:-1], p[2:], tolerance, p[:-2],  # b = i, line (i+1, i+2)
+                         min_length=min_length)
     take = ok & ~found[:-2]
     out[:-2][take] = normal[take]
     return out
@@ -382,9 +391,16 @@ def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamC
     least ``line_sigma_floor`` squared): the scan is trusted as well as it fits. (The
     likelihood's curvature, ``2 J^T W J / lsigma``, GMapping's inflated beam variance,
     let biased odometry pull a well-pinned match after it: docs/slam.md.)"""
+    refined, info, _ = refine_lines_spread(field, poses, beams, cfg, particles)
+    return refined, info
+
+
+def refine_lines_spread(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
+                        particles: NDArray[np.int64] | None = None,
+                        ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``refine_lines``, and (N,) the residual variance (m^2) its information assumes."""
     n = poses.shape[0]
-    every = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
-        particles, dtype=np.int64)
+    every = _rows_of(n, particles)
     hit, _ = _points(field, beams, FREE_NONE)
     normals = np.ascontiguousarray(scan_normals(beams.hit_xy, cfg.line_tolerance,
                                                  cfg.line_normal_span))
@@ -392,7 +408,13 @@ def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamC
                           every, hit, normals, float(cfg.line_point_weight),
                           int(cfg.line_iterations), field.arrays(FREE_NONE))
     variance = np.maximum(spread, cfg.line_sigma_floor ** 2)
-    return np.ascontiguousarray(out[:, :3]), out[:, 3:].reshape(n, 3, 3) / variance[:, None, None]
+    return (np.ascontiguousarray(out[:, :3]), out[:, 3:].reshape(n, 3, 3) / variance[:, None, None],
+            variance)
+
+
+def _rows_of(n: int, particles: NDArray[np.int64] | None) -> NDArray[np.int64]:
+    return np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
+        particles, dtype=np.int64)
 
 
 def drop_degenerate(info: FloatArray, ratio: float) -> FloatArray:
@@ -438,3 +460,117 @@ def degeneracy(info: FloatArray) -> float:
     block = np.asarray(info, dtype=np.float64)[:, :2, :2].mean(axis=0)
     low, high = np.linalg.eigvalsh(0.5 * (block + block.T))
     return float(max(low, 0.0) / high) if high > 0 else 0.0
+
+
+#: ``weak_search``: a beam sees along the weak direction when its surface normal is
+#: within 60 degrees of it, and that normal is taken across a line at least
+#: ``WEAK_LINE`` times ``line_tolerance`` long (a shorter one, such as the two nearest
+#: ends on a side wall at the scan's edge, is tilted by range noise by tens of
+#: degrees); beams without a normal do not count (their residual along a side wall
+#: is the offset to the cell's mean: the frontier's pull again).
+#: The window spans the prior's ``WEAK_SPAN`` standard deviations along the direction
+#: (and the refined pose), in ``WEAK_OFFSETS`` evenly spaced offsets.
+WEAK_FACING = 0.5
+WEAK_LINE = 2.0
+WEAK_SPAN = 3.0
+WEAK_OFFSETS = 81
+
+
+def _contiguous(hit_xy: FloatArray, span: int) -> NDArray[np.bool_]:
+    """(B,) whether the beams within ``span`` of each are neighbours in the scan, no
+    beam left out between them (a beam out of range, a miss): a normal across such a
+    gap joins two surfaces (the far ends of a corridor's two side walls, seen either
+    side of the missing beams ahead, give a normal along the corridor)."""
+    n = len(hit_xy)
+    if n < 2:
+        return np.ones(n, dtype=bool)
+    angle = np.unwrap(np.arctan2(hit_xy[:, 1], hit_xy[:, 0]))
+    step = np.diff(angle)
+    gap = np.abs(step) > 1.5 * np.median(np.abs(step))
+    # gaps[j] = gaps among the steps before beam j; a beam's window is steps i-span..i+span-1.
+    gaps = np.concatenate([[0], np.cumsum(gap)])
+    i = np.arange(n)
+    lo, hi = np.clip(i - span, 0, n - 1), np.clip(i + span, 0, n - 1)
+    return np.asarray(gaps[hi] - gaps[lo] == 0)
+
+
+def _prior_information(matched: FloatArray, prior_std: FloatArray) -> FloatArray:
+    """(N, 2, 2) information of the motion prior, its standard deviations ``prior_std``
+    (N, 2) along each matched pose's forward and lateral axes."""
+    th = matched[:, 2]
+    c, s = np.cos(th), np.sin(th)
+    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
+    prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
+    return np.asarray(np.einsum("nki,nk,nkj->nij", axes, prec, axes), dtype=np.float64)
+
+
+def weak_search(field: KernelField, refined: FloatArray, info: FloatArray,
+                variance: FloatArray, predicted: FloatArray, prior_std: FloatArray,
+                beams: Beams, cfg: SlamConfig, particles: NDArray[np.int64] | None = None,
+                ) -> FloatArray:
+    """The refinement's information along each particle's weakest direction replaced by
+    a correlative search along it (``SlamConfig.weak_search``), then fused with the
+    motion prior as ``fuse_information``: (N, 3) poses.
+
+    Along a corridor the refinement's information comes mostly from the side walls'
+    normals, tilted by range noise, and claims millimetres there; the climbs' pose it
+    refines lies centimetres behind (the map's frontier). Here, along the weak
+    eigenvector ``e`` of the refinement's translational information, the scan's cost is
+    evaluated over a window (``match_kernel.weak_profile``) from the beams whose
+    surfaces face ``e`` (an end wall, a door's edge) only, each a truncated square of
+    its residual over the refinement's own residual variance; the window spans the
+    prior's conditional Gaussian along ``e`` (3 standard deviations) and the refined
+    pose. The product of that likelihood and the prior along ``e`` gives the mode
+    (three-point parabola at the best offset) and, by its moments over the window, the
+    variance: a likelihood flat over the window (no beam sees along ``e``) leaves the
+    prior alone, a sharp one pins the pose. That 1-D result is turned back into the
+    scan's Gaussian along ``e`` (the information and mean that, fused with the prior,
+    give it), and the 2-D fusion with the prior follows."""
+    n = refined.shape[0]
+    block = 0.5 * (info[:, :2, :2] + np.swapaxes(info[:, :2, :2], 1, 2))
+    vals, vecs = np.linalg.eigh(block)  # ascending
+    weak, strong = vecs[:, :, 0], vecs[:, :, 1]
+    prior_info = _prior_information(refined, prior_std)
+    p = np.einsum("ni,nij,nj->n", weak, prior_info, weak)
+    t0 = np.einsum("ni,nij,nj->n", weak, prior_info, predicted[:, :2] - refined[:, :2]) / p
+    sd = 1.0 / np.sqrt(p)
+    lo = np.minimum(0.0, t0 - WEAK_SPAN * sd)
+    hi = np.maximum(0.0, t0 + WEAK_SPAN * sd)
+    grid = np.linspace(0.0, 1.0, WEAK_OFFSETS)
+    offsets = lo[:, None] + (hi - lo)[:, None] * grid[None, :]  # (N, K)
+    rows = np.ascontiguousarray(np.concatenate([refined, weak, offsets], axis=1))
+    hit, _ = _points(field, beams, FREE_NONE)
+    normals = scan_normals(beams.hit_xy, cfg.line_tolerance, cfg.line_normal_span,
+                           min_length=WEAK_LINE * cfg.line_tolerance)
+    normals = np.ascontiguousarray(np.where(
+        _contiguous(beams.hit_xy, cfg.line_normal_span)[:, None], normals, 0.0))
+    cost, _ = by_rows(weak_profile, rows, _rows_of(n, particles), hit, normals, WEAK_FACING,
+                      field.arrays(FREE_NONE))
+    d = field.maps.geometry.delta
+    log_post = (-0.5 * cost * (d * d) / variance[:, None]
+                - 0.5 * ((offsets - t0[:, None]) / sd[:, None]) ** 2)
+    log_post -= log_post.max(axis=1, keepdims=True)
+    w = np.exp(log_post)
+    w /= w.sum(axis=1, keepdims=True)
+    mean = (w * offsets).sum(axis=1)
+    step = (hi - lo) / (WEAK_OFFSETS - 1)
+    var = np.maximum((w * (offsets - mean[:, None]) ** 2).sum(axis=1), step * step / 12.0)
+    # The mode, refined by a parabola through the best offset and its neighbours.
+    best = np.clip(np.argmax(log_post, axis=1), 1, WEAK_OFFSETS - 2)
+    at = np.arange(n)
+    left, mid, right = log_post[at, best - 1], log_post[at, best], log_post[at, best + 1]
+    curve = left - 2.0 * mid + right
+    shift = np.where(curve < 0, 0.5 * (left - right) / np.where(curve < 0, curve, -1.0), 0.0)
+    mode = offsets[at, best] + np.clip(shift, -1.0, 1.0) * step
+    # The scan's Gaussian along the weak direction that, fused with the prior, gives
+    # (mode, var): information lam, at offset mu.
+    lam = np.maximum(1.0 / var - p, 0.0)
+    mu = np.divide(mode * (lam + p) - p * t0, lam, out=np.zeros(n), where=lam > 0)
+    scan_info = (np.einsum("ni,nj->nij", strong, strong) * vals[:, 1, None, None]
+                 + np.einsum("ni,nj->nij", weak, weak) * lam[:, None, None])
+    centre = refined[:, :2] + mu[:, None] * weak
+    rhs = (np.einsum("nij,nj->ni", scan_info, centre)
+           + np.einsum("nij,nj->ni", prior_info, predicted[:, :2]))
+    out = refined.copy()
+    out[:, :2] = np.linalg.solve(scan_info + prior_info, rhs[..., None])[..., 0]
+    return out

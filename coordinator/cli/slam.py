@@ -121,6 +121,12 @@ def run(
                       "trust the motion prior, not the scan match; 0 (the default) trusts "
                       "the match everywhere; 0.05 fixes long corridors "
                       "(docs/results/slam-corridors.md)")] = 0.0,
+    weak_search: Annotated[bool, typer.Option(
+        help="along the direction a match pins least (a corridor's length), search the "
+             "motion prior's window with the beams that face it and take the scan's "
+             "information there from that search; off by default (the line "
+             "refinement's information trusted in every direction); fixes long "
+             "corridors (docs/results/slam-corridors-round-two.md)")] = False,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -187,7 +193,7 @@ def run(
     options: dict[str, Any] = {
         **experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                     line_refine, from_start),
-        "degenerate_ratio": degenerate_ratio}
+        "degenerate_ratio": degenerate_ratio, "weak_search": weak_search}
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
