@@ -420,7 +420,7 @@ def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined
     from agents.sim.scenarios import arena, simulate
 
     run = simulate(arena(), "C", seed=0, max_scans=160)
-    real = rbpf_module.refine_lines
+    real = rbpf_module.refine_lines_spread
     for refine_after in (False, True):
         slam = RBPF(SlamConfig(particles=5, refine_after_correction=refine_after), seed=1,
                     initial_pose=tuple(run.ground_truth[0]))
@@ -431,7 +431,7 @@ def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined
             _at.append(_slam.updates)
             return real(*args, **kwargs)
 
-        monkeypatch.setattr(rbpf_module, "refine_lines", spy)
+        monkeypatch.setattr(rbpf_module, "refine_lines_spread", spy)
         for scan in run.scans[:80]:
             slam.step(scan)
         assert refined_at and slam.memory.prior is None
