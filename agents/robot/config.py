@@ -82,8 +82,10 @@ class SlamConfig:
     degenerate_ratio: float = 0.0
     # Along the refinement's weakest direction, a correlative search over the motion
     # prior's window with the beams that face that direction gives the scan's
-    # information there, in place of the refinement's; takes precedence over
-    # degenerate_ratio. Off: Freiburg's ATE 1 mm worse (slam-corridors-round-two).
+    # information there, in place of the refinement's (whose side-wall normals, tilted by
+    # range noise, claim millimetres along a corridor); takes precedence over
+    # degenerate_ratio. Off: the JISA sessions were not re-measured with it, and two of
+    # their tests no longer hold as measured (slam-corridors-round-two).
     weak_search: bool = False
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).

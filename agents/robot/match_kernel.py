@@ -444,9 +444,11 @@ def weak_profile(rows: FloatArray, particles: NDArray[np.int64], hit: FloatArray
     a pose, a unit axis in the world frame, K offsets along it in m; one row per
     particle so that ``by_rows`` can share them out) in map ``particles[r]``
     (``scan_matcher.weak_search``): at each offset along the axis, the sum over the
-    beams that see along the axis of ``min(res, 1)**2`` (cells squared), ``res`` the
-    residual of ``refine_lines`` (from the end point to the matched cell's mean hit
-    position, along the beam's normal), a beam that finds no occupied cell costing 1.
+    beams that see along the axis of the Cauchy loss ``c**2 log(1 + (res / c)**2)``
+    (cells squared; ``c`` = ``_CAUCHY``, as ``refine_lines`` weights its residuals),
+    ``res`` the residual of ``refine_lines`` (from the end point to the matched cell's
+    mean hit position, along the beam's normal) capped at ``_REACH``, a beam that finds
+    no occupied cell costing the cap.
     A beam sees along the axis when its normal (``normals`` (B, 2), sensor frame;
     (0, 0): none), turned to the world, is within ``acos(facing)`` of it: an end wall,
     a door's edge, not a corridor's side walls, whose normals only tilt with range
@@ -457,6 +459,8 @@ def weak_profile(rows: FloatArray, particles: NDArray[np.int64], hit: FloatArray
     cost = np.zeros((n, k))
     counted = np.zeros(n)
     hu, hv = np.empty(nb), np.empty(nb)
+    c2 = _CAUCHY * _CAUCHY
+    cap = c2 * math.log1p(_REACH * _REACH / c2)
     for r in range(n):
         base = particles[r] * ints[2]
         cx, cy = _shift(rows[r, 0], rows[r, 1], floats)
@@ -476,10 +480,11 @@ def weak_profile(rows: FloatArray, particles: NDArray[np.int64], hit: FloatArray
                 code, trow, tcol, lrow, lcol, _, _ = _code_at(eu, ev, base, maps[1], maps[0],
                                                               ints)
                 if code == 0:
-                    cost[r, j] += 1.0
+                    cost[r, j] += cap
                     continue
                 fu, fv, off_c, off_r = _matched_mean(code, trow, tcol, lrow, lcol, base, maps)
                 ru = eu - ((math.floor(eu) + off_c) + fu)
                 rv = ev - ((math.floor(ev) + off_r) + fv)
-                cost[r, j] += min((nu * ru + nv * rv) ** 2, 1.0)
+                res2 = min((nu * ru + nv * rv) ** 2, _REACH * _REACH)
+                cost[r, j] += c2 * math.log1p(res2 / c2)
     return cost, counted

@@ -50,7 +50,7 @@ def _along_error(degenerate_ratio: float) -> float:
     """The filter driven 12 m along the corridor with perfect odometry, a scan every
     0.25 m: the final along-track error of its trajectory (m)."""
     cfg = SlamConfig(particles=5, max_range=10.0, max_urange=10.0, linear_update=0.5,
-                     degenerate_ratio=degenerate_ratio)
+                     degenerate_ratio=degenerate_ratio, weak_search=False)
     slam = RBPF(cfg, seed=1, initial_pose=(0.0, 0.0, 0.0))
     rng = np.random.default_rng(0)
     xs = np.arange(0.0, 12.01, 0.25)

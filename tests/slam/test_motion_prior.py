@@ -122,11 +122,12 @@ def _corridor_scan(k: int, ask_below: float = 0.0) -> LaserScan:
                      LOOP_LIDAR.angles, odom, ask_below=ask_below)
 
 
-def _corridor_update(prior_from_between: bool, seed: int) -> float:
+def _corridor_update(prior_from_between: bool, seed: int, weak_search: bool = False
+                     ) -> float:
     """Along-track error (m) of a one-particle filter's first full update (scan 2,
     0.22 m short by odometry from the last full update, 0.11 m from the scan between)."""
-    slam = RBPF(SlamConfig(particles=1, prior_from_between=prior_from_between), seed=seed,
-                initial_pose=(3.1, 0.0, 0.0))
+    slam = RBPF(SlamConfig(particles=1, prior_from_between=prior_from_between,
+                           weak_search=weak_search), seed=seed, initial_pose=(3.1, 0.0, 0.0))
     for k in range(3):
         slam.step(_corridor_scan(k))
     assert slam.memory.between_matched == 1 and slam.memory.updates == 1
@@ -138,10 +139,13 @@ def test_the_scan_matched_between_updates_recentres_the_next_motion_prior() -> N
     the one-cell kernel's capture range: the climb mostly stays short of the truth
     (in a few draws the drawn pose falls near it). The scan between, 0.11 m short by
     odometry, is matched; from its pose the prior of the update is 0.11 m short and
-    the match finds the truth in every draw."""
+    the match finds the truth in every draw. With the search along the weak direction
+    (``weak_search``, off by default) the corridor's end wall is found from either
+    prior."""
     seeds = range(8)
     assert all(abs(_corridor_update(True, s)) < 0.03 for s in seeds)
     assert float(np.mean([_corridor_update(False, s) for s in seeds])) < -0.15
+    assert all(abs(_corridor_update(False, s, weak_search=True)) < 0.01 for s in seeds)
 
 
 def test_the_between_prior_is_dropped_when_the_reference_poses_change_and_follows_resampling(
