@@ -7,7 +7,10 @@ threshold, and whose match is not sure (normalised MGC at least `sure_score`), i
 committed: the agent publishes a `help.request` (task `merge_approval`) with the
 temporary cluster, which of its two parts each piece comes from, the two responsible
 pieces and their location in it, and waits. Approve commits the merge, decline
-rejects it (its edge is deleted for good); no answer within the time-out proceeds with
+rejects it (its edge is deleted for good); for a merge of a single piece, `edit` with
+`{y, x, turns}` (a cell of the request's layout) rejects the proposed edge and joins the
+piece at that cell instead (`TreeReconstruction.place`; a cell the cluster cannot take
+is taken as a decline, with an `error`); no answer within the time-out proceeds with
 the merge, which the coordinator signals with a `help.timeout` whose outcome is the
 default decision. The agent learns from declines: a single piece (or a pixel-identical
 one) declined `learn_after` times in the same place next to the same piece is not
