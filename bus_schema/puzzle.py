@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .registry import Event, event_kind
 from .types import Array, ArraySpec
 
@@ -69,6 +71,15 @@ class PuzzleSolved(Event):
     frame: tuple[int, int, int, int, int]
     merges: int
     requests: int
+
+
+def single_side(part: Any) -> int | None:
+    """The side (0 or 1) of a `merge_approval` request's `arrays.part` that is a single
+    piece while the other side is several: the piece the merge moves, which an edit may
+    place elsewhere (`is_placement`). None for any other merge (two single pieces, two
+    clusters)."""
+    sizes = [int(np.count_nonzero(np.asarray(part) == side)) for side in (0, 1)]
+    return sizes.index(1) if min(sizes) == 1 and max(sizes) > 1 else None
 
 
 def is_placement(edit: Any) -> bool:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +41,12 @@ from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
 
 COORDINATOR_ID = "coordinator"
 EDIT_TASKS = ("merge_approval", "trim_approval", "pose_estimation", "hmd_relocalize")
+EDIT_SHAPES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "merge_approval": (is_placement, "the single piece's cell {y, x, turns} (integers, "
+                                     "turns 0..3)"),
+}
+"""What an edit of a task must look like, where the coordinator can tell: one that does
+not is refused, so the request stays open for a proper answer."""
 MAX_TIMEOUT_NS = (1 << 63) - 1
 """A request's time-out must fit the stamps (a time-out timer past 2^64 ns would not
 even encode)."""
@@ -252,10 +258,9 @@ class Coordinator:
         task = state.table.pending[rid].request.task
         if resp.decision == "edit" and task not in state.edit_tasks:
             return [_reject(env, f"a {task} request takes approve or decline, not edit")]
-        if resp.decision == "edit" and task == "merge_approval" and not is_placement(resp.edit):
-            # refused here, so the request stays open for a proper answer
-            return [_reject(env, "a merge_approval edit is the single piece's cell "
-                                 f"{{y, x, turns}} (integers, turns 0..3), not {resp.edit}")]
+        shape = EDIT_SHAPES.get(task) if resp.decision == "edit" else None
+        if shape is not None and not shape[0](resp.edit):
+            return [_reject(env, f"a {task} edit is {shape[1]}, not {resp.edit}")]
         pending = state.table.close(rid, Closed.ANSWERED, env.stamp_ns)
         state.counts[f"{resp.decision}:{task}"] += 1
         out: list[Event] = []

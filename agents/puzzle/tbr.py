@@ -517,11 +517,12 @@ class TreeReconstruction:
         kept = proposal.cluster_b if moved == proposal.cluster_a else proposal.cluster_a
         kc = self._clusters[kept]
         (piece, (my, mx, mt)), = self._clusters[moved].pieces.items()
-        # The proposal layout is shifted so that its bounding box starts at 0.
+        # The proposal layout's frame is the kept cluster's, shifted to start at 0: the
+        # shift is where the moved piece lands in the kept frame less its layout cell.
         ry, rx = turn_coords(my, mx, proposal.turns)
-        oy = min(min(p[0] for p in kc.pieces.values()), ry + proposal.dy)
-        ox = min(min(p[1] for p in kc.pieces.values()), rx + proposal.dx)
-        ty, tx = y + oy, x + ox
+        lay = self.proposal_layout(proposal)
+        ly, lx = (int(v) for v in lay[lay[:, 0] == piece][0, 1:3])
+        ty, tx = y + ry + proposal.dy - ly, x + rx + proposal.dx - lx
         if (ty, tx) in kc.cells:
             return f"cell ({y}, {x}) holds piece {kc.cells[(ty, tx)]}"
         sides: list[tuple[int, int]] = []

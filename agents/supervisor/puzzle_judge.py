@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from agents.puzzle.tbr import turn_coords
+from bus_schema.puzzle import single_side
 
 Pose = tuple[int, int, int]
 
@@ -101,12 +102,11 @@ class Truth:
         cell exists (the person can only decline). Cells are in `layout`'s frame and
         may lie outside its bounding box (negative, or past its end)."""
         layout, part = np.asarray(layout), np.asarray(part)
-        sides = [layout[part == side] for side in (0, 1)]
-        singles = [s for s in sides if len(s) == 1]
-        if len(singles) != 1 or min(len(s) for s in sides) != 1:
+        side = single_side(part)
+        if side is None:
             return None
-        piece = int(singles[0][0, 0])
-        rest = sides[1] if len(sides[0]) == 1 else sides[0]
+        piece = int(layout[part == side][0, 0])
+        rest = layout[part != side]
         q, oy, ox = self.best_pose(rest)
         taken = {(int(y), int(x)) for y, x in rest[:, 1:3]}
         for o, tau in self._explanations(piece):

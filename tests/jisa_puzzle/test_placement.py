@@ -236,3 +236,12 @@ def test_the_coordinator_keeps_the_merge_open_after_an_edit_without_a_cell() -> 
                                        edit={"y": 1, "x": -1, "turns": 3}), 2)
     assert [o.edit for o in out if isinstance(o, HelpResponse)] == [
         {"y": 1, "x": -1, "turns": 3}]  # routed to the agent
+
+
+def test_only_a_single_piece_beside_a_cluster_is_a_side_to_place() -> None:
+    from bus_schema.puzzle import single_side
+
+    assert single_side(np.array([0, 0, 1], np.int8)) == 1
+    assert single_side(np.array([0, 1, 1, 1], np.int8)) == 0
+    for no in ([0, 1], [0, 0, 1, 1], [0, 0, 0], []):
+        assert single_side(np.array(no, np.int8)) is None, no

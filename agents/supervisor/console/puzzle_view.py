@@ -18,7 +18,7 @@ import numpy as np
 from bus_schema import Envelope, key_expr
 from bus_schema.events import HelpRequest
 from bus_schema.interventions import DeletePieces
-from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask, single_side
 
 from .protocol import Delete
 
@@ -51,8 +51,7 @@ def single_part(r: HelpRequest) -> int | None:
     part, layout = r.arrays.get("part"), r.arrays.get("layout")
     if part is None or layout is None or len(part) != len(layout):
         return None
-    sizes = [int(np.sum(np.asarray(part) == side)) for side in (0, 1)]
-    return sizes.index(1) if sorted(sizes)[:1] == [1] and sizes != [1, 1] else None
+    return single_side(part)
 
 
 def fold(puzzles: dict[str, PuzzleView], env: Envelope) -> str | None:
