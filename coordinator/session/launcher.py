@@ -53,7 +53,7 @@ from bus_schema.events import (
 from coordinator.session.bus_access import running_agents, write_bus_files
 from coordinator.session.lockstep import next_tick
 from coordinator.session.plan import Scenario
-from coordinator.session.processes import Child, cli_command, free_port, open_hub, stop_all
+from coordinator.session.processes import Child, cli_command, open_hub, stop_all
 from coordinator.session.restarts import Restarts
 from coordinator.session.summary import application_summaries, end_reason, session_summary
 from coordinator.session.watch import RECORDER_ID, BusWatch
@@ -117,7 +117,8 @@ class Launcher(Restarts):
         self.zenoh_config = zenoh_config
         """A user's Zenoh file for the hub and (through ZENOH_CONFIG) every child."""
         self.hub = ""
-        """The endpoint the session's own bus listens on (once `run` has chosen it)."""
+        """The endpoint the session's own bus listens on (once `run` has chosen it; none
+        with `router`: the session then has no bus of its own)."""
         self.bus_files: dict[str, Path] = {}
         """`secure`: the hub's overlay ("hub") and each process's credentials file, while
         the session runs."""
@@ -164,9 +165,10 @@ class Launcher(Restarts):
         return list(self.placement.get(name, ()))
 
     def _child_bus_args(self, hub: str) -> list[str]:
-        # Clients of the hub's router (or of the user's): no peer-to-peer link bypasses
-        # it, so the access rules see everything and a delivery is all or nothing.
-        return ["--mode", "client", "--connect", self.router or hub]
+        # `hub`: the router every child is a client of (the session's, or the user's);
+        # no peer-to-peer link bypasses it, so the access rules see everything and a
+        # delivery is all or nothing.
+        return ["--mode", "client", "--connect", hub]
 
     def _wait_alive(self, names: set[str], children: list[Child]) -> str | None:
         """None when every name is alive; otherwise why not."""
@@ -231,7 +233,6 @@ class Launcher(Restarts):
         hub = ""
         try:
             if self.router:
-                hub = f"tcp/127.0.0.1:{free_port()}"
                 z = open_session(BusConfig(mode="client", connect=(self.router,),
                                            config_file=user_file))
             else:
@@ -243,7 +244,7 @@ class Launcher(Restarts):
             raise LaunchError(f"cannot open the bus at {where}: {exc}") from None
         self.hub = hub
         try:
-            return self._run(z, hub, t0, mcap_path, logs)
+            return self._run(z, self.router or hub, t0, mcap_path, logs)
         finally:
             if bus_dir is not None:
                 shutil.rmtree(bus_dir, ignore_errors=True)
