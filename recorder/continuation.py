@@ -75,8 +75,9 @@ def copy_previous(store: McapStore, previous: Path, into: Copied | None = None) 
                                 ) from None
     out = into if into is not None else Copied({}, 0, 0)
     for md in raw.metadata:
-        if (md.name, tuple(sorted(md.metadata.items()))) not in out.metadata:
-            out.metadata.add((md.name, tuple(sorted(md.metadata.items()))))
+        record = (md.name, tuple(sorted(md.metadata.items())))
+        if record not in out.metadata:
+            out.metadata.add(record)
             store.copy_metadata(md.name, md.metadata)
     for msg in raw.all_messages:
         ch = raw.channels[msg.channel_id]

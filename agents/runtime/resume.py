@@ -18,6 +18,7 @@ on from there.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,6 +81,12 @@ def is_marker(env: Envelope, clock_source: str) -> bool:
     return isinstance(env.body, Clock) and env.source == clock_source
 
 
+def shortfall(expect: Mapping[str, int], got: Mapping[str, int]) -> dict[str, int]:
+    """Per source, how many of the events `expect` promises `got` still lacks (the
+    sources that lack none left out)."""
+    return {src: n - got.get(src, 0) for src, n in expect.items() if got.get(src, 0) < n}
+
+
 @dataclass
 class History:
     """What the recording holds for one agent: its own events by sequence number, and the
@@ -98,16 +105,14 @@ class History:
         gaps = [s for s in range(point.published) if s not in self.own]
         if gaps:
             return (f"{len(gaps)} of its own {point.published} events (first seq {gaps[0]})")
-        got = self.counts()
+        short = shortfall(point.counts, self.counts())
+        if short:
+            return "events of " + ", ".join(f"{src} ({n} more)" for src, n in sorted(
+                short.items()))
         marker = point.marker_ns < 0 or any(
             is_marker(env, self.clock_source) and env.stamp_ns == point.marker_ns
             and isinstance(env.body, Clock) and env.body.round == point.marker_round
             for env in self.inputs)
-        short = {src: n - got.get(src, 0) for src, n in point.counts.items()
-                 if got.get(src, 0) < n}
-        if short:
-            return "events of " + ", ".join(f"{src} ({n} more)" for src, n in sorted(
-                short.items()))
         if not marker:
             return f"the round marker at {point.marker_ns} ns (round {point.marker_round})"
         return None

@@ -58,7 +58,7 @@ from .bus import BusConfig, liveliness_key, open_session, wait_for_recorder, wai
 from .intake import ErrorLimiter, Inbox, key_source
 from .ports import OutputPort
 from .reducer import Reducer
-from .resume import History, ResumePoint, is_marker
+from .resume import History, ResumePoint, is_marker, shortfall
 from .timers import TimerTable
 from .version import code_version
 
@@ -404,9 +404,7 @@ class NodeShell:
         if time.monotonic() - self._waiting_since[1] < 10:
             return
         assert isinstance(marker.body, Clock)
-        short = {src: n - self.counts.get(src, 0) for src, n in
-                 marker.body.expect.get(self.cfg.agent_id, {}).items()
-                 if self.counts.get(src, 0) < n}
+        short = shortfall(marker.body.expect.get(self.cfg.agent_id, {}), self.counts)
         log.warning("round %d at %d ns still waits for %s", marker.body.round,
                     marker.stamp_ns, short)
         self._waiting_since = (marker.id, time.monotonic())
