@@ -31,7 +31,7 @@ from coordinator.session.launcher import Launcher
 from coordinator.session.plan import Scenario
 from coordinator.session.puzzle_scenarios import PuzzleSpec, puzzle_scenario
 from coordinator.session.scenarios import get_scenario
-from coordinator.session.watch import RECORDER_ID
+from recorder.node import RECORDER_ID
 from recorder.reader import read_envelopes
 from recorder.replay import output_digests, verify
 

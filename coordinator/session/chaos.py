@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 from bus_schema import Envelope
 from coordinator.session.launcher import Launcher
-from coordinator.session.watch import RECORDER_ID
+from recorder.node import RECORDER_ID
 
 
 @dataclass

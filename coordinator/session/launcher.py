@@ -56,7 +56,8 @@ from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, cli_command, open_hub, stop_all
 from coordinator.session.restarts import Restarts
 from coordinator.session.summary import application_summaries, end_reason, session_summary
-from coordinator.session.watch import RECORDER_ID, BusWatch
+from coordinator.session.watch import BusWatch
+from recorder.node import RECORDER_ID
 
 log = logging.getLogger(__name__)
 

@@ -18,8 +18,9 @@ from agents.runtime.resume import ResumePoint
 from bus_schema.events import AgentRestarted
 from coordinator.session.plan import Scenario
 from coordinator.session.processes import Child, stop_all
-from coordinator.session.watch import RECORDER_ID, BusWatch
+from coordinator.session.watch import BusWatch
 from recorder.continuation import write_backfill
+from recorder.node import RECORDER_ID
 
 log = logging.getLogger(__name__)
 

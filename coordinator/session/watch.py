@@ -25,8 +25,7 @@ from bus_schema.events import (
     HelpTimeout,
     RecorderFlushed,
 )
-
-RECORDER_ID = "recorder"
+from recorder.node import RECORDER_ID
 
 _DECODED = frozenset({AgentHello.KIND, HelpRequest.KIND, HelpResponse.KIND, HelpTimeout.KIND})
 _NOT_ROUND_WORK = frozenset({Clock.KIND, AgentHeartbeat.KIND})
