@@ -212,5 +212,4 @@ def check_cluster(cluster: str) -> None:
 def sweep_failed(exc: Exception) -> typer.Exit:
     """A sweep that could not reach its cluster, or whose cells failed on their workers
     (each with its error): exit 1."""
-    typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-    return typer.Exit(1)
+    return fail(str(exc), 1)
