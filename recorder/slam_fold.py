@@ -29,21 +29,26 @@ class MapLayer:
     y0: float
     delta: float
 
+    @property
+    def geometry(self) -> tuple[float, float, float, int, int]:
+        """(x0, y0, delta, rows, cols), as a `SlamMapDelta` gives its grid's."""
+        rows, cols = self.grid.shape
+        return self.x0, self.y0, self.delta, rows, cols
+
 
 def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPose | None]:
     """Every map layer of the events folded to its last delta, and the last pose estimate."""
     layers: dict[str, MapLayer] = {}
-    geoms: dict[str, tuple[float, float, float, int, int]] = {}
     pose: SlamPose | None = None
     for e in events:
         b = e.body
         if isinstance(b, SlamMapDelta):
-            geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
-            if geoms.get(b.layer) != geom:  # a recording may start after the keyframe
-                layers[b.layer] = MapLayer(np.full((b.rows, b.cols), -1, np.int8),
-                                           b.x0, b.y0, b.delta)
-                geoms[b.layer] = geom
-            layers[b.layer].grid = b.fold(layers[b.layer].grid)
+            layer = layers.get(b.layer)
+            # a new layer or geometry; a recording may start after the keyframe
+            if layer is None or layer.geometry != (b.x0, b.y0, b.delta, b.rows, b.cols):
+                layer = layers[b.layer] = MapLayer(np.full((b.rows, b.cols), -1, np.int8),
+                                                   b.x0, b.y0, b.delta)
+            layer.grid = b.fold(layer.grid)
         elif isinstance(b, SlamPose):
             pose = b
     return layers, pose
