@@ -27,7 +27,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -65,6 +64,7 @@ from plots import (  # noqa: E402
 )
 
 from agents.grid.render import occupancy_image  # noqa: E402
+from coordinator.session.processes import cli_command, free_port  # noqa: E402
 from recorder.slam_fold import MapLayer  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -220,9 +220,8 @@ def _jisa(args: Sequence[str], log: Path, timeout_s: float) -> None:
     env = _env()
     with log.open("w") as out:
         try:
-            done = subprocess.run([sys.executable, "-m", "coordinator.cli.app", *args],
-                                  cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                  timeout=timeout_s, check=False)
+            done = subprocess.run(cli_command(*args), cwd=ROOT, env=env, stdout=out,
+                                  stderr=subprocess.STDOUT, timeout=timeout_s, check=False)
         except subprocess.TimeoutExpired as exc:
             raise PictureError(f"jisa {args[0]} took over {timeout_s:.0f} s (log: {log})"
                                ) from exc
@@ -283,12 +282,6 @@ def _browser(extra: Sequence[str] = ()) -> Iterator[Any]:
             browser.close()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 30, group: bool = False) -> None:
     """SIGTERM (a session ends cleanly on it, as on Ctrl-C), SIGKILL if it has not ended
     in time. With `group`, to the process group the process leads: the `rerun` command
@@ -333,9 +326,8 @@ def console_screenshot(work: Path, at_s: float = 20.0, timeout_s: float = 120) -
     print(f"running a console session (jisa launch --supervisor console -o {out})",
           file=sys.stderr, flush=True)
     with (work / "console-launch.log").open("wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "coordinator.cli.app", "launch",
-                                 "--supervisor", "console", "-o", str(out),
-                                 "--seed", str(SEED)],
+        proc = subprocess.Popen(cli_command("launch", "--supervisor", "console", "-o",
+                                            str(out), "--seed", str(SEED)),
                                 cwd=ROOT, env=_env(), stdout=log, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60
@@ -370,7 +362,7 @@ def _serve_rerun(rrd: Path, log: Path) -> tuple[subprocess.Popen[bytes], str]:
         "rerun")
     if rerun is None:
         raise PictureError("no rerun command (it comes with rerun-sdk)")
-    web, grpc = _free_port(), _free_port()
+    web, grpc = free_port(), free_port()
     with log.open("wb") as out:
         proc = subprocess.Popen([rerun, str(rrd), "--serve-web", "--bind", "127.0.0.1",
                                  "--web-viewer-port", str(web), "--port", str(grpc)],
