@@ -40,6 +40,8 @@ from viewer.foxglove import (
 
 log = logging.getLogger(__name__)
 
+DEFAULT_HOST = "127.0.0.1"
+"""Loopback: the server is reachable from this machine only, unless told otherwise."""
 DEFAULT_PORT = 8765
 """Foxglove's own default for a WebSocket connection."""
 LATCHED = frozenset({GRID, POSES_IN_FRAME, COMPRESSED_IMAGE})
@@ -66,7 +68,7 @@ class FoxgloveServer:
     """The live sink: the foxglove-sdk WebSocket server with a channel per topic, in a
     context of its own (nothing else the process logs reaches it). `start` binds it."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
                  name: str = "jisa") -> None:
         self.host, self.port, self.name = host, port, name
         self._context = foxglove.Context()

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -43,6 +43,9 @@ from recorder import puzzle_fold, slam_fold  # noqa: F401 - register their folds
 from recorder.inspect import FOLDS, digest_session
 from recorder.reader import Recording, read_recording
 from recorder.replay import verify_recording
+
+if TYPE_CHECKING:
+    from agents.runtime.bus import BusConfig
 
 AllowDamaged = Annotated[bool, typer.Option(
     "--allow-damaged", help="Read what is readable of a damaged recording instead of "
@@ -386,10 +389,8 @@ def view(
             raise fail("--foxglove serves the session to Foxglove: not with -o, --url or "
                        "--spawn (those are Rerun's)")
         session_id_option(live, "--live")
-        raise typer.Exit(run_foxglove(
-            live, bus_config(mode, connect, None, zenoh_config),
-            "127.0.0.1" if foxglove_host is None else foxglove_host,
-            8765 if foxglove_port is None else foxglove_port))
+        raise typer.Exit(run_foxglove(live, bus_config(mode, connect, None, zenoh_config),
+                                      foxglove_host, foxglove_port))
     for given, flag in ((foxglove_port, "--foxglove-port"),
                         (foxglove_host, "--foxglove-host")):
         if given is not None:
@@ -421,15 +422,24 @@ def view(
     typer.echo(f"{n} events projected to {out} in {time.perf_counter() - t:.1f} s")
 
 
-def run_foxglove(session: str, bus: Any, host: str, port: int) -> int:
+def run_foxglove(session: str, bus: BusConfig, host: str | None, port: int | None) -> int:
     """`view --live --foxglove`: the server first (a taken port fails before the bus is
-    opened), then the first line says where to connect; 0 once stopped."""
-    if not 0 <= port <= 65535:
+    opened), then the first line says where to connect; 0 once stopped. `host` and
+    `port` default to the server's own (`viewer.foxglove_live`)."""
+    if port is not None and not 0 <= port <= 65535:
         raise fail(f"--foxglove-port must be 0..65535, not {port}")
-    from viewer.foxglove_live import FoxgloveServeError, FoxgloveServer, serve_live
+    from viewer.foxglove_live import (
+        DEFAULT_HOST,
+        DEFAULT_PORT,
+        FoxgloveServeError,
+        FoxgloveServer,
+        serve_live,
+    )
 
     try:
-        server = FoxgloveServer(host, port, name=f"jisa {session}").start()
+        server = FoxgloveServer(DEFAULT_HOST if host is None else host,
+                                DEFAULT_PORT if port is None else port,
+                                name=f"jisa {session}").start()
     except FoxgloveServeError as exc:
         raise fail(str(exc)) from None
     try:
