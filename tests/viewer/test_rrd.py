@@ -45,7 +45,6 @@ def puzzle_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_view_writes_a_verified_rrd_with_blueprint(puzzle_recording: Path, tmp_path: Path
                                                    ) -> None:
-
     rrd = tmp_path / "session.rrd"
     res = subprocess.run(cli_command("view", str(puzzle_recording), "-o", str(rrd)),
                          capture_output=True, text=True, timeout=120)
@@ -76,7 +75,6 @@ def test_view_rejects_bad_arguments(tmp_path: Path) -> None:
 
 def test_live_projection_of_a_running_session(tmp_path: Path) -> None:
     """`jisa view --live` as a child of the session, writing the live stream to a file."""
-
     live = tmp_path / "live.rrd"
     sc = puzzle_scenario("jisa", SMALL, agent={"sc_policy": "entropy", "sc_threshold": 3.0})
     result = Launcher(sc, 1, tmp_path / "run", "live1", console=Console(quiet=True),

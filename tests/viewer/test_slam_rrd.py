@@ -23,7 +23,6 @@ pytestmark = pytest.mark.integration
 
 
 def test_slam_session_to_rrd(tmp_path: Path) -> None:
-
     sc = slam_scenario("jisa", sim_seconds=40.0)
     events = run_in_process(sc, 2, session="slamview").events
     # the robot's result as it publishes it when it finishes (not within 40 s)
@@ -71,7 +70,6 @@ def test_slam_session_to_rrd(tmp_path: Path) -> None:
 def test_full_session_to_rrd(tmp_path: Path) -> None:
     """Puzzles and SLAM in one session: the full layout's application id, and both
     kinds of view in the one blueprint."""
-
     from coordinator.session.scenarios import full_scenario
     from tests.jisa_puzzle.helpers import SMALL
     from viewer.rrd import convert_events
