@@ -31,6 +31,7 @@ from coordinator.cli.common import (
     Mode,
     ZenohConfig,
     bus_config,
+    bus_failure,
     fail,
     output_dir,
     output_file,
@@ -405,8 +406,13 @@ def view(
         if out is None and url is None and not spawn:
             raise fail("--live needs somewhere to go: -o FILE.rrd, --url or --spawn")
         session_id_option(live, "--live")
-        n = run_live(live, bus_config(mode, connect, None, zenoh_config), out, url,
-                     spawn)
+        from zenoh import ZError
+
+        bus = bus_config(mode, connect, None, zenoh_config)
+        try:
+            n = run_live(live, bus, out, url, spawn)
+        except ZError as exc:
+            raise bus_failure(exc, bus) from None
         typer.echo(f"{n} events projected live", err=True)
         return
     from viewer.rrd import convert_events
@@ -428,6 +434,8 @@ def run_foxglove(session: str, bus: BusConfig, host: str | None, port: int | Non
     `port` default to the server's own (`viewer.foxglove_live`)."""
     if port is not None and not 0 <= port <= 65535:
         raise fail(f"--foxglove-port must be 0..65535, not {port}")
+    from zenoh import ZError
+
     from viewer.foxglove_live import (
         DEFAULT_HOST,
         DEFAULT_PORT,
@@ -448,6 +456,8 @@ def run_foxglove(session: str, bus: BusConfig, host: str | None, port: int | Non
         if server.app_url:
             typer.echo(f"  or in Foxglove's web app: {server.app_url}")
         n = serve_live(session, bus, server)
+    except ZError as exc:
+        raise bus_failure(exc, bus) from None
     finally:
         server.stop()
     typer.echo(f"{n} events of session {session} served to Foxglove as {server.sent} "

@@ -210,3 +210,16 @@ def test_an_output_whose_directory_the_command_makes_is_not_refused(tmp_path: Pa
     assert unwritable(new, "--out") is not None  # its directory is not there
     assert unwritable(new, "--out", make_parent=True) is None
     assert new.parent.is_dir() and not new.exists()  # probed, not left behind
+
+
+@pytest.mark.parametrize("sink", [["-o", "{dir}/live.rrd"], ["--foxglove", "--foxglove-port",
+                                                             "0"]])
+def test_a_live_view_of_an_unreachable_bus_says_so_in_one_line(files: dict[str, Path],
+                                                               sink: list[str]) -> None:
+    from coordinator.session.processes import free_port
+
+    where = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    code, err = _run("view", "--live", "s", *(a.format(dir=files["dir"]) for a in sink),
+                     "--mode", "client", "--connect", where)
+    assert code == 2 and f"error: cannot open the bus at {where}" in err, err
+    assert "Traceback" not in err
