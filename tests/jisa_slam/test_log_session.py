@@ -31,7 +31,7 @@ from coordinator.session.launcher import Launcher
 from coordinator.session.slam_log_scenarios import LogError, slam_log_scenario
 from recorder.reader import read_envelopes
 from recorder.replay import verify
-from tests.slam.conftest import FREIBURG, slam_data_dir
+from tests.slam.conftest import shared_freiburg
 
 ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()
@@ -220,14 +220,6 @@ def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
     assert verify(tmp_path / "s" / "session.mcap").ok
 
 
-def _freiburg() -> Path:
-    path = slam_data_dir() / FREIBURG
-    if not path.exists():
-        pytest.skip(f"shared laser log {FREIBURG} not found in {slam_data_dir()} "
-                    "(set JISA_SLAM_DATA to its directory)")
-    return path
-
-
 #: The Freiburg prefix and seed of the test: seed 1's 60 scans hold a pose request the
 #: supervisor changes, which lowers the ATE there (0.0314 against 0.0320 m). On the
 #: whole log the answers do not lower it on average: docs/results/slam-jisa-real-log.md.
@@ -236,7 +228,7 @@ PREFIX, SEED = 60, 1
 
 @pytest.mark.integration
 def test_jisa_on_the_shared_log_beats_the_robot_alone_and_replays(tmp_path: Path) -> None:
-    log = _freiburg()
+    log = shared_freiburg()
     out = tmp_path / "run"
     done = subprocess.run(
         [sys.executable, "-m", "coordinator.cli.app", "launch", "--scenario", "slam-log",

@@ -17,10 +17,15 @@ def slam_data_dir() -> Path:
     return Path(override) if override else REPO_ROOT.parent / "shared" / "data" / "slam"
 
 
-@pytest.fixture
-def freiburg_log() -> Path:
+def shared_freiburg() -> Path:
+    """The shared Freiburg log; the calling test is skipped where it is not."""
     path = slam_data_dir() / FREIBURG
     if not path.exists():
         pytest.skip(f"shared laser log {FREIBURG} not found in {slam_data_dir()} "
                     "(set JISA_SLAM_DATA to its directory)")
     return path
+
+
+@pytest.fixture
+def freiburg_log() -> Path:
+    return shared_freiburg()

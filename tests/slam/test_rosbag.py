@@ -29,7 +29,7 @@ from agents.sim.rosbag import (
 )
 from coordinator.cli.app import app
 from coordinator.session import slam_experiment as experiment
-from tests.slam.conftest import FREIBURG, slam_data_dir
+from tests.slam.conftest import shared_freiburg
 
 TS = get_typestore(Stores.ROS2_HUMBLE)
 T = TS.types
@@ -155,11 +155,8 @@ def as_ros_messages_hold_it(log: CarmenLog) -> CarmenLog:
 # ------------------------------------------------------------------ the shared log
 @pytest.fixture(scope="module")
 def freiburg(tmp_path_factory: pytest.TempPathFactory) -> tuple[CarmenLog, Path]:
-    path = slam_data_dir() / FREIBURG
-    if not path.exists():
-        pytest.skip(f"shared laser log {FREIBURG} not found in {slam_data_dir()} "
-                    "(set JISA_SLAM_DATA to its directory)")
-    log = read_carmen(path, noise_seed=0)  # the odometry `jisa slam run LOG` synthesises
+    # the odometry `jisa slam run LOG` synthesises
+    log = read_carmen(shared_freiburg(), noise_seed=0)
     log = CarmenLog(log.scans[:SCANS], [], None if log.ground_truth is None else
                     log.ground_truth[:SCANS], log.corrected, log.beams)
     return log, bag_of_log(log, tmp_path_factory.mktemp("bag") / "freiburg")
