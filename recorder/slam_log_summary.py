@@ -16,15 +16,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from agents.grid.geometry import GridGeometry, geometry_of
 from agents.robot.agent import RobotAgent
 from agents.robot.metrics import ate_rmse, overlay_check, success
 from bus_schema import Envelope
 from bus_schema.events import AgentHello
 from bus_schema.slam import SlamFinished, SlamLog, SlamPose, SlamScan, SlamTrajectory, SlamTruth
-from recorder.slam_summary import slam_summary
+from recorder.slam_summary import paired_with_truth, slam_summary
 
 
 def _robot_hello(events: Sequence[Envelope]) -> AgentHello | None:
@@ -58,15 +56,9 @@ def autonomous_rerun(events: Sequence[Envelope]) -> dict[str, Any] | None:
                 trajectory = o
     if trajectory is None:
         return None
-
-    def paired(path: dict[int, Any]) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
-        ks = sorted(set(path) & set(truth))
-        return (np.array([path[k] for k in ks], dtype=np.float64).reshape(-1, 3),
-                np.array([truth[k] for k in ks], dtype=np.float64).reshape(-1, 3))
-
-    est, gt = paired({int(k): p for k, p in zip(trajectory.scans, trajectory.poses,
-                                                  strict=True)})
-    online_est, online_gt = paired(online)
+    est, gt = paired_with_truth({int(k): p for k, p in zip(trajectory.scans, trajectory.poses,
+                                                          strict=True)}, truth)
+    online_est, online_gt = paired_with_truth(online, truth)
     if len(est) < 2:
         return None
     check = overlay_check(est, gt)

@@ -37,6 +37,18 @@ def _fold(events: Sequence[Envelope], source: str, layer: str, g: GridGeometry
     return None if grid is None or src is None else paste(grid, src, g)
 
 
+def paired_with_truth(path: dict[int, Any], truth: dict[int, Any],
+                      left_out: set[int] | frozenset[int] = frozenset(),
+                      ) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
+    """The estimates of `path` and the reference poses of `truth` at the scans both have
+    (but `left_out`), in scan order: two (K, 3) arrays for the ATE and the revisit test."""
+    ks = sorted((set(path) & set(truth)) - left_out)
+    if not ks:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return (np.array([path[k] for k in ks], dtype=np.float64),
+            np.array([truth[k] for k in ks], dtype=np.float64))
+
+
 def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
            world: str = "arena",
            truth: tuple[np.ndarray[Any, Any], GridGeometry] | None = None) -> float | None:
@@ -103,20 +115,14 @@ def slam_summary(events: list[Envelope], world: str = "arena",
         elif isinstance(b, SlamFinished):
             finished[e.source] = {"reached": b.reached, "unreachable": b.unreachable}
 
-    def paired(path: dict[int, Any]) -> tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]:
-        ks = sorted((set(path) & set(truth)) - held)
-        if not ks:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        return (np.array([path[k] for k in ks], dtype=np.float64),
-                np.array([truth[k] for k in ks], dtype=np.float64))
-
-    online_est, online_gt = paired(poses)
+    online_est, online_gt = paired_with_truth(poses, truth, held)
     # The SLAM result is the robot's final trajectory (the best particle's own path,
     # the one its map was built from), as in docs/slam.md; the published poses
     # (`online_*`) follow whichever particle was best at each scan.
     if trajectory is not None:
-        est, gt = paired({int(k): p for k, p in zip(trajectory.scans, trajectory.poses,
-                                                      strict=True)})
+        est, gt = paired_with_truth({int(k): p for k, p in zip(trajectory.scans,
+                                                               trajectory.poses, strict=True)},
+                                    truth, held)
     else:
         est, gt = online_est, online_gt
     g = geometry or shared_geometry(world)
