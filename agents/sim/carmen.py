@@ -68,6 +68,10 @@ class CarmenFormatError(ValueError):
 class UnreadableLog(ValueError):
     """The log file itself cannot be read (a damaged or cut compressed file)."""
 
+    def __init__(self, path: Path, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.reason = reason
+
 
 @dataclass(frozen=True)
 class OdometryNoise:
@@ -293,8 +297,7 @@ def read_records(path: str | Path) -> tuple[list[LaserRecord], list[OdomRecord]]
         with opener(p, "rt", encoding="utf-8", errors="replace") as f:
             return parse_lines(f, source=p.name)
     except (zlib.error, gzip.BadGzipFile, EOFError) as exc:  # a damaged or cut .gz
-        raise UnreadableLog(f"{p}: not a readable gzip file ({exc or 'cut short'})"
-                            ) from None
+        raise UnreadableLog(p, f"not a readable gzip file ({exc or 'cut short'})") from None
 
 
 def read_carmen(path: str | Path, *, noise_seed: int = 0, corrected: bool | None = None,

@@ -31,7 +31,6 @@ scans.
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ from agents.sim.carmen import (
     LaserRecord,
     OdometryNoise,
     OdomRecord,
+    UnreadableLog,
     build_log,
 )
 from agents.sim.log_world import LEAD_NS, log_chunks, uniform_angles
@@ -106,7 +106,9 @@ def read_log(path: Path) -> ReadLog:
         uniform_angles(log)
     except CarmenFormatError as exc:
         raise LogError(str(exc)) from None
-    except (ValueError, OSError, EOFError, zlib.error) as exc:  # zlib: a damaged .gz
+    except UnreadableLog as exc:  # a damaged or cut .gz; its message names the path too
+        raise LogError(f"{path}: not a CARMEN log it can play: {exc.reason}") from None
+    except (ValueError, OSError) as exc:
         text = " ".join(str(exc).split()) or type(exc).__name__
         raise LogError(f"{path}: not a CARMEN log it can play: {text}") from None
     return read
