@@ -417,13 +417,30 @@ def _rows_of(n: int, particles: NDArray[np.int64] | None) -> NDArray[np.int64]:
         particles, dtype=np.int64)
 
 
+def _translation_eigen(info: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Eigenvalues (N, 2), ascending, and unit eigenvectors (N, 2, 2; column k is value
+    k's) of the symmetrised translation block of each information (N, 3, 3)."""
+    block = 0.5 * (info[:, :2, :2] + np.swapaxes(info[:, :2, :2], 1, 2))
+    vals, vecs = np.linalg.eigh(block)
+    return vals, vecs
+
+
+def _prior_information(matched: FloatArray, prior_std: FloatArray) -> FloatArray:
+    """(N, 2, 2) information of the motion prior, its standard deviations ``prior_std``
+    (N, 2) along each matched pose's forward and lateral axes."""
+    th = matched[:, 2]
+    c, s = np.cos(th), np.sin(th)
+    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
+    prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
+    return np.asarray(np.einsum("nki,nk,nkj->nij", axes, prec, axes), dtype=np.float64)
+
+
 def drop_degenerate(info: FloatArray, ratio: float) -> FloatArray:
     """The translation block of each information (N, 3, 3) with its weaker eigenvalue
     set to 0 where it is below ``ratio`` times the stronger (N, 2, 2): along a direction
     the scan hardly constrains (a corridor's length) its information is not to be
     trusted (``SlamConfig.degenerate_ratio``)."""
-    block = 0.5 * (info[:, :2, :2] + np.swapaxes(info[:, :2, :2], 1, 2))
-    vals, vecs = np.linalg.eigh(block)  # ascending
+    vals, vecs = _translation_eigen(info)
     weak = vals[:, 0] < ratio * vals[:, 1]
     vals = np.where(weak[:, None], np.stack([np.zeros(len(vals)), vals[:, 1]], 1), vals)
     return np.asarray(np.einsum("nik,nk,njk->nij", vecs, vals, vecs), dtype=np.float64)
@@ -438,11 +455,7 @@ def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArra
     forward and lateral axes). Where the scan says nothing (a corridor's length) the
     odometry decides; the heading stays the match's. ``fuse_motion_prior`` with the
     information of ``refine_lines`` in place of the parabola fitted to the likelihood."""
-    th = matched[:, 2]
-    c, s = np.cos(th), np.sin(th)
-    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
-    prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
-    prior_info = np.einsum("nki,nk,nkj->nij", axes, prec, axes)
+    prior_info = _prior_information(matched, prior_std)
     scan_info = (drop_degenerate(info, degenerate_ratio) if degenerate_ratio > 0
                  else info[:, :2, :2])
     rhs = (np.einsum("nij,nj->ni", scan_info, matched[:, :2])
@@ -494,16 +507,6 @@ def _contiguous(hit_xy: FloatArray, span: int) -> NDArray[np.bool_]:
     return np.asarray(gaps[hi] - gaps[lo] == 0)
 
 
-def _prior_information(matched: FloatArray, prior_std: FloatArray) -> FloatArray:
-    """(N, 2, 2) information of the motion prior, its standard deviations ``prior_std``
-    (N, 2) along each matched pose's forward and lateral axes."""
-    th = matched[:, 2]
-    c, s = np.cos(th), np.sin(th)
-    axes = np.stack([np.stack([c, s], 1), np.stack([-s, c], 1)], 1)  # (N, 2 axes, 2)
-    prec = 1.0 / np.maximum(prior_std, 1e-9) ** 2
-    return np.asarray(np.einsum("nki,nk,nkj->nij", axes, prec, axes), dtype=np.float64)
-
-
 def weak_search(field: KernelField, refined: FloatArray, info: FloatArray,
                 variance: FloatArray, predicted: FloatArray, prior_std: FloatArray,
                 beams: Beams, cfg: SlamConfig, particles: NDArray[np.int64] | None = None,
@@ -527,8 +530,7 @@ def weak_search(field: KernelField, refined: FloatArray, info: FloatArray,
     scan's Gaussian along ``e`` (the information and mean that, fused with the prior,
     give it), and the 2-D fusion with the prior follows."""
     n = refined.shape[0]
-    block = 0.5 * (info[:, :2, :2] + np.swapaxes(info[:, :2, :2], 1, 2))
-    vals, vecs = np.linalg.eigh(block)  # ascending
+    vals, vecs = _translation_eigen(info)
     weak, strong = vecs[:, :, 0], vecs[:, :, 1]
     prior_info = _prior_information(refined, prior_std)
     p = np.einsum("ni,nij,nj->n", weak, prior_info, weak)
