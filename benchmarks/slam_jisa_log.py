@@ -26,15 +26,16 @@ from typing import Any
 from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_experiment import default_data_dir
-from coordinator.session.slam_log_scenarios import read_log, slam_log_scenario
+from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
 
 def session(path: Path, seed: int, scans: int | None, particles: int,
-            supervisor: dict[str, Any] | None = None, noise_scale: float = 1.0
-            ) -> dict[str, Any]:
+            supervisor: dict[str, Any] | None = None, noise_scale: float = 1.0,
+            read: ReadLog | None = None) -> dict[str, Any]:
+    """One seed's session; `read`: the log already read (`read_log`), else it is read."""
     base = OdometryNoise()
     noise = OdometryNoise(*(noise_scale * getattr(base, f.name) for f in fields(base)))
-    sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read_log(path),
+    sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read,
                            supervisor=supervisor, noise=noise)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
@@ -77,11 +78,13 @@ def main() -> None:
     path = Path(args.log)
     if not path.exists():
         path = default_data_dir() / args.log
+    read = read_log(path)  # once: every seed plays the same file
     rows = []
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
           f"req  edits  unasked  busy s  sim s  wall s")
     for seed in (int(s) for s in args.seeds.split(",")):
-        r = session(path, seed, args.scans, args.particles, supervisor, args.noise_scale)
+        r = session(path, seed, args.scans, args.particles, supervisor, args.noise_scale,
+                    read)
         rows.append(r)
         print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
               f"{r['autonomous_ate_rmse_m']:8.4f}  "
