@@ -51,13 +51,23 @@ def traced_cells(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray
                  table: NDArray[np.int32]) -> tuple[NDArray[np.int32], NDArray[np.int32],
                                                     NDArray[np.int32], IntArray]:
     """Every traversed cell: (particle, tile-grid row, tile-grid col, pool index)."""
-    row_off, col_off, sh, tile_rows, tile_cols = geo[0], geo[1], geo[2], geo[3], geo[4]
-    mask = (1 << sh) - 1
     total = ray_cell_count(start, end)
     part = np.empty(total, dtype=np.int32)
     rows = np.empty(total, dtype=np.int32)
     cols = np.empty(total, dtype=np.int32)
     index = np.empty(total, dtype=np.int64)
+    trace_into(start, end, labels, geo, table, part, rows, cols, index)
+    return part, rows, cols, index
+
+
+@njit(cache=True, nogil=True)
+def trace_into(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray,
+               table: NDArray[np.int32], part: NDArray[np.int32], rows: NDArray[np.int32],
+               cols: NDArray[np.int32], index: IntArray) -> None:
+    """``traced_cells`` into given arrays of ``ray_cell_count`` cells (views of a
+    larger output: rays of other particles fill the rest at the same time)."""
+    row_off, col_off, sh, tile_rows, tile_cols = geo[0], geo[1], geo[2], geo[3], geo[4]
+    mask = (1 << sh) - 1
     j = 0
     for i in range(start.shape[0]):
         n, sc, sr, qc, qr = ray_steps(start, end, i)
@@ -70,7 +80,6 @@ def traced_cells(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray
             part[j], rows[j], cols[j] = p, row, col
             index[j] = (tile << (2 * sh)) | ((row & mask) << sh) | (col & mask)
             j += 1
-    return part, rows, cols, index
 
 
 @njit(cache=True, nogil=True)
@@ -84,20 +93,42 @@ def update_cells(flat: NDArray[np.int16], free_index: IntArray, hit_index: IntAr
     old value whether or not a beam also traversed it. Returns (hit cells that became
     occupied, free cells that stopped being occupied).
     """
-    before_free = np.empty(len(free_index), dtype=np.int32)
-    before_hit = np.empty(len(hit_index), dtype=np.int32)
-    for k in range(len(free_index)):
-        before_free[k] = flat[free_index[k]]
-    for k in range(len(hit_index)):
-        before_hit[k] = flat[hit_index[k]]
     lost = np.empty(len(free_index), dtype=np.bool_)
-    for k in range(len(free_index)):
-        v = min(max(before_free[k] + l_free, lo), hi)
-        flat[free_index[k]] = v
-        lost[k] = before_free[k] > threshold and not v > threshold
     gained = np.empty(len(hit_index), dtype=np.bool_)
-    for k in range(len(hit_index)):
+    nothing = np.empty(0, dtype=np.int64)
+    update_into(flat, free_index, nothing, hit_index, l_free, l_occ, lo, hi, threshold,
+                lost, np.empty(0, dtype=np.bool_), gained)
+    return gained, lost
+
+
+@njit(cache=True, nogil=True)
+def update_into(flat: NDArray[np.int16], free_a: IntArray, free_b: IntArray,
+                hit_index: IntArray, l_free: int, l_occ: int, lo: int, hi: int,
+                threshold: int, lost_a: NDArray[np.bool_], lost_b: NDArray[np.bool_],
+                gained: NDArray[np.bool_]) -> None:
+    """``update_cells`` of the free cells ``free_a`` then ``free_b`` (two lists: the
+    traversed cells and the ends of max-range beams), outputs into given arrays.
+    Calls on disjoint sets of cells (other particles' private tiles) may run at once.
+    """
+    na, nb, nh = len(free_a), len(free_b), len(hit_index)
+    before = np.empty(na + nb, dtype=np.int32)
+    before_hit = np.empty(nh, dtype=np.int32)
+    for k in range(na):
+        before[k] = flat[free_a[k]]
+    for k in range(nb):
+        before[na + k] = flat[free_b[k]]
+    for k in range(nh):
+        before_hit[k] = flat[hit_index[k]]
+    for k in range(na + nb):
+        v = min(max(before[k] + l_free, lo), hi)
+        lost_k = before[k] > threshold and not v > threshold
+        if k < na:
+            flat[free_a[k]] = v
+            lost_a[k] = lost_k
+        else:
+            flat[free_b[k - na]] = v
+            lost_b[k - na] = lost_k
+    for k in range(nh):
         v = min(max(before_hit[k] + l_occ, lo), hi)
         flat[hit_index[k]] = v
         gained[k] = v > threshold and not before_hit[k] > threshold
-    return gained, lost

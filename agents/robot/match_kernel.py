@@ -12,7 +12,7 @@ What is computed is described in ``scan_matcher``; this module only evaluates it
 operation for operation as described there (only the order of the sum over beams,
 and the exponential's last bit, may differ from a numpy evaluation of the same
 formulas). The kernels release the GIL; ``by_rows`` runs one on interleaved shares
-of the rows in a pool of threads, one per core (``JISA_MATCH_THREADS`` overrides).
+of the rows on ``kernel_threads``' pool, one thread per core.
 
 Free-cell test modes (``FREE_*``): how the point ``sqrt(2)`` cells before a beam's
 end enters. ``FREE_NONE``: not at all. ``FREE_SCORE``: a beam whose free point is in
@@ -24,18 +24,18 @@ kernel masks of the end and the free point, ``ParticleMaps.nmask``).
 from __future__ import annotations
 
 import math
-import os
-import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from agents.robot.kernel_threads import threads, workers
 from agents.robot.particle_maps import MEAN_LEVELS
 
+#: Exact: MEAN_LEVELS is a power of two.
+_INV_LEVELS = 1.0 / MEAN_LEVELS
 FREE_NONE = 0
 FREE_SCORE = 1
 FREE_LIKELIHOOD = 2
@@ -91,7 +91,7 @@ def _matched_mean(code: int, trow: int, tcol: int, lrow: int, lcol: int, base: i
     lcol &= mask
     tile = int(table[(base + trow) * tile_cols + tcol])
     packed = int(mean[(tile << (2 * sh)) | (lrow << sh) | lcol])
-    return ((packed >> 8) + 0.5) / MEAN_LEVELS, ((packed & 0xFF) + 0.5) / MEAN_LEVELS, off_c, off_r
+    return ((packed >> 8) + 0.5) * _INV_LEVELS, ((packed & 0xFF) + 0.5) * _INV_LEVELS, off_c, off_r
 
 
 @njit(cache=True, nogil=True)
@@ -116,7 +116,9 @@ def _score(hu: FloatArray, hv: FloatArray, qu: FloatArray, qv: FloatArray, tx: f
         code, trow, tcol, lrow, lcol, fu, fv = _code_at(hu[b] + tx, hv[b] + ty, base, field,
                                                         table, ints)
         free_ok = True
-        if mode != FREE_NONE:
+        # An end that finds nothing scores nothing in every mode (the symmetric test
+        # only clears bits of ``code``): its free point need not be looked up.
+        if mode != FREE_NONE and code != 0:
             fcode = _code_at(qu[b] + tx, qv[b] + ty, base, field, table, ints)[0]
             if mode == FREE_SYMMETRIC:
                 code = int(bit_length[code & ~fcode & 0x1FF])
@@ -204,7 +206,8 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
 
     Per row: try the six moves +-lstep in x, y and +-astep in theta; take the best
     if it beats the current score (the first of equals, in the order +x, -x, +y, -y,
-    +theta, -theta); when none does, halve the steps, up to ``iterations`` times; stop
+    +theta, -theta; the move back to the pose just left is not scored: it scored
+    lower); when none does, halve the steps, up to ``iterations`` times; stop
     when a halving has not helped after the last one. The four shifts keep the
     heading, so the beams turned to the current heading are kept until a turn is
     taken. ``fixed``: only the beams that find an occupied cell at the start pose are
@@ -230,6 +233,7 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
         best = -np.inf
         ldelta, adelta = lstep, astep
         refinement = 0
+        back = -1
         while True:
             if best >= current:
                 refinement += 1
@@ -239,6 +243,8 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
             top = -np.inf
             pick = -1
             for k in range(6):
+                if k == back:
+                    continue
                 mx, my, mt = _move(cx, cy, ct, k, ldelta, adelta)
                 sx, sy = _shift(mx, my, floats)
                 if k < 4:
@@ -251,8 +257,12 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
                                 False, maps, use, False)[0]
                 if sc > top:
                     top, pick = sc, k
+            # The move opposite the one just taken, at the same step, returns to the
+            # pose left, which scored below this one: it cannot win, and is not scored.
+            back = -1
             if top > current:
                 current = top
+                back = pick ^ 1
                 cx, cy, ct = _move(cx, cy, ct, pick, ldelta, adelta)
                 if pick >= 4:
                     t = turned[pick - 4]
@@ -268,43 +278,8 @@ def climb(poses: FloatArray, particles: NDArray[np.int64], hit: FloatArray, free
     return out, out_score
 
 
-THREADS_ENV = "JISA_MATCH_THREADS"
 #: Fewer rows than this per thread are not worth a hand-over.
 MIN_ROWS_PER_THREAD = 8
-# The worker pool (made on first use, grown when more threads are asked for) and its
-# size; a forked child starts without it (its threads are not copied by fork).
-_pool: ThreadPoolExecutor | None = None
-_pool_size = 0
-_pool_lock = threading.Lock()
-
-
-def _forget_pool() -> None:
-    global _pool, _pool_size, _pool_lock
-    _pool, _pool_size, _pool_lock = None, 0, threading.Lock()
-
-
-os.register_at_fork(after_in_child=_forget_pool)
-
-
-def _workers(k: int) -> ThreadPoolExecutor:
-    """A pool of at least ``k`` threads."""
-    global _pool, _pool_size
-    with _pool_lock:
-        if _pool is None or _pool_size < k:
-            if _pool is not None:
-                _pool.shutdown(wait=False)
-            _pool, _pool_size = ThreadPoolExecutor(max_workers=k,
-                                                   thread_name_prefix="match"), k
-        return _pool
-
-
-def threads() -> int:
-    """Threads the kernels run on: ``$JISA_MATCH_THREADS``, else the usable cores."""
-    override = os.environ.get(THREADS_ENV)
-    if override:
-        return max(1, int(override))
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-               else os.cpu_count() or 1)
 
 
 def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatArray,
@@ -315,7 +290,7 @@ def by_rows(kernel: Callable[..., tuple[FloatArray, FloatArray]], poses: FloatAr
     k = min(threads(), n // MIN_ROWS_PER_THREAD)
     if k <= 1:
         return kernel(poses, particles, *args)
-    pool = _workers(k)
+    pool = workers(k)
     shares = [np.arange(i, n, k) for i in range(k)]
     jobs = [pool.submit(kernel, np.ascontiguousarray(poses[rows]), particles[rows], *args)
             for rows in shares]

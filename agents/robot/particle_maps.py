@@ -39,6 +39,7 @@ Row index = y, column index = x; cell ``(row, col)`` covers
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,9 @@ from agents.grid.geometry import (
     Index,
     IntArray,
 )
-from agents.robot.map_kernel import touch_tiles, traced_cells, update_cells
+from agents.grid.ray_kernel import ray_cell_count
+from agents.robot.kernel_threads import run_all, shares, threads
+from agents.robot.map_kernel import touch_tiles, trace_into, update_into
 
 # Log-odds are stored as int16 in units of 1/LOGODDS_SCALE.
 LOGODDS_SCALE = 100
@@ -65,6 +68,8 @@ CENTRE_MEAN = (MEAN_LEVELS // 2) * 256 + MEAN_LEVELS // 2
 # The running mean counts at most this many hits, then becomes an exponential average
 # with weight 1 / (HIT_COUNT_CAP + 1) (integer rounding would freeze it beyond).
 HIT_COUNT_CAP = 15
+#: Fewer rays than this per thread are not worth a hand-over (the map update).
+MIN_RAYS_PER_THREAD = 1000
 
 
 # Tiles: TILE_SHIFT = 5 means 32 x 32 cells per tile.
@@ -387,30 +392,50 @@ class ParticleMaps:
         # Cells in int32 (the tile grid and the pool stay below 2**31, see _alloc).
         erows = (ends[:, 1] + self.row_off).astype(np.int32)
         ecols = (ends[:, 0] + self.col_off).astype(np.int32)
+        # The rays (particle-major) cut into runs of whole particles, one per thread:
+        # after copy on write no two particles write the same cell or tile-table entry.
+        runs = [(p0 * b, p1 * b) for p0, p1 in
+                shares(n, min(threads(), n * b // MIN_RAYS_PER_THREAD))]
         # Copy on write: every tile this scan writes becomes private first.
         touched = np.zeros(self.table.size, dtype=bool)
-        touch_tiles(starts, ends, labels, geo, touched)
+        run_all([partial(touch_tiles, starts[r0:r1], ends[r0:r1], labels[r0:r1], geo,
+                         touched) for r0, r1 in runs])
         self._unshare(np.flatnonzero(touched))
         table = self.table.reshape(-1)
-        part, rows, cols, trace_idx = traced_cells(starts, ends, labels, geo, table)
+        at = np.cumsum([0, *(ray_cell_count(starts[r0:r1], ends[r0:r1]) for r0, r1 in runs)])
+        nt = int(at[-1])
+        part, rows, cols = (np.empty(nt, dtype=np.int32) for _ in range(3))
+        trace_idx = np.empty(nt, dtype=np.int64)
+        run_all([partial(trace_into, starts[r0:r1], ends[r0:r1], labels[r0:r1], geo, table,
+                         part[c0:c1], rows[c0:c1], cols[c0:c1], trace_idx[c0:c1])
+                 for (r0, r1), c0, c1 in zip(runs, at[:-1], at[1:], strict=True)])
         end_keys = self._tile_keys(end_part, erows, ecols)
         end_idx: IntArray = np.asarray(
             self._pool_index(np.take(table, end_keys).astype(np.int64), erows, ecols),
             dtype=np.int64)
         # The end cell of a max-range beam is free space too.
         miss = ~is_hit.reshape(-1)
-        free_idx = np.concatenate([trace_idx, end_idx[miss]])
-        hit_idx = end_idx[~miss]
+        miss_idx, hit_idx = end_idx[miss], end_idx[~miss]
         lo, hi = round(l_min * LOGODDS_SCALE), round(l_max * LOGODDS_SCALE)
         # One update per cell per scan; hits are written last, so a cell both traversed
         # and hit counts as a hit (ray_kernel.update_cells). A hit only raises a cell,
         # so ``gained`` is exact. A free update only lowers a cell; ``lost`` may also
         # flag a cell that a hit raised again (then its neighbours are recomputed for
-        # nothing, still correctly).
-        gained, lost = update_cells(self.data.reshape(-1), free_idx, hit_idx,
-                                       round(l_free * LOGODDS_SCALE),
-                                       round(l_occ * LOGODDS_SCALE), lo, hi,
-                                       self.occ_threshold)
+        # nothing, still correctly). ``lost``: the traversed cells, then the ends of
+        # max-range beams.
+        lost = np.empty(nt + len(miss_idx), dtype=bool)
+        gained = np.empty(len(hit_idx), dtype=bool)
+        misses = np.concatenate([[0], np.cumsum(miss)])
+        flat = self.data.reshape(-1)
+        jobs = []
+        for (r0, r1), c0, c1 in zip(runs, at[:-1], at[1:], strict=True):
+            m0, m1 = int(misses[r0]), int(misses[r1])
+            h0, h1 = r0 - m0, r1 - m1
+            jobs.append(partial(update_into, flat, trace_idx[c0:c1], miss_idx[m0:m1],
+                                hit_idx[h0:h1], round(l_free * LOGODDS_SCALE),
+                                round(l_occ * LOGODDS_SCALE), lo, hi, self.occ_threshold,
+                                lost[c0:c1], lost[nt + m0:nt + m1], gained[h0:h1]))
+        run_all(jobs)
         if end_xy is not None and len(hit_idx):
             g = self.geometry
             pts = end_xy.reshape(-1, 2)[~miss]

@@ -16,9 +16,9 @@ import pytest
 from agents.grid.geometry import GridGeometry
 from agents.grid.rays import trace_rays
 from agents.robot.config import SlamConfig
+from agents.robot.kernel_threads import THREADS_ENV
 from agents.robot.map_kernel import touch_tiles, traced_cells
-from agents.robot.match_kernel import THREADS_ENV
-from agents.robot.particle_maps import ParticleMaps
+from agents.robot.particle_maps import MIN_RAYS_PER_THREAD, ParticleMaps
 from agents.robot.rbpf import RBPF
 from agents.robot.scan_matcher import NULL_LIKELIHOOD, Beams, KernelField, optimize
 from agents.sim.lidar import Lidar
@@ -238,3 +238,31 @@ def test_the_map_update_walks_the_cells_of_trace_rays_in_each_particles_tiles() 
     assert np.array_equal(tcol, cols + maps.col_off)
     tiles = maps.table.reshape(-1)[maps._tile_keys(ray, trow, tcol)]
     assert np.array_equal(index, maps._pool_index(tiles.astype(np.int64), trow, tcol))
+
+
+def test_the_map_update_is_the_same_on_one_thread_and_on_several(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Particles share out among threads (``MIN_RAYS_PER_THREAD``): every layer of every
+    particle, and which particles still share tiles, must not depend on how many."""
+    n, b = 11, 300  # 3300 rays: three runs of whole particles on three threads
+    assert n * b // MIN_RAYS_PER_THREAD >= 3
+    rng = np.random.default_rng(21)
+    start = rng.integers(150, 250, (n, 2))
+    scans = [start[:, None, :] + rng.integers(-120, 120, (n, b, 2)) for _ in range(3)]
+    hits = [rng.random((n, b)) < 0.8 for _ in range(3)]
+
+    def build(threads: str) -> ParticleMaps:
+        monkeypatch.setenv(THREADS_ENV, threads)
+        maps = ParticleMaps(n, GridGeometry(0.0, 0.0, 0.05, 400, 400))
+        for k, (end, hit) in enumerate(zip(scans, hits, strict=True)):
+            maps.integrate(start, end, hit, 0.85, -0.4, -4.0, 4.0)
+            if k == 0:  # some particles share tiles until they write them
+                maps.resample(np.array([0, 0, 1, 3, 3, 3, 6, 7, 8, 9, 9]))
+        return maps
+
+    one, three = build("1"), build("3")
+    for p in range(n):
+        for layer in ("data", "field", "mean", "hits"):
+            assert np.array_equal(one.layer(layer, p), three.layer(layer, p)), (p, layer)
+    assert np.array_equal(one.table == one.table[:1], three.table == three.table[:1])
+    assert np.abs(one.layer("data", 4)).sum() > 0  # the scans did write
