@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import TypeVar
 
 THREADS_ENV = "JISA_MATCH_THREADS"
@@ -56,12 +56,18 @@ def threads() -> int:
 
 
 def run_all(jobs: Sequence[Callable[[], T]]) -> list[T]:
-    """Every job's result, in order: the first in this thread, the others on the pool."""
+    """Every job's result, in order: the first in this thread, the others on the pool.
+
+    Returns (or raises the first job's error) only when every job has ended, so that no
+    job still writes into shared outputs after a failure."""
     if len(jobs) <= 1:
         return [job() for job in jobs]
     pool = workers(len(jobs) - 1)
     pending = [pool.submit(job) for job in jobs[1:]]
-    first = jobs[0]()
+    try:
+        first = jobs[0]()
+    finally:
+        wait(pending)
     return [first, *(p.result() for p in pending)]
 
 

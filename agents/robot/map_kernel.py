@@ -4,9 +4,11 @@ The map update walks every cell of every beam of every particle (about half a
 million cells a scan at 30 particles and 180 beams); as numpy passes that was a
 dozen arrays of that length per scan. Here the rays are walked twice, once to mark
 the tiles to make private (``touch_tiles``) and, after copy on write, once to list
-the cells with their pool index (``traced_cells``), with the same integer DDA as
+the cells with their pool index (``trace_into``, ``traced_cells``), then the scan's
+log-odds update is applied (``update_into``), with the same integer DDA as
 ``agents.grid.ray_kernel`` and the same index arithmetic as ``particle_maps``
 describes, so the cells, and the maps, are exactly those of the array formulation.
+``ParticleMaps.integrate`` runs each kernel on runs of whole particles at once.
 
 numba's on-disk cache is keyed on this file: after a change to
 ``agents/grid/ray_kernel.py`` alone, clear ``__pycache__`` here too.
@@ -83,31 +85,18 @@ def trace_into(start: IntArray, end: IntArray, labels: IntArray, geo: IntArray,
 
 
 @njit(cache=True, nogil=True)
-def update_cells(flat: NDArray[np.int16], free_index: IntArray, hit_index: IntArray,
-                 l_free: int, l_occ: int, lo: int, hi: int, threshold: int,
-                 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """One scan's log-odds update: every cell changes at most once.
-
-    All old values are read before any is written, so a cell traversed by several
-    beams takes ``l_free`` once, and a hit cell (written last) takes ``l_occ`` on its
-    old value whether or not a beam also traversed it. Returns (hit cells that became
-    occupied, free cells that stopped being occupied).
-    """
-    lost = np.empty(len(free_index), dtype=np.bool_)
-    gained = np.empty(len(hit_index), dtype=np.bool_)
-    nothing = np.empty(0, dtype=np.int64)
-    update_into(flat, free_index, nothing, hit_index, l_free, l_occ, lo, hi, threshold,
-                lost, np.empty(0, dtype=np.bool_), gained)
-    return gained, lost
-
-
-@njit(cache=True, nogil=True)
 def update_into(flat: NDArray[np.int16], free_a: IntArray, free_b: IntArray,
                 hit_index: IntArray, l_free: int, l_occ: int, lo: int, hi: int,
                 threshold: int, lost_a: NDArray[np.bool_], lost_b: NDArray[np.bool_],
                 gained: NDArray[np.bool_]) -> None:
-    """``update_cells`` of the free cells ``free_a`` then ``free_b`` (two lists: the
-    traversed cells and the ends of max-range beams), outputs into given arrays.
+    """One scan's log-odds update: every cell changes at most once.
+
+    All old values are read before any is written, so a cell traversed by several
+    beams takes ``l_free`` once, and a hit cell (written last) takes ``l_occ`` on its
+    old value whether or not a beam also traversed it. The free cells come as two lists
+    (``free_a`` the traversed cells, ``free_b`` the ends of max-range beams); the
+    outputs, into given arrays: per free cell, whether it stopped being occupied
+    (``lost_a``, ``lost_b``), per hit cell whether it became occupied (``gained``).
     Calls on disjoint sets of cells (other particles' private tiles) may run at once.
     """
     na, nb, nh = len(free_a), len(free_b), len(hit_index)

@@ -35,6 +35,7 @@ from agents.robot.kernel_threads import threads, workers
 from agents.robot.particle_maps import MEAN_LEVELS
 
 #: Exact: MEAN_LEVELS is a power of two.
+assert MEAN_LEVELS & (MEAN_LEVELS - 1) == 0
 _INV_LEVELS = 1.0 / MEAN_LEVELS
 FREE_NONE = 0
 FREE_SCORE = 1

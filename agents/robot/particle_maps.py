@@ -418,7 +418,7 @@ class ParticleMaps:
         miss_idx, hit_idx = end_idx[miss], end_idx[~miss]
         lo, hi = round(l_min * LOGODDS_SCALE), round(l_max * LOGODDS_SCALE)
         # One update per cell per scan; hits are written last, so a cell both traversed
-        # and hit counts as a hit (ray_kernel.update_cells). A hit only raises a cell,
+        # and hit counts as a hit (map_kernel.update_into). A hit only raises a cell,
         # so ``gained`` is exact. A free update only lowers a cell; ``lost`` may also
         # flag a cell that a hit raised again (then its neighbours are recomputed for
         # nothing, still correctly). ``lost``: the traversed cells, then the ends of

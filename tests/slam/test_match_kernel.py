@@ -243,26 +243,33 @@ def test_the_map_update_walks_the_cells_of_trace_rays_in_each_particles_tiles() 
 def test_the_map_update_is_the_same_on_one_thread_and_on_several(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Particles share out among threads (``MIN_RAYS_PER_THREAD``): every layer of every
-    particle, and which particles still share tiles, must not depend on how many."""
-    n, b = 11, 300  # 3300 rays: three runs of whole particles on three threads
+    particle, the tile tables and the copies made must not depend on how many, also
+    where particles that share tiles fall on either side of a thread's run and where
+    cells stop being occupied (their kernel field is recomputed)."""
+    n, b = 11, 300  # 3300 rays: runs of particles [0, 3), [3, 7), [7, 11) on three threads
     assert n * b // MIN_RAYS_PER_THREAD >= 3
     rng = np.random.default_rng(21)
     start = rng.integers(150, 250, (n, 2))
-    scans = [start[:, None, :] + rng.integers(-120, 120, (n, b, 2)) for _ in range(3)]
-    hits = [rng.random((n, b)) < 0.8 for _ in range(3)]
+    scans = [start[:, None, :] + rng.integers(-120, 120, (n, b, 2)) for _ in range(4)]
+    hits = [rng.random((n, b)) < 0.8 for _ in range(4)]
+    lost = []
 
     def build(threads: str) -> ParticleMaps:
         monkeypatch.setenv(THREADS_ENV, threads)
         maps = ParticleMaps(n, GridGeometry(0.0, 0.0, 0.05, 400, 400))
         for k, (end, hit) in enumerate(zip(scans, hits, strict=True)):
-            maps.integrate(start, end, hit, 0.85, -0.4, -4.0, 4.0)
-            if k == 0:  # some particles share tiles until they write them
-                maps.resample(np.array([0, 0, 1, 3, 3, 3, 6, 7, 8, 9, 9]))
+            before = maps.layer("data", 4) > maps.occ_threshold
+            # l_free outweighs l_occ: a cell hit once and then crossed is free again.
+            maps.integrate(start, end, hit, 0.85, -0.9, -4.0, 4.0)
+            lost.append(int((before & ~(maps.layer("data", 4) > maps.occ_threshold)).sum()))
+            if k == 0:  # shared tiles across the runs' edges, until written
+                maps.resample(np.array([2, 2, 2, 2, 6, 6, 6, 6, 6, 9, 9]))
         return maps
 
     one, three = build("1"), build("3")
+    assert sum(lost) > 0  # cells did stop being occupied
     for p in range(n):
         for layer in ("data", "field", "mean", "hits"):
             assert np.array_equal(one.layer(layer, p), three.layer(layer, p)), (p, layer)
-    assert np.array_equal(one.table == one.table[:1], three.table == three.table[:1])
-    assert np.abs(one.layer("data", 4)).sum() > 0  # the scans did write
+    assert np.array_equal(one.table, three.table)
+    assert one.tiles_copied == three.tiles_copied > 0
