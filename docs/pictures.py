@@ -447,9 +447,9 @@ PICTURES: dict[str, PictureSpec] = {
     "console": PictureSpec(lambda s: scaled(console_screenshot(s.work), 0.8), 256),
     "rerun-view": PictureSpec(lambda s: scaled(rerun_screenshot(s), 0.8), 256),
     "ate-per-log": PictureSpec(lambda s: ate_per_log([_json(f) for f in LOG_FILES]), None),
-    "loop-grid": PictureSpec(lambda s: loop_grid(_json("slam-bench-grid.json")["runs"],
-                                                 _json("slam-jisa-loop-from-start.json")),
-                             None),
+    "loop-grid": PictureSpec(lambda s: loop_grid(
+        _json("slam-bench-grid-weak-search.json")["runs"],
+        _json("slam-jisa-loop-weak-search.json")), None),
 }
 
 

@@ -118,8 +118,11 @@ def _label(v: float) -> str:
 # -- ATE and RPE per log ------------------------------------------------------------
 
 #: The runs of the current SLAM default on the corrected logs (docs/slam.md, "Results").
-LOG_FILES = ("slam-logs.json", "slam-logs-seeds-3-5.json", "slam-logs-seeds-6-11.json",
-             "slam-logs-seeds-12-17.json")
+#: The default filter's runs per log (docs/results/slam-weak-search-default.md): noise
+#: seeds 0-2, 3-5, then 6-11 and 12-17 of the stand-ins and Freiburg.
+LOG_FILES = ("slam-corridors2-calibration.json", "slam-corridors2-held-out.json",
+             "slam-logs-weak-search-6-11.json", "slam-corridors2-freiburg-6-11.json",
+             "slam-logs-weak-search-12-17.json")
 #: The issue's targets on corrected logs (docs/slam.md, "Targets").
 ATE_TARGET_M, RPE10_TARGET_M = 0.15, 0.10
 

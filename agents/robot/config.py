@@ -84,9 +84,9 @@ class SlamConfig:
     # prior's window with the beams that face that direction gives the scan's
     # information there, in place of the refinement's (whose side-wall normals, tilted by
     # range noise, claim millimetres along a corridor); takes precedence over
-    # degenerate_ratio. Off: the JISA sessions were not re-measured with it, and two of
-    # their tests no longer hold as measured (slam-corridors-round-two).
-    weak_search: bool = False
+    # degenerate_ratio. Long corridors 1.07 -> 0.11 m ATE, Freiburg +1.2 mm
+    # (slam-corridors-round-two; the default since slam-weak-search-default).
+    weak_search: bool = True
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
@@ -143,6 +143,10 @@ class SlamConfig:
         if not isinstance(self.line_normal_span, int):
             raise ValueError(f"line_normal_span must be a whole number of beams, got "
                              f"{self.line_normal_span!r}")
+        if self.degenerate_ratio > 0 and self.weak_search:
+            raise ValueError("degenerate_ratio needs weak_search off: the search along the "
+                             "weak direction replaces that threshold (weak_search=false, "
+                             "--no-weak-search)")
         if not 0.0 <= self.resample_threshold <= 1.0:
             raise ValueError("resample_threshold must be in [0, 1]")
         if self.l_free >= 0 or self.l_min >= 0:

@@ -119,14 +119,15 @@ def run(
         min=0.0, help="along a direction where a match's information is below this "
                       "fraction of the strongest direction's (a long corridor's length), "
                       "trust the motion prior, not the scan match; 0 (the default) trusts "
-                      "the match everywhere; 0.05 fixes long corridors "
-                      "(docs/results/slam-corridors.md)")] = 0.0,
+                      "the match everywhere; needs --no-weak-search, whose search it "
+                      "stood in for (0.05: docs/results/slam-corridors.md)")] = 0.0,
     weak_search: Annotated[bool, typer.Option(
         help="along the direction a match pins least (a corridor's length), search the "
              "motion prior's window with the beams that face it and take the scan's "
-             "information there from that search; off by default (the line "
-             "refinement's information trusted in every direction); fixes long "
-             "corridors (docs/results/slam-corridors-round-two.md)")] = False,
+             "information there from that search (the default: it fixes long "
+             "corridors, docs/results/slam-corridors-round-two.md); --no-weak-search "
+             "trusts the line refinement's information in every direction, as "
+             "before")] = True,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "

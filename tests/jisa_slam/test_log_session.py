@@ -220,10 +220,11 @@ def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
     assert verify(tmp_path / "s" / "session.mcap").ok
 
 
-#: The Freiburg prefix and seed of the test: seed 1's 60 scans hold a pose request the
-#: supervisor changes, which lowers the ATE there (0.0314 against 0.0320 m). On the
-#: whole log the answers do not lower it on average: docs/results/slam-jisa-real-log.md.
-PREFIX, SEED = 60, 1
+#: The Freiburg prefix and seed of the test: seed 2's 60 scans hold a pose request the
+#: supervisor changes, which lowers the ATE there (0.0376 against 0.0398 m). On the
+#: whole log the answers lower it on every seed, 0-2 (mean 0.0430 against 0.0457 m):
+#: docs/results/slam-weak-search-default.md.
+PREFIX, SEED = 60, 2
 
 
 @pytest.mark.integration
@@ -241,7 +242,7 @@ def test_jisa_on_the_shared_log_beats_the_robot_alone_and_replays(tmp_path: Path
     assert s["decisions"].get("pose_estimation:edit", 0) >= 1
     assert s["ate_rmse_m"] < s["autonomous"]["ate_rmse_m"], (
         "the changed answer no longer lowers the ATE of this prefix: re-measure "
-        "docs/results/slam-jisa-real-log.md", s["ate_rmse_m"], s["autonomous"])
+        "docs/results/slam-weak-search-default.md", s["ate_rmse_m"], s["autonomous"])
     check = subprocess.run(
         [sys.executable, "-m", "coordinator.cli.app", "replay", str(out / "session.mcap"),
          "--verify"], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)

@@ -249,9 +249,10 @@ def test_a_correction_is_not_pulled_back_to_the_overruled_pose() -> None:
 
 def test_a_wide_particle_cloud_asks_even_when_n_eff_is_high() -> None:
     world, robot = _pair(r_th=0.0, spread_th=1e-4, goals=[[8.5, 1.0]])
-    # Two full updates: at the first every particle can take the same climb from the
-    # odometry's start in the same map (a cloud of no spread).
-    req = next(o for o in _drive(world, robot, 60) if isinstance(o, HelpRequest))
+    # Four full updates: at the first ones every particle can take the same climb from
+    # the odometry's start in the same map (a cloud of no spread); the fourth's cloud is
+    # 0.12 mm wide (without the weak-direction search the third's was already 0.26 mm).
+    req = next(o for o in _drive(world, robot, 80) if isinstance(o, HelpRequest))
     assert req.task == "pose_estimation" and req.sc_metric == "pose_spread_m"
     assert req.sc_value > req.sc_threshold == 1e-4
     assert req.payload["spread_m"] == req.sc_value

@@ -140,8 +140,8 @@ def test_the_scan_matched_between_updates_recentres_the_next_motion_prior() -> N
     (in a few draws the drawn pose falls near it). The scan between, 0.11 m short by
     odometry, is matched; from its pose the prior of the update is 0.11 m short and
     the match finds the truth in every draw. With the search along the weak direction
-    (``weak_search``, off by default) the corridor's end wall is found from either
-    prior."""
+    (``weak_search``, the default; off in the helper) the corridor's end wall is found
+    from either prior."""
     seeds = range(8)
     assert all(abs(_corridor_update(True, s)) < 0.03 for s in seeds)
     assert float(np.mean([_corridor_update(False, s) for s in seeds])) < -0.15

@@ -82,10 +82,11 @@ def _along_error(cfg: SlamConfig, gain: float) -> float:
 
 
 def test_a_long_corridor_does_not_drift_along_itself() -> None:
-    """With perfect odometry the filter without the search (the default) drifts more
-    than 0.2 m in 12 m of bare corridor; with it, it stays within 2 cm. With odometry 3 %
+    """With perfect odometry the filter without the search drifts more than 0.2 m in
+    12 m of bare corridor; with it (the default), it stays within 2 cm. With odometry 3 %
     too long it follows the odometry (nothing in view says otherwise): 0.36 m."""
-    base = SlamConfig(particles=5, max_range=10.0, max_urange=10.0, linear_update=0.5)
+    base = SlamConfig(particles=5, max_range=10.0, max_urange=10.0, linear_update=0.5,
+                      weak_search=False)
     assert abs(_along_error(base, 0.0)) > 0.2
     searched = base.replace(weak_search=True)
     assert abs(_along_error(searched, 0.0)) < 0.02
