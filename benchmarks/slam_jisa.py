@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
-from coordinator.session.slam_experiment import robot_config, set_options
+from coordinator.session.slam_experiment import effective_filter, robot_config, set_options
 from coordinator.session.sweep import CLUSTERS, CellFailure, SweepError, run_cells
 
 
@@ -109,6 +109,7 @@ def main() -> None:
             r["line_refine"] = not a.no_line_refine
             r["options"] = options
             r["robot_config"] = {k: v for k, v in (robot or {}).items() if k != "filter"}
+            r["filter"] = effective_filter(robot)
             rows.append(r)
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",

@@ -25,7 +25,7 @@ from typing import Any
 
 from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
-from coordinator.session.slam_experiment import default_data_dir
+from coordinator.session.slam_experiment import default_data_dir, effective_filter
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
 
@@ -53,7 +53,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "edits": s["decisions"].get("pose_estimation:edit", 0),
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
-            "noise_scale": noise_scale,
+            "noise_scale": noise_scale, "filter": effective_filter(None),
             "summary": s}
 
 

@@ -69,7 +69,7 @@ from numpy.typing import NDArray
 
 from agents.grid.deltas import delta_event
 from agents.grid.geometry import GridGeometry, geometry_of, paste
-from agents.robot.config import LASER_RANGE_SETS, SlamConfig
+from agents.robot.config import AGENT_OWN_FIELDS, LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseApproval, PoseCorrection, PoseEstimate
 from agents.robot.motion_model import wrap_angle
 from agents.robot.planner import PlannerConfig, plan
@@ -182,8 +182,7 @@ def _with_filter_options(cfg: SlamConfig, options: Any) -> SlamConfig:
     `unbiased_refine`); the grid and the laser range stay the agent's own."""
     if not isinstance(options, Mapping):
         raise ValueError(f"filter must be a mapping of SlamConfig fields, not {options!r}")
-    own = {"particles", "max_urange", "max_range", "delta", "xmin", "ymin", "xmax", "ymax"}
-    known = set(SlamConfig.__dataclass_fields__) - own
+    known = set(SlamConfig.__dataclass_fields__) - AGENT_OWN_FIELDS
     unknown = sorted(set(options) - known)
     if unknown:
         raise ValueError(f"filter: unknown or not settable field(s) {unknown}; settable: "

@@ -179,6 +179,11 @@ class SlamConfig:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+#: SlamConfig fields the robot agent sets itself (its grid, laser range and particle
+#: count), not through its config's ``filter``.
+AGENT_OWN_FIELDS = frozenset({"particles", "max_urange", "max_range", "delta", "xmin",
+                              "ymin", "xmax", "ymax"})
+
 # The paper's laser range sets (Table "Experimentation sets"): read as GMapping's
 # (maxUrange, maxRange) pairs.
 LASER_RANGE_SETS: dict[str, tuple[float, float]] = {

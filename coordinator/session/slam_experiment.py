@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from agents.grid.geometry import GridGeometry
 from agents.grid.render import occupancy_image
 from agents.robot import metrics
-from agents.robot.config import LASER_RANGE_SETS, SlamConfig
+from agents.robot.config import AGENT_OWN_FIELDS, LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, Odometry, PoseEstimate
 from agents.robot.rbpf import RBPF
 
@@ -109,6 +109,14 @@ def robot_config(two_stage: bool = True, motion_prior: bool = True,
     options = filter_options(two_stage, motion_prior, fixed_beams, between_prior, line_refine,
                              from_start)
     return None if options == filter_options() else {"filter": options}
+
+
+def effective_filter(robot: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The filter a session's robot runs with: its config's ``filter`` over SlamConfig's
+    defaults, without the fields the session sets itself. A benchmark's result rows
+    carry it, so that a result file names its filter even when nothing was overridden."""
+    cfg = SlamConfig(**dict((robot or {}).get("filter") or {}))
+    return {k: v for k, v in cfg.to_dict().items() if k not in AGENT_OWN_FIELDS}
 
 
 def _peak_rss_mib() -> float:
