@@ -455,12 +455,20 @@ def fuse_information(matched: FloatArray, info: FloatArray, predicted: FloatArra
     forward and lateral axes). Where the scan says nothing (a corridor's length) the
     odometry decides; the heading stays the match's. ``fuse_motion_prior`` with the
     information of ``refine_lines`` in place of the parabola fitted to the likelihood."""
-    prior_info = _prior_information(matched, prior_std)
     scan_info = (drop_degenerate(info, degenerate_ratio) if degenerate_ratio > 0
                  else info[:, :2, :2])
-    rhs = (np.einsum("nij,nj->ni", scan_info, matched[:, :2])
+    return _product_mode(matched, scan_info, matched[:, :2],
+                         _prior_information(matched, prior_std), predicted)
+
+
+def _product_mode(poses: FloatArray, scan_info: FloatArray, scan_mean: FloatArray,
+                  prior_info: FloatArray, predicted: FloatArray) -> FloatArray:
+    """``poses`` (N, 3) with their translation the mode of the product of two Gaussians:
+    the scan's (mean ``scan_mean`` (N, 2), information ``scan_info`` (N, 2, 2)) and the
+    motion prior's (mean ``predicted``'s translation, information ``prior_info``)."""
+    rhs = (np.einsum("nij,nj->ni", scan_info, scan_mean)
            + np.einsum("nij,nj->ni", prior_info, predicted[:, :2]))
-    out = matched.copy()
+    out = poses.copy()
     out[:, :2] = np.linalg.solve(scan_info + prior_info, rhs[..., None])[..., 0]
     return out
 
@@ -520,8 +528,8 @@ def weak_search(field: KernelField, refined: FloatArray, info: FloatArray,
     refines lies centimetres behind (the map's frontier). Here, along the weak
     eigenvector ``e`` of the refinement's translational information, the scan's cost is
     evaluated over a window (``match_kernel.weak_profile``) from the beams whose
-    surfaces face ``e`` (an end wall, a door's edge) only, each a truncated square of
-    its residual over the refinement's own residual variance; the window spans the
+    surfaces face ``e`` (an end wall, a door's edge) only, each the refinement's Cauchy
+    loss of its residual, over the refinement's own residual variance; the window spans the
     prior's conditional Gaussian along ``e`` (3 standard deviations) and the refined
     pose. The product of that likelihood and the prior along ``e`` gives the mode
     (three-point parabola at the best offset) and, by its moments over the window, the
@@ -570,9 +578,5 @@ def weak_search(field: KernelField, refined: FloatArray, info: FloatArray,
     mu = np.divide(mode * (lam + p) - p * t0, lam, out=np.zeros(n), where=lam > 0)
     scan_info = (np.einsum("ni,nj->nij", strong, strong) * vals[:, 1, None, None]
                  + np.einsum("ni,nj->nij", weak, weak) * lam[:, None, None])
-    centre = refined[:, :2] + mu[:, None] * weak
-    rhs = (np.einsum("nij,nj->ni", scan_info, centre)
-           + np.einsum("nij,nj->ni", prior_info, predicted[:, :2]))
-    out = refined.copy()
-    out[:, :2] = np.linalg.solve(scan_info + prior_info, rhs[..., None])[..., 0]
-    return out
+    return _product_mode(refined, scan_info, refined[:, :2] + mu[:, None] * weak,
+                         prior_info, predicted)

@@ -62,3 +62,17 @@ class ConsoleSession:
         self._thread.join(timeout=timeout)
         assert self._result and self._result[0].ok, self._result and self._result[0].reason
         return self._result[0]
+
+
+def next_request(page: Any, seen: set[str], timeout_ms: int) -> tuple[str, str]:
+    """Wait for the console's head request to be one not in `seen` and not yet answered;
+    add it to `seen` and return (request id, task)."""
+    page.wait_for_function(
+        "(seen) => { const e = document.querySelector('.request.head');"
+        " return e && !seen.includes(e.dataset.requestId)"
+        " && !e.textContent.includes('sent:'); }", arg=list(seen), timeout=timeout_ms)
+    rid = page.get_attribute(".request.head", "data-request-id")
+    task = page.get_attribute(".request.head", "data-task")
+    assert rid and task
+    seen.add(rid)
+    return rid, task

@@ -21,6 +21,7 @@ from tests.console.browser import (
     ConsoleSession,
     artifacts,
     needs_chromium,
+    next_request,
     with_console,
 )
 from tests.jisa_puzzle.helpers import SMALL
@@ -106,14 +107,7 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         seen = {approved, declined, target_req}
         trims: list[str] = []
         while len(trims) < 2:
-            page.wait_for_function(
-                "(seen) => { const e = document.querySelector('.request.head');"
-                " return e && !seen.includes(e.dataset.requestId)"
-                " && !e.textContent.includes('sent:'); }", arg=list(seen), timeout=20_000)
-            rid = page.get_attribute(".request.head", "data-request-id")
-            task = page.get_attribute(".request.head", "data-task")
-            assert rid and task
-            seen.add(rid)
+            rid, task = next_request(page, seen, 20_000)
             if task == "trim_approval":
                 if not trims:  # drag the frame a piece right with the mouse, and back
                     f0 = page.evaluate(f"window.jisaTrimFrame({rid!r})")

@@ -12,7 +12,14 @@ import pytest
 from coordinator.session.puzzle_scenarios import puzzle_scenario
 from recorder.puzzle_summary import puzzle_summary
 from recorder.reader import iter_recorded
-from tests.console.browser import ARGS, CHROMIUM, ConsoleSession, needs_chromium, with_console
+from tests.console.browser import (
+    ARGS,
+    CHROMIUM,
+    ConsoleSession,
+    needs_chromium,
+    next_request,
+    with_console,
+)
 from tests.jisa_puzzle.helpers import SMALL
 
 pytestmark = [pytest.mark.integration, needs_chromium]
@@ -37,14 +44,7 @@ def test_a_person_places_a_piece_instead_of_declining(tmp_path: Path) -> None:
         page.goto(session.url)
         seen: set[str] = set()
         while True:
-            page.wait_for_function(
-                "(seen) => { const e = document.querySelector('.request.head');"
-                " return e && !seen.includes(e.dataset.requestId)"
-                " && !e.textContent.includes('sent:'); }", arg=list(seen), timeout=30_000)
-            rid = page.get_attribute(".request.head", "data-request-id")
-            task = page.get_attribute(".request.head", "data-task")
-            assert rid and task
-            seen.add(rid)
+            rid, task = next_request(page, seen, 30_000)
             if task == "trim_approval":
                 page.click(f".request[data-request-id='{rid}'] button.approve")
                 break
