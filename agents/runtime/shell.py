@@ -231,11 +231,11 @@ class NodeShell:
             # After opening Zenoh: its runtime may install signal handlers of its own,
             # and the ones installed last are the ones that run.
             self.install_signal_handlers()
-        token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
         port = OutputPort(z, cfg.session, cfg.agent_id)
         sync_port = OutputPort(z, cfg.session, cfg.agent_id, prefix="jisa-ctl")
         subs = []
         alive = None
+        token = None
         try:
             for key in self.input_keys():
                 if "*" not in (src := key_source(key)):
@@ -244,6 +244,10 @@ class NodeShell:
                 liveliness_key(cfg.session, "*"), self._on_alive, history=True)
             for key in self.input_keys():
                 subs.append(z.declare_subscriber(key, self._on_sample))
+            # The token says "listening", so it goes out after the subscriptions: the
+            # launcher starts the clock when it sees every token, and a token declared
+            # first let the first tick reach the hub before the agent's subscription.
+            token = z.liveliness().declare_token(liveliness_key(cfg.session, cfg.agent_id))
             if not wait_for_recorder(z, cfg.session, cfg.wait_for_recorder_s):
                 log.warning("no recorder on session %s after %.0f s; going on unrecorded",
                             cfg.session, cfg.wait_for_recorder_s)
@@ -276,7 +280,8 @@ class NodeShell:
                 alive.undeclare()
             port.close()
             sync_port.close()
-            token.undeclare()
+            if token is not None:
+                token.undeclare()
             z.close()
 
     def _bye(self, reason: str) -> AgentBye:

@@ -16,9 +16,9 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from agents.runtime.bus import BusConfig, open_session, reliable_publisher
+from agents.runtime.bus import BusConfig, liveliness_key, open_session, reliable_publisher
 from bus_schema import DEFAULT_MAX_MESSAGE_BYTES, decode, decode_header, key_expr
-from bus_schema.events import Error, LoadSample
+from bus_schema.events import Clock, Error, LoadSample
 from coordinator.session.processes import cli_command
 from recorder.reader import iter_recorded, scan
 
@@ -71,6 +71,31 @@ def test_burst_of_20k_events_across_processes_loses_nothing(tmp_path: Path) -> N
 @pytest.mark.timeout(900)
 def test_burst_of_200k_events_across_processes_loses_nothing(tmp_path: Path) -> None:
     _burst(tmp_path, 200_000)
+
+
+def test_an_agents_token_means_it_already_listens(bus: BusHarness) -> None:
+    # The launcher and this harness start the clock once every agent's liveliness token
+    # is visible: a tick published then must reach the agent. Here the token's arrival
+    # is observed on the hub, and at that moment the clock already has a subscriber.
+    # (With the token declared before the subscriptions this saw False: the first tick
+    # of a run could reach no one, and a survivor was recorded one burst short.)
+    clock = bus.clock.publisher(Clock.STREAM)
+    seen: list[bool] = []
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            seen.append(bool(clock.matching_status.matching))  # type: ignore[attr-defined]
+
+    watch = bus.z.liveliness().declare_subscriber(liveliness_key(bus.session, "load1"),
+                                                  on_token)
+    try:
+        bus.agent("load", "load1", {"burst": 1, "size": 8})
+        deadline = time.monotonic() + 5.0
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        watch.undeclare()
+    assert seen == [True]
 
 
 def test_publisher_killed_while_others_go_on(bus: BusHarness, tmp_path: Path) -> None:
