@@ -87,6 +87,11 @@ class SlamConfig:
     # degenerate_ratio. Long corridors 1.07 -> 0.11 m ATE, Freiburg +1.2 mm
     # (slam-corridors-round-two; the default since slam-weak-search-default).
     weak_search: bool = True
+    # degrees: the hill climbs (not the refinement, the search or the weight) score one
+    # beam per this much of the scan's angle; 0: every beam. 1.0 makes Freiburg's climbs
+    # x1.44 faster at about +2 mm ATE alone, but its JISA sessions lose their gain over
+    # the robot alone: measured, off by default (slam-climb-beams).
+    climb_beam_spacing: float = 0.0
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
@@ -136,7 +141,8 @@ class SlamConfig:
         ):
             positive(name)
         for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations",
-                     "line_iterations", "line_point_weight", "degenerate_ratio"):
+                     "line_iterations", "line_point_weight", "degenerate_ratio",
+                     "climb_beam_spacing"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")

@@ -63,6 +63,7 @@ particles shared among one thread per core; this module decides what is scored
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -100,18 +101,46 @@ class Beams:
     hit_xy: FloatArray  # (B, 2) end points of beams shorter than the usable range
     # (B, 2) points sqrt(2) cells before the end: the likelihood's free-cell test
     free_xy: FloatArray | None = None
+    # The rows the hill climbs score (``SlamConfig.climb_beam_spacing``); None: all.
+    climb_rows: NDArray[np.int64] | None = None
 
     @staticmethod
     def from_scan(ranges: FloatArray, angles: FloatArray, cfg: SlamConfig) -> Beams:
         keep = (ranges > 0) & (ranges < cfg.max_urange) & np.isfinite(ranges)
+        every = cfg.lskip + 1
         if cfg.lskip > 0:
             skip = np.zeros_like(keep)
-            skip[:: cfg.lskip + 1] = True
+            skip[::every] = True
             keep &= skip
         r, a = ranges[keep], angles[keep]
         direction = np.stack([np.cos(a), np.sin(a)], axis=1)
         free_r = np.maximum(r - cfg.delta * FREE_CELL_RATIO, 0.0)
-        return Beams(direction * r[:, None], direction * free_r[:, None])
+        stride = climb_stride(angles, every, cfg.climb_beam_spacing)
+        rows = None
+        if stride > 1:
+            # Every stride-th beam of the scan's own order, so the subset does not
+            # depend on which beams returned.
+            rows = np.flatnonzero((np.arange(len(ranges)) % (every * stride) == 0)[keep])
+        return Beams(direction * r[:, None], direction * free_r[:, None], rows)
+
+    def for_climb(self) -> Beams:
+        """The beams the hill climbs score."""
+        if self.climb_rows is None:
+            return self
+        return Beams(self.hit_xy[self.climb_rows],
+                     None if self.free_xy is None else self.free_xy[self.climb_rows])
+
+
+def climb_stride(angles: FloatArray, every: int, spacing_deg: float) -> int:
+    """Of the beams kept (one in ``every`` of the scan's), the climbs score one in this
+    many: the nearest whole number to ``spacing_deg`` over their angular spacing
+    (median), at least 1."""
+    if spacing_deg <= 0 or len(angles) < 2:
+        return 1
+    step = float(np.median(np.abs(np.diff(angles)))) * every
+    if step <= 0:
+        return 1
+    return max(1, int(math.radians(spacing_deg) / step + 0.5))
 
 
 @dataclass(frozen=True)
@@ -207,6 +236,7 @@ def optimize(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfi
     n = poses.shape[0]
     everyone = np.arange(n, dtype=np.int64) if particles is None else np.ascontiguousarray(
         particles, dtype=np.int64)
+    beams = beams.for_climb()
     mode = field.mode(False, beams)
     return by_rows(climb, np.ascontiguousarray(poses, dtype=np.float64), everyone,
                    *_points(field, beams, mode), mode, float(cfg.lstep), float(cfg.astep),

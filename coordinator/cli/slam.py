@@ -128,6 +128,12 @@ def run(
              "corridors, docs/results/slam-corridors-round-two.md); --no-weak-search "
              "trusts the line refinement's information in every direction, as "
              "before")] = True,
+    climb_beam_spacing: Annotated[float, typer.Option(
+        min=0.0, help="degrees: the hill climbs score one beam per this much of the "
+                      "scan (1: every second beam of a 0.5-degree scanner, x1.44 faster "
+                      "on a 360-beam log); the weight, the line refinement and the search "
+                      "still take every beam. 0 (the default): every beam "
+                      "(docs/results/slam-climb-beams.md)")] = 0.0,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -194,7 +200,8 @@ def run(
     options: dict[str, Any] = {
         **experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                     line_refine, from_start),
-        "degenerate_ratio": degenerate_ratio, "weak_search": weak_search}
+        "degenerate_ratio": degenerate_ratio, "weak_search": weak_search,
+        "climb_beam_spacing": climb_beam_spacing}
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),
