@@ -123,8 +123,9 @@ def _label(v: float) -> str:
 LOG_FILES = ("slam-corridors2-calibration.json", "slam-corridors2-held-out.json",
              "slam-logs-weak-search-6-11.json", "slam-corridors2-freiburg-6-11.json",
              "slam-logs-weak-search-12-17.json")
-#: The issue's targets on corrected logs (docs/slam.md, "Targets").
-ATE_TARGET_M, RPE10_TARGET_M = 0.15, 0.10
+#: The second SLAM round's targets on corrected logs (docs/slam.md, "Targets"); the
+#: success test of ``agents.robot.metrics`` keeps the first round's 0.15 m and 0.10 m.
+ATE_TARGET_M, RPE10_TARGET_M = 0.10, 0.08
 
 
 def runs_per_log(files: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -139,7 +140,7 @@ def runs_per_log(files: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, An
 def _bar_panel(per_log: dict[str, list[dict[str, Any]]], key: str, title: str,
                target: float) -> Picture:
     """Mean of `key` per log as a bar, each run as a dot, the target as a dashed line."""
-    w, h, left, right, top, bottom = 600, 380, 64, 40, 40, 70
+    w, h, left, right, top, bottom = 680, 380, 64, 40, 40, 70
     hi = max([target, *(r[key] for runs in per_log.values() for r in runs)]) * 1.12
     im, draw = canvas(h, w)
     small, mid = font(13), font(15)
