@@ -124,7 +124,7 @@ LOG_FILES = ("slam-corridors2-calibration.json", "slam-corridors2-held-out.json"
              "slam-logs-weak-search-6-11.json", "slam-corridors2-freiburg-6-11.json",
              "slam-logs-weak-search-12-17.json")
 #: The second SLAM round's targets on corrected logs (docs/slam.md, "Targets"); the
-#: success test of ``agents.robot.metrics`` keeps the first round's 0.15 m and 0.10 m.
+#: probes' ``meets_targets`` (benchmarks/slam_probes.py) keeps the first round's.
 ATE_TARGET_M, RPE10_TARGET_M = 0.10, 0.08
 
 

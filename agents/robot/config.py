@@ -87,10 +87,12 @@ class SlamConfig:
     # degenerate_ratio. Long corridors 1.07 -> 0.11 m ATE, Freiburg +1.2 mm
     # (slam-corridors-round-two; the default since slam-weak-search-default).
     weak_search: bool = True
-    # degrees: the hill climbs (not the refinement, the search or the weight) score one
-    # beam per this much of the scan's angle; 0: every beam. 1.0 makes Freiburg's climbs
-    # x1.44 faster at about +2 mm ATE alone, but its JISA sessions lose their gain over
-    # the robot alone: measured, off by default (slam-climb-beams).
+    # degrees: the hill climbs (both of them, but not the line refinement, the search or
+    # the weight) score one beam per this much of the scan's angle; 0: every beam. 1.0
+    # makes Freiburg's full updates x1.44 faster at about +2 mm ATE alone, but its JISA
+    # sessions lose their gain over the robot alone: measured, off by default
+    # (slam-climb-beams). The climbs' scores then sum fewer beams, which a nonzero
+    # minimum_score would have to allow for.
     climb_beam_spacing: float = 0.0
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).

@@ -119,8 +119,10 @@ class Beams:
         rows = None
         if stride > 1:
             # Every stride-th beam of the scan's own order, so the subset does not
-            # depend on which beams returned.
+            # depend on which beams returned; when none of those returned, every beam.
             rows = np.flatnonzero((np.arange(len(ranges)) % (every * stride) == 0)[keep])
+            if len(rows) == 0:
+                rows = None
         return Beams(direction * r[:, None], direction * free_r[:, None], rows)
 
     def for_climb(self) -> Beams:

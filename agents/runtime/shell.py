@@ -1,13 +1,14 @@
 """The node shell (DESIGN.md rule 2): everything between Zenoh and a reducer, nothing
 more.
 
-It opens the session, declares a liveliness token, subscribes the reducer's inputs and
-the session clock, decodes and validates every input, calls `step`, stamps and
-publishes the outputs, turns `timer.set` outputs into `timer.fired` inputs when the
-clock reaches them, sends heartbeats with the state digest, and on SIGTERM/SIGINT
-finishes cleanly: the inputs already received are processed, `agent.bye` closes the
-causes log, the session is closed. A rejected input is published as an `error` event;
-the reducer state is untouched and the process keeps running.
+It opens the session, subscribes the reducer's inputs and the session clock, then
+declares a liveliness token (it says "listening"), decodes and validates every input,
+calls `step`, stamps and publishes the outputs, turns `timer.set` outputs into
+`timer.fired` inputs when the clock reaches them, sends heartbeats with the state
+digest, and on SIGTERM/SIGINT finishes cleanly: the inputs already received are
+processed, `agent.bye` closes the causes log, the session is closed. A rejected input is
+published as an `error` event; the reducer state is untouched and the process keeps
+running.
 
 Intake is bounded (`intake.py`, docs/architecture.md "Bounded intake"): a message over
 `max_message_bytes` is refused by its length, the inbox holds a limited number of

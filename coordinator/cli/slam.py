@@ -130,9 +130,9 @@ def run(
              "before")] = True,
     climb_beam_spacing: Annotated[float, typer.Option(
         min=0.0, help="degrees: the hill climbs score one beam per this much of the "
-                      "scan (1: every second beam of a 0.5-degree scanner, x1.44 faster "
-                      "on a 360-beam log); the weight, the line refinement and the search "
-                      "still take every beam. 0 (the default): every beam "
+                      "scan (1: every second beam of a 0.5-degree scanner, full updates "
+                      "x1.44 faster on a 360-beam log); the weight, the line refinement "
+                      "and the search still take every beam. 0 (the default): every beam "
                       "(docs/results/slam-climb-beams.md)")] = 0.0,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "

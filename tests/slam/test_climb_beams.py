@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agents.robot.config import SlamConfig
-from agents.robot.scan_matcher import Beams, KernelField, climb_stride, optimize
+from agents.robot.scan_matcher import Beams, KernelField, climb_stride, likelihood, optimize
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import arena
 
@@ -50,6 +50,17 @@ def test_the_subset_is_fixed_by_the_scan_order_not_by_which_beams_returned() -> 
     assert climbing.free_xy is not None and beams.free_xy is not None
     assert np.array_equal(climbing.free_xy, beams.free_xy[beams.climb_rows])
     assert Beams.from_scan(ranges, angles, SlamConfig(max_urange=8.0)).climb_rows is None
+    # With lskip the stride counts the beams it kept: 1081 beams at 0.25 degrees, one in
+    # two kept, the climbs take one in four of the scan's.
+    wide = Lidar(beams=1081, fov=math.radians(270)).angles
+    skipped = Beams.from_scan(np.full(1081, 5.0), wide, cfg.replace(lskip=1))
+    assert len(skipped.hit_xy) == 541 and skipped.climb_rows is not None
+    assert np.array_equal(np.flatnonzero(np.arange(1081) % 2 == 0)[skipped.climb_rows],
+                          np.flatnonzero(np.arange(1081) % 4 == 0))
+    # None of the subset's beams returned: the climbs take every beam, not none.
+    odd = np.where(np.arange(361) % 2 == 1, 5.0, 0.0)
+    only_odd = Beams.from_scan(odd, angles, cfg)
+    assert len(only_odd.hit_xy) == 180 and only_odd.climb_rows is None
     coarse = Beams.from_scan(np.full(180, 5.0), Lidar(beams=180).angles, cfg)
     assert coarse.climb_rows is None and coarse.for_climb() is coarse
 
@@ -71,6 +82,11 @@ def test_a_climb_scores_only_its_beams_and_the_weight_all() -> None:
     assert np.array_equal(got, want) and np.array_equal(got_score, want_score)
     every, _ = optimize(field, starts, Beams(beams.hit_xy, beams.free_xy), cfg, owners)
     assert not np.array_equal(every, got)  # the beams left out would have moved them
+    # The weight is the likelihood of every beam, not of the climbs' subset.
+    weight = likelihood(field, got[:3], beams)
+    assert all(np.array_equal(a, b) for a, b in zip(
+        weight, likelihood(field, got[:3], Beams(beams.hit_xy, beams.free_xy)), strict=True))
+    assert not np.array_equal(weight[1], likelihood(field, got[:3], subset)[1])
 
 
 def test_the_command_line_sets_the_spacing_and_the_figures_say_it(tmp_path: Path) -> None:
