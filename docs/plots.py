@@ -122,7 +122,7 @@ def _label(v: float) -> str:
 #: seeds 0-2, 3-5, then 6-11 and 12-17 of the stand-ins and Freiburg.
 LOG_FILES = ("slam-corridors2-calibration.json", "slam-corridors2-held-out.json",
              "slam-logs-weak-search-6-11.json", "slam-corridors2-freiburg-6-11.json",
-             "slam-logs-weak-search-12-17.json")
+             "slam-logs-weak-search-12-17.json", "slam-corridors-seeds-6-11.json")
 #: The second SLAM round's targets on corrected logs (docs/slam.md, "Targets"); the
 #: probes' ``meets_targets`` (benchmarks/slam_probes.py) keeps the first round's.
 ATE_TARGET_M, RPE10_TARGET_M = 0.10, 0.08
