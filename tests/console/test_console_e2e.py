@@ -90,7 +90,8 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
         page.wait_for_function(f"() => views[{target!r}].rot === 1 && views[{target!r}].zoom > 1")
         page.wait_for_timeout(100)
         cell = page.evaluate(f"window.jisaCellCenter({target!r}, 0)")
-        page.mouse.click(cell["x"], cell["y"])
+        page.locator(f"canvas[data-target={target}]").click(
+            position={"x": cell["x"], "y": cell["y"]})
         page.wait_for_selector(f".puzzle[data-target={target}] button.delete:has-text('(1)')")
         page.click(f".puzzle[data-target={target}] button.delete")
         try:
@@ -110,15 +111,22 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
             rid, task = next_request(page, seen, 20_000)
             if task == "trim_approval":
                 if not trims:  # drag the frame a piece right with the mouse, and back
+                    # the canvas has its size and its handlers once its image has loaded
+                    page.wait_for_selector(f".request[data-request-id='{rid}'] canvas[data-drawn]")
                     f0 = page.evaluate(f"window.jisaTrimFrame({rid!r})")
                     trim_edit = {k: f0["frame"][k] for k in ("y", "x", "turns")}
-                    page.mouse.move(f0["x"], f0["y"])
+                    # press on the frame where the canvas is now (the cards above it
+                    # may have moved it since); the drag counts from where it began
+                    page.locator(f".request[data-request-id='{rid}'] canvas").hover(
+                        position=f0["at"])
                     page.mouse.down()
-                    page.mouse.move(f0["x"] + f0["piece"], f0["y"], steps=4)
+                    start = page.evaluate(f"window.jisaTrimFrame({rid!r})")["drag"]
+                    assert start, "pressing on the frame did not start a drag"
+                    page.mouse.move(start["x"] + f0["piece"], start["y"], steps=4)
                     moved = page.evaluate(f"window.jisaTrimFrame({rid!r})")["frame"]
                     assert moved == {**trim_edit, "x": trim_edit["x"] + 1}
                     page.screenshot(path=str(shots / "console-trim.png"))
-                    page.mouse.move(f0["x"], f0["y"], steps=4)
+                    page.mouse.move(start["x"], start["y"], steps=4)
                     page.mouse.up()
                     dragged = page.evaluate(f"window.jisaTrimFrame({rid!r})")["frame"]
                     assert dragged == trim_edit

@@ -59,9 +59,10 @@ def test_a_person_places_a_piece_instead_of_declining(tmp_path: Path) -> None:
             send = page.locator(f".request[data-request-id='{rid}'] button.send-place")
             assert send.is_disabled()  # no cell chosen yet
             # Its own cell, a quarter turn on: "the right place, the wrong way round".
+            # the canvas has its size and its handler once its image has loaded
+            page.wait_for_selector(f".request[data-request-id='{rid}'] canvas[data-drawn]")
             at = page.evaluate(f"window.jisaPlaceCell({rid!r}, {single['y']}, {single['x']})")
-            page.wait_for_timeout(100)  # the picture is drawn once its image has loaded
-            page.mouse.click(at["x"], at["y"])
+            page.locator(f".request[data-request-id='{rid}'] canvas").click(position=at)
             page.wait_for_selector(f".request[data-request-id='{rid}'] button.send-place:enabled")
             page.keyboard.press("t")
             placed = {"rid": rid, "edit": {"y": single["y"], "x": single["x"],

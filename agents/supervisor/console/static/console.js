@@ -418,6 +418,7 @@ function drawRequest(canvas, r) {
                      f0: {y: f.y, x: f.x, turns: f.turns}};
       };
     }
+    canvas.dataset.drawn = "1";  // sized and listening: its picture's image has loaded
   });
 }
 const TRIM = {drag: null};
@@ -429,18 +430,19 @@ window.addEventListener("mousemove", (ev) => {
   if (f.y !== d.f0.y + dy || f.x !== d.f0.x + dx) { frames[d.r.request_id] = {y: d.f0.y + dy, x: d.f0.x + dx, turns: d.f0.turns}; render(); }
 });
 window.addEventListener("mouseup", () => { TRIM.drag = null; });
-// Screen position of the centre of a trim request's frame, and the size of one piece.
+// The centre of a trim request's frame on its canvas (`at`, canvas pixels), the size of
+// one piece there, and the frame; `drag`, where a drag of it began on the screen, if one has.
 window.jisaTrimFrame = (rid) => {
   const r = state.pending.find(r => r.request_id === rid), canvas = document.querySelector(`.request[data-request-id="${rid}"] canvas`);
-  const b = canvas.getBoundingClientRect(), k = b.width / canvas.width * (canvas.width / r.grid[1]);
-  const f = frames[rid] || r.payload.frame;
-  return {x: b.left + (f.x + 0.5) * k, y: b.top + (f.y + 0.5) * k, piece: k, frame: f};
+  const k = canvas.getBoundingClientRect().width / r.grid[1], f = frames[rid] || r.payload.frame;
+  const d = TRIM.drag && TRIM.drag.r.request_id === rid ? {x: TRIM.drag.x0, y: TRIM.drag.y0} : null;
+  return {at: {x: (f.x + 0.5) * k, y: (f.y + 0.5) * k}, piece: k, frame: f, drag: d};
 };
-// Screen position of the centre of cell (y, x) of a merge request's picture.
+// The centre of cell (y, x) of a merge request's picture, on its canvas (canvas pixels).
 window.jisaPlaceCell = (rid, y, x) => {
   const r = state.pending.find(r => r.request_id === rid), canvas = document.querySelector(`.request[data-request-id="${rid}"] canvas`);
-  const b = canvas.getBoundingClientRect(), k = b.width / canvas.width * (canvas.width / r.grid[1]);
-  return {x: b.left + (x + 0.5) * k, y: b.top + (y + 0.5) * k};
+  const k = canvas.getBoundingClientRect().width / r.grid[1];
+  return {x: (x + 0.5) * k, y: (y + 0.5) * k};
 };
 function describe(r) {
   const p = r.payload;
@@ -552,14 +554,14 @@ function renderPuzzles() {
     };
   }
 }
-// Screen position of a piece of a puzzle's largest cluster (for tests and tooling).
+// Where a piece of a puzzle's largest cluster is on its canvas (canvas pixels; for tests
+// and tooling: the canvas moves on the page when the cards above it change).
 window.jisaCellCenter = (target, index) => {
   const p = state.puzzles.find(p => p.target === target), v = view(target), img = images[p.image];
   const canvas = document.querySelector(`canvas[data-target="${target}"]`);
-  const r = canvas.getBoundingClientRect(), [, y, x] = p.cells[index];
-  const k = r.width / canvas.width;
+  const [, y, x] = p.cells[index], k = canvas.getBoundingClientRect().width / canvas.width;
   const [cx, cy] = toCanvas(v, img.naturalWidth, img.naturalHeight, (x + 0.5) * p.piece_px, (y + 0.5) * p.piece_px);
-  return {x: r.left + cx * k, y: r.top + cy * k, piece: p.cells[index][0]};
+  return {x: cx * k, y: cy * k, piece: p.cells[index][0]};
 };
 
 // ------------------------------------------------------------------ you, agents, log
