@@ -94,6 +94,12 @@ class SlamConfig:
     # (slam-climb-beams). The climbs' scores then sum fewer beams, which a nonzero
     # minimum_score would have to allow for.
     climb_beam_spacing: float = 0.0
+    # cells: a beam that meets its surface at a grazing angle clears free space only up
+    # to this many cells times the cotangent of that angle before its end (from the
+    # scan's own normals), not through the wall cells it runs along, and the free-cell
+    # test looks that much further back; 0: every beam clears up to its end, as GMapping
+    # does. It removes the corridors' pull, but not their drift (slam-grazing).
+    graze_margin: float = 0.0
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
@@ -144,7 +150,7 @@ class SlamConfig:
             positive(name)
         for name in ("srr", "srt", "str", "stt", "kernel_size", "lskip", "iterations",
                      "line_iterations", "line_point_weight", "degenerate_ratio",
-                     "climb_beam_spacing"):
+                     "climb_beam_spacing", "graze_margin"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")

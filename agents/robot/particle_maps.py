@@ -372,7 +372,8 @@ class ParticleMaps:
 
     def integrate(self, cell_start: IntArray, cell_end: IntArray, is_hit: NDArray[np.bool_],
                   l_occ: float, l_free: float, l_min: float, l_max: float,
-                  end_xy: FloatArray | None = None) -> None:
+                  end_xy: FloatArray | None = None, free_end: IntArray | None = None
+                  ) -> None:
         """Integrate one scan per particle.
 
         ``cell_start`` (N, 2): each particle's sensor cell; ``cell_end`` (N, B, 2): each
@@ -380,11 +381,15 @@ class ParticleMaps:
         beam ended on an obstacle (False for max-range beams: they only clear).
         ``end_xy`` (N, B, 2): the beams' continuous end points in the world, folded
         into the hit cells' mean hit position (the cell centre when not given).
+        ``free_end`` (N, B, 2): where each beam stops clearing (its cells before that one
+        are traversed; default: ``cell_end``), on the beam and not past its end cell.
         All cells must lie inside the grid (call ``ensure_contains`` first).
         """
         n, b = is_hit.shape
         starts = np.ascontiguousarray(np.repeat(cell_start, b, axis=0), dtype=np.int64)
         ends = np.ascontiguousarray(cell_end.reshape(-1, 2), dtype=np.int64)
+        traced = ends if free_end is None else np.ascontiguousarray(free_end.reshape(-1, 2),
+                                                                    dtype=np.int64)
         end_part = np.repeat(np.arange(n, dtype=np.int32), b)
         labels = end_part.astype(np.int64)
         geo = np.array([self.row_off, self.col_off, self.tile_shift, self.tile_rows,
@@ -398,18 +403,21 @@ class ParticleMaps:
                 shares(n, min(threads(), n * b // MIN_RAYS_PER_THREAD))]
         # Copy on write: every tile this scan writes becomes private first.
         touched = np.zeros(self.table.size, dtype=bool)
-        run_all([partial(touch_tiles, starts[r0:r1], ends[r0:r1], labels[r0:r1], geo,
+        run_all([partial(touch_tiles, starts[r0:r1], traced[r0:r1], labels[r0:r1], geo,
                          touched) for r0, r1 in runs])
+        end_keys = self._tile_keys(end_part, erows, ecols)
+        if free_end is not None:  # the end cells, past where the traced rays stop
+            touched[end_keys] = True
         self._unshare(np.flatnonzero(touched))
         table = self.table.reshape(-1)
-        at = np.cumsum([0, *(ray_cell_count(starts[r0:r1], ends[r0:r1]) for r0, r1 in runs)])
+        at = np.cumsum([0, *(ray_cell_count(starts[r0:r1], traced[r0:r1])
+                             for r0, r1 in runs)])
         nt = int(at[-1])
         part, rows, cols = (np.empty(nt, dtype=np.int32) for _ in range(3))
         trace_idx = np.empty(nt, dtype=np.int64)
-        run_all([partial(trace_into, starts[r0:r1], ends[r0:r1], labels[r0:r1], geo, table,
+        run_all([partial(trace_into, starts[r0:r1], traced[r0:r1], labels[r0:r1], geo, table,
                          part[c0:c1], rows[c0:c1], cols[c0:c1], trace_idx[c0:c1])
                  for (r0, r1), c0, c1 in zip(runs, at[:-1], at[1:], strict=True)])
-        end_keys = self._tile_keys(end_part, erows, ecols)
         end_idx: IntArray = np.asarray(
             self._pool_index(np.take(table, end_keys).astype(np.int64), erows, ecols),
             dtype=np.int64)

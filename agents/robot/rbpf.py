@@ -99,6 +99,7 @@ from agents.robot.scan_matcher import (
     degeneracy,
     fuse_information,
     fuse_motion_prior,
+    graze_margins,
     likelihood,
     match,
     optimize,
@@ -142,7 +143,8 @@ def draw_scan(maps: ParticleMaps, scan: LaserScan, poses: FloatArray, cfg: SlamC
     """Draw ``scan`` into the map of every particle ``i`` from ``poses[i]`` (the map
     update: the grid grows to cover the beams, each beam clears the cells it passes
     and marks its end unless it is longer than ``max_urange``; beams longer than
-    ``max_range`` or invalid are left out)."""
+    ``max_range`` or invalid are left out). With ``graze_margin`` a beam that meets its
+    surface at a grazing angle stops clearing short of it (``graze_margins``)."""
     r = scan.ranges
     use = (r > 0) & (r <= cfg.max_range) & np.isfinite(r)
     r, a = r[use], scan.angles[use]
@@ -161,8 +163,15 @@ def draw_scan(maps: ParticleMaps, scan: LaserScan, poses: FloatArray, cfg: SlamC
     start = g.to_cells(p[:, :2])
     end = g.to_cells(np.stack([ex, ey], axis=-1))
     is_hit = np.broadcast_to(hit[None, :], ex.shape)
+    free_end = None
+    if cfg.graze_margin > 0:
+        rf = r - graze_margins(r, a, hit, cfg)
+        if np.any(rf < r):
+            free_end = g.to_cells(np.stack([p[:, 0:1] + rf[None, :] * np.cos(ang),
+                                            p[:, 1:2] + rf[None, :] * np.sin(ang)], axis=-1))
     maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max,
-                   np.stack([ex, ey], axis=-1))
+                   np.stack([ex, ey], axis=-1), free_end)
+
 
 
 @dataclass

@@ -114,7 +114,10 @@ class Beams:
             keep &= skip
         r, a = ranges[keep], angles[keep]
         direction = np.stack([np.cos(a), np.sin(a)], axis=1)
-        free_r = np.maximum(r - cfg.delta * FREE_CELL_RATIO, 0.0)
+        free_r = r - cfg.delta * FREE_CELL_RATIO
+        if cfg.graze_margin > 0:  # the cell tested free is one the beam has cleared
+            free_r = free_r - graze_margins(r, a, np.ones(len(r), dtype=bool), cfg)
+        free_r = np.maximum(free_r, 0.0)
         stride = climb_stride(angles, every, cfg.climb_beam_spacing)
         rows = None
         if stride > 1:
@@ -402,6 +405,25 @@ def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1,
     out[:-2][take] = normal[take]
     return out
 
+
+def graze_margins(r: FloatArray, a: FloatArray, hit: NDArray[np.bool_], cfg: SlamConfig
+                  ) -> FloatArray:
+    """Per beam (m), how far before its end a beam stops clearing free space
+    (``SlamConfig.graze_margin``): a beam that meets a straight surface at angle ``g``
+    runs within one cell of it for its last ``delta / tan(g)`` metres, so at a grazing
+    angle it would clear the surface's own cells, which steeper beams mark occupied.
+    The angle is the beam's to the surface normal from the scan's own end points
+    (``scan_normals``); beams without a normal, and max-range beams, clear to their end
+    as before. The margin is at most the beam's length. The free-cell test's point
+    (``Beams.free_xy``) moves back by the same margin: the cell it tests is then one
+    the beam has cleared, not one of the surface's own."""
+    pts = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+    normals = scan_normals(pts, cfg.line_tolerance, cfg.line_normal_span)
+    # |cos| of the angle between the beam and the normal: the sine of the grazing angle
+    facing = np.abs(np.cos(a) * normals[:, 0] + np.sin(a) * normals[:, 1])
+    has = hit & (facing > 0)
+    cot = np.sqrt(np.maximum(1.0 - facing ** 2, 0.0)) / np.where(has, facing, 1.0)
+    return np.where(has, np.minimum(cfg.graze_margin * cfg.delta * cot, r), 0.0)
 
 def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
                  particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:

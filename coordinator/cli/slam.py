@@ -134,6 +134,13 @@ def run(
                       "x1.44 faster on a 360-beam log); the weight, the line refinement "
                       "and the search still take every beam. 0 (the default): every beam "
                       "(docs/results/slam-climb-beams.md)")] = 0.0,
+    graze_margin: Annotated[float, typer.Option(
+        min=0.0, help="cells: a beam meeting its wall at a grazing angle stops clearing "
+                      "this many cells times the angle's cotangent before its end, and "
+                      "the free-cell test looks that far back (1: removes the corridors' "
+                      "pull in a map from the true poses, but not their drift). 0 (the "
+                      "default): every beam clears to its end, as GMapping's "
+                      "(docs/results/slam-grazing.md)")] = 0.0,
     log_kind: Annotated[str, typer.Option(
         help="auto | corrected | raw. A corrected log's poses are the ground truth and "
              "its odometry is synthesised from them (--noise-seed); a raw log's odometry "
@@ -201,7 +208,7 @@ def run(
         **experiment.filter_options(two_stage, motion_prior, fixed_beams, between_prior,
                                     line_refine, from_start),
         "degenerate_ratio": degenerate_ratio, "weak_search": weak_search,
-        "climb_beam_spacing": climb_beam_spacing}
+        "climb_beam_spacing": climb_beam_spacing, "graze_margin": graze_margin}
     console = Console(stderr=True)
     failure = ""
     with Progress("[progress.description]{task.description}", BarColumn(),

@@ -89,17 +89,19 @@ def test_a_climb_scores_only_its_beams_and_the_weight_all() -> None:
     assert not np.array_equal(weight[1], likelihood(field, got[:3], subset)[1])
 
 
-def test_the_command_line_sets_the_spacing_and_the_figures_say_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("flag", "field"), [("--climb-beam-spacing", "climb_beam_spacing"),
+                                            ("--graze-margin", "graze_margin")])
+def test_the_command_line_sets_the_option_and_the_figures_say_it(tmp_path: Path, flag: str,
+                                                                  field: str) -> None:
     from typer.testing import CliRunner
 
     from coordinator.cli.app import app
 
-    for args, want in (([], 0.0), (["--climb-beam-spacing", "1"], 1.0)):
+    for args, want in (([], 0.0), ([flag, "1"], 1.0)):
         out = tmp_path / f"f{want}.json"
         res = CliRunner().invoke(app, ["slam", "run", "--scenario", "arena", "--particles",
                                        "2", "--max-scans", "3", "--json", str(out), *args])
         assert res.exit_code == 0, res.output
-        assert json.loads(out.read_text())["climb_beam_spacing"] == want
-    res = CliRunner().invoke(app, ["slam", "run", "--scenario", "arena",
-                                   "--climb-beam-spacing", "-1"])
+        assert json.loads(out.read_text())[field] == want
+    res = CliRunner().invoke(app, ["slam", "run", "--scenario", "arena", flag, "-1"])
     assert res.exit_code == 2
