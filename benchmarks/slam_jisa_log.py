@@ -8,6 +8,7 @@ supervisor's busy time and the wall time, per seed.
         --json benchmarks/results/slam-jisa-real-log.json
     python benchmarks/slam_jisa_log.py --log freiburg-079-corrected.log.gz --seeds 0
     python benchmarks/slam_jisa_log.py --supervisor judge='"map"'   # a supervisor variant
+    python benchmarks/slam_jisa_log.py --set graze_margin=1         # a filter variant
 
 A log given by name is looked up in the shared SLAM data directory
 (`coordinator.session.slam_experiment.default_data_dir`).
@@ -25,18 +26,21 @@ from typing import Any
 
 from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
-from coordinator.session.slam_experiment import default_data_dir, effective_filter
+from coordinator.session.slam_experiment import default_data_dir, effective_filter, set_options
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
 
 def session(path: Path, seed: int, scans: int | None, particles: int,
             supervisor: dict[str, Any] | None = None, noise_scale: float = 1.0,
-            read: ReadLog | None = None) -> dict[str, Any]:
-    """One seed's session; `read`: the log already read (`read_log`), else it is read."""
+            read: ReadLog | None = None, robot: dict[str, Any] | None = None
+            ) -> dict[str, Any]:
+    """One seed's session; `read`: the log already read (`read_log`), else it is read;
+    `robot`: further robot agent config (`{"filter": {...}}`), for the JISA run and the
+    autonomous re-run alike."""
     base = OdometryNoise()
     noise = OdometryNoise(*(noise_scale * getattr(base, f.name) for f in fields(base)))
     sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read,
-                           supervisor=supervisor, noise=noise)
+                           supervisor=supervisor, noise=noise, robot=robot)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
     wall = time.perf_counter() - t0
@@ -53,7 +57,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "edits": s["decisions"].get("pose_estimation:edit", 0),
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
-            "noise_scale": noise_scale, "filter": effective_filter(None),
+            "noise_scale": noise_scale, "filter": effective_filter(robot),
             "summary": s}
 
 
@@ -70,7 +74,15 @@ def main() -> None:
     ap.add_argument("--supervisor", action="append", default=[], metavar="KEY=VALUE",
                     help="a further simulated supervisor config key, VALUE as JSON, e.g. "
                          "judge='\"map\"' or correction_error_m=0.02 (repeatable)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="another SlamConfig field for the robot's filter, VALUE as JSON, "
+                         "e.g. graze_margin=1 (repeatable)")
     args = ap.parse_args()
+    try:
+        options = set_options(args.set)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    robot = {"filter": options} if options else None
     supervisor = {}
     for item in args.supervisor:
         key, _, value = item.partition("=")
@@ -84,7 +96,7 @@ def main() -> None:
           f"req  edits  unasked  busy s  sim s  wall s")
     for seed in (int(s) for s in args.seeds.split(",")):
         r = session(path, seed, args.scans, args.particles, supervisor, args.noise_scale,
-                    read)
+                    read, robot)
         rows.append(r)
         print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
               f"{r['autonomous_ate_rmse_m']:8.4f}  "

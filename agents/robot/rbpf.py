@@ -165,13 +165,15 @@ def draw_scan(maps: ParticleMaps, scan: LaserScan, poses: FloatArray, cfg: SlamC
     is_hit = np.broadcast_to(hit[None, :], ex.shape)
     free_end = None
     if cfg.graze_margin > 0:
-        rf = r - graze_margins(r, a, hit, cfg)
+        # from the beams that hit only, as Beams.from_scan takes them for the free test:
+        # the clipped ends of longer beams are no surface to take a normal across
+        rf = r.copy()
+        rf[hit] -= graze_margins(r[hit], a[hit], cfg)
         if np.any(rf < r):
             free_end = g.to_cells(np.stack([p[:, 0:1] + rf[None, :] * np.cos(ang),
                                             p[:, 1:2] + rf[None, :] * np.sin(ang)], axis=-1))
     maps.integrate(start, end, is_hit, cfg.l_occ, cfg.l_free, cfg.l_min, cfg.l_max,
                    np.stack([ex, ey], axis=-1), free_end)
-
 
 
 @dataclass

@@ -106,7 +106,8 @@ class Beams:
 
     @staticmethod
     def from_scan(ranges: FloatArray, angles: FloatArray, cfg: SlamConfig) -> Beams:
-        keep = (ranges > 0) & (ranges < cfg.max_urange) & np.isfinite(ranges)
+        hits = (ranges > 0) & (ranges < cfg.max_urange) & np.isfinite(ranges)
+        keep = hits.copy()
         every = cfg.lskip + 1
         if cfg.lskip > 0:
             skip = np.zeros_like(keep)
@@ -115,8 +116,12 @@ class Beams:
         r, a = ranges[keep], angles[keep]
         direction = np.stack([np.cos(a), np.sin(a)], axis=1)
         free_r = r - cfg.delta * FREE_CELL_RATIO
-        if cfg.graze_margin > 0:  # the cell tested free is one the beam has cleared
-            free_r = free_r - graze_margins(r, a, np.ones(len(r), dtype=bool), cfg)
+        if cfg.graze_margin > 0:
+            # The cell tested free is one the beam has cleared: the margins of the map
+            # update (``rbpf.draw_scan``), from every beam that hit, before lskip.
+            margin = np.zeros(len(ranges))
+            margin[hits] = graze_margins(ranges[hits], angles[hits], cfg)
+            free_r = free_r - margin[keep]
         free_r = np.maximum(free_r, 0.0)
         stride = climb_stride(angles, every, cfg.climb_beam_spacing)
         rows = None
@@ -406,24 +411,27 @@ def scan_normals(hit_xy: FloatArray, tolerance: float, span: int = 1,
     return out
 
 
-def graze_margins(r: FloatArray, a: FloatArray, hit: NDArray[np.bool_], cfg: SlamConfig
-                  ) -> FloatArray:
-    """Per beam (m), how far before its end a beam stops clearing free space
-    (``SlamConfig.graze_margin``): a beam that meets a straight surface at angle ``g``
-    runs within one cell of it for its last ``delta / tan(g)`` metres, so at a grazing
-    angle it would clear the surface's own cells, which steeper beams mark occupied.
-    The angle is the beam's to the surface normal from the scan's own end points
-    (``scan_normals``); beams without a normal, and max-range beams, clear to their end
-    as before. The margin is at most the beam's length. The free-cell test's point
-    (``Beams.free_xy``) moves back by the same margin: the cell it tests is then one
-    the beam has cleared, not one of the surface's own."""
+def graze_margins(r: FloatArray, a: FloatArray, cfg: SlamConfig) -> FloatArray:
+    """Per beam (m) of beams that hit (ranges ``r``, angles ``a``, in scan order), how
+    far before its end a beam stops clearing free space (``SlamConfig.graze_margin``).
+
+    A beam that meets a straight surface at angle ``g`` runs within one cell of it for
+    its last ``delta / tan(g)`` metres, so at a grazing angle it would clear the
+    surface's own cells, which steeper beams mark occupied. The angle is the beam's to
+    the surface normal from the scan's own end points (``scan_normals``, which gives
+    the last beam of a wall before a corner or a gap the normal of the wall it ends); a
+    beam without a normal (an isolated return) clears to its end as before. The margin
+    is at most the beam's length. The free-cell test's point (``Beams.free_xy``) moves
+    back by the same margin: the cell it tests is then one the beam has cleared, not
+    one of the surface's own."""
     pts = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
     normals = scan_normals(pts, cfg.line_tolerance, cfg.line_normal_span)
     # |cos| of the angle between the beam and the normal: the sine of the grazing angle
     facing = np.abs(np.cos(a) * normals[:, 0] + np.sin(a) * normals[:, 1])
-    has = hit & (facing > 0)
+    has = facing > 0
     cot = np.sqrt(np.maximum(1.0 - facing ** 2, 0.0)) / np.where(has, facing, 1.0)
     return np.where(has, np.minimum(cfg.graze_margin * cfg.delta * cot, r), 0.0)
+
 
 def refine_lines(field: KernelField, poses: FloatArray, beams: Beams, cfg: SlamConfig,
                  particles: NDArray[np.int64] | None = None) -> tuple[FloatArray, FloatArray]:

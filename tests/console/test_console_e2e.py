@@ -116,12 +116,17 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
                     f0 = page.evaluate(f"window.jisaTrimFrame({rid!r})")
                     trim_edit = {k: f0["frame"][k] for k in ("y", "x", "turns")}
                     # press on the frame where the canvas is now (the cards above it
-                    # may have moved it since); the drag counts from where it began
-                    page.locator(f".request[data-request-id='{rid}'] canvas").hover(
-                        position=f0["at"])
-                    page.mouse.down()
-                    start = page.evaluate(f"window.jisaTrimFrame({rid!r})")["drag"]
-                    assert start, "pressing on the frame did not start a drag"
+                    # may move it between two calls: then press again); the drag
+                    # counts from where it began
+                    for _ in range(3):
+                        page.locator(f".request[data-request-id='{rid}'] canvas").hover(
+                            position=f0["at"])
+                        page.mouse.down()
+                        start = page.evaluate(f"window.jisaTrimFrame({rid!r})")["drag"]
+                        if start:
+                            break
+                        page.mouse.up()
+                    assert start, "pressing on the frame did not start a drag, 3 times"
                     page.mouse.move(start["x"] + f0["piece"], start["y"], steps=4)
                     moved = page.evaluate(f"window.jisaTrimFrame({rid!r})")["frame"]
                     assert moved == {**trim_edit, "x": trim_edit["x"] + 1}

@@ -28,31 +28,60 @@ def test_the_margin_is_the_cotangent_of_the_grazing_angle_in_cells() -> None:
     cfg = SlamConfig(graze_margin=1.0)
     angles = np.radians(np.arange(10.0, 171.0, 1.0))
     r = _wall_scan(angles)
-    got = graze_margins(r, angles, np.ones(len(r), dtype=bool), cfg)
+    got = graze_margins(r, angles, cfg)
     # the wall is along x: a beam at angle a meets it at grazing angle a (or 180 - a)
-    want = np.minimum(cfg.delta / np.abs(np.tan(angles)), r)
+    want = cfg.delta / np.abs(np.tan(angles))
+    assert np.all(want < r)  # no margin here reaches the beam's start
     assert np.allclose(got, want, atol=1e-9)
     assert got[angles == math.radians(90)] == pytest.approx(0.0, abs=1e-9)  # head on
     assert got.max() == pytest.approx(cfg.delta / math.tan(math.radians(10)))
     # twice the margin, twice as far back
-    double = graze_margins(r, angles, np.ones(len(r), dtype=bool), cfg.replace(graze_margin=2))
-    assert np.allclose(double, 2 * want, atol=1e-9)
+    assert np.allclose(graze_margins(r, angles, cfg.replace(graze_margin=2)), 2 * want,
+                       atol=1e-9)
 
 
-def test_beams_without_a_surface_clear_to_their_end() -> None:
+def test_an_isolated_return_clears_to_its_end() -> None:
     cfg = SlamConfig(graze_margin=1.0)
     angles = np.radians(np.arange(20.0, 41.0, 1.0))
     r = _wall_scan(angles)
-    r[10] = 3.0  # an isolated return off the wall: no line fits through it
-    hit = np.ones(len(r), dtype=bool)
-    hit[4] = False  # a max-range beam: nothing to graze
-    got = graze_margins(r, angles, hit, cfg)
-    assert got[4] == 0.0 and got[10] == 0.0
+    r[10] = 1.5  # a return off the wall: no line fits through it
+    got = graze_margins(r, angles, cfg)
+    assert got[10] == 0.0
     assert np.all(got[[0, 1, 2, 6, 14, 20]] > 0)
-    # a beam so shallow that the margin would pass its start clears nothing, not less
-    flat = np.radians(np.array([0.2, 0.25, 0.3]))
-    assert np.all(graze_margins(_wall_scan(flat), flat, np.ones(3, dtype=bool), cfg)
-                  <= _wall_scan(flat))
+
+
+def test_the_margin_never_passes_the_sensor() -> None:
+    """A wall 3 cm away: along it the margin would reach past the beam's start; it
+    stops there, and the map update clears nothing behind the robot."""
+    cfg = SlamConfig(graze_margin=1.0)
+    angles = np.radians(np.arange(2.0, 179.0, 1.0))
+    r = np.asarray(0.03 / np.sin(angles), dtype=np.float64)
+    got = graze_margins(r, angles, cfg)
+    capped = cfg.delta / np.abs(np.tan(angles)) >= r
+    assert capped.sum() > 10
+    assert np.allclose(got[capped], r[capped]) and np.all(got <= r)
+    maps = _draw(cfg, [(np.array([1.0, 0.0, 0.0]), r, angles)])
+    g = maps.geometry
+    x_of_col = g.x0 + (np.arange(maps.logodds(0).shape[1]) + 0.5) * g.delta
+    behind = maps.logodds(0)[:, x_of_col < 1.0 - 2 * g.delta]
+    assert not np.any(behind < 0), "nothing cleared behind the sensor"
+
+
+def test_a_max_range_beam_still_clears_to_its_end() -> None:
+    """Its far part, past the wall the others end on, is cleared as without the margin."""
+    angles = np.radians(np.arange(20.0, 41.0, 1.0))
+    r = _wall_scan(angles)
+    r[10] = 6.0  # longer than max_urange: it clears up to 4 m and marks nothing
+
+    def far_part(cfg: SlamConfig) -> np.ndarray:
+        maps = _draw(cfg.replace(max_urange=4.0, max_range=10.0), [(np.zeros(3), r, angles)])
+        g, lo = maps.geometry, maps.logodds(0)
+        y_of_row = g.y0 + (np.arange(lo.shape[0]) + 0.5) * g.delta
+        return np.asarray(lo[y_of_row > WALL_Y + 2 * g.delta] < 0)
+
+    cleared = far_part(SlamConfig())
+    assert cleared.sum() > 20
+    assert np.array_equal(far_part(SlamConfig(graze_margin=1.0)), cleared)
 
 
 def _draw(cfg: SlamConfig, scans: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -146,7 +175,7 @@ def test_the_free_cell_test_looks_behind_the_margin() -> None:
     angles = np.radians(np.arange(10.0, 171.0, 1.0))
     r = _wall_scan(angles)
     cfg = SlamConfig(graze_margin=1.0)
-    margin = graze_margins(r, angles, np.ones(len(r), dtype=bool), cfg)
+    margin = graze_margins(r, angles, cfg)
     for c, back in ((SlamConfig(), np.zeros(len(r))), (cfg, margin)):
         beams = Beams.from_scan(r, angles, c)
         assert beams.free_xy is not None

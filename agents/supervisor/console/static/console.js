@@ -430,15 +430,17 @@ window.addEventListener("mousemove", (ev) => {
   if (f.y !== d.f0.y + dy || f.x !== d.f0.x + dx) { frames[d.r.request_id] = {y: d.f0.y + dy, x: d.f0.x + dx, turns: d.f0.turns}; render(); }
 });
 window.addEventListener("mouseup", () => { TRIM.drag = null; });
-// The centre of a trim request's frame on its canvas (`at`, canvas pixels), the size of
-// one piece there, and the frame; `drag`, where a drag of it began on the screen, if one has.
+// The centre of a trim request's frame on its canvas (`at`, CSS pixels from the canvas's
+// top-left corner, as a click's position is given), the size of one piece there, and
+// the frame; `drag`, where a drag of it began on the screen, if one has.
 window.jisaTrimFrame = (rid) => {
   const r = state.pending.find(r => r.request_id === rid), canvas = document.querySelector(`.request[data-request-id="${rid}"] canvas`);
   const k = canvas.getBoundingClientRect().width / r.grid[1], f = frames[rid] || r.payload.frame;
   const d = TRIM.drag && TRIM.drag.r.request_id === rid ? {x: TRIM.drag.x0, y: TRIM.drag.y0} : null;
   return {at: {x: (f.x + 0.5) * k, y: (f.y + 0.5) * k}, piece: k, frame: f, drag: d};
 };
-// The centre of cell (y, x) of a merge request's picture, on its canvas (canvas pixels).
+// The centre of cell (y, x) of a merge request's picture, on its canvas (CSS pixels from
+// its top-left corner).
 window.jisaPlaceCell = (rid, y, x) => {
   const r = state.pending.find(r => r.request_id === rid), canvas = document.querySelector(`.request[data-request-id="${rid}"] canvas`);
   const k = canvas.getBoundingClientRect().width / r.grid[1];
@@ -554,8 +556,9 @@ function renderPuzzles() {
     };
   }
 }
-// Where a piece of a puzzle's largest cluster is on its canvas (canvas pixels; for tests
-// and tooling: the canvas moves on the page when the cards above it change).
+// Where a piece of a puzzle's largest cluster is on its canvas (CSS pixels from its
+// top-left corner; for tests and tooling: the canvas moves on the page when the cards
+// above it change).
 window.jisaCellCenter = (target, index) => {
   const p = state.puzzles.find(p => p.target === target), v = view(target), img = images[p.image];
   const canvas = document.querySelector(`canvas[data-target="${target}"]`);
