@@ -8,8 +8,11 @@ with the default noise model, as `jisa slam run LOG` does.
     python benchmarks/slam_probes.py --probes half-beams,combined --set kernel_size=2
 
 Prints one row per probe and seed (ATE, RPE10, odometry alone, the revisit test, and
-whether the office-log targets ATE <= 0.15 m and RPE10 <= 0.10 m are met) and writes
-every run's figures to ``benchmarks/results/slam-probes.json`` (``--json``).
+whether the second SLAM round's targets ATE <= 0.10 m and RPE10 <= 0.08 m are met) and
+writes every run's figures, and the targets they were judged by, to
+``benchmarks/results/slam-probes.json`` (``--json``). Files written before the second
+round's targets judged ``meets_targets`` by the first round's, 0.15 / 0.10 m, and carry
+no ``targets``.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from coordinator.session import slam_experiment as experiment
 
 FREIBURG = "freiburg-101-corrected.log.gz"
 RESULTS = Path(__file__).resolve().parent / "results"
-TARGET_ATE_M, TARGET_RPE10_M = 0.15, 0.10
+#: The second SLAM round's targets (docs/slam.md, Targets).
+TARGET_ATE_M, TARGET_RPE10_M = 0.10, 0.08
 
 
 def one_run(args: tuple[str, list[LaserRecord], str, int, int, dict[str, Any]]
@@ -106,7 +110,10 @@ def main() -> None:
           f"{met}/{len(runs)} runs")
     a.json.parent.mkdir(parents=True, exist_ok=True)
     a.json.write_text(json.dumps({"log": log.name, "particles": a.particles,
-                                  "noise_seeds": seeds, "options": options, "runs": runs},
+                                  "noise_seeds": seeds, "options": options,
+                                  "targets": {"ate_rmse_m": TARGET_ATE_M,
+                                              "rpe10_trans_m": TARGET_RPE10_M},
+                                  "runs": runs},
                                  indent=1, default=str) + "\n")
     print(f"wrote {a.json.name}")
 
