@@ -81,6 +81,12 @@ def test_a_person_supervises_a_puzzle_session_in_the_browser(tmp_path: Path) -> 
                       f"{approved!r}, decision: 'decline'}}))")
         page.wait_for_function(f"() => document.getElementById('banner').textContent"
                                f".includes('{approved} was already')")
+        # a long message stays on one line: the page under the pointer does not move
+        top = "document.querySelector('main').getBoundingClientRect().top"
+        before = page.evaluate(top)
+        page.evaluate("banner(false, 'a long message '.repeat(60))")
+        assert page.evaluate(top) == before
+        assert page.get_attribute("#banner", "title") == "a long message " * 60
         # delete one piece of the largest cluster of the puzzle that is waiting
         target = page.get_attribute(f".request[data-request-id='{target_req}']",
                                     "data-request-id").rsplit("-", 1)[0]  # type: ignore[union-attr]

@@ -26,7 +26,7 @@ window.jisaMapStats = {keyframes: 0, keyframe_ms: 0, deltas: 0, cells: 0, paint_
 
 function banner(ok, text) {
   const b = document.getElementById("banner");
-  b.className = ok ? "ok" : "error"; b.textContent = text;
+  b.className = ok ? "ok" : "error"; b.textContent = text; b.title = text;
 }
 function image(key, onload) {
   let img = images[key];
