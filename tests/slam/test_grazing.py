@@ -183,3 +183,19 @@ def test_the_free_cell_test_looks_behind_the_margin() -> None:
         assert np.allclose(free_r, np.maximum(r - c.delta * FREE_CELL_RATIO - back, 0))
         assert np.allclose(beams.hit_xy, np.stack([r * np.cos(angles), r * np.sin(angles)], 1))
 
+
+
+@pytest.mark.parametrize("ranges", [
+    [1.0],                         # one beam: no normal
+    [1.0, 1.2],                    # two
+    [np.nan, np.inf, 0.0, -1.0],   # nothing usable
+    [90.0, 90.0, 90.0],            # every beam past max_urange: they only clear
+])
+def test_degenerate_scans_draw_with_the_margin_as_without(ranges: list[float]) -> None:
+    r = np.asarray(ranges, dtype=np.float64)
+    angles = np.linspace(-0.3, 0.3, len(r))
+    on = _draw(SlamConfig(graze_margin=1.0, max_urange=80.0, max_range=100.0),
+               [(np.zeros(3), r, angles)])
+    off = _draw(SlamConfig(max_urange=80.0, max_range=100.0), [(np.zeros(3), r, angles)])
+    assert np.array_equal(on.logodds(0), off.logodds(0))
+    assert Beams.from_scan(r, angles, SlamConfig(graze_margin=1.0)).hit_xy.shape[1] == 2
