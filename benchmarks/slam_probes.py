@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
+from agents.robot.metrics import TARGET_ATE_M, TARGET_RPE10_M
 from agents.sim.carmen import LaserRecord, build_log, read_records
 from agents.sim.log_probes import PROBES
 from coordinator.cli.tables import print_table
@@ -34,8 +35,6 @@ from coordinator.session import slam_experiment as experiment
 
 FREIBURG = "freiburg-101-corrected.log.gz"
 RESULTS = Path(__file__).resolve().parent / "results"
-#: The second SLAM round's targets (docs/slam.md, Targets).
-TARGET_ATE_M, TARGET_RPE10_M = 0.10, 0.08
 
 
 def one_run(args: tuple[str, list[LaserRecord], str, int, int, dict[str, Any]]

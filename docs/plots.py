@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
 
 from agents.robot.config import LASER_RANGE_SETS
+from agents.robot.metrics import TARGET_ATE_M, TARGET_RPE10_M
 
 RGB = tuple[int, int, int]
 Picture = NDArray[np.uint8]
@@ -123,9 +124,6 @@ def _label(v: float) -> str:
 LOG_FILES = ("slam-corridors2-calibration.json", "slam-corridors2-held-out.json",
              "slam-logs-weak-search-6-11.json", "slam-corridors2-freiburg-6-11.json",
              "slam-logs-weak-search-12-17.json", "slam-corridors-seeds-6-11.json")
-#: The second SLAM round's targets on corrected logs (docs/slam.md, "Targets"); the
-#: probes' ``meets_targets`` (benchmarks/slam_probes.py) keeps the first round's.
-ATE_TARGET_M, RPE10_TARGET_M = 0.10, 0.08
 
 
 def runs_per_log(files: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -178,9 +176,9 @@ def _bar_panel(per_log: dict[str, list[dict[str, Any]]], key: str, title: str,
 def ate_per_log(files: Sequence[dict[str, Any]]) -> Picture:
     """ATE and RPE10 per log of the `benchmarks/slam_logs.py` runs, with the targets."""
     per_log = runs_per_log(files)
-    panels = [_bar_panel(per_log, "ate_rmse_m", "ATE RMSE (m), per log", ATE_TARGET_M),
+    panels = [_bar_panel(per_log, "ate_rmse_m", "ATE RMSE (m), per log", TARGET_ATE_M),
               _bar_panel(per_log, "rpe10_trans_m", "RPE over 10 scans, translation (m)",
-                         RPE10_TARGET_M)]
+                         TARGET_RPE10_M)]
     caption = ("bars: mean over the noise seeds (its value beside); dots: each seed; 30 "
                "particles, default odometry noise; freiburg is the real log, the others "
                "simulated stand-ins")

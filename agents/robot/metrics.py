@@ -47,6 +47,10 @@ OVERLAY_ROT_DEG = 3.0
 REVISIT_RADIUS_M = 2.0
 REVISIT_MIN_GAP = 50
 SUCCESS_MIN_PRECISION = 0.9
+#: The second SLAM round's targets on corrected logs at 30 particles with the default
+#: odometry noise (docs/slam.md, "Targets"): what the probes judge and the plots draw.
+TARGET_ATE_M = 0.10
+TARGET_RPE10_M = 0.08
 
 
 def align_se2(est: FloatArray, gt: FloatArray) -> tuple[FloatArray, FloatArray]:
