@@ -35,7 +35,9 @@ Inputs:
   map (which that scan is not in; a match may not leave the correction's 99%
   ellipse), weighted on it times the prior's ratio at the matched and the drawn
   pose, resampled; the held nodes take
-  the new poses and only then is the scan drawn into the maps (``_resolve``). A full
+  the new poses and only then is the scan drawn into the maps (``_resolve``). With
+  ``correction_as_start`` the draws only start the climbs: no ellipse, and the weight
+  is the likelihood alone. A full
   update that falls due while one is held lets it go on first.
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
@@ -448,9 +450,11 @@ class RBPF:
             matched, score, judged = match(field_, drawn, h.beams, cfg)
             # The match refines the supervisor's pose within its uncertainty: a climb
             # that leaves it (into a drifted stretch of the map, or onto an aliased
-            # feature) is what the supervisor has just said is wrong.
-            accept = (score > cfg.minimum_score) & (
-                mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2)
+            # feature) is what the supervisor has just said is wrong. With
+            # ``correction_as_start`` the pose only starts the climbs.
+            accept = score > cfg.minimum_score
+            if not cfg.correction_as_start:
+                accept &= mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2
             drawn[accept] = matched[accept]
             if judged is not None:
                 judged = np.where(accept[:, None], judged, drawn)
@@ -462,8 +466,9 @@ class RBPF:
             # that had to climb away from it. The prior is a calibrated density, not
             # a scan likelihood: it enters unsmoothed (the weights divide the log
             # weights by ogain * N, GMapping's guard against over-confident scans).
-            ll = ll - 0.5 * cfg.ogain * cfg.particles * (
-                mahalanobis2(drawn, correction.mu, correction.sigma) - before)
+            if not cfg.correction_as_start:
+                ll = ll - 0.5 * cfg.ogain * cfg.particles * (
+                    mahalanobis2(drawn, correction.mu, correction.sigma) - before)
             # The old weights judged poses the supervisor has just overruled.
             self.log_weights = ll.copy()
             self.weight_sums = ll.copy()

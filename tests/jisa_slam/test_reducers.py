@@ -328,8 +328,9 @@ def test_an_unasked_correction_is_not_turned_by_the_stale_scan() -> None:
     assert updated and robot.state.slam.memory.prior is None  # consumed by the update
 
 
-def _held_filter(particles: int = 10) -> tuple[Any, Any, Any]:
-    """An RBPF on the arena fed until its first held full update (ask_below > 1)."""
+def _held_filter(particles: int = 10, **options: Any) -> tuple[Any, Any, Any]:
+    """An RBPF on the arena fed until its first held full update (ask_below > 1);
+    ``options``: further ``SlamConfig`` fields."""
     from dataclasses import replace
 
     from agents.robot.config import SlamConfig
@@ -337,7 +338,7 @@ def _held_filter(particles: int = 10) -> tuple[Any, Any, Any]:
     from agents.sim.scenarios import arena, simulate
 
     run = simulate(arena(), "C", seed=0, max_scans=200)
-    slam = RBPF(SlamConfig(particles=particles), seed=3,
+    slam = RBPF(SlamConfig(particles=particles, **options), seed=3,
                 initial_pose=tuple(run.ground_truth[0]))
     for k, scan in enumerate(run.scans):
         out = slam.step(replace(scan, ask_below=1.01) if k > 40 else scan)
@@ -384,6 +385,57 @@ def test_a_held_correction_moves_the_held_nodes_and_draws_the_scan_there() -> No
     mu = np.asarray(truth, dtype=np.float64) + np.array([0.2, -0.1, 0.03])
     slam.step(PoseCorrection(1, mu, np.diag([1e-3, 1e-3, 1e-3]) ** 2))
     assert np.abs(slam.update_poses - mu).max() < 0.01
+
+
+def test_a_correction_as_start_lets_the_map_decide_the_pose_near_it() -> None:
+    """``correction_as_start``: the supervisor's pose starts the climbs, which may leave
+    its ellipse for where the map fits, and the weights are the likelihood alone."""
+    from agents.robot.events import PoseCorrection
+    from agents.robot.rbpf import GATE_CHI2, mahalanobis2
+
+    offset = np.array([0.06, -0.04, 0.01])
+    tiny = np.diag([1e-3, 1e-3, 1e-3]) ** 2
+    ends = {}
+    for as_start in (False, True):
+        slam, _, truth = _held_filter(particles=1, correction_as_start=as_start)
+        mu = np.asarray(truth, dtype=np.float64) + offset
+        slam.step(PoseCorrection(1, mu, tiny))
+        ends[as_start] = (slam.update_poses[0].copy(), mu, np.asarray(truth))
+    gated, mu, truth = ends[False]
+    assert np.abs(gated - mu).max() < 0.01  # today's rule: kept inside the ellipse
+    free, mu, truth = ends[True]
+    assert mahalanobis2(free[None, :], mu, tiny)[0] > GATE_CHI2  # it left the ellipse
+    # for the map's pose: nearer the truth (the map is built from it) than the answer
+    assert np.hypot(*(free[:2] - truth[:2])) < 0.5 * np.hypot(*offset[:2])
+
+
+
+def test_a_correction_as_start_weights_by_the_likelihood_alone(monkeypatch: Any) -> None:
+    """Today's rule weights a held correction's particles by the scan likelihood times
+    the prior's ratio at the matched and the drawn pose; as a start, by the likelihood."""
+    from agents.robot import rbpf as rbpf_module
+    from agents.robot.events import PoseCorrection
+
+    real_likelihood = rbpf_module.likelihood
+    real_weigh = rbpf_module.RBPF._weigh_and_resample
+    for as_start in (False, True):
+        slam, _, truth = _held_filter(particles=6, correction_as_start=as_start)
+        seen: dict[str, Any] = {}
+
+        def spy_likelihood(*args: Any, _seen: dict[str, Any] = seen, **kw: Any) -> Any:
+            out = real_likelihood(*args, **kw)
+            _seen["ll"] = out[1].copy()
+            return out
+
+        def spy_weigh(self: Any, _seen: dict[str, Any] = seen) -> bool:
+            _seen["weights"] = self.log_weights.copy()
+            return bool(real_weigh(self))
+
+        monkeypatch.setattr(rbpf_module, "likelihood", spy_likelihood)
+        monkeypatch.setattr(rbpf_module.RBPF, "_weigh_and_resample", spy_weigh)
+        mu = np.asarray(truth, dtype=np.float64) + np.array([0.06, -0.04, 0.01])
+        slam.step(PoseCorrection(1, mu, np.diag([0.05, 0.05, np.radians(2.0)]) ** 2))
+        assert np.array_equal(seen["weights"], seen["ll"]) is as_start
 
 
 def test_mahalanobis_wraps_the_heading() -> None:
