@@ -4,7 +4,7 @@ robot's trajectory with the supervisor, and of the same robot alone on the same 
 and odometry noise (the summary's `autonomous` re-run), the requests, the
 supervisor's busy time and the wall time, per seed.
 
-    python benchmarks/slam_jisa_log.py --seeds 0,1,2 \
+    python benchmarks/slam_jisa_log.py --seeds 0,1,2,3,4,5,6,7,8 --jobs 2 \
         --json benchmarks/results/slam-jisa-real-log.json
     python benchmarks/slam_jisa_log.py --log freiburg-079-corrected.log.gz --seeds 0
     python benchmarks/slam_jisa_log.py --supervisor judge='"map"'   # a supervisor variant
@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -65,7 +67,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--log", default="freiburg-101-corrected.log.gz",
                     help="a log file, or the name of one in the shared SLAM data directory")
-    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--seeds", default="0,1,2,3,4,5,6,7,8",
+                    help="comma-separated session seeds; the gain of one rule over another "
+                         "on this log is smaller than what one seed moves, so the default "
+                         "is nine")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="sessions in parallel, each in its own process (the figures do "
+                         "not depend on it; the wall times do)")
     ap.add_argument("--scans", type=int, default=None, help="only the log's first N scans")
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--json", type=Path, default=None)
@@ -78,6 +86,13 @@ def main() -> None:
                     help="another SlamConfig field for the robot's filter, VALUE as JSON, "
                          "e.g. graze_margin=1 (repeatable)")
     args = ap.parse_args()
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        raise SystemExit(f"error: --seeds must be comma-separated integers, got "
+                         f"{args.seeds!r}") from None
+    if args.jobs < 1:
+        raise SystemExit(f"error: --jobs must be at least 1, got {args.jobs}")
     try:
         options = set_options(args.set)
     except ValueError as exc:
@@ -94,9 +109,14 @@ def main() -> None:
     rows = []
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
           f"req  edits  unasked  busy s  sim s  wall s")
-    for seed in (int(s) for s in args.seeds.split(",")):
-        r = session(path, seed, args.scans, args.particles, supervisor, args.noise_scale,
-                    read, robot)
+    jobs = min(args.jobs, len(seeds), os.cpu_count() or 1)
+    pool = ProcessPoolExecutor(jobs) if jobs > 1 else None
+    pending = [pool.submit(session, path, seed, args.scans, args.particles, supervisor,
+                           args.noise_scale, read, robot) for seed in seeds] if pool else []
+    for i, seed in enumerate(seeds):
+        r = (pending[i].result() if pool else
+             session(path, seed, args.scans, args.particles, supervisor, args.noise_scale,
+                     read, robot))
         rows.append(r)
         print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
               f"{r['autonomous_ate_rmse_m']:8.4f}  "
@@ -105,8 +125,13 @@ def main() -> None:
               f"{r['requests']:4d}  {r['edits']:5d}  {r['unasked_corrections']:7d}  "
               f"{r['supervisor_busy_s']:6.1f}  "
               f"{r['sim_seconds']:5.0f}  {r['wall_seconds']:6.1f}", flush=True)
+    if pool is not None:
+        pool.shutdown()
+    better = sum(r["ate_rmse_m"] < r["autonomous_ate_rmse_m"] for r in rows)
     print(f"mean ATE jisa {statistics.fmean(r['ate_rmse_m'] for r in rows):.4f} m, "
-          f"autonomous {statistics.fmean(r['autonomous_ate_rmse_m'] for r in rows):.4f} m")
+          f"autonomous {statistics.fmean(r['autonomous_ate_rmse_m'] for r in rows):.4f} m; "
+          f"jisa lower on {better} of {len(rows)} seeds, worst jisa "
+          f"{max(r['ate_rmse_m'] for r in rows):.4f} m")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1, default=str))
