@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -109,24 +109,28 @@ def main() -> None:
     rows = []
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
           f"req  edits  unasked  busy s  sim s  wall s")
-    jobs = min(args.jobs, len(seeds), os.cpu_count() or 1)
-    pool = ProcessPoolExecutor(jobs) if jobs > 1 else None
-    pending = [pool.submit(session, path, seed, args.scans, args.particles, supervisor,
-                           args.noise_scale, read, robot) for seed in seeds] if pool else []
-    for i, seed in enumerate(seeds):
-        r = (pending[i].result() if pool else
-             session(path, seed, args.scans, args.particles, supervisor, args.noise_scale,
-                     read, robot))
-        rows.append(r)
-        print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
-              f"{r['autonomous_ate_rmse_m']:8.4f}  "
-              f"{r['success']!s:>5}/{r['autonomous_success']!s:<5}"
-              f"  {r['revisit_worst_trans_m']}/{r['autonomous_revisit_worst_trans_m']}  "
-              f"{r['requests']:4d}  {r['edits']:5d}  {r['unasked_corrections']:7d}  "
-              f"{r['supervisor_busy_s']:6.1f}  "
-              f"{r['sim_seconds']:5.0f}  {r['wall_seconds']:6.1f}", flush=True)
-    if pool is not None:
-        pool.shutdown()
+    jobs = min(args.jobs, len(seeds))
+    with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
+        pending = [pool.submit(session, path, seed, args.scans, args.particles, supervisor,
+                               args.noise_scale, read, robot)
+                   for seed in seeds] if pool is not None else []
+        try:
+            for i, seed in enumerate(seeds):
+                r = (pending[i].result() if pool is not None else
+                     session(path, seed, args.scans, args.particles, supervisor,
+                             args.noise_scale, read, robot))
+                rows.append(r)
+                print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
+                      f"{r['autonomous_ate_rmse_m']:8.4f}  "
+                      f"{r['success']!s:>5}/{r['autonomous_success']!s:<5}"
+                      f"  {r['revisit_worst_trans_m']}/{r['autonomous_revisit_worst_trans_m']}  "
+                      f"{r['requests']:4d}  {r['edits']:5d}  {r['unasked_corrections']:7d}  "
+                      f"{r['supervisor_busy_s']:6.1f}  "
+                      f"{r['sim_seconds']:5.0f}  {r['wall_seconds']:6.1f}", flush=True)
+        except BaseException:
+            if pool is not None:  # a failed session ends the run: drop the queued ones
+                pool.shutdown(cancel_futures=True)
+            raise
     better = sum(r["ate_rmse_m"] < r["autonomous_ate_rmse_m"] for r in rows)
     print(f"mean ATE jisa {statistics.fmean(r['ate_rmse_m'] for r in rows):.4f} m, "
           f"autonomous {statistics.fmean(r['autonomous_ate_rmse_m'] for r in rows):.4f} m; "

@@ -409,7 +409,6 @@ def test_a_correction_as_start_lets_the_map_decide_the_pose_near_it() -> None:
     assert np.hypot(*(free[:2] - truth[:2])) < 0.5 * np.hypot(*offset[:2])
 
 
-
 def test_a_correction_as_start_weights_by_the_likelihood_alone(monkeypatch: Any) -> None:
     """Today's rule weights a held correction's particles by the scan likelihood times
     the prior's ratio at the matched and the drawn pose; as a start, by the likelihood."""
