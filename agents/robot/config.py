@@ -103,13 +103,15 @@ class SlamConfig:
     # False: the first full update after an unasked correction is matched by the climbs
     # alone, as the maps still hold the overruled pose (slam-wide-normals).
     refine_after_correction: bool = False
-    # True: a held correction (an answer that changes the pose) only picks where the
-    # climbs start: they are not kept inside its 99% ellipse, and the weights are the
-    # scan likelihood alone (no prior ratio). The map then decides the pose near the
-    # supervisor's. On the real log the answers stop costing (they corrected the map
-    # frame's drift, which the maps keep); on the loop grid JISA keeps less of its gain
-    # (slam-jisa-real-log-held-out).
-    correction_as_start: bool = False
+    # A held correction (an answer that changes the pose): True keeps each particle's
+    # match inside the correction's 99% ellipse (the rule before; False: the climbs
+    # from the draws go where the map fits, measured better on the loop grid's held-out
+    # seeds and no worse on the real log), and ``correction_prior_ratio`` weights them
+    # by the likelihood times the prior's ratio at the matched and the drawn pose (False:
+    # the likelihood alone; both False: harmless answers on the real log, less of the
+    # loop grid's gain) (slam-jisa-real-log-held-out).
+    correction_gate: bool = False
+    correction_prior_ratio: bool = True
     # GMapping's free-cell test per kernel offset, in climb and weight: measured, not
     # kept; needs kernel_size <= 1 (slam-free-test-variants).
     symmetric_free_test: bool = False

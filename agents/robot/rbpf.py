@@ -32,12 +32,10 @@ Inputs:
   update go on as it stood (resampling, the scan into the maps). A
   ``PoseCorrection`` while held is the paper's augmented pose in full: every
   particle drawn from ``N(mu, Sigma)``, scan-matched on the held scan in its own
-  map (which that scan is not in; a match may not leave the correction's 99%
-  ellipse), weighted on it times the prior's ratio at the matched and the drawn
-  pose, resampled; the held nodes take
-  the new poses and only then is the scan drawn into the maps (``_resolve``). With
-  ``correction_as_start`` the draws only start the climbs: no ellipse, and the weight
-  is the likelihood alone. A full
+  map (which that scan is not in; with ``correction_gate`` a match may not leave the
+  correction's 99% ellipse), weighted on it times the prior's ratio at the matched
+  and the drawn pose (``correction_prior_ratio``), resampled; the held nodes take
+  the new poses and only then is the scan drawn into the maps (``_resolve``). A full
   update that falls due while one is held lets it go on first.
 
 Outputs: one ``PoseEstimate`` per scan / correction (the best particle at a full
@@ -448,12 +446,13 @@ class RBPF:
             field_ = self._field(drawn, h.beams)
             before = mahalanobis2(drawn, correction.mu, correction.sigma)
             matched, score, judged = match(field_, drawn, h.beams, cfg)
-            # The match refines the supervisor's pose within its uncertainty: a climb
-            # that leaves it (into a drifted stretch of the map, or onto an aliased
-            # feature) is what the supervisor has just said is wrong. With
-            # ``correction_as_start`` the pose only starts the climbs.
+            # The draws start the climbs, which go where each particle's map fits the
+            # held scan near the supervisor's pose. With ``correction_gate`` a climb may
+            # not leave the correction's ellipse (what the supervisor has just said is
+            # wrong); measured, that holds the answer against maps whose frame has
+            # drifted from the supervisor's, and costs more than it saves.
             accept = score > cfg.minimum_score
-            if not cfg.correction_as_start:
+            if cfg.correction_gate:
                 accept &= mahalanobis2(matched, correction.mu, correction.sigma) <= GATE_CHI2
             drawn[accept] = matched[accept]
             if judged is not None:
@@ -466,7 +465,7 @@ class RBPF:
             # that had to climb away from it. The prior is a calibrated density, not
             # a scan likelihood: it enters unsmoothed (the weights divide the log
             # weights by ogain * N, GMapping's guard against over-confident scans).
-            if not cfg.correction_as_start:
+            if cfg.correction_prior_ratio:
                 ll = ll - 0.5 * cfg.ogain * cfg.particles * (
                     mahalanobis2(drawn, correction.mu, correction.sigma) - before)
             # The old weights judged poses the supervisor has just overruled.

@@ -368,57 +368,59 @@ def test_a_held_correction_moves_the_held_nodes_and_draws_the_scan_there() -> No
     from agents.robot.events import MapDelta, PoseCorrection, PoseEstimate
     from agents.robot.rbpf import GATE_CHI2, mahalanobis2
 
-    slam, _, truth = _held_filter()
+    slam, _, truth = _held_filter(correction_gate=True)
     mu = np.asarray(truth, dtype=np.float64) + np.array([0.3, 0.0, 0.0])
     sigma = np.diag([0.05, 0.05, np.radians(2.0)]) ** 2
     out = slam.step(PoseCorrection(1, mu, sigma))
     assert not slam.held
     est = out[0]
     assert isinstance(est, PoseEstimate) and est.corrected and isinstance(out[1], MapDelta)
-    # the held scan's node is the corrected particle's pose, inside the ellipse
+    # the held scan's node is the corrected particle's pose, inside the ellipse (gated)
     node = slam.trajectory()[-1]
     assert mahalanobis2(node[None, :], mu, sigma)[0] <= 2 * GATE_CHI2
     assert np.hypot(*(node[:2] - mu[:2])) < 0.3
     # a tiny ellipse: the scan matching may not carry a particle out of it (one
     # particle: no weighting can choose one that stayed)
-    slam, _, truth = _held_filter(particles=1)
+    slam, _, truth = _held_filter(particles=1, correction_gate=True)
     mu = np.asarray(truth, dtype=np.float64) + np.array([0.2, -0.1, 0.03])
     slam.step(PoseCorrection(1, mu, np.diag([1e-3, 1e-3, 1e-3]) ** 2))
     assert np.abs(slam.update_poses - mu).max() < 0.01
 
 
-def test_a_correction_as_start_lets_the_map_decide_the_pose_near_it() -> None:
-    """``correction_as_start``: the supervisor's pose starts the climbs, which may leave
-    its ellipse for where the map fits, and the weights are the likelihood alone."""
+def test_a_held_correction_lets_the_map_decide_the_pose_near_it() -> None:
+    """By default the supervisor's pose starts the climbs, which may leave its ellipse
+    for where the map fits; ``correction_gate`` keeps them inside it."""
     from agents.robot.events import PoseCorrection
     from agents.robot.rbpf import GATE_CHI2, mahalanobis2
 
     offset = np.array([0.06, -0.04, 0.01])
     tiny = np.diag([1e-3, 1e-3, 1e-3]) ** 2
     ends = {}
-    for as_start in (False, True):
-        slam, _, truth = _held_filter(particles=1, correction_as_start=as_start)
+    for gate in (True, False):
+        slam, _, truth = _held_filter(particles=1, correction_gate=gate)
         mu = np.asarray(truth, dtype=np.float64) + offset
         slam.step(PoseCorrection(1, mu, tiny))
-        ends[as_start] = (slam.update_poses[0].copy(), mu, np.asarray(truth))
-    gated, mu, truth = ends[False]
-    assert np.abs(gated - mu).max() < 0.01  # today's rule: kept inside the ellipse
-    free, mu, truth = ends[True]
+        ends[gate] = (slam.update_poses[0].copy(), mu, np.asarray(truth))
+    gated, mu, truth = ends[True]
+    assert np.abs(gated - mu).max() < 0.01  # kept inside the ellipse
+    free, mu, truth = ends[False]
     assert mahalanobis2(free[None, :], mu, tiny)[0] > GATE_CHI2  # it left the ellipse
     # for the map's pose: nearer the truth (the map is built from it) than the answer
     assert np.hypot(*(free[:2] - truth[:2])) < 0.5 * np.hypot(*offset[:2])
 
 
-def test_a_correction_as_start_weights_by_the_likelihood_alone(monkeypatch: Any) -> None:
-    """Today's rule weights a held correction's particles by the scan likelihood times
-    the prior's ratio at the matched and the drawn pose; as a start, by the likelihood."""
+def test_a_held_correction_weights_by_the_likelihood_and_the_prior_ratio(
+        monkeypatch: Any) -> None:
+    """The particles of a held correction are weighted by the scan likelihood times the
+    prior's ratio at the matched and the drawn pose; without ``correction_prior_ratio``
+    by the likelihood alone."""
     from agents.robot import rbpf as rbpf_module
     from agents.robot.events import PoseCorrection
 
     real_likelihood = rbpf_module.likelihood
     real_weigh = rbpf_module.RBPF._weigh_and_resample
-    for as_start in (False, True):
-        slam, _, truth = _held_filter(particles=6, correction_as_start=as_start)
+    for ratio in (True, False):
+        slam, _, truth = _held_filter(particles=6, correction_prior_ratio=ratio)
         seen: dict[str, Any] = {}
 
         def spy_likelihood(*args: Any, _seen: dict[str, Any] = seen, **kw: Any) -> Any:
@@ -434,7 +436,7 @@ def test_a_correction_as_start_weights_by_the_likelihood_alone(monkeypatch: Any)
         monkeypatch.setattr(rbpf_module.RBPF, "_weigh_and_resample", spy_weigh)
         mu = np.asarray(truth, dtype=np.float64) + np.array([0.06, -0.04, 0.01])
         slam.step(PoseCorrection(1, mu, np.diag([0.05, 0.05, np.radians(2.0)]) ** 2))
-        assert np.array_equal(seen["weights"], seen["ll"]) is as_start
+        assert np.array_equal(seen["weights"], seen["ll"]) is not ratio
 
 
 def test_mahalanobis_wraps_the_heading() -> None:
