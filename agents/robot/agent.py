@@ -12,8 +12,9 @@ Theory of operation.
   resampling: that scan is in no map until the answer. `approve` (or `decline`) lets
   it go on as it stood (`PoseApproval`); `edit` with `{x, y, theta}` is treated as
   uncertain: `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma),
-  scan-matches it on the held scan in its own map (a match may not leave the
-  correction's 99% ellipse), weights and resamples, and only then draws the scan
+  scan-matches it on the held scan in its own map (with the filter's
+  `correction_gate` a match may not leave the correction's 99% ellipse), weights and
+  resamples, and only then draws the scan
   into the maps (the paper's augmented pose). After an answer, `cooldown_updates`
   full updates pass before the next request. A `robot.correct_pose` intervention
   does the same correction unasked, at any time (with nothing held: see
