@@ -14,13 +14,12 @@ Theory of operation.
   uncertain: `PoseCorrection(mu, Sigma)` draws every particle from N(mu, Sigma),
   scan-matches it on the held scan in its own map (with the filter's
   `correction_gate` a match may not leave the correction's 99% ellipse), weights and
-  resamples, and only then draws the scan
-  into the maps (the paper's augmented pose). After an answer, `cooldown_updates`
-  full updates pass before the next request. A `robot.correct_pose` intervention
-  does the same correction unasked, at any time (with nothing held: see
-  `agents.robot.rbpf`). Only the `r_th` test holds the update; a request raised by
-  `spread_th` comes after its scan is in the maps, so an edit of it is applied as an
-  unasked correction is.
+  resamples, and only then draws the scan into the maps (the paper's augmented pose).
+  After an answer, `cooldown_updates` full updates pass before the next request. A
+  `robot.correct_pose` intervention corrects the pose unasked (its matches kept inside
+  the ellipse), at any time (with nothing held: see `agents.robot.rbpf`). Only the
+  `r_th` test holds the update; a request raised by `spread_th` comes after its scan
+  is in the maps, so an edit of it is applied as an unasked correction is.
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
   map from the coordinator (the robot's own map until one arrives) with
   `agents.robot.planner`. A goal with no valid path sends a `help.request` (task

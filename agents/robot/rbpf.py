@@ -115,7 +115,8 @@ BETWEEN_MATCH_FRACTION = 0.5
 
 
 #: Chi-square (3 dof, 99%) gate on the squared Mahalanobis distance of a matched pose
-#: from the supervisor's: beyond it a held correction keeps the drawn pose.
+#: from the supervisor's: beyond it the first full update after an unasked correction,
+#: and a held correction with ``correction_gate``, keep the drawn pose.
 GATE_CHI2 = 11.34
 
 

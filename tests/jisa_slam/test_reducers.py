@@ -397,7 +397,9 @@ def test_a_held_correction_lets_the_map_decide_the_pose_near_it() -> None:
     tiny = np.diag([1e-3, 1e-3, 1e-3]) ** 2
     ends = {}
     for gate in (True, False):
-        slam, _, truth = _held_filter(particles=1, correction_gate=gate)
+        # the default (no option given) is the gate off
+        slam, _, truth = (_held_filter(particles=1, correction_gate=True) if gate
+                          else _held_filter(particles=1))
         mu = np.asarray(truth, dtype=np.float64) + offset
         slam.step(PoseCorrection(1, mu, tiny))
         ends[gate] = (slam.update_poses[0].copy(), mu, np.asarray(truth))
@@ -463,10 +465,10 @@ def test_the_robot_config_chooses_the_filter_and_refuses_unknown_fields() -> Non
 
 def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined(
         monkeypatch: Any) -> None:
-    """As a held correction's scan is: the climbs within the correction's ellipse, no
-    line refinement (whose precision pulls the pose back onto the scans the maps hold
-    at the overruled pose) and no fusion; every other full update is refined, and
-    ``refine_after_correction`` restores the refinement there too."""
+    """The climbs within the correction's ellipse (whatever ``correction_gate`` says for
+    held corrections), no line refinement (whose precision pulls the pose back onto the
+    scans the maps hold at the overruled pose) and no fusion; every other full update is
+    refined, and ``refine_after_correction`` restores the refinement there too."""
     from agents.robot import rbpf as rbpf_module
     from agents.robot.config import SlamConfig
     from agents.robot.events import PoseCorrection
