@@ -23,6 +23,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import fields
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -109,16 +110,14 @@ def main() -> None:
     rows = []
     print(f"{'log':32s} seed  ATE jisa  ATE auto  success j/a  worst revisit j/a  "
           f"req  edits  unasked  busy s  sim s  wall s")
+    run = partial(session, path, scans=args.scans, particles=args.particles,
+                  supervisor=supervisor, noise_scale=args.noise_scale, read=read, robot=robot)
     jobs = min(args.jobs, len(seeds))
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
-        pending = [pool.submit(session, path, seed, args.scans, args.particles, supervisor,
-                               args.noise_scale, read, robot)
-                   for seed in seeds] if pool is not None else []
+        # in seed order either way; in processes, every session is queued at once
+        results = pool.map(run, seeds) if pool is not None else map(run, seeds)
         try:
-            for i, seed in enumerate(seeds):
-                r = (pending[i].result() if pool is not None else
-                     session(path, seed, args.scans, args.particles, supervisor,
-                             args.noise_scale, read, robot))
+            for seed, r in zip(seeds, results, strict=True):
                 rows.append(r)
                 print(f"{r['log']:32s} {seed:4d}  {r['ate_rmse_m']:8.4f}  "
                       f"{r['autonomous_ate_rmse_m']:8.4f}  "

@@ -379,12 +379,6 @@ def test_a_held_correction_moves_the_held_nodes_and_draws_the_scan_there() -> No
     node = slam.trajectory()[-1]
     assert mahalanobis2(node[None, :], mu, sigma)[0] <= 2 * GATE_CHI2
     assert np.hypot(*(node[:2] - mu[:2])) < 0.3
-    # a tiny ellipse: the scan matching may not carry a particle out of it (one
-    # particle: no weighting can choose one that stayed)
-    slam, _, truth = _held_filter(particles=1, correction_gate=True)
-    mu = np.asarray(truth, dtype=np.float64) + np.array([0.2, -0.1, 0.03])
-    slam.step(PoseCorrection(1, mu, np.diag([1e-3, 1e-3, 1e-3]) ** 2))
-    assert np.abs(slam.update_poses - mu).max() < 0.01
 
 
 def test_a_held_correction_lets_the_map_decide_the_pose_near_it() -> None:
@@ -403,8 +397,10 @@ def test_a_held_correction_lets_the_map_decide_the_pose_near_it() -> None:
         mu = np.asarray(truth, dtype=np.float64) + offset
         slam.step(PoseCorrection(1, mu, tiny))
         ends[gate] = (slam.update_poses[0].copy(), mu, np.asarray(truth))
+    # with the gate the scan matching may not carry the particle out of the tiny
+    # ellipse (one particle: no weighting can choose one that stayed)
     gated, mu, truth = ends[True]
-    assert np.abs(gated - mu).max() < 0.01  # kept inside the ellipse
+    assert np.abs(gated - mu).max() < 0.01
     free, mu, truth = ends[False]
     assert mahalanobis2(free[None, :], mu, tiny)[0] > GATE_CHI2  # it left the ellipse
     # for the map's pose: nearer the truth (the map is built from it) than the answer
