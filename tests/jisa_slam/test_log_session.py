@@ -222,8 +222,9 @@ def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
 
 #: The Freiburg prefix and seed of the test: seed 2's 60 scans hold a pose request the
 #: supervisor changes, which lowers the ATE there (0.0376 against 0.0398 m). On the
-#: whole log the answers lower it on every seed, 0-2 (mean 0.0430 against 0.0457 m):
-#: docs/results/slam-weak-search-default.md.
+#: whole log they lower it on seeds 0-2 (mean 0.0430 against 0.0457 m,
+#: docs/results/slam-weak-search-default.md) but not on average over seeds 0-8
+#: (docs/results/slam-jisa-real-log-held-out.md): this checks the path, not a gain.
 PREFIX, SEED = 60, 2
 
 
