@@ -112,6 +112,11 @@ class SlamConfig:
     # loop grid's gain) (slam-jisa-real-log-held-out).
     correction_gate: bool = False
     correction_prior_ratio: bool = True
+    # An unasked correction (robot.correct_pose): True keeps each particle's match at the
+    # first full update after it inside the correction's 99% ellipse (moved by the
+    # odometry since); False lets the climbs go where the map fits, as a held
+    # correction's do by default (slam-jisa-real-log-held-out).
+    unasked_gate: bool = True
     # GMapping's free-cell test per kernel offset, in climb and weight: measured, not
     # kept; needs kernel_size <= 1 (slam-free-test-variants).
     symmetric_free_test: bool = False

@@ -395,13 +395,15 @@ class RBPF:
                 matched = self._finish_match(field_, matched, beams, predicted, since)
             if m.prior is not None:
                 # The first scan after an unasked correction: matched within the
-                # correction's ellipse (moved by the odometry since), and weighted
-                # afresh (the old weights judged the overruled poses).
+                # correction's ellipse (moved by the odometry since; with
+                # ``unasked_gate``), and weighted afresh (the old weights judged the
+                # overruled poses).
                 mu, sigma, odom = m.prior
                 m.prior = None
                 assert m.last_odom is not None
-                mu_now = compose(mu, relative_motion(odom, m.last_odom))
-                accept &= mahalanobis2(matched, mu_now, sigma) <= GATE_CHI2
+                if cfg.unasked_gate:
+                    mu_now = compose(mu, relative_motion(odom, m.last_odom))
+                    accept &= mahalanobis2(matched, mu_now, sigma) <= GATE_CHI2
                 self.log_weights = np.zeros(cfg.particles)
                 self.weight_sums = np.zeros(cfg.particles)
             self.poses[accept] = matched[accept]

@@ -500,6 +500,46 @@ def test_the_first_update_after_an_unasked_correction_is_matched_but_not_refined
         assert (corrected_at + 2) in refined_at  # the next one as always
 
 
+def test_an_unasked_correction_keeps_the_next_match_in_its_ellipse_unless_told_not_to(
+        ) -> None:
+    """By default the first full update after an unasked correction keeps each match
+    inside the correction's ellipse (moved by the odometry since); ``unasked_gate=False``
+    lets the map decide."""
+    from agents.robot.config import SlamConfig
+    from agents.robot.events import PoseCorrection
+    from agents.robot.motion_model import compose, relative_motion
+    from agents.robot.rbpf import GATE_CHI2, RBPF, mahalanobis2
+    from agents.sim.scenarios import arena, simulate
+
+    run = simulate(arena(), "C", seed=0, max_scans=160)
+    offset = np.array([0.06, -0.04, 0.01])
+    tiny = np.diag([1e-3, 1e-3, 1e-3]) ** 2
+    # No motion noise: a match the gate refuses leaves the pose exactly where the
+    # correction, moved by the odometry, puts it.
+    still = {"srr": 0.0, "srt": 0.0, "str": 0.0, "stt": 0.0, "particles": 1}
+    distance = {}
+    for gate in (True, False):
+        # the default (no option given) is the gate on
+        cfg = SlamConfig(**still) if gate else SlamConfig(**still, unasked_gate=False)
+        slam = RBPF(cfg, seed=1, initial_pose=tuple(run.ground_truth[0]))
+        for scan in run.scans[:80]:
+            slam.step(scan)
+        mu = slam.trajectory()[-1] + offset
+        slam.step(PoseCorrection(run.scans[79].stamp_ns, mu, tiny))
+        assert slam.memory.prior is not None
+        odom_then = slam.memory.prior[2]
+        corrected_at = slam.updates
+        for scan in run.scans[80:]:
+            slam.step(scan)
+            if slam.updates > corrected_at:
+                break
+        assert slam.updates == corrected_at + 1 and slam.memory.last_odom is not None
+        mu_now = compose(mu, relative_motion(odom_then, slam.memory.last_odom))
+        distance[gate] = mahalanobis2(slam.update_poses[:1], mu_now, tiny)[0]
+    assert distance[True] <= GATE_CHI2  # the match stayed inside, or was refused
+    assert distance[False] > GATE_CHI2  # the map's pose, outside the tiny ellipse
+
+
 def test_degeneracy_is_low_where_a_match_pins_only_one_direction() -> None:
     from agents.robot.scan_matcher import degeneracy
 
