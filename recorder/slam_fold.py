@@ -1,5 +1,6 @@
 """`jisa inspect --out` for SLAM sessions: the robot, headset and global maps at the
-chosen time as PNG (north up; unknown grey, free white, occupied black), and the last
+chosen time as PNG (north up; unknown grey, free white, occupied black) and as nav2
+map_server's pair (`map-LAYER.pgm` + `map-LAYER.yaml`, `agents.grid.nav2`), and the last
 robot pose estimate."""
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.grid.geometry import GridGeometry
+from agents.grid.nav2 import write_map
 from agents.grid.render import occupancy_image
 from bus_schema import Envelope
 from bus_schema.slam import OccupancyGrid, SlamMapDelta, SlamPose
@@ -34,6 +37,11 @@ class MapLayer:
         """(x0, y0, delta, rows, cols), as a `SlamMapDelta` gives its grid's."""
         rows, cols = self.grid.shape
         return self.x0, self.y0, self.delta, rows, cols
+
+    @property
+    def grid_geometry(self) -> GridGeometry:
+        rows, cols = self.grid.shape
+        return GridGeometry(self.x0, self.y0, self.delta, rows, cols)
 
 
 def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPose | None]:
@@ -60,10 +68,11 @@ def fold_maps(events: Iterable[Envelope], out: Path) -> dict[str, Any]:
     for name, layer in sorted(layers.items()):
         grid = layer.grid
         _save_png(out / f"map-{name}.png", np.ascontiguousarray(occupancy_image(grid)[::-1]))
+        yml, _ = write_map(out, grid, layer.grid_geometry, name=f"map-{name}")
         rows, cols = grid.shape
         report[name] = {"rows": rows, "cols": cols, "delta": layer.delta, "x0": layer.x0,
                         "y0": layer.y0, "occupied": int((grid >= 50).sum()),
-                        "free": int((grid == 0).sum())}
+                        "free": int((grid == 0).sum()), "nav2": yml.name}
     if pose is not None:
         report["robot_pose"] = list(pose.pose)
         report["n_eff"] = pose.n_eff

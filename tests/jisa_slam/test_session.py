@@ -8,15 +8,20 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rich.console import Console
+from typer.testing import CliRunner
 
+from agents.grid.nav2 import read_map
 from bus_schema.events import HelpRequest, HelpResponse, Intervention
 from bus_schema.slam import SlamMapDelta, SlamTruth
+from coordinator.cli.app import app
 from coordinator.session.launcher import Launcher
 from coordinator.session.slam_scenarios import slam_scenario
 from recorder.reader import read_envelopes
 from recorder.replay import verify
+from recorder.slam_fold import map_layers
 
 pytestmark = pytest.mark.integration
 
@@ -63,3 +68,16 @@ def test_slam_session_multi_process(tmp_path: Path) -> None:
             assert not any(e.source == "arhmd" and e.kind == SlamMapDelta.KIND
                            and t0 < e.stamp_ns < t1 for e in events)
     assert verify(tmp_path / "s" / "session.mcap").ok
+    # `jisa inspect --out`: each layer's map as nav2 map_server's pair too, the same cells
+    # as the recording's map deltas fold to.
+    out = tmp_path / "inspect"
+    res = CliRunner().invoke(app, ["inspect", str(tmp_path / "s" / "session.mcap"),
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    layers, _ = map_layers(events)
+    assert {"robot", "headset", "global"} <= set(layers)
+    for name, layer in layers.items():
+        grid, geometry = read_map(out / f"map-{name}.yaml")
+        assert geometry == layer.grid_geometry
+        want = np.where(layer.grid >= 50, 100, np.where(layer.grid == 0, 0, -1))
+        assert np.array_equal(grid, want), name

@@ -58,7 +58,7 @@ def test_each_layer_is_folded_to_its_last_delta_with_its_geometry(tmp_path: Path
     assert layers["global"].grid.shape == (3, 4) and layers["global"].x0 == -3.0
     report = fold_maps(events, tmp_path)  # `jisa inspect --out` as it was
     assert report["robot"] == {"rows": 2, "cols": 3, "delta": 0.5, "x0": -1.0, "y0": 2.0,
-                               "occupied": 2, "free": 3}
+                               "occupied": 2, "free": 3, "nav2": "map-robot.yaml"}
     assert (tmp_path / "map-robot.png").is_file() and (tmp_path / "map-global.png").is_file()
 
 

@@ -17,7 +17,10 @@ from agents.grid.nav2 import (
     read_map,
     write_map,
 )
+from bus_schema import Envelope
+from bus_schema.slam import SlamMapDelta
 from coordinator.cli.app import app
+from recorder.slam_fold import fold_maps
 
 
 def _grid(rows: int, cols: int, seed: int = 0) -> np.ndarray:
@@ -114,3 +117,26 @@ def test_a_map_out_that_is_a_file_is_refused_before_the_run(tmp_path: Path) -> N
     f.write_text("x")
     res = CliRunner().invoke(app, ["slam", "run", "--scenario", "arena", "--map-out", str(f)])
     assert res.exit_code == 2 and "exists and is not a directory" in res.stderr
+
+
+def _delta(layer: str, x0: float, grid: np.ndarray) -> Envelope:
+    rows, cols = grid.shape
+    body = SlamMapDelta(layer, 0, True, x0, -2.5, 0.05, rows, cols,  # type: ignore[arg-type]
+                        np.zeros(0, np.int64), grid.reshape(-1))
+    return Envelope("s", "coordinator", 0, 1, body)
+
+
+def test_inspect_out_writes_each_layer_for_map_server(tmp_path: Path) -> None:
+    """`jisa inspect --out`: the robot's, the headset's and the global map each as a
+    map.pgm + map.yaml pair, read back to the same cells and geometry."""
+    grids = {"robot": _grid(7, 11, 1), "headset": _grid(5, 4, 2), "global": _grid(9, 12, 3)}
+    grids["global"][0, 0] = 70  # a fused cell between free and occupied: occupied
+    grids["global"][0, 1] = 20  # below OCCUPIED_AT: unknown, as the PNG shows it
+    events = [_delta(name, -1.0 - i, g) for i, (name, g) in enumerate(grids.items())]
+    report = fold_maps(events, tmp_path)
+    for i, (name, g) in enumerate(grids.items()):
+        assert report[name]["nav2"] == f"map-{name}.yaml"
+        back, geometry = read_map(tmp_path / f"map-{name}.yaml")
+        assert geometry == GridGeometry(-1.0 - i, -2.5, 0.05, *g.shape)
+        want = np.where(g >= 50, 100, np.where(g == 0, 0, -1))
+        assert np.array_equal(back, want), name
