@@ -15,12 +15,16 @@ What the player makes of the messages:
   reading below ``range_min`` becomes ``nan`` (invalid) and one above ``range_max``
   ``inf`` (no return), as REP 117 reads them; the filter skips both. A scan with no
   ranges is an error.
-- **Odometry** is matched to each scan by time: the odometry pose at the scan's stamp,
-  interpolated between the two odometry messages around it (linear in x and y, along
-  the shorter arc in theta; an odometry message at the scan's very stamp is taken as it
-  is). Scans before the first or after the last odometry message are dropped (and
-  counted in ``RosbagLog.notes``). As in GMapping's ROS node, odometry reaches the
-  filter only through the scans (``CarmenLog.odometry`` stays empty).
+- **Odometry** comes from a ``nav_msgs/msg/Odometry`` topic, or from the transforms on a
+  ``tf2_msgs/msg/TFMessage`` topic (``/tf``): those from the frame ``odom`` (REP 105) to
+  the robot base, the base being the frame they lead to (of several, the one the scans'
+  frame hangs from in ``/tf_static``). A bag without ``/odom`` but with ``/tf`` uses
+  ``/tf`` (a note says so). It is matched to each scan by time: the odometry pose at
+  the scan's stamp, interpolated between the two odometry messages around it (linear in
+  x and y, along the shorter arc in theta; an odometry message at the scan's very stamp
+  is taken as it is). Scans before the first or after the last odometry message are
+  dropped (and counted in ``RosbagLog.notes``). As in GMapping's ROS node, odometry
+  reaches the filter only through the scans (``CarmenLog.odometry`` stays empty).
 - **Ground truth** (optional, ``truth_topic``: ``nav_msgs/msg/Odometry`` or
   ``geometry_msgs/msg/PoseStamped``) is matched to the scans the same way; scans outside
   its time span are dropped as well. With it the run's figures hold ATE and RPE, as a
@@ -63,6 +67,9 @@ TRUTH_TYPES = (ODOM_TYPE, POSE_TYPE)
 DEFAULT_SCAN_TOPIC = "/scan"
 DEFAULT_ODOM_TOPIC = "/odom"
 TF_STATIC_TOPIC = "/tf_static"
+TF_TOPIC = "/tf"
+#: The frame odometry is published from (REP 105).
+ODOM_FRAME = "odom"
 #: Storage files the player opens on their own (a directory needs ``metadata.yaml``).
 STORAGE_SUFFIXES = (".mcap", ".db3")
 #: The most a laser may be rolled or pitched against the base.
@@ -268,9 +275,15 @@ def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
 def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
           truth_topic: str | None) -> RosbagLog:
     topics: dict[str, Any] = reader.topics
+    notes: list[str] = []
+    if (odom_topic == DEFAULT_ODOM_TOPIC and odom_topic not in topics
+            and TF_TOPIC in topics and topics[TF_TOPIC].msgtype == TF_TYPE):
+        odom_topic = TF_TOPIC
+        notes.append(f"no {DEFAULT_ODOM_TOPIC}: the odometry is the {ODOM_FRAME} -> base "
+                     f"transform on {TF_TOPIC}")
     wanted: list[tuple[str, tuple[str, ...], str]] = [
         (scan_topic, (SCAN_TYPE,), "--scan-topic"),
-        (odom_topic, (ODOM_TYPE,), "--odom-topic")]
+        (odom_topic, (ODOM_TYPE, TF_TYPE), "--odom-topic")]
     if truth_topic is not None:
         wanted.append((truth_topic, TRUTH_TYPES, "--truth-topic"))
     for topic, types, flag in wanted:
@@ -303,11 +316,7 @@ def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
     if not scans:
         raise RosbagError(f"{where}: topic {scan_topic} has no messages")
 
-    odom_stamps, odom_poses, base = _poses(by_topic[odom_topic], odom_topic, where)
-    base = _frame(base) or "base_link"
     laser = scans[0].frame
-    notes: list[str] = []
-
     transforms = []
     for msg in static:
         for tr in msg.transforms:
@@ -319,6 +328,12 @@ def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
             v = tr.transform.translation
             transforms.append((_frame(str(tr.header.frame_id)), _frame(str(tr.child_frame_id)),
                                np.array([float(v.x), float(v.y), float(v.z)]), rot))
+    if topics[odom_topic].msgtype == TF_TYPE:
+        odom_stamps, odom_poses, base = _tf_poses(by_topic[odom_topic], odom_topic, where,
+                                                  transforms, laser)
+    else:
+        odom_stamps, odom_poses, base = _poses(by_topic[odom_topic], odom_topic, where)
+    base = _frame(base) or "base_link"
     found = _laser_offset(transforms, base, laser, where) if laser else None
     offset = found if found is not None else np.zeros(3)
     if laser == base:
@@ -366,6 +381,49 @@ def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
     log = CarmenLog(events, [], truth, False, len(scans[keep[0]].ranges))
     return RosbagLog(log, scan_topic, odom_topic, truth_topic, laser, base, offset, source,
                      notes)
+
+
+def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,
+              static: list[tuple[str, str, FloatArray, FloatArray]], laser: str,
+              ) -> tuple[list[int], FloatArray, str]:
+    """Stamps, (x, y, yaw) poses and the base frame of the odometry on a TFMessage topic:
+    the transforms from ``ODOM_FRAME`` to one child frame (of several, the one the laser
+    frame hangs from in ``static``)."""
+    by_child: dict[str, tuple[list[int], list[tuple[float, float, float]]]] = {}
+    for bag_ns, msg in items:
+        for tr in msg.transforms:
+            if _frame(str(tr.header.frame_id)) != ODOM_FRAME:
+                continue
+            child = _frame(str(tr.child_frame_id))
+            stamps, poses = by_child.setdefault(child, ([], []))
+            stamp = _stamp_ns(tr, bag_ns)
+            if stamps and stamp < stamps[-1]:
+                raise RosbagError(f"{where}: time goes backwards on {topic}: the transform "
+                                  f"{ODOM_FRAME} -> {child} is stamped {stamp} ns, after one "
+                                  f"stamped {stamps[-1]} ns")
+            t, q = tr.transform.translation, tr.transform.rotation
+            xyt = (float(t.x), float(t.y),
+                   yaw_of_quaternion(float(q.x), float(q.y), float(q.z), float(q.w)))
+            if not all(math.isfinite(v) for v in xyt):
+                raise RosbagError(f"{where}: a transform {ODOM_FRAME} -> {child} on {topic} is "
+                                  "not finite")
+            stamps.append(stamp)
+            poses.append(xyt)
+    if not by_child:
+        raise RosbagError(f"{where}: no transform from the frame {ODOM_FRAME!r} on {topic}: "
+                          "no odometry (--odom-topic)")
+    children = sorted(by_child)
+    if len(children) > 1:
+        held = [c for c in children if laser and _laser_offset(static, c, laser, where)
+                is not None]
+        if len(held) != 1:
+            raise RosbagError(f"{where}: {topic} has transforms from {ODOM_FRAME!r} to "
+                              f"{', '.join(children)}, and the laser frame {laser!r} hangs "
+                              f"from {'none' if not held else 'several'} of them in "
+                              f"{TF_STATIC_TOPIC}: which is the base is not known")
+        children = held
+    stamps, poses = by_child[children[0]]
+    return stamps, np.array(poses, dtype=np.float64).reshape(-1, 3), children[0]
 
 
 def _poses(items: list[tuple[int, Any]], topic: str, where: str

@@ -59,12 +59,17 @@ def _sigterm_interrupts() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: str) -> Any:
+def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: str,
+                  topics: tuple[str | None, str | None, str | None] = (None, None, None),
+                  ) -> Any:
     """`--scenario slam-log[-autonomous] --log PATH`: the log read and checked now, so
-    that a bad one is one line and exit 2 before any process starts."""
+    that a bad one is one line and exit 2 before any process starts; what the reader of
+    a bag did that matters (dropped scans, a zero laser offset) is said on stderr.
+    `topics`: a bag's scan, odometry and ground-truth topics (None: the defaults)."""
     from coordinator.session.slam_log_scenarios import (
         LOG_SCENARIOS,
         LogError,
+        read_log,
         slam_log_scenario,
     )
 
@@ -75,9 +80,16 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
         raise fail(f"--scenario {name} plays a recorded log: give --log PATH")
     if scans is not None and scans < 2:
         raise fail(f"--log-scans must be at least 2, not {scans}")
+    for flag, value in zip(("--scan-topic", "--odom-topic", "--truth-topic"), topics,
+                           strict=True):
+        if value is not None and not value.strip():
+            raise fail(f"{flag} must name a topic")
     try:
+        read = read_log(log, *topics)
+        for note in read.notes:
+            typer.secho(f"note: {note}", fg="yellow", err=True)
         return slam_log_scenario(LOG_SCENARIOS[name], log, scans,
-                                 simulated_supervisor=supervisor == "sim")
+                                 simulated_supervisor=supervisor == "sim", read=read)
     except LogError as exc:
         raise fail(str(exc)) from None
 
@@ -144,12 +156,22 @@ def launch(
         "itself, as with --router.")] = None,
     log: Annotated[Path | None, typer.Option(
         help="slam-log and slam-log-autonomous: the recorded laser log the world plays, a "
-        "CARMEN log (plain or .gz) or a ROS 2 bag (/scan, /odom). A corrected CARMEN log's "
-        "poses are the reference the simulated supervisor answers from (its odometry is "
-        "synthesised with jisa slam run's noise model, drawn from --seed); a log without "
-        "them runs autonomous or with --supervisor console.")] = None,
+        "CARMEN log (plain or .gz) or a ROS 2 bag (topics: --scan-topic, --odom-topic, "
+        "--truth-topic). A corrected CARMEN log's poses, or a bag's ground-truth topic, are "
+        "the reference the simulated supervisor answers from (a corrected log's odometry "
+        "is synthesised with jisa slam run's noise model, drawn from --seed); a log "
+        "without them runs autonomous or with --supervisor console.")] = None,
     log_scans: Annotated[int | None, typer.Option(
         help="With --log: play only the log's first N scans (at least 2).")] = None,
+    scan_topic: Annotated[str | None, typer.Option(
+        help="With --log BAG: the sensor_msgs/msg/LaserScan topic (default /scan).")] = None,
+    odom_topic: Annotated[str | None, typer.Option(
+        help="With --log BAG: the nav_msgs/msg/Odometry topic, or a tf2_msgs/msg/TFMessage "
+             "topic such as /tf (default /odom; /tf when the bag has no /odom).")] = None,
+    truth_topic: Annotated[str | None, typer.Option(
+        help="With --log BAG: a ground-truth topic (nav_msgs/msg/Odometry or "
+             "geometry_msgs/msg/PoseStamped), the simulated supervisor's answers and the "
+             "ATE with and without JISA.")] = None,
 ) -> None:
     """Run a full multi-process session: recorder, coordinator and agents as separate
     processes on Zenoh; leaves DIR/session.mcap and DIR/summary.json.
@@ -175,8 +197,12 @@ def launch(
         raise fail(f"--supervisor must be sim or console, not {supervisor!r}")
     if supervisor == "console" and rate is None:
         rate = 1.0  # a person answers in real time
+    topics = (scan_topic, odom_topic, truth_topic)
+    if log is None and any(t is not None for t in topics):
+        raise fail("--scan-topic, --odom-topic and --truth-topic are for --log BAG (a ROS 2 "
+                   "bag)")
     if log is not None or log_scans is not None:
-        sc = _log_scenario(name, log, log_scans, supervisor)
+        sc = _log_scenario(name, log, log_scans, supervisor, topics)
     else:
         try:
             sc = get_scenario(name)

@@ -99,8 +99,10 @@ def run(
     scan_topic: Annotated[str | None, typer.Option(
         help="ROS 2 bag: the sensor_msgs/msg/LaserScan topic (default /scan)")] = None,
     odom_topic: Annotated[str | None, typer.Option(
-        help="ROS 2 bag: the nav_msgs/msg/Odometry topic, matched to each scan by time "
-             "(default /odom)")] = None,
+        help="ROS 2 bag: the nav_msgs/msg/Odometry topic, or a tf2_msgs/msg/TFMessage "
+             "topic such as /tf (its odom -> base transforms), matched to each scan by "
+             "time (default /odom; /tf when the bag has no /odom); the laser's offset "
+             "from the base comes from /tf_static")] = None,
     truth_topic: Annotated[str | None, typer.Option(
         help="ROS 2 bag: a ground-truth topic (nav_msgs/msg/Odometry or "
              "geometry_msgs/msg/PoseStamped); with it the figures hold ATE and RPE")] = None,

@@ -13,8 +13,9 @@ Modes: `jisa` (the robot asks for its pose when N_eff drops; the simulated super
 answers from the log's reference trajectory, a corrected CARMEN log's poses) and
 `autonomous` (the robot alone). A log without a reference trajectory runs
 autonomous, or in `jisa` mode with a person (`--supervisor console`); the simulated
-supervisor has nothing to answer from and is refused. ROS 2 bags are read with the
-default topics (`/scan`, `/odom`) and have no reference trajectory here.
+supervisor has nothing to answer from and is refused. A ROS 2 bag's topics are named
+as for `jisa slam run` (`--scan-topic`, `--odom-topic`, `--truth-topic`); its
+reference trajectory is the ground-truth topic, when one is named.
 
 Pose requests on a log: the world cannot stop a recorded robot, so the robot keeps
 the scans that arrive while it waits and filters them after the answer
@@ -73,6 +74,8 @@ class ReadLog:
     lasers: list[LaserRecord] | None
     odoms: list[OdomRecord] | None
     bag_log: CarmenLog | None
+    #: what the bag reader did that the user should know (dropped scans, a zero offset)
+    notes: tuple[str, ...] = ()
 
     def build(self, noise_seed: int, noise: OdometryNoise | None = None) -> CarmenLog:
         if self.bag_log is not None:
@@ -81,9 +84,12 @@ class ReadLog:
         return build_log(self.lasers, self.odoms, noise_seed=noise_seed, noise=noise)
 
 
-def read_log(path: Path) -> ReadLog:
-    """Read a CARMEN log (plain or .gz) or a ROS 2 bag; LogError on anything that keeps
-    it from playing: missing, a directory that is no bag, unreadable, not a log."""
+def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None = None,
+             truth_topic: str | None = None) -> ReadLog:
+    """Read a CARMEN log (plain or .gz) or a ROS 2 bag (its topics: None the defaults,
+    `slam_experiment.read_bag`); LogError on anything that keeps it from playing:
+    missing, a directory that is no bag, unreadable, not a log, topics for a CARMEN log,
+    a bag whose scans change their beams, hold fewer than 2 scans or no reading."""
     from agents.sim.carmen import read_records
     from agents.sim.rosbag import RosbagError, is_rosbag
 
@@ -93,9 +99,27 @@ def read_log(path: Path) -> ReadLog:
         from coordinator.session.slam_experiment import read_bag
 
         try:
-            return ReadLog(path, None, None, read_bag(path).log)
+            bag = read_bag(path, scan_topic, odom_topic, truth_topic)
         except RosbagError as exc:
             raise LogError(str(exc)) from None
+        log = bag.log
+        if len(log.scans) < 2:
+            raise LogError(f"{path}: {len(log.scans)} scan(s) on {bag.scan_topic} within the "
+                           "odometry's time span; a session needs at least 2")
+        if not any(np.isfinite(s.ranges).any() for s in log.scans):
+            raise LogError(f"{path}: no scan on {bag.scan_topic} holds a single finite "
+                           "range: nothing to map")
+        try:
+            uniform_angles(log)
+        except ValueError as exc:
+            raise LogError(f"{path}: {exc}") from None
+        return ReadLog(path, None, None, log, tuple(bag.notes))
+    topics = [flag for flag, value in (("--scan-topic", scan_topic),
+                                       ("--odom-topic", odom_topic),
+                                       ("--truth-topic", truth_topic)) if value is not None]
+    if topics:
+        raise LogError(f"{' and '.join(topics)}: for a ROS 2 bag, not for {path} (a CARMEN "
+                       "log names no topics)")
     if path.is_dir():
         raise LogError(f"{path} is a directory; give a CARMEN log file or a ROS 2 bag (a "
                        "rosbag2 directory with metadata.yaml, or a .mcap or .db3 file)")
@@ -148,9 +172,9 @@ def slam_log_scenario(mode: str, path: Path, max_scans: int | None = None,
     read = read or read_log(path)
     log = read.build(0)
     if mode == "jisa" and simulated_supervisor and log.ground_truth is None:
-        raise LogError(f"{path}: no reference trajectory (a corrected CARMEN log's poses) "
-                       "for the simulated supervisor to answer from; run "
-                       "slam-log-autonomous, or --supervisor console")
+        raise LogError(f"{path}: no reference trajectory (a corrected CARMEN log's poses, "
+                       "or a bag's --truth-topic) for the simulated supervisor to answer "
+                       "from; run slam-log-autonomous, or --supervisor console")
     scans = min(max_scans or len(log.scans), len(log.scans))
     geometry = log_geometry(log, scans)
     common = {"geometry": geometry}

@@ -13,6 +13,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,7 +29,7 @@ from bus_schema.slam import SlamFinished, SlamPose, SlamScan, SlamTrajectory, Sl
 from coordinator.cli.app import app
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.launcher import Launcher
-from coordinator.session.slam_log_scenarios import LogError, slam_log_scenario
+from coordinator.session.slam_log_scenarios import LogError, read_log, slam_log_scenario
 from recorder.reader import read_envelopes
 from recorder.replay import verify
 from tests.slam.conftest import shared_freiburg
@@ -323,10 +324,11 @@ def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
     assert len(out) == 1 and isinstance(out[0], Intervention)
 
 
-def test_a_ros2_bag_plays_alone_and_is_refused_to_the_simulated_supervisor(
+def test_a_ros2_bag_plays_alone_and_with_its_truth_topic_to_the_supervisor(
         small_log: Path, tmp_path: Path) -> None:
-    """A bag is read with its /scan and /odom; `jisa launch` takes no truth topic, so
-    the simulated supervisor has no reference to answer from."""
+    """A bag is read with its /scan and /odom; without a truth topic the simulated
+    supervisor has no reference to answer from, with one (`--truth-topic`) it answers
+    from it and the summary holds the ATE with and without JISA."""
     from tests.slam.test_rosbag import bag_of_log
 
     bag = bag_of_log(read_carmen(small_log), tmp_path / "bag")
@@ -338,6 +340,48 @@ def test_a_ros2_bag_plays_alone_and_is_refused_to_the_simulated_supervisor(
     s = sc.summarize["slam"](res.events)
     assert s["log"]["scans"] == 12 and s["ate_rmse_m"] is None
     assert s["log"]["reference_trajectory"] is False and s["errors"] == 0
+    read = read_log(bag, truth_topic="/truth")
+    sc = slam_log_scenario("jisa", bag, 12, particles=10, robot=ASKING, read=read)
+    res = run_in_process(sc, 0)
+    assert res.reason == "done"
+    s = sc.summarize["slam"](res.events)
+    assert s["log"]["reference_trajectory"] is True and s["requests"]
+    assert s["ate_rmse_m"] is not None and s["autonomous"]["ate_rmse_m"] is not None
+
+
+def _bag(path: Path, ranges: list[np.ndarray]) -> Path:
+    from tests.slam.test_rosbag import small_bag
+
+    return small_bag(path, scans=[(10**9 + k * 10**9 // 2, r) for k, r in enumerate(ranges)])
+
+
+@pytest.mark.parametrize(("make", "args", "message"), [
+    (lambda p: _bag(p, [np.full(181, 3.0), np.full(91, 3.0)]), [],
+     "do not share one evenly spaced set of beam angles"),
+    (lambda p: _bag(p, [np.full(181, 3.0)]), [],
+     "1 scan(s) on /scan within the odometry's time span; a session needs at least 2"),
+    (lambda p: _bag(p, [np.full(181, np.nan)] * 3), [], "holds a single finite range"),
+    (lambda p: _bag(p, [np.full(181, 3.0)] * 3), ["--truth-topic", "/gt"], "no topic /gt"),
+    (lambda p: _bag(p, [np.full(181, 3.0)] * 3), ["--odom-topic", " "],
+     "--odom-topic must name a topic"),
+    (lambda p: sim_log(p.with_suffix(".log.gz"), 40), ["--scan-topic", "/s"],
+     "--scan-topic: for a ROS 2 bag, not for"),
+])
+def test_a_bag_that_cannot_play_is_one_line_and_exit_2(tmp_path: Path, make: Any,
+                                                        args: list[str], message: str) -> None:
+    path = make(tmp_path / "b")
+    res = runner.invoke(app, ["launch", "--scenario", "slam-log-autonomous", "--log",
+                              str(path), *args, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_topic_options_need_a_log(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["launch", "--scenario", "slam", "--truth-topic", "/gt",
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "are for --log BAG" in res.stderr, res.output
 
 
 def test_answers_that_approve_leave_the_robot_as_it_would_be_alone(small_log: Path) -> None:

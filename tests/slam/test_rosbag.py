@@ -94,6 +94,19 @@ def tf_static_msg(links: Iterable[tuple[str, str, Sequence[float]]]) -> Any:
     return T["tf2_msgs/msg/TFMessage"](transforms=out)
 
 
+def tf_msg(ns: int, links: Iterable[tuple[str, str, Sequence[float]]]) -> Any:
+    """Transforms (parent, child, (x, y, yaw)) stamped ``ns``, as on /tf."""
+    out = []
+    for parent, child, (x, y, yaw) in links:
+        qx, qy, qz, qw = quaternion_of_yaw(float(yaw))
+        out.append(T["geometry_msgs/msg/TransformStamped"](
+            header=_header(ns, parent), child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=0.0),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))))
+    return T["tf2_msgs/msg/TFMessage"](transforms=out)
+
+
 @dataclass
 class Topic:
     name: str
@@ -298,6 +311,44 @@ def test_the_laser_offset_comes_from_tf_static(tmp_path: Path) -> None:
     assert same.offset_source == "same frame" and same.notes == []
 
 
+def test_odometry_on_tf_is_the_odom_to_base_transform(tmp_path: Path) -> None:
+    """A bag without /odom takes the odometry from /tf (odom -> the base the laser hangs
+    from), the same poses as the Odometry messages would give; `--odom-topic /tf` too."""
+    s = 1_000_000_000
+    odom = [(k * s // 4 + s, (0.05 * k, 0.02 * k, 0.01 * k)) for k in range(13)]
+    static = Topic("/tf_static", "tf2_msgs/msg/TFMessage", [(0, tf_static_msg([
+        ("base_footprint", "base_link", (0.0, 0.0, 0.1, 0.0)),
+        ("base_link", "laser", (0.2, 0.05, 0.2, 0.1))]))])
+    with_odom = read_rosbag(write_bag(tmp_path / "odom", [
+        Topic("/scan", "sensor_msgs/msg/LaserScan",
+              [(k * s // 2 + s, scan_msg(k * s // 2 + s, _ranges(), ANGLE_MIN, INC))
+               for k in range(6)]),
+        Topic("/odom", "nav_msgs/msg/Odometry",
+              [(ns, odom_msg(ns, p, child="base_footprint")) for ns, p in odom]), static]))
+    # /tf also carries a map -> odom correction and a second robot's odometry: neither is
+    # this robot's (the laser hangs from base_footprint)
+    tf = Topic("/tf", "tf2_msgs/msg/TFMessage", [
+        (ns, tf_msg(ns, [("map", "odom", (1.0, 2.0, 0.3)), ("odom", "base_footprint", p),
+                         ("odom", "other_robot", (5.0, 5.0, 0.0))])) for ns, p in odom])
+    scans = Topic("/scan", "sensor_msgs/msg/LaserScan",
+                  [(k * s // 2 + s, scan_msg(k * s // 2 + s, _ranges(), ANGLE_MIN, INC))
+                   for k in range(6)])
+    bag = write_bag(tmp_path / "tf", [scans, tf, static])
+    for out in (read_rosbag(bag), read_rosbag(bag, odom_topic="/tf")):
+        assert out.base_frame == "base_footprint" and out.offset_source == "/tf_static"
+        assert np.allclose(out.laser_offset, with_odom.laser_offset)
+        assert len(out.log.scans) == len(with_odom.log.scans) == 6
+        for a, b in zip(out.log.scans, with_odom.log.scans, strict=True):
+            assert a.stamp_ns == b.stamp_ns and np.allclose(a.odom, b.odom, atol=1e-12)
+    assert any("the odometry is the odom -> base transform on /tf" in n
+               for n in read_rosbag(bag).notes)
+    assert not any("/tf" in n for n in read_rosbag(bag, odom_topic="/tf").notes)
+    # with the laser hanging from neither of odom's children, the base is not known
+    lost = write_bag(tmp_path / "lost", [scans, tf])
+    with pytest.raises(RosbagError, match="hangs from none of them"):
+        read_rosbag(lost)
+
+
 def test_a_tilted_laser_is_refused(tmp_path: Path) -> None:
     q = T["geometry_msgs/msg/Quaternion"](x=math.sin(0.25), y=0.0, z=0.0, w=math.cos(0.25))
     tr = T["geometry_msgs/msg/TransformStamped"](
@@ -360,8 +411,14 @@ BAD_BAGS: list[tuple[str, Any, str]] = [
      "b: no topic /odom (--odom-topic); the bag has /scan (sensor_msgs/msg/LaserScan)"),
     ("odometry of the wrong type", lambda p: small_bag(p, odom_type=
                                                        "geometry_msgs/msg/PoseStamped"),
-     "b: topic /odom is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry "
-     "(--odom-topic)"),
+     "b: topic /odom is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry or "
+     "tf2_msgs/msg/TFMessage (--odom-topic)"),
+    ("odometry on /tf from no odom frame", lambda p: write_bag(p, [
+        Topic("/scan", "sensor_msgs/msg/LaserScan", [(S, scan_msg(S, _ranges(), ANGLE_MIN,
+                                                                  INC))]),
+        Topic("/tf", "tf2_msgs/msg/TFMessage", [(S, tf_msg(S, [("map", "base_link",
+                                                                (0, 0, 0))]))])]),
+     "b: no transform from the frame 'odom' on /tf: no odometry (--odom-topic)"),
     ("an empty scan", lambda p: small_bag(p, scans=[(S, _ranges()), (2 * S, _ranges(n=0))]),
      "b: scan 1 (stamp 2000000000 ns) has no ranges"),
     ("scans going backwards", lambda p: small_bag(p, scans=[(2 * S, _ranges()),
