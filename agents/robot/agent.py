@@ -172,6 +172,16 @@ class RobotState:
     finish_after: str | None = None
 
 
+#: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`):
+#: when it asks (`r_th`, `spread_th`, `cooldown_updates`, `degenerate_travel_m` and
+#: `degeneracy_ratio`: the degeneracy trigger), how it takes an answer (`hold_update`,
+#: `correction_sigma`, `pose_timeout_s`), its filter (`particles`, `filter`: SlamConfig
+#: fields). The others belong to the scenario (its world, grid, start and goals).
+USER_KEYS = frozenset({"r_th", "spread_th", "cooldown_updates", "degenerate_travel_m",
+                       "degeneracy_ratio", "hold_update", "correction_sigma",
+                       "pose_timeout_s", "particles", "filter"})
+
+
 def _error(env: Envelope, reason: str) -> Error:
     return Error(stage="reducer", error_type="RobotRejected", reason=reason,
                  rejected_key=env.key, rejected_id=env.id)

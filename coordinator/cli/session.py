@@ -94,6 +94,47 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
         raise fail(str(exc)) from None
 
 
+def _with_robot_options(sc: Any, items: Sequence[str]) -> Any:
+    """`--robot KEY=VALUE`: the scenario's SLAM robot with these config keys (JSON values;
+    `filter` entries merged into the scenario's), checked by building the robot's state
+    now, so that a bad key or value is one line before any process starts."""
+    import dataclasses
+    import json
+
+    from agents.robot.agent import USER_KEYS, RobotAgent
+
+    robots = [a for a in sc.agents if a.kind == "robot"]
+    if not robots:
+        raise fail(f"--robot: the scenario {sc.name!r} has no SLAM robot")
+    options: dict[str, Any] = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise fail(f"--robot takes KEY=VALUE, not {item!r}")
+        if key not in USER_KEYS:
+            raise fail(f"--robot {key}: not a key a session may set; settable: "
+                       f"{', '.join(sorted(USER_KEYS))}")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise fail(f"--robot {key}: {value!r} is not a JSON value (a string needs its "
+                       "quotes)") from None
+    plans = []
+    for plan in sc.agents:
+        if plan.kind == "robot":
+            config = {**plan.config, **options}
+            if isinstance(options.get("filter"), dict):
+                config["filter"] = {**plan.config.get("filter", {}), **options["filter"]}
+            try:
+                RobotAgent().init(plan.agent_id, config, 0)
+            except (ValueError, TypeError, KeyError) as exc:
+                raise fail(f"--robot: {' '.join(str(exc).split())}") from None
+            plan = dataclasses.replace(plan, config=config)
+        plans.append(plan)
+    return dataclasses.replace(sc, agents=tuple(plans))
+
+
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
@@ -163,6 +204,13 @@ def launch(
         "without them runs autonomous or with --supervisor console.")] = None,
     log_scans: Annotated[int | None, typer.Option(
         help="With --log: play only the log's first N scans (at least 2).")] = None,
+    robot: Annotated[list[str] | None, typer.Option(
+        "--robot", metavar="KEY=VALUE",
+        help="SLAM scenarios: a robot config key, its value as JSON (repeatable), e.g. "
+             "degenerate_travel_m=15 (also ask for the pose after 15 m of degenerate scan "
+             "matches), r_th=0.5 (the N_eff threshold), particles=50, "
+             "filter='{\"graze_margin\": 1}' (SlamConfig fields); see docs/slam-jisa.md."
+        )] = None,
     scan_topic: Annotated[str | None, typer.Option(
         help="With --log BAG: the sensor_msgs/msg/LaserScan topic (default /scan).")] = None,
     odom_topic: Annotated[str | None, typer.Option(
@@ -216,6 +264,8 @@ def launch(
         except ValueError as exc:
             raise fail(str(exc)) from None
     sc = sc.with_overrides(sim_seconds, rate)
+    if robot:
+        sc = _with_robot_options(sc, robot)
     if supervisor == "console":
         import dataclasses
 

@@ -414,3 +414,46 @@ def test_the_end_of_the_log_waits_for_the_answer_and_the_kept_scans(small_log: P
     traj = next((e for e in ev if isinstance(e.body, SlamTrajectory)), None)
     assert traj is not None and traj.stamp_ns >= first_answer
     assert traj.body.scans.tolist() == list(range(8))  # type: ignore[attr-defined]
+
+
+# ------------------------------------------------------------------ --robot KEY=VALUE
+@pytest.mark.parametrize(("args", "message"), [
+    (["--robot", "degenerate_travel_m"], "--robot takes KEY=VALUE"),
+    (["--robot", "degenerate_travel_m=x"], "'x' is not a JSON value"),
+    (["--robot", "world=1"], "--robot world: not a key a session may set; settable: "),
+    (["--robot", 'filter={"nope": 1}'], "filter: unknown or not settable field(s) ['nope']"),
+    (["--robot", "particles=0"], "particles must be a positive finite number"),
+])
+def test_a_bad_robot_option_is_one_line_and_exit_2(tmp_path: Path, args: list[str],
+                                                   message: str) -> None:
+    res = runner.invoke(app, ["launch", "--scenario", "slam", *args,
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_robot_options_need_a_slam_robot(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["launch", "--scenario", "puzzle", "--robot", "r_th=0.5",
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "has no SLAM robot" in res.stderr, res.output
+
+
+@pytest.mark.integration
+def test_robot_options_reach_the_recorded_robot(small_log: Path, tmp_path: Path) -> None:
+    """`--robot` sets the robot's config as recorded in its hello (the degeneracy
+    trigger, a filter field merged with the scenario's), and the session replays."""
+    from bus_schema.events import AgentHello
+
+    out = tmp_path / "run"
+    res = runner.invoke(app, [
+        "launch", "--scenario", "slam-log-autonomous", "--log", str(small_log),
+        "--log-scans", "8", "--robot", "degenerate_travel_m=5", "--robot",
+        'filter={"graze_margin": 1}', "--robot", "particles=5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    hello = next(e.body for e in read_envelopes(out / "session.mcap")
+                 if isinstance(e.body, AgentHello) and e.source == "robot")
+    assert hello.config["degenerate_travel_m"] == 5 and hello.config["particles"] == 5
+    assert hello.config["filter"]["graze_margin"] == 1
+    assert verify(out / "session.mcap").ok
