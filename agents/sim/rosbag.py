@@ -38,7 +38,8 @@ What the player makes of the messages:
   ``MAX_TILT_DEG``) is an error: its beams do not lie in the plane the filter maps.
 
 Every fault of the recording (not a rosbag2 recording, a topic missing or of the wrong
-type, an empty scan, time going backwards, no scan within the odometry's span) is a
+type, an empty scan, no finite range in any scan, time going backwards, no scan within
+the odometry's span) is a
 ``RosbagError`` with a one-line message naming the recording.
 """
 
@@ -315,6 +316,9 @@ def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
         scans.append(_scan_of(msg, stamp, k, where))
     if not scans:
         raise RosbagError(f"{where}: topic {scan_topic} has no messages")
+    if not any(np.isfinite(sc.ranges).any() for sc in scans):
+        raise RosbagError(f"{where}: no scan on {scan_topic} holds a single finite range: "
+                          "nothing to map")
 
     laser = scans[0].frame
     transforms = []

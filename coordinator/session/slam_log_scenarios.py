@@ -89,7 +89,7 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
     """Read a CARMEN log (plain or .gz) or a ROS 2 bag (its topics: None the defaults,
     `slam_experiment.read_bag`); LogError on anything that keeps it from playing:
     missing, a directory that is no bag, unreadable, not a log, topics for a CARMEN log,
-    a bag whose scans change their beams, hold fewer than 2 scans or no reading."""
+    a bag whose scans change their beams or that holds fewer than 2 scans."""
     from agents.sim.carmen import read_records
     from agents.sim.rosbag import RosbagError, is_rosbag
 
@@ -106,9 +106,6 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
         if len(log.scans) < 2:
             raise LogError(f"{path}: {len(log.scans)} scan(s) on {bag.scan_topic} within the "
                            "odometry's time span; a session needs at least 2")
-        if not any(np.isfinite(s.ranges).any() for s in log.scans):
-            raise LogError(f"{path}: no scan on {bag.scan_topic} holds a single finite "
-                           "range: nothing to map")
         try:
             uniform_angles(log)
         except ValueError as exc:

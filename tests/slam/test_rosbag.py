@@ -421,6 +421,9 @@ BAD_BAGS: list[tuple[str, Any, str]] = [
      "b: no transform from the frame 'odom' on /tf: no odometry (--odom-topic)"),
     ("an empty scan", lambda p: small_bag(p, scans=[(S, _ranges()), (2 * S, _ranges(n=0))]),
      "b: scan 1 (stamp 2000000000 ns) has no ranges"),
+    ("no finite range", lambda p: small_bag(p, scans=[(S, _ranges(math.nan)),
+                                                      (2 * S, _ranges(math.inf))]),
+     "b: no scan on /scan holds a single finite range: nothing to map"),
     ("scans going backwards", lambda p: small_bag(p, scans=[(2 * S, _ranges()),
                                                             (S, _ranges())]),
      "b: time goes backwards on /scan: scan 1 is stamped 1000000000 ns, after a scan "
