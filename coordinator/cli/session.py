@@ -86,12 +86,13 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
             raise fail(f"{flag} must name a topic")
     try:
         read = read_log(log, *topics)
-        for note in read.notes:
-            typer.secho(f"note: {note}", fg="yellow", err=True)
-        return slam_log_scenario(LOG_SCENARIOS[name], log, scans,
-                                 simulated_supervisor=supervisor == "sim", read=read)
+        sc = slam_log_scenario(LOG_SCENARIOS[name], log, scans,
+                               simulated_supervisor=supervisor == "sim", read=read)
     except LogError as exc:
         raise fail(str(exc)) from None
+    for note in read.notes:  # once the log will play: a refusal stays one line
+        typer.secho(f"note: {note}", fg="yellow", err=True)
+    return sc
 
 
 def _with_robot_options(sc: Any, items: Sequence[str]) -> Any:

@@ -457,3 +457,19 @@ def test_robot_options_reach_the_recorded_robot(small_log: Path, tmp_path: Path)
     assert hello.config["degenerate_travel_m"] == 5 and hello.config["particles"] == 5
     assert hello.config["filter"]["graze_margin"] == 1
     assert verify(out / "session.mcap").ok
+
+
+def test_a_bags_notes_are_said_once_it_will_play(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """What the bag's reader noted (here: no /tf_static, so a zero laser offset) is said
+    on stderr when the session will play; a refusal stays one line."""
+    from coordinator.cli.session import _log_scenario
+
+    bag = _bag(tmp_path / "b", [np.full(181, 3.0)] * 3)
+    sc = _log_scenario("slam-log-autonomous", bag, None, "sim")
+    assert sc.name == "slam-log-autonomous"
+    assert "note: no /tf_static transform" in capsys.readouterr().err
+    res = runner.invoke(app, ["launch", "--scenario", "slam-log", "--log", str(bag),
+                              "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "no reference trajectory" in res.stderr
