@@ -90,6 +90,10 @@ def slam_log_summary(events: list[Envelope], geometry: dict[str, Any]) -> dict[s
                                    - chunks[0].stamps_ns[0]) / 1e9, 3) if chunks else None,
         "reference_trajectory": bool(chunks and len(chunks[0].truth)),
     }
+    world = next((e.body for e in events if isinstance(e.body, AgentHello)
+                  and e.source == "world"), None)
+    if world is not None and isinstance(world.config, dict) and "reading" in world.config:
+        summary["log"]["reading"] = world.config["reading"]  # a bag's topics and frames
     hello = _robot_hello(events)
     jisa = hello is not None and isinstance(hello.config, dict) and \
         hello.config.get("mode") == "jisa"

@@ -60,7 +60,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -172,14 +172,43 @@ class RobotState:
     finish_after: str | None = None
 
 
-#: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`):
-#: when it asks (`r_th`, `spread_th`, `cooldown_updates`, `degenerate_travel_m` and
-#: `degeneracy_ratio`: the degeneracy trigger), how it takes an answer (`hold_update`,
-#: `correction_sigma`, `pose_timeout_s`), its filter (`particles`, `filter`: SlamConfig
-#: fields). The others belong to the scenario (its world, grid, start and goals).
-USER_KEYS = frozenset({"r_th", "spread_th", "cooldown_updates", "degenerate_travel_m",
-                       "degeneracy_ratio", "hold_update", "correction_sigma",
-                       "pose_timeout_s", "particles", "filter"})
+#: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`),
+#: each with what its value must be. When it asks: `r_th` (N_eff threshold), `spread_th`
+#: (the spread trigger), `cooldown_updates`, and the degeneracy trigger
+#: (`degenerate_travel_m`, `degeneracy_ratio`); how it takes an answer: `hold_update`,
+#: `correction_sigma` (x, y, theta), `pose_timeout_s`; its filter: `particles`, `filter`
+#: (SlamConfig fields, checked when the robot is built). The other keys belong to the
+#: scenario (its world, grid, start and goals).
+USER_KEYS: dict[str, str] = {
+    "r_th": "a number >= 0", "spread_th": "a number >= 0",
+    "cooldown_updates": "a whole number >= 0", "degenerate_travel_m": "a number >= 0",
+    "degeneracy_ratio": "a number in [0, 1]", "hold_update": "true or false",
+    "correction_sigma": "three numbers > 0 (m, m, rad)", "pose_timeout_s": "a number >= 0",
+    "particles": "a whole number >= 1", "filter": "an object of SlamConfig fields"}
+
+
+def check_user_value(key: str, value: Any) -> None:
+    """ValueError (naming what `USER_KEYS` asks) unless `value` suits the user key `key`."""
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    def whole(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    checks: dict[str, Callable[[Any], bool]] = {
+        "r_th": lambda v: number(v) and v >= 0, "spread_th": lambda v: number(v) and v >= 0,
+        "cooldown_updates": lambda v: whole(v) and v >= 0,
+        "degenerate_travel_m": lambda v: number(v) and v >= 0,
+        "degeneracy_ratio": lambda v: number(v) and 0 <= v <= 1,
+        "hold_update": lambda v: isinstance(v, bool),
+        "correction_sigma": lambda v: isinstance(v, list | tuple) and len(v) == 3
+        and all(number(x) and x > 0 for x in v),
+        "pose_timeout_s": lambda v: number(v) and v >= 0,
+        "particles": lambda v: whole(v) and v >= 1,
+        "filter": lambda v: isinstance(v, Mapping),
+    }
+    if not checks[key](value):
+        raise ValueError(f"{key} must be {USER_KEYS[key]}, not {value!r}")
 
 
 def _error(env: Envelope, reason: str) -> Error:

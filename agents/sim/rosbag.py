@@ -1,5 +1,6 @@
-"""ROS 2 bag player: ``sensor_msgs/msg/LaserScan`` and ``nav_msgs/msg/Odometry`` in, the
-CARMEN player's events out (``agents.sim.carmen.CarmenLog``), so that the filter and the
+"""ROS 2 bag player: ``sensor_msgs/msg/LaserScan`` and ``nav_msgs/msg/Odometry`` (or the
+odometry's transforms on ``/tf``, ``tf2_msgs/msg/TFMessage``) in, the CARMEN player's
+events out (``agents.sim.carmen.CarmenLog``), so that the filter and the
 metrics run on a rosbag2 recording unchanged.
 
 A recording is a rosbag2 directory (with ``metadata.yaml``) or a single ``.mcap`` or
@@ -250,9 +251,10 @@ def _topic_list(topics: dict[str, Any]) -> str:
 
 
 def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
-                odom_topic: str = DEFAULT_ODOM_TOPIC, truth_topic: str | None = None
+                odom_topic: str | None = None, truth_topic: str | None = None
                 ) -> RosbagLog:
-    """Read a rosbag2 recording (directory, ``.mcap`` or ``.db3``) and prepare its events."""
+    """Read a rosbag2 recording (directory, ``.mcap`` or ``.db3``) and prepare its events.
+    ``odom_topic`` None: ``/odom``, or ``/tf`` when the bag has no ``/odom``."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -273,11 +275,12 @@ def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
         raise RosbagError(f"{where}: cannot read the recording: {text}") from None
 
 
-def _read(reader: Any, where: str, scan_topic: str, odom_topic: str,
+def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
           truth_topic: str | None) -> RosbagLog:
     topics: dict[str, Any] = reader.topics
     notes: list[str] = []
-    if (odom_topic == DEFAULT_ODOM_TOPIC and odom_topic not in topics
+    odom_topic = asked_odom or DEFAULT_ODOM_TOPIC
+    if (asked_odom is None and odom_topic not in topics
             and TF_TOPIC in topics and topics[TF_TOPIC].msgtype == TF_TYPE):
         odom_topic = TF_TOPIC
         notes.append(f"no {DEFAULT_ODOM_TOPIC}: the odometry is the {ODOM_FRAME} -> base "
@@ -391,33 +394,21 @@ def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,
               static: list[tuple[str, str, FloatArray, FloatArray]], laser: str,
               ) -> tuple[list[int], FloatArray, str]:
     """Stamps, (x, y, yaw) poses and the base frame of the odometry on a TFMessage topic:
-    the transforms from ``ODOM_FRAME`` to one child frame (of several, the one the laser
-    frame hangs from in ``static``)."""
-    by_child: dict[str, tuple[list[int], list[tuple[float, float, float]]]] = {}
+    the transforms from ``ODOM_FRAME`` to the base. The base is the one child frame of
+    ``ODOM_FRAME`` there or, of several, the one the laser frame hangs from in
+    ``static``; when ``static`` gives the laser a parent, the base must be one it hangs
+    from. Only the base's series is checked (time order, finite values)."""
+    by_child: dict[str, list[tuple[int, Any]]] = {}
     for bag_ns, msg in items:
         for tr in msg.transforms:
-            if _frame(str(tr.header.frame_id)) != ODOM_FRAME:
-                continue
-            child = _frame(str(tr.child_frame_id))
-            stamps, poses = by_child.setdefault(child, ([], []))
-            stamp = _stamp_ns(tr, bag_ns)
-            if stamps and stamp < stamps[-1]:
-                raise RosbagError(f"{where}: time goes backwards on {topic}: the transform "
-                                  f"{ODOM_FRAME} -> {child} is stamped {stamp} ns, after one "
-                                  f"stamped {stamps[-1]} ns")
-            t, q = tr.transform.translation, tr.transform.rotation
-            xyt = (float(t.x), float(t.y),
-                   yaw_of_quaternion(float(q.x), float(q.y), float(q.z), float(q.w)))
-            if not all(math.isfinite(v) for v in xyt):
-                raise RosbagError(f"{where}: a transform {ODOM_FRAME} -> {child} on {topic} is "
-                                  "not finite")
-            stamps.append(stamp)
-            poses.append(xyt)
+            if _frame(str(tr.header.frame_id)) == ODOM_FRAME:
+                by_child.setdefault(_frame(str(tr.child_frame_id)), []).append((bag_ns, tr))
     if not by_child:
         raise RosbagError(f"{where}: no transform from the frame {ODOM_FRAME!r} on {topic}: "
                           "no odometry (--odom-topic)")
     children = sorted(by_child)
-    if len(children) > 1:
+    placed = bool(laser) and any(child == laser for _, child, _, _ in static)
+    if len(children) > 1 or placed:
         held = [c for c in children if laser and _laser_offset(static, c, laser, where)
                 is not None]
         if len(held) != 1:
@@ -426,8 +417,24 @@ def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,
                               f"from {'none' if not held else 'several'} of them in "
                               f"{TF_STATIC_TOPIC}: which is the base is not known")
         children = held
-    stamps, poses = by_child[children[0]]
-    return stamps, np.array(poses, dtype=np.float64).reshape(-1, 3), children[0]
+    base = children[0]
+    stamps: list[int] = []
+    poses: list[tuple[float, float, float]] = []
+    for bag_ns, tr in by_child[base]:
+        stamp = _stamp_ns(tr, bag_ns)
+        if stamps and stamp < stamps[-1]:
+            raise RosbagError(f"{where}: time goes backwards on {topic}: the transform "
+                              f"{ODOM_FRAME} -> {base} is stamped {stamp} ns, after one "
+                              f"stamped {stamps[-1]} ns")
+        t, q = tr.transform.translation, tr.transform.rotation
+        xyt = (float(t.x), float(t.y),
+               yaw_of_quaternion(float(q.x), float(q.y), float(q.z), float(q.w)))
+        if not all(math.isfinite(v) for v in xyt):
+            raise RosbagError(f"{where}: a transform {ODOM_FRAME} -> {base} on {topic} is "
+                              "not finite")
+        stamps.append(stamp)
+        poses.append(xyt)
+    return stamps, np.array(poses, dtype=np.float64).reshape(-1, 3), base
 
 
 def _poses(items: list[tuple[int, Any]], topic: str, where: str

@@ -28,6 +28,7 @@ from coordinator.cli.common import (
 
 if TYPE_CHECKING:
     from agents.runtime.resume import History, ResumePoint
+    from coordinator.session.plan import Scenario
 
 _BULKY = frozenset({"agents", "recorder", "events_by_kind", "placement", "mcap_complete"})
 
@@ -61,11 +62,12 @@ def _sigterm_interrupts() -> None:
 
 def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: str,
                   topics: tuple[str | None, str | None, str | None] = (None, None, None),
-                  ) -> Any:
+                  ) -> tuple[Scenario, tuple[str, ...]]:
     """`--scenario slam-log[-autonomous] --log PATH`: the log read and checked now, so
-    that a bad one is one line and exit 2 before any process starts; what the reader of
-    a bag did that matters (dropped scans, a zero laser offset) is said on stderr.
-    `topics`: a bag's scan, odometry and ground-truth topics (None: the defaults)."""
+    that a bad one is one line and exit 2 before any process starts, and what the
+    reader of a bag did that matters (dropped scans, a zero laser offset), for the
+    launch to say once nothing else refuses. `topics`: a bag's scan, odometry and
+    ground-truth topics (None: the defaults)."""
     from coordinator.session.slam_log_scenarios import (
         LOG_SCENARIOS,
         LogError,
@@ -90,19 +92,17 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
                                simulated_supervisor=supervisor == "sim", read=read)
     except LogError as exc:
         raise fail(str(exc)) from None
-    for note in read.notes:  # once the log will play: a refusal stays one line
-        typer.secho(f"note: {note}", fg="yellow", err=True)
-    return sc
+    return sc, read.notes
 
 
-def _with_robot_options(sc: Any, items: Sequence[str]) -> Any:
+def _with_robot_options(sc: Scenario, items: Sequence[str]) -> Scenario:
     """`--robot KEY=VALUE`: the scenario's SLAM robot with these config keys (JSON values;
     `filter` entries merged into the scenario's), checked by building the robot's state
     now, so that a bad key or value is one line before any process starts."""
     import dataclasses
     import json
 
-    from agents.robot.agent import USER_KEYS, RobotAgent
+    from agents.robot.agent import USER_KEYS, RobotAgent, check_user_value
 
     robots = [a for a in sc.agents if a.kind == "robot"]
     if not robots:
@@ -117,15 +117,22 @@ def _with_robot_options(sc: Any, items: Sequence[str]) -> Any:
             raise fail(f"--robot {key}: not a key a session may set; settable: "
                        f"{', '.join(sorted(USER_KEYS))}")
         try:
-            options[key] = json.loads(value)
+            parsed = json.loads(value)
         except json.JSONDecodeError:
             raise fail(f"--robot {key}: {value!r} is not a JSON value (a string needs its "
                        "quotes)") from None
+        try:
+            check_user_value(key, parsed)
+        except ValueError as exc:
+            raise fail(f"--robot {exc}") from None
+        if key == "filter":  # repeated: the fields add up
+            parsed = {**options.get("filter", {}), **parsed}
+        options[key] = parsed
     plans = []
     for plan in sc.agents:
         if plan.kind == "robot":
             config = {**plan.config, **options}
-            if isinstance(options.get("filter"), dict):
+            if "filter" in options:
                 config["filter"] = {**plan.config.get("filter", {}), **options["filter"]}
             try:
                 RobotAgent().init(plan.agent_id, config, 0)
@@ -247,11 +254,12 @@ def launch(
     if supervisor == "console" and rate is None:
         rate = 1.0  # a person answers in real time
     topics = (scan_topic, odom_topic, truth_topic)
+    notes: tuple[str, ...] = ()
     if log is None and any(t is not None for t in topics):
         raise fail("--scan-topic, --odom-topic and --truth-topic are for --log BAG (a ROS 2 "
                    "bag)")
     if log is not None or log_scans is not None:
-        sc = _log_scenario(name, log, log_scans, supervisor, topics)
+        sc, notes = _log_scenario(name, log, log_scans, supervisor, topics)
     else:
         try:
             sc = get_scenario(name)
@@ -325,6 +333,8 @@ def launch(
         if not eq or not name or not shlex.split(command):
             raise fail(f"--place {item!r}: give PROCESS=COMMAND, e.g. robot='ssh robot1'")
         placement[name] = shlex.split(command)
+    for note in notes:  # said once nothing refuses: a refusal stays one line
+        typer.secho(f"note: {note}", fg="yellow", err=True)
     try:
         with also_to_file(out_dir / "logs" / "launcher.log"):
             result = Launcher(sc, seed, out_dir, sid, router=router, live_view=live,

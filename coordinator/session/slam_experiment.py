@@ -246,12 +246,11 @@ def run_carmen(log: CarmenLog, source: str, particles: int = 30,
 def read_bag(path: Path, scan_topic: str | None = None, odom_topic: str | None = None,
              truth_topic: str | None = None) -> RosbagLog:
     """A rosbag2 recording's events (`agents.sim.rosbag`; RosbagError names its fault);
-    topics None are the defaults (/scan, /odom, no ground truth)."""
+    topics None are the defaults (/scan, /odom or else /tf, no ground truth)."""
     from agents.sim import rosbag
 
     return rosbag.read_rosbag(path, scan_topic=scan_topic or rosbag.DEFAULT_SCAN_TOPIC,
-                              odom_topic=odom_topic or rosbag.DEFAULT_ODOM_TOPIC,
-                              truth_topic=truth_topic)
+                              odom_topic=odom_topic, truth_topic=truth_topic)
 
 
 def run_rosbag(bag: RosbagLog, source: str, particles: int = 30,

@@ -76,6 +76,9 @@ class ReadLog:
     bag_log: CarmenLog | None
     #: what the bag reader did that the user should know (dropped scans, a zero offset)
     notes: tuple[str, ...] = ()
+    #: how a bag was read (its topics, frames and laser offset), recorded in the world's
+    #: hello and the summary's `log`; None for a CARMEN log
+    reading: dict[str, Any] | None = None
 
     def build(self, noise_seed: int, noise: OdometryNoise | None = None) -> CarmenLog:
         if self.bag_log is not None:
@@ -110,7 +113,12 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
             uniform_angles(log)
         except ValueError as exc:
             raise LogError(f"{path}: {exc}") from None
-        return ReadLog(path, None, None, log, tuple(bag.notes))
+        reading = {"format": "rosbag2", "scan_topic": bag.scan_topic,
+                   "odom_topic": bag.odom_topic, "truth_topic": bag.truth_topic,
+                   "base_frame": bag.base_frame, "laser_frame": bag.laser_frame,
+                   "laser_offset": [float(v) for v in bag.laser_offset],
+                   "laser_offset_source": bag.offset_source}
+        return ReadLog(path, None, None, log, tuple(bag.notes), reading)
     topics = [flag for flag, value in (("--scan-topic", scan_topic),
                                        ("--odom-topic", odom_topic),
                                        ("--truth-topic", truth_topic)) if value is not None]
@@ -181,7 +189,9 @@ def slam_log_scenario(mode: str, path: Path, max_scans: int | None = None,
         AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"],
                                                       "queue_policy": "cost",
                                                       "availability": True}),
-        AgentPlan("world", "log-world", {"player": "launcher", "log": name}),
+        AgentPlan("world", "log-world", {"player": "launcher", "log": name,
+                                         **({"reading": read.reading} if read.reading
+                                            else {})}),
         AgentPlan("robot", "robot", {**common, "mode": mode, "start": start,
                                      "particles": particles, "laser_range": None,
                                      "goals": [], "teleop": True, "world_halts": False,

@@ -422,7 +422,13 @@ def test_the_end_of_the_log_waits_for_the_answer_and_the_kept_scans(small_log: P
     (["--robot", "degenerate_travel_m=x"], "'x' is not a JSON value"),
     (["--robot", "world=1"], "--robot world: not a key a session may set; settable: "),
     (["--robot", 'filter={"nope": 1}'], "filter: unknown or not settable field(s) ['nope']"),
-    (["--robot", "particles=0"], "particles must be a positive finite number"),
+    (["--robot", "particles=0"], "particles must be a whole number >= 1, not 0"),
+    (["--robot", "particles=2.7"], "particles must be a whole number >= 1, not 2.7"),
+    (["--robot", "correction_sigma=[0.05, 0.05]"], "correction_sigma must be three numbers"),
+    (["--robot", "r_th=NaN"], "r_th must be a number >= 0, not nan"),
+    (["--robot", "hold_update=1"], "hold_update must be true or false, not 1"),
+    (["--robot", "filter=3"], "filter must be an object of SlamConfig fields, not 3"),
+    (["--robot", 'filter={"lskip": -1}'], "lskip must be >= 0"),
 ])
 def test_a_bad_robot_option_is_one_line_and_exit_2(tmp_path: Path, args: list[str],
                                                    message: str) -> None:
@@ -432,6 +438,26 @@ def test_a_bad_robot_option_is_one_line_and_exit_2(tmp_path: Path, args: list[st
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], res.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_robot_options_merge_the_filter_with_the_scenarios() -> None:
+    """`filter` entries add up, over repeats and over the scenario's own."""
+    import dataclasses
+
+    from coordinator.cli.session import _with_robot_options
+    from coordinator.session.scenarios import get_scenario
+
+    sc = get_scenario("slam")
+    sc = dataclasses.replace(sc, agents=tuple(
+        dataclasses.replace(a, config={**a.config, "filter": {"lskip": 1, "lstep": 0.04}})
+        if a.kind == "robot" else a for a in sc.agents))
+    out = _with_robot_options(sc, ['filter={"graze_margin": 1}', 'filter={"lstep": 0.03}',
+                                   "degenerate_travel_m=15"])
+    (robot,) = [a for a in out.agents if a.kind == "robot"]
+    assert robot.config["filter"] == {"lskip": 1, "lstep": 0.03, "graze_margin": 1}
+    assert robot.config["degenerate_travel_m"] == 15
+    assert [a.config for a in out.agents if a.kind != "robot"] == \
+        [a.config for a in sc.agents if a.kind != "robot"]
 
 
 def test_robot_options_need_a_slam_robot(tmp_path: Path) -> None:
@@ -459,17 +485,34 @@ def test_robot_options_reach_the_recorded_robot(small_log: Path, tmp_path: Path)
     assert verify(out / "session.mcap").ok
 
 
-def test_a_bags_notes_are_said_once_it_will_play(tmp_path: Path,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_bags_notes_are_said_once_it_will_play(tmp_path: Path) -> None:
     """What the bag's reader noted (here: no /tf_static, so a zero laser offset) is said
-    on stderr when the session will play; a refusal stays one line."""
+    on stderr when the session starts; a refusal, even one found after the log was
+    read, stays one line."""
     from coordinator.cli.session import _log_scenario
 
     bag = _bag(tmp_path / "b", [np.full(181, 3.0)] * 3)
-    sc = _log_scenario("slam-log-autonomous", bag, None, "sim")
+    sc, notes = _log_scenario("slam-log-autonomous", bag, None, "sim")
     assert sc.name == "slam-log-autonomous"
-    assert "note: no /tf_static transform" in capsys.readouterr().err
-    res = runner.invoke(app, ["launch", "--scenario", "slam-log", "--log", str(bag),
-                              "--out", str(tmp_path / "run")])
-    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
-    assert "no reference trajectory" in res.stderr
+    assert any("no /tf_static transform" in n for n in notes)
+    for args in (["--scenario", "slam-log"], ["--scenario", "slam-log-autonomous",
+                                              "--robot", "particles=0"],
+                 ["--scenario", "slam-log-autonomous", "--seed", "-1"]):
+        res = runner.invoke(app, ["launch", *args, "--log", str(bag),
+                                  "--out", str(tmp_path / "run")])
+        assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+@pytest.mark.integration
+def test_a_bag_session_says_its_notes_and_records(tmp_path: Path) -> None:
+    bag = _bag(tmp_path / "b", [np.full(181, 3.0 + 0.1 * k) for k in range(4)])
+    res = runner.invoke(app, ["launch", "--scenario", "slam-log-autonomous", "--log",
+                              str(bag), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    assert "note: no /tf_static transform from the base frame" in res.stderr
+    assert verify(tmp_path / "run" / "session.mcap").ok
+    reading = json.loads((tmp_path / "run" / "summary.json").read_text())["slam"]["log"][
+        "reading"]  # how the bag was read, from the world's recorded hello
+    assert reading == {"format": "rosbag2", "scan_topic": "/scan", "odom_topic": "/odom",
+                       "truth_topic": None, "base_frame": "base_link", "laser_frame": "laser",
+                       "laser_offset": [0.0, 0.0, 0.0], "laser_offset_source": "none"}

@@ -347,6 +347,22 @@ def test_odometry_on_tf_is_the_odom_to_base_transform(tmp_path: Path) -> None:
     lost = write_bag(tmp_path / "lost", [scans, tf])
     with pytest.raises(RosbagError, match="hangs from none of them"):
         read_rosbag(lost)
+    # one child of odom, but /tf_static hangs the laser from another frame: refused too
+    alone = Topic("/tf", "tf2_msgs/msg/TFMessage",
+                  [(ns, tf_msg(ns, [("odom", "other_robot", p)])) for ns, p in odom])
+    with pytest.raises(RosbagError, match="to other_robot, and the laser frame 'laser' "
+                                          "hangs from none of them"):
+        read_rosbag(write_bag(tmp_path / "alone", [scans, alone, static]))
+    # a frame that is not the base may be out of order: only the base's series counts
+    messy = Topic("/tf", "tf2_msgs/msg/TFMessage", [
+        (ns, tf_msg(ns, [("/odom", "/base_footprint", p)])) for ns, p in odom] + [
+        (odom[-1][0] + k + 1, tf_msg(t, [("odom", "other_robot", (0, 0, 0))]))
+        for k, t in enumerate((5 * s, s))])  # other_robot's second stamp is earlier
+    out = read_rosbag(write_bag(tmp_path / "messy", [scans, messy, static]))
+    assert out.base_frame == "base_footprint"
+    # /odom named on purpose is not replaced by /tf
+    with pytest.raises(RosbagError, match="no topic /odom"):
+        read_rosbag(bag, odom_topic="/odom")
 
 
 def test_a_tilted_laser_is_refused(tmp_path: Path) -> None:
