@@ -449,7 +449,7 @@ PICTURES: dict[str, PictureSpec] = {
     "ate-per-log": PictureSpec(lambda s: ate_per_log([_json(f) for f in LOG_FILES]), None),
     "loop-grid": PictureSpec(lambda s: loop_grid(
         _json("slam-bench-grid-weak-search.json")["runs"],
-        _json("slam-jisa-loop-weak-search.json")), None),
+        _json("slam-jisa-loop-variant-no-gate.json")), None),
 }
 
 
