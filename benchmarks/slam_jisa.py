@@ -27,7 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
-from coordinator.session.slam_experiment import effective_filter, robot_config, set_options
+from coordinator.session.slam_experiment import (
+    effective_filter,
+    robot_config,
+    robot_options,
+    set_options,
+    with_robot_options,
+)
 from coordinator.session.sweep import CLUSTERS, CellFailure, SweepError, run_cells
 
 
@@ -72,14 +78,12 @@ def main() -> None:
                          not a.no_between_prior, not a.no_line_refine)
     if options:  # further SlamConfig fields for the robot's filter, over the flags'
         robot = {"filter": {**(robot or {}).get("filter", {}), **options}}
-    for item in a.robot:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"error: --robot takes KEY=VALUE, not {item!r}")
-        try:
-            robot = {**(robot or {}), key: json.loads(value)}
-        except json.JSONDecodeError:
-            raise SystemExit(f"error: --robot {key}: {value!r} is not a JSON value") from None
+    try:
+        extra = robot_options(a.robot)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    if extra:
+        robot = with_robot_options(robot, extra)
     cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot)
              for st in a.sets.split(",") for mode in a.modes.split(",")
              for seed in (int(x) for x in a.seeds.split(","))]

@@ -29,7 +29,12 @@ from typing import Any
 
 from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
-from coordinator.session.slam_experiment import default_data_dir, effective_filter, set_options
+from coordinator.session.slam_experiment import (
+    default_data_dir,
+    effective_filter,
+    key_values,
+    set_options,
+)
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
 
@@ -96,13 +101,10 @@ def main() -> None:
         raise SystemExit(f"error: --jobs must be at least 1, got {args.jobs}")
     try:
         options = set_options(args.set)
+        supervisor = dict(key_values(args.supervisor, "--supervisor"))
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     robot = {"filter": options} if options else None
-    supervisor = {}
-    for item in args.supervisor:
-        key, _, value = item.partition("=")
-        supervisor[key.strip()] = json.loads(value)
     path = Path(args.log)
     if not path.exists():
         path = default_data_dir() / args.log

@@ -33,15 +33,15 @@ class MapLayer:
     delta: float
 
     @property
-    def geometry(self) -> tuple[float, float, float, int, int]:
-        """(x0, y0, delta, rows, cols), as a `SlamMapDelta` gives its grid's."""
-        rows, cols = self.grid.shape
-        return self.x0, self.y0, self.delta, rows, cols
-
-    @property
     def grid_geometry(self) -> GridGeometry:
         rows, cols = self.grid.shape
         return GridGeometry(self.x0, self.y0, self.delta, rows, cols)
+
+    @property
+    def geometry(self) -> tuple[float, float, float, int, int]:
+        """(x0, y0, delta, rows, cols), as a `SlamMapDelta` gives its grid's."""
+        g = self.grid_geometry
+        return g.x0, g.y0, g.delta, g.rows, g.cols
 
 
 def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPose | None]:

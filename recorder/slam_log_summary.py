@@ -25,9 +25,9 @@ from bus_schema.slam import SlamFinished, SlamLog, SlamPose, SlamScan, SlamTraje
 from recorder.slam_summary import paired_with_truth, slam_summary
 
 
-def _robot_hello(events: Sequence[Envelope]) -> AgentHello | None:
+def _hello(events: Sequence[Envelope], source: str = "robot") -> AgentHello | None:
     for e in events:
-        if isinstance(e.body, AgentHello) and e.source == "robot":
+        if isinstance(e.body, AgentHello) and e.source == source:
             return e.body
     return None
 
@@ -36,7 +36,7 @@ def autonomous_rerun(events: Sequence[Envelope]) -> dict[str, Any] | None:
     """The robot of the recording re-run alone (`autonomous`) on the world's recorded
     scans: its trajectory's ATE and revisit test against the log's reference, or None
     without a robot hello, scans or reference."""
-    hello = _robot_hello(events)
+    hello = _hello(events)
     truth = {e.body.scan: e.body.robot for e in events if isinstance(e.body, SlamTruth)}
     world = [e for e in events if e.source == "world"
              and isinstance(e.body, SlamScan | SlamFinished)]
@@ -90,11 +90,10 @@ def slam_log_summary(events: list[Envelope], geometry: dict[str, Any]) -> dict[s
                                    - chunks[0].stamps_ns[0]) / 1e9, 3) if chunks else None,
         "reference_trajectory": bool(chunks and len(chunks[0].truth)),
     }
-    world = next((e.body for e in events if isinstance(e.body, AgentHello)
-                  and e.source == "world"), None)
+    world = _hello(events, "world")
     if world is not None and isinstance(world.config, dict) and "reading" in world.config:
         summary["log"]["reading"] = world.config["reading"]  # a bag's topics and frames
-    hello = _robot_hello(events)
+    hello = _hello(events)
     jisa = hello is not None and isinstance(hello.config, dict) and \
         hello.config.get("mode") == "jisa"
     summary["autonomous"] = autonomous_rerun(events) if jisa else None

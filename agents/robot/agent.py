@@ -16,10 +16,11 @@ Theory of operation.
   `correction_gate` a match may not leave the correction's 99% ellipse), weights and
   resamples, and only then draws the scan into the maps (the paper's augmented pose).
   After an answer, `cooldown_updates` full updates pass before the next request. A
-  `robot.correct_pose` intervention corrects the pose unasked (its matches kept inside
-  the ellipse), at any time (with nothing held: see `agents.robot.rbpf`). Only the
-  `r_th` test holds the update; a request raised by `spread_th` comes after its scan
-  is in the maps, so an edit of it is applied as an unasked correction is.
+  `robot.correct_pose` intervention corrects the pose unasked (with the filter's
+  `unasked_gate`, the default, its matches kept inside the ellipse), at any time
+  (with nothing held: see `agents.robot.rbpf`). Only the `r_th` test holds the
+  update; a request raised by `spread_th` comes after its scan is in the maps, so an
+  edit of it is applied as an unasked correction is.
 - **Navigation SC.** Goals are visited in order; each is planned on the newest global
   map from the coordinator (the robot's own map until one arrives) with
   `agents.robot.planner`. A goal with no valid path sends a `help.request` (task
@@ -172,43 +173,42 @@ class RobotState:
     finish_after: str | None = None
 
 
-#: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`),
-#: each with what its value must be. When it asks: `r_th` (N_eff threshold), `spread_th`
-#: (the spread trigger), `cooldown_updates`, and the degeneracy trigger
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+#: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`):
+#: what each value must be, and the check. When it asks: `r_th` (N_eff threshold),
+#: `spread_th` (the spread trigger), `cooldown_updates`, and the degeneracy trigger
 #: (`degenerate_travel_m`, `degeneracy_ratio`); how it takes an answer: `hold_update`,
 #: `correction_sigma` (x, y, theta), `pose_timeout_s`; its filter: `particles`, `filter`
 #: (SlamConfig fields, checked when the robot is built). The other keys belong to the
 #: scenario (its world, grid, start and goals).
-USER_KEYS: dict[str, str] = {
-    "r_th": "a number >= 0", "spread_th": "a number >= 0",
-    "cooldown_updates": "a whole number >= 0", "degenerate_travel_m": "a number >= 0",
-    "degeneracy_ratio": "a number in [0, 1]", "hold_update": "true or false",
-    "correction_sigma": "three numbers > 0 (m, m, rad)", "pose_timeout_s": "a number >= 0",
-    "particles": "a whole number >= 1", "filter": "an object of SlamConfig fields"}
+USER_KEYS: dict[str, tuple[str, Callable[[Any], bool]]] = {
+    "r_th": ("a number >= 0", lambda v: _number(v) and v >= 0),
+    "spread_th": ("a number >= 0", lambda v: _number(v) and v >= 0),
+    "cooldown_updates": ("a whole number >= 0", lambda v: _whole(v) and v >= 0),
+    "degenerate_travel_m": ("a number >= 0", lambda v: _number(v) and v >= 0),
+    "degeneracy_ratio": ("a number in [0, 1]", lambda v: _number(v) and 0 <= v <= 1),
+    "hold_update": ("true or false", lambda v: isinstance(v, bool)),
+    "correction_sigma": ("three numbers > 0 (m, m, rad)",
+                         lambda v: isinstance(v, list | tuple) and len(v) == 3
+                         and all(_number(x) and x > 0 for x in v)),
+    "pose_timeout_s": ("a number >= 0", lambda v: _number(v) and v >= 0),
+    "particles": ("a whole number >= 1", lambda v: _whole(v) and v >= 1),
+    "filter": ("an object of SlamConfig fields", lambda v: isinstance(v, Mapping)),
+}
 
 
 def check_user_value(key: str, value: Any) -> None:
     """ValueError (naming what `USER_KEYS` asks) unless `value` suits the user key `key`."""
-    def number(v: Any) -> bool:
-        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-    def whole(v: Any) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool)
-
-    checks: dict[str, Callable[[Any], bool]] = {
-        "r_th": lambda v: number(v) and v >= 0, "spread_th": lambda v: number(v) and v >= 0,
-        "cooldown_updates": lambda v: whole(v) and v >= 0,
-        "degenerate_travel_m": lambda v: number(v) and v >= 0,
-        "degeneracy_ratio": lambda v: number(v) and 0 <= v <= 1,
-        "hold_update": lambda v: isinstance(v, bool),
-        "correction_sigma": lambda v: isinstance(v, list | tuple) and len(v) == 3
-        and all(number(x) and x > 0 for x in v),
-        "pose_timeout_s": lambda v: number(v) and v >= 0,
-        "particles": lambda v: whole(v) and v >= 1,
-        "filter": lambda v: isinstance(v, Mapping),
-    }
-    if not checks[key](value):
-        raise ValueError(f"{key} must be {USER_KEYS[key]}, not {value!r}")
+    what, ok = USER_KEYS[key]
+    if not ok(value):
+        raise ValueError(f"{key} must be {what}, not {value!r}")
 
 
 def _error(env: Envelope, reason: str) -> Error:

@@ -96,44 +96,24 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
 
 
 def _with_robot_options(sc: Scenario, items: Sequence[str]) -> Scenario:
-    """`--robot KEY=VALUE`: the scenario's SLAM robot with these config keys (JSON values;
-    `filter` entries merged into the scenario's), checked by building the robot's state
-    now, so that a bad key or value is one line before any process starts."""
+    """`--robot KEY=VALUE`: the scenario's SLAM robot with these config keys
+    (`slam_experiment.robot_options`), checked by building the robot's state now, so
+    that a bad key or value is one line before any process starts."""
     import dataclasses
-    import json
 
-    from agents.robot.agent import USER_KEYS, RobotAgent, check_user_value
+    from agents.robot.agent import RobotAgent
+    from coordinator.session.slam_experiment import robot_options, with_robot_options
 
-    robots = [a for a in sc.agents if a.kind == "robot"]
-    if not robots:
+    if not any(a.kind == "robot" for a in sc.agents):
         raise fail(f"--robot: the scenario {sc.name!r} has no SLAM robot")
-    options: dict[str, Any] = {}
-    for item in items:
-        key, eq, value = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise fail(f"--robot takes KEY=VALUE, not {item!r}")
-        if key not in USER_KEYS:
-            raise fail(f"--robot {key}: not a key a session may set; settable: "
-                       f"{', '.join(sorted(USER_KEYS))}")
-        try:
-            parsed = json.loads(value)
-        except json.JSONDecodeError:
-            raise fail(f"--robot {key}: {value!r} is not a JSON value (a string needs its "
-                       "quotes)") from None
-        try:
-            check_user_value(key, parsed)
-        except ValueError as exc:
-            raise fail(f"--robot {exc}") from None
-        if key == "filter":  # repeated: the fields add up
-            parsed = {**options.get("filter", {}), **parsed}
-        options[key] = parsed
+    try:
+        options = robot_options(items)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
     plans = []
     for plan in sc.agents:
         if plan.kind == "robot":
-            config = {**plan.config, **options}
-            if "filter" in options:
-                config["filter"] = {**plan.config.get("filter", {}), **options["filter"]}
+            config = with_robot_options(plan.config, options)
             try:
                 RobotAgent().init(plan.agent_id, config, 0)
             except (ValueError, TypeError, KeyError) as exc:

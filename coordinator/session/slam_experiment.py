@@ -11,7 +11,7 @@ import math
 import os
 import resource
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -70,22 +70,58 @@ def config_for(particles: int, laser_range: str | None, climb_free_test: bool = 
     return cfg
 
 
-def set_options(items: Sequence[str]) -> dict[str, Any]:
-    """SlamConfig fields from the benchmarks' repeatable ``--set FIELD=VALUE`` (VALUE is
-    JSON: ``true``, ``0.0025``); ValueError names an item that is not one."""
-    known = {f.name for f in fields(SlamConfig)}
-    options: dict[str, Any] = {}
+def key_values(items: Sequence[str], flag: str, known: Collection[str] | None = None,
+               what: str = "") -> list[tuple[str, Any]]:
+    """The (KEY, VALUE) pairs of a repeatable ``FLAG KEY=VALUE`` (VALUE is JSON:
+    ``true``, ``0.0025``, ``'"map"'``), in order; ValueError, one line, for an item that
+    is not KEY=VALUE, a KEY outside ``known`` (None: any; ``what`` says what they are),
+    a VALUE that is not JSON."""
+    pairs: list[tuple[str, Any]] = []
     for item in items:
         key, eq, value = item.partition("=")
         key = key.strip()
-        if not eq or key not in known:
-            raise ValueError(f"--set {item!r}: not FIELD=VALUE with FIELD a SlamConfig field")
+        if not eq or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, not {item!r}")
+        if known is not None and key not in known:
+            raise ValueError(f"{flag} {key}: not {what}; settable: {', '.join(sorted(known))}")
         try:
-            options[key] = json.loads(value)
+            pairs.append((key, json.loads(value)))
         except json.JSONDecodeError:
-            raise ValueError(f"--set {item!r}: the value is not JSON (true, 0.05, ...)"
-                             ) from None
+            raise ValueError(f"{flag} {key}: {value!r} is not a JSON value (a string needs "
+                             "its quotes)") from None
+    return pairs
+
+
+def set_options(items: Sequence[str]) -> dict[str, Any]:
+    """SlamConfig fields from the benchmarks' repeatable ``--set FIELD=VALUE``."""
+    return dict(key_values(items, "--set", {f.name for f in fields(SlamConfig)},
+                           "a SlamConfig field"))
+
+
+def robot_options(items: Sequence[str], flag: str = "--robot") -> dict[str, Any]:
+    """The robot's user keys (``agents.robot.agent.USER_KEYS``) from a repeatable ``FLAG
+    KEY=VALUE``, each value checked for its kind and range; ``filter`` entries add up
+    over repeats. ValueError, one line, names what is wrong."""
+    from agents.robot.agent import USER_KEYS, check_user_value
+
+    options: dict[str, Any] = {}
+    for key, value in key_values(items, flag, USER_KEYS, "a key a session may set"):
+        try:
+            check_user_value(key, value)
+        except ValueError as exc:
+            raise ValueError(f"{flag} {exc}") from None
+        options[key] = {**options.get("filter", {}), **value} if key == "filter" else value
     return options
+
+
+def with_robot_options(config: Mapping[str, Any] | None, options: Mapping[str, Any]
+                       ) -> dict[str, Any]:
+    """A robot config with ``options`` over it, the ``filter`` entries merged."""
+    base = dict(config or {})
+    out = {**base, **options}
+    if "filter" in options:
+        out["filter"] = {**base.get("filter", {}), **options["filter"]}
+    return out
 
 
 def filter_options(two_stage: bool = True, motion_prior: bool = True,

@@ -171,6 +171,16 @@ def test_a_log_without_a_reference_is_refused_for_the_simulated_supervisor(
     assert slam_log_scenario("jisa", raw, simulated_supervisor=False).name == "slam-log"
 
 
+def _refused_in_one_line(tmp_path: Path, args: list[str], message: str) -> None:
+    """`jisa launch ARGS` exits 2 with `message` in its one stderr line, and makes no
+    output directory."""
+    res = runner.invoke(app, ["launch", *args, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--scenario", "slam-log", "--log", "{dir}/nope.log"], "no such log file"),
     (["--scenario", "slam-log", "--log", "{dir}"], "is a directory"),
@@ -190,12 +200,7 @@ def test_a_bad_log_is_one_line_and_exit_2(tmp_path: Path, args: list[str],
     files["bad"].write_text("FLASER 3 1.0 2.0\n")
     files["gz"].write_bytes(b"\x1f\x8b\x08 not really gzip")
     files["raw"] = sim_log(tmp_path / "raw.log.gz", 40, corrected=False)
-    res = runner.invoke(app, ["launch", *[a.format(dir=tmp_path, **files) for a in args],
-                              "--out", str(tmp_path / "run")])
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], res.stderr
-    assert not (tmp_path / "run").exists()
+    _refused_in_one_line(tmp_path, [a.format(dir=tmp_path, **files) for a in args], message)
 
 
 def test_the_log_scenarios_are_listed_and_explained() -> None:
@@ -370,12 +375,8 @@ def _bag(path: Path, ranges: list[np.ndarray]) -> Path:
 def test_a_bag_that_cannot_play_is_one_line_and_exit_2(tmp_path: Path, make: Any,
                                                         args: list[str], message: str) -> None:
     path = make(tmp_path / "b")
-    res = runner.invoke(app, ["launch", "--scenario", "slam-log-autonomous", "--log",
-                              str(path), *args, "--out", str(tmp_path / "run")])
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], res.stderr
-    assert not (tmp_path / "run").exists()
+    _refused_in_one_line(tmp_path, ["--scenario", "slam-log-autonomous", "--log", str(path),
+                                    *args], message)
 
 
 def test_topic_options_need_a_log(tmp_path: Path) -> None:
@@ -432,12 +433,7 @@ def test_the_end_of_the_log_waits_for_the_answer_and_the_kept_scans(small_log: P
 ])
 def test_a_bad_robot_option_is_one_line_and_exit_2(tmp_path: Path, args: list[str],
                                                    message: str) -> None:
-    res = runner.invoke(app, ["launch", "--scenario", "slam", *args,
-                              "--out", str(tmp_path / "run")])
-    assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], res.stderr
-    assert not (tmp_path / "run").exists()
+    _refused_in_one_line(tmp_path, ["--scenario", "slam", *args], message)
 
 
 def test_robot_options_merge_the_filter_with_the_scenarios() -> None:
@@ -495,12 +491,12 @@ def test_a_bags_notes_are_said_once_it_will_play(tmp_path: Path) -> None:
     sc, notes = _log_scenario("slam-log-autonomous", bag, None, "sim")
     assert sc.name == "slam-log-autonomous"
     assert any("no /tf_static transform" in n for n in notes)
-    for args in (["--scenario", "slam-log"], ["--scenario", "slam-log-autonomous",
-                                              "--robot", "particles=0"],
-                 ["--scenario", "slam-log-autonomous", "--seed", "-1"]):
-        res = runner.invoke(app, ["launch", *args, "--log", str(bag),
-                                  "--out", str(tmp_path / "run")])
-        assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    for args, message in ((["--scenario", "slam-log"], "no reference trajectory"),
+                          (["--scenario", "slam-log-autonomous", "--robot", "particles=0"],
+                           "particles must be a whole number >= 1"),
+                          (["--scenario", "slam-log-autonomous", "--seed", "-1"],
+                           "--seed must be >= 0")):
+        _refused_in_one_line(tmp_path, [*args, "--log", str(bag)], message)
 
 
 @pytest.mark.integration
