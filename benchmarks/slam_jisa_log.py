@@ -9,6 +9,7 @@ supervisor's busy time and the wall time, per seed.
     python benchmarks/slam_jisa_log.py --log freiburg-079-corrected.log.gz --seeds 0
     python benchmarks/slam_jisa_log.py --supervisor judge='"map"'   # a supervisor variant
     python benchmarks/slam_jisa_log.py --set graze_margin=1         # a filter variant
+    python benchmarks/slam_jisa_log.py --robot learn_from_answers=true   # a robot variant
 
 A log given by name is looked up in the shared SLAM data directory
 (`coordinator.session.slam_experiment.default_data_dir`).
@@ -33,7 +34,9 @@ from coordinator.session.slam_experiment import (
     default_data_dir,
     effective_filter,
     key_values,
+    robot_options,
     set_options,
+    with_robot_options,
 )
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
@@ -66,6 +69,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
             "noise_scale": noise_scale, "filter": effective_filter(robot),
+            "robot": {k: v for k, v in (robot or {}).items() if k != "filter"},
             "summary": s}
 
 
@@ -91,6 +95,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="another SlamConfig field for the robot's filter, VALUE as JSON, "
                          "e.g. graze_margin=1 (repeatable)")
+    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
+                    help="a robot config key a session may set (jisa launch --robot), VALUE "
+                         "as JSON, e.g. learn_from_answers=true (repeatable)")
     args = ap.parse_args()
     try:
         seeds = [int(s) for s in args.seeds.split(",")]
@@ -102,9 +109,12 @@ def main() -> None:
     try:
         options = set_options(args.set)
         supervisor = dict(key_values(args.supervisor, "--supervisor"))
+        extra = robot_options(args.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     robot = {"filter": options} if options else None
+    if extra:
+        robot = with_robot_options(robot, extra)
     path = Path(args.log)
     if not path.exists():
         path = default_data_dir() / args.log

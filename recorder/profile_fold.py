@@ -7,16 +7,14 @@ from __future__ import annotations
 import copy
 from collections.abc import Collection, Sequence
 
-from agents.interaction.profile import AnswerProfile
+from agents.interaction.profile import AnswerProfile, changed
 from bus_schema import Envelope
 from bus_schema.events import COORDINATOR, AgentHello, HelpRequest, HelpResponse
 
 
 def changed_default(request: HelpRequest, decision: str) -> bool:
     """Whether an answer changed what the requester would have done alone."""
-    if decision == "edit":
-        return True
-    return decision != (request.default_decision or "approve")
+    return changed(request.task, decision, request.default_decision)
 
 
 def predicted_change(request: HelpRequest) -> float | None:

@@ -42,6 +42,20 @@ PROFILE_VERSION = 1
 DEFAULT_FORGET = 0.97
 #: Before any answer: one answer in two changes something, weighing as four answers.
 PRIOR_RATE, PRIOR_ANSWERS = 0.5, 4.0
+#: Tasks whose decline keeps what the agent would have done alone: a robot's pose
+#: request goes on with its own estimate on an approval and on a decline alike; only an
+#: edit (a pose) changes it.
+DECLINE_KEEPS = frozenset({"pose_estimation"})
+
+
+def changed(task: str, decision: str, default: str | None = None) -> bool:
+    """Whether an answer `decision` to a request of `task` (its no-response default
+    `default`, if any) changed what the agent would have done alone."""
+    if decision == "edit":
+        return True
+    if task in DECLINE_KEEPS:
+        return False
+    return decision != (default or "approve")
 
 
 class ProfileError(ValueError):
@@ -129,3 +143,14 @@ class AnswerProfile:
                                    "than were given")
             out.tasks[str(task)] = TaskStats(**values)
         return out
+
+
+def threshold_scale(profile: AnswerProfile | None, task: str) -> float:
+    """How far an asking threshold is scaled by what the answers bought: `min(1,
+    change_rate / PRIOR_RATE)` (1 without a profile). A person who changes one answer in
+    two or more keeps the rule as it is; one who approves nearly everything is asked
+    less and less."""
+    if profile is None:
+        return 1.0
+    return min(1.0, profile.change_rate(task) / PRIOR_RATE)
+

@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agents.interaction.profile import PRIOR_RATE, AnswerProfile
+from agents.interaction.profile import AnswerProfile, threshold_scale
 
 from . import confidence
 from .compatibility import Compatibility
@@ -92,8 +92,7 @@ def self_confidence(rule: AskingRule, tbr: TreeReconstruction, compat: Compatibi
     if rule.policy == "entropy":
         sc = min(edge_entropy(entropies, e.piece_a, e.side_a),
                  edge_entropy(entropies, e.piece_b, e.side_b))
-        threshold = rule.threshold if learned is None else rule.threshold * min(
-            1.0, learned.change_rate(MERGE_TASK) / PRIOR_RATE)
+        threshold = rule.threshold * threshold_scale(learned, MERGE_TASK)
         if sc < threshold and e.score >= rule.sure_score:
             return "glcm_entropy", sc, round(threshold, 6)
         return None

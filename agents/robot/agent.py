@@ -15,7 +15,14 @@ Theory of operation.
   scan-matches it on the held scan in its own map (with the filter's
   `correction_gate` a match may not leave the correction's 99% ellipse), weights and
   resamples, and only then draws the scan into the maps (the paper's augmented pose).
-  After an answer, `cooldown_updates` full updates pass before the next request. A
+  After an answer, `cooldown_updates` full updates pass before the next request.
+  Learning from answers (`learn_from_answers`, or `jisa launch --profile FILE`; the
+  profile of `agents.interaction.profile`): every answer to a pose request is counted
+  (an edit changed the robot's pose; an approval or a decline did not), and the three
+  triggers are scaled by `threshold_scale`, `min(1, change_rate / 0.5)`: `r_th` times
+  it, `spread_th` and `degenerate_travel_m` over it. A supervisor who approves nearly
+  every pose is asked less and less; one who changes one pose in two or more is asked
+  as before. The request's `sc_threshold` is the scaled one. A
   `robot.correct_pose` intervention corrects the pose unasked (with the filter's
   `unasked_gate`, the default, its matches kept inside the ellipse), at any time
   (with nothing held: see `agents.robot.rbpf`). Only the `r_th` test holds the
@@ -70,6 +77,7 @@ from numpy.typing import NDArray
 
 from agents.grid.deltas import delta_event
 from agents.grid.geometry import GridGeometry, geometry_of, paste
+from agents.interaction.profile import AnswerProfile, ProfileError, changed, threshold_scale
 from agents.robot.config import AGENT_OWN_FIELDS, LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseApproval, PoseCorrection, PoseEstimate
 from agents.robot.motion_model import wrap_angle
@@ -98,6 +106,8 @@ from bus_schema.slam import (
 
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
+#: The task of the robot's pose requests (its answer profile counts them under it).
+POSE_TASK = "pose_estimation"
 #: Default SC threshold on the particle cloud's spread (m, 1-sigma along its major
 #: axis); 0 switches that trigger off (see docs/slam-jisa.md for its calibration).
 DEFAULT_SPREAD_TH = 0.0
@@ -171,6 +181,9 @@ class RobotState:
     waiting_scans: list[Envelope] = field(default_factory=list)
     #: the world's end of the log came while scans were waiting: finish after them
     finish_after: str | None = None
+    #: learning from answers: the supervisor's answer profile, from the config's
+    #: `profile` and updated with every answer to a pose request (None: no learning)
+    learned: AnswerProfile | None = None
 
 
 def _number(v: Any) -> bool:
@@ -184,7 +197,8 @@ def _whole(v: Any) -> bool:
 #: The robot's config keys a user may set on a session (`jisa launch --robot KEY=VALUE`):
 #: what each value must be, and the check. When it asks: `r_th` (N_eff threshold),
 #: `spread_th` (the spread trigger), `cooldown_updates`, and the degeneracy trigger
-#: (`degenerate_travel_m`, `degeneracy_ratio`); how it takes an answer: `hold_update`,
+#: (`degenerate_travel_m`, `degeneracy_ratio`), `learn_from_answers` (those three
+#: scaled by what the answers bought); how it takes an answer: `hold_update`,
 #: `correction_sigma` (x, y, theta), `pose_timeout_s`; its filter: `particles`, `filter`
 #: (SlamConfig fields, checked when the robot is built). The other keys belong to the
 #: scenario (its world, grid, start and goals).
@@ -194,6 +208,7 @@ USER_KEYS: dict[str, tuple[str, Callable[[Any], bool]]] = {
     "cooldown_updates": ("a whole number >= 0", lambda v: _whole(v) and v >= 0),
     "degenerate_travel_m": ("a number >= 0", lambda v: _number(v) and v >= 0),
     "degeneracy_ratio": ("a number in [0, 1]", lambda v: _number(v) and 0 <= v <= 1),
+    "learn_from_answers": ("true or false", lambda v: isinstance(v, bool)),
     "hold_update": ("true or false", lambda v: isinstance(v, bool)),
     "correction_sigma": ("three numbers > 0 (m, m, rad)",
                          lambda v: isinstance(v, list | tuple) and len(v) == 3
@@ -251,6 +266,13 @@ class RobotAgent:
         cfg = _with_filter_options(cfg, config.get("filter", {}))
         sig = np.asarray(config.get("correction_sigma", (0.05, 0.05, math.radians(2.0))),
                          dtype=np.float64)
+        learned = None
+        if config.get("learn_from_answers", False):
+            try:
+                learned = AnswerProfile.from_json(config["profile"]) if "profile" in config \
+                    else AnswerProfile()
+            except ProfileError as exc:
+                raise ValueError(f"profile: {exc}") from None
         return RobotState(
             agent_id=agent_id, mode=mode,
             slam=RBPF(cfg, seed % (1 << 63), (float(start[0]), float(start[1]),
@@ -272,7 +294,7 @@ class RobotAgent:
             pose_timeout_ns=int(float(config.get("pose_timeout_s", 0.0)) * 1e9),
             degenerate_travel_m=float(config.get("degenerate_travel_m", 0.0)),
             degeneracy_ratio=float(config.get("degeneracy_ratio", 0.1)),
-            world_halts=bool(config.get("world_halts", True)))
+            world_halts=bool(config.get("world_halts", True)), learned=learned)
 
     def subscriptions(
         self, session: str, agent_id: str, config: Mapping[str, Any]
@@ -291,6 +313,8 @@ class RobotAgent:
         h.update(state.slam.digest().encode())
         if not state.world_halts:
             h.update(f"{len(state.waiting_scans)}:{state.finish_after}".encode())
+        if state.learned is not None:
+            h.update(repr(state.learned.digest_part()).encode())
         return h.hexdigest()[:16]
 
     # ------------------------------------------------------------ dispatch
@@ -357,7 +381,8 @@ class RobotAgent:
         angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
         # Hold the full update for the supervisor when this one may ask (the scan
         # that makes the robot doubt goes into its map only once answered).
-        ask_below = state.r_th if state.hold_update and self._may_ask(state, 1) else 0.0
+        ask_below = self._thresholds(state)[0] if state.hold_update and self._may_ask(state, 1) \
+            else 0.0
         outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
                                          np.asarray(scan.odom, dtype=np.float64), ask_below))
         state.scan_ids.append(int(scan.scan))
@@ -416,6 +441,18 @@ class RobotAgent:
         state.last_update_pose = pose.copy()
 
     @staticmethod
+    def _thresholds(state: RobotState) -> tuple[float, float, float]:
+        """(`r_th`, `spread_th`, `degenerate_travel_m`) as they apply now: with learning,
+        the first times the answers' `threshold_scale`, the other two over it (a scale
+        of 0, a person who never changes a pose, switches them off)."""
+        scale = threshold_scale(state.learned, POSE_TASK)
+        if scale == 1.0:
+            return state.r_th, state.spread_th, state.degenerate_travel_m
+        if scale == 0.0:
+            return 0.0, 0.0, 0.0
+        return state.r_th * scale, state.spread_th / scale, state.degenerate_travel_m / scale
+
+    @staticmethod
     def _may_ask(state: RobotState, ahead: int = 0) -> bool:
         """A pose request may follow the full update `ahead` updates from now."""
         return state.mode == "jisa" and state.phase == "driving" and \
@@ -429,13 +466,13 @@ class RobotAgent:
         if not self._may_ask(state):
             return False
         spread = pose_spread(o.covariance)
-        if ratio < state.r_th:
-            metric, value, threshold = "n_eff_ratio", ratio, state.r_th
-        elif 0.0 < state.spread_th < spread:
-            metric, value, threshold = "pose_spread_m", spread, state.spread_th
-        elif 0.0 < state.degenerate_travel_m < state.degenerate_m:
-            metric, value = "degenerate_travel_m", state.degenerate_m
-            threshold = state.degenerate_travel_m
+        r_th, spread_th, travel = self._thresholds(state)
+        if ratio < r_th:
+            metric, value, threshold = "n_eff_ratio", ratio, r_th
+        elif 0.0 < spread_th < spread:
+            metric, value, threshold = "pose_spread_m", spread, spread_th
+        elif 0.0 < travel < state.degenerate_m:
+            metric, value, threshold = "degenerate_travel_m", state.degenerate_m, travel
         else:
             return False
         state.requests += 1
@@ -446,7 +483,8 @@ class RobotAgent:
         events.append(self._command(state, 0.0, 0.0, "awaiting pose"))
         events.append(HelpRequest(
             request_id=state.pending, requester=state.agent_id, task="pose_estimation",
-            sc_metric=metric, sc_value=round(float(value), 6), sc_threshold=threshold,
+            sc_metric=metric, sc_value=round(float(value), 6),
+            sc_threshold=round(float(threshold), 6),
             # Without an answer: wait (the paper's), or after `pose_timeout_s` go on with the
             # filter's own estimate (approve), at once when the supervisor is away.
             no_response_strategy="timeout_default" if state.pose_timeout_ns > 0 else "wait",
@@ -495,6 +533,10 @@ class RobotAgent:
             state.phase = "driving"
             state.updates_since_answer = 0
             state.degenerate_m = 0.0
+            if state.learned is not None and isinstance(b, HelpResponse):
+                # A time-out teaches nothing of the person; an edit is counted as the
+                # person's change even when its pose cannot be used.
+                state.learned.update(POSE_TASK, changed(POSE_TASK, b.decision))
             out: list[Event] = []
             if isinstance(b, HelpResponse) and b.decision == "edit":
                 e = b.edit if isinstance(b.edit, dict) else {}

@@ -164,8 +164,9 @@ def launch(
         "--print-summary", help="Also print the summary (without its bulky parts) as JSON; "
         "it is always in DIR/summary.json.")] = False,
     profile: Annotated[Path | None, typer.Option(
-        help="A supervisor's answer profile (JSON): the puzzle agents start from what it "
-        "says of the supervisor's answers and learn on; written back, updated, at the end "
+        help="A supervisor's answer profile (JSON): the puzzle agents and the robot start "
+        "from what it says of the supervisor's answers and learn on (they ask less of a "
+        "person whose answers seldom change anything); written back, updated, at the end "
         "(created if missing).")] = None,
     mode: Annotated[str | None, typer.Option(
         help="Puzzle scenarios: autonomous (no requests), sc (the supervisor answers "

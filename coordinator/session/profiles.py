@@ -15,7 +15,7 @@ from recorder.profile_fold import learned_profile
 from recorder.reader import read_envelopes
 
 #: Agent kinds that learn from the supervisor's answers.
-LEARNING_KINDS = frozenset({"puzzle"})
+LEARNING_KINDS = frozenset({"puzzle", "robot"})
 
 
 def start_profile(path: Path) -> AnswerProfile:

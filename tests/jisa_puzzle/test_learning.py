@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from agents.interaction.profile import AnswerProfile
-from agents.puzzle import asking
+from agents.interaction.profile import PRIOR_RATE, AnswerProfile
 from agents.puzzle.jisa_agent import PuzzleAgent
 from bus_schema.events import HelpRequest, HelpResponse, HelpTimeout
 from tests.jisa_puzzle.helpers import AgentFeed
@@ -74,7 +73,7 @@ def test_the_starting_profile_comes_from_the_config() -> None:
 
 def test_the_expected_cost_rule_scales_its_probability_by_the_calibration() -> None:
     p = AnswerProfile()
-    assert p.change_rate("merge_approval") == asking.PRIOR_RATE  # no evidence: no change
+    assert p.change_rate("merge_approval") == PRIOR_RATE  # no evidence: no change
     for _ in range(10):
         p.update("merge_approval", changed=False, predicted=0.5)
     assert p.calibration("merge_approval") == pytest.approx(2 / (2 + 4.3763), rel=1e-3)

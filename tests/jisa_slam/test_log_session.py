@@ -512,3 +512,42 @@ def test_a_bag_session_says_its_notes_and_records(tmp_path: Path) -> None:
     assert reading == {"format": "rosbag2", "scan_topic": "/scan", "odom_topic": "/odom",
                        "truth_topic": None, "base_frame": "base_link", "laser_frame": "laser",
                        "laser_offset": [0.0, 0.0, 0.0], "laser_offset_source": "none"}
+
+
+@pytest.mark.integration
+def test_the_robot_learns_its_supervisors_answers_across_sessions(small_log: Path,
+                                                                 tmp_path: Path) -> None:
+    """`--profile`: the robot starts from the file, scales its N_eff threshold by the
+    answers as they come (each request's threshold is the one the answers before it
+    give), the file written back holds them, and the session replays."""
+    from agents.interaction.profile import AnswerProfile, threshold_scale
+    from bus_schema.events import AgentHello
+    from recorder.profile_fold import learned_profile
+
+    profile = tmp_path / "alice.json"
+    out = tmp_path / "run"
+    res = runner.invoke(app, [
+        "launch", "--scenario", "slam-log", "--log", str(small_log), "--log-scans", "16",
+        # r_th 5: the robot asks at every update it may until the scale falls below 1/5
+        "--robot", "r_th=5", "--robot", "cooldown_updates=2", "--profile", str(profile),
+        "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    events = read_envelopes(out / "session.mcap")
+    hello = next(e.body for e in events
+                 if isinstance(e.body, AgentHello) and e.source == "robot")
+    assert hello.config["learn_from_answers"] is True
+    asked = [e.body for e in events if e.source == "robot" and isinstance(e.body, HelpRequest)
+             and e.body.task == "pose_estimation"]
+    assert len(asked) >= 3
+    for k, request in enumerate(asked):
+        # the answers to the requests before this one, folded as the file is
+        earlier = {r.request_id for r in asked[:k]}
+        before = [e for e in events if not isinstance(e.body, HelpResponse)
+                  or e.body.request_id in earlier]
+        scale = threshold_scale(learned_profile(before, AnswerProfile("alice")),
+                                "pose_estimation")
+        assert request.sc_threshold == round(5 * scale, 6)
+    assert len({r.sc_threshold for r in asked}) > 1  # it did learn
+    written = json.loads(profile.read_text())
+    assert written["tasks"]["pose_estimation"]["asked"] > 0
+    assert verify(out / "session.mcap").ok

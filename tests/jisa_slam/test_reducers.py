@@ -570,3 +570,65 @@ def test_a_robot_in_a_long_corridor_asks_before_its_drift_grows() -> None:
     assert asked and asked[0].sc_metric == "degenerate_travel_m"
     assert asked[0].sc_value > asked[0].sc_threshold == 2.0
     assert not [o for o in drive() if isinstance(o, HelpRequest)]
+
+
+def test_a_robot_that_learns_asks_less_of_a_supervisor_who_approves_every_pose() -> None:
+    """Learning from answers: the N_eff threshold is scaled by what the answers bought
+    (`threshold_scale`), each answer to a pose request is counted (an edit changed the
+    pose, an approval or a decline did not, a time-out teaches nothing), and what is
+    learned is part of the robot's state."""
+    from agents.interaction.profile import AnswerProfile, threshold_scale
+
+    approver = AnswerProfile("alice")
+    for _ in range(30):
+        approver.update("pose_estimation", False)
+    world, robot = _pair(r_th=1.01, goals=[[8.5, 1.0]], learn_from_answers=True,
+                         profile=approver.to_json(), cooldown_updates=0)
+    _, plain = _pair(r_th=1.01, goals=[[8.5, 1.0]], cooldown_updates=0)
+    assert robot.r.digest(robot.state) != plain.r.digest(plain.state)
+    scale = threshold_scale(approver, "pose_estimation")
+    assert 0 < scale < 0.2
+    outs = _drive(world, robot, 120)
+    asked = [o for o in outs if isinstance(o, HelpRequest)]
+    # every full update asks at 1.01; scaled, it asks only where N_eff / N is that low
+    assert not asked or asked[0].sc_threshold == round(1.01 * scale, 6)
+    learned = robot.state.learned
+    assert learned is not None
+    before = learned.tasks["pose_estimation"].asked
+    # answers are counted: approve and decline keep the pose, an edit changes it
+    for decision, changed in (("approve", 0.0), ("decline", 0.0), ("edit", 1.0)):
+        robot.state.pending, robot.state.phase = "robot-99", "awaiting_pose"
+        robot.state.slam.memory.held = None
+        edit = {"x": 1.0, "y": 1.0, "theta": 0.0} if decision == "edit" else None
+        s0 = learned.tasks["pose_estimation"].changed
+        robot("coordinator", HelpResponse("robot-99", decision, "supervisor", edit=edit))
+        assert learned.tasks["pose_estimation"].changed == \
+            pytest.approx(s0 * learned.forget + changed)
+    assert learned.tasks["pose_estimation"].asked == pytest.approx(
+        ((before * learned.forget + 1) * learned.forget + 1) * learned.forget + 1)
+    robot.state.pending, robot.state.phase = "robot-100", "awaiting_pose"
+    counts = learned.digest_part()
+    robot("coordinator", HelpTimeout("robot-100", "timeout_default", "approve"))
+    assert learned.digest_part() == counts  # a time-out teaches nothing
+
+
+def test_learning_scales_the_spread_and_degeneracy_triggers_the_other_way() -> None:
+    from agents.interaction.profile import AnswerProfile
+
+    p = AnswerProfile("bob")
+    for k in range(20):
+        p.update("pose_estimation", k % 5 == 0)  # one pose in five changed
+    rate = p.change_rate("pose_estimation")
+    _, robot = _pair(r_th=0.5, spread_th=0.2, degenerate_travel_m=10.0,
+                     learn_from_answers=True, profile=p.to_json())
+    r_th, spread_th, travel = robot.r._thresholds(robot.state)
+    scale = rate / 0.5
+    assert (r_th, spread_th, travel) == pytest.approx((0.5 * scale, 0.2 / scale, 10 / scale))
+    never = AnswerProfile("carol", forget=1.0)
+    never.tasks["pose_estimation"] = type(p.tasks["pose_estimation"])(1e9, 0.0, 0.0)
+    _, robot = _pair(r_th=0.5, spread_th=0.2, learn_from_answers=True,
+                     profile=never.to_json())
+    r_th, spread_th, _ = robot.r._thresholds(robot.state)
+    assert r_th < 1e-8 and spread_th > 1e6  # all but never asked
+    _, robot = _pair(r_th=0.5, spread_th=0.2)  # no learning: as configured
+    assert robot.r._thresholds(robot.state) == (0.5, 0.2, 0.0)

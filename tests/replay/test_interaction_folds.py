@@ -96,6 +96,19 @@ def test_the_profile_learns_the_answers_in_recorded_order() -> None:
     assert again.tasks["merge_approval"].asked == pytest.approx(1 + learned.forget)
 
 
+def test_a_declined_pose_is_kept_so_only_an_edit_counts_as_a_change() -> None:
+    """The robot goes on with its own estimate on a decline as on an approval: the
+    profile written back counts what the robot itself learns."""
+    log = Log()
+    for k, decision in enumerate(("decline", "approve", "edit")):
+        r = req(f"robot-{k}", "robot", task="pose_estimation", strategy="wait")
+        log("robot", k, r)
+        log("coordinator", k, HelpResponse(f"robot-{k}", decision, "supervisor"))
+    pose = learned_profile(log.events, AnswerProfile("alice", forget=1.0)).tasks[
+        "pose_estimation"]
+    assert (pose.asked, pose.changed) == (3.0, 1.0)
+
+
 def test_a_person_who_approves_everything_has_a_falling_change_rate() -> None:
     p = AnswerProfile()
     assert p.change_rate("merge_approval") == 0.5 and p.calibration("merge_approval") == 1
