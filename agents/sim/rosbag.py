@@ -35,8 +35,11 @@ What the player makes of the messages:
   ``frame_id``; otherwise it is taken as zero and a note says so. The filter tracks the
   laser's pose, as a CARMEN log's FLASER pose is the laser's: odometry and ground truth
   are the base poses moved by that offset (with a zero offset they are used exactly as
-  read). A laser that is not level with the base (rolled or pitched more than
-  ``MAX_TILT_DEG``) is an error: its beams do not lie in the plane the filter maps.
+  read). A laser mounted upside down (rolled or pitched 180 degrees, within
+  ``MAX_TILT_DEG``) still scans the level plane, mirrored: its scans are read mirrored
+  (the ranges in reverse order, the angles negated) and a note says so. A laser that is
+  not level with the base (rolled or pitched more than ``MAX_TILT_DEG`` from either) is
+  an error: its beams do not lie in the plane the filter maps.
 
 Every fault of the recording (not a rosbag2 recording, a topic missing or of the wrong
 type, an empty scan, no finite range in any scan, time going backwards, no scan within
@@ -106,6 +109,8 @@ class RosbagLog:
     offset_source: str
     #: what the reader did that the user should know (dropped scans, a zero offset)
     notes: list[str] = field(default_factory=list)
+    #: the laser is mounted upside down: its scans were read mirrored
+    mirrored: bool = False
 
 
 def quaternion_of_yaw(yaw: float) -> tuple[float, float, float, float]:
@@ -204,11 +209,13 @@ def interpolate_poses(stamps: Sequence[int], poses: FloatArray, at: Sequence[int
 
 
 def _laser_offset(transforms: list[tuple[str, str, FloatArray, FloatArray]], base: str,
-                  laser: str, where: str) -> FloatArray | None:
-    """base -> laser (x, y, yaw) through the static transforms (parent, child, t, R), or
-    None when they do not connect the two frames."""
+                  laser: str, where: str) -> tuple[FloatArray, bool] | None:
+    """(base -> laser (x, y, yaw), mirrored) through the static transforms (parent,
+    child, t, R), or None when they do not connect the two frames. Mirrored: the laser
+    is upside down, and a beam at angle ``a`` in its frame points at ``yaw - a`` in the
+    base's plane (``yaw`` the angle of the laser's x axis there)."""
     if base == laser:
-        return np.zeros(3)
+        return np.zeros(3), False
     # Each frame's parent: walk both frames up to the root and meet.
     parent = {child: (par, t, r) for par, child, t, r in transforms}
 
@@ -236,12 +243,14 @@ def _laser_offset(transforms: list[tuple[str, str, FloatArray, FloatArray]], bas
             r = r_b.T @ r_l
             t = r_b.T @ (t_l - t_b)
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(r[2, 2])))))
-            if tilt > MAX_TILT_DEG:
+            mirrored = tilt > 90.0  # the laser's z axis points down: upside down
+            off_level = 180.0 - tilt if mirrored else tilt
+            if off_level > MAX_TILT_DEG:
                 raise RosbagError(
                     f"{where}: the laser frame {laser!r} is tilted {tilt:.1f} deg against "
                     f"the base frame {base!r} in {TF_STATIC_TOPIC} (at most {MAX_TILT_DEG:g} "
-                    "deg: the filter maps a level scan)")
-            return np.array([t[0], t[1], math.atan2(r[1, 0], r[0, 0])])
+                    "deg from level or from upside down: the filter maps a level scan)")
+            return np.array([t[0], t[1], math.atan2(r[1, 0], r[0, 0])]), mirrored
     return None
 
 
@@ -342,7 +351,10 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
         odom_stamps, odom_poses, base = _poses(by_topic[odom_topic], odom_topic, where)
     base = _frame(base) or "base_link"
     found = _laser_offset(transforms, base, laser, where) if laser else None
-    offset = found if found is not None else np.zeros(3)
+    offset, mirrored = found if found is not None else (np.zeros(3), False)
+    if mirrored:
+        notes.append(f"the laser frame {laser!r} is upside down against the base frame "
+                     f"{base!r} in {TF_STATIC_TOPIC}: its scans are read mirrored")
     if laser == base:
         source = "same frame"
     elif found is None:
@@ -383,11 +395,15 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
         truth = truth[keep]
         if moved:
             truth = compose(truth, offset)
-    events = [LaserScan(scans[i].stamp_ns, scans[i].ranges, scans[i].angles, odom[j])
+    # An upside-down laser's beam at angle a points at -a in a level laser's frame at
+    # the offset's yaw: the ranges in reverse order, so the angles still increase.
+    events = [LaserScan(scans[i].stamp_ns, scans[i].ranges[::-1].copy(),
+                        -scans[i].angles[::-1], odom[j]) if mirrored else
+              LaserScan(scans[i].stamp_ns, scans[i].ranges, scans[i].angles, odom[j])
               for j, i in enumerate(keep)]
     log = CarmenLog(events, [], truth, False, len(scans[keep[0]].ranges))
     return RosbagLog(log, scan_topic, odom_topic, truth_topic, laser, base, offset, source,
-                     notes)
+                     notes, mirrored)
 
 
 def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,

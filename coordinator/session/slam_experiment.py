@@ -307,6 +307,7 @@ def run_rosbag(bag: RosbagLog, source: str, particles: int = 30,
         "base_frame": bag.base_frame,
         "laser_offset": [round(float(v), 6) for v in bag.laser_offset],
         "laser_offset_source": bag.offset_source,
+        "laser_mirrored": bag.mirrored,
     })
     return result
 

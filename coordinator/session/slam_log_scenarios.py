@@ -117,7 +117,8 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
                    "odom_topic": bag.odom_topic, "truth_topic": bag.truth_topic,
                    "base_frame": bag.base_frame, "laser_frame": bag.laser_frame,
                    "laser_offset": [float(v) for v in bag.laser_offset],
-                   "laser_offset_source": bag.offset_source}
+                   "laser_offset_source": bag.offset_source,
+                   "laser_mirrored": bag.mirrored}
         return ReadLog(path, None, None, log, tuple(bag.notes), reading)
     topics = [flag for flag, value in (("--scan-topic", scan_topic),
                                        ("--odom-topic", odom_topic),

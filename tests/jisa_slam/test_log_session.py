@@ -511,7 +511,8 @@ def test_a_bag_session_says_its_notes_and_records(tmp_path: Path) -> None:
         "reading"]  # how the bag was read, from the world's recorded hello
     assert reading == {"format": "rosbag2", "scan_topic": "/scan", "odom_topic": "/odom",
                        "truth_topic": None, "base_frame": "base_link", "laser_frame": "laser",
-                       "laser_offset": [0.0, 0.0, 0.0], "laser_offset_source": "none"}
+                       "laser_offset": [0.0, 0.0, 0.0], "laser_offset_source": "none",
+                       "laser_mirrored": False}
 
 
 @pytest.mark.integration

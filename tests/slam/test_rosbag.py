@@ -377,6 +377,59 @@ def test_a_tilted_laser_is_refused(tmp_path: Path) -> None:
         read_rosbag(small_bag(tmp_path / "b", extra=[tf]))
 
 
+def _static(rotation: tuple[float, float, float, float], xyz: Sequence[float] = (0.2, 0.1, 0.3)
+            ) -> Topic:
+    """/tf_static with base_link -> laser at `xyz` and the quaternion `rotation`."""
+    x, y, z, w = rotation
+    tr = T["geometry_msgs/msg/TransformStamped"](
+        header=_header(0, "base_link"), child_frame_id="laser",
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
+    return Topic("/tf_static", "tf2_msgs/msg/TFMessage",
+                 [(0, T["tf2_msgs/msg/TFMessage"](transforms=[tr]))])
+
+
+@pytest.mark.parametrize("turn", ["roll", "pitch"])
+def test_an_upside_down_laser_is_read_mirrored(tmp_path: Path, turn: str) -> None:
+    """A laser rolled (or pitched) 180 degrees scans the level plane mirrored: read as
+    the level laser that sees the same, the ranges reversed and the angles negated, at
+    the yaw its x axis has in the base's plane; the user is told."""
+    s = 1_000_000_000
+    a0, inc, n = -1.5, 2.0 ** -7, 385  # exact in float32: the last beam is at +1.5
+    rng = np.random.default_rng(3)
+    seen = [(k * s // 2 + s, rng.uniform(1.0, 6.0, n)) for k in range(6)]
+
+    def bag(name: str, ranges: list[tuple[int, np.ndarray]], static: Topic) -> Path:
+        return write_bag(tmp_path / name, [
+            Topic("/scan", "sensor_msgs/msg/LaserScan",
+                  [(ns, scan_msg(ns, r, a0, inc)) for ns, r in ranges]),
+            Topic("/odom", "nav_msgs/msg/Odometry",
+                  [(k * s // 4 + s, odom_msg(k * s // 4 + s, (0.05 * k, 0.0, 0.01 * k)))
+                   for k in range(13)]), static])
+
+    yaw = 0.3
+    # upside down: the laser's x axis at `yaw` in the base's plane, its z axis down
+    c, sn = math.cos(yaw / 2), math.sin(yaw / 2)
+    flipped = (c, sn, 0.0, 0.0) if turn == "roll" else (-sn, c, 0.0, 0.0)
+    # pitched by pi the x axis points backwards: that is the yaw the base sees
+    level_yaw = yaw if turn == "roll" else math.remainder(yaw + math.pi, 2 * math.pi)
+    upside = read_rosbag(bag("upside", seen, _static(flipped)))
+    level = read_rosbag(bag("level", [(ns, r[::-1]) for ns, r in seen],
+                            _static(quaternion_of_yaw(level_yaw))))
+    assert upside.mirrored and not level.mirrored
+    assert any("upside down" in note for note in upside.notes)
+    assert np.allclose(upside.laser_offset, level.laser_offset, atol=1e-9)
+    for u, v in zip(upside.log.scans, level.log.scans, strict=True):
+        assert np.array_equal(u.ranges, v.ranges) and np.array_equal(u.angles, v.angles)
+        assert np.allclose(u.odom, v.odom, atol=1e-9)
+    assert np.all(np.diff(upside.log.scans[0].angles) > 0)
+    # 10 degrees off upside down is as tilted as 10 degrees off level
+    off = (math.sin(math.radians(85)), 0.0, 0.0, math.cos(math.radians(85)))
+    with pytest.raises(RosbagError, match=r"tilted 170\.0 deg .* from upside down"):
+        read_rosbag(bag("off", seen, _static(off)))
+
+
 def test_db3_and_mcap_files_are_read_on_their_own(tmp_path: Path) -> None:
     for storage, suffix in ((StoragePlugin.SQLITE3, ".db3"), (StoragePlugin.MCAP, ".mcap")):
         d = small_bag(tmp_path / suffix[1:], storage=storage)
