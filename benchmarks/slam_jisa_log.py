@@ -46,8 +46,8 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             read: ReadLog | None = None, robot: dict[str, Any] | None = None
             ) -> dict[str, Any]:
     """One seed's session; `read`: the log already read (`read_log`), else it is read;
-    `robot`: further robot agent config (`{"filter": {...}}`), for the JISA run and the
-    autonomous re-run alike."""
+    `robot`: further robot agent config (its user keys, `filter` among them), for the
+    JISA run and the autonomous re-run alike."""
     base = OdometryNoise()
     noise = OdometryNoise(*(noise_scale * getattr(base, f.name) for f in fields(base)))
     sc = slam_log_scenario("jisa", path, scans, particles=particles, read=read,
@@ -69,7 +69,7 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
             "noise_scale": noise_scale, "filter": effective_filter(robot),
-            "robot": {k: v for k, v in (robot or {}).items() if k != "filter"},
+            "robot_config": {k: v for k, v in (robot or {}).items() if k != "filter"},
             "summary": s}
 
 

@@ -5,7 +5,7 @@ every answer of the recording, in recorded order (`agents.interaction.profile`).
 from __future__ import annotations
 
 import copy
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 
 from agents.interaction.profile import AnswerProfile, changed
 from bus_schema import Envelope
@@ -24,11 +24,12 @@ def predicted_change(request: HelpRequest) -> float | None:
 
 
 def learned_profile(events: Sequence[Envelope], start: AnswerProfile,
-                    kinds: Collection[str] | None = None) -> AnswerProfile:
+                    learns: Mapping[str, Collection[str]] | None = None) -> AnswerProfile:
     """`start` updated with each answer the coordinator passed on, in recorded order
     (the profile is of the person who supervised the session, whatever their agent id;
-    `start.supervisor` names them). `kinds`: only the requests of agents of these kinds
-    (those that learn: what they will start from next time is what they learn from)."""
+    `start.supervisor` names them). `learns`: agent kind -> the tasks it learns from;
+    only those requests of those agents count (what an agent starts from next time is
+    what it learns from)."""
     out = copy.deepcopy(start)
     kind_of = {e.source: e.body.agent_kind for e in events if isinstance(e.body, AgentHello)}
     # Every request first: a recording is in order of arrival, and the coordinator's
@@ -37,7 +38,7 @@ def learned_profile(events: Sequence[Envelope], start: AnswerProfile,
     for e in events:
         b = e.body
         if isinstance(b, HelpRequest) and e.source != COORDINATOR and \
-                (kinds is None or kind_of.get(e.source) in kinds):
+                (learns is None or b.task in learns.get(kind_of.get(e.source, ""), ())):
             asked.setdefault(b.request_id, b)
     for e in events:
         b = e.body

@@ -145,6 +145,19 @@ class AnswerProfile:
         return out
 
 
+def profile_of(config: Mapping[str, Any]) -> AnswerProfile | None:
+    """The starting profile of an agent's config: its `profile` (JSON form) when it has
+    `learn_from_answers`, an empty one without `profile`, None when it does not learn.
+    ValueError ("profile: ...") for a profile that cannot be used."""
+    if not config.get("learn_from_answers", False):
+        return None
+    try:
+        return AnswerProfile.from_json(config["profile"]) if "profile" in config \
+            else AnswerProfile()
+    except ProfileError as exc:
+        raise ValueError(f"profile: {exc}") from None
+
+
 def threshold_scale(profile: AnswerProfile | None, task: str) -> float:
     """How far an asking threshold is scaled by what the answers bought: `min(1,
     change_rate / PRIOR_RATE)` (1 without a profile). A person who changes one answer in
@@ -153,4 +166,3 @@ def threshold_scale(profile: AnswerProfile | None, task: str) -> float:
     if profile is None:
         return 1.0
     return min(1.0, profile.change_rate(task) / PRIOR_RATE)
-

@@ -57,7 +57,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agents.interaction.profile import AnswerProfile, ProfileError
+from agents.interaction.profile import AnswerProfile, changed, profile_of
 from bus_schema import Envelope, Event, key_expr
 from bus_schema.events import (
     Error,
@@ -150,13 +150,7 @@ class PuzzleAgent:
         if mode not in ("autonomous", "sc", "jisa"):
             raise ValueError(f"mode must be autonomous, sc or jisa, not {mode!r}")
         rule = AskingRule.from_config(config)
-        learned = None
-        if config.get("learn_from_answers", False):
-            try:
-                learned = AnswerProfile.from_json(config["profile"]) if "profile" in config \
-                    else AnswerProfile()
-            except ProfileError as exc:
-                raise ValueError(f"profile: {exc}") from None
+        learned = profile_of(config)
         return PuzzleAgentState(
             agent_id=agent_id, mode=mode, rule=rule,
             merge_timeout_ns=int(float(config.get("merge_timeout_s", 10.0)) * 1e9),
@@ -329,9 +323,8 @@ class PuzzleAgent:
             state.counts[f"{body.decision}s"] += 1
             if state.learned is not None:  # a time-out teaches nothing of the person
                 # Changed: what the agent would have done alone (approve) was not done.
-                state.learned.update(
-                    asking.MERGE_TASK if state.phase == "awaiting_merge" else "trim_approval",
-                    changed=decision in ("decline", "edit"), predicted=state.asked_p)
+                task = asking.MERGE_TASK if state.phase == "awaiting_merge" else "trim_approval"
+                state.learned.update(task, changed(task, decision), predicted=state.asked_p)
         if state.phase == "awaiting_merge":
             return self._merge_answer(state, env, body, decision)
         return self._trim_answer(state, env, body, decision)

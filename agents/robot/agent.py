@@ -77,7 +77,7 @@ from numpy.typing import NDArray
 
 from agents.grid.deltas import delta_event
 from agents.grid.geometry import GridGeometry, geometry_of, paste
-from agents.interaction.profile import AnswerProfile, ProfileError, changed, threshold_scale
+from agents.interaction.profile import AnswerProfile, changed, profile_of, threshold_scale
 from agents.robot.config import AGENT_OWN_FIELDS, LASER_RANGE_SETS, SlamConfig
 from agents.robot.events import LaserScan, MapDelta, PoseApproval, PoseCorrection, PoseEstimate
 from agents.robot.motion_model import wrap_angle
@@ -266,13 +266,7 @@ class RobotAgent:
         cfg = _with_filter_options(cfg, config.get("filter", {}))
         sig = np.asarray(config.get("correction_sigma", (0.05, 0.05, math.radians(2.0))),
                          dtype=np.float64)
-        learned = None
-        if config.get("learn_from_answers", False):
-            try:
-                learned = AnswerProfile.from_json(config["profile"]) if "profile" in config \
-                    else AnswerProfile()
-            except ProfileError as exc:
-                raise ValueError(f"profile: {exc}") from None
+        learned = profile_of(config)
         return RobotState(
             agent_id=agent_id, mode=mode,
             slam=RBPF(cfg, seed % (1 << 63), (float(start[0]), float(start[1]),
@@ -381,8 +375,8 @@ class RobotAgent:
         angles = np.asarray(scan.angle_min + np.arange(n) * scan.angle_step, dtype=np.float64)
         # Hold the full update for the supervisor when this one may ask (the scan
         # that makes the robot doubt goes into its map only once answered).
-        ask_below = self._thresholds(state)[0] if state.hold_update and self._may_ask(state, 1) \
-            else 0.0
+        holds = state.hold_update and self._may_ask(state, 1)
+        ask_below = self._thresholds(state)[0] if holds else 0.0
         outs = state.slam.step(LaserScan(env.stamp_ns, scan.ranges, angles,
                                          np.asarray(scan.odom, dtype=np.float64), ask_below))
         state.scan_ids.append(int(scan.scan))
@@ -443,8 +437,10 @@ class RobotAgent:
     @staticmethod
     def _thresholds(state: RobotState) -> tuple[float, float, float]:
         """(`r_th`, `spread_th`, `degenerate_travel_m`) as they apply now: with learning,
-        the first times the answers' `threshold_scale`, the other two over it (a scale
-        of 0, a person who never changes a pose, switches them off)."""
+        the first times the answers' `threshold_scale`, the other two over it. With the
+        profile's prior and forgetting the scale stays above about 0.1 (`r_th` 0.5 not
+        below 0.05); only a profile that never forgets can reach 0, which switches the
+        triggers off rather than dividing by it."""
         scale = threshold_scale(state.learned, POSE_TASK)
         if scale == 1.0:
             return state.r_th, state.spread_th, state.degenerate_travel_m
@@ -478,11 +474,11 @@ class RobotAgent:
         state.requests += 1
         state.pending = f"{state.agent_id}-{state.requests}"
         state.phase = "awaiting_pose"
-        state.counts["requests:pose_estimation"] += 1
-        state.counts[f"requests:pose_estimation:{metric}"] += 1
+        state.counts[f"requests:{POSE_TASK}"] += 1
+        state.counts[f"requests:{POSE_TASK}:{metric}"] += 1
         events.append(self._command(state, 0.0, 0.0, "awaiting pose"))
         events.append(HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task="pose_estimation",
+            request_id=state.pending, requester=state.agent_id, task=POSE_TASK,
             sc_metric=metric, sc_value=round(float(value), 6),
             sc_threshold=round(float(threshold), 6),
             # Without an answer: wait (the paper's), or after `pose_timeout_s` go on with the

@@ -246,10 +246,12 @@ def _laser_offset(transforms: list[tuple[str, str, FloatArray, FloatArray]], bas
             mirrored = tilt > 90.0  # the laser's z axis points down: upside down
             off_level = 180.0 - tilt if mirrored else tilt
             if off_level > MAX_TILT_DEG:
+                how = f"{off_level:.1f} deg off upside down" if mirrored else \
+                    f"tilted {tilt:.1f} deg"
                 raise RosbagError(
-                    f"{where}: the laser frame {laser!r} is tilted {tilt:.1f} deg against "
-                    f"the base frame {base!r} in {TF_STATIC_TOPIC} (at most {MAX_TILT_DEG:g} "
-                    "deg from level or from upside down: the filter maps a level scan)")
+                    f"{where}: the laser frame {laser!r} is {how} against the base frame "
+                    f"{base!r} in {TF_STATIC_TOPIC} (at most {MAX_TILT_DEG:g} deg from level "
+                    "or from upside down: the filter maps a level scan)")
             return np.array([t[0], t[1], math.atan2(r[1, 0], r[0, 0])]), mirrored
     return None
 

@@ -256,6 +256,10 @@ def launch(
     sc = sc.with_overrides(sim_seconds, rate)
     if robot:
         sc = _with_robot_options(sc, robot)
+    if profile is not None and any(a.config.get("learn_from_answers") is False
+                                   for a in sc.agents):
+        raise fail("--profile makes the agents learn from the answers: it contradicts "
+                   "learn_from_answers=false")
     if supervisor == "console":
         import dataclasses
 

@@ -14,8 +14,12 @@ from coordinator.session.plan import Scenario
 from recorder.profile_fold import learned_profile
 from recorder.reader import read_envelopes
 
-#: Agent kinds that learn from the supervisor's answers.
-LEARNING_KINDS = frozenset({"puzzle", "robot"})
+#: Agent kinds that learn from the supervisor's answers, and the tasks each learns from
+#: (a robot's map-area requests teach it nothing).
+LEARNED_TASKS: dict[str, frozenset[str]] = {
+    "puzzle": frozenset({"merge_approval", "trim_approval"}),
+    "robot": frozenset({"pose_estimation"})}
+LEARNING_KINDS = frozenset(LEARNED_TASKS)
 
 
 def start_profile(path: Path) -> AnswerProfile:
@@ -37,7 +41,7 @@ def with_profile(sc: Scenario, profile: AnswerProfile) -> Scenario:
 
 def write_learned(recording: Path, start: AnswerProfile, path: Path) -> AnswerProfile:
     """Fold the recording's answers into `start` and write the result to `path`."""
-    learned = learned_profile(read_envelopes(recording), start, LEARNING_KINDS)
+    learned = learned_profile(read_envelopes(recording), start, LEARNED_TASKS)
     write_profile(path, learned)
     return learned
 

@@ -552,3 +552,12 @@ def test_the_robot_learns_its_supervisors_answers_across_sessions(small_log: Pat
     written = json.loads(profile.read_text())
     assert written["tasks"]["pose_estimation"]["asked"] > 0
     assert verify(out / "session.mcap").ok
+
+
+def test_a_profile_and_a_robot_told_not_to_learn_contradict(small_log: Path,
+                                                           tmp_path: Path) -> None:
+    _refused_in_one_line(tmp_path, [
+        "--scenario", "slam-log", "--log", str(small_log), "--robot",
+        "learn_from_answers=false", "--profile", str(tmp_path / "p.json")],
+        "contradicts learn_from_answers=false")
+    assert not (tmp_path / "p.json").exists()

@@ -582,16 +582,16 @@ def test_a_robot_that_learns_asks_less_of_a_supervisor_who_approves_every_pose()
     approver = AnswerProfile("alice")
     for _ in range(30):
         approver.update("pose_estimation", False)
-    world, robot = _pair(r_th=1.01, goals=[[8.5, 1.0]], learn_from_answers=True,
+    # r_th 20: scaled down it is still above 1, so the first update it may asks
+    world, robot = _pair(r_th=20.0, goals=[[8.5, 1.0]], learn_from_answers=True,
                          profile=approver.to_json(), cooldown_updates=0)
-    _, plain = _pair(r_th=1.01, goals=[[8.5, 1.0]], cooldown_updates=0)
+    _, plain = _pair(r_th=20.0, goals=[[8.5, 1.0]], cooldown_updates=0)
     assert robot.r.digest(robot.state) != plain.r.digest(plain.state)
     scale = threshold_scale(approver, "pose_estimation")
-    assert 0 < scale < 0.2
-    outs = _drive(world, robot, 120)
+    assert 0.05 < scale < 0.2
+    outs = _drive(world, robot, 60)
     asked = [o for o in outs if isinstance(o, HelpRequest)]
-    # every full update asks at 1.01; scaled, it asks only where N_eff / N is that low
-    assert not asked or asked[0].sc_threshold == round(1.01 * scale, 6)
+    assert asked and asked[0].sc_threshold == round(20.0 * scale, 6)
     learned = robot.state.learned
     assert learned is not None
     before = learned.tasks["pose_estimation"].asked

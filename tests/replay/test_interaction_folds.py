@@ -162,8 +162,18 @@ def test_the_profile_written_back_holds_what_the_learning_agents_learn_from() ->
     log.events.insert(0, Envelope("s", "p1", 99, 0, AgentHello("p1", "puzzle", {}, 0, "v")))
     log.events.insert(0, Envelope("s", "robot", 99, 0, AgentHello("robot", "robot", {}, 0,
                                                                   "v")))
-    learned = learned_profile(log.events, AnswerProfile("alice"), kinds={"puzzle"})
+    learned = learned_profile(log.events, AnswerProfile("alice"),
+                              learns={"puzzle": {"merge_approval"}})
     assert set(learned.tasks) == {"merge_approval"}  # not the robot's pose request
+    # what `jisa launch --profile` writes: each kind's own tasks (a robot's map-area
+    # answer teaches it nothing)
+    from coordinator.session.profiles import LEARNED_TASKS
+
+    log("robot", 10, req("robot-2", "robot", task="map_area", blocking=False,
+                         strategy="hold_and_continue"))
+    log("coordinator", 11, HelpResponse("robot-2", "approve", "supervisor"))
+    written = learned_profile(log.events, AnswerProfile("alice"), LEARNED_TASKS)
+    assert set(written.tasks) == {"merge_approval", "pose_estimation"}
 
 
 def test_a_pose_request_closed_without_an_answer_ends_the_robots_wait() -> None:

@@ -390,20 +390,21 @@ def _static(rotation: tuple[float, float, float, float], xyz: Sequence[float] = 
                  [(0, T["tf2_msgs/msg/TFMessage"](transforms=[tr]))])
 
 
-@pytest.mark.parametrize("turn", ["roll", "pitch"])
-def test_an_upside_down_laser_is_read_mirrored(tmp_path: Path, turn: str) -> None:
+@pytest.mark.parametrize(("turn", "a0"), [("roll", -1.5), ("pitch", -1.5), ("roll", -1.0)])
+def test_an_upside_down_laser_is_read_mirrored(tmp_path: Path, turn: str, a0: float) -> None:
     """A laser rolled (or pitched) 180 degrees scans the level plane mirrored: read as
     the level laser that sees the same, the ranges reversed and the angles negated, at
     the yaw its x axis has in the base's plane; the user is told."""
     s = 1_000_000_000
-    a0, inc, n = -1.5, 2.0 ** -7, 385  # exact in float32: the last beam is at +1.5
+    inc, n = 2.0 ** -7, 385  # exact in float32: the last beam at a0 + 3
     rng = np.random.default_rng(3)
     seen = [(k * s // 2 + s, rng.uniform(1.0, 6.0, n)) for k in range(6)]
 
-    def bag(name: str, ranges: list[tuple[int, np.ndarray]], static: Topic) -> Path:
+    def bag(name: str, ranges: list[tuple[int, np.ndarray]], static: Topic,
+            first: float = a0) -> Path:
         return write_bag(tmp_path / name, [
             Topic("/scan", "sensor_msgs/msg/LaserScan",
-                  [(ns, scan_msg(ns, r, a0, inc)) for ns, r in ranges]),
+                  [(ns, scan_msg(ns, r, first, inc)) for ns, r in ranges]),
             Topic("/odom", "nav_msgs/msg/Odometry",
                   [(k * s // 4 + s, odom_msg(k * s // 4 + s, (0.05 * k, 0.0, 0.01 * k)))
                    for k in range(13)]), static])
@@ -415,8 +416,10 @@ def test_an_upside_down_laser_is_read_mirrored(tmp_path: Path, turn: str) -> Non
     # pitched by pi the x axis points backwards: that is the yaw the base sees
     level_yaw = yaw if turn == "roll" else math.remainder(yaw + math.pi, 2 * math.pi)
     upside = read_rosbag(bag("upside", seen, _static(flipped)))
+    # the level laser that sees the same: its first beam where the upside-down one's last
+    # points, mirrored
     level = read_rosbag(bag("level", [(ns, r[::-1]) for ns, r in seen],
-                            _static(quaternion_of_yaw(level_yaw))))
+                            _static(quaternion_of_yaw(level_yaw)), -(a0 + (n - 1) * inc)))
     assert upside.mirrored and not level.mirrored
     assert any("upside down" in note for note in upside.notes)
     assert np.allclose(upside.laser_offset, level.laser_offset, atol=1e-9)
@@ -426,7 +429,7 @@ def test_an_upside_down_laser_is_read_mirrored(tmp_path: Path, turn: str) -> Non
     assert np.all(np.diff(upside.log.scans[0].angles) > 0)
     # 10 degrees off upside down is as tilted as 10 degrees off level
     off = (math.sin(math.radians(85)), 0.0, 0.0, math.cos(math.radians(85)))
-    with pytest.raises(RosbagError, match=r"tilted 170\.0 deg .* from upside down"):
+    with pytest.raises(RosbagError, match=r"is 10\.0 deg off upside down against"):
         read_rosbag(bag("off", seen, _static(off)))
 
 
