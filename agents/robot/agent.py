@@ -441,9 +441,7 @@ class RobotAgent:
         profile's prior and forgetting the scale stays above about 0.1 (`r_th` 0.5 not
         below 0.05); only a profile that never forgets can reach 0, which switches the
         triggers off rather than dividing by it."""
-        scale = threshold_scale(state.learned, POSE_TASK)
-        if scale == 1.0:
-            return state.r_th, state.spread_th, state.degenerate_travel_m
+        scale = threshold_scale(state.learned, POSE_TASK)  # 1 without learning: exact
         if scale == 0.0:
             return 0.0, 0.0, 0.0
         return state.r_th * scale, state.spread_th / scale, state.degenerate_travel_m / scale

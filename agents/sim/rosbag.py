@@ -112,6 +112,15 @@ class RosbagLog:
     #: the laser is mounted upside down: its scans were read mirrored
     mirrored: bool = False
 
+    def reading(self) -> dict[str, Any]:
+        """How the recording was read (its topics, frames and laser offset), as a
+        session records it and `jisa slam run` reports it."""
+        return {"format": "rosbag2", "scan_topic": self.scan_topic,
+                "odom_topic": self.odom_topic, "truth_topic": self.truth_topic,
+                "base_frame": self.base_frame, "laser_frame": self.laser_frame,
+                "laser_offset": [float(v) for v in self.laser_offset],
+                "laser_offset_source": self.offset_source, "laser_mirrored": self.mirrored}
+
 
 def quaternion_of_yaw(yaw: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation by ``yaw`` about z."""

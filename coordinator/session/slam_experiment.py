@@ -301,14 +301,8 @@ def run_rosbag(bag: RosbagLog, source: str, particles: int = 30,
     # A bag's odometry is recorded, not synthesised: no noise seed, no CARMEN log kind.
     fig.pop("noise_seed", None)
     fig.pop("corrected", None)
-    fig.update({
-        "format": "rosbag2", "scan_topic": bag.scan_topic, "odom_topic": bag.odom_topic,
-        "truth_topic": bag.truth_topic, "laser_frame": bag.laser_frame,
-        "base_frame": bag.base_frame,
-        "laser_offset": [round(float(v), 6) for v in bag.laser_offset],
-        "laser_offset_source": bag.offset_source,
-        "laser_mirrored": bag.mirrored,
-    })
+    fig.update({**bag.reading(),
+                "laser_offset": [round(float(v), 6) for v in bag.laser_offset]})
     return result
 
 

@@ -113,13 +113,7 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
             uniform_angles(log)
         except ValueError as exc:
             raise LogError(f"{path}: {exc}") from None
-        reading = {"format": "rosbag2", "scan_topic": bag.scan_topic,
-                   "odom_topic": bag.odom_topic, "truth_topic": bag.truth_topic,
-                   "base_frame": bag.base_frame, "laser_frame": bag.laser_frame,
-                   "laser_offset": [float(v) for v in bag.laser_offset],
-                   "laser_offset_source": bag.offset_source,
-                   "laser_mirrored": bag.mirrored}
-        return ReadLog(path, None, None, log, tuple(bag.notes), reading)
+        return ReadLog(path, None, None, log, tuple(bag.notes), bag.reading())
     topics = [flag for flag, value in (("--scan-topic", scan_topic),
                                        ("--odom-topic", odom_topic),
                                        ("--truth-topic", truth_topic)) if value is not None]
