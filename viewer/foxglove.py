@@ -51,31 +51,20 @@ from typing import IO, Any
 import numpy as np
 
 from agents.puzzle.render import cluster_layout, solution_layout, tile_layout
-from bus_schema import Envelope, Event
+from bus_schema import Envelope
 from bus_schema.envelope import body_to_wire
-from bus_schema.events import (
-    AgentBye,
-    AgentHello,
-    AgentLost,
-    Error,
-    Gap,
-    HelpRequest,
-    HelpResponse,
-    HelpTimeout,
-    Intervention,
-    SessionEnd,
-    SessionStart,
-)
+from bus_schema.events import HelpRequest
 from bus_schema.jsonschema import envelope_schema
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 from bus_schema.slam import (
-    SlamFinished,
     SlamMapDelta,
     SlamPose,
     SlamScan,
     SlamTrajectory,
     SlamTruth,
 )
+from viewer.grid_snapshots import GridLayer, GridSnapshots
+from viewer.log_lines import log_line
 
 # ------------------------------------------------------------------ Foxglove's schemas
 #
@@ -277,21 +266,7 @@ def _jpeg(img: np.ndarray[Any, Any], boxes: Iterable[tuple[int, int, int, int,
     return base64.b64encode(buf.tobytes()).decode("ascii")
 
 
-def _describe(body: Any) -> str:
-    fields = {k: v for k, v in vars(body).items() if not isinstance(v, np.ndarray)}
-    return ", ".join(f"{k}={v}" for k, v in fields.items())
-
-
 # ------------------------------------------------------------------ the projection
-
-
-@dataclass
-class _Layer:
-    geometry: tuple[float, float, float, int, int]
-    grid: np.ndarray[Any, Any]
-    stamp_ns: int
-    sent_ns: int | None = None
-    dirty: bool = True
 
 
 @dataclass
@@ -300,18 +275,21 @@ class FoxgloveProjection:
     to `project`, then call `finish` for the grids not yet sent."""
 
     grid_every_ns: int = 1_000_000_000
-    layers: dict[str, _Layer] = field(default_factory=dict)
+    grids: GridSnapshots = field(init=False)
     pieces: dict[str, np.ndarray[Any, Any]] = field(default_factory=dict)
     requests: dict[str, HelpRequest] = field(default_factory=dict)
     scans: dict[int, SlamScan] = field(default_factory=dict)
     """Scans waiting for the robot's estimate of where they were taken."""
+
+    def __post_init__(self) -> None:
+        self.grids = GridSnapshots(self.grid_every_ns)
 
     def project(self, e: Envelope) -> list[Message]:
         out: list[Message] = []
         b = e.body
         if not isinstance(b, SlamMapDelta):
             out.append(Message(e.key, f"jisa.{e.kind}", e.stamp_ns, envelope_json(e)))
-        text = self._text(e)
+        text = log_line(e)
         if text is not None:
             level, message = text
             out.append(Message("/log", LOG, e.stamp_ns, {
@@ -345,30 +323,16 @@ class FoxgloveProjection:
 
     def finish(self) -> list[Message]:
         """The last state of every grid with changes not sent yet."""
-        return [self._grid(name, layer) for name, layer in sorted(self.layers.items())
-                if layer.dirty]
+        return [self._grid(name, layer) for name, layer in self.grids.finish()]
 
     # -------------------------------------------------------------- SLAM
 
     def _map(self, e: Envelope, b: SlamMapDelta) -> list[Message]:
-        geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
-        layer = self.layers.get(b.layer)
-        if layer is None or layer.geometry != geom:  # a recording may start after a keyframe
-            layer = self.layers[b.layer] = _Layer(
-                geom, np.full((b.rows, b.cols), -1, np.int8), e.stamp_ns,
-                None if layer is None else layer.sent_ns)
-        try:
-            layer.grid = b.fold(layer.grid)
-        except ValueError:  # a delta that does not fit its grid: nothing to show
-            return []
-        layer.stamp_ns, layer.dirty = e.stamp_ns, True
-        if b.keyframe or layer.sent_ns is None or \
-                e.stamp_ns - layer.sent_ns >= self.grid_every_ns:
-            return [self._grid(b.layer, layer)]
-        return []
+        layer = self.grids.fold(e.stamp_ns, b)
+        return [] if layer is None else [self._grid(b.layer, layer)]
 
-    def _grid(self, name: str, layer: _Layer) -> Message:
-        layer.sent_ns, layer.dirty = layer.stamp_ns, False
+    @staticmethod
+    def _grid(name: str, layer: GridLayer) -> Message:
         return Message(f"/slam/map/{name}", GRID, layer.stamp_ns,
                        grid_json(layer.stamp_ns, layer.geometry, layer.grid))
 
@@ -436,59 +400,6 @@ class FoxgloveProjection:
         img = tile_layout(pieces, layout.astype(np.int64))
         return [self._image(f"/puzzle/{b.requester}/review", stamp_ns, b.requester, img,
                             boxes)]
-
-    # -------------------------------------------------------------- the log
-
-    def _text(self, e: Envelope) -> tuple[str, str] | None:
-        """(level, line) of the text log for an event, or None: lifecycle, requests,
-        responses, time-outs, interventions, errors and gaps, as the Rerun log has
-        them."""
-        b: Event = e.body
-        if isinstance(b, AgentHello):
-            return "DEBUG", f"{e.source} ({b.agent_kind}) joined, seed {b.seed}"
-        if isinstance(b, AgentBye):
-            return "DEBUG", f"{e.source} left: {b.reason}"
-        if isinstance(b, AgentLost):
-            return "ERROR", f"{b.agent_id} vanished without agent.bye (last seq {b.last_seq})"
-        if isinstance(b, SessionStart):
-            return "INFO", (f"session {e.session} started: {b.scenario}, seed {b.seed}, "
-                            f"agents {', '.join(b.agents)}")
-        if isinstance(b, SessionEnd):
-            return ("INFO" if b.ok else "ERROR"), f"session ended: {b.reason}"
-        if isinstance(b, Gap):
-            return "WARNING", (f"gap: {b.gap_source} events {b.first_missing}.."
-                               f"{b.last_missing} never arrived")
-        if isinstance(b, Error):
-            return "ERROR", f"{e.source} rejected an input ({b.stage}): {b.reason}"
-        if isinstance(b, HelpRequest):
-            if e.source == "coordinator":
-                return "DEBUG", f"offered to the supervisor: {b.request_id} ({b.task})"
-            return "WARNING", (f"{b.requester} asks for help: {b.task} [{b.request_id}], "
-                               f"{b.sc_metric} {b.sc_value:.3g} < {b.sc_threshold:.3g}, "
-                               f"no response: {b.no_response_strategy}")
-        if isinstance(b, HelpResponse):
-            if e.source != "coordinator":
-                return None
-            return "INFO", (f"{b.responder} answered {b.request_id}: {b.decision}"
-                            + (f" {b.edit}" if b.edit else ""))
-        if isinstance(b, HelpTimeout):
-            return "WARNING", f"no response to {b.request_id}: {b.strategy} -> {b.outcome}"
-        if isinstance(b, Intervention):
-            if e.source != "coordinator" and b.target != "coordinator":
-                return None
-            return "INFO", (f"intervention {b.intervention_id} by {b.responder or e.source} "
-                            f"on {b.target}: {type(b.body).TYPE} {_describe(b.body)}")
-        if isinstance(b, PuzzleTask):
-            return "INFO", (f"{b.target} got a puzzle: {b.name}, {b.rows}x{b.cols} pieces "
-                            f"of {b.pieces.shape[1]} px")
-        if isinstance(b, PuzzleSolved):
-            return "INFO", (f"{e.source} solved its puzzle: {b.merges} merges, "
-                            f"{b.requests} requests")
-        if isinstance(b, SlamFinished):
-            return "INFO", (f"{e.source} finished: {b.reached} goal(s) reached, "
-                            f"{b.unreachable} unreachable" + (f" ({b.detail})" if b.detail
-                                                               else ""))
-        return None
 
 
 def project(events: Iterable[Envelope], grid_every_ns: int = 1_000_000_000

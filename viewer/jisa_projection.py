@@ -3,8 +3,6 @@ interventions) and the puzzle agents' events. Registered on import."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import rerun as rr
 
@@ -24,6 +22,7 @@ from bus_schema.events import (
     SessionStart,
 )
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from viewer.log_lines import log_line
 from viewer.state import ViewState, jpeg, log_text, projects
 
 # ------------------------------------------------------------------ lifecycle and JISA
@@ -31,39 +30,21 @@ from viewer.state import ViewState, jpeg, log_text, projects
 
 @projects(AgentHello, AgentBye, AgentLost, SessionStart, SessionEnd, Gap, Error)
 def _lifecycle(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
-    b = e.body
-    if isinstance(b, AgentHello):
-        st.agents[e.source] = b.agent_kind
-        log_text(rec, f"{e.source} ({b.agent_kind}) joined, seed {b.seed}", "DEBUG")
-    elif isinstance(b, AgentBye):
-        log_text(rec, f"{e.source} left: {b.reason}", "DEBUG")
-    elif isinstance(b, AgentLost):
-        log_text(rec, f"{b.agent_id} vanished without agent.bye (last seq {b.last_seq})", "ERROR")
-    elif isinstance(b, SessionStart):
-        log_text(rec, f"session {e.session} started: {b.scenario}, seed {b.seed}, agents "
-                   f"{', '.join(b.agents)}")
-    elif isinstance(b, SessionEnd):
-        log_text(rec, f"session ended: {b.reason}", "INFO" if b.ok else "ERROR")
-    elif isinstance(b, Gap):
-        log_text(rec, f"gap: {b.gap_source} events {b.first_missing}..{b.last_missing} never "
-                   "arrived", "WARN")
-    elif isinstance(b, Error):
-        log_text(rec, f"{e.source} rejected an input ({b.stage}): {b.reason}", "ERROR")
+    if isinstance(e.body, AgentHello):
+        st.agents[e.source] = e.body.agent_kind
+    _log(rec, e)
 
 
 @projects(HelpRequest)
 def _request(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, HelpRequest)
+    _log(rec, e)
     if e.source == "coordinator":
         # Offered by reference (no payload or arrays): the review below is drawn from the
         # agent's own request, which may come before or after this in recording order.
-        log_text(rec, f"offered to the supervisor: {b.request_id} ({b.task})", "DEBUG")
         return
     st.requests[b.request_id] = b
-    log_text(rec, f"{b.requester} asks for help: {b.task} [{b.request_id}], {b.sc_metric} "
-               f"{b.sc_value:.3g} < {b.sc_threshold:.3g}, no response: "
-               f"{b.no_response_strategy}", "WARN")
     if b.requester in st.pieces:
         _review(rec, st, b)
 
@@ -75,8 +56,7 @@ def _response(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     if e.source != "coordinator":
         return
     req = st.requests.get(b.request_id)
-    log_text(rec, f"{b.responder} answered {b.request_id}: {b.decision}"
-               + (f" {b.edit}" if b.edit else ""))
+    _log(rec, e)
     if req is not None and req.requester in st.pieces:
         rec.log(f"puzzle/{req.requester}/review", rr.Clear(recursive=True))
 
@@ -85,7 +65,7 @@ def _response(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
 def _timeout(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, HelpTimeout)
-    log_text(rec, f"no response to {b.request_id}: {b.strategy} -> {b.outcome}", "WARN")
+    _log(rec, e)
     req = st.requests.get(b.request_id)
     if req is not None and b.outcome != "rerequest" and req.requester in st.pieces:
         rec.log(f"puzzle/{req.requester}/review", rr.Clear(recursive=True))
@@ -93,18 +73,17 @@ def _timeout(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
 
 @projects(Intervention)
 def _intervention(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
-    b = e.body
-    assert isinstance(b, Intervention)
     # Routed interventions come from the coordinator; map edits stay with it, so those
-    # are shown as the supervisor sent them.
-    if e.source == "coordinator" or b.target == "coordinator":
-        log_text(rec, f"intervention {b.intervention_id} by {b.responder or e.source} on "
-                 f"{b.target}: {type(b.body).TYPE} {_describe(b.body)}")
+    # are shown as the supervisor sent them (`log_line` leaves the others out).
+    _log(rec, e)
 
 
-def _describe(body: Any) -> str:
-    fields = {k: v for k, v in vars(body).items() if not isinstance(v, np.ndarray)}
-    return ", ".join(f"{k}={v}" for k, v in fields.items())
+def _log(rec: rr.RecordingStream, e: Envelope) -> None:
+    """The event's line of the text log (`viewer.log_lines`), at Rerun's level name."""
+    line = log_line(e)
+    if line is not None:
+        level, text = line
+        log_text(rec, text, "WARN" if level == "WARNING" else level)
 
 
 # ------------------------------------------------------------------ puzzles
@@ -117,8 +96,7 @@ def _task(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     st.pieces[b.target] = b.pieces
     if b.target not in st.puzzles:
         st.puzzles.append(b.target)
-    log_text(rec, f"{b.target} got a puzzle: {b.name}, {b.rows}x{b.cols} pieces of "
-               f"{b.pieces.shape[1]} px")
+    _log(rec, e)
 
 
 @projects(PuzzleClusters)
@@ -163,4 +141,4 @@ def _solved(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
         return
     rec.log(f"puzzle/{e.source}/solved",
             jpeg(tile_layout(pieces, solution_layout(b.grid, b.turns))))
-    log_text(rec, f"{e.source} solved its puzzle: {b.merges} merges, {b.requests} requests")
+    _log(rec, e)

@@ -22,11 +22,10 @@ import typer
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTruth
 from coordinator.cli.export import export
-from recorder.mcap_store import McapStore
 from recorder.reader import read_recording
+from tests.viewer.recordings import slam_recording
 from viewer.foxglove import SCHEMAS
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "puzzle-session.mcap"
@@ -98,24 +97,10 @@ def test_golden_puzzle_session(tmp_path: Path) -> None:
     assert sorted((m["source"], m["seq"]) for m in raw) == sorted(e.id for e in events)
 
 
-def _slam_recording(path: Path) -> list[Envelope]:
-    from coordinator.session.inprocess import run_in_process
-    from coordinator.session.slam_scenarios import slam_scenario
-
-    events = run_in_process(slam_scenario("jisa", sim_seconds=30.0), 2,
-                            session="slamfox").events
-    with open(path, "wb") as f:
-        store = McapStore(f)
-        for i, e in enumerate(events):
-            store.write_envelope(e, i)
-        store.finish()
-    return events
-
-
 @pytest.mark.integration
 def test_slam_session(tmp_path: Path) -> None:
     mcap = tmp_path / "slam.mcap"
-    events = _slam_recording(mcap)
+    events = slam_recording(mcap)
     out = tmp_path / "fox.mcap"
     res = _run(str(mcap), "--foxglove", "-o", str(out))
     assert res.exit_code == 0, res.output
