@@ -1,10 +1,12 @@
-"""ROS 2 bag player: ``sensor_msgs/msg/LaserScan`` and ``nav_msgs/msg/Odometry`` (or the
+"""ROS bag player: ``sensor_msgs/msg/LaserScan`` and ``nav_msgs/msg/Odometry`` (or the
 odometry's transforms on ``/tf``, ``tf2_msgs/msg/TFMessage``) in, the CARMEN player's
 events out (``agents.sim.carmen.CarmenLog``), so that the filter and the
-metrics run on a rosbag2 recording unchanged.
+metrics run on a ROS recording unchanged.
 
-A recording is a rosbag2 directory (with ``metadata.yaml``) or a single ``.mcap`` or
-``.db3`` storage file; the messages are read with the ``rosbags`` library.
+A recording is a rosbag2 directory (with ``metadata.yaml``), a single ``.mcap`` or
+``.db3`` storage file, or a ROS 1 ``.bag`` file (whose message definitions it carries;
+an old ROS 1 bag's ``tf/tfMessage`` reads as ``tf2_msgs/msg/TFMessage``); the messages
+are read with the ``rosbags`` library, ROS 1 and ROS 2 alike.
 
 What the player makes of the messages:
 
@@ -41,7 +43,7 @@ What the player makes of the messages:
   not level with the base (rolled or pitched more than ``MAX_TILT_DEG`` from either) is
   an error: its beams do not lie in the plane the filter maps.
 
-Every fault of the recording (not a rosbag2 recording, a topic missing or of the wrong
+Every fault of the recording (not a ROS bag, a topic missing or of the wrong
 type, an empty scan, no finite range in any scan, time going backwards, no scan within
 the odometry's span) is a
 ``RosbagError`` with a one-line message naming the recording.
@@ -51,7 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +70,8 @@ SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
+#: The transforms' types: tf2's, and the older ROS 1 tf package's of the same layout.
+TF_TYPES = (TF_TYPE, "tf/msg/tfMessage")
 TRUTH_TYPES = (ODOM_TYPE, POSE_TYPE)
 DEFAULT_SCAN_TOPIC = "/scan"
 DEFAULT_ODOM_TOPIC = "/odom"
@@ -77,6 +81,11 @@ TF_TOPIC = "/tf"
 ODOM_FRAME = "odom"
 #: Storage files the player opens on their own (a directory needs ``metadata.yaml``).
 STORAGE_SUFFIXES = (".mcap", ".db3")
+#: A ROS 1 bag file.
+ROS1_SUFFIX = ".bag"
+#: What the player reads, for the messages that refuse something else.
+BAG_FORMS = ("a rosbag2 directory with metadata.yaml, a .mcap or .db3 file, or a ROS 1 "
+             ".bag file")
 #: The most a laser may be rolled or pitched against the base.
 MAX_TILT_DEG = 5.0
 
@@ -86,11 +95,16 @@ class RosbagError(ValueError):
 
 
 def is_rosbag(path: Path) -> bool:
-    """Whether ``path`` looks like a rosbag2 recording: a directory with
-    ``metadata.yaml`` or an ``.mcap`` / ``.db3`` file."""
+    """Whether ``path`` looks like a ROS recording: a directory with ``metadata.yaml``,
+    an ``.mcap`` / ``.db3`` file (rosbag2) or a ``.bag`` file (ROS 1)."""
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.suffix in STORAGE_SUFFIXES
+    return path.suffix in (*STORAGE_SUFFIXES, ROS1_SUFFIX)
+
+
+def bag_format(path: Path) -> str:
+    """``rosbag1`` for a ROS 1 ``.bag`` file, else ``rosbag2``."""
+    return "rosbag1" if path.suffix == ROS1_SUFFIX and not path.is_dir() else "rosbag2"
 
 
 @dataclass(frozen=True)
@@ -111,11 +125,13 @@ class RosbagLog:
     notes: list[str] = field(default_factory=list)
     #: the laser is mounted upside down: its scans were read mirrored
     mirrored: bool = False
+    #: ``rosbag2`` or ``rosbag1`` (``bag_format``)
+    format: str = "rosbag2"
 
     def reading(self) -> dict[str, Any]:
         """How the recording was read (its topics, frames and laser offset), as a
         session records it and `jisa slam run` reports it."""
-        return {"format": "rosbag2", "scan_topic": self.scan_topic,
+        return {"format": self.format, "scan_topic": self.scan_topic,
                 "odom_topic": self.odom_topic, "truth_topic": self.truth_topic,
                 "base_frame": self.base_frame, "laser_frame": self.laser_frame,
                 "laser_offset": [float(v) for v in self.laser_offset],
@@ -273,7 +289,8 @@ def _topic_list(topics: dict[str, Any]) -> str:
 def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
                 odom_topic: str | None = None, truth_topic: str | None = None
                 ) -> RosbagLog:
-    """Read a rosbag2 recording (directory, ``.mcap`` or ``.db3``) and prepare its events.
+    """Read a ROS recording (rosbag2 directory, ``.mcap`` or ``.db3``; ROS 1 ``.bag``) and
+    prepare its events.
     ``odom_topic`` None: ``/odom``, or ``/tf`` when the bag has no ``/odom``."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -283,11 +300,11 @@ def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
     if not p.exists():
         raise RosbagError(f"{where}: no such recording")
     if not is_rosbag(p):
-        raise RosbagError(f"{where}: not a rosbag2 recording (a directory with metadata.yaml, "
-                          f"or a {' or '.join(STORAGE_SUFFIXES)} file)")
+        raise RosbagError(f"{where}: not a ROS bag ({BAG_FORMS})")
     try:
         with AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-            return _read(reader, where, scan_topic, odom_topic, truth_topic)
+            read = _read(reader, where, scan_topic, odom_topic, truth_topic)
+        return replace(read, format=bag_format(p))
     except RosbagError:
         raise
     except Exception as exc:  # rosbags' own errors: a damaged or foreign file
@@ -301,13 +318,13 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
     notes: list[str] = []
     odom_topic = asked_odom or DEFAULT_ODOM_TOPIC
     if (asked_odom is None and odom_topic not in topics
-            and TF_TOPIC in topics and topics[TF_TOPIC].msgtype == TF_TYPE):
+            and TF_TOPIC in topics and topics[TF_TOPIC].msgtype in TF_TYPES):
         odom_topic = TF_TOPIC
         notes.append(f"no {DEFAULT_ODOM_TOPIC}: the odometry is the {ODOM_FRAME} -> base "
                      f"transform on {TF_TOPIC}")
     wanted: list[tuple[str, tuple[str, ...], str]] = [
         (scan_topic, (SCAN_TYPE,), "--scan-topic"),
-        (odom_topic, (ODOM_TYPE, TF_TYPE), "--odom-topic")]
+        (odom_topic, (ODOM_TYPE, *TF_TYPES), "--odom-topic")]
     if truth_topic is not None:
         wanted.append((truth_topic, TRUTH_TYPES, "--truth-topic"))
     for topic, types, flag in wanted:
@@ -320,7 +337,7 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
     by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t, _, _ in wanted}
     static: list[Any] = []
     conns = [c for c in reader.connections if c.topic in by_topic
-             or (c.topic == TF_STATIC_TOPIC and c.msgtype == TF_TYPE)]
+             or (c.topic == TF_STATIC_TOPIC and c.msgtype in TF_TYPES)]
     for conn, bag_ns, raw in reader.messages(connections=conns):
         msg = reader.deserialize(raw, conn.msgtype)
         if conn.topic == TF_STATIC_TOPIC:
@@ -355,7 +372,7 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
             v = tr.transform.translation
             transforms.append((_frame(str(tr.header.frame_id)), _frame(str(tr.child_frame_id)),
                                np.array([float(v.x), float(v.y), float(v.z)]), rot))
-    if topics[odom_topic].msgtype == TF_TYPE:
+    if topics[odom_topic].msgtype in TF_TYPES:
         odom_stamps, odom_poses, base = _tf_poses(by_topic[odom_topic], odom_topic, where,
                                                   transforms, laser)
     else:

@@ -186,7 +186,7 @@ def launch(
         "itself, as with --router.")] = None,
     log: Annotated[Path | None, typer.Option(
         help="slam-log and slam-log-autonomous: the recorded laser log the world plays, a "
-        "CARMEN log (plain or .gz) or a ROS 2 bag (topics: --scan-topic, --odom-topic, "
+        "CARMEN log (plain or .gz) or a ROS 2 or ROS 1 bag (topics: --scan-topic, --odom-topic, "
         "--truth-topic). A corrected CARMEN log's poses, or a bag's ground-truth topic, are "
         "the reference the simulated supervisor answers from (a corrected log's odometry "
         "is synthesised with jisa slam run's noise model, drawn from --seed); a log "

@@ -78,8 +78,8 @@ LineRefine = Annotated[bool, typer.Option(
 @app.command("run")
 def run(
     log: Annotated[Path | None, typer.Argument(
-        help="CARMEN log (plain or .gz), or a ROS 2 bag: a rosbag2 directory (with "
-             "metadata.yaml) or a single .mcap or .db3 file")] = None,
+        help="CARMEN log (plain or .gz), or a ROS bag: a rosbag2 directory (with "
+             "metadata.yaml), a single .mcap or .db3 file, or a ROS 1 .bag file")] = None,
     scenario: Annotated[str | None, typer.Option(
         help="simulated world: arena | loop | corridors")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
@@ -97,14 +97,14 @@ def run(
         "--map-out", help="write the robot's map into this directory as nav2 map_server's "
                           "map.pgm + map.yaml")] = None,
     scan_topic: Annotated[str | None, typer.Option(
-        help="ROS 2 bag: the sensor_msgs/msg/LaserScan topic (default /scan)")] = None,
+        help="ROS bag: the sensor_msgs/msg/LaserScan topic (default /scan)")] = None,
     odom_topic: Annotated[str | None, typer.Option(
-        help="ROS 2 bag: the nav_msgs/msg/Odometry topic, or a tf2_msgs/msg/TFMessage "
+        help="ROS bag: the nav_msgs/msg/Odometry topic, or a tf2_msgs/msg/TFMessage "
              "topic such as /tf (its odom -> base transforms), matched to each scan by "
              "time (default /odom; /tf when the bag has no /odom); the laser's offset "
              "from the base comes from /tf_static")] = None,
     truth_topic: Annotated[str | None, typer.Option(
-        help="ROS 2 bag: a ground-truth topic (nav_msgs/msg/Odometry or "
+        help="ROS bag: a ground-truth topic (nav_msgs/msg/Odometry or "
              "geometry_msgs/msg/PoseStamped); with it the figures hold ATE and RPE")] = None,
     climb_free_test: Annotated[bool, typer.Option(
         help="the free-cell test also in the scan matcher's hill climb (the default); "
@@ -151,13 +151,13 @@ def run(
              "laser pose is offset from the robot pose reads as raw: say corrected)")
     ] = "auto",
 ) -> None:
-    """Run the filter on a CARMEN LOG, a ROS 2 bag or a simulated --scenario and print its
-    figures."""
+    """Run the filter on a CARMEN LOG, a ROS bag (ROS 2 or ROS 1) or a simulated
+    --scenario and print its figures."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from agents.sim.carmen import CarmenFormatError
-    from agents.sim.rosbag import RosbagError, RosbagLog, is_rosbag
+    from agents.sim.rosbag import BAG_FORMS, RosbagError, RosbagLog, is_rosbag
     from coordinator.session import slam_experiment as experiment
 
     if (log is None) == (scenario is None):
@@ -174,13 +174,13 @@ def run(
         raise fail(f"no such log file: {log}")
     bag = log is not None and is_rosbag(log)
     if log is not None and log.is_dir() and not bag:
-        raise fail(f"{log} is a directory; give a CARMEN log file or a ROS 2 bag (a rosbag2 "
-                   "directory with metadata.yaml, or a .mcap or .db3 file)")
+        raise fail(f"{log} is a directory; give a CARMEN log file or a ROS bag "
+                   f"({BAG_FORMS})")
     topics = {"--scan-topic": scan_topic, "--odom-topic": odom_topic,
               "--truth-topic": truth_topic}
     given = [flag for flag, value in topics.items() if value is not None]
     if given and not bag:
-        raise fail(f"{', '.join(given)}: for a ROS 2 bag, not for a "
+        raise fail(f"{', '.join(given)}: for a ROS bag, not for a "
                    f"{'CARMEN log' if log is not None else '--scenario'}")
     if bag and log_kind != "auto":
         raise fail("--log-kind applies to a CARMEN log, not to a ROS 2 bag")

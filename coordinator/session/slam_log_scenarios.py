@@ -94,7 +94,7 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
     missing, a directory that is no bag, unreadable, not a log, topics for a CARMEN log,
     a bag whose scans change their beams or that holds fewer than 2 scans."""
     from agents.sim.carmen import read_records
-    from agents.sim.rosbag import RosbagError, is_rosbag
+    from agents.sim.rosbag import BAG_FORMS, RosbagError, is_rosbag
 
     if not path.exists():
         raise LogError(f"no such log file: {path}")
@@ -118,11 +118,11 @@ def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None =
                                        ("--odom-topic", odom_topic),
                                        ("--truth-topic", truth_topic)) if value is not None]
     if topics:
-        raise LogError(f"{' and '.join(topics)}: for a ROS 2 bag, not for {path} (a CARMEN "
+        raise LogError(f"{' and '.join(topics)}: for a ROS bag, not for {path} (a CARMEN "
                        "log names no topics)")
     if path.is_dir():
-        raise LogError(f"{path} is a directory; give a CARMEN log file or a ROS 2 bag (a "
-                       "rosbag2 directory with metadata.yaml, or a .mcap or .db3 file)")
+        raise LogError(f"{path} is a directory; give a CARMEN log file or a ROS bag "
+                       f"({BAG_FORMS})")
     try:
         lasers, odoms = read_records(path)
         read = ReadLog(path, lasers, odoms, None)

@@ -370,7 +370,7 @@ def _bag(path: Path, ranges: list[np.ndarray]) -> Path:
     (lambda p: _bag(p, [np.full(181, 3.0)] * 3), ["--odom-topic", " "],
      "--odom-topic must name a topic"),
     (lambda p: sim_log(p.with_suffix(".log.gz"), 40), ["--scan-topic", "/s"],
-     "--scan-topic: for a ROS 2 bag, not for"),
+     "--scan-topic: for a ROS bag, not for"),
 ])
 def test_a_bag_that_cannot_play_is_one_line_and_exit_2(tmp_path: Path, make: Any,
                                                         args: list[str], message: str) -> None:

@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from typer.testing import CliRunner
 
 from agents.robot.events import LaserScan
@@ -127,11 +128,52 @@ def write_bag(path: Path, topics: Sequence[Topic],
     return path
 
 
+def _ros1_store() -> Any:
+    """ROS 1 Noetic's types, and the two transform messages its store leaves out: tf2's
+    and the older tf package's, of the same layout."""
+    store = get_typestore(Stores.ROS1_NOETIC)
+    for name in ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"):
+        store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", name))
+    return store
+
+
+TS1 = _ros1_store()
+
+
+def as_ros1(msg: Any, msgtype: str | None = None) -> Any:
+    """A ROS 2 message built by the helpers above as the ROS 1 message of the same fields
+    (`msgtype` renames it; a ROS 1 header adds `seq`)."""
+    cls = TS1.types[msgtype or msg.__msgtype__]
+    values: dict[str, Any] = {}
+    for name in cls.__dataclass_fields__:
+        if name == "seq":
+            values[name] = 0
+            continue
+        v = getattr(msg, name)
+        values[name] = (as_ros1(v) if hasattr(v, "__msgtype__") else
+                        [as_ros1(x) for x in v] if isinstance(v, list) else v)
+    return cls(**values)
+
+
+def write_bag1(path: Path, topics: Sequence[Topic]) -> Path:
+    """A ROS 1 bag file at `path` of the same topics (their messages converted by
+    `as_ros1`), in receive-time order."""
+    with Writer1(path) as writer:
+        conns = {t.name: writer.add_connection(t.name, t.msgtype, typestore=TS1)
+                 for t in topics}
+        items = sorted(((ns, k, t.name, t.msgtype, m) for t in topics for k, (ns, m) in
+                        enumerate(t.messages)), key=lambda i: (i[0], i[1]))
+        for ns, _, name, msgtype, msg in items:
+            writer.write(conns[name], ns, TS1.serialize_ros1(as_ros1(msg, msgtype), msgtype))
+    return path
+
+
 def bag_of_log(log: CarmenLog, path: Path, storage: StoragePlugin = StoragePlugin.MCAP,
-               tf_static: bool = True) -> Path:
-    """The CARMEN player's events as a rosbag2 recording: each scan on /scan, its odometry
-    (the synthesised odometry `jisa slam run` gives a corrected log) on /odom at the
-    scan's stamp, the log's poses on /truth, a zero base -> laser offset on /tf_static."""
+               tf_static: bool = True, ros1: bool = False) -> Path:
+    """The CARMEN player's events as a rosbag2 recording (`ros1`: a ROS 1 bag file): each
+    scan on /scan, its odometry (the synthesised odometry `jisa slam run` gives a
+    corrected log) on /odom at the scan's stamp, the log's poses on /truth, a zero base
+    -> laser offset on /tf_static."""
     assert log.ground_truth is not None
     scans, odom, truth = [], [], []
     for s, gt in zip(log.scans, log.ground_truth, strict=True):
@@ -145,7 +187,7 @@ def bag_of_log(log: CarmenLog, path: Path, storage: StoragePlugin = StoragePlugi
     if tf_static:
         topics.append(Topic("/tf_static", "tf2_msgs/msg/TFMessage",
                             [(0, tf_static_msg([("base_link", "laser", (0, 0, 0, 0))]))]))
-    return write_bag(path, topics, storage)
+    return write_bag1(path, topics) if ros1 else write_bag(path, topics, storage)
 
 
 def as_ros_messages_hold_it(log: CarmenLog) -> CarmenLog:
@@ -229,6 +271,47 @@ def test_the_bag_and_the_log_give_the_same_run(freiburg: tuple[CarmenLog, Path])
     assert from_bag.figures["laser_offset_source"] == "/tf_static"
     as_logged = experiment.run_carmen(log, "freiburg", PARTICLES, seed=3)
     assert abs(as_logged.figures["ate_rmse_m"] - from_bag.figures["ate_rmse_m"]) < 0.005
+
+
+def test_a_ros1_bag_gives_the_run_of_the_ros2_bag(freiburg: tuple[CarmenLog, Path],
+                                                  tmp_path: Path) -> None:
+    """The same log as a ROS 1 bag file: the same scans, odometry and truth as the ROS 2
+    bag's, and the same run to the bit."""
+    log, bag_dir = freiburg
+    bag1 = bag_of_log(log, tmp_path / "freiburg.bag", ros1=True)
+    assert is_rosbag(bag1)
+    one, two = read_rosbag(bag1, truth_topic="/truth"), read_rosbag(bag_dir, truth_topic="/truth")
+    assert (one.format, two.format) == ("rosbag1", "rosbag2")
+    assert one.offset_source == "/tf_static" and one.notes == []
+    for a, b in zip(one.log.scans, two.log.scans, strict=True):
+        assert a.stamp_ns == b.stamp_ns
+        assert np.array_equal(a.ranges, b.ranges, equal_nan=True)
+        assert np.array_equal(a.angles, b.angles) and np.array_equal(a.odom, b.odom)
+    assert np.array_equal(one.log.ground_truth, two.log.ground_truth)  # type: ignore[arg-type]
+    from_one = experiment.run_rosbag(one, bag1.name, PARTICLES, seed=3)
+    from_two = experiment.run_rosbag(two, bag_dir.name, PARTICLES, seed=3)
+    assert from_one.figures["digest"] == from_two.figures["digest"]
+    assert from_one.figures["ate_rmse_m"] == from_two.figures["ate_rmse_m"] < 0.1
+    assert from_one.figures["format"] == "rosbag1"
+
+
+def test_an_old_ros1_bag_has_its_odometry_on_tf_as_tf_messages(tmp_path: Path) -> None:
+    """ROS 1 bags from before tf2 carry `tf/tfMessage` on /tf: read as tf2's."""
+    s = 1_000_000_000
+    scans = [(k * s // 2 + s, scan_msg(k * s // 2 + s, _ranges(3.0 + 0.1 * k), ANGLE_MIN,
+                                       INC, frame="/base_laser")) for k in range(4)]
+    tf = [(k * s // 4 + s, tf_msg(k * s // 4 + s, [("/odom", "/base_link",
+                                                    (0.05 * k, 0.0, 0.01 * k))]))
+          for k in range(7)]
+    bag = write_bag1(tmp_path / "old.bag", [
+        Topic("/scan", "sensor_msgs/msg/LaserScan", scans),
+        Topic("/tf", "tf/msg/tfMessage", tf)])
+    got = read_rosbag(bag)
+    assert got.format == "rosbag1" and got.odom_topic == "/tf"
+    assert got.notes[0].startswith("no /odom: the odometry is the odom -> base transform")
+    assert got.base_frame == "base_link" and got.laser_frame == "base_laser"
+    odom = np.array([sc.odom for sc in got.log.scans])
+    np.testing.assert_allclose(odom, [[0.1 * k, 0.0, 0.02 * k] for k in range(4)], atol=1e-12)
 
 
 # ------------------------------------------------------------------ small bags
@@ -484,7 +567,7 @@ BAD_BAGS: list[tuple[str, Any, str]] = [
     ("odometry of the wrong type", lambda p: small_bag(p, odom_type=
                                                        "geometry_msgs/msg/PoseStamped"),
      "b: topic /odom is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry or "
-     "tf2_msgs/msg/TFMessage (--odom-topic)"),
+     "tf2_msgs/msg/TFMessage or tf/msg/tfMessage (--odom-topic)"),
     ("odometry on /tf from no odom frame", lambda p: write_bag(p, [
         Topic("/scan", "sensor_msgs/msg/LaserScan", [(S, scan_msg(S, _ranges(), ANGLE_MIN,
                                                                   INC))]),
@@ -512,6 +595,12 @@ BAD_BAGS: list[tuple[str, Any, str]] = [
      "b.mcap: cannot read the recording"),
     ("an empty database", lambda p: _broken_sqlite(p.with_suffix(".db3")),
      "b.db3: cannot read the recording"),
+    ("a ROS 1 bag that is not one", lambda p: _garbage(p.with_suffix(".bag")),
+     "b.bag: cannot read the recording"),
+    ("a ROS 1 bag without odometry", lambda p: write_bag1(p.with_suffix(".bag"), [
+        Topic("/scan", "sensor_msgs/msg/LaserScan", [(S, scan_msg(S, _ranges(), ANGLE_MIN,
+                                                                  INC))])]),
+     "b.bag: no topic /odom (--odom-topic); the bag has /scan (sensor_msgs/msg/LaserScan)"),
 ]
 
 
@@ -545,7 +634,7 @@ def test_bad_topic_options_are_refused(tmp_path: Path, args: list[str], message:
 
 def test_topic_options_need_a_bag(tmp_path: Path) -> None:
     res = runner.invoke(app, ["slam", "run", "--scenario", "arena", "--scan-topic", "/s"])
-    assert res.exit_code == 2 and "--scan-topic: for a ROS 2 bag" in res.stderr
+    assert res.exit_code == 2 and "--scan-topic: for a ROS bag" in res.stderr
     log = tmp_path / "x.log"
     log.write_text("x\n")
     res = runner.invoke(app, ["slam", "run", str(log), "--truth-topic", "/t"])
