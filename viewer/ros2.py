@@ -20,6 +20,8 @@ Topics (type; what):
   `/slam/robot/map` and `/slam/headset/map` each agent's own.
 - `/slam/robot/pose` (`geometry_msgs/msg/PoseWithCovarianceStamped`): the robot's
   estimate, the best particle's pose with the particles' covariance in x, y and yaw.
+- `/particlecloud` (`geometry_msgs/msg/PoseArray`): the particles' poses at each
+  estimate that carries them, where AMCL publishes its cloud (rviz2's PoseArray display).
 - `/slam/truth/pose`, `/slam/headset/pose` (`geometry_msgs/msg/PoseStamped`): the
   simulated truth (a log's reference pose) and the headset.
 - `/slam/robot/path` (`nav_msgs/msg/Path`): the SLAM result (`slam.trajectory`).
@@ -126,6 +128,11 @@ class Messages:
         return t["geometry_msgs/msg/PoseWithCovarianceStamped"](
             header=self.header(ns, MAP), pose=t["geometry_msgs/msg/PoseWithCovariance"](
                 pose=self.pose(p), covariance=full.reshape(36)))
+
+    def pose_array(self, ns: int, poses: np.ndarray[Any, Any]) -> Any:
+        return self.types["geometry_msgs/msg/PoseArray"](
+            header=self.header(ns, MAP),
+            poses=[self.pose(p) for p in np.asarray(poses, np.float64)])
 
     def odometry(self, ns: int, p: Sequence[float]) -> Any:
         t = self.types
@@ -246,6 +253,9 @@ class Ros2Projection:
             out.append(RosMessage("/slam/robot/pose",
                                   "geometry_msgs/msg/PoseWithCovarianceStamped", ns,
                                   m.pose_with_covariance(ns, b.pose, b.covariance)))
+            if len(b.particles):
+                out.append(RosMessage("/particlecloud", "geometry_msgs/msg/PoseArray", ns,
+                                      m.pose_array(ns, b.particles)))
             at = self.odom.pop(b.scan, None)
             for k in [k for k in self.odom if k < b.scan]:  # never estimated: held, dropped
                 del self.odom[k]

@@ -447,7 +447,8 @@ class RBPF:
         if correction is not None:
             drawn = self._draw(correction)
             field_ = self._field(drawn, h.beams)
-            before = mahalanobis2(drawn, correction.mu, correction.sigma)
+            before = (mahalanobis2(drawn, correction.mu, correction.sigma)
+                      if cfg.correction_prior_ratio else None)
             matched, score, judged = match(field_, drawn, h.beams, cfg)
             # The draws start the climbs, which go where each particle's map fits the
             # held scan near the supervisor's pose. With ``correction_gate`` a climb may
@@ -468,7 +469,7 @@ class RBPF:
             # that had to climb away from it. The prior is a calibrated density, not
             # a scan likelihood: it enters unsmoothed (the weights divide the log
             # weights by ogain * N, GMapping's guard against over-confident scans).
-            if cfg.correction_prior_ratio:
+            if before is not None:
                 ll = ll - 0.5 * cfg.ogain * cfg.particles * (
                     mahalanobis2(drawn, correction.mu, correction.sigma) - before)
             # The old weights judged poses the supervisor has just overruled.

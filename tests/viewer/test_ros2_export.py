@@ -90,6 +90,7 @@ def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -
         "/slam/robot/map": {"nav_msgs/msg/OccupancyGrid"},
         "/slam/headset/map": {"nav_msgs/msg/OccupancyGrid"},
         "/slam/robot/pose": {"geometry_msgs/msg/PoseWithCovarianceStamped"},
+        "/particlecloud": {"geometry_msgs/msg/PoseArray"},
         "/slam/truth/pose": {"geometry_msgs/msg/PoseStamped"},
         "/slam/headset/pose": {"geometry_msgs/msg/PoseStamped"},
         "/rosout": {"rcl_interfaces/msg/Log"}, "/jisa/events": {"std_msgs/msg/String"},
@@ -173,6 +174,14 @@ def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -
         cov = np.asarray(m.pose.covariance).reshape(6, 6)
         np.testing.assert_array_equal(cov[np.ix_([0, 1, 5], [0, 1, 5])], e.body.covariance)
         assert not cov[2:5].any() and not cov[:, 2:5].any()
+    # the particles, where AMCL publishes its cloud
+    clouds = [e.body.particles for e in poses if isinstance(e.body, SlamPose)
+              and len(e.body.particles)]
+    assert len(topics["/particlecloud"]) == len(clouds) > 0
+    for cloud, (_, _, m) in zip(clouds, topics["/particlecloud"], strict=True):
+        got = [(p.position.x, p.position.y, _yaw(p.orientation)) for p in m.poses]
+        assert np.allclose(np.array(got)[:, :2], cloud[:, :2], atol=0)
+        assert np.allclose(np.cos(np.array(got)[:, 2] - cloud[:, 2]), 1.0, atol=1e-12)
     truths = [e.body for e in events if isinstance(e.body, SlamTruth)]
     assert [(m.pose.position.x, m.pose.position.y) for _, _, m in topics["/slam/truth/pose"]
             ] == [tuple(t.robot[:2]) for t in truths]
