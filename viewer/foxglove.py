@@ -50,12 +50,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from agents.puzzle.render import cluster_layout, solution_layout, tile_layout
 from bus_schema import Envelope
 from bus_schema.envelope import body_to_wire
-from bus_schema.events import HelpRequest
 from bus_schema.jsonschema import envelope_schema
-from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
 from bus_schema.slam import (
     SlamMapDelta,
     SlamPose,
@@ -65,6 +62,7 @@ from bus_schema.slam import (
 )
 from viewer.grid_snapshots import GridLayer, GridSnapshots
 from viewer.log_lines import log_line
+from viewer.puzzle_views import PuzzleViews
 
 # ------------------------------------------------------------------ Foxglove's schemas
 #
@@ -252,20 +250,6 @@ def grid_json(stamp_ns: int, geometry: tuple[float, float, float, int, int],
             "data": base64.b64encode(cells.tobytes()).decode("ascii")}
 
 
-def _jpeg(img: np.ndarray[Any, Any], boxes: Iterable[tuple[int, int, int, int,
-                                                            tuple[int, int, int]]] = ()
-          ) -> str:
-    """An RGB image as base64 JPEG, with (x, y, w, h, rgb) boxes drawn into it."""
-    import cv2
-
-    bgr = np.ascontiguousarray(np.asarray(img, np.uint8)[..., ::-1])
-    for x, y, w, h, rgb in boxes:
-        cv2.rectangle(bgr, (x, y), (x + w - 1, y + h - 1), rgb[::-1], 2)
-    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 85])
-    assert ok
-    return base64.b64encode(buf.tobytes()).decode("ascii")
-
-
 # ------------------------------------------------------------------ the projection
 
 
@@ -276,8 +260,7 @@ class FoxgloveProjection:
 
     grid_every_ns: int = 1_000_000_000
     grids: GridSnapshots = field(init=False)
-    pieces: dict[str, np.ndarray[Any, Any]] = field(default_factory=dict)
-    requests: dict[str, HelpRequest] = field(default_factory=dict)
+    views: PuzzleViews = field(default_factory=PuzzleViews)
     scans: dict[int, SlamScan] = field(default_factory=dict)
     """Scans waiting for the robot's estimate of where they were taken."""
 
@@ -309,16 +292,10 @@ class FoxgloveProjection:
             out.append(Message("/slam/robot/result", POSES_IN_FRAME, e.stamp_ns, {
                 "timestamp": timestamp(e.stamp_ns), "frame_id": FRAME,
                 "poses": [pose_json(*p) for p in b.poses.tolist()]}))
-        elif isinstance(b, PuzzleTask):
-            self.pieces[b.target] = b.pieces
-        elif isinstance(b, PuzzleClusters):
-            out.extend(self._assembly(e, b))
-        elif isinstance(b, HelpRequest) and e.source != "coordinator":
-            self.requests[b.request_id] = b
-            out.extend(self._review(e.stamp_ns, b))
-        elif isinstance(b, PuzzleSolved) and e.source in self.pieces:
-            img = tile_layout(self.pieces[e.source], solution_layout(b.grid, b.turns))
-            out.append(self._image(f"/puzzle/{e.source}/solved", e.stamp_ns, e.source, img))
+        out.extend(Message(v.topic, COMPRESSED_IMAGE, v.stamp_ns, {
+            "timestamp": timestamp(v.stamp_ns), "frame_id": v.frame,
+            "data": base64.b64encode(v.jpeg).decode("ascii"), "format": "jpeg"})
+            for v in self.views.project(e))
         return out
 
     def finish(self) -> list[Message]:
@@ -363,43 +340,6 @@ class FoxgloveProjection:
     def _pose(topic: str, stamp_ns: int, p: tuple[float, float, float]) -> Message:
         return Message(topic, POSE_IN_FRAME, stamp_ns, {
             "timestamp": timestamp(stamp_ns), "frame_id": FRAME, "pose": pose_json(*p)})
-
-    # -------------------------------------------------------------- puzzles
-
-    @staticmethod
-    def _image(topic: str, stamp_ns: int, frame: str, img: np.ndarray[Any, Any],
-               boxes: Iterable[tuple[int, int, int, int, tuple[int, int, int]]] = ()
-               ) -> Message:
-        return Message(topic, COMPRESSED_IMAGE, stamp_ns, {
-            "timestamp": timestamp(stamp_ns), "frame_id": frame,
-            "data": _jpeg(img, boxes), "format": "jpeg"})
-
-    def _assembly(self, e: Envelope, b: PuzzleClusters) -> list[Message]:
-        pieces = self.pieces.get(e.source)
-        if pieces is None or len(b.layout) == 0:
-            return []
-        main = cluster_layout(b.layout, int(np.argmax(np.bincount(b.layout[:, 0]))))
-        return [self._image(f"/puzzle/{e.source}/assembly", e.stamp_ns, e.source,
-                            tile_layout(pieces, main))]
-
-    def _review(self, stamp_ns: int, b: HelpRequest) -> list[Message]:
-        """The temporary merge under review, its two pieces boxed red, or the trim frame
-        boxed blue over the assembly."""
-        pieces = self.pieces.get(b.requester)
-        layout = b.arrays.get("layout")
-        if pieces is None or layout is None:
-            return []
-        p = pieces.shape[1]
-        boxes: list[tuple[int, int, int, int, tuple[int, int, int]]] = []
-        if b.task == "merge_approval":
-            where = b.payload.get("location", {})
-            boxes = [(int(x) * p, int(y) * p, p, p, (255, 40, 40)) for y, x in where.values()]
-        elif b.task == "trim_approval":
-            f = b.payload["frame"]
-            boxes = [(f["x"] * p, f["y"] * p, f["width"] * p, f["height"] * p, (40, 200, 255))]
-        img = tile_layout(pieces, layout.astype(np.int64))
-        return [self._image(f"/puzzle/{b.requester}/review", stamp_ns, b.requester, img,
-                            boxes)]
 
 
 def project(events: Iterable[Envelope], grid_every_ns: int = 1_000_000_000

@@ -29,6 +29,9 @@ Topics (type; what):
   agent.
 - `/jisa/events` (`std_msgs/msg/String`): every event except the map deltas (the grids
   carry them), as the Foxglove export's JSON.
+- `/puzzle/<agent>/assembly`, `/review`, `/solved` (`sensor_msgs/msg/CompressedImage`,
+  JPEG, frame the agent): the puzzle views of the Foxglove export
+  (`viewer.puzzle_views`), for rqt_image_view.
 
 Latched topics are offered transient local, so `ros2 bag play` serves them to late
 subscribers (rviz2's map display, nav2).
@@ -40,8 +43,6 @@ occupied) are OccupancyGrid's own, and its layout (row-major from `info.origin`,
 grid's lower-left corner) is the recording's, so nothing is flipped or rescaled.
 
 `Ros2Projection.project` is a function of the events seen so far; agents never see it.
-The puzzles' images are not in the bag (the Foxglove export and Rerun draw them); their
-requests and answers are, on `/rosout` and `/jisa/events`.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTrajectory, Sl
 from viewer.foxglove import envelope_json
 from viewer.grid_snapshots import GridLayer, GridSnapshots
 from viewer.log_lines import log_line
+from viewer.puzzle_views import PuzzleViews
 
 MAP, ODOM, BASE, LASER = "map", "odom", "base_link", "laser"
 #: Each map layer's topic: the fused map where nav2 and rviz2 look for a map.
@@ -193,6 +195,11 @@ class Messages:
     def string(self, text: str) -> Any:
         return self.types["std_msgs/msg/String"](data=text)
 
+    def compressed_image(self, ns: int, frame: str, jpeg: bytes) -> Any:
+        return self.types["sensor_msgs/msg/CompressedImage"](
+            header=self.header(ns, frame), format="jpeg",
+            data=np.frombuffer(jpeg, dtype=np.uint8))
+
 
 def map_to_odom(estimate: Sequence[float], odom: Sequence[float]) -> tuple[float, float,
                                                                            float]:
@@ -216,6 +223,7 @@ class Ros2Projection:
     messages: Messages
     grid_every_ns: int = 1_000_000_000
     grids: GridSnapshots = field(init=False)
+    views: PuzzleViews = field(default_factory=PuzzleViews)
     odom: dict[int, tuple[float, float, float]] = field(default_factory=dict)
     """Each scan's odometry until the robot's estimate from it (map -> odom)."""
     started: bool = False
@@ -270,6 +278,9 @@ class Ros2Projection:
         elif isinstance(b, SlamTrajectory):
             out.append(RosMessage("/slam/robot/path", "nav_msgs/msg/Path", ns,
                                   m.path(ns, b.poses)))
+        out.extend(RosMessage(v.topic, "sensor_msgs/msg/CompressedImage", v.stamp_ns,
+                              m.compressed_image(v.stamp_ns, v.frame, v.jpeg))
+                   for v in self.views.project(e))
         return out
 
     def finish(self) -> list[RosMessage]:

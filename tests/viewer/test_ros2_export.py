@@ -27,6 +27,7 @@ from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTrajectory, SlamTruth
 from coordinator.cli.app import app as jisa_app
 from coordinator.cli.export import export
+from recorder.reader import read_recording
 from tests.viewer.recordings import slam_recording
 from viewer.log_lines import log_line
 from viewer.ros2 import map_to_odom
@@ -236,13 +237,36 @@ def test_jisa_slam_run_reads_the_bag_back(session: tuple[list[Envelope], Path, P
     assert ate < 0.1
 
 
-def test_the_puzzle_session_is_its_log_and_events(tmp_path: Path) -> None:
+def test_the_puzzle_session_is_its_log_events_and_views(tmp_path: Path) -> None:
+    """No SLAM topics; the log, the events, and the puzzle views of the Foxglove export,
+    the same JPEGs at the same times."""
+    import base64
+
+    import cv2
+
+    from viewer.foxglove import COMPRESSED_IMAGE
+    from viewer.foxglove import project as foxglove_project
+
     bag = tmp_path / "puzzle"
     res = _run(str(GOLDEN), "--ros2", "-o", str(bag))
     assert res.exit_code == 0, res.output
     topics = _read(bag)
-    assert set(topics) == {"/tf_static", "/rosout", "/jisa/events"}
+    views = {t for t in topics if t.startswith("/puzzle/")}
+    assert set(topics) - views == {"/tf_static", "/rosout", "/jisa/events"}
+    assert {t.rsplit("/", 1)[1] for t in views} == {"assembly", "review", "solved"}
     assert any("asks for help" in m.msg for _, _, m in topics["/rosout"])
+    fox = [m for m in foxglove_project(read_recording(GOLDEN).envelopes)
+           if m.schema == COMPRESSED_IMAGE]
+    ros = sorted(((t, topic, msg) for topic in views for _, t, msg in topics[topic]),
+                 key=lambda r: (r[0], r[1]))
+    assert len(ros) == len(fox) > 0
+    for m in fox:
+        match = [msg for t, topic, msg in ros if (t, topic) == (m.log_time_ns, m.topic)
+                 and bytes(msg.data) == base64.b64decode(m.data["data"])]
+        assert match and match[0].format == "jpeg"
+        assert match[0].header.frame_id == m.data["frame_id"]
+    img = cv2.imdecode(np.asarray(ros[0][2].data, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None and img.ndim == 3
     with pytest.raises(RosbagError, match="no topic /scan"):
         read_rosbag(bag)  # no scans: `jisa slam run` refuses it in one line
 
