@@ -60,6 +60,7 @@ from bus_schema.slam import (
     SlamTrajectory,
     SlamTruth,
 )
+from viewer.estimated_scans import ScansAwaitingEstimate
 from viewer.grid_snapshots import GridLayer, GridSnapshots
 from viewer.log_lines import log_line
 from viewer.puzzle_views import PuzzleViews
@@ -261,8 +262,7 @@ class FoxgloveProjection:
     grid_every_ns: int = 1_000_000_000
     grids: GridSnapshots = field(init=False)
     views: PuzzleViews = field(default_factory=PuzzleViews)
-    scans: dict[int, SlamScan] = field(default_factory=dict)
-    """Scans waiting for the robot's estimate of where they were taken."""
+    scans: ScansAwaitingEstimate[SlamScan] = field(default_factory=ScansAwaitingEstimate)
 
     def __post_init__(self) -> None:
         self.grids = GridSnapshots(self.grid_every_ns)
@@ -281,7 +281,7 @@ class FoxgloveProjection:
         if isinstance(b, SlamMapDelta):
             out.extend(self._map(e, b))
         elif isinstance(b, SlamScan):
-            self.scans[b.scan] = b
+            self.scans.add(b.scan, b)
         elif isinstance(b, SlamPose):
             out.append(self._pose("/slam/robot/pose", e.stamp_ns, b.pose))
             out.extend(self._scan(e.stamp_ns, b))
@@ -317,9 +317,7 @@ class FoxgloveProjection:
         """The robot's frame at the estimate (`/tf`) and, in that frame, the scan it was
         estimated from: Foxglove's 3D panel draws the scan where the robot thinks it
         was. A miss (exactly `max_range`) has intensity 0, a return 1."""
-        scan = self.scans.pop(b.scan, None)
-        for k in [k for k in self.scans if k < b.scan]:  # never estimated: held, dropped
-            del self.scans[k]
+        scan = self.scans.estimated(b.scan)  # again after a correction or an approval
         x, y, theta = b.pose
         pose = pose_json(x, y, theta)
         tf = Message("/tf", FRAME_TRANSFORM, stamp_ns, {

@@ -11,10 +11,12 @@ Topics (type; what):
 - `/scan` (`sensor_msgs/msg/LaserScan`): each `slam.scan` in `laser`, ranges as float32,
   a miss (the scan's `max_range`) as +inf, REP 117's "no return"; `range_max` the
   scan's `max_range`.
-- `/odom` (`nav_msgs/msg/Odometry`): each scan's odometry pose, `odom` -> `base_link`.
+- `/odom` (`nav_msgs/msg/Odometry`): each scan's odometry pose, `odom` -> `base_link`;
+  no velocities or covariances are recorded: the twist and both covariances are zero.
 - `/tf` (`tf2_msgs/msg/TFMessage`): `odom` -> `base_link` at each scan; `map` -> `odom`
-  at each estimate (the estimate composed with the inverse of its scan's odometry, what
-  a ROS SLAM node publishes).
+  at each estimate, again after a correction or an approval of the same scan (the
+  estimate composed with the inverse of its scan's odometry, what a ROS SLAM node
+  publishes).
 - `/tf_static` (`tf2_msgs/msg/TFMessage`, latched): `base_link` -> `laser`, the identity.
 - `/map` (`nav_msgs/msg/OccupancyGrid`, latched): the fused global map;
   `/slam/robot/map` and `/slam/headset/map` each agent's own.
@@ -48,7 +50,7 @@ grid's lower-left corner) is the recording's, so nothing is flipped or rescaled.
 from __future__ import annotations
 
 import json
-import math
+import shutil
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,9 +58,11 @@ from typing import Any
 
 import numpy as np
 
+from agents.robot.motion_model import compose, relative_motion
 from agents.sim.rosbag import quaternion_of_yaw
 from bus_schema import Envelope
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTrajectory, SlamTruth
+from viewer.estimated_scans import ScansAwaitingEstimate
 from viewer.foxglove import envelope_json
 from viewer.grid_snapshots import GridLayer, GridSnapshots
 from viewer.log_lines import log_line
@@ -173,7 +177,7 @@ class Messages:
 
     def occupancy_grid(self, layer: GridLayer) -> Any:
         x0, y0, delta, rows, cols = layer.geometry
-        cells = np.ascontiguousarray(layer.grid, dtype=np.int8)
+        cells = np.array(layer.grid, dtype=np.int8, copy=True)  # the fold goes on in place
         assert cells.shape == (rows, cols)
         return self.types["nav_msgs/msg/OccupancyGrid"](
             header=self.header(layer.stamp_ns, MAP),
@@ -205,11 +209,9 @@ def map_to_odom(estimate: Sequence[float], odom: Sequence[float]) -> tuple[float
                                                                            float]:
     """The transform map -> odom that puts base_link at `estimate` in the map when
     odometry puts it at `odom`: estimate composed with odom's inverse."""
-    ex, ey, et = (float(v) for v in estimate)
-    ox, oy, ot = (float(v) for v in odom)
-    yaw = math.remainder(et - ot, 2 * math.pi)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return ex - (c * ox - s * oy), ey - (s * ox + c * oy), yaw
+    inverse = relative_motion(np.asarray(odom, np.float64), np.zeros(3))
+    x, y, yaw = compose(np.asarray(estimate, np.float64), inverse)
+    return float(x), float(y), float(yaw)
 
 
 # ------------------------------------------------------------------ the projection
@@ -224,8 +226,9 @@ class Ros2Projection:
     grid_every_ns: int = 1_000_000_000
     grids: GridSnapshots = field(init=False)
     views: PuzzleViews = field(default_factory=PuzzleViews)
-    odom: dict[int, tuple[float, float, float]] = field(default_factory=dict)
-    """Each scan's odometry until the robot's estimate from it (map -> odom)."""
+    odom: ScansAwaitingEstimate[tuple[float, float, float]] = field(
+        default_factory=ScansAwaitingEstimate)
+    """Each scan's odometry, for the estimates from it (map -> odom)."""
     started: bool = False
 
     def __post_init__(self) -> None:
@@ -252,7 +255,7 @@ class Ros2Projection:
                 out.append(self._grid(b.layer, layer))
         elif isinstance(b, SlamScan):
             odom = (float(b.odom[0]), float(b.odom[1]), float(b.odom[2]))
-            self.odom[b.scan] = odom
+            self.odom.add(b.scan, odom)
             out += [RosMessage("/scan", "sensor_msgs/msg/LaserScan", ns, m.laser_scan(ns, b)),
                     RosMessage("/odom", "nav_msgs/msg/Odometry", ns, m.odometry(ns, odom)),
                     RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns,
@@ -264,9 +267,7 @@ class Ros2Projection:
             if len(b.particles):
                 out.append(RosMessage("/particlecloud", "geometry_msgs/msg/PoseArray", ns,
                                       m.pose_array(ns, b.particles)))
-            at = self.odom.pop(b.scan, None)
-            for k in [k for k in self.odom if k < b.scan]:  # never estimated: held, dropped
-                del self.odom[k]
+            at = self.odom.estimated(b.scan)  # again after a correction or an approval
             if at is not None:
                 out.append(RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns, m.transforms(
                     ns, [(MAP, ODOM, map_to_odom(b.pose, at))])))
@@ -329,19 +330,20 @@ def export(events: Iterable[Envelope], out: str | Path,
            grid_every_ns: int = 1_000_000_000) -> dict[str, int]:
     """Write the bag of `events` as the rosbag2 directory `out` (which must not exist);
     the recording's metadata records go into the bag's `custom_data` as JSON, one key
-    per record (`jisa.<name>`). Returns how many messages each topic holds."""
+    per record, its name (`jisa.session`). Returns how many messages each topic holds."""
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
     store = typestore()
     counts: dict[str, int] = {}
-    writer = Writer(Path(out), version=9, storage_plugin=StoragePlugin.MCAP)
+    writer = Writer(Path(out), version=8, storage_plugin=StoragePlugin.MCAP)
     # zstd chunks inside the MCAP file, as `ros2 bag record`'s zstd storage presets write:
     # the bag stays one indexed file that rosbag2, Foxglove and `jisa slam run` read as is
     # (the grids make an uncompressed bag about ten times the recording).
     writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    with writer:
+    writer.open()  # creates the directory `out` (WriterError when it exists: not ours)
+    try:
         for name, record in metadata:
-            writer.set_custom_data(f"jisa.{name}", json.dumps(record, sort_keys=True))
+            writer.set_custom_data(name, json.dumps(record, sort_keys=True))
         connections: dict[str, Any] = {}
         for rm in project(events, store, grid_every_ns):
             conn = connections.get(rm.topic)
@@ -351,4 +353,9 @@ def export(events: Iterable[Envelope], out: str | Path,
                     offered_qos_profiles=[_qos(rm.topic in LATCHED)])
             writer.write(conn, rm.stamp_ns, store.serialize_cdr(rm.msg, rm.msgtype))
             counts[rm.topic] = counts.get(rm.topic, 0) + 1
+        writer.close()
+    except BaseException:  # a full disk, Ctrl-C: no half-written bag is left
+        writer.abort()
+        shutil.rmtree(out, ignore_errors=True)
+        raise
     return counts

@@ -2,7 +2,7 @@
 
 Theory of operation. A recording cannot be driven: the robot went where it went, and
 a pose request cannot stop it. So this world only plays. The launcher reads the log
-(a CARMEN log or a ROS 2 bag, `coordinator.session.slam_log_scenarios`) and
+(a CARMEN log or a ROS bag, `coordinator.session.slam_log_scenarios`) and
 publishes it right after `session.start` as `slam.log` chunks (`log_chunks`), which
 are recorded like every other event: the log's content reaches this reducer as its
 inputs, never as a file it opens (DESIGN rules 1 and 7). Once every chunk is in, the

@@ -7,7 +7,6 @@ damaged one is refused unless `--allow-damaged`."""
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 from typing import Annotated
@@ -71,16 +70,28 @@ def export(
             counts = export_ros2(rec.envelopes, out, metadata, round(grid_every * 1e9))
             what = (f"a ROS 2 bag of {sum(counts.values())} messages on {len(counts)} "
                     "topics")
+    except KeyboardInterrupt:
+        if foxglove:  # a bag removes itself
+            _discard(out)
+        raise fail(f"interrupted: {out} not written", code=130) from None
     except OSError as exc:
-        _remove(out)
+        if foxglove:
+            _discard(out)
         raise fail(f"cannot write {out}: {exc.strerror or exc}", code=1) from None
+    except Exception as exc:
+        if foxglove:
+            _discard(out)
+            raise
+        from rosbags.rosbag2 import WriterError
+
+        if not isinstance(exc, WriterError):
+            raise
+        raise fail(f"cannot write {out}: {' '.join(str(exc).split())}", code=1) from None
     typer.echo(f"{len(rec.events)} events exported to {out} as {what} in "
                f"{time.perf_counter() - t:.1f} s")
 
 
-def _remove(out: Path) -> None:
-    """What a failed export left: no half-written file or bag."""
-    if out.is_dir() and not out.is_symlink():
-        shutil.rmtree(out, ignore_errors=True)
-    else:
-        out.unlink(missing_ok=True)
+def _discard(out: Path) -> None:
+    """A half-written export file goes; a device written to (/dev/null) stays."""
+    if out.is_file() and not out.is_symlink():
+        out.unlink()

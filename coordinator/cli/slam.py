@@ -183,7 +183,7 @@ def run(
         raise fail(f"{', '.join(given)}: for a ROS bag, not for a "
                    f"{'CARMEN log' if log is not None else '--scenario'}")
     if bag and log_kind != "auto":
-        raise fail("--log-kind applies to a CARMEN log, not to a ROS 2 bag")
+        raise fail("--log-kind applies to a CARMEN log, not to a ROS bag")
     for flag, value in topics.items():
         if value is not None and not value.strip():
             raise fail(f"{flag} must name a topic")

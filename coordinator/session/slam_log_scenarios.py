@@ -13,7 +13,7 @@ Modes: `jisa` (the robot asks for its pose when N_eff drops; the simulated super
 answers from the log's reference trajectory, a corrected CARMEN log's poses) and
 `autonomous` (the robot alone). A log without a reference trajectory runs
 autonomous, or in `jisa` mode with a person (`--supervisor console`); the simulated
-supervisor has nothing to answer from and is refused. A ROS 2 bag's topics are named
+supervisor has nothing to answer from and is refused. A ROS bag's topics are named
 as for `jisa slam run` (`--scan-topic`, `--odom-topic`, `--truth-topic`); its
 reference trajectory is the ground-truth topic, when one is named.
 
@@ -89,7 +89,7 @@ class ReadLog:
 
 def read_log(path: Path, scan_topic: str | None = None, odom_topic: str | None = None,
              truth_topic: str | None = None) -> ReadLog:
-    """Read a CARMEN log (plain or .gz) or a ROS 2 bag (its topics: None the defaults,
+    """Read a CARMEN log (plain or .gz) or a ROS bag (its topics: None the defaults,
     `slam_experiment.read_bag`); LogError on anything that keeps it from playing:
     missing, a directory that is no bag, unreadable, not a log, topics for a CARMEN log,
     a bag whose scans change their beams or that holds fewer than 2 scans."""

@@ -1,6 +1,6 @@
-"""The ROS 2 bag player: the shared CARMEN log converted to a rosbag2 recording gives the
-filter the same scans and the same run; bad bags are refused with one line, before the
-run."""
+"""The ROS bag player: the shared CARMEN log converted to a rosbag2 recording (and to a ROS 1
+bag) gives the filter the same scans and the same run; bad bags are refused with one line,
+before the run."""
 
 from __future__ import annotations
 

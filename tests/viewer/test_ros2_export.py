@@ -317,7 +317,7 @@ def test_the_result_is_a_path_and_a_scan_never_estimated_leaves_no_transform() -
     assert np.allclose(got, poses, atol=1e-12)
     (laser,) = [m for m in out if m.topic == "/scan"]
     assert laser.msg.ranges.tolist() == [1.0, 2.0, math.inf]  # the miss at max_range
-    assert fold.odom == {}  # scan 4, older than the estimate's, will never be estimated
+    assert fold.odom.waiting == {}  # scan 4, older than the estimate's, never will be
 
 
 @pytest.mark.integration
@@ -330,3 +330,50 @@ def test_a_full_disk_is_one_line_and_leaves_no_bag(
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and "No space left on device" in lines[0], res.output
     assert not out.exists()
+
+
+def test_a_correction_moves_the_tf_tree_and_grids_are_snapshots() -> None:
+    """A supervisor's correction estimates the last scan again: map -> odom follows it.
+    Each grid message keeps the cells of its time while the fold goes on."""
+    from viewer.ros2 import Messages, Ros2Projection, typestore
+
+    fold = Ros2Projection(Messages(typestore().types), grid_every_ns=0)
+    odom = (1.0, 2.0, 0.5)
+    fold.project(Envelope("s", "world", 0, 10, SlamScan(
+        4, np.array([1.0, 2.0]), 0.0, 0.5, 8.0, odom)))
+    tfs = []
+    for seq, (x, corrected) in enumerate([(1.0, False), (1.3, True)]):
+        out = fold.project(Envelope("s", "robot", seq, 20 + seq, SlamPose(
+            4, (x, 1.0, 0.2), (x, 1.0, 0.2), np.eye(3), 30.0, True, corrected)))
+        tfs += [m.msg.transforms[0] for m in out if m.topic == "/tf"]
+    assert len(tfs) == 2
+    for tf, x in zip(tfs, (1.0, 1.3), strict=True):
+        t_mo = (tf.transform.translation.x, tf.transform.translation.y,
+                _yaw(tf.transform.rotation))
+        got = _compose(t_mo, odom)
+        assert got[:2] == pytest.approx((x, 1.0), abs=1e-12)
+        assert math.remainder(got[2] - 0.2, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    grids = []
+    for seq, (index, value) in enumerate([((0,), (100,)), ((1,), (0,))]):
+        delta = SlamMapDelta("global", seq, seq == 0, 0.0, 0.0, 0.05, 1, 2,
+                             np.array(index if seq else [], np.int64),
+                             np.array([100, -1] if seq == 0 else value, np.int8))
+        grids += [m.msg for m in fold.project(Envelope("s", "coordinator", seq, 30 + seq,
+                                                       delta)) if m.topic == "/map"]
+    assert [g.data.tolist() for g in grids] == [[100, -1], [100, 0]]
+
+
+def test_the_recordings_metadata_is_the_bags_custom_data(tmp_path: Path) -> None:
+    import json
+
+    from ruamel.yaml import YAML
+
+    bag = tmp_path / "puzzle"
+    assert _run(str(GOLDEN), "--ros2", "-o", str(bag)).exit_code == 0
+    info = YAML(typ="safe").load((bag / "metadata.yaml").read_text())
+    info = info["rosbag2_bagfile_information"]
+    assert info["version"] == 8  # QoS as a YAML string, the layout Humble's reader reads
+    session = json.loads(info["custom_data"]["jisa.session"])
+    assert session["session"] == "golden-puzzle"
+    assert isinstance(info["topics_with_message_count"][0]["topic_metadata"][
+        "offered_qos_profiles"], str)
