@@ -329,14 +329,17 @@ def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
     assert len(out) == 1 and isinstance(out[0], Intervention)
 
 
-def test_a_ros2_bag_plays_alone_and_with_its_truth_topic_to_the_supervisor(
-        small_log: Path, tmp_path: Path) -> None:
-    """A bag is read with its /scan and /odom; without a truth topic the simulated
-    supervisor has no reference to answer from, with one (`--truth-topic`) it answers
-    from it and the summary holds the ATE with and without JISA."""
+@pytest.mark.parametrize("ros1", [False, True], ids=["rosbag2", "rosbag1"])
+def test_a_ros_bag_plays_alone_and_with_its_truth_topic_to_the_supervisor(
+        small_log: Path, tmp_path: Path, ros1: bool) -> None:
+    """A bag (ROS 2, or a ROS 1 .bag file) is read with its /scan and /odom; without a
+    truth topic the simulated supervisor has no reference to answer from, with one
+    (`--truth-topic`) it answers from it and the summary holds the ATE with and without
+    JISA."""
     from tests.slam.test_rosbag import bag_of_log
 
-    bag = bag_of_log(read_carmen(small_log), tmp_path / "bag")
+    bag = bag_of_log(read_carmen(small_log), tmp_path / ("bag.bag" if ros1 else "bag"),
+                     ros1=ros1)
     with pytest.raises(LogError, match="no reference trajectory"):
         slam_log_scenario("jisa", bag)
     sc = slam_log_scenario("autonomous", bag, 12, particles=10)
@@ -346,11 +349,14 @@ def test_a_ros2_bag_plays_alone_and_with_its_truth_topic_to_the_supervisor(
     assert s["log"]["scans"] == 12 and s["ate_rmse_m"] is None
     assert s["log"]["reference_trajectory"] is False and s["errors"] == 0
     read = read_log(bag, truth_topic="/truth")
+    assert read.reading is not None
+    assert read.reading["format"] == ("rosbag1" if ros1 else "rosbag2")
     sc = slam_log_scenario("jisa", bag, 12, particles=10, robot=ASKING, read=read)
     res = run_in_process(sc, 0)
     assert res.reason == "done"
     s = sc.summarize["slam"](res.events)
     assert s["log"]["reference_trajectory"] is True and s["requests"]
+    assert s["log"]["reading"]["format"] == read.reading["format"]  # from the hello
     assert s["ate_rmse_m"] is not None and s["autonomous"]["ate_rmse_m"] is not None
 
 
