@@ -45,6 +45,7 @@ occupied) are OccupancyGrid's own, and its layout (row-major from `info.origin`,
 grid's lower-left corner) is the recording's, so nothing is flipped or rescaled.
 
 `Ros2Projection.project` is a function of the events seen so far; agents never see it.
+The bag opens with `Ros2Projection.static`, the grids not yet sent close it (`finish`).
 """
 
 from __future__ import annotations
@@ -229,7 +230,6 @@ class Ros2Projection:
     odom: ScansAwaitingEstimate[tuple[float, float, float]] = field(
         default_factory=ScansAwaitingEstimate)
     """Each scan's odometry, for the estimates from it (map -> odom)."""
-    started: bool = False
 
     def __post_init__(self) -> None:
         self.grids = GridSnapshots(self.grid_every_ns)
@@ -237,10 +237,6 @@ class Ros2Projection:
     def project(self, e: Envelope) -> list[RosMessage]:
         m, b, ns = self.messages, e.body, e.stamp_ns
         out: list[RosMessage] = []
-        if not self.started:
-            self.started = True
-            out.append(RosMessage("/tf_static", "tf2_msgs/msg/TFMessage", ns,
-                                  m.transforms(ns, [(BASE, LASER, (0.0, 0.0, 0.0))])))
         if not isinstance(b, SlamMapDelta):
             out.append(RosMessage("/jisa/events", "std_msgs/msg/String", ns,
                                   m.string(json.dumps(envelope_json(e),
@@ -284,6 +280,11 @@ class Ros2Projection:
                    for v in self.views.project(e))
         return out
 
+    def static(self) -> RosMessage:
+        """The bag's first message: `base_link` -> `laser`, the identity, at time 0."""
+        return RosMessage("/tf_static", "tf2_msgs/msg/TFMessage", 0,
+                          self.messages.transforms(0, [(BASE, LASER, (0.0, 0.0, 0.0))]))
+
     def finish(self) -> list[RosMessage]:
         """The last state of every grid with changes not sent yet."""
         return [self._grid(name, layer) for name, layer in self.grids.finish()]
@@ -299,6 +300,7 @@ def project(events: Iterable[Envelope], store: Any, grid_every_ns: int = 1_000_0
     """Every message of the bag of `events` (in recorded order), the grids not yet sent
     last."""
     fold = Ros2Projection(Messages(store.types), grid_every_ns)
+    yield fold.static()
     for e in events:
         yield from fold.project(e)
     yield from fold.finish()

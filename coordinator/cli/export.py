@@ -70,23 +70,18 @@ def export(
             counts = export_ros2(rec.envelopes, out, metadata, round(grid_every * 1e9))
             what = (f"a ROS 2 bag of {sum(counts.values())} messages on {len(counts)} "
                     "topics")
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Exception) as exc:
         if foxglove:  # a bag removes itself
             _discard(out)
-        raise fail(f"interrupted: {out} not written", code=130) from None
-    except OSError as exc:
-        if foxglove:
-            _discard(out)
-        raise fail(f"cannot write {out}: {exc.strerror or exc}", code=1) from None
-    except Exception as exc:
-        if foxglove:
-            _discard(out)
-            raise
+        if isinstance(exc, KeyboardInterrupt):
+            raise fail(f"interrupted: {out} not written", code=130) from None
+        if isinstance(exc, OSError):
+            raise fail(f"cannot write {out}: {exc.strerror or exc}", code=1) from None
         from rosbags.rosbag2 import WriterError
 
-        if not isinstance(exc, WriterError):
-            raise
-        raise fail(f"cannot write {out}: {' '.join(str(exc).split())}", code=1) from None
+        if isinstance(exc, WriterError):  # rosbags' refusal, e.g. -o appeared since
+            raise fail(f"cannot write {out}: {' '.join(str(exc).split())}", code=1) from None
+        raise
     typer.echo(f"{len(rec.events)} events exported to {out} as {what} in "
                f"{time.perf_counter() - t:.1f} s")
 

@@ -294,7 +294,7 @@ def test_one_line_errors(tmp_path: Path) -> None:
 
 
 def test_the_result_is_a_path_and_a_scan_never_estimated_leaves_no_transform() -> None:
-    from viewer.ros2 import Messages, Ros2Projection, typestore
+    from viewer.ros2 import Messages, Ros2Projection, project, typestore
 
     store = typestore()
     fold = Ros2Projection(Messages(store.types))
@@ -306,7 +306,7 @@ def test_the_result_is_a_path_and_a_scan_never_estimated_leaves_no_transform() -
            *fold.project(Envelope("s", "robot", 1, 30, SlamTrajectory(
                np.arange(3, dtype=np.int64), poses)))]
     assert [m.topic for m in out] == [
-        "/tf_static", "/jisa/events", "/scan", "/odom", "/tf",
+        "/jisa/events", "/scan", "/odom", "/tf",
         "/jisa/events", "/slam/robot/pose",  # scan 5 was never seen: no map -> odom
         "/jisa/events", "/slam/robot/path"]
     (path,) = [m for m in out if m.topic == "/slam/robot/path"]
@@ -318,6 +318,13 @@ def test_the_result_is_a_path_and_a_scan_never_estimated_leaves_no_transform() -
     (laser,) = [m for m in out if m.topic == "/scan"]
     assert laser.msg.ranges.tolist() == [1.0, 2.0, math.inf]  # the miss at max_range
     assert fold.odom.waiting == {}  # scan 4, older than the estimate's, never will be
+    # the bag opens with the laser's place, before any event
+    (first,) = project([], store)
+    assert (first.topic, first.stamp_ns) == ("/tf_static", 0)
+    (tf,) = first.msg.transforms
+    assert (tf.header.frame_id, tf.child_frame_id) == ("base_link", "laser")
+    assert (tf.transform.translation.x, tf.transform.translation.y,
+            _yaw(tf.transform.rotation)) == (0.0, 0.0, 0.0)
 
 
 @pytest.mark.integration
