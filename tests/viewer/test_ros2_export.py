@@ -7,6 +7,7 @@ errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -205,6 +206,56 @@ def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -
         assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
         assert sum(1 for _ in reader_.iter_messages()) == sum(map(len, topics.values()))
+
+
+def _same_fields(ours: Any, theirs: Any, where: str) -> None:
+    """A message as rosbags decodes it (`ours`) against Foxglove's decoder's, field by
+    field: numbers, strings, arrays (float arrays with their inf and nan) and nested
+    messages."""
+    if dataclasses.is_dataclass(ours):
+        for field in dataclasses.fields(ours):
+            if field.name == "__msgtype__" or field.name.isupper():  # ROS constants
+                continue
+            _same_fields(getattr(ours, field.name), getattr(theirs, field.name),
+                         f"{where}.{field.name}")
+    elif isinstance(ours, list):
+        assert len(ours) == len(theirs), where
+        for k, (a, b) in enumerate(zip(ours, theirs, strict=True)):
+            _same_fields(a, b, f"{where}[{k}]")
+    elif isinstance(ours, np.ndarray):
+        theirs_ = np.frombuffer(theirs, dtype=ours.dtype) if isinstance(theirs, bytes) \
+            else np.asarray(theirs, dtype=ours.dtype)
+        assert np.array_equal(ours, theirs_, equal_nan=ours.dtype.kind == "f"), where
+    else:
+        assert ours == theirs, where
+
+
+@pytest.mark.integration
+def test_foxgloves_ros2_decoder_reads_every_message_alike(
+        session: tuple[list[Envelope], Path, Path], tmp_path: Path) -> None:
+    """An independent reader: the MCAP file decoded with Foxglove's ROS 2 decoder, which
+    works from the message definitions the bag carries (as Foxglove opens a bag), gives
+    every message on every topic as rosbags decodes it: the SLAM session's and the
+    puzzle session's (its compressed images)."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    puzzle = tmp_path / "puzzle"
+    assert _run(str(GOLDEN), "--ros2", "-o", str(puzzle)).exit_code == 0
+    for bag in (session[2], puzzle):
+        ours = _read(bag)
+        theirs: dict[str, list[tuple[str, int, Any]]] = defaultdict(list)
+        with open(next(bag.glob("*.mcap")), "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, decoded in reader.iter_decoded_messages(
+                    log_time_order=True):
+                assert schema is not None and schema.encoding == "ros2msg"
+                theirs[channel.topic].append((schema.name, message.log_time, decoded))
+        assert {t: len(r) for t, r in theirs.items()} == {t: len(r) for t, r in ours.items()}
+        for topic, rows in ours.items():
+            for (kind, t, msg), (kind_, t_, msg_) in zip(rows, theirs[topic], strict=True):
+                assert (kind, t) == (kind_, t_), topic
+                _same_fields(msg, msg_, f"{topic}@{t}")
+    assert any(t.endswith("/assembly") for t in _read(puzzle))
 
 
 @pytest.mark.integration
