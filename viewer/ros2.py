@@ -12,7 +12,9 @@ Topics (type; what):
   a miss (the scan's `max_range`) as +inf, REP 117's "no return"; `range_max` the
   scan's `max_range`.
 - `/odom` (`nav_msgs/msg/Odometry`): each scan's odometry pose, `odom` -> `base_link`;
-  no velocities or covariances are recorded: the twist and both covariances are zero.
+  the twist (in `base_link`) the mean velocity since the scan before, its odometry
+  increment over the time between (zero at the first scan). No covariances are
+  recorded: both are zero.
 - `/tf` (`tf2_msgs/msg/TFMessage`): `odom` -> `base_link` at each scan; `map` -> `odom`
   at each estimate, again after a correction or an approval of the same scan (the
   estimate composed with the inverse of its scan's odometry, what a ROS SLAM node
@@ -141,16 +143,21 @@ class Messages:
             header=self.header(ns, MAP),
             poses=[self.pose(p) for p in np.asarray(poses, np.float64)])
 
-    def odometry(self, ns: int, p: Sequence[float]) -> Any:
+    def odometry(self, ns: int, p: Sequence[float],
+                 velocity: Sequence[float] = (0.0, 0.0, 0.0)) -> Any:
+        """The odometry pose `p` at `ns`, moving at `velocity` (forward, left m/s,
+        turn rad/s in `base_link`); covariances unknown (zero)."""
         t = self.types
-        zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        vx, vy, w = (float(v) for v in velocity)
         unknown = np.zeros(36)
         return t["nav_msgs/msg/Odometry"](
             header=self.header(ns, ODOM), child_frame_id=BASE,
             pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self.pose(p),
                                                            covariance=unknown),
             twist=t["geometry_msgs/msg/TwistWithCovariance"](
-                twist=t["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
+                twist=t["geometry_msgs/msg/Twist"](
+                    linear=t["geometry_msgs/msg/Vector3"](x=vx, y=vy, z=0.0),
+                    angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=w)),
                 covariance=unknown))
 
     def transforms(self, ns: int, links: Iterable[tuple[str, str, Sequence[float]]]) -> Any:
@@ -230,9 +237,20 @@ class Ros2Projection:
     odom: ScansAwaitingEstimate[tuple[float, float, float]] = field(
         default_factory=ScansAwaitingEstimate)
     """Each scan's odometry, for the estimates from it (map -> odom)."""
+    last_odom: tuple[int, tuple[float, float, float]] | None = None
+    """The last scan's (stamp, odometry), for the velocity since."""
 
     def __post_init__(self) -> None:
         self.grids = GridSnapshots(self.grid_every_ns)
+
+    def _velocity(self, ns: int, odom: tuple[float, float, float]) -> tuple[float, ...]:
+        """The odometry increment since the last scan (in that scan's `base_link`) over
+        the time between; zero at the first scan and where no time passed."""
+        last, self.last_odom = self.last_odom, (ns, odom)
+        if last is None or ns <= last[0]:
+            return (0.0, 0.0, 0.0)
+        step = relative_motion(np.asarray(last[1]), np.asarray(odom))
+        return tuple(float(v) for v in step / ((ns - last[0]) * 1e-9))
 
     def project(self, e: Envelope) -> list[RosMessage]:
         m, b, ns = self.messages, e.body, e.stamp_ns
@@ -252,8 +270,10 @@ class Ros2Projection:
         elif isinstance(b, SlamScan):
             odom = (float(b.odom[0]), float(b.odom[1]), float(b.odom[2]))
             self.odom.add(b.scan, odom)
+            velocity = self._velocity(ns, odom)
             out += [RosMessage("/scan", "sensor_msgs/msg/LaserScan", ns, m.laser_scan(ns, b)),
-                    RosMessage("/odom", "nav_msgs/msg/Odometry", ns, m.odometry(ns, odom)),
+                    RosMessage("/odom", "nav_msgs/msg/Odometry", ns,
+                               m.odometry(ns, odom, velocity)),
                     RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns,
                                m.transforms(ns, [(ODOM, BASE, odom)]))]
         elif isinstance(b, SlamPose):

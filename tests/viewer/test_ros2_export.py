@@ -8,6 +8,7 @@ errors."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import defaultdict
 from pathlib import Path
@@ -151,6 +152,25 @@ def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -
         assert m.angle_min == np.float32(b.angle_min)
         assert m.angle_increment == np.float32(b.angle_step)
         assert m.range_max == np.float32(b.max_range)
+    # odometry: the twist, over the time since the scan before, is the step between
+    odom = [(t, m) for _, t, m in topics["/odom"]]
+    assert [t for t, _ in odom] == [e.stamp_ns for e in scans]
+    assert all(not np.any(m.pose.covariance) and not np.any(m.twist.covariance)
+               for _, m in odom)
+    first = odom[0][1].twist.twist
+    assert (first.linear.x, first.linear.y, first.angular.z) == (0.0, 0.0, 0.0)
+    moved = 0
+    for (t0, a), (t1, b_) in itertools.pairwise(odom):
+        p0 = (a.pose.pose.position.x, a.pose.pose.position.y, _yaw(a.pose.pose.orientation))
+        v, dt = b_.twist.twist, (t1 - t0) * 1e-9
+        x, y, th = _compose(p0, (v.linear.x * dt, v.linear.y * dt, v.angular.z * dt))
+        assert (x, y) == pytest.approx((b_.pose.pose.position.x, b_.pose.pose.position.y),
+                                       abs=1e-9)
+        assert math.remainder(th - _yaw(b_.pose.pose.orientation), 2 * math.pi) == \
+            pytest.approx(0.0, abs=1e-9)
+        assert v.linear.z == v.angular.x == v.angular.y == 0.0
+        moved += v.linear.x > 0.05
+    assert moved > len(odom) // 2  # the robot drives forward most of the time
 
     # the tf tree puts base_link at the robot's estimate: map -> odom (T_mo, at the
     # estimate) after odom -> base_link (at the scan the estimate was made from)
