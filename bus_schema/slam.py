@@ -153,11 +153,25 @@ class SlamMapDelta(Event):
     index: Array(CELL_INDEX)  # type: ignore[valid-type]
     values: Array(CELL_VALUES)  # type: ignore[valid-type]
 
+    @property
+    def geometry(self) -> tuple[float, float, float, int, int]:
+        """(x0, y0, delta, rows, cols) of the layer's grid."""
+        return self.x0, self.y0, self.delta, self.rows, self.cols
+
     def fold(self, grid: OccupancyGrid | None) -> OccupancyGrid:
         """`fold_map_delta` of this delta: `grid` is changed in place unless this is a
         keyframe."""
         return fold_map_delta(grid, self.keyframe, self.rows, self.cols, self.index,
                               self.values)
+
+    def fold_layer(self, grid: OccupancyGrid | None,
+                   geometry: tuple[float, float, float, int, int] | None) -> OccupancyGrid:
+        """`fold` onto the layer's `grid` of `geometry`; where there is none yet, or it
+        has another geometry, onto a grid of unknown cells (-1) of this delta's: a
+        recording may start after a keyframe, and a layer's grid may grow."""
+        if grid is None or geometry != self.geometry:
+            grid = np.full((self.rows, self.cols), -1, np.int8)
+        return self.fold(grid)
 
 
 OccupancyGrid = NDArray[np.int8]

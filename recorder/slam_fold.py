@@ -52,11 +52,8 @@ def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPos
         b = e.body
         if isinstance(b, SlamMapDelta):
             layer = layers.get(b.layer)
-            # a new layer or geometry; a recording may start after the keyframe
-            if layer is None or layer.geometry != (b.x0, b.y0, b.delta, b.rows, b.cols):
-                layer = layers[b.layer] = MapLayer(np.full((b.rows, b.cols), -1, np.int8),
-                                                   b.x0, b.y0, b.delta)
-            layer.grid = b.fold(layer.grid)
+            grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
+            layers[b.layer] = MapLayer(grid, b.x0, b.y0, b.delta)
         elif isinstance(b, SlamPose):
             pose = b
     return layers, pose

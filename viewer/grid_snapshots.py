@@ -35,17 +35,15 @@ class GridSnapshots:
     layers: dict[str, GridLayer] = field(default_factory=dict)
 
     def fold(self, stamp_ns: int, b: SlamMapDelta) -> GridLayer | None:
-        geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
         layer = self.layers.get(b.layer)
-        if layer is None or layer.geometry != geom:  # a recording may start after a keyframe
-            layer = self.layers[b.layer] = GridLayer(
-                geom, np.full((b.rows, b.cols), -1, np.int8), stamp_ns,
-                None if layer is None else layer.sent_ns)
         try:
-            layer.grid = b.fold(layer.grid)
+            grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
         except ValueError:  # a delta that does not fit its grid: nothing to show
             return None
-        layer.stamp_ns, layer.dirty = stamp_ns, True
+        if layer is None or layer.geometry != b.geometry:
+            layer = self.layers[b.layer] = GridLayer(b.geometry, grid, stamp_ns,
+                                                     layer.sent_ns if layer else None)
+        layer.grid, layer.stamp_ns, layer.dirty = grid, stamp_ns, True
         if b.keyframe or layer.sent_ns is None or stamp_ns - layer.sent_ns >= self.every_ns:
             return self._sent(layer)
         return None

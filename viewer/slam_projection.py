@@ -141,12 +141,13 @@ def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
     assert isinstance(b, SlamMapDelta)
     view = _slam(rec, st)
-    geom = (b.x0, b.y0, b.delta, b.rows, b.cols)
+    geom = b.geometry
     layer = view.layers.get(b.layer)
-    if layer is None or layer.geometry != geom:  # a recording may start after the keyframe
-        layer = view.layers[b.layer] = _Layer(geom, np.full((b.rows, b.cols), -1, np.int8),
+    grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
+    if layer is None or layer.geometry != geom:
+        layer = view.layers[b.layer] = _Layer(geom, grid,
                                               layer.drawn_ns if layer else -(1 << 62))
-    layer.grid = b.fold(layer.grid)
+    layer.grid = grid
     if view.geometry is None or (b.layer == "global" and view.geometry != geom):
         view.geometry = geom
     if e.stamp_ns - layer.drawn_ns >= REDRAW_NS or b.keyframe:
