@@ -28,11 +28,10 @@ from typing import Any
 
 from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
 from coordinator.session.slam_experiment import (
+    benchmark_robot,
     effective_filter,
     robot_config,
-    robot_options,
     set_options,
-    with_robot_options,
 )
 from coordinator.session.sweep import CLUSTERS, CellFailure, SweepError, run_cells
 
@@ -70,20 +69,13 @@ def main() -> None:
                     help="a robot agent config key (JSON value), e.g. degenerate_travel_m=10 "
                          "(repeatable)")
     a = ap.parse_args()
-    try:
-        options = set_options(a.set)
-    except ValueError as exc:
-        raise SystemExit(f"error: {exc}") from None
-    robot = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
+    flags = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
                          not a.no_between_prior, not a.no_line_refine)
-    if options:  # further SlamConfig fields for the robot's filter, over the flags'
-        robot = {"filter": {**(robot or {}).get("filter", {}), **options}}
-    try:
-        extra = robot_options(a.robot)
+    try:  # further SlamConfig fields over the flags', then the robot's own keys
+        options = set_options(a.set)
+        robot = benchmark_robot(flags, a.set, a.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
-    if extra:
-        robot = with_robot_options(robot, extra)
     cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot)
              for st in a.sets.split(",") for mode in a.modes.split(",")
              for seed in (int(x) for x in a.seeds.split(","))]

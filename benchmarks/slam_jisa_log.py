@@ -31,12 +31,10 @@ from typing import Any
 from agents.sim.carmen import OdometryNoise
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_experiment import (
+    benchmark_robot,
     default_data_dir,
     effective_filter,
     key_values,
-    robot_options,
-    set_options,
-    with_robot_options,
 )
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
@@ -107,14 +105,10 @@ def main() -> None:
     if args.jobs < 1:
         raise SystemExit(f"error: --jobs must be at least 1, got {args.jobs}")
     try:
-        options = set_options(args.set)
         supervisor = dict(key_values(args.supervisor, "--supervisor"))
-        extra = robot_options(args.robot)
+        robot = benchmark_robot(None, args.set, args.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
-    robot = {"filter": options} if options else None
-    if extra:
-        robot = with_robot_options(robot, extra)
     path = Path(args.log)
     if not path.exists():
         path = default_data_dir() / args.log
