@@ -6,7 +6,11 @@ metrics run on a ROS recording unchanged.
 A recording is a rosbag2 directory (with ``metadata.yaml``), a single ``.mcap`` or
 ``.db3`` storage file, or a ROS 1 ``.bag`` file (whose message definitions it carries;
 an old ROS 1 bag's ``tf/tfMessage`` reads as ``tf2_msgs/msg/TFMessage``); the messages
-are read with the ``rosbags`` library, ROS 1 and ROS 2 alike.
+are read with the ``rosbags`` library, ROS 1 and ROS 2 alike. rosbag2's zstd
+compression needs no ``metadata.yaml`` either: a file compressed whole
+(``--compression-mode file``: ``.mcap.zstd``, ``.db3.zstd``) is decompressed to a
+temporary file first, and a single storage file whose messages are compressed one by
+one (``--compression-mode message``) has each message decompressed as it is read.
 
 What the player makes of the messages:
 
@@ -51,7 +55,10 @@ the odometry's span) is a
 
 from __future__ import annotations
 
+import contextlib
 import math
+import shutil
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -81,11 +88,16 @@ TF_TOPIC = "/tf"
 ODOM_FRAME = "odom"
 #: Storage files the player opens on their own (a directory needs ``metadata.yaml``).
 STORAGE_SUFFIXES = (".mcap", ".db3")
+#: A storage file compressed whole (rosbag2's file compression).
+ZSTD_SUFFIX = ".zstd"
+#: The first bytes of a zstd frame (a message compressed on its own); a CDR message
+#: starts with its encapsulation header (0x00 0x00/0x01 ...) instead.
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 #: A ROS 1 bag file.
 ROS1_SUFFIX = ".bag"
 #: What the player reads, for the messages that refuse something else.
-BAG_FORMS = ("a rosbag2 directory with metadata.yaml, a .mcap or .db3 file, or a ROS 1 "
-             ".bag file")
+BAG_FORMS = ("a rosbag2 directory with metadata.yaml, a .mcap or .db3 file (or one "
+             "compressed, .zstd), or a ROS 1 .bag file")
 #: The most a laser may be rolled or pitched against the base.
 MAX_TILT_DEG = 5.0
 
@@ -96,10 +108,12 @@ class RosbagError(ValueError):
 
 def is_rosbag(path: Path) -> bool:
     """Whether ``path`` looks like a ROS recording: a directory with ``metadata.yaml``,
-    an ``.mcap`` / ``.db3`` file (rosbag2) or a ``.bag`` file (ROS 1)."""
+    an ``.mcap`` / ``.db3`` file (rosbag2; also compressed, ``.mcap.zstd``) or a ``.bag``
+    file (ROS 1)."""
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.suffix in (*STORAGE_SUFFIXES, ROS1_SUFFIX)
+    storage = path.with_suffix("") if path.suffix == ZSTD_SUFFIX else path
+    return storage.suffix in STORAGE_SUFFIXES or path.suffix == ROS1_SUFFIX
 
 
 def bag_format(path: Path) -> str:
@@ -301,10 +315,17 @@ def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
         raise RosbagError(f"{where}: no such recording")
     if not is_rosbag(p):
         raise RosbagError(f"{where}: not a ROS bag ({BAG_FORMS})")
+    fmt = bag_format(p)
     try:
-        with AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-            read = _read(reader, where, scan_topic, odom_topic, truth_topic)
-        return replace(read, format=bag_format(p))
+        with contextlib.ExitStack() as stack:
+            if p.is_file() and p.suffix == ZSTD_SUFFIX:
+                p = _decompressed(p, Path(stack.enter_context(tempfile.TemporaryDirectory(
+                    prefix="jisa-bag-"))))
+            reader = stack.enter_context(
+                AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE)))
+            read = _read(reader, where, scan_topic, odom_topic, truth_topic,
+                         compressed_messages=fmt == "rosbag2")
+        return replace(read, format=fmt)
     except RosbagError:
         raise
     except Exception as exc:  # rosbags' own errors: a damaged or foreign file
@@ -312,8 +333,33 @@ def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
         raise RosbagError(f"{where}: cannot read the recording: {text}") from None
 
 
+def _zstd() -> Any:
+    """The zstd module rosbags itself reads compressed bags with (the standard library's
+    from Python 3.14, its backport before)."""
+    try:
+        from compression import zstd
+    except ImportError:
+        from backports import zstd
+    return zstd
+
+
+def _decompressed(path: Path, into: Path) -> Path:
+    """A whole-file zstd-compressed storage file decompressed into the directory
+    ``into``: the storage file there (its name without ``.zstd``)."""
+    out = into / path.with_suffix("").name
+    with path.open("rb") as src, _zstd().open(src, "rb") as plain, out.open("wb") as dst:
+        shutil.copyfileobj(plain, dst)
+    return out
+
+
+def _plain(raw: bytes | memoryview) -> bytes | memoryview:
+    """A rosbag2 message as CDR: decompressed if it is a zstd frame (a storage file
+    whose messages were compressed one by one, read without its ``metadata.yaml``)."""
+    return _zstd().decompress(bytes(raw)) if bytes(raw[:4]) == ZSTD_MAGIC else raw
+
+
 def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
-          truth_topic: str | None) -> RosbagLog:
+          truth_topic: str | None, compressed_messages: bool = False) -> RosbagLog:
     topics: dict[str, Any] = reader.topics
     notes: list[str] = []
     odom_topic = asked_odom or DEFAULT_ODOM_TOPIC
@@ -339,7 +385,7 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
     conns = [c for c in reader.connections if c.topic in by_topic
              or (c.topic == TF_STATIC_TOPIC and c.msgtype in TF_TYPES)]
     for conn, bag_ns, raw in reader.messages(connections=conns):
-        msg = reader.deserialize(raw, conn.msgtype)
+        msg = reader.deserialize(_plain(raw) if compressed_messages else raw, conn.msgtype)
         if conn.topic == TF_STATIC_TOPIC:
             static.append(msg)
         else:

@@ -79,7 +79,8 @@ LineRefine = Annotated[bool, typer.Option(
 def run(
     log: Annotated[Path | None, typer.Argument(
         help="CARMEN log (plain or .gz), or a ROS bag: a rosbag2 directory (with "
-             "metadata.yaml), a single .mcap or .db3 file, or a ROS 1 .bag file")] = None,
+             "metadata.yaml), a single .mcap or .db3 file (also zstd-compressed, "
+             ".mcap.zstd), or a ROS 1 .bag file")] = None,
     scenario: Annotated[str | None, typer.Option(
         help="simulated world: arena | loop | corridors")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")

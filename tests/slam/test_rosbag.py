@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from typer.testing import CliRunner
 
@@ -116,9 +116,14 @@ class Topic:
 
 
 def write_bag(path: Path, topics: Sequence[Topic],
-              storage: StoragePlugin = StoragePlugin.MCAP) -> Path:
-    """A rosbag2 directory at `path`, the messages in receive-time order."""
-    with Writer(path, version=9, storage_plugin=storage) as writer:
+              storage: StoragePlugin = StoragePlugin.MCAP,
+              compression: CompressionMode | None = None) -> Path:
+    """A rosbag2 directory at `path`, the messages in receive-time order (`compression`:
+    rosbag2's zstd compression of each message or of the whole file)."""
+    writer = Writer(path, version=9, storage_plugin=storage)
+    if compression is not None:
+        writer.set_compression(compression, CompressionFormat.ZSTD)
+    with writer:
         conns = {t.name: writer.add_connection(t.name, t.msgtype, typestore=TS) for t in topics}
         items = sorted(((ns, k, t.name, m) for t in topics for k, (ns, m) in
                         enumerate(t.messages)), key=lambda i: (i[0], i[1]))
@@ -169,7 +174,8 @@ def write_bag1(path: Path, topics: Sequence[Topic]) -> Path:
 
 
 def bag_of_log(log: CarmenLog, path: Path, storage: StoragePlugin = StoragePlugin.MCAP,
-               tf_static: bool = True, ros1: bool = False) -> Path:
+               tf_static: bool = True, ros1: bool = False,
+               compression: CompressionMode | None = None) -> Path:
     """The CARMEN player's events as a rosbag2 recording (`ros1`: a ROS 1 bag file): each
     scan on /scan, its odometry (the synthesised odometry `jisa slam run` gives a
     corrected log) on /odom at the scan's stamp, the log's poses on /truth, a zero base
@@ -187,7 +193,7 @@ def bag_of_log(log: CarmenLog, path: Path, storage: StoragePlugin = StoragePlugi
     if tf_static:
         topics.append(Topic("/tf_static", "tf2_msgs/msg/TFMessage",
                             [(0, tf_static_msg([("base_link", "laser", (0, 0, 0, 0))]))]))
-    return write_bag1(path, topics) if ros1 else write_bag(path, topics, storage)
+    return write_bag1(path, topics) if ros1 else write_bag(path, topics, storage, compression)
 
 
 def as_ros_messages_hold_it(log: CarmenLog) -> CarmenLog:
@@ -293,6 +299,35 @@ def test_a_ros1_bag_gives_the_run_of_the_ros2_bag(freiburg: tuple[CarmenLog, Pat
     assert from_one.figures["digest"] == from_two.figures["digest"]
     assert from_one.figures["ate_rmse_m"] == from_two.figures["ate_rmse_m"] < 0.1
     assert from_one.figures["format"] == "rosbag1"
+
+
+@pytest.mark.parametrize(("mode", "storage"), [
+    (CompressionMode.FILE, StoragePlugin.MCAP), (CompressionMode.FILE, StoragePlugin.SQLITE3),
+    (CompressionMode.MESSAGE, StoragePlugin.MCAP),
+    (CompressionMode.MESSAGE, StoragePlugin.SQLITE3)])
+def test_a_compressed_bag_reads_as_the_plain_one(freiburg: tuple[CarmenLog, Path],
+                                                 tmp_path: Path, mode: CompressionMode,
+                                                 storage: StoragePlugin) -> None:
+    """rosbag2's zstd compression (`ros2 bag record --compression-mode file|message`):
+    the bag's directory, and its storage file on its own (without the metadata.yaml
+    that says it is compressed), give the scans, odometry and truth of the plain bag."""
+    log, plain = freiburg
+    bag = bag_of_log(log, tmp_path / "bag", storage, compression=mode)
+    (only,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"]
+    suffix = {StoragePlugin.MCAP: ".mcap", StoragePlugin.SQLITE3: ".db3"}[storage]
+    assert only.name.endswith(suffix + (".zstd" if mode == CompressionMode.FILE else ""))
+    alone = tmp_path / only.name
+    only.rename(alone)  # no metadata.yaml beside it
+    want = read_rosbag(plain, truth_topic="/truth")
+    for path in (alone, bag_of_log(log, tmp_path / "dir", storage, compression=mode)):
+        assert is_rosbag(path)
+        got = read_rosbag(path, truth_topic="/truth")
+        assert (got.format, got.offset_source, got.notes) == ("rosbag2", "/tf_static", [])
+        assert len(got.log.scans) == len(want.log.scans)
+        for a, b in zip(got.log.scans, want.log.scans, strict=True):
+            assert a.stamp_ns == b.stamp_ns and np.array_equal(a.odom, b.odom)
+            assert np.array_equal(a.ranges, b.ranges, equal_nan=True)
+        assert np.array_equal(got.log.ground_truth, want.log.ground_truth)  # type: ignore
 
 
 def test_an_old_ros1_bag_has_its_odometry_on_tf_as_tf_messages(tmp_path: Path) -> None:
@@ -595,6 +630,8 @@ BAD_BAGS: list[tuple[str, Any, str]] = [
      "b.mcap: cannot read the recording"),
     ("an empty database", lambda p: _broken_sqlite(p.with_suffix(".db3")),
      "b.db3: cannot read the recording"),
+    ("a compressed file that is not zstd", lambda p: _garbage(p.with_suffix(".mcap.zstd")),
+     "b.mcap.zstd: cannot read the recording"),
     ("a ROS 1 bag that is not one", lambda p: _garbage(p.with_suffix(".bag")),
      "b.bag: cannot read the recording"),
     ("a ROS 1 bag without odometry", lambda p: write_bag1(p.with_suffix(".bag"), [
