@@ -25,6 +25,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from bus_schema.tasks import (
+    HMD_RELOCALIZE,
+    MAP_AREA,
+    MERGE_APPROVAL,
+    POSE_ESTIMATION,
+    TRIM_APPROVAL,
+)
+
 QueuePolicy = Literal["arrival", "cost"]
 QUEUE_POLICIES: tuple[str, ...] = ("arrival", "cost")
 
@@ -32,11 +40,11 @@ QUEUE_POLICIES: tuple[str, ...] = ("arrival", "cost")
 #: for a second is 1). A robot or headset stopped until the answer costs ten times a
 #: paused puzzle; a request the agent does not wait for (map_area) costs little.
 DEFAULT_WAIT_COST: dict[str, float] = {
-    "pose_estimation": 10.0,
-    "hmd_relocalize": 10.0,
-    "merge_approval": 1.0,
-    "trim_approval": 1.0,
-    "map_area": 0.1,
+    POSE_ESTIMATION: 10.0,
+    HMD_RELOCALIZE: 10.0,
+    MERGE_APPROVAL: 1.0,
+    TRIM_APPROVAL: 1.0,
+    MAP_AREA: 0.1,
 }
 #: A task no one declared: as a paused puzzle if blocking, as map_area if not.
 UNDECLARED_BLOCKING, UNDECLARED_NON_BLOCKING = 1.0, 0.1

@@ -33,6 +33,7 @@ from bus_schema.events import (
     rejection,
 )
 from bus_schema.puzzle import is_placement
+from bus_schema.tasks import EDIT_TASKS, MERGE_APPROVAL
 
 from .availability import DECIDES_ALONE, TIMER_PREFIX, Availability, presence_timer_id
 from .interaction_cost import CostModel
@@ -40,9 +41,8 @@ from .sa_handler import route_error
 from .sc_handler import Closed, PendingRequest, RequestState, RequestTable
 
 COORDINATOR_ID = "coordinator"
-EDIT_TASKS = ("merge_approval", "trim_approval", "pose_estimation", "hmd_relocalize")
 EDIT_SHAPES: dict[str, tuple[Callable[[Any], bool], str]] = {
-    "merge_approval": (is_placement, "the single piece's cell {y, x, turns} (integers, "
+    MERGE_APPROVAL: (is_placement, "the single piece's cell {y, x, turns} (integers, "
                                      "turns 0..3)"),
 }
 """What an edit of a task must look like, where the coordinator can tell: one that does

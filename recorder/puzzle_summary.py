@@ -13,6 +13,7 @@ import numpy as np
 from bus_schema import Envelope
 from bus_schema.events import COORDINATOR, HelpTimeout, Intervention
 from bus_schema.puzzle import PuzzleSolved, PuzzleTask, PuzzleTruth
+from bus_schema.tasks import TRIM_APPROVAL
 from recorder.availability import availability_summary
 from recorder.request_waits import RequestLife, busy_ns, end_of, request_lives, wait_table
 
@@ -58,14 +59,14 @@ def interaction_counts(events: Sequence[Envelope], agents: Sequence[str]
         count = per[life.requester]
         lives[life.requester].append(life)
         count["requests"] += 1
-        count["trim_requests" if life.task == "trim_approval" else "merge_requests"] += 1
+        count["trim_requests" if life.task == TRIM_APPROVAL else "merge_requests"] += 1
         b = life.close
         if b is None:
             count["open"] += 1
         elif isinstance(b, HelpTimeout):
             count["timed_out"] += 1
         elif b.decision == "edit":
-            count["trim_edits" if life.task == "trim_approval" else "placed"] += 1
+            count["trim_edits" if life.task == TRIM_APPROVAL else "placed"] += 1
         else:
             count["approved" if b.decision == "approve" else "declined"] += 1
         if life.close_id is not None and (life.requester, life.close_id) in rejected:

@@ -16,6 +16,7 @@ from agents.sim.scenarios import scenario, shared_geometry
 from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+from bus_schema.tasks import POSE_ESTIMATION
 from coordinator.map_merger import ar_merge
 from recorder.availability import availability_summary
 from recorder.request_waits import request_lives, supervisor_busy_s, wait_table
@@ -96,7 +97,7 @@ def slam_summary(events: list[Envelope], world: str = "arena",
         elif isinstance(b, HelpRequest) and e.source in SLAM_AGENTS:
             # The SLAM agents' own requests (a full session's puzzles ask too).
             requests[b.task] += 1
-            if e.source == "robot" and b.task == "pose_estimation":
+            if e.source == "robot" and b.task == POSE_ESTIMATION:
                 waiting = b.request_id
         elif isinstance(b, HelpResponse) and e.source == "coordinator" and \
                 b.request_id in task_of:

@@ -22,6 +22,7 @@ from bus_schema.events import (
     SessionStart,
 )
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from bus_schema.tasks import MERGE_APPROVAL, TRIM_APPROVAL
 from viewer.log_lines import log_line
 from viewer.state import ViewState, jpeg, log_text, projects
 
@@ -120,12 +121,12 @@ def _review(rec: rr.RecordingStream, st: ViewState, b: HelpRequest) -> None:
     p = pieces.shape[1]
     base = f"puzzle/{b.requester}/review"
     rec.log(base, jpeg(tile_layout(pieces, layout)))
-    if b.task == "merge_approval":
+    if b.task == MERGE_APPROVAL:
         where = b.payload.get("location", {})
         mins = [[x * p, y * p] for y, x in where.values()]
         rec.log(f"{base}/pieces", rr.Boxes2D(mins=mins, sizes=[[p, p]] * len(mins),
                                              labels=list(where), colors=[255, 40, 40]))
-    elif b.task == "trim_approval":
+    elif b.task == TRIM_APPROVAL:
         f = b.payload["frame"]
         rec.log(f"{base}/frame", rr.Boxes2D(mins=[[f["x"] * p, f["y"] * p]],
                                             sizes=[[f["width"] * p, f["height"] * p]],

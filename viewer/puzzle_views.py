@@ -17,6 +17,7 @@ from agents.puzzle.render import cluster_layout, solution_layout, tile_layout
 from bus_schema import Envelope
 from bus_schema.events import HelpRequest
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask
+from bus_schema.tasks import MERGE_APPROVAL, TRIM_APPROVAL
 
 #: (x, y, w, h, rgb) of a box drawn into a view.
 Box = tuple[int, int, int, int, tuple[int, int, int]]
@@ -78,10 +79,10 @@ class PuzzleViews:
             return []
         p = pieces.shape[1]
         boxes: list[Box] = []
-        if b.task == "merge_approval":
+        if b.task == MERGE_APPROVAL:
             where = b.payload.get("location", {})
             boxes = [(int(x) * p, int(y) * p, p, p, (255, 40, 40)) for y, x in where.values()]
-        elif b.task == "trim_approval":
+        elif b.task == TRIM_APPROVAL:
             f = b.payload["frame"]
             boxes = [(f["x"] * p, f["y"] * p, f["width"] * p, f["height"] * p, (40, 200, 255))]
         img = tile_layout(pieces, layout.astype(np.int64))

@@ -34,6 +34,7 @@ from bus_schema import Envelope
 from bus_schema.events import HelpRequest, Intervention
 from bus_schema.interventions import DrawLine, FreeRegion, SetCells
 from bus_schema.slam import SlamMapDelta, SlamPose, SlamTrajectory, SlamTruth
+from bus_schema.tasks import POSE_ESTIMATION
 from viewer import jisa_projection
 from viewer.state import ViewState, chain, projects
 
@@ -204,7 +205,7 @@ def _truth(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
 
 def _n_eff_threshold(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     b = e.body
-    if isinstance(b, HelpRequest) and b.task == "pose_estimation" and e.source != "coordinator":
+    if isinstance(b, HelpRequest) and b.task == POSE_ESTIMATION and e.source != "coordinator":
         rec.log("slam/n_eff_threshold", rr.Scalars(b.sc_threshold))
 
 

@@ -46,6 +46,7 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import HeadsetMapper
 from bus_schema.slam import SlamTruth
+from bus_schema.tasks import HMD_RELOCALIZE
 
 FloatArray = NDArray[np.float64]
 
@@ -217,7 +218,7 @@ class HeadsetAgent:
         state.pending = f"{state.agent_id}-{state.requests}"
         state.counts["tracking_lost"] += 1
         return [*self._publish(state), HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task="hmd_relocalize",
+            request_id=state.pending, requester=state.agent_id, task=HMD_RELOCALIZE,
             sc_metric="tracking", sc_value=0.0, sc_threshold=1.0,
             no_response_strategy="wait", timeout_ns=0, blocking=False,
             payload={"last_pose": [round(float(v), 6) for v in pose]})]

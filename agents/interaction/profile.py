@@ -38,14 +38,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from bus_schema.tasks import DECLINE_KEEPS
+
 PROFILE_VERSION = 1
 DEFAULT_FORGET = 0.97
 #: Before any answer: one answer in two changes something, weighing as four answers.
 PRIOR_RATE, PRIOR_ANSWERS = 0.5, 4.0
-#: Tasks whose decline keeps what the agent would have done alone: a robot's pose
-#: request goes on with its own estimate on an approval and on a decline alike; only an
-#: edit (a pose) changes it.
-DECLINE_KEEPS = frozenset({"pose_estimation"})
 
 
 def changed(task: str, decision: str, default: str | None = None) -> bool:

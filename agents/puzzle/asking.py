@@ -32,6 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from agents.interaction.profile import AnswerProfile, threshold_scale
+from bus_schema.tasks import MERGE_APPROVAL
 
 from . import confidence
 from .compatibility import Compatibility
@@ -78,9 +79,6 @@ class AskingRule:
                    ask_cost=ask_cost, frame_defer=int(config.get("frame_defer", 0)))
 
 
-MERGE_TASK = "merge_approval"
-
-
 def self_confidence(rule: AskingRule, tbr: TreeReconstruction, compat: Compatibility,
                     entropies: np.ndarray[Any, Any], p: MergeProposal,
                     learned: AnswerProfile | None = None
@@ -92,13 +90,13 @@ def self_confidence(rule: AskingRule, tbr: TreeReconstruction, compat: Compatibi
     if rule.policy == "entropy":
         sc = min(edge_entropy(entropies, e.piece_a, e.side_a),
                  edge_entropy(entropies, e.piece_b, e.side_b))
-        threshold = rule.threshold * threshold_scale(learned, MERGE_TASK)
+        threshold = rule.threshold * threshold_scale(learned, MERGE_APPROVAL)
         if sc < threshold and e.score >= rule.sure_score:
             return "glcm_entropy", sc, round(threshold, 6)
         return None
     p_err = confidence.MODEL.p_error(confidence.features(tbr, compat, entropies, p))
     if learned is not None:
-        p_err = min(1.0, p_err * learned.calibration(MERGE_TASK))
+        p_err = min(1.0, p_err * learned.calibration(MERGE_APPROVAL))
     dmg = confidence.damage(tbr, p)
     if confidence.should_ask(p_err, dmg, rule.ask_cost):
         return "p_error", p_err, round(confidence.break_even(rule.ask_cost, dmg), 6)

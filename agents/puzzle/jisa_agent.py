@@ -70,6 +70,7 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask, is_placement
+from bus_schema.tasks import MERGE_APPROVAL, TRIM_APPROVAL
 
 from . import asking
 from .asking import DEFAULT_THRESHOLD as DEFAULT_THRESHOLD  # re-exported (benchmarks)
@@ -280,7 +281,7 @@ class PuzzleAgent:
         state.pending = self._request_id(state)
         state.counts["merge_requests"] += 1
         return HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task=asking.MERGE_TASK,
+            request_id=state.pending, requester=state.agent_id, task=MERGE_APPROVAL,
             sc_metric=metric, sc_value=self._remember_p(state, metric, value),
             sc_threshold=threshold,
             no_response_strategy="timeout_default", timeout_ns=state.merge_timeout_ns,
@@ -323,7 +324,7 @@ class PuzzleAgent:
             state.counts[f"{body.decision}s"] += 1
             if state.learned is not None:  # a time-out teaches nothing of the person
                 # Changed: what the agent would have done alone (approve) was not done.
-                task = asking.MERGE_TASK if state.phase == "awaiting_merge" else "trim_approval"
+                task = MERGE_APPROVAL if state.phase == "awaiting_merge" else TRIM_APPROVAL
                 state.learned.update(task, changed(task, decision), predicted=state.asked_p)
         if state.phase == "awaiting_merge":
             return self._merge_answer(state, env, body, decision)
@@ -477,7 +478,7 @@ class PuzzleAgent:
         while image.nbytes > MAX_IMAGE_BYTES:
             image = image[::2, ::2]
         return [self._snapshot(state), HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task="trim_approval",
+            request_id=state.pending, requester=state.agent_id, task=TRIM_APPROVAL,
             sc_metric="none", sc_value=0.0, sc_threshold=0.0,
             no_response_strategy="timeout_default", timeout_ns=state.trim_timeout_ns,
             blocking=True, default_decision="approve",

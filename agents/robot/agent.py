@@ -103,11 +103,11 @@ from bus_schema.slam import (
     SlamTrajectory,
     pose_of,
 )
+from bus_schema.tasks import MAP_AREA, POSE_ESTIMATION
 
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
 #: The task of the robot's pose requests (its answer profile counts them under it).
-POSE_TASK = "pose_estimation"
 #: Default SC threshold on the particle cloud's spread (m, 1-sigma along its major
 #: axis); 0 switches that trigger off (see docs/slam-jisa.md for its calibration).
 DEFAULT_SPREAD_TH = 0.0
@@ -441,7 +441,7 @@ class RobotAgent:
         profile's prior and forgetting the scale stays above about 0.1 (`r_th` 0.5 not
         below 0.05); only a profile that never forgets can reach 0, which switches the
         triggers off rather than dividing by it."""
-        scale = threshold_scale(state.learned, POSE_TASK)  # 1 without learning: exact
+        scale = threshold_scale(state.learned, POSE_ESTIMATION)  # 1 without learning: exact
         if scale == 0.0:
             return 0.0, 0.0, 0.0
         return state.r_th * scale, state.spread_th / scale, state.degenerate_travel_m / scale
@@ -472,11 +472,11 @@ class RobotAgent:
         state.requests += 1
         state.pending = f"{state.agent_id}-{state.requests}"
         state.phase = "awaiting_pose"
-        state.counts[f"requests:{POSE_TASK}"] += 1
-        state.counts[f"requests:{POSE_TASK}:{metric}"] += 1
+        state.counts[f"requests:{POSE_ESTIMATION}"] += 1
+        state.counts[f"requests:{POSE_ESTIMATION}:{metric}"] += 1
         events.append(self._command(state, 0.0, 0.0, "awaiting pose"))
         events.append(HelpRequest(
-            request_id=state.pending, requester=state.agent_id, task=POSE_TASK,
+            request_id=state.pending, requester=state.agent_id, task=POSE_ESTIMATION,
             sc_metric=metric, sc_value=round(float(value), 6),
             sc_threshold=round(float(threshold), 6),
             # Without an answer: wait (the paper's), or after `pose_timeout_s` go on with the
@@ -530,7 +530,7 @@ class RobotAgent:
             if state.learned is not None and isinstance(b, HelpResponse):
                 # A time-out teaches nothing of the person; an edit is counted as the
                 # person's change even when its pose cannot be used.
-                state.learned.update(POSE_TASK, changed(POSE_TASK, b.decision))
+                state.learned.update(POSE_ESTIMATION, changed(POSE_ESTIMATION, b.decision))
             out: list[Event] = []
             if isinstance(b, HelpResponse) and b.decision == "edit":
                 e = b.edit if isinstance(b.edit, dict) else {}
@@ -627,7 +627,7 @@ class RobotAgent:
         state.counts["requests:map_area"] += 1
         return [HelpRequest(
             request_id=f"{state.agent_id}-{state.requests}", requester=state.agent_id,
-            task="map_area", sc_metric="path_found", sc_value=0.0, sc_threshold=1.0,
+            task=MAP_AREA, sc_metric="path_found", sc_value=0.0, sc_threshold=1.0,
             no_response_strategy="hold_and_continue", timeout_ns=0, blocking=False,
             payload={"goal": [float(goal[0]), float(goal[1])],
                      "from": [round(float(v), 6) for v in state.pose]})]

@@ -60,6 +60,7 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleTask, PuzzleTruth
+from bus_schema.tasks import MERGE_APPROVAL, TRIM_APPROVAL
 
 from .puzzle_judge import Truth
 
@@ -295,7 +296,7 @@ class SimSupervisor:
         review = self._review(state, req) if seen_ns == env.stamp_ns else []
         latency = state.latency_min_ns + int(state.rng.exponential(state.latency_mean_ns)) \
             if state.latency_mean_ns > 0 else state.latency_min_ns
-        if response.decision == "edit" and req.task == "merge_approval":
+        if response.decision == "edit" and req.task == MERGE_APPROVAL:
             latency += state.place_extra_ns  # finding the cell takes longer than a click
         state.planned[req.request_id] = Planned(response)
         return [*review, TimerSet(f"answer:{req.request_id}", seen_ns + latency, "answer")]
@@ -308,7 +309,7 @@ class SimSupervisor:
         a look."""
         truth = state.truths.get(req.requester)
         if not state.sa or not state.sa_review or truth is None or \
-                req.task != "trim_approval" or \
+                req.task != TRIM_APPROVAL or \
                 state.sa_done[req.requester] >= state.sa_max_interventions:
             return []
         layout = req.arrays["layout"]
@@ -329,7 +330,7 @@ class SimSupervisor:
 
     def _judge(self, state: SimSupervisorState, req: HelpRequest) -> HelpResponse | None:
         truth = state.truths.get(req.requester)
-        if req.task == "merge_approval" and truth is not None:
+        if req.task == MERGE_APPROVAL and truth is not None:
             a, b = req.payload["pieces"]
             part = req.arrays.get("part")
             ok = truth.merge_correct(req.arrays["layout"], part) if part is not None \
@@ -345,7 +346,7 @@ class SimSupervisor:
                     return HelpResponse(req.request_id, "edit", state.agent_id, edit=cell)
             state.counts["approve" if ok else "decline"] += 1
             return HelpResponse(req.request_id, "approve" if ok else "decline", state.agent_id)
-        if req.task == "trim_approval" and truth is not None and state.judge_trim:
+        if req.task == TRIM_APPROVAL and truth is not None and state.judge_trim:
             best = truth.best_frame(req.arrays["layout"])
             proposed = req.payload["frame"]
             same = (proposed["y"], proposed["x"], proposed["turns"] % 2) == \

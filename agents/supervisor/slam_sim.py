@@ -75,10 +75,10 @@ from bus_schema.events import (
 )
 from bus_schema.interventions import CorrectPose, HeadsetMapper, SetCells
 from bus_schema.slam import SlamFinished, SlamMapDelta, SlamPose, SlamTruth, SlamWalk
+from bus_schema.tasks import HMD_RELOCALIZE, MAP_AREA, SLAM_TASKS
 
 from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
-SLAM_TASKS = ("pose_estimation", "hmd_relocalize", "map_area")
 #: Estimates the `aligned` judgement needs before it aligns (fewer: the reference).
 ALIGN_MIN_POSES = 10
 FloatArray = NDArray[np.float64]
@@ -248,16 +248,16 @@ class SlamSupervisor:
         rid = req.request_id
         if rid in state.planned:
             return []
-        if req.task == "map_area":
-            state.counts["map_area"] += 1
-            if state.map_area_done or "map_area" not in state.tours:
+        if req.task == MAP_AREA:
+            state.counts[MAP_AREA] += 1
+            if state.map_area_done or MAP_AREA not in state.tours:
                 return [HelpResponse(rid, "approve", state.agent_id)]
             # Acknowledge at once (the robot has moved on: hold_and_continue), then walk.
             state.map_area_done = True
-            state.walk_queue.append((state.tours["map_area"], None))
+            state.walk_queue.append((state.tours[MAP_AREA], None))
             return [HelpResponse(rid, "approve", state.agent_id), *self._walk_next(state)]
         out: list[Event] = []
-        if req.task == "hmd_relocalize":
+        if req.task == HMD_RELOCALIZE:
             state.paused_for = rid
             out.append(SlamWalk(np.zeros((0, 2)), paused=True))
             state.planned[rid] = HelpResponse(rid, "edit", state.agent_id)  # filled at answer

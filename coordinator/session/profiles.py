@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from agents.interaction.profile import AnswerProfile, ProfileError
+from bus_schema.tasks import MERGE_APPROVAL, POSE_ESTIMATION, TRIM_APPROVAL
 from coordinator.session.plan import Scenario
 from recorder.profile_fold import learned_profile
 from recorder.reader import read_envelopes
@@ -17,8 +18,8 @@ from recorder.reader import read_envelopes
 #: Agent kinds that learn from the supervisor's answers, and the tasks each learns from
 #: (a robot's map-area requests teach it nothing).
 LEARNED_TASKS: dict[str, frozenset[str]] = {
-    "puzzle": frozenset({"merge_approval", "trim_approval"}),
-    "robot": frozenset({"pose_estimation"})}
+    "puzzle": frozenset({MERGE_APPROVAL, TRIM_APPROVAL}),
+    "robot": frozenset({POSE_ESTIMATION})}
 LEARNING_KINDS = frozenset(LEARNED_TASKS)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 from agents.sim.scenarios import ARENA_GEOMETRY, LOOP_GEOMETRY
 from bus_schema.slam import SlamFinished
+from bus_schema.tasks import MAP_AREA
 from coordinator.session.plan import AgentPlan, Scenario
 from recorder.slam_summary import slam_summary
 
@@ -70,7 +71,7 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
             agents.append(AgentPlan("arhmd", "arhmd", {**common, "scenario": world,
                                                        **(headset or {})}))
         tours = {"start": [list(p) for p in REGION_I_TOUR],
-                 "map_area": [list(p) for p in REGIONS_II_III_TOUR]} if arena else {}
+                 MAP_AREA: [list(p) for p in REGIONS_II_III_TOUR]} if arena else {}
         agents.append(AgentPlan("supervisor", "slam-supervisor", {
             **common, "scenario": world, "tours": tours, "sa": arena,
             **(supervisor or {})}))

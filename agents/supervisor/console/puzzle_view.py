@@ -19,6 +19,7 @@ from bus_schema import Envelope, key_expr
 from bus_schema.events import HelpRequest
 from bus_schema.interventions import DeletePieces
 from bus_schema.puzzle import PuzzleClusters, PuzzleSolved, PuzzleTask, single_side
+from bus_schema.tasks import MERGE_APPROVAL
 
 from .protocol import Delete
 
@@ -75,9 +76,9 @@ def fold(puzzles: dict[str, PuzzleView], env: Envelope) -> str | None:
 def placement_error(task: str, request: HelpRequest, edit: dict[str, float]) -> str | None:
     """Why the edit of a merge (a cell) or a trim (a frame) cannot be sent, if it cannot."""
     if "turns" not in edit:
-        what = "cell" if task == "merge_approval" else "frame"
+        what = "cell" if task == MERGE_APPROVAL else "frame"
         return f"a {task} edit is a {what} {{y, x, turns}}, not {edit}"
-    if task == "merge_approval" and single_part(request) is None:
+    if task == MERGE_APPROVAL and single_part(request) is None:
         return "only a merge of a single piece can be placed elsewhere: nothing sent"
     return None
 

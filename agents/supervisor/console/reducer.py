@@ -46,6 +46,14 @@ from bus_schema.events import (
     routed_to_agents,
 )
 from bus_schema.interventions import InterventionBody
+from bus_schema.tasks import (
+    HMD_RELOCALIZE,
+    MAP_AREA,
+    MERGE_APPROVAL,
+    POSE_ESTIMATION,
+    POSE_TASKS,
+    TRIM_APPROVAL,
+)
 
 from . import puzzle_view, slam_view
 from .protocol import (
@@ -60,14 +68,14 @@ from .protocol import (
     Walk,
 )
 from .puzzle_view import PuzzleView
-from .slam_view import POSE_TASKS, SlamView
+from .slam_view import SlamView
 
 LOG_LIMIT = 500
-TASK_DECISIONS = {"merge_approval": ("approve", "decline", "edit"),
-                  "trim_approval": ("approve", "edit"),
-                  "pose_estimation": ("approve", "edit"),
-                  "hmd_relocalize": ("approve", "edit"),
-                  "map_area": ("approve", "decline")}
+TASK_DECISIONS = {MERGE_APPROVAL: ("approve", "decline", "edit"),
+                  TRIM_APPROVAL: ("approve", "edit"),
+                  POSE_ESTIMATION: ("approve", "edit"),
+                  HMD_RELOCALIZE: ("approve", "edit"),
+                  MAP_AREA: ("approve", "decline")}
 
 
 @dataclass
@@ -208,7 +216,7 @@ class ConsoleSupervisor:
         _log(state, now_ns, "request",
              f"{'re-offered' if again else 'offered'}: {b.request_id} ({b.task} from "
              f"{b.requester}, SC {b.sc_value:.2f} < {b.sc_threshold:.2f})"
-             if b.task == "merge_approval" else
+             if b.task == MERGE_APPROVAL else
              f"offered: {b.request_id} ({b.task} from {b.requester})")
 
     def step(self, state: ConsoleState, env: Envelope) -> tuple[ConsoleState, Sequence[Event]]:

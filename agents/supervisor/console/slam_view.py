@@ -37,8 +37,6 @@ from .protocol import CorrectPoseAction, MapEdit, Mapper, Walk
 
 EVENTS = (SlamMapDelta, SlamPose, SlamTruth, SlamFinished)
 """The events `fold` takes."""
-POSE_TASKS = ("pose_estimation", "hmd_relocalize")
-"""The help requests whose edit is a pose {x, y, theta} on the global map."""
 EDITS_SHOWN = 200
 HEADSET_KIND = "arhmd"
 PARTICLES_SHOWN = 500

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from agents.puzzle.render import render_layout
+from bus_schema.tasks import MERGE_APPROVAL
 
 from .puzzle_view import PuzzleView, single_part
 from .reducer import ConsoleState, Offered, Presence, Served
@@ -89,7 +90,7 @@ def _request(o: Offered, now_ns: int, images: ImageCache, answered: str | None
     if layout is not None and len(layout):
         ys, xs = layout[:, -3], layout[:, -2]
         out["grid"] = [int(ys.max()) + 1, int(xs.max()) + 1]
-        side = single_part(r) if r.task == "merge_approval" else None
+        side = single_part(r) if r.task == MERGE_APPROVAL else None
         if side is not None:
             # The piece the merge moves and its proposed cell: the person may answer
             # with another cell for it (an `edit`).
