@@ -355,6 +355,23 @@ def launch(
         raise fail(f"session failed: {result.reason}", code=1)
 
 
+def _slam_verdict(slam: dict[str, Any]) -> str:
+    """The SLAM part of the verdict: on a simulated world, success and the global map's
+    F1; on a recorded log (no floor plan, so no map F1), the ATE with JISA against the
+    robot alone on the same log, and the requests."""
+    said = f"SLAM {'success' if slam['success'] else 'not a success'}"
+    auto, log = slam.get("autonomous"), slam.get("log")
+    if not (isinstance(auto, dict) and isinstance(log, dict)):
+        return f"{said}, global map F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m"
+    asked = sum((slam.get("requests") or {}).values())
+    ate = slam.get("ate_rmse_m")
+    if ate is None:  # a log without a reference trajectory
+        return (f"SLAM on {log.get('source')} (no reference trajectory: no ATE), "
+                f"{asked} requests")
+    return (f"{said} on {log.get('source')}: ATE {ate} m with JISA, "
+            f"{auto.get('ate_rmse_m')} m alone, {asked} requests")
+
+
 def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
     """The end of `jisa launch`: one line that says how it went, the headline figures,
     and the next commands."""
@@ -369,8 +386,7 @@ def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:
                      + f"{sum(r['requests'] for r in rows)} requests")
     slam = s.get("slam")
     if isinstance(slam, dict) and "success" in slam:
-        parts.append(f"SLAM {'success' if slam['success'] else 'not a success'}, global map "
-                     f"F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m")
+        parts.append(_slam_verdict(slam))
     load = s.get("load")
     if isinstance(load, dict) and "samples_total" in load:
         parts.append(f"load {load['samples_total']} samples, {load['answered']}/"

@@ -226,6 +226,29 @@ def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
     assert verify(tmp_path / "s" / "session.mcap").ok
 
 
+def test_the_verdict_of_a_log_session_is_the_ate_with_and_without_jisa(small_log: Path,
+                                                                      tmp_path: Path) -> None:
+    """`jisa launch`'s last line on a log: no map F1 (a log has no floor plan) but the
+    ATE with JISA against the robot alone, and the requests; without a reference, no
+    ATE. On a simulated world: success and the global map's F1."""
+    from coordinator.cli.session import _slam_verdict
+
+    sc = slam_log_scenario("jisa", small_log, 16, particles=10, robot=ASKING, supervisor=SLOW)
+    res = run_in_process(sc, 0)
+    slam = sc.summarize["slam"](res.events)
+    line = _slam_verdict(slam)
+    asked = sum(slam["requests"].values())
+    assert asked >= 2 and "F1" not in line
+    assert line.endswith(f"on {small_log.name}: ATE {slam['ate_rmse_m']} m with JISA, "
+                         f"{slam['autonomous']['ate_rmse_m']} m alone, {asked} requests")
+    assert line.startswith("SLAM success" if slam["success"] else "SLAM not a success")
+    bare = {**slam, "ate_rmse_m": None}
+    assert _slam_verdict(bare) == (f"SLAM on {small_log.name} (no reference trajectory: "
+                                   f"no ATE), {asked} requests")
+    world = {"success": True, "global_map_f1": 0.99, "ate_rmse_m": 0.01}
+    assert _slam_verdict(world) == "SLAM success, global map F1 0.99, ATE 0.01 m"
+
+
 #: The Freiburg prefix and seed of the test: seed 2's 60 scans hold a pose request the
 #: supervisor changes, which lowers the ATE there (0.0376 against 0.0398 m). On the
 #: whole log they lower it on seeds 0-2 (mean 0.0430 against 0.0457 m,
