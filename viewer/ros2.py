@@ -252,6 +252,17 @@ class Ros2Projection:
         step = relative_motion(np.asarray(last[1]), np.asarray(odom))
         return tuple(float(v) for v in step / ((ns - last[0]) * 1e-9))
 
+    def scan(self, ns: int, b: SlamScan) -> list[RosMessage]:
+        """A scan at `ns`: /scan, its odometry on /odom and odom -> base_link on /tf."""
+        m = self.messages
+        odom = (float(b.odom[0]), float(b.odom[1]), float(b.odom[2]))
+        self.odom.add(b.scan, odom)
+        velocity = self._velocity(ns, odom)
+        return [RosMessage("/scan", "sensor_msgs/msg/LaserScan", ns, m.laser_scan(ns, b)),
+                RosMessage("/odom", "nav_msgs/msg/Odometry", ns, m.odometry(ns, odom, velocity)),
+                RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns,
+                           m.transforms(ns, [(ODOM, BASE, odom)]))]
+
     def project(self, e: Envelope) -> list[RosMessage]:
         m, b, ns = self.messages, e.body, e.stamp_ns
         out: list[RosMessage] = []
@@ -268,14 +279,7 @@ class Ros2Projection:
             if layer is not None:
                 out.append(self._grid(b.layer, layer))
         elif isinstance(b, SlamScan):
-            odom = (float(b.odom[0]), float(b.odom[1]), float(b.odom[2]))
-            self.odom.add(b.scan, odom)
-            velocity = self._velocity(ns, odom)
-            out += [RosMessage("/scan", "sensor_msgs/msg/LaserScan", ns, m.laser_scan(ns, b)),
-                    RosMessage("/odom", "nav_msgs/msg/Odometry", ns,
-                               m.odometry(ns, odom, velocity)),
-                    RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns,
-                               m.transforms(ns, [(ODOM, BASE, odom)]))]
+            out += self.scan(ns, b)
         elif isinstance(b, SlamPose):
             out.append(RosMessage("/slam/robot/pose",
                                   "geometry_msgs/msg/PoseWithCovarianceStamped", ns,
@@ -353,9 +357,17 @@ def export(events: Iterable[Envelope], out: str | Path,
     """Write the bag of `events` as the rosbag2 directory `out` (which must not exist);
     the recording's metadata records go into the bag's `custom_data` as JSON, one key
     per record, its name (`jisa.session`). Returns how many messages each topic holds."""
+    store = typestore()
+    return write_bag(project(events, store, grid_every_ns), store, out, metadata)
+
+
+def write_bag(messages: Iterable[RosMessage], store: Any, out: str | Path,
+              metadata: Iterable[tuple[str, dict[str, Any]]] = ()) -> dict[str, int]:
+    """Write `messages` (of `store`'s types, in time order) as the rosbag2 directory
+    `out` (which must not exist), `metadata` as its `custom_data`; nothing is left of
+    it on a failure. Returns how many messages each topic holds."""
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-    store = typestore()
     counts: dict[str, int] = {}
     writer = Writer(Path(out), version=8, storage_plugin=StoragePlugin.MCAP)
     # zstd chunks inside the MCAP file, as `ros2 bag record`'s zstd storage presets write:
@@ -367,7 +379,7 @@ def export(events: Iterable[Envelope], out: str | Path,
         for name, record in metadata:
             writer.set_custom_data(name, json.dumps(record, sort_keys=True))
         connections: dict[str, Any] = {}
-        for rm in project(events, store, grid_every_ns):
+        for rm in messages:
             conn = connections.get(rm.topic)
             if conn is None:
                 conn = connections[rm.topic] = writer.add_connection(

@@ -65,6 +65,16 @@ def uniform_angles(log: CarmenLog) -> tuple[float, float]:
     return float(first[0]), step
 
 
+def no_return_range(ranges: NDArray[np.float64]) -> float:
+    """The reading that stands for "no return" where a reading must be finite (a scan
+    on the bus, a LaserScan's `range_max`): past both the longest reading of `ranges`
+    and the filter's longest usable beam, so the filter leaves those beams out exactly
+    as it leaves out inf and nan."""
+    finite = np.isfinite(ranges)
+    top = float(ranges[finite].max()) if finite.any() else 0.0
+    return float(math.floor(max(top, FILTER_MAX_RANGE_M)) + 1.0)
+
+
 def log_chunks(log: CarmenLog, source: str, max_scans: int | None = None,
                lead_ns: int = LEAD_NS) -> list[SlamLog]:
     """The `slam.log` events of `log` (its first `max_scans` scans). Stamps become
@@ -78,10 +88,8 @@ def log_chunks(log: CarmenLog, source: str, max_scans: int | None = None,
         raise ValueError("the log has no scans to play")
     angle_min, angle_step = uniform_angles(log)
     ranges = np.array([s.ranges for s in scans], dtype=np.float64)
-    finite = np.isfinite(ranges)
-    top = float(ranges[finite].max()) if finite.any() else 0.0
-    miss = float(math.floor(max(top, FILTER_MAX_RANGE_M)) + 1.0)
-    ranges = np.where(finite, ranges, miss)
+    miss = no_return_range(ranges)
+    ranges = np.where(np.isfinite(ranges), ranges, miss)
     t0 = scans[0].stamp_ns
     stamps = np.array([lead_ns + s.stamp_ns - t0 for s in scans], dtype=np.int64)
     odom = np.array([s.odom for s in scans], dtype=np.float64)

@@ -3,7 +3,9 @@ Foxglove decodes and draws (JSON messages, Foxglove's schemas for the maps, pose
 and images: `viewer/foxglove.py`). `--ros2`: a rosbag2 directory of ROS 2 messages
 (scans, odometry, tf, occupancy grids, poses, the log: `viewer/ros2.py`) for `ros2 bag
 play`, rviz2 and nav2. The recording is read as `replay`, `inspect` and `view` read it: a
-damaged one is refused unless `--allow-damaged`."""
+damaged one is refused unless `--allow-damaged`. A CARMEN laser log (plain or .gz) in
+place of the recording exports, with `--ros2`, to the bag of its scans, odometry and
+reference trajectory (`viewer/ros2_log.py`), for a ROS 2 SLAM node to run on."""
 
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from coordinator.cli.recording import AllowDamaged, read_checked
 
 
 def export(
-    recording: Annotated[Path, typer.Argument(help="A session.mcap.")],
+    recording: Annotated[Path, typer.Argument(
+        help="A session.mcap; with --ros2 also a CARMEN laser log (plain or .gz).")],
     out: Annotated[Path | None, typer.Option(
         "-o", "--out", help="With --foxglove the MCAP file to write; with --ros2 the bag "
         "directory to create (it must not exist).")] = None,
@@ -33,6 +36,12 @@ def export(
         "--grid-every", metavar="SECONDS", help="Between keyframes, send a map's grid at "
         "most once every SECONDS of simulated time (0: at every delta).")] = 1.0,
     allow_damaged: AllowDamaged = False,
+    noise_seed: Annotated[int, typer.Option(
+        min=0, help="A corrected laser log's synthesised odometry: its seed, as `jisa slam "
+        "run LOG --noise-seed`.")] = 0,
+    log_kind: Annotated[str, typer.Option(
+        help="A laser log's kind: auto | corrected | raw, as `jisa slam run "
+        "--log-kind`.")] = "auto",
 ) -> None:
     """Export a recording for another viewer. `--foxglove` writes an MCAP file that
     Foxglove opens with its panels drawing the maps, poses, log and puzzle images; its
@@ -51,6 +60,14 @@ def export(
                    "or give another")
     if grid_every < 0:
         raise fail(f"--grid-every must be 0 or more seconds, not {grid_every}")
+    if recording.suffix != ".mcap":
+        if foxglove:
+            raise fail(f"{recording}: a laser log exports with --ros2 (--foxglove takes a "
+                       "session.mcap)")
+        _export_log(recording, out, noise_seed, log_kind)
+        return
+    if log_kind != "auto":
+        raise fail("--log-kind applies to a laser log, not to a session.mcap")
     recording_file(recording, note_truncation=False)
     if out.exists() and out.resolve() == recording.resolve():
         raise fail(f"-o {out} is the recording itself; give another file")
@@ -84,6 +101,42 @@ def export(
         raise
     typer.echo(f"{len(rec.events)} events exported to {out} as {what} in "
                f"{time.perf_counter() - t:.1f} s")
+
+
+def _export_log(log: Path, out: Path, noise_seed: int, log_kind: str) -> None:
+    """`jisa export LOG --ros2 -o DIR`: the laser log's bag."""
+    from agents.sim.carmen import CarmenFormatError, read_carmen
+    from viewer.ros2_log import export_log
+
+    kinds = {"auto": None, "corrected": True, "raw": False}
+    if log_kind not in kinds:
+        raise fail(f"--log-kind must be auto, corrected or raw, not {log_kind!r}")
+    if not log.is_file():
+        raise fail(f"no such log file: {log}" if not log.exists() else
+                   f"{log} is not a file: give a CARMEN log, or a session.mcap")
+    t = time.perf_counter()
+    try:
+        read = read_carmen(log, noise_seed=noise_seed, corrected=kinds[log_kind])
+    except (CarmenFormatError, ValueError, EOFError, OSError) as exc:  # a gzip error too
+        text = getattr(exc, "strerror", None) or str(exc)
+        raise fail(text if log.name in text else f"{log}: {text}") from None
+    about = {"source": log.name, "corrected": read.corrected, "noise_seed": noise_seed,
+             "scans": len(read.scans), "beams": read.beams}
+    try:
+        counts = export_log(read, out, about)
+    except KeyboardInterrupt:
+        raise fail(f"interrupted: {out} not written", code=130) from None
+    except ValueError as exc:  # a log the bag cannot hold: nothing written
+        raise fail(f"{log}: {exc}") from None
+    except OSError as exc:  # a full disk: the bag removed itself
+        raise fail(f"cannot write {out}: {exc.strerror or exc}", code=1) from None
+    odometry = ("synthesised from its trajectory, noise seed "
+                f"{noise_seed}" if read.corrected else "as logged")
+    typer.echo(f"{len(read.scans)} scans of {log.name} exported to {out} as a ROS 2 bag of "
+               f"{sum(counts.values())} messages on {len(counts)} topics in "
+               f"{time.perf_counter() - t:.1f} s (odometry {odometry}"
+               + ("; the reference trajectory on /slam/truth/pose)"
+                  if read.ground_truth is not None else ")"))
 
 
 def _discard(out: Path) -> None:
