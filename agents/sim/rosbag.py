@@ -62,7 +62,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -198,7 +198,10 @@ class _Scan:
     frame: str
 
 
-def _scan_of(msg: Any, stamp_ns: int, index: int, where: str) -> _Scan:
+def _scan_of(msg: Any, stamp_ns: int, index: int, where: str,
+             angles: dict[tuple[float, float, int], FloatArray]) -> _Scan:
+    """The scan of a LaserScan message; its beam angles from `angles` when an earlier
+    scan had the same geometry (one read-only array for all of them)."""
     raw = np.asarray(msg.ranges, dtype=np.float32)
     if raw.size == 0:
         raise RosbagError(f"{where}: scan {index} (stamp {stamp_ns} ns) has no ranges")
@@ -214,8 +217,11 @@ def _scan_of(msg: Any, stamp_ns: int, index: int, where: str) -> _Scan:
             ranges[ranges < rmin] = math.nan
         if math.isfinite(rmax) and rmax > 0:
             ranges[ranges > rmax] = math.inf
-    angles = a0 + np.arange(raw.size, dtype=np.float64) * inc
-    return _Scan(stamp_ns, ranges, angles, _frame(str(msg.header.frame_id)))
+    beams = angles.get((a0, inc, raw.size))
+    if beams is None:
+        beams = angles[(a0, inc, raw.size)] = a0 + np.arange(raw.size, dtype=np.float64) * inc
+        beams.flags.writeable = False
+    return _Scan(stamp_ns, ranges, beams, _frame(str(msg.header.frame_id)))
 
 
 def interpolate_poses(stamps: Sequence[int], poses: FloatArray, at: Sequence[int]
@@ -380,26 +386,31 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
         if topics[topic].msgtype not in types:
             raise RosbagError(f"{where}: topic {topic} is {topics[topic].msgtype}, not "
                               f"{' or '.join(types)} ({flag})")
-    by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t, _, _ in wanted}
+    # Each message is reduced to what the player needs as it is read (a scan's ranges and
+    # angles, a pose, the odom frame's transforms): a long bag's messages are not held.
+    poses: dict[str, list[_PoseItem]] = {t: [] for t, _, _ in wanted[1:]}
+    tf_items: list[tuple[int, Any]] = []
     static: list[Any] = []
-    conns = [c for c in reader.connections if c.topic in by_topic
+    scans: list[_Scan] = []
+    angles: dict[tuple[float, float, int], FloatArray] = {}  # shared by scans alike
+    conns = [c for c in reader.connections if c.topic in {t for t, _, _ in wanted}
              or (c.topic == TF_STATIC_TOPIC and c.msgtype in TF_TYPES)]
     for conn, bag_ns, raw in reader.messages(connections=conns):
         msg = reader.deserialize(_plain(raw) if compressed_messages else raw, conn.msgtype)
         if conn.topic == TF_STATIC_TOPIC:
             static.append(msg)
+        elif conn.topic == scan_topic:
+            stamp = _stamp_ns(msg, bag_ns)
+            if scans and stamp < scans[-1].stamp_ns:
+                raise RosbagError(f"{where}: time goes backwards on {scan_topic}: scan "
+                                  f"{len(scans)} is stamped {stamp} ns, after a scan stamped "
+                                  f"{scans[-1].stamp_ns} ns")
+            scans.append(_scan_of(msg, stamp, len(scans), where, angles))
+        elif conn.msgtype in TF_TYPES:
+            tf_items += [(int(bag_ns), tr) for tr in msg.transforms
+                         if _frame(str(tr.header.frame_id)) == ODOM_FRAME]
         else:
-            by_topic[conn.topic].append((int(bag_ns), msg))
-
-    scans: list[_Scan] = []
-    last = -1
-    for k, (bag_ns, msg) in enumerate(by_topic[scan_topic]):
-        stamp = _stamp_ns(msg, bag_ns)
-        if stamp < last:
-            raise RosbagError(f"{where}: time goes backwards on {scan_topic}: scan {k} is "
-                              f"stamped {stamp} ns, after a scan stamped {last} ns")
-        last = stamp
-        scans.append(_scan_of(msg, stamp, k, where))
+            poses[conn.topic].append(_pose_item(msg, int(bag_ns)))
     if not scans:
         raise RosbagError(f"{where}: topic {scan_topic} has no messages")
     if not any(np.isfinite(sc.ranges).any() for sc in scans):
@@ -419,10 +430,10 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
             transforms.append((_frame(str(tr.header.frame_id)), _frame(str(tr.child_frame_id)),
                                np.array([float(v.x), float(v.y), float(v.z)]), rot))
     if topics[odom_topic].msgtype in TF_TYPES:
-        odom_stamps, odom_poses, base = _tf_poses(by_topic[odom_topic], odom_topic, where,
-                                                  transforms, laser)
+        odom_stamps, odom_poses, base = _tf_poses(tf_items, odom_topic, where, transforms,
+                                                  laser)
     else:
-        odom_stamps, odom_poses, base = _poses(by_topic[odom_topic], odom_topic, where)
+        odom_stamps, odom_poses, base = _poses(poses[odom_topic], odom_topic, where)
     base = _frame(base) or "base_link"
     found = _laser_offset(transforms, base, laser, where) if laser else None
     offset, mirrored = found if found is not None else (np.zeros(3), False)
@@ -451,7 +462,7 @@ def _read(reader: Any, where: str, scan_topic: str, asked_odom: str | None,
         notes.append(f"{dropped} scan(s) outside the time span of {odom_topic} dropped")
     truth: FloatArray | None = None
     if truth_topic is not None:
-        t_stamps, t_poses, _ = _poses(by_topic[truth_topic], truth_topic, where)
+        t_stamps, t_poses, _ = _poses(poses[truth_topic], truth_topic, where)
         truth, t_inside = interpolate_poses(t_stamps, t_poses, stamps)
         outside = int(np.count_nonzero(inside & ~t_inside))
         if outside:
@@ -489,10 +500,8 @@ def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,
     ``static``; when ``static`` gives the laser a parent, the base must be one it hangs
     from. Only the base's series is checked (time order, finite values)."""
     by_child: dict[str, list[tuple[int, Any]]] = {}
-    for bag_ns, msg in items:
-        for tr in msg.transforms:
-            if _frame(str(tr.header.frame_id)) == ODOM_FRAME:
-                by_child.setdefault(_frame(str(tr.child_frame_id)), []).append((bag_ns, tr))
+    for bag_ns, tr in items:  # (bag time, a transform from ODOM_FRAME)
+        by_child.setdefault(_frame(str(tr.child_frame_id)), []).append((bag_ns, tr))
     if not by_child:
         raise RosbagError(f"{where}: no transform from the frame {ODOM_FRAME!r} on {topic}: "
                           "no odometry (--odom-topic)")
@@ -527,23 +536,33 @@ def _tf_poses(items: list[tuple[int, Any]], topic: str, where: str,
     return stamps, np.array(poses, dtype=np.float64).reshape(-1, 3), base
 
 
-def _poses(items: list[tuple[int, Any]], topic: str, where: str
+class _PoseItem(NamedTuple):
+    """What the player keeps of an Odometry / PoseStamped message."""
+
+    stamp_ns: int
+    pose: tuple[float, float, float]
+    child: str  # an Odometry's child_frame_id; "" for a PoseStamped
+
+
+def _pose_item(msg: Any, bag_ns: int) -> _PoseItem:
+    odometry = hasattr(msg, "child_frame_id")
+    return _PoseItem(_stamp_ns(msg, bag_ns), _pose2d(msg.pose.pose if odometry else msg.pose),
+                     str(msg.child_frame_id) if odometry else "")
+
+
+def _poses(items: list[_PoseItem], topic: str, where: str
            ) -> tuple[list[int], FloatArray, str]:
     """Stamps, (x, y, yaw) poses and the child frame of an Odometry / PoseStamped topic."""
     stamps: list[int] = []
     poses: list[tuple[float, float, float]] = []
     child = ""
-    for k, (bag_ns, msg) in enumerate(items):
-        stamp = _stamp_ns(msg, bag_ns)
+    for k, (stamp, xyt, frame) in enumerate(items):
         if stamps and stamp < stamps[-1]:
             raise RosbagError(f"{where}: time goes backwards on {topic}: message {k} is "
                               f"stamped {stamp} ns, after one stamped {stamps[-1]} ns")
-        pose = msg.pose.pose if hasattr(msg, "child_frame_id") else msg.pose
-        xyt = _pose2d(pose)
         if not all(math.isfinite(v) for v in xyt):
             raise RosbagError(f"{where}: message {k} on {topic} has a non-finite pose")
-        if not child and hasattr(msg, "child_frame_id"):
-            child = str(msg.child_frame_id)
+        child = child or frame
         stamps.append(stamp)
         poses.append(xyt)
     if not stamps:

@@ -234,6 +234,9 @@ def test_the_conversion_keeps_what_the_filter_sees(freiburg: tuple[CarmenLog, Pa
         got, ros = bag.log, as_ros_messages_hold_it(log)
         assert len(got.scans) == len(log.scans) and got.beams == log.beams == 360
         assert got.odometry == [] and got.ground_truth is not None
+        # scans of one beam geometry share one read-only array of angles
+        assert len({id(s.angles) for s in got.scans}) == 1
+        assert not got.scans[0].angles.flags.writeable
         for a, b, c in zip(got.scans, ros.scans, log.scans, strict=True):
             # Exactly what the messages can hold ...
             assert a.stamp_ns == b.stamp_ns == c.stamp_ns
