@@ -12,8 +12,9 @@ Topics (type; what):
   a miss (the scan's `max_range`) as +inf, REP 117's "no return"; `range_max` the
   scan's `max_range`.
 - `/odom` (`nav_msgs/msg/Odometry`): each scan's odometry pose, `odom` -> `base_link`;
-  the twist (in `base_link`) the mean velocity since the scan before, its odometry
-  increment over the time between (zero at the first scan). No covariances are
+  the twist the mean velocity since the scan before: the straight step between the two
+  odometry poses, in the earlier one's `base_link`, and the turn, over the time between
+  (zero at the first scan). No covariances are
   recorded: both are zero.
 - `/tf` (`tf2_msgs/msg/TFMessage`): `odom` -> `base_link` at each scan; `map` -> `odom`
   at each estimate, again after a correction or an approval of the same scan (the
@@ -237,16 +238,18 @@ class Ros2Projection:
     odom: ScansAwaitingEstimate[tuple[float, float, float]] = field(
         default_factory=ScansAwaitingEstimate)
     """Each scan's odometry, for the estimates from it (map -> odom)."""
-    last_odom: tuple[int, tuple[float, float, float]] | None = None
+    last_odom: tuple[int, tuple[float, float, float]] | None = field(default=None, init=False)
     """The last scan's (stamp, odometry), for the velocity since."""
 
     def __post_init__(self) -> None:
         self.grids = GridSnapshots(self.grid_every_ns)
 
     def _velocity(self, ns: int, odom: tuple[float, float, float]) -> tuple[float, ...]:
-        """The odometry increment since the last scan (in that scan's `base_link`) over
-        the time between; zero at the first scan and where no time passed."""
-        last, self.last_odom = self.last_odom, (ns, odom)
+        """The mean velocity since the last scan: the straight step from its odometry pose
+        to `odom`, in its `base_link` (the chord of a turning robot's arc, so it has a
+        sideways part), and the turn, over the time between; zero at the first scan and where no
+        time passed."""
+        last = self.last_odom
         if last is None or ns <= last[0]:
             return (0.0, 0.0, 0.0)
         step = relative_motion(np.asarray(last[1]), np.asarray(odom))
@@ -258,6 +261,7 @@ class Ros2Projection:
         odom = (float(b.odom[0]), float(b.odom[1]), float(b.odom[2]))
         self.odom.add(b.scan, odom)
         velocity = self._velocity(ns, odom)
+        self.last_odom = (ns, odom)
         return [RosMessage("/scan", "sensor_msgs/msg/LaserScan", ns, m.laser_scan(ns, b)),
                 RosMessage("/odom", "nav_msgs/msg/Odometry", ns, m.odometry(ns, odom, velocity)),
                 RosMessage("/tf", "tf2_msgs/msg/TFMessage", ns,
@@ -304,9 +308,11 @@ class Ros2Projection:
                    for v in self.views.project(e))
         return out
 
-    def static(self) -> RosMessage:
-        """The bag's first message: `base_link` -> `laser`, the identity, at time 0."""
-        return RosMessage("/tf_static", "tf2_msgs/msg/TFMessage", 0,
+    def static(self, ns: int = 0) -> RosMessage:
+        """The bag's first message: `base_link` -> `laser`, the identity, at `ns` (a
+        session's simulated time starts at 0; a laser log's at its first scan). Its
+        header stamp is 0, a static transform's "always"."""
+        return RosMessage("/tf_static", "tf2_msgs/msg/TFMessage", ns,
                           self.messages.transforms(0, [(BASE, LASER, (0.0, 0.0, 0.0))]))
 
     def finish(self) -> list[RosMessage]:

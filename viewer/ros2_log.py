@@ -41,7 +41,7 @@ TRUTH_TOPIC = "/slam/truth/pose"
 def log_messages(log: CarmenLog, store: Any) -> Iterator[RosMessage]:
     """Every message of the bag of `log`, in time order."""
     fold = Ros2Projection(Messages(store.types))
-    yield fold.static()
+    yield fold.static(log.scans[0].stamp_ns)  # the bag starts with the log, not at 0
     miss = no_return_range(np.concatenate([s.ranges for s in log.scans]))
     for k, s in enumerate(log.scans):
         ranges = np.where(np.isfinite(s.ranges) | np.isnan(s.ranges), s.ranges, miss)

@@ -32,13 +32,14 @@ def export(
         "--ros2", help="For ROS 2: a rosbag2 directory (MCAP storage) with /scan, /odom, "
         "/tf, /map (OccupancyGrid), the poses, /rosout and every other event as JSON on "
         "/jisa/events; `jisa slam run DIR` reads it back.")] = False,
-    grid_every: Annotated[float, typer.Option(
+    grid_every: Annotated[float | None, typer.Option(
         "--grid-every", metavar="SECONDS", help="Between keyframes, send a map's grid at "
-        "most once every SECONDS of simulated time (0: at every delta).")] = 1.0,
+        "most once every SECONDS of simulated time (0: at every delta; default 1).")
+    ] = None,
     allow_damaged: AllowDamaged = False,
-    noise_seed: Annotated[int, typer.Option(
+    noise_seed: Annotated[int | None, typer.Option(
         min=0, help="A corrected laser log's synthesised odometry: its seed, as `jisa slam "
-        "run LOG --noise-seed`.")] = 0,
+        "run LOG --noise-seed` (default 0).")] = None,
     log_kind: Annotated[str, typer.Option(
         help="A laser log's kind: auto | corrected | raw, as `jisa slam run "
         "--log-kind`.")] = "auto",
@@ -58,16 +59,24 @@ def export(
     if ros2 and (out.exists() or out.is_symlink()):
         raise fail(f"-o {out} exists; a bag is written into a new directory: remove it "
                    "or give another")
-    if grid_every < 0:
+    if grid_every is not None and grid_every < 0:
         raise fail(f"--grid-every must be 0 or more seconds, not {grid_every}")
     if recording.suffix != ".mcap":
         if foxglove:
             raise fail(f"{recording}: a laser log exports with --ros2 (--foxglove takes a "
                        "session.mcap)")
+        given = [flag for flag, on in (("--grid-every", grid_every is not None),
+                                        ("--allow-damaged", allow_damaged)) if on]
+        if given:
+            raise fail(f"{', '.join(given)}: for a session.mcap, not for a laser log")
+        output_file(out, "-o")
         _export_log(recording, out, noise_seed, log_kind)
         return
-    if log_kind != "auto":
-        raise fail("--log-kind applies to a laser log, not to a session.mcap")
+    given = [flag for flag, on in (("--log-kind", log_kind != "auto"),
+                                    ("--noise-seed", noise_seed is not None)) if on]
+    if given:
+        raise fail(f"{', '.join(given)}: for a laser log, not for a session.mcap")
+    grid_every = 1.0 if grid_every is None else grid_every
     recording_file(recording, note_truncation=False)
     if out.exists() and out.resolve() == recording.resolve():
         raise fail(f"-o {out} is the recording itself; give another file")
@@ -103,8 +112,10 @@ def export(
                f"{time.perf_counter() - t:.1f} s")
 
 
-def _export_log(log: Path, out: Path, noise_seed: int, log_kind: str) -> None:
+def _export_log(log: Path, out: Path, noise_seed: int | None, log_kind: str) -> None:
     """`jisa export LOG --ros2 -o DIR`: the laser log's bag."""
+    from rosbags.rosbag2 import WriterError
+
     from agents.sim.carmen import CarmenFormatError, read_carmen
     from viewer.ros2_log import export_log
 
@@ -115,12 +126,16 @@ def _export_log(log: Path, out: Path, noise_seed: int, log_kind: str) -> None:
         raise fail(f"no such log file: {log}" if not log.exists() else
                    f"{log} is not a file: give a CARMEN log, or a session.mcap")
     t = time.perf_counter()
+    seed = 0 if noise_seed is None else noise_seed
     try:
-        read = read_carmen(log, noise_seed=noise_seed, corrected=kinds[log_kind])
+        read = read_carmen(log, noise_seed=seed, corrected=kinds[log_kind])
     except (CarmenFormatError, ValueError, EOFError, OSError) as exc:  # a gzip error too
         text = getattr(exc, "strerror", None) or str(exc)
         raise fail(text if log.name in text else f"{log}: {text}") from None
-    about = {"source": log.name, "corrected": read.corrected, "noise_seed": noise_seed,
+    if noise_seed is not None and not read.corrected:
+        raise fail(f"--noise-seed: {log} is a raw log, whose odometry is as logged")
+    about = {"source": log.name, "corrected": read.corrected,
+             "noise_seed": seed if read.corrected else None,  # a raw log's is as logged
              "scans": len(read.scans), "beams": read.beams}
     try:
         counts = export_log(read, out, about)
@@ -130,8 +145,10 @@ def _export_log(log: Path, out: Path, noise_seed: int, log_kind: str) -> None:
         raise fail(f"{log}: {exc}") from None
     except OSError as exc:  # a full disk: the bag removed itself
         raise fail(f"cannot write {out}: {exc.strerror or exc}", code=1) from None
+    except WriterError as exc:  # rosbags' refusal, e.g. -o appeared since the check
+        raise fail(f"cannot write {out}: {' '.join(str(exc).split())}", code=1) from None
     odometry = ("synthesised from its trajectory, noise seed "
-                f"{noise_seed}" if read.corrected else "as logged")
+                f"{seed}" if read.corrected else "as logged")
     typer.echo(f"{len(read.scans)} scans of {log.name} exported to {out} as a ROS 2 bag of "
                f"{sum(counts.values())} messages on {len(counts)} topics in "
                f"{time.perf_counter() - t:.1f} s (odometry {odometry}"
