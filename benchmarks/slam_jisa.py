@@ -73,7 +73,7 @@ def main() -> None:
                          not a.no_between_prior, not a.no_line_refine)
     try:  # further SlamConfig fields over the flags', then the robot's own keys
         options = set_options(a.set)
-        robot = benchmark_robot(flags, a.set, a.robot)
+        robot = benchmark_robot(flags, options, a.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot)

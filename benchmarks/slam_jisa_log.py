@@ -29,12 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from agents.sim.carmen import OdometryNoise
+from bus_schema.tasks import POSE_ESTIMATION
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_experiment import (
     benchmark_robot,
     default_data_dir,
     effective_filter,
     key_values,
+    set_options,
 )
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
@@ -62,8 +64,8 @@ def session(path: Path, seed: int, scans: int | None, particles: int,
             "success": s["success"], "autonomous_success": auto.get("success"),
             "revisit_worst_trans_m": s["revisit_worst_trans_m"],
             "autonomous_revisit_worst_trans_m": auto.get("revisit_worst_trans_m"),
-            "requests": s["requests"].get("pose_estimation", 0),
-            "edits": s["decisions"].get("pose_estimation:edit", 0),
+            "requests": s["requests"].get(POSE_ESTIMATION, 0),
+            "edits": s["decisions"].get(f"{POSE_ESTIMATION}:edit", 0),
             "unasked_corrections": s["interventions"].get("robot.correct_pose", 0),
             "supervisor_busy_s": s["supervisor_busy_s"], "supervisor": supervisor or {},
             "noise_scale": noise_scale, "filter": effective_filter(robot),
@@ -106,7 +108,7 @@ def main() -> None:
         raise SystemExit(f"error: --jobs must be at least 1, got {args.jobs}")
     try:
         supervisor = dict(key_values(args.supervisor, "--supervisor"))
-        robot = benchmark_robot(None, args.set, args.robot)
+        robot = benchmark_robot(None, set_options(args.set), args.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     path = Path(args.log)

@@ -164,14 +164,14 @@ class SlamMapDelta(Event):
         return fold_map_delta(grid, self.keyframe, self.rows, self.cols, self.index,
                               self.values)
 
-    def fold_layer(self, grid: OccupancyGrid | None,
-                   geometry: tuple[float, float, float, int, int] | None) -> OccupancyGrid:
-        """`fold` onto the layer's `grid` of `geometry`; where there is none yet, or it
-        has another geometry, onto a grid of unknown cells (-1) of this delta's: a
+    def fold_layer(self, previous: tuple[OccupancyGrid, tuple[float, float, float, int, int]]
+                   | None) -> OccupancyGrid:
+        """`fold` onto the layer's `previous` (grid, geometry); where there is none yet,
+        or it has another geometry, onto a grid of unknown cells (-1) of this delta's: a
         recording may start after a keyframe, and a layer's grid may grow."""
-        if grid is None or geometry != self.geometry:
-            grid = np.full((self.rows, self.cols), -1, np.int8)
-        return self.fold(grid)
+        if previous is None or previous[1] != self.geometry:
+            return self.fold(np.full((self.rows, self.cols), -1, np.int8))
+        return self.fold(previous[0])
 
 
 OccupancyGrid = NDArray[np.int8]

@@ -52,7 +52,7 @@ def map_layers(events: Iterable[Envelope]) -> tuple[dict[str, MapLayer], SlamPos
         b = e.body
         if isinstance(b, SlamMapDelta):
             layer = layers.get(b.layer)
-            grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
+            grid = b.fold_layer((layer.grid, layer.geometry) if layer else None)
             layers[b.layer] = MapLayer(grid, b.x0, b.y0, b.delta)
         elif isinstance(b, SlamPose):
             pose = b

@@ -148,8 +148,8 @@ def slam_summary(events: list[Envelope], world: str = "arena",
     busy = supervisor_busy_s(events, SLAM_AGENTS)
     stamps = [e.stamp_ns for e in events if isinstance(e.body, SlamPose) and e.source == "robot"]
     mapped_s = (max(stamps) - min(stamps)) / 1e9 if stamps else 0.0
-    answered = sum(v for k, v in decisions.items() if k.startswith("pose_estimation:"))
-    edited = decisions.get("pose_estimation:edit", 0)
+    answered = sum(v for k, v in decisions.items() if k.startswith(f"{POSE_ESTIMATION}:"))
+    edited = decisions.get(f"{POSE_ESTIMATION}:edit", 0)
     return {
         # A run the robot did not finish (its session interrupted, or out of time) is no
         # success, whatever its poses so far: its map is not complete.

@@ -37,7 +37,7 @@ class GridSnapshots:
     def fold(self, stamp_ns: int, b: SlamMapDelta) -> GridLayer | None:
         layer = self.layers.get(b.layer)
         try:
-            grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
+            grid = b.fold_layer((layer.grid, layer.geometry) if layer else None)
         except ValueError:  # a delta that does not fit its grid: nothing to show
             return None
         if layer is None or layer.geometry != b.geometry:

@@ -144,7 +144,7 @@ def _map_delta(rec: rr.RecordingStream, st: ViewState, e: Envelope) -> None:
     view = _slam(rec, st)
     geom = b.geometry
     layer = view.layers.get(b.layer)
-    grid = b.fold_layer(*((layer.grid, layer.geometry) if layer else (None, None)))
+    grid = b.fold_layer((layer.grid, layer.geometry) if layer else None)
     if layer is None or layer.geometry != geom:
         layer = view.layers[b.layer] = _Layer(geom, grid,
                                               layer.drawn_ns if layer else -(1 << 62))

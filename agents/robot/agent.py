@@ -107,7 +107,6 @@ from bus_schema.tasks import MAP_AREA, POSE_ESTIMATION
 
 #: Default SC threshold on N_eff / N (see docs/slam-jisa.md for its calibration).
 DEFAULT_R_TH = 0.5
-#: The task of the robot's pose requests (its answer profile counts them under it).
 #: Default SC threshold on the particle cloud's spread (m, 1-sigma along its major
 #: axis); 0 switches that trigger off (see docs/slam-jisa.md for its calibration).
 DEFAULT_SPREAD_TH = 0.0
@@ -547,7 +546,7 @@ class RobotAgent:
                 return self._dedupe_cmd(state, out + self._catch_up(state))
             return self._dedupe_cmd(state, out + self._navigate(state, env.stamp_ns))
         decision = b.decision if isinstance(b, HelpResponse) else b.outcome
-        state.counts[f"map_area:{decision}"] += 1
+        state.counts[f"{MAP_AREA}:{decision}"] += 1
         return []
 
     def _catch_up(self, state: RobotState) -> list[Event]:
@@ -624,7 +623,7 @@ class RobotAgent:
         if state.mode != "jisa":
             return []
         state.requests += 1
-        state.counts["requests:map_area"] += 1
+        state.counts[f"requests:{MAP_AREA}"] += 1
         return [HelpRequest(
             request_id=f"{state.agent_id}-{state.requests}", requester=state.agent_id,
             task=MAP_AREA, sc_metric="path_found", sc_value=0.0, sc_threshold=1.0,

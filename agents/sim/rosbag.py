@@ -309,8 +309,8 @@ def _topic_list(topics: dict[str, Any]) -> str:
 def read_rosbag(path: str | Path, *, scan_topic: str = DEFAULT_SCAN_TOPIC,
                 odom_topic: str | None = None, truth_topic: str | None = None
                 ) -> RosbagLog:
-    """Read a ROS recording (rosbag2 directory, ``.mcap`` or ``.db3``; ROS 1 ``.bag``) and
-    prepare its events.
+    """Read a ROS recording (rosbag2 directory, ``.mcap`` or ``.db3`` file, also
+    zstd-compressed; ROS 1 ``.bag``) and prepare its events.
     ``odom_topic`` None: ``/odom``, or ``/tf`` when the bag has no ``/odom``."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore

@@ -357,17 +357,20 @@ def launch(
 
 def _slam_verdict(slam: dict[str, Any]) -> str:
     """The SLAM part of the verdict: on a simulated world, success and the global map's
-    F1; on a recorded log (no floor plan, so no map F1), the ATE with JISA against the
-    robot alone on the same log, and the requests."""
+    F1; on a recorded log (no floor plan, so no map F1), its ATE (with JISA, against the
+    robot alone on the same log), or that it has no reference to judge by, and the
+    requests."""
     said = f"SLAM {'success' if slam['success'] else 'not a success'}"
-    auto, log = slam.get("autonomous"), slam.get("log")
-    if not (isinstance(auto, dict) and isinstance(log, dict)):
+    log = slam.get("log")
+    if not isinstance(log, dict):
         return f"{said}, global map F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m"
     asked = sum((slam.get("requests") or {}).values())
-    ate = slam.get("ate_rmse_m")
-    if ate is None:  # a log without a reference trajectory
+    ate, auto = slam.get("ate_rmse_m"), slam.get("autonomous")
+    if ate is None:  # a raw log, or a bag without a truth topic: nothing to judge by
         return (f"SLAM on {log.get('source')} (no reference trajectory: no ATE), "
                 f"{asked} requests")
+    if not isinstance(auto, dict):  # an autonomous session: the robot alone
+        return f"{said} on {log.get('source')}: ATE {ate} m, the robot alone"
     return (f"{said} on {log.get('source')}: ATE {ate} m with JISA, "
             f"{auto.get('ate_rmse_m')} m alone, {asked} requests")
 

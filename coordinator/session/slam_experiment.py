@@ -124,12 +124,13 @@ def with_robot_options(config: Mapping[str, Any] | None, options: Mapping[str, A
     return out
 
 
-def benchmark_robot(base: Mapping[str, Any] | None, set_items: Sequence[str],
+def benchmark_robot(base: Mapping[str, Any] | None, options: Mapping[str, Any],
                     robot_items: Sequence[str]) -> dict[str, Any] | None:
     """A benchmark's robot config: ``base`` (None: the agent's defaults) with its
-    repeatable ``--set FIELD=VALUE`` SlamConfig fields over the filter, then its
-    ``--robot KEY=VALUE`` keys over that. ValueError, one line, names what is wrong."""
-    options, extra = set_options(set_items), robot_options(robot_items)
+    SlamConfig fields ``options`` (``set_options`` of its ``--set``) over the filter,
+    then its ``--robot KEY=VALUE`` keys over that. ValueError, one line, names what is
+    wrong."""
+    extra = robot_options(robot_items)
     robot = with_robot_options(base, {"filter": options}) if options else base
     return with_robot_options(robot, extra) if extra else (
         None if robot is None else dict(robot))

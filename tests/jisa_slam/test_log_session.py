@@ -229,22 +229,29 @@ def test_a_session_on_a_log_written_here_records_and_replays(small_log: Path,
 def test_the_verdict_of_a_log_session_is_the_ate_with_and_without_jisa(small_log: Path,
                                                                       tmp_path: Path) -> None:
     """`jisa launch`'s last line on a log: no map F1 (a log has no floor plan) but the
-    ATE with JISA against the robot alone, and the requests; without a reference, no
-    ATE. On a simulated world: success and the global map's F1."""
+    ATE with JISA against the robot alone, and the requests; an autonomous session's
+    ATE alone; on a log without a reference, no ATE. On a simulated world: success and
+    the global map's F1."""
     from coordinator.cli.session import _slam_verdict
 
-    sc = slam_log_scenario("jisa", small_log, 16, particles=10, robot=ASKING, supervisor=SLOW)
-    res = run_in_process(sc, 0)
-    slam = sc.summarize["slam"](res.events)
-    line = _slam_verdict(slam)
-    asked = sum(slam["requests"].values())
+    def summary(mode: str, log: Path, **kw: Any) -> dict[str, Any]:
+        sc = slam_log_scenario(mode, log, 16, particles=10, **kw)
+        return dict(sc.summarize["slam"](run_in_process(sc, 0).events))
+
+    slam = summary("jisa", small_log, robot=ASKING, supervisor=SLOW)
+    line, asked = _slam_verdict(slam), sum(slam["requests"].values())
     assert asked >= 2 and "F1" not in line
-    assert line.endswith(f"on {small_log.name}: ATE {slam['ate_rmse_m']} m with JISA, "
-                         f"{slam['autonomous']['ate_rmse_m']} m alone, {asked} requests")
-    assert line.startswith("SLAM success" if slam["success"] else "SLAM not a success")
-    bare = {**slam, "ate_rmse_m": None}
-    assert _slam_verdict(bare) == (f"SLAM on {small_log.name} (no reference trajectory: "
-                                   f"no ATE), {asked} requests")
+    assert line == (f"SLAM {'success' if slam['success'] else 'not a success'} on "
+                    f"{small_log.name}: ATE {slam['ate_rmse_m']} m with JISA, "
+                    f"{slam['autonomous']['ate_rmse_m']} m alone, {asked} requests")
+    alone = summary("autonomous", small_log)
+    assert alone["autonomous"] is None and alone["ate_rmse_m"] is not None
+    assert _slam_verdict(alone).endswith(
+        f"on {small_log.name}: ATE {alone['ate_rmse_m']} m, the robot alone")
+    raw = sim_log(tmp_path / "raw.log.gz", 60, corrected=False)
+    bare = summary("autonomous", raw)
+    assert bare["ate_rmse_m"] is None
+    assert _slam_verdict(bare) == "SLAM on raw.log.gz (no reference trajectory: no ATE), 0 requests"
     world = {"success": True, "global_map_f1": 0.99, "ate_rmse_m": 0.01}
     assert _slam_verdict(world) == "SLAM success, global map F1 0.99, ATE 0.01 m"
 
@@ -483,6 +490,20 @@ def test_robot_options_merge_the_filter_with_the_scenarios() -> None:
     assert robot.config["degenerate_travel_m"] == 15
     assert [a.config for a in out.agents if a.kind != "robot"] == \
         [a.config for a in sc.agents if a.kind != "robot"]
+
+
+def test_a_benchmarks_robot_is_its_flags_then_its_set_fields_then_its_robot_keys() -> None:
+    from coordinator.session.slam_experiment import benchmark_robot, set_options
+
+    assert benchmark_robot(None, {}, []) is None  # the agent's defaults, as recorded
+    flags = {"filter": {"line_refine": False, "lstep": 0.05}}
+    got = benchmark_robot(flags, set_options(["lstep=0.03", "graze_margin=1"]),
+                          ['filter={"lskip": 1}', "degenerate_travel_m=15"])
+    assert got == {"filter": {"line_refine": False, "lstep": 0.03, "graze_margin": 1,
+                              "lskip": 1}, "degenerate_travel_m": 15}
+    assert flags == {"filter": {"line_refine": False, "lstep": 0.05}}  # not changed
+    with pytest.raises(ValueError, match="--robot nosuch: not a key a session may set"):
+        benchmark_robot(None, {}, ["nosuch=1"])
 
 
 def test_robot_options_need_a_slam_robot(tmp_path: Path) -> None:

@@ -8,10 +8,12 @@ Python (``ros1_reference.py``). `.ci/run` installs them."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -61,7 +63,7 @@ def reference_bag(log: CarmenLog, path: Path, python: str, compression: str) -> 
     for s in log.scans:
         a0, inc = float(s.angles[0]), float(s.angles[1] - s.angles[0])
         # LaserScan's angles are float32: angle_max as `scan_msg` computes it
-        a_max = float(f32(f32(a0) + (len(s.ranges) - 1) * inc))
+        a_max = float(f32(a0 + (len(s.ranges) - 1) * inc))
         scans.append([s.stamp_ns, a0, a_max, inc, *map(float, s.ranges)])
     rec = {"laser": [0.0, 0.0, 0.0, 0.0], "scans": scans,
            "odom": [[s.stamp_ns, *map(float, s.odom)] for s in log.scans],
@@ -85,6 +87,31 @@ def same_recording(a: RosbagLog, b: RosbagLog) -> None:
     assert np.array_equal(a.log.ground_truth, b.log.ground_truth)
 
 
+def _same_message(a: Any, b: Any, where: str) -> None:
+    """Two decoded ROS 1 messages alike, field by field, but the headers' `seq` (ROS 1's
+    rosbag numbers them, the rosbags-written bag leaves 0)."""
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            if f.name not in ("seq", "__msgtype__") and not f.name.isupper():
+                _same_message(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same_message(x, y, f"{where}[{k}]")
+    elif isinstance(a, np.ndarray):
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), where
+    else:
+        assert a == b, where
+
+
+def _messages(bag: Path) -> list[tuple[str, int, Any]]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        return [(c.topic, t, reader.deserialize(raw, c.msgtype))
+                for c, t, raw in reader.messages()]
+
+
 @pytest.mark.parametrize("compression", ["none", "bz2", "lz4"])
 def test_a_bag_ros1_wrote_reads_as_the_bag_rosbags_wrote(
         log: CarmenLog, ros1_python: str, tmp_path: Path, compression: str) -> None:
@@ -97,6 +124,11 @@ def test_a_bag_ros1_wrote_reads_as_the_bag_rosbags_wrote(
     assert theirs.format == "rosbag1" and theirs.offset_source == "/tf_static"
     assert theirs.notes == []
     same_recording(theirs, mine)
+    # and every message, every field (angle_max too, which the player does not read)
+    ref_msgs, our_msgs = _messages(ref), _messages(ours)
+    assert [(t, n) for t, n, _ in ref_msgs] == [(t, n) for t, n, _ in our_msgs]
+    for (topic, ns, x), (_, _, y) in zip(ref_msgs, our_msgs, strict=True):
+        _same_message(x, y, f"{topic}@{ns}")
 
 
 def test_the_bag_ros1_wrote_gives_the_same_run(log: CarmenLog, ros1_python: str,

@@ -139,7 +139,7 @@ def fold(sv: SlamView, env: Envelope) -> tuple[str, str] | None:
 # ------------------------------------------------------------ what the person does
 
 def pose_edit_error(sv: SlamView, task: str, edit: dict[str, float]) -> str | None:
-    """Why the edit of a pose request (one of `POSE_TASKS`) cannot be sent, if it
+    """Why the edit of a pose request (one of `bus_schema.tasks.POSE_TASKS`) cannot be sent, if it
     cannot: it is a pose, and on the map once there is one."""
     if "theta" not in edit:
         return f"a {task} edit is a pose {{x, y, theta}}, not {edit}"
