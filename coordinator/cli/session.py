@@ -68,6 +68,8 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
     reader of a bag did that matters (dropped scans, a zero laser offset), for the
     launch to say once nothing else refuses. `topics`: a bag's scan, odometry and
     ground-truth topics (None: the defaults)."""
+    from rich.console import Console
+
     from coordinator.session.slam_log_scenarios import (
         LOG_SCENARIOS,
         LogError,
@@ -87,7 +89,8 @@ def _log_scenario(name: str, log: Path | None, scans: int | None, supervisor: st
         if value is not None and not value.strip():
             raise fail(f"{flag} must name a topic")
     try:
-        read = read_log(log, *topics)
+        with Console(stderr=True).status(f"reading {log.name}"):  # a spinner on a terminal
+            read = read_log(log, *topics)
         sc = slam_log_scenario(LOG_SCENARIOS[name], log, scans,
                                simulated_supervisor=supervisor == "sim", read=read)
     except LogError as exc:

@@ -201,8 +201,10 @@ def run(
     if bag:
         assert log is not None
         try:
-            # Read before the run: a bad bag is one line and exit 2, not a traceback.
-            recording = experiment.read_bag(log, scan_topic, odom_topic, truth_topic)
+            # Read before the run: a bad bag is one line and exit 2, not a traceback. A
+            # long bag takes a while (about 12,000 scans/s): a spinner on a terminal.
+            with Console(stderr=True).status(f"reading {log.name}"):
+                recording = experiment.read_bag(log, scan_topic, odom_topic, truth_topic)
         except RosbagError as exc:
             raise fail(str(exc)) from None
         for note in recording.notes:
