@@ -25,6 +25,28 @@ def _pip(*args: str, timeout_s: float) -> None:
     assert done.returncode == 0, done.stdout + done.stderr
 
 
+#: ROS 1's Python modules the interop tests use, and Debian's packages of them.
+ROS1_NEEDS = ("rosbag", "genpy", "sensor_msgs.msg", "nav_msgs.msg", "geometry_msgs.msg",
+              "tf2_msgs.msg", "rosgraph_msgs.msg")
+ROS1_INSTALL = "python3-rosbag python3-sensor-msgs python3-nav-msgs python3-tf2-msgs"
+#: The script that writes and reads ROS 1 bags with ROS 1's own rosbag.
+ROS1_REFERENCE = ROOT / "tests" / "slam" / "ros1_reference.py"
+
+
+@pytest.fixture(scope="session")
+def ros1_python() -> str:
+    """A Python that imports ROS 1's rosbag and messages (Debian's, for the system
+    Python, not the project's environment): ``JISA_ROS1_PYTHON``, else the system's."""
+    candidates = [os.environ.get("JISA_ROS1_PYTHON", ""), "/usr/bin/python3"]
+    probe = "import " + ", ".join(ROS1_NEEDS)
+    for python in filter(None, candidates):
+        if Path(python).exists() and subprocess.run(
+                [python, "-c", probe], capture_output=True, timeout=60).returncode == 0:
+            return python
+    pytest.skip(f"no Python with ROS 1's rosbag (Debian: apt-get install {ROS1_INSTALL}, "
+                "or set JISA_ROS1_PYTHON)")
+
+
 @pytest.fixture(scope="session")
 def jisa_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The project's wheel, built once per test run from a copy of the tree (so that the

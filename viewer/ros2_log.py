@@ -53,12 +53,17 @@ def log_messages(log: CarmenLog, store: Any) -> Iterator[RosMessage]:
                              fold.messages.pose_stamped(s.stamp_ns, log.ground_truth[k]))
 
 
-def export_log(log: CarmenLog, out: str | Path, about: dict[str, Any]) -> dict[str, int]:
-    """Write the bag of `log` as the rosbag2 directory `out` (which must not exist),
-    `about` its `jisa.log` custom data. Returns how many messages each topic holds."""
+def check_log(log: CarmenLog) -> None:
+    """ValueError, one line, for a log its bag cannot hold."""
     if len(log.scans) == 0:
         raise ValueError("the log has no scans")
     if any(len(s.angles) < 2 for s in log.scans):
         raise ValueError("a scan of the log has fewer than two beams")
+
+
+def export_log(log: CarmenLog, out: str | Path, about: dict[str, Any]) -> dict[str, int]:
+    """Write the bag of `log` as the rosbag2 directory `out` (which must not exist),
+    `about` its `jisa.log` custom data. Returns how many messages each topic holds."""
+    check_log(log)
     store = typestore()
     return write_bag(log_messages(log, store), store, out, [("jisa.log", about)])

@@ -1,9 +1,11 @@
 """Write a ROS 1 bag with ROS 1's own ``rosbag`` and message classes (Debian's
-python3-rosbag), to check that what a real ROS 1 install records is what the player reads.
+python3-rosbag), to check that what a real ROS 1 install records is what the player reads;
+and read one with them, to check that what we write is what ROS 1 reads.
 
-Run by a Python that has them (not the project's environment): the recording comes as
-JSON on standard input, the bag path and the chunk compression (none, bz2, lz4) are the
-arguments. The JSON holds ``scans`` ([stamp_ns, angle_min, angle_max, angle_increment, ranges...]),
+Run by a Python that has them (not the project's environment). Writing: the recording
+comes as JSON on standard input, the bag path and the chunk compression (none, bz2, lz4)
+are the arguments. Reading (``read BAG``): prints JSON of what ROS 1 makes of the bag
+(`read`). The JSON holds ``scans`` ([stamp_ns, angle_min, angle_max, angle_increment, ranges...]),
 ``odom`` and ``truth`` ([stamp_ns, x, y, yaw]) and ``laser`` ([x, y, z, yaw] of the laser
 in base_link, written once on /tf_static). Standard library and ROS 1 only: no numpy."""
 
@@ -70,5 +72,43 @@ def main(path: str, compression: str) -> None:
                 bag.write("/truth", PoseStamped(Header(seq, t, "map"), pose(*row[1:])), t)
 
 
+def _plain(value: object) -> object:
+    """A decoded ROS 1 message as JSON values (its slots, recursively)."""
+    if hasattr(value, "__slots__"):
+        return {k: _plain(getattr(value, k)) for k in value.__slots__}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, bytes):
+        return list(value)
+    if isinstance(value, genpy.Time):
+        return [value.secs, value.nsecs]
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    return value
+
+
+def read(path: str) -> None:
+    """Every connection (topic, type, whether its MD5 sum is the installed message
+    package's, latching, callerid) and every message (topic, time, fields) as ROS 1's
+    rosbag reads them from the definitions the bag carries."""
+    import importlib
+
+    with rosbag.Bag(path) as bag:
+        conns = []
+        for c in bag._connections.values():
+            pkg, name = c.datatype.split("/")
+            installed = getattr(importlib.import_module(f"{pkg}.msg"), name)._md5sum
+            conns.append({"topic": c.topic, "type": c.datatype, "md5_installed":
+                          c.md5sum == installed,
+                          "latching": (c.header.get("latching") or b"").decode(),
+                          "callerid": (c.header.get("callerid") or b"").decode()})
+        messages = [{"topic": topic, "t": [t.secs, t.nsecs], "msg": _plain(msg)}
+                    for topic, msg, t in bag.read_messages()]
+    json.dump({"connections": conns, "messages": messages}, sys.stdout)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    if sys.argv[1] == "read":
+        read(sys.argv[2])
+    else:
+        main(sys.argv[1], sys.argv[2])

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -27,22 +26,6 @@ from tests.slam.test_rosbag import PARTICLES, bag_of_log
 REFERENCE = Path(__file__).with_name("ros1_reference.py")
 #: Scans of the shared log in these bags: enough for resamplings and a closed room.
 SCANS = 120
-NEEDS = ("rosbag", "genpy", "sensor_msgs.msg", "nav_msgs.msg", "geometry_msgs.msg",
-         "tf2_msgs.msg")
-INSTALL = "python3-rosbag python3-sensor-msgs python3-nav-msgs python3-tf2-msgs"
-
-
-@pytest.fixture(scope="module")
-def ros1_python() -> str:
-    """A Python that imports ROS 1's rosbag: ``JISA_ROS1_PYTHON``, else the system's."""
-    candidates = [os.environ.get("JISA_ROS1_PYTHON", ""), "/usr/bin/python3"]
-    probe = "import " + ", ".join(NEEDS)
-    for python in filter(None, candidates):
-        if Path(python).exists() and subprocess.run(
-                [python, "-c", probe], capture_output=True, timeout=60).returncode == 0:
-            return python
-    pytest.skip(f"no Python with ROS 1's rosbag (Debian: apt-get install {INSTALL}, "
-                "or set JISA_ROS1_PYTHON)")
 
 
 @pytest.fixture(scope="module")

@@ -346,8 +346,9 @@ def test_one_line_errors(tmp_path: Path) -> None:
     exists = tmp_path / "exists"
     exists.mkdir()
     cases = [
-        ([str(GOLDEN), "-o", str(tmp_path / "b")], "--foxglove or --ros2"),
-        ([str(GOLDEN), "--ros2", "--foxglove", "-o", str(tmp_path / "b")], "not both"),
+        ([str(GOLDEN), "-o", str(tmp_path / "b")], "--foxglove, --ros2 or --ros1"),
+        ([str(GOLDEN), "--ros2", "--foxglove", "-o", str(tmp_path / "b")],
+         "give one format, not --foxglove and --ros2"),
         ([str(GOLDEN), "--ros2"], "give -o DIR"),
         ([str(GOLDEN), "--ros2", "-o", str(exists)], "exists"),
         ([str(GOLDEN), "--ros2", "-o", str(tmp_path / "nowhere" / "b")], "no such directory"),
