@@ -235,21 +235,17 @@ def interpolate_poses(stamps: Sequence[int], poses: FloatArray, at: Sequence[int
     inside = np.zeros(len(q), dtype=np.bool_)
     if len(t) == 0:
         return out, inside
-    for k, tk in enumerate(q):
-        hi = int(np.searchsorted(t, tk, side="right")) - 1  # last stamp <= tk
-        if hi < 0:
-            continue
-        if t[hi] == tk:
-            out[k] = poses[hi]
-            inside[k] = True
-            continue
-        if hi + 1 >= len(t):
-            continue
-        f = float(tk - t[hi]) / float(t[hi + 1] - t[hi])
-        p0, p1 = poses[hi], poses[hi + 1]
-        out[k, :2] = p0[:2] + f * (p1[:2] - p0[:2])
-        out[k, 2] = float(wrap_angle(p0[2] + f * float(wrap_angle(p1[2] - p0[2]))))
-        inside[k] = True
+    hi = np.searchsorted(t, q, side="right") - 1  # the last stamp <= each time
+    known = hi >= 0
+    exact = known & (t[np.maximum(hi, 0)] == q)
+    between = known & ~exact & (hi + 1 < len(t))
+    out[exact] = poses[hi[exact]]
+    h = hi[between]
+    f = (q[between] - t[h]).astype(np.float64) / (t[h + 1] - t[h]).astype(np.float64)
+    p0, p1 = poses[h], poses[h + 1]
+    out[between, :2] = p0[:, :2] + f[:, None] * (p1[:, :2] - p0[:, :2])
+    out[between, 2] = wrap_angle(p0[:, 2] + f * wrap_angle(p1[:, 2] - p0[:, 2]))
+    inside[exact | between] = True
     return out, inside
 
 
