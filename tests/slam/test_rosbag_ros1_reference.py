@@ -8,11 +8,9 @@ Python (``ros1_reference.py``). `.ci/run` installs them."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -20,6 +18,7 @@ import pytest
 from agents.sim.carmen import CarmenLog, read_carmen
 from agents.sim.rosbag import RosbagLog, read_rosbag
 from coordinator.session import slam_experiment as experiment
+from tests.ros_messages import assert_same_fields, read_topics
 from tests.slam.conftest import shared_freiburg
 from tests.slam.test_rosbag import PARTICLES, bag_of_log
 
@@ -70,31 +69,6 @@ def same_recording(a: RosbagLog, b: RosbagLog) -> None:
     assert np.array_equal(a.log.ground_truth, b.log.ground_truth)
 
 
-def _same_message(a: Any, b: Any, where: str) -> None:
-    """Two decoded ROS 1 messages alike, field by field, but the headers' `seq` (ROS 1's
-    rosbag numbers them, the rosbags-written bag leaves 0)."""
-    if dataclasses.is_dataclass(a):
-        for f in dataclasses.fields(a):
-            if f.name not in ("seq", "__msgtype__") and not f.name.isupper():
-                _same_message(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
-    elif isinstance(a, list):
-        assert len(a) == len(b), where
-        for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            _same_message(x, y, f"{where}[{k}]")
-    elif isinstance(a, np.ndarray):
-        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), where
-    else:
-        assert a == b, where
-
-
-def _messages(bag: Path) -> list[tuple[str, int, Any]]:
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([bag]) as reader:
-        return [(c.topic, t, reader.deserialize(raw, c.msgtype))
-                for c, t, raw in reader.messages()]
-
-
 @pytest.mark.parametrize("compression", ["none", "bz2", "lz4"])
 def test_a_bag_ros1_wrote_reads_as_the_bag_rosbags_wrote(
         log: CarmenLog, ros1_python: str, tmp_path: Path, compression: str) -> None:
@@ -108,10 +82,13 @@ def test_a_bag_ros1_wrote_reads_as_the_bag_rosbags_wrote(
     assert theirs.notes == []
     same_recording(theirs, mine)
     # and every message, every field (angle_max too, which the player does not read)
-    ref_msgs, our_msgs = _messages(ref), _messages(ours)
-    assert [(t, n) for t, n, _ in ref_msgs] == [(t, n) for t, n, _ in our_msgs]
-    for (topic, ns, x), (_, _, y) in zip(ref_msgs, our_msgs, strict=True):
-        _same_message(x, y, f"{topic}@{ns}")
+    # (ROS 1's rosbag numbers the headers' seq, the rosbags-written bag leaves 0)
+    ref_msgs, our_msgs = read_topics(ref), read_topics(ours)
+    assert {t: [n for _, n, _ in r] for t, r in ref_msgs.items()} == {
+        t: [n for _, n, _ in r] for t, r in our_msgs.items()}
+    for topic, rows in ref_msgs.items():
+        for (_, ns, x), (_, _, y) in zip(rows, our_msgs[topic], strict=True):
+            assert_same_fields(x, y, f"{topic}@{ns}", skip=("seq",))
 
 
 def test_the_bag_ros1_wrote_gives_the_same_run(log: CarmenLog, ros1_python: str,

@@ -5,7 +5,6 @@ maps and /tf_static latched; `jisa slam run` reads it as it reads the ROS 2 bag.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 from collections import Counter, defaultdict
@@ -15,13 +14,13 @@ from typing import Any
 import numpy as np
 import pytest
 import typer
-from rosbags.highlevel import AnyReader
 from typer.testing import CliRunner
 
 from agents.sim.rosbag import read_rosbag
 from coordinator.cli.export import export
 from coordinator.session import slam_experiment as experiment
 from tests.conftest import ROS1_REFERENCE
+from tests.ros_messages import assert_same_fields, read_topics
 from tests.slam.conftest import shared_freiburg
 from tests.viewer.recordings import slam_recording
 from viewer.ros1 import LOG_LEVELS
@@ -33,31 +32,6 @@ app.command()(export)
 
 def _run(*args: str) -> Any:
     return CliRunner().invoke(app, list(args))
-
-
-def _read(bag: Path) -> dict[str, list[tuple[str, int, Any]]]:
-    """topic -> [(type, bag time, message)] as rosbags decodes the bag."""
-    out: dict[str, list[tuple[str, int, Any]]] = defaultdict(list)
-    with AnyReader([bag]) as reader:
-        for conn, t, raw in reader.messages():
-            out[conn.topic].append((conn.msgtype, t, reader.deserialize(raw, conn.msgtype)))
-    return out
-
-
-def _alike(one: Any, two: Any, where: str) -> None:
-    """A ROS 1 message (`one`) as the ROS 2 message it was made of, but `seq`."""
-    if dataclasses.is_dataclass(one):
-        for f in dataclasses.fields(one):
-            if f.name not in ("seq", "__msgtype__") and not f.name.isupper():
-                _alike(getattr(one, f.name), getattr(two, f.name), f"{where}.{f.name}")
-    elif isinstance(one, list):
-        assert len(one) == len(two), where
-        for k, (a, b) in enumerate(zip(one, two, strict=True)):
-            _alike(a, b, f"{where}[{k}]")
-    elif isinstance(one, np.ndarray):
-        assert np.array_equal(one, two, equal_nan=one.dtype.kind == "f"), where
-    else:
-        assert one == two, where
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +47,7 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def test_the_ros1_bag_holds_the_ros2_exports_messages(bags: tuple[Path, Path]) -> None:
-    one, two = _read(bags[0]), _read(bags[1])
+    one, two = read_topics(bags[0]), read_topics(bags[1])
     assert {t: len(r) for t, r in one.items()} == {t: len(r) for t, r in two.items()}
     for topic, rows in one.items():
         for k, ((kind, t, msg), (kind2, t2, msg2)) in enumerate(zip(rows, two[topic],
@@ -86,7 +60,7 @@ def test_the_ros1_bag_holds_the_ros2_exports_messages(bags: tuple[Path, Path]) -
                 assert msg.level == LOG_LEVELS[msg2.level]
             else:
                 assert kind == kind2, topic
-                _alike(msg, msg2, f"{topic}@{t}")
+                assert_same_fields(msg, msg2, f"{topic}@{t}", skip=("seq",))
             if hasattr(msg, "header"):
                 assert msg.header.seq == k  # numbered per topic
 
@@ -97,7 +71,7 @@ def test_ros1s_own_rosbag_reads_every_message(bags: tuple[Path, Path],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     seen = json.loads(done.stdout)
-    ours = _read(bags[0])
+    ours = read_topics(bags[0])
     assert Counter(m["topic"] for m in seen["messages"]) == {t: len(r) for t, r in ours.items()}
     for c in seen["connections"]:
         assert c["md5_installed"], c  # what rosbag play announces, subscribers check
@@ -127,7 +101,7 @@ def test_the_puzzle_session_as_a_ros1_bag(tmp_path: Path, ros1_python: str) -> N
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     seen = json.loads(done.stdout)
-    ours = _read(out)
+    ours = read_topics(out)
     assert all(c["md5_installed"] for c in seen["connections"])
     views = [t for t in ours if t.startswith("/puzzle/")]
     assert any(t.endswith("/assembly") for t in views)

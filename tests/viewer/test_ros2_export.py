@@ -7,7 +7,6 @@ errors."""
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from collections import defaultdict
@@ -18,10 +17,8 @@ import numpy as np
 import pytest
 import typer
 from mcap.reader import make_reader
-from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
 from agents.sim.rosbag import RosbagError, read_rosbag, yaw_of_quaternion
@@ -30,6 +27,7 @@ from bus_schema.slam import SlamMapDelta, SlamPose, SlamScan, SlamTrajectory, Sl
 from coordinator.cli.app import app as jisa_app
 from coordinator.cli.export import export
 from recorder.reader import read_recording
+from tests.ros_messages import assert_same_fields, read_topics
 from tests.viewer.recordings import slam_recording
 from viewer.log_lines import log_line
 from viewer.ros2 import map_to_odom
@@ -42,15 +40,6 @@ app.command()(export)
 
 def _run(*args: str) -> Any:
     return CliRunner().invoke(app, list(args))
-
-
-def _read(bag: Path) -> dict[str, list[tuple[str, int, Any]]]:
-    """topic -> [(type, bag time, message)] in time order."""
-    out: dict[str, list[tuple[str, int, Any]]] = defaultdict(list)
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-        for conn, t, raw in reader.messages():
-            out[conn.topic].append((conn.msgtype, t, reader.deserialize(raw, conn.msgtype)))
-    return out
 
 
 def _ns(stamp: Any) -> int:
@@ -82,7 +71,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Envelope], P
 @pytest.mark.integration
 def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -> None:
     events, _, bag = session
-    topics = _read(bag)
+    topics = read_topics(bag)
     types = {topic: {t for t, _, _ in rows} for topic, rows in topics.items()}
     results = [e.body for e in events if isinstance(e.body, SlamTrajectory)]
     assert types.pop("/slam/robot/path", None) == ({"nav_msgs/msg/Path"} if results else None)
@@ -228,28 +217,6 @@ def test_the_bag_holds_the_session(session: tuple[list[Envelope], Path, Path]) -
         assert sum(1 for _ in reader_.iter_messages()) == sum(map(len, topics.values()))
 
 
-def _same_fields(ours: Any, theirs: Any, where: str) -> None:
-    """A message as rosbags decodes it (`ours`) against Foxglove's decoder's, field by
-    field: numbers, strings, arrays (float arrays with their inf and nan) and nested
-    messages."""
-    if dataclasses.is_dataclass(ours):
-        for field in dataclasses.fields(ours):
-            if field.name == "__msgtype__" or field.name.isupper():  # ROS constants
-                continue
-            _same_fields(getattr(ours, field.name), getattr(theirs, field.name),
-                         f"{where}.{field.name}")
-    elif isinstance(ours, list):
-        assert len(ours) == len(theirs), where
-        for k, (a, b) in enumerate(zip(ours, theirs, strict=True)):
-            _same_fields(a, b, f"{where}[{k}]")
-    elif isinstance(ours, np.ndarray):
-        theirs_ = np.frombuffer(theirs, dtype=ours.dtype) if isinstance(theirs, bytes) \
-            else np.asarray(theirs, dtype=ours.dtype)
-        assert np.array_equal(ours, theirs_, equal_nan=ours.dtype.kind == "f"), where
-    else:
-        assert ours == theirs, where
-
-
 @pytest.mark.integration
 def test_foxgloves_ros2_decoder_reads_every_message_alike(
         session: tuple[list[Envelope], Path, Path], tmp_path: Path) -> None:
@@ -262,7 +229,7 @@ def test_foxgloves_ros2_decoder_reads_every_message_alike(
     puzzle = tmp_path / "puzzle"
     assert _run(str(GOLDEN), "--ros2", "-o", str(puzzle)).exit_code == 0
     for bag in (session[2], puzzle):
-        ours = _read(bag)
+        ours = read_topics(bag)
         theirs: dict[str, list[tuple[str, int, Any]]] = defaultdict(list)
         with open(next(bag.glob("*.mcap")), "rb") as f:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -274,8 +241,8 @@ def test_foxgloves_ros2_decoder_reads_every_message_alike(
         for topic, rows in ours.items():
             for (kind, t, msg), (kind_, t_, msg_) in zip(rows, theirs[topic], strict=True):
                 assert (kind, t) == (kind_, t_), topic
-                _same_fields(msg, msg_, f"{topic}@{t}")
-    assert any(t.endswith("/assembly") for t in _read(puzzle))
+                assert_same_fields(msg, msg_, f"{topic}@{t}")
+    assert any(t.endswith("/assembly") for t in read_topics(puzzle))
 
 
 @pytest.mark.integration
@@ -321,7 +288,7 @@ def test_the_puzzle_session_is_its_log_events_and_views(tmp_path: Path) -> None:
     bag = tmp_path / "puzzle"
     res = _run(str(GOLDEN), "--ros2", "-o", str(bag))
     assert res.exit_code == 0, res.output
-    topics = _read(bag)
+    topics = read_topics(bag)
     views = {t for t in topics if t.startswith("/puzzle/")}
     assert set(topics) - views == {"/tf_static", "/rosout", "/jisa/events"}
     assert {t.rsplit("/", 1)[1] for t in views} == {"assembly", "review", "solved"}
