@@ -1,7 +1,8 @@
 """A recording or a laser log as a ROS 1 bag: `jisa export --ros1 -o OUT.bag` writes the
 messages of the ROS 2 export (`viewer.ros2` for a session, `viewer.ros2_log` for a CARMEN
 log: the same topics, frames, stamps and values) as ROS 1 Noetic messages in a ROS 1 bag
-file (lz4-compressed chunks, written with the `rosbags` library), which `rosbag play`
+file (bz2-compressed chunks: ROS 1's own lz4 reader rejects the lz4 chunks `rosbags`
+writes; written with the `rosbags` library), which `rosbag play`
 plays into rviz, slam_gmapping, cartographer_ros or amcl, and which `jisa slam run
 OUT.bag` reads back.
 

@@ -14,8 +14,7 @@ Topics (type; what):
 - `/odom` (`nav_msgs/msg/Odometry`): each scan's odometry pose, `odom` -> `base_link`;
   the twist the mean velocity since the scan before: the straight step between the two
   odometry poses, in the earlier one's `base_link`, and the turn, over the time between
-  (zero at the first scan). No covariances are
-  recorded: both are zero.
+  (zero at the first scan). No covariances are recorded: both are zero.
 - `/tf` (`tf2_msgs/msg/TFMessage`): `odom` -> `base_link` at each scan; `map` -> `odom`
   at each estimate, again after a correction or an approval of the same scan (the
   estimate composed with the inverse of its scan's odometry, what a ROS SLAM node

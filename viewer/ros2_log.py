@@ -44,7 +44,7 @@ def log_messages(log: CarmenLog, store: Any) -> Iterator[RosMessage]:
     yield fold.static(log.scans[0].stamp_ns)  # the bag starts with the log, not at 0
     miss = no_return_range(np.concatenate([s.ranges for s in log.scans]))
     for k, s in enumerate(log.scans):
-        ranges = np.where(np.isfinite(s.ranges) | np.isnan(s.ranges), s.ranges, miss)
+        ranges = np.where(np.isinf(s.ranges), miss, s.ranges)  # nan stays invalid
         body = SlamScan(k, ranges, float(s.angles[0]), float(s.angles[1] - s.angles[0]),
                         miss, (float(s.odom[0]), float(s.odom[1]), float(s.odom[2])))
         yield from fold.scan(s.stamp_ns, body)

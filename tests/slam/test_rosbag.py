@@ -22,6 +22,7 @@ from agents.robot.events import LaserScan
 from agents.robot.motion_model import compose
 from agents.sim.carmen import CarmenLog, read_carmen
 from agents.sim.rosbag import (
+    ZSTD_MAGIC,
     RosbagError,
     is_rosbag,
     quaternion_of_yaw,
@@ -321,6 +322,12 @@ def test_a_compressed_bag_reads_as_the_plain_one(freiburg: tuple[CarmenLog, Path
     assert only.name.endswith(suffix + (".zstd" if mode == CompressionMode.FILE else ""))
     alone = tmp_path / only.name
     only.rename(alone)  # no metadata.yaml beside it
+    if mode == CompressionMode.MESSAGE:  # the lone file's messages are zstd frames
+        from rosbags.highlevel import AnyReader
+
+        with AnyReader([alone]) as reader:
+            raws = [bytes(raw[:4]) for _, _, raw in reader.messages()]
+        assert raws and set(raws) == {ZSTD_MAGIC}
     want = read_rosbag(plain, truth_topic="/truth")
     for path in (alone, bag_of_log(log, tmp_path / "dir", storage, compression=mode)):
         assert is_rosbag(path)
