@@ -15,8 +15,10 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py --set unbiased_refine=false   # the single-stage filter
     python benchmarks/slam_logs.py --odometry-noise 0,0,0,0      # perfect odometry
 
-Prints one row per log (mean over noise seeds, worst seed in brackets) and writes
-every run's figures to ``benchmarks/results/slam-logs.json`` (``--json``).
+Prints one row per log (mean over noise seeds, worst seed in brackets), then where
+the heading went wrong (``metrics.leg_headings``: the heading error each straight leg
+of the true path took on, and each turn), and writes every run's figures to
+``benchmarks/results/slam-logs.json`` (``--json``; per run ``heading_legs``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.robot import metrics
 from agents.sim.carmen import OdometryNoise
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import scenario, simulate
@@ -72,6 +75,9 @@ STAND_INS: dict[str, StandIn] = {
     # Long bare corridors: a 64 x 56 m loop with cross corridors, SICK at 80 m, one scan
     # per metre (docs/results/slam-corridors.md). Not in the default --logs.
     "corridors-180": StandIn("corridors", 180, 80.0, 81.91, 1.0),
+    # The same loop driven clockwise: a bias that follows the side of the walls flips
+    # sign here (docs/results/slam-heading-drift.md). Not in the default --logs.
+    "corridors-cw-180": StandIn("corridors-cw", 180, 80.0, 81.91, 1.0),
 }
 #: The shared real corrected logs by name (``--logs``), in the SLAM data directory.
 REAL_LOGS = {"freiburg": FREIBURG, "freiburg-079": "freiburg-079-corrected.log.gz"}
@@ -93,7 +99,26 @@ def one_run(args: tuple[str, str, int, int, bool, dict[str, Any], OdometryNoise 
                              climb_free_test=climb_free_test, options=options, noise=noise)
     fig = dict(res.figures)
     fig["log"] = name
+    if res.trajectory is not None and res.reference is not None:
+        legs = metrics.leg_headings(res.trajectory, res.reference)
+        fig["heading_legs"] = {k: v if k == "legs" else [round(x, 4) for x in v]
+                               for k, v in vars(legs).items()}
     return fig
+
+
+def leg_summary(runs: list[dict[str, Any]]) -> str:
+    """One line on where the runs' heading went wrong (``metrics.leg_headings``): the
+    mean heading error a leg took on, how many legs took it on to each side, and the
+    mean absolute change at a turn."""
+    legs = [r["heading_legs"] for r in runs if "heading_legs" in r]
+    drift = [d for x in legs for d in x["drift_deg"]]
+    turns = [abs(t) for x in legs for t in x["turns_deg"]]
+    if not drift:
+        return "no ground truth: no heading per leg"
+    return (f"heading per leg: mean drift {statistics.fmean(drift):+.3f} deg "
+            f"({sum(d < 0 for d in drift)} legs negative, {sum(d > 0 for d in drift)} "
+            f"positive), mean |change| at a turn "
+            f"{statistics.fmean(turns) if turns else 0.0:.3f} deg")
 
 
 def _noise_model(text: str) -> OdometryNoise:
@@ -181,6 +206,7 @@ def main() -> None:
               f"{mean('rpe10_rot_deg'):>9.2f} {mean('odom_ate_rmse_m'):>8.2f} "
               f"{mean('odom_rpe10_trans_m'):>10.3f} "
               f"{statistics.median(float(r['updates_per_s']) for r in rs):>6.1f}")
+        print(f"{'':<15} {leg_summary(rs)}")
     out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds, "options": options,
                            "odometry_noise": None if noise is None else vars(noise),
                            "stand_ins": {n: vars(STAND_INS[n]) for n in paths

@@ -26,6 +26,10 @@
   offset at which a wall is visibly doubled). A run without revisits succeeds
   when its map precision (below) is at least ``SUCCESS_MIN_PRECISION`` at
   ``OVERLAY_TRANS_M``. It needs ground truth (simulated worlds, corrected logs).
+- ``straight_legs`` and ``leg_headings``: where a trajectory's heading goes wrong.
+  The legs are the runs of scans between the true path's turns. Per leg, the heading
+  error (estimate minus truth, not aligned: a run starts at the true pose) at its first
+  and last scan, and so how much of it the leg took on and how much each turn did.
 """
 
 from __future__ import annotations
@@ -193,3 +197,52 @@ def success(est: FloatArray, gt: FloatArray, map_precision: float | None = None)
     if check.revisits == 0:
         return map_precision is None or map_precision >= SUCCESS_MIN_PRECISION
     return not check.overlaid
+
+
+#: ``straight_legs``: a scan turns when the true heading changes by more than this to
+#: the next scan; a leg is a run of at least ``LEG_MIN_SCANS`` scans that do not.
+LEG_TURN_RAD = math.radians(5.0)
+LEG_MIN_SCANS = 10
+
+
+def straight_legs(gt: FloatArray, turn_rad: float = LEG_TURN_RAD,
+                  min_scans: int = LEG_MIN_SCANS) -> list[tuple[int, int]]:
+    """(first, last) scan index of each straight leg of the true path ``gt`` (K, 3), in
+    order: the runs of scans whose true heading changes by at most ``turn_rad`` to the
+    next, at least ``min_scans`` long."""
+    if len(gt) < 2:
+        return []
+    step = np.abs((np.diff(gt[:, 2]) + np.pi) % (2 * np.pi) - np.pi)
+    # straight[k]: no turn between scan k and k + 1.
+    straight = np.concatenate([step <= turn_rad, [False]])
+    edges = np.diff(np.concatenate([[0], straight.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    # A run of straight steps k..e-1 spans scans k..e.
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True) if b - a + 1 >= min_scans]
+
+
+@dataclass(frozen=True)
+class LegHeadings:
+    """Heading errors (degrees, estimate minus truth) per straight leg: at its first and
+    last scan; ``drift`` = last - first (what the leg took on), ``turns`` the change from
+    each leg's last scan to the next one's first (what the turn between took on)."""
+
+    legs: list[tuple[int, int]]
+    first_deg: list[float]
+    last_deg: list[float]
+    drift_deg: list[float]
+    turns_deg: list[float]
+
+
+def leg_headings(est: FloatArray, gt: FloatArray,
+                 legs: list[tuple[int, int]] | None = None) -> LegHeadings:
+    """The heading error of ``est`` against ``gt`` (both (K, 3)) leg by leg
+    (``straight_legs(gt)`` unless given)."""
+    if len(est) != len(gt):
+        raise ValueError("estimate and ground truth must have the same length")
+    legs = straight_legs(gt) if legs is None else legs
+    err = np.degrees((est[:, 2] - gt[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    first = [float(err[a]) for a, _ in legs]
+    last = [float(err[b]) for _, b in legs]
+    return LegHeadings(legs, first, last, [b - a for a, b in zip(first, last, strict=True)],
+                       [b - a for a, b in zip(last, first[1:], strict=False)])

@@ -165,14 +165,17 @@ def _bare_wall(a: FloatArray, b: FloatArray, into: FloatArray, rng: np.random.Ge
     return out
 
 
-def corridors() -> Scenario:
+def corridors(clockwise: bool = False) -> Scenario:
     """A square loop of long corridors, 64 x 56 m (about 250 m driven), 2 m wide, with
     one cross corridor each way (at x = 28 and y = 24, so the loop is not symmetric);
     the walls are bare but for a door recess every 25-60 m or so (layout seed 202,
     independent of the run seed). Between the junctions and the corners a corridor
     runs 24-34 m with nothing but its side walls: a scan pins the robot across it,
     not along it (the long-corridor failure: along-track drift). The robot drives the
-    outer loop once and 8 m on past the start."""
+    outer loop once and 8 m on past the start: counter-clockwise, the blocks and the
+    cross corridors on its left; ``clockwise`` drives the same loop the other way round
+    (scenario ``corridors-cw``), so that a bias of the filter that follows the side the
+    walls are on shows as the opposite sign (docs/results/slam-heading-drift.md)."""
     rng = np.random.default_rng(202)
     lx, ly, cx, cy, w = 64.0, 56.0, 28.0, 24.0, 1.0
     o: list[Obstacle] = []
@@ -194,14 +197,24 @@ def corridors() -> Scenario:
             side(bx1, by0, bx1, by1, (-1.0, 0.0))
             side(bx1, by1, bx0, by1, (0.0, -1.0))
             side(bx0, by1, bx0, by0, (1.0, 0.0))
-    corners = [(0.0, 0.0), (lx, 0.0), (lx, ly), (0.0, ly)]
-    path = np.array([*corners, corners[0], (8.0, 0.0)])
-    return Scenario("corridors", World(tuple(o), "corridors"), path, DiffDrive(),
-                    scan_every=2)
+    if clockwise:
+        corners = [(0.0, 0.0), (0.0, ly), (lx, ly), (lx, 0.0)]
+        path = np.array([*corners, corners[0], (0.0, 8.0)])
+    else:
+        corners = [(0.0, 0.0), (lx, 0.0), (lx, ly), (0.0, ly)]
+        path = np.array([*corners, corners[0], (8.0, 0.0)])
+    return Scenario("corridors-cw" if clockwise else "corridors", World(tuple(o), "corridors"),
+                    path, DiffDrive(), scan_every=2)
+
+
+def corridors_clockwise() -> Scenario:
+    """``corridors`` driven clockwise."""
+    return corridors(clockwise=True)
 
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {"arena": arena, "loop": loop,
-                                                "corridors": corridors}
+                                                "corridors": corridors,
+                                                "corridors-cw": corridors_clockwise}
 
 
 def scenario(name: str) -> Scenario:
@@ -264,7 +277,8 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
 
 
 def shared_geometry(world: str) -> GridGeometry:
-    """The shared grid of `world` (``arena``, ``loop`` or ``corridors``) as a geometry."""
-    geometry = {"arena": ARENA_GEOMETRY, "corridors": CORRIDORS_GEOMETRY}.get(world,
-                                                                              LOOP_GEOMETRY)
+    """The shared grid of the world of scenario `world` (``arena``, ``loop``,
+    ``corridors`` or ``corridors-cw``) as a geometry."""
+    geometry = {"arena": ARENA_GEOMETRY, "corridors": CORRIDORS_GEOMETRY,
+                "corridors-cw": CORRIDORS_GEOMETRY}.get(world, LOOP_GEOMETRY)
     return geometry_of({"geometry": geometry})

@@ -53,6 +53,10 @@ class RunResult:
     estimate: FloatArray
     truth: NDArray[np.bool_] | None = None
     truth_geometry: GridGeometry | None = None
+    #: A log run's result trajectory (the best particle's own path) and the log's
+    #: ground truth at its scans, where it has one.
+    trajectory: FloatArray | None = None
+    reference: FloatArray | None = None
 
 
 def config_for(particles: int, laser_range: str | None, climb_free_test: bool = True,
@@ -288,7 +292,8 @@ def run_carmen(log: CarmenLog, source: str, particles: int = 30,
     fig = {"source": source, "beams": log.beams, "noise_seed": noise_seed, "seed": seed,
            "laser_range": laser_range, "corrected": log.corrected}
     fig.update(_figures(slam, est, seconds, gt, odom))
-    return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est)
+    return RunResult(fig, slam.best_occupancy(), slam.maps.geometry, est,
+                     trajectory=slam.trajectory(), reference=gt)
 
 
 def read_bag(path: Path, scan_topic: str | None = None, odom_topic: str | None = None,

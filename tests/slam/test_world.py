@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.sim.lidar import Lidar
-from agents.sim.scenarios import arena, corridors, loop, simulate
+from agents.sim.scenarios import arena, corridors, loop, scenario, shared_geometry, simulate
 from agents.sim.world import World, box, wall
 
 
@@ -78,6 +78,20 @@ def test_the_long_corridors_are_long_bare_and_closed() -> None:
     ranges = lidar.scan(sc.world, np.array([14.0, 0.0, 0.0]), np.random.default_rng(0))
     assert np.allclose(ranges[[0, 2]], 0.95, atol=1e-6)
     assert 50.0 < ranges[1] < 51.0
+
+
+def test_the_clockwise_corridors_are_the_same_building_driven_the_other_way() -> None:
+    """``corridors-cw``: the same walls, the same length of driving, every corner a right
+    turn instead of a left one."""
+    ccw, cw = corridors(), scenario("corridors-cw")
+    assert cw.world.obstacles == ccw.world.obstacles
+    assert cw.name == "corridors-cw"
+    assert shared_geometry("corridors-cw") == shared_geometry("corridors")
+    for sc, sign in ((ccw, 1.0), (cw, -1.0)):
+        legs = np.diff(sc.path, axis=0)
+        assert 240 <= np.sum(np.hypot(*legs.T)) <= 260
+        turns = legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0]
+        assert np.all(np.sign(turns[:3]) == sign)
 
 
 def test_simulation_is_seeded_and_deterministic() -> None:

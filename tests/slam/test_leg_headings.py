@@ -1,0 +1,63 @@
+"""``metrics.straight_legs`` and ``metrics.leg_headings``: the legs of a true path and
+the heading error each leg and each turn took on."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from agents.robot import metrics
+
+
+def _square(leg_scans: int = 20) -> np.ndarray:
+    """A true path of four legs, each ``leg_scans`` scans one metre apart, joined by
+    left turns of 90 degrees taken in three steps of 30."""
+    poses, x, y, th = [], 0.0, 0.0, 0.0
+    for _ in range(4):
+        for _ in range(leg_scans):
+            poses.append((x, y, th))
+            x, y = x + math.cos(th), y + math.sin(th)
+        for _ in range(3):
+            th += math.radians(30.0)
+            poses.append((x, y, th))
+    return np.array(poses)
+
+
+def test_the_legs_are_the_runs_between_turns() -> None:
+    gt = _square()
+    legs = metrics.straight_legs(gt)
+    assert len(legs) == 4
+    # The first leg: scans 0-19 (scan 20 has turned 30 degrees); each later leg starts
+    # at the last of its turn's three scans, which has the leg's heading.
+    assert legs[0] == (0, 19)
+    for (_, b), (c, _) in itertools.pairwise(legs):
+        assert c == b + 3
+    for a, b in legs:
+        assert np.ptp(gt[a:b + 1, 2]) == pytest.approx(0.0)
+    # Too short a leg is none; a path with no steps has none.
+    assert metrics.straight_legs(gt, min_scans=30) == []
+    assert metrics.straight_legs(gt[:1]) == []
+
+
+def test_a_leg_that_drifts_and_a_turn_that_jumps_are_told_apart() -> None:
+    gt = _square()
+    legs = metrics.straight_legs(gt)
+    est = gt.copy()
+    a, b = legs[1]
+    # Leg 2 takes on -0.3 degrees evenly; the turn after it adds +0.5 that stays.
+    est[a:b + 1, 2] += np.radians(np.linspace(0.0, -0.3, b - a + 1))
+    est[b + 1:, 2] += np.radians(-0.3 + 0.5)
+    h = metrics.leg_headings(est, gt)
+    assert h.legs == legs
+    assert h.drift_deg == pytest.approx([0.0, -0.3, 0.0, 0.0], abs=1e-9)
+    assert h.turns_deg == pytest.approx([0.0, 0.5, 0.0], abs=1e-9)
+    assert h.last_deg[-1] == pytest.approx(0.2, abs=1e-9)
+    # Errors are wrapped: a heading a hair past pi off the truth's is a small error.
+    wrapped = gt.copy()
+    wrapped[:, 2] += 2 * np.pi - np.radians(0.1)
+    assert metrics.leg_headings(wrapped, gt).first_deg[0] == pytest.approx(-0.1)
+    with pytest.raises(ValueError, match="same length"):
+        metrics.leg_headings(est[:-1], gt)
