@@ -16,7 +16,9 @@ at every scan that would be a full update (1 m or 0.5 rad since the last):
   it with the motion prior) starts from the true pose moved along the
   heading by each of ``--offsets`` (m), and turned by each of ``--turns`` (degrees).
   Reported: where it ends along the heading (mean, signed: the match's bias; mean
-  absolute: its precision), and its heading error (mean absolute).
+  absolute: its precision), and its heading error (mean absolute; and signed, over
+  the turned starts, which come in pairs either side of the truth: the heading's
+  bias).
 
     python benchmarks/slam_drag.py                          # loop stand-ins + Freiburg
     python benchmarks/slam_drag.py --logs loop-180 --json out.json
@@ -114,6 +116,8 @@ def drag(path: Path, offsets: list[float], turns: list[float],
         [out["capture"]["along"][k]["end_mean_cm"] for k in near])), 3) if near else None
     out["capture"]["turn_abs_deg"] = round(float(np.degrees(np.abs(
         e[:, len(offsets):, 1])).mean()), 3) if turns else None
+    out["capture"]["turn_mean_deg"] = round(float(np.degrees(
+        e[:, len(offsets):, 1]).mean()), 4) if turns else None
     return out
 
 
@@ -155,7 +159,8 @@ def main() -> None:
                   f"{r['fixed_beams']['forward_cm']:+.2f};  mean distance "
                   f"{r['every_beam']['distance_cm']:.2f} / {r['fixed_beams']['distance_cm']:.2f}"
                   f";  match from off the pose: ends {cap['near_bias_cm']} cm along "
-                  f"(starts within 5 cm), heading error {cap['turn_abs_deg']} deg", flush=True)
+                  f"(starts within 5 cm), heading error {cap['turn_abs_deg']} deg "
+                  f"(signed mean {cap['turn_mean_deg']})", flush=True)
             for key, v in cap["along"].items():
                 print(f"    start {key} m along: ends {v['end_mean_cm']:+.2f} cm "
                       f"(|.| {v['end_abs_cm']:.2f})")
