@@ -128,7 +128,8 @@ def main() -> None:
     ap.add_argument("--offsets", default="-0.2,-0.1,-0.05,0.05,0.1,0.2",
                     help="capture: starts moved along the heading by these (m)")
     ap.add_argument("--turns", default="-2,-1,-0.5,0.5,1,2",
-                    help="capture: starts turned by these (degrees)")
+                    help="capture: starts turned by these (degrees); give them in pairs "
+                         "either side of 0, or the signed mean is not the bias")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a SlamConfig field, e.g. sigma=0.0025 (repeatable)")
     args = ap.parse_args()

@@ -209,7 +209,8 @@ def straight_legs(gt: FloatArray, turn_rad: float = LEG_TURN_RAD,
                   min_scans: int = LEG_MIN_SCANS) -> list[tuple[int, int]]:
     """(first, last) scan index of each straight leg of the true path ``gt`` (K, 3), in
     order: the runs of scans whose true heading changes by at most ``turn_rad`` to the
-    next, at least ``min_scans`` long."""
+    next, at least ``min_scans`` long (and at least two). The test is scan to scan: a
+    curve gentler than ``turn_rad`` per scan counts as straight."""
     if len(gt) < 2:
         return []
     step = np.abs((np.diff(gt[:, 2]) + np.pi) % (2 * np.pi) - np.pi)
@@ -223,9 +224,11 @@ def straight_legs(gt: FloatArray, turn_rad: float = LEG_TURN_RAD,
 
 @dataclass(frozen=True)
 class LegHeadings:
-    """Heading errors (degrees, estimate minus truth) per straight leg: at its first and
-    last scan; ``drift`` = last - first (what the leg took on), ``turns`` the change from
-    each leg's last scan to the next one's first (what the turn between took on)."""
+    """Heading errors (degrees, estimate minus truth, in (-180, 180]) per straight leg:
+    at its first and last scan; ``drift`` = last - first (what the leg took on),
+    ``turns`` the change from each leg's last scan to the next one's first (what the turn
+    between took on, with any stretch too short to be a leg); both changes wrapped to
+    (-180, 180]."""
 
     legs: list[tuple[int, int]]
     first_deg: list[float]
@@ -236,13 +239,19 @@ class LegHeadings:
 
 def leg_headings(est: FloatArray, gt: FloatArray,
                  legs: list[tuple[int, int]] | None = None) -> LegHeadings:
-    """The heading error of ``est`` against ``gt`` (both (K, 3)) leg by leg
-    (``straight_legs(gt)`` unless given)."""
+    """The heading error of ``est`` against ``gt`` (both (K, 3), scan by scan, in the
+    same frame: not aligned) leg by leg (``straight_legs(gt)`` unless given)."""
     if len(est) != len(gt):
         raise ValueError("estimate and ground truth must have the same length")
     legs = straight_legs(gt) if legs is None else legs
-    err = np.degrees((est[:, 2] - gt[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+    err = _wrap_deg(np.degrees(est[:, 2] - gt[:, 2]))
     first = [float(err[a]) for a, _ in legs]
     last = [float(err[b]) for _, b in legs]
-    return LegHeadings(legs, first, last, [b - a for a, b in zip(first, last, strict=True)],
-                       [b - a for a, b in zip(last, first[1:], strict=False)])
+    drift = _wrap_deg(np.subtract(last, first))
+    turns = _wrap_deg(np.subtract(first[1:], last[:-1]))
+    return LegHeadings(legs, first, last, [float(d) for d in drift], [float(t) for t in turns])
+
+
+def _wrap_deg(deg: FloatArray) -> FloatArray:
+    """Angles in degrees wrapped to (-180, 180]."""
+    return np.asarray(180.0 - (180.0 - np.asarray(deg, dtype=np.float64)) % 360.0)

@@ -208,7 +208,8 @@ def corridors(clockwise: bool = False) -> Scenario:
 
 
 def corridors_clockwise() -> Scenario:
-    """``corridors`` driven clockwise."""
+    """``corridors`` driven clockwise: the same walls on the other side of the robot, so
+    that a cure for the corridors is judged on both (docs/results/slam-heading-drift.md)."""
     return corridors(clockwise=True)
 
 

@@ -82,7 +82,8 @@ def run(
              "metadata.yaml), a single .mcap or .db3 file (also zstd-compressed, "
              ".mcap.zstd), or a ROS 1 .bag file")] = None,
     scenario: Annotated[str | None, typer.Option(
-        help="simulated world: arena | loop | corridors")] = None,
+        help="simulated world: arena | loop | corridors | corridors-cw (the corridors "
+             "driven clockwise)")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
                          ] = 30,
     laser_range: Annotated[str | None, typer.Option(

@@ -37,9 +37,15 @@ def test_the_legs_are_the_runs_between_turns() -> None:
         assert c == b + 3
     for a, b in legs:
         assert np.ptp(gt[a:b + 1, 2]) == pytest.approx(0.0)
-    # Too short a leg is none; a path with no steps has none.
-    assert metrics.straight_legs(gt, min_scans=30) == []
+    # The first leg has 20 scans, the others 21: a leg as long as min_scans counts.
+    assert len(metrics.straight_legs(gt, min_scans=20)) == 4
+    assert metrics.straight_legs(gt, min_scans=21) == legs[1:]
+    assert metrics.straight_legs(gt, min_scans=22) == []
+    # A leg that runs to the path's last scan ends there.
+    assert metrics.straight_legs(gt[:-3])[-1] == (legs[-1][0], len(gt) - 4)
+    # A path with no steps, or only turns, has none.
     assert metrics.straight_legs(gt[:1]) == []
+    assert metrics.straight_legs(gt[19:23]) == []
 
 
 def test_a_leg_that_drifts_and_a_turn_that_jumps_are_told_apart() -> None:
@@ -51,13 +57,23 @@ def test_a_leg_that_drifts_and_a_turn_that_jumps_are_told_apart() -> None:
     est[a:b + 1, 2] += np.radians(np.linspace(0.0, -0.3, b - a + 1))
     est[b + 1:, 2] += np.radians(-0.3 + 0.5)
     h = metrics.leg_headings(est, gt)
-    assert h.legs == legs
     assert h.drift_deg == pytest.approx([0.0, -0.3, 0.0, 0.0], abs=1e-9)
     assert h.turns_deg == pytest.approx([0.0, 0.5, 0.0], abs=1e-9)
     assert h.last_deg[-1] == pytest.approx(0.2, abs=1e-9)
-    # Errors are wrapped: a heading a hair past pi off the truth's is a small error.
+    # Errors are wrapped: a heading a whole turn less 0.1 degrees off is 0.1 degrees off.
     wrapped = gt.copy()
     wrapped[:, 2] += 2 * np.pi - np.radians(0.1)
     assert metrics.leg_headings(wrapped, gt).first_deg[0] == pytest.approx(-0.1)
+    # So are the changes: an error that goes from +179.9 to -179.9 degrees along a leg
+    # (and stays) took on +0.2, not -359.8.
+    flip = gt.copy()
+    flip[:, 2] += np.radians(179.9)
+    flip[a + 1:, 2] += np.radians(0.2)
+    h = metrics.leg_headings(flip, gt)
+    assert h.first_deg[1] == pytest.approx(179.9)
+    assert h.last_deg[1] == pytest.approx(-179.9)
+    assert h.drift_deg[1] == pytest.approx(0.2)
+    assert h.drift_deg[0] == pytest.approx(0.0, abs=1e-9)
+    assert h.turns_deg == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
     with pytest.raises(ValueError, match="same length"):
         metrics.leg_headings(est[:-1], gt)

@@ -91,7 +91,8 @@ def test_the_clockwise_corridors_are_the_same_building_driven_the_other_way() ->
         legs = np.diff(sc.path, axis=0)
         assert 240 <= np.sum(np.hypot(*legs.T)) <= 260
         turns = legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0]
-        assert np.all(np.sign(turns[:3]) == sign)
+        # Every corner, the start's at the end too, is turned the same way.
+        assert np.all(np.sign(turns) == sign)
 
 
 def test_simulation_is_seeded_and_deterministic() -> None:
