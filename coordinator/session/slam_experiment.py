@@ -53,8 +53,8 @@ class RunResult:
     estimate: FloatArray
     truth: NDArray[np.bool_] | None = None
     truth_geometry: GridGeometry | None = None
-    #: A log run's result trajectory (the best particle's own path) and the log's
-    #: ground truth at its scans, where it has one.
+    #: The run's result trajectory (the best particle's own path) and the ground truth
+    #: at its scans, where the log or the simulation has one.
     trajectory: FloatArray | None = None
     reference: FloatArray | None = None
 
@@ -358,7 +358,8 @@ def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: i
         "map_f1": round(scores.f1, 4),
         "map_f1_lidar_visible": round(visible_scores.f1, 4),
     })
-    return RunResult(fig, occ, slam.maps.geometry, est, truth, tg)
+    return RunResult(fig, occ, slam.maps.geometry, est, truth, tg,
+                     trajectory=slam.trajectory(), reference=run.ground_truth)
 
 
 def render_map(result: RunResult, path: Path) -> None:

@@ -187,6 +187,11 @@ def test_shared_log_beats_odometry_by_a_wide_margin(freiburg_log: Path) -> None:
     f = res.figures
     assert f["ate_rmse_m"] < 0.25 * f["odom_ate_rmse_m"]
     assert f["rpe10_trans_m"] < 0.7 * f["odom_rpe10_trans_m"]
+    # The result carries the trajectory the ATE was taken on, and the truth beside it.
+    assert res.trajectory is not None and res.reference is not None
+    assert res.trajectory.shape == res.reference.shape == (140, 3)
+    assert metrics.ate_rmse(res.trajectory, res.reference) == pytest.approx(f["ate_rmse_m"],
+                                                                             abs=5e-5)
 
 
 def test_benchmark_set_options_take_json_config_fields_and_reject_the_rest() -> None:
