@@ -78,6 +78,10 @@ STAND_INS: dict[str, StandIn] = {
     # The same loop driven clockwise: a bias that follows the side of the walls flips
     # sign here (docs/results/slam-heading-drift.md). Not in the default --logs.
     "corridors-cw-180": StandIn("corridors-cw", 180, 80.0, 81.91, 1.0),
+    # Intel-like: an office floor of many small rooms either side of a corridor loop,
+    # SICK at 80 m, one scan per 0.5 m; no setting was chosen on it. Not in the default
+    # --logs.
+    "offices-180": StandIn("offices", 180, 80.0, 81.91, 0.5),
 }
 #: The shared real corrected logs by name (``--logs``), in the SLAM data directory.
 REAL_LOGS = {"freiburg": FREIBURG, "freiburg-079": "freiburg-079-corrected.log.gz"}

@@ -1,5 +1,6 @@
 """Scenarios: the paper's arena, a ~170 m building loop, a ~250 m loop of long bare
-corridors, and the run simulator.
+corridors (driven either way round), an office floor of small rooms, and the run
+simulator.
 
 ``simulate(scenario, laser_range, seed)`` drives the robot along the scenario's
 path and returns the scan events (odometry embedded) with the ground truth. The
@@ -32,6 +33,8 @@ ARENA_GEOMETRY = {"x0": -2.0, "y0": -2.0, "delta": 0.05, "rows": 241, "cols": 80
 LOOP_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 821, "cols": 1121}
 #: The long corridors' (a 64 x 56 m loop).
 CORRIDORS_GEOMETRY = {"x0": -3.0, "y0": -3.0, "delta": 0.05, "rows": 1241, "cols": 1401}
+#: The office floor's (a 36 x 24 m corridor loop with rooms either side).
+OFFICES_GEOMETRY = {"x0": -7.0, "y0": -7.0, "delta": 0.05, "rows": 761, "cols": 1001}
 
 LIDAR_HEIGHT = 0.3
 POOR_TEXTURE = 0.05
@@ -213,9 +216,79 @@ def corridors_clockwise() -> Scenario:
     return corridors(clockwise=True)
 
 
+#: ``offices``: the rooms' depth and width, the doors' width (m).
+ROOM_DEPTH = 4.0
+ROOM_WIDTH = 4.0
+DOOR_WIDTH = 1.0
+
+
+def offices() -> Scenario:
+    """An office floor of many small rooms: a corridor loop 2 m wide around a 36 x 24 m
+    rectangle, with 4 x 4 m rooms on both sides of every leg (none within 5 m of a
+    corner), each opening onto the corridor by a 1 m door at a random place, half of
+    them with a cabinet at the back (layout seed 303, independent of the run seed). The
+    robot drives the loop counter-clockwise, looks into one room on each leg (through
+    its door to the middle of the room and back out), and drives 8 m on past the start.
+    A stand-in for the issue's "office building with many small rooms" kind of log,
+    which no setting of the filter was chosen on."""
+    rng = np.random.default_rng(303)
+    lx, ly, w = 36.0, 24.0, 1.0
+    corners = [(0.0, 0.0), (lx, 0.0), (lx, ly), (0.0, ly)]
+    o: list[Obstacle] = []
+    path: list[tuple[float, float]] = [corners[0]]
+    for i in range(4):
+        a = np.array(corners[i])
+        b = np.array(corners[(i + 1) % 4])
+        length = float(np.linalg.norm(b - a))
+        u = (b - a) / length
+        n = np.array([-u[1], u[0]])  # into the block: the loop is counter-clockwise
+        rooms = int((length - 10.0) // ROOM_WIDTH)
+        first = 0.5 * (length - rooms * ROOM_WIDTH)
+        visit = (rooms // 2, 1.0 if i % 2 else -1.0)  # the middle room, outside on 1, 3
+        for sign in (1.0, -1.0):
+            # The corridor wall on this side: outer walls run corner to corner past the
+            # corridor's width, inner ones stop at the inner corners.
+            t_start, t_end = (w, length - w) if sign > 0 else (-w, length + w)
+            doors = []
+            for k in range(rooms):
+                t0 = first + k * ROOM_WIDTH
+                d0 = float(rng.uniform(t0 + 0.5, t0 + ROOM_WIDTH - 0.5 - DOOR_WIDTH))
+                doors.append(d0)
+                # Partition walls, and a cabinet at the back of half the rooms.
+                for t in (t0, t0 + ROOM_WIDTH):
+                    p0, p1 = a + u * t + n * sign * w, a + u * t + n * sign * (w + ROOM_DEPTH)
+                    o.append(wall(*p0, *p1))
+                if rng.uniform() < 0.5:
+                    tc = float(rng.uniform(t0 + 0.6, t0 + ROOM_WIDTH - 0.6))
+                    c = a + u * tc + n * sign * (w + ROOM_DEPTH - 0.5)
+                    o.append(box(c[0] - 0.3, c[1] - 0.3, c[0] + 0.3, c[1] + 0.3))
+                if (k, sign) == visit:
+                    mid = d0 + DOOR_WIDTH / 2
+                    door = a + u * mid
+                    inside = door + n * sign * (w + ROOM_DEPTH / 2)
+                    path += [(float(door[0]), float(door[1])),
+                             (float(inside[0]), float(inside[1])),
+                             (float(door[0]), float(door[1]))]
+            cur = t_start
+            for d0 in doors:
+                o.append(wall(*(a + u * cur + n * sign * w), *(a + u * d0 + n * sign * w)))
+                cur = d0 + DOOR_WIDTH
+            o.append(wall(*(a + u * cur + n * sign * w), *(a + u * t_end + n * sign * w)))
+            # The rooms' back wall, and the corridor's own back beyond the rooms.
+            if rooms:
+                r0, r1 = first, first + rooms * ROOM_WIDTH
+                o.append(wall(*(a + u * r0 + n * sign * (w + ROOM_DEPTH)),
+                              *(a + u * r1 + n * sign * (w + ROOM_DEPTH))))
+        path.append((float(b[0]), float(b[1])))
+    path.append((8.0, 0.0))
+    return Scenario("offices", World(tuple(o), "offices"), np.array(path), DiffDrive(),
+                    scan_every=2)
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {"arena": arena, "loop": loop,
                                                 "corridors": corridors,
-                                                "corridors-cw": corridors_clockwise}
+                                                "corridors-cw": corridors_clockwise,
+                                                "offices": offices}
 
 
 def scenario(name: str) -> Scenario:
@@ -279,7 +352,8 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
 
 def shared_geometry(world: str) -> GridGeometry:
     """The shared grid of the world of scenario `world` (``arena``, ``loop``,
-    ``corridors`` or ``corridors-cw``) as a geometry."""
+    ``corridors``, ``corridors-cw`` or ``offices``) as a geometry."""
     geometry = {"arena": ARENA_GEOMETRY, "corridors": CORRIDORS_GEOMETRY,
-                "corridors-cw": CORRIDORS_GEOMETRY}.get(world, LOOP_GEOMETRY)
+                "corridors-cw": CORRIDORS_GEOMETRY,
+                "offices": OFFICES_GEOMETRY}.get(world, LOOP_GEOMETRY)
     return geometry_of({"geometry": geometry})

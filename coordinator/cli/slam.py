@@ -83,7 +83,7 @@ def run(
              ".mcap.zstd), or a ROS 1 .bag file")] = None,
     scenario: Annotated[str | None, typer.Option(
         help="simulated world: arena | loop | corridors | corridors-cw (the corridors "
-             "driven clockwise)")] = None,
+             "driven clockwise) | offices (a floor of small rooms)")] = None,
     particles: Annotated[int, typer.Option(min=1, max=2000, help="particles of the filter")
                          ] = 30,
     laser_range: Annotated[str | None, typer.Option(

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from agents.sim.lidar import Lidar
-from agents.sim.scenarios import arena, corridors, loop, scenario, shared_geometry, simulate
+from agents.sim.scenarios import (
+    arena,
+    corridors,
+    loop,
+    offices,
+    scenario,
+    shared_geometry,
+    simulate,
+)
 from agents.sim.world import World, box, wall
 
 
@@ -93,6 +101,42 @@ def test_the_clockwise_corridors_are_the_same_building_driven_the_other_way() ->
         turns = legs[:-1, 0] * legs[1:, 1] - legs[:-1, 1] * legs[1:, 0]
         # Every corner, the start's at the end too, is turned the same way.
         assert np.all(np.sign(turns) == sign)
+
+
+def test_the_office_floor_has_rooms_either_side_and_a_path_through_their_doors() -> None:
+    """``offices``: a corridor loop with 4 x 4 m rooms both sides; the path keeps half a
+    door's width from every wall, so it goes through doors and nowhere through a wall,
+    and it enters one room per leg."""
+    from scipy import ndimage
+
+    sc = offices()
+    length = np.sum(np.hypot(*np.diff(sc.path, axis=0).T))
+    assert 140 <= length <= 165
+    grid, g = sc.world.truth_grid(0.05)
+    clearance = ndimage.distance_transform_edt(~grid) * g.delta
+    pts = np.concatenate([np.linspace(a, b, int(np.hypot(*(b - a)) / 0.05) + 2)
+                          for a, b in zip(sc.path[:-1], sc.path[1:], strict=True)])
+    cols = np.round((pts[:, 0] - g.x0) / g.delta).astype(int)
+    rows = np.round((pts[:, 1] - g.y0) / g.delta).astype(int)
+    assert clearance[rows, cols].min() >= 0.45
+    # The rooms' middles, 3 m from the corridor's centre line: one per leg.
+    off_line = np.minimum.reduce([np.abs(sc.path[:, 1]), np.abs(sc.path[:, 1] - 24.0),
+                                  np.abs(sc.path[:, 0]), np.abs(sc.path[:, 0] - 36.0)])
+    assert int(np.sum(np.isclose(off_line, 3.0))) == 4
+    # Every room has its door: from the corridor the scan sees into rooms either side.
+    lidar = Lidar(beams=181, fov=np.pi, max_range=80.0, range_noise_std=0.0)
+    # Along the first leg, a beam more than 60 degrees to the side meets a corridor wall
+    # within 1.16 m unless it goes through a door: on each side some places see through
+    # one, and most do not.
+    rng = np.random.default_rng(0)
+    through = np.array([[np.any(lidar.scan(sc.world, np.array([x, 0.0, 0.0]), rng)[side] > 2.0)
+                         for side in (lidar.angles > np.radians(60),
+                                      lidar.angles < -np.radians(60))]
+                        for x in np.arange(6.0, 31.0, 1.0)])
+    assert np.all(through.sum(axis=0) >= 4)
+    assert np.all(through.sum(axis=0) <= 0.75 * len(through))
+    assert scenario("offices").world.obstacles == sc.world.obstacles
+    assert shared_geometry("offices").cols * 0.05 >= 36.0 + 2 * 6.0
 
 
 def test_simulation_is_seeded_and_deterministic() -> None:
