@@ -225,7 +225,7 @@ DOOR_WIDTH = 1.0
 def offices() -> Scenario:
     """An office floor of many small rooms: a corridor loop 2 m wide around a 36 x 24 m
     rectangle, with 4 x 4 m rooms on both sides of every leg (none within 5 m of a
-    corner), each opening onto the corridor by a 1 m door at a random place, half of
+    corner), each opening onto the corridor by a 1 m door at a random place, about half of
     them with a cabinet at the back (layout seed 303, independent of the run seed). The
     robot drives the loop counter-clockwise, looks into one room on each leg (through
     its door to the middle of the room and back out), and drives 8 m on past the start.
