@@ -350,10 +350,14 @@ def simulate(sc: Scenario, laser_range: str = "C", seed: int = 0,
     return SimRun(sc, lidar, scans, np.array(truth))
 
 
+#: The shared grid of each scenario's world (``shared_geometry``).
+WORLD_GEOMETRY = {"arena": ARENA_GEOMETRY, "loop": LOOP_GEOMETRY,
+                  "corridors": CORRIDORS_GEOMETRY, "corridors-cw": CORRIDORS_GEOMETRY,
+                  "offices": OFFICES_GEOMETRY}
+
+
 def shared_geometry(world: str) -> GridGeometry:
     """The shared grid of the world of scenario `world` (``arena``, ``loop``,
-    ``corridors``, ``corridors-cw`` or ``offices``) as a geometry."""
-    geometry = {"arena": ARENA_GEOMETRY, "corridors": CORRIDORS_GEOMETRY,
-                "corridors-cw": CORRIDORS_GEOMETRY,
-                "offices": OFFICES_GEOMETRY}.get(world, LOOP_GEOMETRY)
-    return geometry_of({"geometry": geometry})
+    ``corridors``, ``corridors-cw`` or ``offices``; the loop's for any other) as a
+    geometry."""
+    return geometry_of({"geometry": WORLD_GEOMETRY.get(world, LOOP_GEOMETRY)})

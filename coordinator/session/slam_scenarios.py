@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.sim.scenarios import ARENA_GEOMETRY, LOOP_GEOMETRY
+from agents.sim.scenarios import WORLD_GEOMETRY
 from bus_schema.slam import SlamFinished
 from bus_schema.tasks import MAP_AREA
 from coordinator.session.plan import AgentPlan, Scenario
@@ -33,22 +33,29 @@ REGIONS_II_III_TOUR = ((9.5, 4.0), (10.5, 4.0), (16.0, 4.0), (22.0, 4.0), (27.5,
                        (10.5, 4.0), (9.0, 4.0))
 
 
+#: The worlds whose robot is driven along the scenario's path (tele-operated), not sent
+#: to goals: every one but the arena.
+DRIVEN_WORLDS = ("loop", "corridors", "corridors-cw", "offices")
+
+
 def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
                   robot: dict[str, Any] | None = None,
                   supervisor: dict[str, Any] | None = None,
                   headset: dict[str, Any] | None = None,
                   sim_seconds: float = 600.0, world: str = "arena") -> Scenario:
-    """The arena (robot + headset + supervisor in `jisa` mode), or the ~170 m `loop`
-    driven along its path (pose requests only: no headset, no map edits)."""
+    """The arena (robot + headset + supervisor in `jisa` mode), or a world driven along
+    its path (`DRIVEN_WORLDS`: the ~170 m `loop`, the long `corridors` either way round,
+    the `offices` floor; pose requests only: no headset, no map edits)."""
     if mode not in ("autonomous", "jisa"):
         raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
-    if world not in ("arena", "loop"):
-        raise ValueError(f"world must be arena or loop, not {world!r}")
+    if world != "arena" and world not in DRIVEN_WORLDS:
+        raise ValueError(f"world must be arena or one of {', '.join(DRIVEN_WORLDS)}, "
+                         f"not {world!r}")
     from agents.sim.world_agent import start_pose
 
     start = start_pose(world)
     arena = world == "arena"
-    common = {"geometry": ARENA_GEOMETRY if arena else LOOP_GEOMETRY}
+    common = {"geometry": WORLD_GEOMETRY[world]}
     goals = ARENA_GOALS
     agents = [
         AgentPlan("coordinator", "slam-coordinator", {**common, "supervisors": ["supervisor"],
