@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.grid.geometry import GridGeometry
-from agents.robot.motion_model import relative_motion
+from agents.robot.motion_model import relative_motion, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -213,7 +213,7 @@ def straight_legs(gt: FloatArray, turn_rad: float = LEG_TURN_RAD,
     curve gentler than ``turn_rad`` per scan counts as straight."""
     if len(gt) < 2:
         return []
-    step = np.abs((np.diff(gt[:, 2]) + np.pi) % (2 * np.pi) - np.pi)
+    step = np.abs(wrap_angle(np.diff(gt[:, 2])))
     # straight[k]: no turn between scan k and k + 1.
     straight = np.concatenate([step <= turn_rad, [False]])
     edges = np.diff(np.concatenate([[0], straight.astype(np.int8), [0]]))
@@ -224,11 +224,11 @@ def straight_legs(gt: FloatArray, turn_rad: float = LEG_TURN_RAD,
 
 @dataclass(frozen=True)
 class LegHeadings:
-    """Heading errors (degrees, estimate minus truth, in (-180, 180]) per straight leg:
+    """Heading errors (degrees, estimate minus truth, in [-180, 180)) per straight leg:
     at its first and last scan; ``drift`` = last - first (what the leg took on),
     ``turns`` the change from each leg's last scan to the next one's first (what the turn
-    between took on, with any stretch too short to be a leg); both changes wrapped to
-    (-180, 180]."""
+    between took on, with any stretch too short to be a leg); both changes wrapped as
+    well."""
 
     legs: list[tuple[int, int]]
     first_deg: list[float]
@@ -244,14 +244,12 @@ def leg_headings(est: FloatArray, gt: FloatArray,
     if len(est) != len(gt):
         raise ValueError("estimate and ground truth must have the same length")
     legs = straight_legs(gt) if legs is None else legs
-    err = _wrap_deg(np.degrees(est[:, 2] - gt[:, 2]))
-    first = [float(err[a]) for a, _ in legs]
-    last = [float(err[b]) for _, b in legs]
-    drift = _wrap_deg(np.subtract(last, first))
-    turns = _wrap_deg(np.subtract(first[1:], last[:-1]))
-    return LegHeadings(legs, first, last, [float(d) for d in drift], [float(t) for t in turns])
+    err = wrap_angle(est[:, 2] - gt[:, 2])
+    first = err[[a for a, _ in legs]]
+    last = err[[b for _, b in legs]]
 
+    def deg(rad: FloatArray) -> list[float]:
+        return [float(x) for x in np.degrees(rad)]
 
-def _wrap_deg(deg: FloatArray) -> FloatArray:
-    """Angles in degrees wrapped to (-180, 180]."""
-    return np.asarray(180.0 - (180.0 - np.asarray(deg, dtype=np.float64)) % 360.0)
+    return LegHeadings(legs, deg(first), deg(last), deg(wrap_angle(last - first)),
+                       deg(wrap_angle(first[1:] - last[:-1])))

@@ -216,10 +216,46 @@ def corridors_clockwise() -> Scenario:
     return corridors(clockwise=True)
 
 
-#: ``offices``: the rooms' depth and width, the doors' width (m).
+#: ``offices``: the corridor's half width, the rooms' depth and width, the doors' width (m).
+CORRIDOR_HALF_WIDTH = 1.0
 ROOM_DEPTH = 4.0
 ROOM_WIDTH = 4.0
 DOOR_WIDTH = 1.0
+
+
+def _room_row(a: FloatArray, u: FloatArray, side: FloatArray, length: float, inner: bool,
+              rng: np.random.Generator) -> tuple[list[Obstacle], list[float]]:
+    """One side of an ``offices`` leg from ``a`` along ``u`` (``side``: the unit normal
+    towards this side): its corridor wall with a door per room, the rooms' partitions and
+    back wall, and a cabinet at the back of about half the rooms. Returns the obstacles
+    and where along the leg each door starts. An inner corridor wall stops at the inner
+    corners, an outer one runs past them by the corridor's half width."""
+    w = CORRIDOR_HALF_WIDTH
+
+    def at(t: float, depth: float) -> FloatArray:
+        return np.asarray(a + u * t + side * depth, dtype=np.float64)
+
+    rooms = int((length - 10.0) // ROOM_WIDTH)
+    first = 0.5 * (length - rooms * ROOM_WIDTH)
+    out: list[Obstacle] = []
+    doors: list[float] = []
+    for k in range(rooms):
+        t0 = first + k * ROOM_WIDTH
+        doors.append(float(rng.uniform(t0 + 0.5, t0 + ROOM_WIDTH - 0.5 - DOOR_WIDTH)))
+        for t in (t0, t0 + ROOM_WIDTH):  # the partitions
+            out.append(wall(*at(t, w), *at(t, w + ROOM_DEPTH)))
+        if rng.uniform() < 0.5:
+            c = at(float(rng.uniform(t0 + 0.6, t0 + ROOM_WIDTH - 0.6)), w + ROOM_DEPTH - 0.5)
+            out.append(box(c[0] - 0.3, c[1] - 0.3, c[0] + 0.3, c[1] + 0.3))
+    cur = w if inner else -w
+    for d0 in doors:
+        out.append(wall(*at(cur, w), *at(d0, w)))
+        cur = d0 + DOOR_WIDTH
+    out.append(wall(*at(cur, w), *at(length - w if inner else length + w, w)))
+    if rooms:  # the rooms' back wall
+        out.append(wall(*at(first, w + ROOM_DEPTH), *at(first + rooms * ROOM_WIDTH,
+                                                         w + ROOM_DEPTH)))
+    return out, doors
 
 
 def offices() -> Scenario:
@@ -232,7 +268,7 @@ def offices() -> Scenario:
     A stand-in for the issue's "office building with many small rooms" kind of log,
     which no setting of the filter was chosen on."""
     rng = np.random.default_rng(303)
-    lx, ly, w = 36.0, 24.0, 1.0
+    lx, ly = 36.0, 24.0
     corners = [(0.0, 0.0), (lx, 0.0), (lx, ly), (0.0, ly)]
     o: list[Obstacle] = []
     path: list[tuple[float, float]] = [corners[0]]
@@ -242,43 +278,16 @@ def offices() -> Scenario:
         length = float(np.linalg.norm(b - a))
         u = (b - a) / length
         n = np.array([-u[1], u[0]])  # into the block: the loop is counter-clockwise
-        rooms = int((length - 10.0) // ROOM_WIDTH)
-        first = 0.5 * (length - rooms * ROOM_WIDTH)
-        visit = (rooms // 2, 1.0 if i % 2 else -1.0)  # the middle room, outside on 1, 3
+        visit_side = 1.0 if i % 2 else -1.0  # the middle room, outside on legs 1 and 3
         for sign in (1.0, -1.0):
-            # The corridor wall on this side: outer walls run corner to corner past the
-            # corridor's width, inner ones stop at the inner corners.
-            t_start, t_end = (w, length - w) if sign > 0 else (-w, length + w)
-            doors = []
-            for k in range(rooms):
-                t0 = first + k * ROOM_WIDTH
-                d0 = float(rng.uniform(t0 + 0.5, t0 + ROOM_WIDTH - 0.5 - DOOR_WIDTH))
-                doors.append(d0)
-                # Partition walls, and a cabinet at the back of half the rooms.
-                for t in (t0, t0 + ROOM_WIDTH):
-                    p0, p1 = a + u * t + n * sign * w, a + u * t + n * sign * (w + ROOM_DEPTH)
-                    o.append(wall(*p0, *p1))
-                if rng.uniform() < 0.5:
-                    tc = float(rng.uniform(t0 + 0.6, t0 + ROOM_WIDTH - 0.6))
-                    c = a + u * tc + n * sign * (w + ROOM_DEPTH - 0.5)
-                    o.append(box(c[0] - 0.3, c[1] - 0.3, c[0] + 0.3, c[1] + 0.3))
-                if (k, sign) == visit:
-                    mid = d0 + DOOR_WIDTH / 2
-                    door = a + u * mid
-                    inside = door + n * sign * (w + ROOM_DEPTH / 2)
-                    path += [(float(door[0]), float(door[1])),
-                             (float(inside[0]), float(inside[1])),
-                             (float(door[0]), float(door[1]))]
-            cur = t_start
-            for d0 in doors:
-                o.append(wall(*(a + u * cur + n * sign * w), *(a + u * d0 + n * sign * w)))
-                cur = d0 + DOOR_WIDTH
-            o.append(wall(*(a + u * cur + n * sign * w), *(a + u * t_end + n * sign * w)))
-            # The rooms' back wall, and the corridor's own back beyond the rooms.
-            if rooms:
-                r0, r1 = first, first + rooms * ROOM_WIDTH
-                o.append(wall(*(a + u * r0 + n * sign * (w + ROOM_DEPTH)),
-                              *(a + u * r1 + n * sign * (w + ROOM_DEPTH))))
+            walls, doors = _room_row(a, u, n * sign, length, inner=sign > 0, rng=rng)
+            o += walls
+            if sign == visit_side and doors:
+                door = a + u * (doors[len(doors) // 2] + DOOR_WIDTH / 2)
+                inside = door + n * sign * (CORRIDOR_HALF_WIDTH + ROOM_DEPTH / 2)
+                path += [(float(door[0]), float(door[1])),
+                         (float(inside[0]), float(inside[1])),
+                         (float(door[0]), float(door[1]))]
         path.append((float(b[0]), float(b[1])))
     path.append((8.0, 0.0))
     return Scenario("offices", World(tuple(o), "offices"), np.array(path), DiffDrive(),

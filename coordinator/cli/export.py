@@ -53,13 +53,12 @@ def export(
         "--log-kind`.")] = "auto",
 ) -> None:
     """Export a recording for another tool (a laser log too, as a ROS bag). `--foxglove`
-    writes an MCAP file that
-    Foxglove opens with its panels drawing the maps, poses, log and puzzle images; its
-    timeline is simulated time. `--ros2` writes a ROS 2 bag of the SLAM side (scans,
-    odometry, tf tree map -> odom -> base_link, the maps as OccupancyGrid, the estimate,
-    truth and result), the log and every event, stamped in simulated time; `--ros1` the
-    same as a ROS 1 bag. A CARMEN log becomes the bag of its scans, odometry and
-    reference trajectory, at its own times."""
+    writes an MCAP file that Foxglove opens with its panels drawing the maps, poses, log
+    and puzzle images; its timeline is simulated time. `--ros2` writes a ROS 2 bag of the
+    SLAM side (scans, odometry, tf tree map -> odom -> base_link, the maps as
+    OccupancyGrid, the estimate, truth and result), the log and every event, stamped in
+    simulated time; `--ros1` the same as a ROS 1 bag. A CARMEN log becomes the bag of its
+    scans, odometry and reference trajectory, at its own times."""
     chosen = [flag for flag, on in zip(FORMATS, (foxglove, ros2, ros1), strict=True) if on]
     if len(chosen) != 1:
         raise fail("say which format: --foxglove, --ros2 or --ros1" if not chosen

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.sim.scenarios import WORLD_GEOMETRY
+from agents.sim.scenarios import SCENARIOS, WORLD_GEOMETRY
 from bus_schema.slam import SlamFinished
 from bus_schema.tasks import MAP_AREA
 from coordinator.session.plan import AgentPlan, Scenario
@@ -34,8 +34,8 @@ REGIONS_II_III_TOUR = ((9.5, 4.0), (10.5, 4.0), (16.0, 4.0), (22.0, 4.0), (27.5,
 
 
 #: The worlds whose robot is driven along the scenario's path (tele-operated), not sent
-#: to goals: every one but the arena.
-DRIVEN_WORLDS = ("loop", "corridors", "corridors-cw", "offices")
+#: to goals: every simulated world but the arena.
+DRIVEN_WORLDS = tuple(name for name in SCENARIOS if name != "arena")
 
 
 def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
