@@ -19,7 +19,7 @@ from coordinator.session.puzzle_scenarios import (
     puzzle_scenario,
     puzzle_specs,
 )
-from coordinator.session.slam_scenarios import slam_scenario
+from coordinator.session.slam_scenarios import DRIVEN_WORLDS, slam_scenario
 from recorder.load_summary import load_summary
 from recorder.puzzle_summary import puzzle_summary
 from recorder.slam_summary import slam_summary
@@ -109,8 +109,10 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "puzzle-autonomous": _puzzle("autonomous"),
     "slam": _slam("jisa"),
     "slam-autonomous": _slam("autonomous"),
-    "slam-loop": _slam("jisa", "loop"),
-    "slam-loop-autonomous": _slam("autonomous", "loop"),
+    # Every world driven along its path: slam-loop, slam-corridors, slam-corridors-cw,
+    # slam-offices, each also -autonomous.
+    **{f"slam-{world}{suffix}": _slam(mode, world) for world in DRIVEN_WORLDS
+       for mode, suffix in (("jisa", ""), ("autonomous", "-autonomous"))},
     "full": _full,
 }
 DEFAULT_SCENARIO = "full"

@@ -36,6 +36,11 @@ REGIONS_II_III_TOUR = ((9.5, 4.0), (10.5, 4.0), (16.0, 4.0), (22.0, 4.0), (27.5,
 #: The worlds whose robot is driven along the scenario's path (tele-operated), not sent
 #: to goals: every simulated world but the arena.
 DRIVEN_WORLDS = tuple(name for name in SCENARIOS if name != "arena")
+#: How a session's description names its world (a world not listed: by its name).
+WORLD_TITLES = {"arena": "the paper's arena", "loop": "the ~170 m corridor loop",
+                "corridors": "the long corridors of 64 x 56 m",
+                "corridors-cw": "the long corridors driven clockwise",
+                "offices": "the office floor of 36 rooms"}
 
 
 def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
@@ -86,7 +91,8 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
     name = "slam" if world == "arena" else f"slam-{world}"
     return Scenario(
         name=name if mode == "jisa" else f"{name}-{mode}",
-        description=f"collaborative SLAM on the {world} ({mode}): world, robot"
+        description=f"collaborative SLAM on {WORLD_TITLES.get(world, world)} ({mode}): "
+        "world, robot"
         + (", AR-HMD" if mode == "jisa" and arena else "")
         + (", simulated supervisor" if mode == "jisa" else "") + ", coordinator",
         agents=tuple(agents), sim_seconds=sim_seconds, tick_s=0.1, rate=0.0,

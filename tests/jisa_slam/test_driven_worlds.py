@@ -5,9 +5,12 @@ against that world."""
 from __future__ import annotations
 
 import pytest
+from typer.testing import CliRunner
 
 from agents.sim.scenarios import WORLD_GEOMETRY
+from coordinator.cli.app import app
 from coordinator.session.inprocess import run_in_process
+from coordinator.session.scenarios import get_scenario
 from coordinator.session.slam_scenarios import DRIVEN_WORLDS, slam_scenario
 
 
@@ -36,3 +39,15 @@ def test_a_short_session_on_the_office_floor_runs_and_is_judged_on_it() -> None:
 def test_an_unknown_world_is_refused_in_one_line() -> None:
     with pytest.raises(ValueError, match="world must be arena or one of loop, corridors"):
         slam_scenario("jisa", world="moon")
+
+
+@pytest.mark.parametrize("world", DRIVEN_WORLDS)
+def test_every_driven_world_is_a_launch_scenario_both_ways(world: str) -> None:
+    for name, mode in ((f"slam-{world}", "jisa"), (f"slam-{world}-autonomous", "autonomous")):
+        sc = get_scenario(name)
+        plans = {p.agent_id: dict(p.config) for p in sc.agents}
+        assert sc.name == name
+        assert plans["world"]["scenario"] == world and plans["robot"]["mode"] == mode
+        assert ("supervisor" in plans) == (mode == "jisa")
+    listed = CliRunner().invoke(app, ["launch", "--list"]).output
+    assert f"slam-{world} " in listed and f"slam-{world}-autonomous " in listed
