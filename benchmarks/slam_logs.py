@@ -16,9 +16,11 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py --odometry-noise 0,0,0,0      # perfect odometry
 
 Prints one row per log (mean over noise seeds, worst seed in brackets), then where
-the heading went wrong (``metrics.leg_headings``: the heading error each straight leg
-of the true path took on, and each turn), and writes every run's figures to
-``benchmarks/results/slam-logs.json`` (``--json``; per run ``heading_legs``).
+the heading and the position went wrong (``metrics.leg_headings`` and ``leg_offsets``:
+the error each straight leg of the true path took on, and each turn; the position's
+along and across the leg), and writes every run's figures to
+``benchmarks/results/slam-logs.json`` (``--json``; per run ``heading_legs`` and
+``position_legs``).
 """
 
 from __future__ import annotations
@@ -105,9 +107,16 @@ def one_run(args: tuple[str, str, int, int, bool, dict[str, Any], OdometryNoise 
     fig["log"] = name
     if res.trajectory is not None and res.reference is not None:
         legs = metrics.leg_headings(res.trajectory, res.reference)
-        fig["heading_legs"] = {k: v if k == "legs" else [round(x, 4) for x in v]
-                               for k, v in vars(legs).items()}
+        fig["heading_legs"] = _rounded(vars(legs))
+        fig["position_legs"] = _rounded(vars(metrics.leg_offsets(
+            res.trajectory, res.reference, legs.legs)))
     return fig
+
+
+def _rounded(figures: dict[str, Any]) -> dict[str, Any]:
+    """A leg metric's fields for the JSON: the legs as they are, figures to 4 places."""
+    return {k: v if k == "legs" else round(v, 4) if isinstance(v, float)
+            else [round(x, 4) for x in v] for k, v in figures.items()}
 
 
 def leg_summary(runs: list[dict[str, Any]]) -> str:
@@ -119,10 +128,19 @@ def leg_summary(runs: list[dict[str, Any]]) -> str:
     turns = [abs(t) for x in legs for t in x["turns_deg"]]
     if not drift:
         return "no ground truth: no heading per leg"
+    pos = [r["position_legs"] for r in runs if "position_legs" in r]
+
+    def mean_abs(key: str) -> float:
+        values = [abs(v) for x in pos for v in x[key]]
+        return statistics.fmean(values) if values else 0.0
+
     return (f"heading per leg: mean drift {statistics.fmean(drift):+.3f} deg "
             f"({sum(d < 0 for d in drift)} legs negative, {sum(d > 0 for d in drift)} "
             f"positive), mean |change| at a turn "
-            f"{statistics.fmean(turns) if turns else 0.0:.3f} deg")
+            f"{statistics.fmean(turns) if turns else 0.0:.3f} deg\n"
+            f"position per leg: mean |change| along {mean_abs('along_m'):.3f} m, across "
+            f"{mean_abs('cross_m'):.3f} m; at a turn along {mean_abs('turn_along_m'):.3f} "
+            f"m, across {mean_abs('turn_cross_m'):.3f} m")
 
 
 def _noise_model(text: str) -> OdometryNoise:
@@ -210,7 +228,8 @@ def main() -> None:
               f"{mean('rpe10_rot_deg'):>9.2f} {mean('odom_ate_rmse_m'):>8.2f} "
               f"{mean('odom_rpe10_trans_m'):>10.3f} "
               f"{statistics.median(float(r['updates_per_s']) for r in rs):>6.1f}")
-        print(f"{'':<15} {leg_summary(rs)}")
+        for line in leg_summary(rs).splitlines():
+            print(f"{'':<15} {line}")
     out: dict[str, Any] = {"particles": a.particles, "noise_seeds": seeds, "options": options,
                            "odometry_noise": None if noise is None else vars(noise),
                            "stand_ins": {n: vars(STAND_INS[n]) for n in paths

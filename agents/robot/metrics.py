@@ -30,10 +30,15 @@
   The legs are the runs of scans between the true path's turns. Per leg, the heading
   error (estimate minus truth, not aligned: a run starts at the true pose) at its first
   and last scan, and so how much of it the leg took on and how much each turn did.
+- ``leg_offsets``: the same for the position error, split along and across each leg.
+  Across a corridor the side walls pin the robot to the *map*, so a leg's cross-track
+  error is the heading its map was drawn at, times its length: it tells a corridor
+  mapped askew from a position lost along it.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -228,13 +233,15 @@ class LegHeadings:
     at its first and last scan; ``drift`` = last - first (what the leg took on),
     ``turns`` the change from each leg's last scan to the next one's first (what the turn
     between took on, with any stretch too short to be a leg); both changes wrapped as
-    well."""
+    well. ``end_deg``: the error at the run's last scan (after the last leg: a run that
+    closes its loop there shows whether a last leg's error stayed)."""
 
     legs: list[tuple[int, int]]
     first_deg: list[float]
     last_deg: list[float]
     drift_deg: list[float]
     turns_deg: list[float]
+    end_deg: float
 
 
 def leg_headings(est: FloatArray, gt: FloatArray,
@@ -252,4 +259,41 @@ def leg_headings(est: FloatArray, gt: FloatArray,
         return [float(x) for x in np.degrees(rad)]
 
     return LegHeadings(legs, deg(first), deg(last), deg(wrap_angle(last - first)),
-                       deg(wrap_angle(first[1:] - last[:-1])))
+                       deg(wrap_angle(first[1:] - last[:-1])),
+                       float(np.degrees(err[-1])) if len(err) else 0.0)
+
+
+@dataclass(frozen=True)
+class LegOffsets:
+    """Position errors (m, estimate minus truth, not aligned) per straight leg, in the
+    leg's true frame at its first scan: ``along_m`` and ``cross_m`` the change over the
+    leg (last scan minus first) along its direction and to its left; ``turn_along_m``
+    and ``turn_cross_m`` the change from each leg's last scan to the next one's first, in
+    the next leg's frame (what the turn between took on)."""
+
+    legs: list[tuple[int, int]]
+    along_m: list[float]
+    cross_m: list[float]
+    turn_along_m: list[float]
+    turn_cross_m: list[float]
+
+
+def leg_offsets(est: FloatArray, gt: FloatArray,
+                legs: list[tuple[int, int]] | None = None) -> LegOffsets:
+    """The position error of ``est`` against ``gt`` (both (K, 3), scan by scan, in the
+    same frame: not aligned) leg by leg (``straight_legs(gt)`` unless given), split
+    along and across each leg's true direction."""
+    if len(est) != len(gt):
+        raise ValueError("estimate and ground truth must have the same length")
+    legs = straight_legs(gt) if legs is None else legs
+    err = est[:, :2] - gt[:, :2]
+
+    def split(change: FloatArray, at: int) -> tuple[float, float]:
+        c, s = math.cos(float(gt[at, 2])), math.sin(float(gt[at, 2]))
+        return (float(change[0] * c + change[1] * s), float(-change[0] * s + change[1] * c))
+
+    on_legs = [split(err[b] - err[a], a) for a, b in legs]
+    at_turns = [split(err[c] - err[b], c)
+                for (_, b), (c, _) in itertools.pairwise(legs)]
+    return LegOffsets(legs, [a for a, _ in on_legs], [c for _, c in on_legs],
+                      [a for a, _ in at_turns], [c for _, c in at_turns])

@@ -58,6 +58,8 @@ def test_a_leg_that_drifts_and_a_turn_that_jumps_are_told_apart() -> None:
     est[b + 1:, 2] += np.radians(-0.3 + 0.5)
     h = metrics.leg_headings(est, gt)
     assert h.drift_deg == pytest.approx([0.0, -0.3, 0.0, 0.0], abs=1e-9)
+    # What the turn added stays to the run's last scan.
+    assert h.end_deg == pytest.approx(0.2)
     assert h.turns_deg == pytest.approx([0.0, 0.5, 0.0], abs=1e-9)
     assert h.last_deg[-1] == pytest.approx(0.2, abs=1e-9)
     # Errors are wrapped: a heading a whole turn less 0.1 degrees off is 0.1 degrees off.
@@ -77,3 +79,29 @@ def test_a_leg_that_drifts_and_a_turn_that_jumps_are_told_apart() -> None:
     assert h.turns_deg == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
     with pytest.raises(ValueError, match="same length"):
         metrics.leg_headings(est[:-1], gt)
+
+
+def test_a_corridor_mapped_askew_and_a_position_lost_along_it_are_told_apart() -> None:
+    gt = _square()
+    legs = metrics.straight_legs(gt)
+    est = gt.copy()
+    (a1, b1), (a2, _) = legs[0], legs[1]
+    # Leg 1 (along +x) is driven 0.2 degrees askew: 0.2 deg x 19 m off to its left.
+    t = np.arange(b1 - a1 + 1, dtype=float)
+    est[a1:b1 + 1, 1] += t * math.radians(0.2)
+    est[b1 + 1:, 1] += t[-1] * math.radians(0.2)
+    # The turn after it loses 0.3 m along leg 2 (along +y), which stays.
+    est[a2:, 1] += 0.3
+    o = metrics.leg_offsets(est, gt)
+    assert o.legs == legs
+    assert o.cross_m[0] == pytest.approx(19 * math.radians(0.2))
+    assert o.along_m[0] == pytest.approx(0.0, abs=1e-12)
+    assert o.turn_along_m[0] == pytest.approx(0.3)
+    assert o.turn_cross_m[0] == pytest.approx(0.0, abs=1e-12)
+    assert o.along_m[1:] == pytest.approx([0.0] * 3, abs=1e-12)
+    assert len(o.turn_along_m) == 3
+    # Leg 3 runs along -x: an error of -0.1 m in x there is 0.1 m along it.
+    est[legs[2][1], 0] -= 0.1
+    assert metrics.leg_offsets(est, gt).along_m[2] == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="same length"):
+        metrics.leg_offsets(est[:-1], gt)
