@@ -18,7 +18,7 @@ from typing import Any
 
 from agents.grid.geometry import GridGeometry, geometry_of
 from agents.robot.agent import RobotAgent
-from agents.robot.metrics import ate_rmse, overlay_check, success
+from agents.robot.metrics import anchored_rmse, ate_rmse, overlay_check, success
 from bus_schema import Envelope
 from bus_schema.events import AgentHello
 from bus_schema.slam import SlamFinished, SlamLog, SlamPose, SlamScan, SlamTrajectory, SlamTruth
@@ -67,6 +67,7 @@ def autonomous_rerun(events: Sequence[Envelope]) -> dict[str, Any] | None:
                "mode on the recorded scans",
         "success": success(est, gt),
         "ate_rmse_m": round(ate_rmse(est, gt), 4),
+        "anchored_rmse_m": round(anchored_rmse(est, gt), 4),
         "online_ate_rmse_m": round(ate_rmse(online_est, online_gt), 4)
         if len(online_est) > 1 else None,
         "revisit_worst_trans_m": round(check.worst_trans_m, 4) if check.revisits else None,

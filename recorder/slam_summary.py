@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from agents.grid.geometry import GridGeometry, paste, unknown_grid
-from agents.robot.metrics import ate_rmse, map_scores, overlay_check, success
+from agents.robot.metrics import anchored_rmse, ate_rmse, map_scores, overlay_check, success
 from agents.sim.scenarios import scenario, shared_geometry
 from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
@@ -167,6 +167,9 @@ def slam_summary(events: list[Envelope], world: str = "arena",
         "revisit_worst_rot_deg": round(check.worst_rot_deg, 3)
         if check and check.revisits else None,
         "ate_rmse_m": round(ate_rmse(est, gt), 4) if len(est) > 1 else None,
+        # The same trajectory in the world's frame (anchored at its first pose, not fitted):
+        # what the supervisor's corrections pull toward (metrics.anchored_rmse).
+        "anchored_rmse_m": round(anchored_rmse(est, gt), 4) if len(est) > 1 else None,
         "judged_on": "trajectory" if trajectory is not None else "published poses",
         "online_success": bool(len(online_est) > 1
                                and success(online_est, online_gt, precision)),

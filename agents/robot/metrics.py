@@ -3,6 +3,10 @@
 - ``ate_rmse``: absolute trajectory error, RMSE of positions after the SE(2)
   alignment (rotation + translation, no scale; Umeyama/Horn least squares) of the
   estimate onto the ground truth.
+- ``anchored_rmse``: the RMSE of positions with the estimate anchored at its first pose
+  (moved rigidly so that its first pose is the true first one, no fit): the error in the
+  world's frame. The ATE's best fit forgives a map whose whole frame has turned; a
+  supervisor laying the map over the floor plan does not, and corrects toward the world.
 - ``trajectory_scale``: the scale of the similarity (Sim(2)) alignment of the
   estimate onto the ground truth, and the RMSE after it: a trajectory whose every leg
   comes out short has a scale above 1, and the part of its ATE that is that
@@ -109,6 +113,19 @@ def ate_rmse(est: FloatArray, gt: FloatArray) -> float:
     r, t = align_se2(est, gt)
     aligned = est[:, :2] @ r.T + t
     return float(np.sqrt(np.mean(np.sum((aligned - gt[:, :2]) ** 2, axis=1))))
+
+
+def anchored_rmse(est: FloatArray, gt: FloatArray) -> float:
+    """RMSE (m) of the positions of ``est`` against ``gt`` (both (K, 3)) once ``est`` is
+    moved rigidly so that its first pose is ``gt``'s (module docstring)."""
+    if len(est) != len(gt) or len(est) == 0:
+        raise ValueError("estimate and ground truth must have the same non-zero length")
+    turn = float(gt[0, 2] - est[0, 2])
+    c, s = math.cos(turn), math.sin(turn)
+    rel = est[:, :2] - est[0, :2]
+    anchored = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]],
+                        axis=1) + gt[0, :2]
+    return float(np.sqrt(np.mean(np.sum((anchored - gt[:, :2]) ** 2, axis=1))))
 
 
 @dataclass(frozen=True)

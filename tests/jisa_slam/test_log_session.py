@@ -157,6 +157,7 @@ def test_the_summarys_autonomous_run_is_the_autonomous_session(small_log: Path) 
     assert a["autonomous"] is None and s["requests"]
     assert s["autonomous"]["ate_rmse_m"] == a["ate_rmse_m"]
     assert s["autonomous"]["online_ate_rmse_m"] == a["online_ate_rmse_m"]
+    assert s["autonomous"]["anchored_rmse_m"] == a["anchored_rmse_m"] >= a["ate_rmse_m"]
 
 
 # ------------------------------------------------------------------ refusals

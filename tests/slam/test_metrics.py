@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.robot.metrics import ate_rmse, trajectory_scale
+from agents.robot.metrics import anchored_rmse, ate_rmse, trajectory_scale
 
 
 def test_trajectory_scale_finds_a_shrunk_trajectory() -> None:
@@ -29,3 +29,28 @@ def test_trajectory_scale_of_one_pose_is_one_and_mismatched_lengths_are_refused(
     assert trajectory_scale(one, one + 1.0) == (1.0, 0.0)
     with pytest.raises(ValueError, match="same non-zero length"):
         trajectory_scale(one, np.zeros((2, 3)))
+
+
+def test_anchored_rmse_counts_a_turned_frame_that_the_ate_forgives() -> None:
+    t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    gt = np.stack([10 * np.cos(t), 6 * np.sin(t), t + np.pi / 2], axis=1)
+    # The whole estimate in another frame: moved and turned, its first pose elsewhere.
+    turn = np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]])
+    moved = gt.copy()
+    moved[:, :2] = gt[:, :2] @ turn.T + [4.0, -2.0]
+    moved[:, 2] += 0.3
+    assert anchored_rmse(moved, gt) < 1e-9 and ate_rmse(moved, gt) < 1e-9
+    # A map frame that turned by 0.5 degrees just after the start (the first pose is
+    # right): anchored at it, every point r from it is off by r * 0.5 degrees; the ATE's
+    # fit forgives it all.
+    drift = np.radians(0.5)
+    d = np.array([[np.cos(drift), -np.sin(drift)], [np.sin(drift), np.cos(drift)]])
+    askew = gt.copy()
+    askew[:, :2] = (gt[:, :2] - gt[0, :2]) @ d.T + gt[0, :2]
+    askew[1:, 2] += drift
+    r = np.hypot(*(gt[:, :2] - gt[0, :2]).T)
+    assert anchored_rmse(askew, gt) == pytest.approx(
+        np.sqrt(np.mean((2 * r * np.sin(drift / 2)) ** 2)))
+    assert anchored_rmse(askew, gt) > 0.05 and ate_rmse(askew, gt) < 1e-9
+    with pytest.raises(ValueError, match="same non-zero length"):
+        anchored_rmse(askew[:0], gt[:0])
