@@ -364,18 +364,24 @@ def _slam_verdict(slam: dict[str, Any]) -> str:
     robot alone on the same log), or that it has no reference to judge by, and the
     requests."""
     said = f"SLAM {'success' if slam['success'] else 'not a success'}"
+    world = slam.get("anchored_rmse_m")
+    in_world = f" ({world} m in the world's frame)" if world is not None else ""
     log = slam.get("log")
     if not isinstance(log, dict):
-        return f"{said}, global map F1 {slam.get('global_map_f1')}, ATE {slam.get('ate_rmse_m')} m"
+        return (f"{said}, global map F1 {slam.get('global_map_f1')}, "
+                f"ATE {slam.get('ate_rmse_m')} m{in_world}")
     asked = sum((slam.get("requests") or {}).values())
     ate, auto = slam.get("ate_rmse_m"), slam.get("autonomous")
     if ate is None:  # a raw log, or a bag without a truth topic: nothing to judge by
         return (f"SLAM on {log.get('source')} (no reference trajectory: no ATE), "
                 f"{asked} requests")
     if not isinstance(auto, dict):  # an autonomous session: the robot alone
-        return f"{said} on {log.get('source')}: ATE {ate} m, the robot alone"
+        return f"{said} on {log.get('source')}: ATE {ate} m{in_world}, the robot alone"
+    alone = auto.get("anchored_rmse_m")
+    both = (f" (in the world's frame {world} / {alone} m)"
+            if world is not None and alone is not None else "")
     return (f"{said} on {log.get('source')}: ATE {ate} m with JISA, "
-            f"{auto.get('ate_rmse_m')} m alone, {asked} requests")
+            f"{auto.get('ate_rmse_m')} m alone{both}, {asked} requests")
 
 
 def _verdict(s: dict[str, Any], out_dir: Path, ok: bool, reason: str) -> str:

@@ -244,17 +244,23 @@ def test_the_verdict_of_a_log_session_is_the_ate_with_and_without_jisa(small_log
     assert asked >= 2 and "F1" not in line
     assert line == (f"SLAM {'success' if slam['success'] else 'not a success'} on "
                     f"{small_log.name}: ATE {slam['ate_rmse_m']} m with JISA, "
-                    f"{slam['autonomous']['ate_rmse_m']} m alone, {asked} requests")
+                    f"{slam['autonomous']['ate_rmse_m']} m alone (in the world's frame "
+                    f"{slam['anchored_rmse_m']} / {slam['autonomous']['anchored_rmse_m']} m), "
+                    f"{asked} requests")
     alone = summary("autonomous", small_log)
     assert alone["autonomous"] is None and alone["ate_rmse_m"] is not None
     assert _slam_verdict(alone).endswith(
-        f"on {small_log.name}: ATE {alone['ate_rmse_m']} m, the robot alone")
+        f"on {small_log.name}: ATE {alone['ate_rmse_m']} m ({alone['anchored_rmse_m']} m in "
+        "the world's frame), the robot alone")
     raw = sim_log(tmp_path / "raw.log.gz", 60, corrected=False)
     bare = summary("autonomous", raw)
     assert bare["ate_rmse_m"] is None
     assert _slam_verdict(bare) == "SLAM on raw.log.gz (no reference trajectory: no ATE), 0 requests"
     world = {"success": True, "global_map_f1": 0.99, "ate_rmse_m": 0.01}
     assert _slam_verdict(world) == "SLAM success, global map F1 0.99, ATE 0.01 m"
+    world["anchored_rmse_m"] = 0.02
+    assert _slam_verdict(world) == ("SLAM success, global map F1 0.99, ATE 0.01 m (0.02 m in "
+                                    "the world's frame)")
 
 
 #: The Freiburg prefix and seed of the test: seed 2's 60 scans hold a pose request the
