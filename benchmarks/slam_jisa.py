@@ -26,10 +26,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
 from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
 from coordinator.session.slam_experiment import (
     benchmark_robot,
     effective_filter,
+    key_values,
     robot_config,
     set_options,
 )
@@ -68,15 +70,23 @@ def main() -> None:
     ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
                     help="a robot agent config key (JSON value), e.g. degenerate_travel_m=10 "
                          "(repeatable)")
+    ap.add_argument("--supervisor", action="append", default=[], metavar="KEY=VALUE",
+                    help="a simulated-supervisor config key (JSON value), e.g. "
+                         "judge='\"aligned\"' (answers in the robot's best-fit frame; "
+                         "repeatable)")
     a = ap.parse_args()
     flags = robot_config(not a.single_stage, not a.no_motion_prior, not a.no_fixed_beams,
                          not a.no_between_prior, not a.no_line_refine)
     try:  # further SlamConfig fields over the flags', then the robot's own keys
         options = set_options(a.set)
         robot = benchmark_robot(flags, options, a.robot)
+        supervisor = check_behaviour(dict(key_values(
+            a.supervisor, "--supervisor", BEHAVIOUR_KEYS,
+            "a key of the simulated supervisor's behaviour"))) or None
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
-    cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot)
+    cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot,
+                             supervisor=supervisor)
              for st in a.sets.split(",") for mode in a.modes.split(",")
              for seed in (int(x) for x in a.seeds.split(","))]
     rows = []
@@ -105,11 +115,13 @@ def main() -> None:
             r["line_refine"] = not a.no_line_refine
             r["options"] = options
             r["robot_config"] = {k: v for k, v in (robot or {}).items() if k != "filter"}
+            r["supervisor_config"] = supervisor
             r["filter"] = effective_filter(robot)
             rows.append(r)
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
-                "global_map_f1", "ate_rmse_m", "requests", "pose_changed_fraction",
+                "global_map_f1", "ate_rmse_m", "anchored_rmse_m", "requests",
+                "pose_changed_fraction",
                 "robot_config",
                 "supervisor_busy_s_per_mapping_min",
                 "interventions", "sim_seconds", "wall_seconds",

@@ -79,6 +79,30 @@ from bus_schema.tasks import HMD_RELOCALIZE, MAP_AREA, SLAM_TASKS
 
 from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
+#: Where the supervisor's answers come from (module docstring, ``judge``).
+JUDGES = ("truth", "map", "aligned")
+#: The keys of the supervisor's behaviour a benchmark may set (module docstring).
+BEHAVIOUR_KEYS = ("latency_min_s", "latency_mean_s", "no_response_p", "late_s",
+                  "approve_tol_m", "approve_tol_deg", "correction_error_m",
+                  "correction_error_deg", "judge", "check_newest_scan", "sa", "sa_interval_s",
+                  "sa_radius_m", "sa_max_cells", "pose_check_s", "pose_check_tol_m",
+                  "pose_check_tol_deg", "revisit_m", "recent_scans")
+
+
+def _judge(value: Any) -> str:
+    """The ``judge`` config value; ValueError, one line, for any other."""
+    if value not in JUDGES:
+        raise ValueError(f"judge must be one of {', '.join(JUDGES)}, not {value!r}")
+    return str(value)
+
+
+def check_behaviour(config: Mapping[str, Any]) -> dict[str, Any]:
+    """``config`` (keys of ``BEHAVIOUR_KEYS``) as given, once its ``judge`` is checked:
+    ValueError, one line, before any session starts rather than in one."""
+    if "judge" in config:
+        _judge(config["judge"])
+    return dict(config)
+
 #: Estimates the `aligned` judgement needs before it aligns (fewer: the reference).
 ALIGN_MIN_POSES = 10
 FloatArray = NDArray[np.float64]
@@ -176,7 +200,7 @@ class SlamSupervisor:
             pose_check_ns=int(float(config.get("pose_check_s", 10.0)) * 1e9),
             pose_check_m=float(config.get("pose_check_tol_m", 0.2)),
             pose_check_rad=math.radians(float(config.get("pose_check_tol_deg", 2.0))),
-            judge=str(config.get("judge", "truth")),
+            judge=_judge(config.get("judge", "truth")),
             check_newest_scan=bool(config.get("check_newest_scan", False)),
             revisit_m=float(config.get("revisit_m", 2.0)),
             recent_scans=int(config.get("recent_scans", 25)))

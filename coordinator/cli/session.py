@@ -126,6 +126,29 @@ def _with_robot_options(sc: Scenario, items: Sequence[str]) -> Scenario:
     return dataclasses.replace(sc, agents=tuple(plans))
 
 
+def _with_sim_supervisor(sc: Scenario, items: Sequence[str]) -> Scenario:
+    """`--sim-supervisor KEY=VALUE`: the scenario's simulated SLAM supervisor with these
+    keys of its behaviour (`agents.supervisor.slam_sim.BEHAVIOUR_KEYS`), each checked
+    before any process starts."""
+    import dataclasses
+
+    from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
+    from coordinator.session.slam_experiment import key_values
+
+    if not any(a.kind == "slam-supervisor" for a in sc.agents):
+        raise fail(f"--sim-supervisor: the scenario {sc.name!r} has no simulated SLAM "
+                   "supervisor")
+    try:
+        options = check_behaviour(dict(key_values(
+            items, "--sim-supervisor", BEHAVIOUR_KEYS,
+            "a key of the simulated supervisor's behaviour")))
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    return dataclasses.replace(sc, agents=tuple(
+        dataclasses.replace(a, config={**a.config, **options})
+        if a.kind == "slam-supervisor" else a for a in sc.agents))
+
+
 def launch(
     scenario: Annotated[str, typer.Option(help="Scenario name (default full; see --list).")
                         ] = "",
@@ -203,6 +226,13 @@ def launch(
              "matches), r_th=0.5 (the N_eff threshold), particles=50, "
              "filter='{\"graze_margin\": 1}' (SlamConfig fields); see docs/slam-jisa.md."
         )] = None,
+    sim_supervisor: Annotated[list[str] | None, typer.Option(
+        "--sim-supervisor", metavar="KEY=VALUE",
+        help="SLAM scenarios: a key of the simulated supervisor's behaviour, its value as "
+             "JSON (repeatable), e.g. judge='\"aligned\"' (judge the robot's pose in its "
+             "own best-fit frame, not the world's), pose_check_s=0 (no unasked "
+             "corrections), correction_error_deg=0.2; see docs/slam-jisa.md."
+        )] = None,
     scan_topic: Annotated[str | None, typer.Option(
         help="With --log BAG: the sensor_msgs/msg/LaserScan topic (default /scan).")] = None,
     odom_topic: Annotated[str | None, typer.Option(
@@ -259,6 +289,11 @@ def launch(
     sc = sc.with_overrides(sim_seconds, rate)
     if robot:
         sc = _with_robot_options(sc, robot)
+    if sim_supervisor:
+        if supervisor != "sim":
+            raise fail("--sim-supervisor sets the simulated supervisor: not with "
+                       f"--supervisor {supervisor}")
+        sc = _with_sim_supervisor(sc, sim_supervisor)
     if profile is not None and any(a.config.get("learn_from_answers") is False
                                    for a in sc.agents):
         raise fail("--profile makes the agents learn from the answers: it contradicts "

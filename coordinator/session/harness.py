@@ -51,12 +51,14 @@ def run_jisa_puzzle(image: np.ndarray[Any, Any], piece_size: int, seed: int, mod
 
 def run_slam_session(world: str, mode: str, laser: str, particles: int, seed: int,
                      sim_seconds: float = 900.0,
-                     robot: dict[str, Any] | None = None) -> dict[str, Any]:
+                     robot: dict[str, Any] | None = None,
+                     supervisor: dict[str, Any] | None = None) -> dict[str, Any]:
     """One SLAM session in-process (the same reducers, shells and lockstep rounds as
     `jisa launch`, without Zenoh): the summary plus simulated and wall time. `robot`:
-    further robot agent config (e.g. `{"filter": {"unbiased_refine": False}}`)."""
+    further robot agent config (e.g. `{"filter": {"unbiased_refine": False}}`);
+    `supervisor`: further simulated-supervisor config (e.g. `{"judge": "aligned"}`)."""
     sc = slam_scenario(mode, particles=particles, laser_range=laser, world=world,
-                       sim_seconds=sim_seconds, robot=robot)
+                       sim_seconds=sim_seconds, robot=robot, supervisor=supervisor)
     t0 = time.perf_counter()
     res = run_in_process(sc, seed)
     wall = time.perf_counter() - t0
@@ -78,6 +80,7 @@ class SlamSessionCell:
     seed: int
     robot: dict[str, Any] | None = None
     sim_seconds: float = 900.0
+    supervisor: dict[str, Any] | None = None
 
     def __str__(self) -> str:
         return f"{self.mode} {self.world} {self.laser}{self.particles} seed {self.seed}"
@@ -86,4 +89,4 @@ class SlamSessionCell:
 def run_slam_session_cell(cell: SlamSessionCell) -> dict[str, Any]:
     """The sweep's cell function for a session grid: `run_slam_session` of the cell."""
     return run_slam_session(cell.world, cell.mode, cell.laser, cell.particles, cell.seed,
-                            cell.sim_seconds, robot=cell.robot)
+                            cell.sim_seconds, robot=cell.robot, supervisor=cell.supervisor)

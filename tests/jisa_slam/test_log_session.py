@@ -339,6 +339,19 @@ def test_the_aligned_judgement_changes_a_pose_off_in_the_map_not_the_map_frames_
     assert 9.5 * np.sin(turn) + 0.3 - edit.edit["y"] > 0.2  # most of the way back
 
 
+def test_a_judge_the_supervisor_does_not_know_is_refused_in_one_line() -> None:
+    from agents.supervisor.slam_sim import SlamSupervisor, check_behaviour
+
+    assert _judged("map", 0.0).decision in ("approve", "edit")
+    with pytest.raises(ValueError, match="judge must be one of truth, map, aligned, not 'oracle'"):
+        check_behaviour({"judge": "oracle"})
+    with pytest.raises(ValueError, match="judge must be one of"):
+        SlamSupervisor().init("supervisor", {
+            "geometry": {"x0": 0.0, "y0": 0.0, "delta": 0.05, "rows": 20, "cols": 20},
+            "floor_plan": False, "judge": "Aligned"}, 0)
+    assert check_behaviour({"judge": "aligned", "late_s": 5}) == {"judge": "aligned", "late_s": 5}
+
+
 def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
     """The robot publishes the poses of the scans it kept while waiting late: a pose
     correction, which names no scan, would land on a later scan than the one judged."""
@@ -519,6 +532,42 @@ def test_robot_options_need_a_slam_robot(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "has no SLAM robot" in res.stderr, res.output
 
 
+@pytest.mark.parametrize(("args", "said"), [
+    (["--scenario", "puzzle", "--sim-supervisor", "judge=\"aligned\""],
+     "has no simulated SLAM supervisor"),
+    (["--scenario", "slam-loop", "--sim-supervisor", "judgement=\"aligned\""],
+     "--sim-supervisor judgement: not a key of the simulated supervisor's behaviour"),
+    (["--scenario", "slam-loop", "--sim-supervisor", "judge=\"oracle\""],
+     "judge must be one of truth, map, aligned, not 'oracle'"),
+    (["--scenario", "slam-loop", "--sim-supervisor", "judge=aligned"],
+     "is not a JSON value"),
+    (["--scenario", "slam-loop", "--supervisor", "console", "--sim-supervisor",
+      "judge=\"aligned\""], "not with --supervisor console"),
+])
+def test_sim_supervisor_options_are_checked_before_anything_starts(
+        args: list[str], said: str, tmp_path: Path) -> None:
+    res = runner.invoke(app, ["launch", *args, "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and said in res.stderr, res.output
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_sim_supervisor_options_reach_only_the_simulated_supervisor() -> None:
+    from coordinator.cli.session import _with_sim_supervisor
+    from coordinator.session.scenarios import get_scenario
+
+    sc = get_scenario("full")
+    out = _with_sim_supervisor(sc, ['judge="aligned"', "pose_check_s=0"])
+    (sup,) = [a for a in out.agents if a.kind == "slam-supervisor"]
+    assert sup.config["judge"] == "aligned" and sup.config["pose_check_s"] == 0
+    # the puzzle keys the full session gives its supervisor are kept
+    (before,) = [a for a in sc.agents if a.kind == "slam-supervisor"]
+    assert {k: v for k, v in sup.config.items() if k not in ("judge", "pose_check_s")} == \
+        before.config
+    assert [a.config for a in out.agents if a.kind != "slam-supervisor"] == \
+        [a.config for a in sc.agents if a.kind != "slam-supervisor"]
+
+
 @pytest.mark.integration
 def test_robot_options_reach_the_recorded_robot(small_log: Path, tmp_path: Path) -> None:
     """`--robot` sets the robot's config as recorded in its hello (the degeneracy
@@ -535,6 +584,25 @@ def test_robot_options_reach_the_recorded_robot(small_log: Path, tmp_path: Path)
                  if isinstance(e.body, AgentHello) and e.source == "robot")
     assert hello.config["degenerate_travel_m"] == 5 and hello.config["particles"] == 5
     assert hello.config["filter"]["graze_margin"] == 1
+    assert verify(out / "session.mcap").ok
+
+
+@pytest.mark.integration
+def test_sim_supervisor_options_reach_the_recorded_supervisor(small_log: Path,
+                                                              tmp_path: Path) -> None:
+    """`--sim-supervisor` sets the simulated supervisor's behaviour as recorded in its
+    hello, and the session replays with it."""
+    from bus_schema.events import AgentHello
+
+    out = tmp_path / "run"
+    res = runner.invoke(app, [
+        "launch", "--scenario", "slam-log", "--log", str(small_log), "--log-scans", "8",
+        "--robot", "particles=5", "--sim-supervisor", 'judge="aligned"',
+        "--sim-supervisor", "latency_mean_s=1.0", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    hello = next(e.body for e in read_envelopes(out / "session.mcap")
+                 if isinstance(e.body, AgentHello) and e.source == "supervisor")
+    assert hello.config["judge"] == "aligned" and hello.config["latency_mean_s"] == 1.0
     assert verify(out / "session.mcap").ok
 
 
