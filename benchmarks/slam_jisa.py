@@ -26,14 +26,13 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
 from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
 from coordinator.session.slam_experiment import (
     benchmark_robot,
     effective_filter,
-    key_values,
     robot_config,
     set_options,
+    supervisor_options,
 )
 from coordinator.session.sweep import CLUSTERS, CellFailure, SweepError, run_cells
 
@@ -80,9 +79,7 @@ def main() -> None:
     try:  # further SlamConfig fields over the flags', then the robot's own keys
         options = set_options(a.set)
         robot = benchmark_robot(flags, options, a.robot)
-        supervisor = check_behaviour(dict(key_values(
-            a.supervisor, "--supervisor", BEHAVIOUR_KEYS,
-            "a key of the simulated supervisor's behaviour"))) or None
+        supervisor = supervisor_options(a.supervisor, "--supervisor") or None
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     cells = [SlamSessionCell(a.world, mode, st[0], int(st[1:]), seed, robot,

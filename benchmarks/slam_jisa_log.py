@@ -29,15 +29,14 @@ from pathlib import Path
 from typing import Any
 
 from agents.sim.carmen import OdometryNoise
-from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
 from bus_schema.tasks import POSE_ESTIMATION
 from coordinator.session.inprocess import run_in_process
 from coordinator.session.slam_experiment import (
     benchmark_robot,
     default_data_dir,
     effective_filter,
-    key_values,
     set_options,
+    supervisor_options,
 )
 from coordinator.session.slam_log_scenarios import ReadLog, read_log, slam_log_scenario
 
@@ -108,9 +107,7 @@ def main() -> None:
     if args.jobs < 1:
         raise SystemExit(f"error: --jobs must be at least 1, got {args.jobs}")
     try:
-        supervisor = check_behaviour(dict(key_values(
-            args.supervisor, "--supervisor", BEHAVIOUR_KEYS,
-            "a key of the simulated supervisor's behaviour")))
+        supervisor = supervisor_options(args.supervisor, "--supervisor")
         robot = benchmark_robot(None, set_options(args.set), args.robot)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None

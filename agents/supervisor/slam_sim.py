@@ -81,7 +81,8 @@ from .sim import SimSupervisor, SimSupervisorState, request_to_judge
 
 #: Where the supervisor's answers come from (module docstring, ``judge``).
 JUDGES = ("truth", "map", "aligned")
-#: The keys of the supervisor's behaviour a benchmark may set (module docstring).
+#: The keys of the supervisor's behaviour a session may set (module docstring;
+#: ``jisa launch --sim-supervisor``, the benchmarks' ``--supervisor``).
 BEHAVIOUR_KEYS = ("latency_min_s", "latency_mean_s", "no_response_p", "late_s",
                   "approve_tol_m", "approve_tol_deg", "correction_error_m",
                   "correction_error_deg", "judge", "check_newest_scan", "sa", "sa_interval_s",
@@ -102,6 +103,7 @@ def check_behaviour(config: Mapping[str, Any]) -> dict[str, Any]:
     if "judge" in config:
         _judge(config["judge"])
     return dict(config)
+
 
 #: Estimates the `aligned` judgement needs before it aligns (fewer: the reference).
 ALIGN_MIN_POSES = 10

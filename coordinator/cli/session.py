@@ -132,16 +132,13 @@ def _with_sim_supervisor(sc: Scenario, items: Sequence[str]) -> Scenario:
     before any process starts."""
     import dataclasses
 
-    from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
-    from coordinator.session.slam_experiment import key_values
+    from coordinator.session.slam_experiment import supervisor_options
 
     if not any(a.kind == "slam-supervisor" for a in sc.agents):
         raise fail(f"--sim-supervisor: the scenario {sc.name!r} has no simulated SLAM "
                    "supervisor")
     try:
-        options = check_behaviour(dict(key_values(
-            items, "--sim-supervisor", BEHAVIOUR_KEYS,
-            "a key of the simulated supervisor's behaviour")))
+        options = supervisor_options(items, "--sim-supervisor")
     except ValueError as exc:
         raise fail(str(exc)) from None
     return dataclasses.replace(sc, agents=tuple(

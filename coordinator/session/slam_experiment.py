@@ -118,6 +118,16 @@ def robot_options(items: Sequence[str], flag: str = "--robot") -> dict[str, Any]
     return options
 
 
+def supervisor_options(items: Sequence[str], flag: str) -> dict[str, Any]:
+    """The simulated SLAM supervisor's behaviour keys
+    (``agents.supervisor.slam_sim.BEHAVIOUR_KEYS``) from a repeatable ``FLAG KEY=VALUE``,
+    its ``judge`` checked. ValueError, one line, names what is wrong."""
+    from agents.supervisor.slam_sim import BEHAVIOUR_KEYS, check_behaviour
+
+    return check_behaviour(dict(key_values(items, flag, BEHAVIOUR_KEYS,
+                                           "a key of the simulated supervisor's behaviour")))
+
+
 def with_robot_options(config: Mapping[str, Any] | None, options: Mapping[str, Any]
                        ) -> dict[str, Any]:
     """A robot config with ``options`` over it, the ``filter`` entries merged."""
