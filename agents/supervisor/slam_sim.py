@@ -97,11 +97,28 @@ def _judge(value: Any) -> str:
     return str(value)
 
 
+#: ``BEHAVIOUR_KEYS`` that are switches; ``no_response_p`` is a probability, the counts
+#: are whole numbers, every other key a number >= 0.
+_SWITCHES = ("check_newest_scan", "sa")
+_COUNTS = ("sa_max_cells", "recent_scans")
+
+
 def check_behaviour(config: Mapping[str, Any]) -> dict[str, Any]:
-    """``config`` (keys of ``BEHAVIOUR_KEYS``) as given, once its ``judge`` is checked:
-    ValueError, one line, before any session starts rather than in one."""
-    if "judge" in config:
-        _judge(config["judge"])
+    """``config`` (keys of ``BEHAVIOUR_KEYS``) as given, once each value is checked for
+    its kind and range: ValueError, one line, before any session starts rather than in
+    one."""
+    for key, value in config.items():
+        if key == "judge":
+            _judge(value)
+        elif key in _SWITCHES:
+            if not isinstance(value, bool):
+                raise ValueError(f"{key} must be true or false, not {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, int | float) or value < 0 \
+                or (key in _COUNTS and not isinstance(value, int)):
+            kind = "a whole number" if key in _COUNTS else "a number"
+            raise ValueError(f"{key} must be {kind} >= 0, not {value!r}")
+        elif key == "no_response_p" and value > 1:
+            raise ValueError(f"no_response_p is a probability (0-1), not {value!r}")
     return dict(config)
 
 

@@ -350,6 +350,16 @@ def test_a_judge_the_supervisor_does_not_know_is_refused_in_one_line() -> None:
             "geometry": {"x0": 0.0, "y0": 0.0, "delta": 0.05, "rows": 20, "cols": 20},
             "floor_plan": False, "judge": "Aligned"}, 0)
     assert check_behaviour({"judge": "aligned", "late_s": 5}) == {"judge": "aligned", "late_s": 5}
+    for config, said in (({"late_s": -1}, "late_s must be a number >= 0, not -1"),
+                         ({"approve_tol_m": "0.1"}, "approve_tol_m must be a number"),
+                         ({"sa_max_cells": 2.5}, "sa_max_cells must be a whole number"),
+                         ({"sa": 1}, "sa must be true or false"),
+                         ({"pose_check_s": True}, "pose_check_s must be a number"),
+                         ({"no_response_p": 1.5}, "no_response_p is a probability")):
+        with pytest.raises(ValueError, match=said):
+            check_behaviour(config)
+    assert check_behaviour({"pose_check_s": 0, "no_response_p": 1.0, "sa": False}) == \
+        {"pose_check_s": 0, "no_response_p": 1.0, "sa": False}
 
 
 def test_on_a_log_the_supervisor_checks_only_the_robots_newest_pose() -> None:
