@@ -42,7 +42,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -51,7 +50,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from agents.grid.geometry import GridGeometry
-from agents.robot.motion_model import relative_motion, wrap_angle
+from agents.robot.motion_model import compose, relative_motion, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -120,12 +119,8 @@ def anchored_rmse(est: FloatArray, gt: FloatArray) -> float:
     moved rigidly so that its first pose is ``gt``'s (module docstring)."""
     if len(est) != len(gt) or len(est) == 0:
         raise ValueError("estimate and ground truth must have the same non-zero length")
-    turn = float(gt[0, 2] - est[0, 2])
-    c, s = math.cos(turn), math.sin(turn)
-    rel = est[:, :2] - est[0, :2]
-    anchored = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1]],
-                        axis=1) + gt[0, :2]
-    return float(np.sqrt(np.mean(np.sum((anchored - gt[:, :2]) ** 2, axis=1))))
+    anchored = compose(gt[0], relative_motion(est[0], est))
+    return float(np.sqrt(np.mean(np.sum((anchored[:, :2] - gt[:, :2]) ** 2, axis=1))))
 
 
 @dataclass(frozen=True)
@@ -303,14 +298,19 @@ def leg_offsets(est: FloatArray, gt: FloatArray,
     if len(est) != len(gt):
         raise ValueError("estimate and ground truth must have the same length")
     legs = straight_legs(gt) if legs is None else legs
-    err = est[:, :2] - gt[:, :2]
+    err = np.zeros_like(gt)
+    err[:, :2] = est[:, :2] - gt[:, :2]
 
-    def split(change: FloatArray, at: int) -> tuple[float, float]:
-        c, s = math.cos(float(gt[at, 2])), math.sin(float(gt[at, 2]))
-        return (float(change[0] * c + change[1] * s), float(-change[0] * s + change[1] * c))
+    def split(start: list[int], end: list[int], frame: list[int]) -> tuple[list[float],
+                                                                             list[float]]:
+        """The change of the error from ``start`` to ``end`` scans, along and to the left
+        of the true heading at the ``frame`` scans."""
+        axes = np.zeros((len(frame), 3))
+        axes[:, 2] = gt[frame, 2]
+        rel = relative_motion(axes, err[end] - err[start])
+        return [float(v) for v in rel[:, 0]], [float(v) for v in rel[:, 1]]
 
-    on_legs = [split(err[b] - err[a], a) for a, b in legs]
-    at_turns = [split(err[c] - err[b], c)
-                for (_, b), (c, _) in itertools.pairwise(legs)]
-    return LegOffsets(legs, [a for a, _ in on_legs], [c for _, c in on_legs],
-                      [a for a, _ in at_turns], [c for _, c in at_turns])
+    firsts, lasts = [a for a, _ in legs], [b for _, b in legs]
+    along, cross = split(firsts, lasts, firsts)
+    turn_along, turn_cross = split(lasts[:-1], firsts[1:], firsts[1:])
+    return LegOffsets(legs, along, cross, turn_along, turn_cross)

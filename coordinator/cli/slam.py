@@ -283,15 +283,16 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
     from coordinator.cli.tables import print_table
     from coordinator.session.harness import SlamSessionCell, run_slam_session_cell
     from coordinator.session.slam_experiment import robot_config
-    from coordinator.session.slam_scenarios import DRIVEN_WORLDS
+    from coordinator.session.slam_scenarios import check_world
     from coordinator.session.sweep import SweepError, run_cells
 
     modes = [m.strip() for m in modes_arg.split(",") if m.strip()]
     if not modes or any(m not in ("autonomous", "jisa") for m in modes):
         raise fail("--mode takes autonomous and/or jisa, comma-separated")
-    if world != "arena" and world not in DRIVEN_WORLDS:
-        raise fail(f"sessions run on the arena or a driven world ({', '.join(DRIVEN_WORLDS)})"
-                   " (--scenario)")
+    try:
+        check_world(world)
+    except ValueError as exc:
+        raise fail(f"--scenario: {exc}") from None
     try:
         counts = [int(p) for p in particles.split(",") if p.strip()]
     except ValueError:

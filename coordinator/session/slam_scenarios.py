@@ -43,6 +43,14 @@ WORLD_TITLES = {"arena": "the paper's arena", "loop": "the ~170 m corridor loop"
                 "offices": "the office floor of 36 rooms"}
 
 
+def check_world(world: str) -> None:
+    """ValueError, one line, unless a session runs on `world`: the arena or a driven
+    world (every simulated world)."""
+    if world not in SCENARIOS:
+        raise ValueError(f"world must be arena or one of {', '.join(DRIVEN_WORLDS)}, "
+                         f"not {world!r}")
+
+
 def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C",
                   robot: dict[str, Any] | None = None,
                   supervisor: dict[str, Any] | None = None,
@@ -53,9 +61,7 @@ def slam_scenario(mode: str = "jisa", particles: int = 30, laser_range: str = "C
     the `offices` floor; pose requests only: no headset, no map edits)."""
     if mode not in ("autonomous", "jisa"):
         raise ValueError(f"mode must be autonomous or jisa, not {mode!r}")
-    if world != "arena" and world not in DRIVEN_WORLDS:
-        raise ValueError(f"world must be arena or one of {', '.join(DRIVEN_WORLDS)}, "
-                         f"not {world!r}")
+    check_world(world)
     from agents.sim.world_agent import start_pose
 
     start = start_pose(world)

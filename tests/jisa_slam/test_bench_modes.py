@@ -30,6 +30,9 @@ def test_bench_slam_modes_rejects_bad_input() -> None:
     assert result.exit_code == 2
     result = runner.invoke(app, ["bench", "slam", "--mode", "jisa", "--laser-ranges", "Z"])
     assert result.exit_code == 2
+    result = runner.invoke(app, ["bench", "slam", "--mode", "jisa", "--scenario", "moon"])
+    assert result.exit_code == 2
+    assert "--scenario: world must be arena or one of loop, corridors" in result.stderr
 
 
 def test_a_session_benchmark_names_the_filter_its_robot_runs() -> None:
