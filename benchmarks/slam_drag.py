@@ -18,7 +18,8 @@ at every scan that would be a full update (1 m or 0.5 rad since the last):
   Reported: where it ends along the heading (mean, signed: the match's bias; mean
   absolute: its precision), and its heading error (mean absolute; and signed, over
   the turned starts, which come in pairs either side of the truth: the heading's
-  bias).
+  bias, with its standard error over the updates, so that a bias can be told from
+  chance; the per-update spread and its lag-1 correlation).
 
     python benchmarks/slam_drag.py                          # loop stand-ins + Freiburg
     python benchmarks/slam_drag.py --logs loop-180 --json out.json
@@ -118,6 +119,15 @@ def drag(path: Path, offsets: list[float], turns: list[float],
         e[:, len(offsets):, 1])).mean()), 3) if turns else None
     out["capture"]["turn_mean_deg"] = round(float(np.degrees(
         e[:, len(offsets):, 1]).mean()), 4) if turns else None
+    if turns and len(e) > 2:
+        # Per update, the heading error averaged over the turned starts: its spread, the
+        # standard error of its mean (is the signed mean a bias or chance?) and how much
+        # one update's error says of the next's (lag-1 correlation).
+        per = np.degrees(e[:, len(offsets):, 1]).mean(axis=1)
+        sd = float(per.std(ddof=1))
+        out["capture"]["turn_sd_deg"] = round(sd, 4)
+        out["capture"]["turn_mean_se_deg"] = round(sd / math.sqrt(len(per)), 4)
+        out["capture"]["turn_lag1"] = round(float(np.corrcoef(per[:-1], per[1:])[0, 1]), 3)
     return out
 
 
@@ -161,7 +171,9 @@ def main() -> None:
                   f"{r['every_beam']['distance_cm']:.2f} / {r['fixed_beams']['distance_cm']:.2f}"
                   f";  match from off the pose: ends {cap['near_bias_cm']} cm along "
                   f"(starts within 5 cm), heading error {cap['turn_abs_deg']} deg "
-                  f"(signed mean {cap['turn_mean_deg']})", flush=True)
+                  f"(signed mean {cap['turn_mean_deg']}, standard error "
+                  f"{cap.get('turn_mean_se_deg')}; per update sd {cap.get('turn_sd_deg')}, "
+                  f"lag-1 correlation {cap.get('turn_lag1')})", flush=True)
             for key, v in cap["along"].items():
                 print(f"    start {key} m along: ends {v['end_mean_cm']:+.2f} cm "
                       f"(|.| {v['end_abs_cm']:.2f})")
