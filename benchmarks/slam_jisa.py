@@ -117,7 +117,8 @@ def main() -> None:
             rows.append(r)
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
-                "global_map_f1", "ate_rmse_m", "anchored_rmse_m", "requests",
+                "global_map_f1", "global_map_f1_mapped", "ate_rmse_m", "anchored_rmse_m",
+                "requests",
                 "pose_changed_fraction",
                 "robot_config",
                 "supervisor_busy_s_per_mapping_min",

@@ -11,7 +11,14 @@ from typing import Any
 import numpy as np
 
 from agents.grid.geometry import GridGeometry, paste, unknown_grid
-from agents.robot.metrics import anchored_rmse, ate_rmse, map_scores, overlay_check, success
+from agents.robot.metrics import (
+    MapScores,
+    anchored_rmse,
+    ate_rmse,
+    map_scores,
+    overlay_check,
+    success,
+)
 from agents.sim.scenarios import scenario, shared_geometry
 from bus_schema import Envelope
 from bus_schema.events import Error, HelpRequest, HelpResponse, HelpTimeout, Intervention
@@ -130,12 +137,15 @@ def slam_summary(events: list[Envelope], world: str = "arena",
     plan = None if world == "log" else scenario(world).world.truth_grid(0.05)
     robot_map = _fold(events, "robot", "robot", g)
     global_map = _fold(events, "coordinator", "global", g)
-    precision = None
-    if robot_map is not None and plan is not None:
-        precision = map_scores(robot_map, g, *plan).precision
 
-    def f1(grid: np.ndarray[Any, Any] | None) -> float | None:
-        return None if plan is None else map_f1(grid, g, truth=plan)
+    def scores(grid: np.ndarray[Any, Any] | None) -> MapScores | None:
+        return None if plan is None or grid is None else map_scores(grid, g, *plan)
+
+    def f1(s: MapScores | None, mapped: bool = False) -> float | None:
+        return None if s is None else round(s.f1_mapped if mapped else s.f1, 4)
+
+    robot_scores, global_scores = scores(robot_map), scores(global_map)
+    precision = robot_scores.precision if robot_scores is not None else None
 
     check = overlay_check(est, gt) if len(est) > 1 else None
     online = overlay_check(online_est, online_gt) if len(online_est) > 1 else None
@@ -156,10 +166,14 @@ def slam_summary(events: list[Envelope], world: str = "arena",
         "success": bool(len(est) > 1 and "robot" in finished
                         and success(est, gt, precision)),
         "robot_finished": "robot" in finished,
-        "robot_map_f1": f1(robot_map),
-        "global_map_f1": f1(global_map),
-        "robot_headset_map_f1": f1(robot_headset),
-        "headset_map_f1": f1(headset_map),
+        "robot_map_f1": f1(robot_scores),
+        "global_map_f1": f1(global_scores),
+        # Against the walls of the area the map covers only (`metrics.map_scores`): a
+        # robot driven round one loop of a building is not asked for rooms it never saw.
+        "robot_map_f1_mapped": f1(robot_scores, mapped=True),
+        "global_map_f1_mapped": f1(global_scores, mapped=True),
+        "robot_headset_map_f1": f1(scores(robot_headset)),
+        "headset_map_f1": f1(scores(headset_map)),
         "revisits": check.revisits if check else 0,
         # None, not 0, where the path revisits nothing: there is nothing to compare
         "revisit_worst_trans_m": round(check.worst_trans_m, 4)

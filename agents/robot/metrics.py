@@ -18,7 +18,12 @@
 - ``map_scores``: occupied-cell precision / recall / F1 of a grid against a
   ground-truth grid with a distance tolerance: a map cell is correct when a true
   occupied cell lies within ``tolerance`` of it, a true cell is found when a map
-  cell lies within ``tolerance`` of it.
+  cell lies within ``tolerance`` of it. Recall (and so F1) is over the whole floor
+  plan; a robot driven round one loop of a larger building is not asked to map rooms
+  it never saw. ``recall_mapped`` and ``f1_mapped`` count only the true cells within
+  ``tolerance`` of a cell the map knows (free or occupied): of the walls in the area
+  the map covers, how many it found. A wall the map draws as free space is still
+  missed; a wall beyond its frontier is not counted.
 - ``success``: the paper's "useful map, no areas overlaying on top of each
   other". An area is drawn twice exactly when the robot comes back to a place it
   has mapped before and its estimate of where it is *relative to its earlier
@@ -49,7 +54,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.grid.geometry import GridGeometry
+from agents.grid.geometry import UNKNOWN, GridGeometry
 from agents.robot.motion_model import compose, relative_motion, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -152,6 +157,8 @@ class MapScores:
     recall: float
     f1: float
     occupied_cells: int
+    recall_mapped: float = 0.0
+    f1_mapped: float = 0.0
 
 
 def _to_truth_cells(occupied: NDArray[np.bool_], geometry: GridGeometry,
@@ -171,17 +178,35 @@ def map_scores(occupancy: NDArray[np.int8], geometry: GridGeometry,
     tr, tc = _to_truth_cells(occupancy == 100, geometry, truth_geometry)
     n = len(tr)
     inside = (tr >= 0) & (tr < truth.shape[0]) & (tc >= 0) & (tc < truth.shape[1])
-    dist_truth = ndimage.distance_transform_edt(~truth) * truth_geometry.delta
     correct = np.zeros(n, dtype=bool)
-    correct[inside] = dist_truth[tr[inside], tc[inside]] <= tolerance + 1e-9
+    correct[inside] = _near(truth, truth_geometry, tolerance)[tr[inside], tc[inside]]
     precision = float(correct.mean()) if n else 0.0
     found_map = np.zeros(truth.shape, dtype=bool)
     found_map[tr[inside], tc[inside]] = True
-    dist_map = ndimage.distance_transform_edt(~found_map) * truth_geometry.delta
     true_cells = truth.sum()
-    recall = float((dist_map[truth] <= tolerance + 1e-9).sum() / true_cells) if true_cells else 0.0
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
-    return MapScores(precision, recall, f1, n)
+    found = _near(found_map, truth_geometry, tolerance)[truth]
+    recall = float(found.sum() / true_cells) if true_cells else 0.0
+    # The area the map covers: the true cells within tolerance of a known cell.
+    kr, kc = _to_truth_cells(occupancy != UNKNOWN, geometry, truth_geometry)
+    kin = (kr >= 0) & (kr < truth.shape[0]) & (kc >= 0) & (kc < truth.shape[1])
+    known = np.zeros(truth.shape, dtype=bool)
+    known[kr[kin], kc[kin]] = True
+    covered = _near(known, truth_geometry, tolerance)[truth]
+    recall_mapped = float(found[covered].mean()) if covered.any() else 0.0
+    return MapScores(precision, recall, _f1(precision, recall), n, recall_mapped,
+                     _f1(precision, recall_mapped))
+
+
+def _near(cells: NDArray[np.bool_], g: GridGeometry, tolerance: float) -> NDArray[np.bool_]:
+    """The cells within ``tolerance`` of a True one (none when there is none: the
+    distance transform of a grid without a zero is not defined)."""
+    if not cells.any():
+        return np.zeros(cells.shape, dtype=bool)
+    return np.asarray(ndimage.distance_transform_edt(~cells) * g.delta <= tolerance + 1e-9)
+
+
+def _f1(precision: float, recall: float) -> float:
+    return 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
 
 
 @dataclass(frozen=True)

@@ -392,15 +392,17 @@ def launch(
 
 def _slam_verdict(slam: dict[str, Any]) -> str:
     """The SLAM part of the verdict: on a simulated world, success and the global map's
-    F1; on a recorded log (no floor plan, so no map F1), its ATE (with JISA, against the
-    robot alone on the same log), or that it has no reference to judge by, and the
-    requests."""
+    F1 (against the whole floor plan, and over the area the map covers); on a recorded
+    log (no floor plan, so no map F1), its ATE (with JISA, against the robot alone on
+    the same log), or that it has no reference to judge by, and the requests."""
     said = f"SLAM {'success' if slam['success'] else 'not a success'}"
     world = slam.get("anchored_rmse_m")
     in_world = f" ({world} m in the world's frame)" if world is not None else ""
     log = slam.get("log")
     if not isinstance(log, dict):
-        return (f"{said}, global map F1 {slam.get('global_map_f1')}, "
+        mapped = slam.get("global_map_f1_mapped")
+        covered = f" ({mapped} over the area it covers)" if mapped is not None else ""
+        return (f"{said}, global map F1 {slam.get('global_map_f1')}{covered}, "
                 f"ATE {slam.get('ate_rmse_m')} m{in_world}")
     asked = sum((slam.get("requests") or {}).values())
     ate, auto = slam.get("ate_rmse_m"), slam.get("autonomous")

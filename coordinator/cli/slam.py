@@ -320,7 +320,8 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
         except SweepError as exc:
             raise sweep_failed(exc) from None
     table = Table(title=f"collaborative SLAM sessions on the {world}, {seeds} seeds per set")
-    for col in ("set", "mode", "success", "robot map F1", "global map F1", "ATE m",
+    for col in ("set", "mode", "success", "robot map F1", "global map F1",
+                "global map F1, area covered", "ATE m",
                 "mapping time (sim s)", "requests", "wall s"):
         table.add_column(col, justify="left" if col in ("set", "mode") else "right")
     for laser in sets:
@@ -332,6 +333,7 @@ def _bench_modes(modes_arg: str, particles: str, laser_ranges: str, seeds: int, 
                     return statistics.fmean(vals) if vals else float("nan")
                 table.add_row(f"{laser}{n}", m, f"{sum(bool(r['success']) for r in rs)}/{len(rs)}",
                               f"{mean('robot_map_f1'):.3f}", f"{mean('global_map_f1'):.3f}",
+                              f"{mean('global_map_f1_mapped'):.3f}",
                               f"{mean('ate_rmse_m'):.3f}", f"{mean('sim_seconds'):.0f}",
                               f"{statistics.fmean(sum(r['requests'].values()) for r in rs):.1f}",
                               f"{mean('wall_seconds'):.1f}")

@@ -366,6 +366,7 @@ def run_scenario(name: str, particles: int = 30, laser_range: str = "C", seed: i
         "map_precision": round(scores.precision, 4),
         "map_recall": round(scores.recall, 4),
         "map_f1": round(scores.f1, 4),
+        "map_f1_mapped": round(scores.f1_mapped, 4),
         "map_f1_lidar_visible": round(visible_scores.f1, 4),
     })
     return RunResult(fig, occ, slam.maps.geometry, est, truth, tg,

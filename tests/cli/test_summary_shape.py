@@ -20,8 +20,9 @@ GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 BLOCK_KEYS = {
     "puzzle": {"puzzles", "solved", "mean_direct", "mean_neighbor", "perfect",
                "supervisor_busy_s", "request_waits"},
-    "slam": {"success", "robot_finished", "robot_map_f1", "global_map_f1", "ate_rmse_m",
-             "requests", "interventions"},
+    "slam": {"success", "robot_finished", "robot_map_f1", "global_map_f1",
+             "robot_map_f1_mapped", "global_map_f1_mapped", "ate_rmse_m", "requests",
+             "interventions"},
     "load": {"samples", "samples_total", "sample_bytes", "requests", "answered",
              "unanswered"},
 }

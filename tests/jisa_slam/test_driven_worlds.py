@@ -33,6 +33,8 @@ def test_a_short_session_on_the_office_floor_runs_and_is_judged_on_it() -> None:
     assert s["errors"] == 0
     # Judged against the office floor's plan: 25 s map a tenth of the floor, on it.
     assert 0.05 < s["robot_map_f1"] < 0.5
+    # Over the area it covers, the same map is judged by the walls it could have found.
+    assert s["robot_map_f1_mapped"] > 0.8
     assert s["ate_rmse_m"] is not None and s["ate_rmse_m"] < 0.1
     # The world-frame error is one rigid placement of the path; the ATE is the best one.
     assert s["ate_rmse_m"] <= s["anchored_rmse_m"] < 0.3

@@ -261,6 +261,9 @@ def test_the_verdict_of_a_log_session_is_the_ate_with_and_without_jisa(small_log
     world["anchored_rmse_m"] = 0.02
     assert _slam_verdict(world) == ("SLAM success, global map F1 0.99, ATE 0.01 m (0.02 m in "
                                     "the world's frame)")
+    world["global_map_f1_mapped"] = 0.995
+    assert _slam_verdict(world) == ("SLAM success, global map F1 0.99 (0.995 over the area it "
+                                    "covers), ATE 0.01 m (0.02 m in the world's frame)")
 
 
 #: The Freiburg prefix and seed of the test: seed 2's 60 scans hold a pose request the

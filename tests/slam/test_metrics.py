@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.robot.metrics import anchored_rmse, ate_rmse, trajectory_scale
+from agents.grid.geometry import UNKNOWN, GridGeometry
+from agents.robot.metrics import anchored_rmse, ate_rmse, map_scores, trajectory_scale
 
 
 def test_trajectory_scale_finds_a_shrunk_trajectory() -> None:
@@ -54,3 +55,29 @@ def test_anchored_rmse_counts_a_turned_frame_that_the_ate_forgives() -> None:
     assert anchored_rmse(askew, gt) > 0.05 and ate_rmse(askew, gt) < 1e-9
     with pytest.raises(ValueError, match="same non-zero length"):
         anchored_rmse(askew[:0], gt[:0])
+
+
+def _two_rooms() -> tuple[np.ndarray, GridGeometry]:
+    """Two 2 m x 2 m rooms side by side (walls one cell thick, 0.05 m cells)."""
+    g = GridGeometry(0.0, 0.0, 0.05, 40, 80)
+    walls = np.zeros((g.rows, g.cols), dtype=bool)
+    walls[[0, -1], :] = True
+    walls[:, [0, 40, -1]] = True
+    return walls, g
+
+
+def test_map_scores_mapped_recall_counts_only_the_area_the_map_covers() -> None:
+    walls, g = _two_rooms()
+    left = np.full(walls.shape, UNKNOWN, dtype=np.int8)  # only the left room mapped, exactly
+    left[:, :41] = np.where(walls[:, :41], 100, 0)
+    s = map_scores(left, g, walls, g)
+    assert s.precision == 1.0
+    assert 0.45 < s.recall < 0.65  # the right room's walls are missed
+    assert s.recall_mapped == 1.0 and s.f1_mapped == 1.0 and s.f1 < 0.8
+    # A wall drawn as free space inside the mapped area is still missed.
+    hole = left.copy()
+    hole[:, 0] = 0  # the left room's outer wall
+    assert map_scores(hole, g, walls, g).recall_mapped < 0.9
+    # Nothing known: nothing covered, nothing found.
+    blank = np.full(walls.shape, UNKNOWN, dtype=np.int8)
+    assert map_scores(blank, g, walls, g).recall_mapped == 0.0
