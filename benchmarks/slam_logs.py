@@ -14,6 +14,8 @@ the simulated drive) uses simulation seed 0, so a stand-in is one fixed log;
     python benchmarks/slam_logs.py --speed              # + loop set C speed, 30/100 particles
     python benchmarks/slam_logs.py --set unbiased_refine=false   # the single-stage filter
     python benchmarks/slam_logs.py --odometry-noise 0,0,0,0      # perfect odometry
+    python benchmarks/slam_logs.py --logs corridors-180 --noise-seeds 0,1,2 --set graze_margin=1 \
+        --baseline benchmarks/results/slam-heading-drift-offsets.json   # paired by seed
 
 Prints one row per log (mean over noise seeds, worst seed in brackets), then where
 the heading and the position went wrong (``metrics.leg_headings`` and ``leg_offsets``:
@@ -41,6 +43,7 @@ from agents.sim.carmen import OdometryNoise
 from agents.sim.lidar import Lidar
 from agents.sim.scenarios import scenario, simulate
 from coordinator.session import slam_experiment as experiment
+from coordinator.session.run_comparison import load_runs, paired_differences
 
 FREIBURG = "freiburg-101-corrected.log.gz"
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -182,10 +185,15 @@ def main() -> None:
                          "(0.05,0.01,0.05,0.2): translation gain and floor (m), rotation "
                          "gain and floor (degrees); 0,0,0,0 is perfect odometry, which "
                          "shows what the scan matching alone adds")
+    ap.add_argument("--baseline", type=Path, default=None, metavar="FILE",
+                    help="an earlier result file of this benchmark (e.g. the default's): "
+                         "per log, the ATE and RPE10 minus its runs on the same noise "
+                         "seeds, with the standard error of the mean difference")
     a = ap.parse_args()
     try:
         options = experiment.set_options(a.set)
         noise = None if a.odometry_noise is None else _noise_model(a.odometry_noise)
+        baseline = None if a.baseline is None else load_runs(a.baseline)
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     names = [n.strip() for n in a.logs.split(",") if n.strip()]
@@ -235,6 +243,15 @@ def main() -> None:
                            "stand_ins": {n: vars(STAND_INS[n]) for n in paths
                                          if n in STAND_INS},
                            "runs": runs}
+    if baseline is not None:
+        paired = [pair for figure in ("ate_rmse_m", "rpe10_trans_m")
+                  for pair in paired_differences(runs, baseline, figure)]
+        print(f"against {a.baseline.name}, seed by seed:" if paired else
+              f"{a.baseline.name} has no run of these logs with these noise seeds: "
+              f"not compared")
+        for pair in paired:
+            print(f"  {pair.line()}")
+        out["baseline"] = {"file": a.baseline.name, "paired": [vars(pair) for pair in paired]}
     if a.speed:
         out["speed_updates_per_s"] = {}
         for n in (30, 100):
