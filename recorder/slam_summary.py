@@ -57,18 +57,6 @@ def paired_with_truth(path: dict[int, Any], truth: dict[int, Any],
             np.array([truth[k] for k in ks], dtype=np.float64))
 
 
-def map_f1(grid: np.ndarray[Any, Any] | None, g: GridGeometry | None = None,
-           world: str = "arena",
-           truth: tuple[np.ndarray[Any, Any], GridGeometry] | None = None) -> float | None:
-    """F1 of the occupied cells against the true floor plan (obstacles at every height
-    and glass), 0.1 m tolerance (`agents.robot.metrics.map_scores`). `truth`: the
-    world's truth grid and its geometry, when the caller has it already."""
-    if grid is None:
-        return None
-    tgrid, tg = truth if truth is not None else scenario(world).world.truth_grid(0.05)
-    return round(map_scores(grid, g or shared_geometry("arena"), tgrid, tg).f1, 4)
-
-
 def slam_summary(events: list[Envelope], world: str = "arena",
                  geometry: GridGeometry | None = None) -> dict[str, Any]:
     """The figures of a SLAM session on `world` (`arena`, `loop`, or `log`: a recorded

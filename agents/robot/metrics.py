@@ -19,11 +19,12 @@
   ground-truth grid with a distance tolerance: a map cell is correct when a true
   occupied cell lies within ``tolerance`` of it, a true cell is found when a map
   cell lies within ``tolerance`` of it. Recall (and so F1) is over the whole floor
-  plan; a robot driven round one loop of a larger building is not asked to map rooms
-  it never saw. ``recall_mapped`` and ``f1_mapped`` count only the true cells within
-  ``tolerance`` of a cell the map knows (free or occupied): of the walls in the area
-  the map covers, how many it found. A wall the map draws as free space is still
-  missed; a wall beyond its frontier is not counted.
+  plan, rooms the robot never saw included. ``recall_mapped`` and ``f1_mapped`` count
+  only the true cells within ``tolerance`` of a cell the map knows (free or occupied):
+  of the walls in the area the map covers, how many it found, so that a robot driven
+  round one loop of a larger building is judged by what it could have mapped. A wall
+  the map draws as free space is still missed; a wall beyond its frontier is not
+  counted.
 - ``success``: the paper's "useful map, no areas overlaying on top of each
   other". An area is drawn twice exactly when the robot comes back to a place it
   has mapped before and its estimate of where it is *relative to its earlier
