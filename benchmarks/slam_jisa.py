@@ -118,9 +118,7 @@ def main() -> None:
             print(json.dumps({k: r[k] for k in (
                 "world", "mode", "set", "seed", "success", "robot_map_f1",
                 "global_map_f1", "global_map_f1_mapped", "ate_rmse_m", "anchored_rmse_m",
-                "requests",
-                "pose_changed_fraction",
-                "robot_config",
+                "requests", "pose_changed_fraction", "robot_config",
                 "supervisor_busy_s_per_mapping_min",
                 "interventions", "sim_seconds", "wall_seconds",
                 "revisit_worst_trans_m", "revisit_worst_rot_deg", "judged_on",

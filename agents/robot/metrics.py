@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agents.grid.geometry import UNKNOWN, GridGeometry
+from agents.grid.geometry import OCCUPIED, UNKNOWN, GridGeometry
 from agents.robot.motion_model import compose, relative_motion, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -175,8 +175,9 @@ def _to_truth_cells(occupied: NDArray[np.bool_], geometry: GridGeometry,
 def map_scores(occupancy: NDArray[np.int8], geometry: GridGeometry,
                truth: NDArray[np.bool_], truth_geometry: GridGeometry,
                tolerance: float = 0.1) -> MapScores:
-    """Precision/recall/F1 of the occupied cells (value 100) of ``occupancy``."""
-    tr, tc = _to_truth_cells(occupancy == 100, geometry, truth_geometry)
+    """Precision/recall/F1 of the occupied cells of ``occupancy``, over the whole plan
+    and over the area the map covers (module docstring)."""
+    tr, tc = _to_truth_cells(occupancy == OCCUPIED, geometry, truth_geometry)
     n = len(tr)
     inside = (tr >= 0) & (tr < truth.shape[0]) & (tc >= 0) & (tc < truth.shape[1])
     correct = np.zeros(n, dtype=bool)
